@@ -1,0 +1,103 @@
+"""Everything after detection, wired in order: tracking -> push detection -> features -> on-line CRF.
+
+Three entry points match the three replay starts: `on_detections` (tracker onward),
+`on_tracks` (push detection onward) and `on_observation` (decoder only). The object holds no
+I/O; the caller hands each `StepOutput` to its sinks.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pipeline.config import PipelineConfig
+from pipeline.observation import ObservationClock, make_snapshot
+from pipeline.records import LABELS, ActivePush, Detection, IntentEstimate, Observation, PushEvent, Track
+
+
+@dataclass(slots=True)
+class StepOutput:
+    """What one frame (or the end of the stream) produced."""
+
+    frame: int
+    t_ns: int
+    tracks: list[Track] = field(default_factory=list)
+    finished_pushes: list[PushEvent] = field(default_factory=list)
+    active: list[ActivePush] = field(default_factory=list)
+    observations: list[Observation] = field(default_factory=list)
+    estimates: list[IntentEstimate] = field(default_factory=list)
+
+
+class DownstreamStages:
+    """Stages after detection. `model` may be None to compute features only (training data)."""
+
+    def __init__(self, config: PipelineConfig, *, arena_radius_m: float, model=None) -> None:
+        from models.features import FeatureExtractor
+        from tracking.box_tracker import BoxTracker
+        from tracking.push_detection import PushDetector
+
+        self.config = config
+        self.arena_radius_m = arena_radius_m
+        self.tracker = BoxTracker(config.tracking)
+        self.push_detector = PushDetector(config.push)
+        self.features = FeatureExtractor(config.features)
+        self.clock = ObservationClock(config.features.rate_hz)
+        self.decoder = model.online(config.intent.online_method) if model is not None else None
+        self._model_classes = None if model is None else [int(c) for c in model.classes_]
+        self._tracks: list[Track] = []
+
+    # -- entry points ------------------------------------------------------------------------
+
+    def on_detections(self, detections: list[Detection], *, frame: int, t_ns: int) -> StepOutput:
+        out = StepOutput(frame=frame, t_ns=t_ns)
+        self._observe(self.clock.due_before(t_ns), out)
+        tracks = self.tracker.update(detections, frame=frame, t_ns=t_ns)
+        self._after_tracks(tracks, out)
+        return out
+
+    def on_tracks(self, tracks: list[Track], *, frame: int, t_ns: int) -> StepOutput:
+        out = StepOutput(frame=frame, t_ns=t_ns)
+        self._observe(self.clock.due_before(t_ns), out)
+        self._after_tracks(tracks, out)
+        return out
+
+    def on_observation(self, observation: Observation) -> IntentEstimate | None:
+        if self.decoder is None:
+            return None
+        p_model = np.asarray(self.decoder.step(observation.values), dtype=float)
+        # The model's classes are label indices; order the probabilities as LABELS.
+        p = np.zeros(len(LABELS))
+        for j, c in enumerate(self._model_classes):
+            p[c] = p_model[j]
+        label = LABELS[int(np.argmax(p))]
+        return IntentEstimate(t_ns=observation.t_ns, label=label, p=tuple(float(v) for v in p))
+
+    def finish(self, *, last_t_ns: int) -> StepOutput:
+        """Observations up to the last frame's time, using the final state."""
+        out = StepOutput(frame=-1, t_ns=last_t_ns)
+        self._observe(self.clock.due_until(last_t_ns), out)
+        return out
+
+    # -- internals -----------------------------------------------------------------------------
+
+    def _after_tracks(self, tracks: list[Track], out: StepOutput) -> None:
+        self._tracks = tracks
+        out.tracks = tracks
+        out.finished_pushes = self.push_detector.update(tracks)
+        out.active = self.push_detector.active()
+
+    def _observe(self, times_ns: list[int], out: StepOutput) -> None:
+        for t_ns in times_ns:
+            snapshot = make_snapshot(
+                t_ns,
+                self._tracks,
+                list(self.push_detector.pushes),
+                self.push_detector.active(),
+                arena_radius_m=self.arena_radius_m,
+            )
+            observation = self.features.step(snapshot)
+            out.observations.append(observation)
+            estimate = self.on_observation(observation)
+            if estimate is not None:
+                out.estimates.append(estimate)

@@ -1,0 +1,26 @@
+"""Finding and loading the intent model that matches the pipeline's feature configuration."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pipeline.config import PipelineConfig
+
+DEFAULT_MODEL_PATH = Path(__file__).resolve().parent.parent / "models" / "default_model.npz"
+
+
+def features_config(config: PipelineConfig) -> dict:
+    """The JSON-able description of the features `config` computes (stored inside every model)."""
+    from models.features import FeatureExtractor
+
+    return FeatureExtractor(config.features).config()
+
+
+def load_model(path: Path | None, config: PipelineConfig):
+    """Load a CRF (the shipped one when `path` is None) and check it was trained on the features
+    this configuration computes; a mismatch is a ConfigError naming the differing key."""
+    from models.crf import LinearChainCRF
+
+    model = LinearChainCRF.load(Path(path) if path else DEFAULT_MODEL_PATH)
+    model.check_feature_config(features_config(config))
+    return model

@@ -1,0 +1,184 @@
+"""`boxintent process`: one video file in, tracks, pushes and an on-line intent timeline out.
+
+This module is the edge where I/O happens: it decodes the video, calibrates the arena, runs
+the detector and the downstream stages frame by frame, and hands every stage's records to the
+sinks (CSV files, the MCAP log, rerun). A user mistake raises BoxIntentError; an interrupted
+or cut-short run still finishes every output for the part it processed.
+"""
+
+from __future__ import annotations
+
+import sys
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.config import PipelineConfig, load_config
+from pipeline.downstream import DownstreamStages
+from pipeline.errors import BoxIntentError
+from pipeline.model_io import load_model
+from pipeline.outputs import prepare_out_dir
+from pipeline.records import NS_PER_S, ArenaCalibration, IntentEstimate
+from pipeline.report import format_segments, label_segments, plot_timeline
+from pipeline.sinks import RunSinks
+from pipeline.video import VideoFrameSizeChanged, probe_video, read_frames
+
+CALIBRATION_S = 2.0
+CALIBRATION_MAX_FRAMES = 24
+
+
+@dataclass(slots=True)
+class RunSummary:
+    frames: int = 0
+    fps: float = 0.0
+    estimates: list[IntentEstimate] = field(default_factory=list)
+    pushes: int = 0
+    interrupted: bool = False
+    stopped_early: str = ""
+    arena: ArenaCalibration | None = None
+
+
+def calibrate(video_info, *, arena_px, arena_radius_m: float, config: PipelineConfig) -> ArenaCalibration:
+    from tracking.arena import arena_from_override, calibrate_arena
+
+    if arena_px is not None:
+        cx, cy, r = arena_px
+        return arena_from_override(cx, cy, r, radius_m=arena_radius_m)
+    n = max(1, min(CALIBRATION_MAX_FRAMES, int(CALIBRATION_S * video_info.fps)))
+    step = max(1, int(CALIBRATION_S * video_info.fps) // n)
+    frames = [f.image_bgr for i, f in enumerate(read_frames(video_info, max_frames=n * step)) if i % step == 0]
+    return calibrate_arena(frames, radius_m=arena_radius_m, params=config.arena)
+
+
+def process_video(
+    video: Path,
+    *,
+    out_dir: Path,
+    config: PipelineConfig | None = None,
+    config_path: Path | None = None,
+    model_path: Path | None = None,
+    arena_px: tuple[int, int, int] | None = None,
+    arena_radius_m: float = 1.5,
+    force: bool = False,
+    write_mcap: bool = True,
+    log_images_every: int | None = None,
+    rerun_spawn: bool = False,
+    rrd_path: Path | None = None,
+    truth_path: Path | None = None,
+    progress: bool = True,
+    max_frames: int | None = None,
+) -> RunSummary:
+    """Process `video` into `out_dir` (tracks.csv, pushes.csv, timeline.csv, run.mcap, timeline.png)."""
+    from tracking.detection import BoxDetector
+
+    if not 0.3 <= arena_radius_m <= 20.0:
+        raise BoxIntentError(f"--arena-radius-m must be in [0.3, 20] metres, got {arena_radius_m}")
+    config = config if config is not None else load_config(config_path)
+    info = probe_video(Path(video))
+    truth = _load_truth(truth_path)
+    model = load_model(model_path, config)
+    out_dir = prepare_out_dir(out_dir, force=force)
+    arena = calibrate(info, arena_px=arena_px, arena_radius_m=arena_radius_m, config=config)
+    detector = BoxDetector(config.detection, arena)
+    stages = DownstreamStages(config, arena_radius_m=arena_radius_m, model=model)
+    if log_images_every is None:
+        log_images_every = max(1, int(round(info.fps / config.features.rate_hz)))
+    summary = RunSummary(fps=info.fps, arena=arena)
+    sinks = RunSinks(
+        out_dir,
+        write_mcap=write_mcap,
+        log_images_every=log_images_every,
+        rerun_spawn=rerun_spawn,
+        rrd_path=rrd_path,
+        run_config={
+            "command": "process",
+            "video": str(video),
+            "config": config.to_dict(),
+            "model": {"path": str(model_path or "default"), "classes": [int(c) for c in model.classes_]},
+            "arena_radius_m": arena_radius_m,
+            "fps": info.fps,
+        },
+        arena=arena,
+    )
+    bar = _progress(info, progress, max_frames)
+    last_t_ns = 0
+    try:
+        for vf in read_frames(info, max_frames=max_frames):
+            detections = detector.detect(vf.image_bgr, frame=vf.index, t_ns=vf.t_ns)
+            step = stages.on_detections(detections, frame=vf.index, t_ns=vf.t_ns)
+            sinks.write_frame(vf, detections, step)
+            summary.estimates += step.estimates
+            summary.pushes += len(step.finished_pushes)
+            summary.frames = vf.index + 1
+            last_t_ns = vf.t_ns
+            if bar is not None:
+                bar.update(1)
+    except KeyboardInterrupt:
+        summary.interrupted = True
+    except VideoFrameSizeChanged as exc:
+        summary.stopped_early = str(exc)
+    finally:
+        if bar is not None:
+            bar.close()
+        if summary.frames:
+            tail = stages.finish(last_t_ns=last_t_ns)
+            sinks.write_step(tail)
+            summary.estimates += tail.estimates
+        sinks.close()
+    _report(summary, out_dir, truth)
+    if summary.stopped_early:
+        raise BoxIntentError(summary.stopped_early + f"; outputs cover frames 0..{summary.frames - 1}")
+    return summary
+
+
+def _progress(info, enabled: bool, max_frames: int | None):
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    total = info.frame_count or None
+    if max_frames is not None:
+        total = min(total or max_frames, max_frames)
+    return tqdm(total=total, unit="frame", desc="process", file=sys.stderr, dynamic_ncols=True)
+
+
+def _load_truth(truth_path: Path | None):
+    if truth_path is None:
+        return None
+    from recordings.truth import load_truth
+
+    return load_truth(Path(truth_path))
+
+
+def _report(summary: RunSummary, out_dir: Path, truth) -> None:
+    estimates = summary.estimates
+    if summary.interrupted:
+        print(
+            f"interrupted after {summary.frames} frames ({summary.frames / max(summary.fps, 1e-9):.1f} s of video); "
+            f"outputs in {out_dir} are complete up to there",
+            file=sys.stderr,
+        )
+    if not estimates:
+        warnings.warn("no observations were made (video too short?)", stacklevel=2)
+        return
+    truth_t = truth_y = None
+    if truth is not None:
+        truth_t, truth_y = truth.t_s, truth.labels()
+    plot_timeline(estimates, out_dir / "timeline.png", truth_t_s=truth_t, truth_labels=truth_y)
+    print(format_segments(label_segments(estimates)))
+    if truth is not None:
+        _print_truth_scores(estimates, truth)
+
+
+def _print_truth_scores(estimates: list[IntentEstimate], truth) -> None:
+    from models.dataset import labels_at
+    from models.metrics import summarize
+    from pipeline.records import LABELS
+
+    t_s = np.array([e.t_ns / NS_PER_S for e in estimates])
+    y_true = labels_at(truth, t_s)
+    y_pred = np.array([LABELS.index(e.label) for e in estimates])
+    stats = summarize(y_true, y_pred, rate_hz=1.0 / max(t_s[1] - t_s[0], 1e-9) if len(t_s) > 1 else 2.0)
+    print("against ground truth: " + ", ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}" for k, v in stats.items()))

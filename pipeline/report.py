@@ -1,0 +1,76 @@
+"""Human-facing summaries of a run: the goal-segment table and the timing diagram PNG."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.records import LABELS, NS_PER_S, IntentEstimate
+
+
+@dataclass(frozen=True, slots=True)
+class LabelSegment:
+    label: str
+    t_start_s: float
+    t_end_s: float
+    mean_confidence: float
+
+
+def label_segments(estimates: list[IntentEstimate]) -> list[LabelSegment]:
+    """Runs of equal on-line labels; a segment ends where the next one starts (or at the last row)."""
+    out: list[LabelSegment] = []
+    start = 0
+    for i in range(1, len(estimates) + 1):
+        if i == len(estimates) or estimates[i].label != estimates[start].label:
+            label = estimates[start].label
+            conf = float(np.mean([e.p[LABELS.index(label)] for e in estimates[start:i]]))
+            end_ns = estimates[i].t_ns if i < len(estimates) else estimates[i - 1].t_ns
+            out.append(LabelSegment(label, estimates[start].t_ns / NS_PER_S, end_ns / NS_PER_S, conf))
+            start = i
+    return out
+
+
+def format_segments(segments: list[LabelSegment]) -> str:
+    lines = [f"{'start_s':>8} {'end_s':>8}  {'label':<10} {'confidence':>10}"]
+    lines += [f"{s.t_start_s:8.1f} {s.t_end_s:8.1f}  {s.label:<10} {s.mean_confidence:10.2f}" for s in segments]
+    return "\n".join(lines)
+
+
+def plot_timeline(
+    estimates: list[IntentEstimate],
+    path: Path,
+    *,
+    truth_t_s: np.ndarray | None = None,
+    truth_labels: np.ndarray | None = None,
+    title: str = "",
+) -> None:
+    """Timing diagram as in the study: true goal (if known), on-line label, and p(goal) over time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = np.array([e.t_ns / NS_PER_S for e in estimates])
+    p = np.array([e.p for e in estimates]).reshape(-1, len(LABELS))
+    label_idx = np.array([LABELS.index(e.label) for e in estimates])
+    fig, (ax_label, ax_p) = plt.subplots(2, 1, figsize=(11, 5), sharex=True, height_ratios=(1, 1.3))
+    if truth_t_s is not None and truth_labels is not None:
+        ax_label.step(truth_t_s, truth_labels, where="post", ls="--", color="tab:blue", lw=2, label="true goal")
+    ax_label.step(t, label_idx, where="post", color="tab:green", lw=1.5, label="on-line label")
+    ax_label.set_yticks(range(len(LABELS)), LABELS)
+    ax_label.set_ylim(-0.5, len(LABELS) - 0.5)
+    ax_label.legend(loc="upper right", fontsize=8)
+    colors = ("tab:purple", "tab:orange", "tab:cyan")
+    for j, name in enumerate(LABELS):
+        ax_p.plot(t, p[:, j], color=colors[j], lw=1.2, label=f"p({name})")
+    ax_p.set_ylim(-0.02, 1.02)
+    ax_p.set_xlabel("video time (s)")
+    ax_p.set_ylabel("probability")
+    ax_p.legend(loc="upper right", fontsize=8, ncols=3)
+    if title:
+        ax_label.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -1,0 +1,107 @@
+"""Fan-out of a run's records to its outputs: CSV files always, the MCAP log and rerun on request."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+
+from pipeline.csv_sinks import PushesCsv, TimelineCsv, TracksCsv
+from pipeline.downstream import StepOutput
+from pipeline.records import ArenaCalibration, Detection
+from pipeline.video import VideoFrame
+
+JPEG_QUALITY = 80
+
+
+class RunSinks:
+    def __init__(
+        self,
+        out_dir: Path,
+        *,
+        write_mcap: bool,
+        log_images_every: int,
+        rerun_spawn: bool,
+        rrd_path: Path | None,
+        run_config: dict,
+        arena: ArenaCalibration,
+        feature_names: list[str] | None = None,
+    ) -> None:
+        self.out_dir = Path(out_dir)
+        self.log_images_every = log_images_every
+        self.feature_names = feature_names
+        self.tracks = TracksCsv(self.out_dir / "tracks.csv")
+        self.pushes = PushesCsv(self.out_dir / "pushes.csv")
+        self.timeline = TimelineCsv(self.out_dir / "timeline.csv")
+        self.mcap = None
+        self.rerun = None
+        if write_mcap:
+            from pipeline.mcap_log import McapLogger
+
+            self.mcap = McapLogger(self.out_dir / "run.mcap")
+            self.mcap.start()
+            self.mcap.log_config(run_config)
+            self.mcap.log_arena(0, arena)
+        if rerun_spawn or rrd_path is not None:
+            from pipeline.rerun_sink import RerunSink
+
+            self.rerun = RerunSink(spawn=rerun_spawn, rrd_path=rrd_path, arena=arena)
+        self.arena = arena
+
+    def write_frame(self, vf: VideoFrame | None, detections: list[Detection] | None, step: StepOutput) -> None:
+        jpeg = None
+        wants_image = vf is not None and self.log_images_every > 0 and vf.index % self.log_images_every == 0
+        if wants_image and (self.mcap is not None or self.rerun is not None):
+            ok, buf = cv2.imencode(".jpg", vf.image_bgr, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+            jpeg = buf.tobytes() if ok else None
+        if self.mcap is not None:
+            if jpeg is not None:
+                self.mcap.log_image(step.t_ns, jpeg, step.frame)
+            if detections is not None:
+                self.mcap.log_detections(step.t_ns, step.frame, detections)
+        if self.rerun is not None:
+            self.rerun.set_time(step.frame, step.t_ns)
+            if jpeg is not None:
+                self.rerun.log_image(jpeg)
+            if detections is not None:
+                self.rerun.log_detections(detections, self.arena)
+        self.write_step(step)
+
+    def write_step(self, step: StepOutput) -> None:
+        # Observations made before this frame's update come first: they are older.
+        for obs, est in _pair(step):
+            if self.mcap is not None:
+                self.mcap.log_features(obs.t_ns, obs, self.feature_names)
+                if est is not None:
+                    self.mcap.log_intent(est.t_ns, est)
+            if self.rerun is not None and est is not None:
+                self.rerun.log_intent(est)
+        if step.estimates:
+            self.timeline.write(step.estimates)
+        if step.frame >= 0:
+            self.tracks.write(step.tracks)
+            if self.mcap is not None:
+                self.mcap.log_tracks(step.t_ns, step.frame, step.tracks)
+                self.mcap.log_active(step.t_ns, step.active)
+            if self.rerun is not None:
+                self.rerun.log_tracks(step.tracks)
+        if step.finished_pushes:
+            self.pushes.write(step.finished_pushes)
+            if self.mcap is not None:
+                self.mcap.log_pushes(step.t_ns, step.finished_pushes)
+        if self.rerun is not None and step.frame >= 0:
+            self.rerun.log_pushes(step.finished_pushes, step.active)
+
+    def close(self) -> None:
+        for sink in (self.tracks, self.pushes, self.timeline):
+            sink.close()
+        if self.mcap is not None:
+            self.mcap.finish()
+        if self.rerun is not None:
+            self.rerun.close()
+
+
+def _pair(step: StepOutput):
+    estimates = {e.t_ns: e for e in step.estimates}
+    for obs in step.observations:
+        yield obs, estimates.get(obs.t_ns)
