@@ -78,6 +78,107 @@ def cmd_synth_dataset(args: argparse.Namespace) -> int:
     return 0
 
 
+def _config(args: argparse.Namespace):
+    from pipeline.config import load_config
+
+    return load_config(getattr(args, "config", None))
+
+
+def cmd_process(args: argparse.Namespace) -> int:
+    from pipeline.process import process_video
+
+    summary = process_video(
+        args.video,
+        out_dir=args.out,
+        config=_config(args),
+        model_path=args.model,
+        arena_px=args.arena_px,
+        arena_radius_m=args.arena_radius_m,
+        force=args.force,
+        write_mcap=not args.no_mcap,
+        log_images_every=args.log_images,
+        rerun_spawn=args.rerun,
+        rrd_path=args.rrd,
+        truth_path=args.truth,
+        progress=not args.quiet,
+        max_frames=args.max_frames,
+    )
+    return 130 if summary.interrupted else 0
+
+
+def cmd_config(args: argparse.Namespace) -> int:
+    from pipeline.config import config_to_toml
+
+    print(config_to_toml(_config(args)), end="")
+    return 0
+
+
+def cmd_eval_tracking(args: argparse.Namespace) -> int:
+    from tracking.evaluation import eval_tracking
+
+    eval_tracking(args.scene_dirs, config=_config(args), out_csv=args.out_csv, progress=not args.quiet)
+    return 0
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from models.training import train_default
+
+    train_default(args.out, trials=args.trials, goals=args.goals, seed=args.seed, force=args.force)
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from models.experiments import run_study
+
+    run_study(args.out, trials=args.trials, goals=args.goals, seed=args.seed, jobs=args.jobs, video_dirs=args.videos)
+    return 0
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from pipeline.replay import replay_log
+
+    replay_log(
+        args.log,
+        start=args.start,
+        out_dir=args.out,
+        config=_config(args) if args.config else None,
+        model_path=args.model,
+        force=args.force,
+    )
+    return 0
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    from pipeline.rerun_sink import replay_log_to_rerun
+
+    replay_log_to_rerun(args.log, rrd_path=args.rrd, spawn=args.rrd is None)
+    return 0
+
+
+def cmd_mcap_repair(args: argparse.Namespace) -> int:
+    from pipeline.mcap_log import repair_log
+
+    n = repair_log(args.src, args.dst)
+    print(f"wrote {args.dst}: {n} messages", file=sys.stderr)
+    return 0
+
+
+def cmd_tune_push(args: argparse.Namespace) -> int:
+    from pipeline.tune_push import tune_push
+
+    tune_push(
+        args.logs,
+        truth_paths=args.truth,
+        config=_config(args),
+        out_dir=args.out,
+        trials=args.trials,
+        seed=args.seed,
+        force=args.force,
+        progress=not args.quiet,
+    )
+    return 0
+
+
 def _add_scene_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="random seed (same seed, same scene)")
     p.add_argument("--goals", type=int, default=9, help="goals per scene (default 9, as in the study)")
@@ -113,6 +214,86 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--trials", type=int, default=9)
     _add_scene_args(p)
     p.set_defaults(func=cmd_synth_dataset)
+
+    p = sub.add_parser("process", help="video file -> tracks, pushes, on-line intent timeline (+ MCAP log)")
+    p.add_argument("video", type=Path)
+    p.add_argument("--out", type=Path, required=True, help="output directory")
+    p.add_argument("--arena-px", type=_arena_px, default=None, metavar="CX,CY,R",
+                   help="arena floor edge in pixels (skips automatic calibration)")
+    p.add_argument("--arena-radius-m", type=float, default=1.5, help="arena floor radius in metres (default 1.5)")
+    p.add_argument("--model", type=Path, default=None, help="intent model (default: the shipped one)")
+    p.add_argument("--config", type=Path, default=None, help="TOML configuration (see `boxintent config --defaults`)")
+    p.add_argument("--truth", type=Path, default=None, help="ground truth JSON: adds it to the plot, prints accuracy/TTCC")
+    p.add_argument("--log-images", type=int, default=None, metavar="N",
+                   help="log every Nth frame's image to the MCAP log (default: one per observation; 0: none)")
+    p.add_argument("--no-mcap", action="store_true", help="do not write run.mcap")
+    p.add_argument("--rerun", action="store_true", help="stream live to a spawned rerun viewer")
+    p.add_argument("--rrd", type=Path, default=None, help="save a rerun recording to this .rrd file")
+    p.add_argument("--max-frames", type=int, default=None, help="stop after this many frames")
+    p.add_argument("--force", action="store_true", help="overwrite results of an earlier run in --out")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_process)
+
+    p = sub.add_parser("replay", help="re-run downstream stages from an MCAP log, without the video")
+    p.add_argument("log", type=Path)
+    p.add_argument("--from", dest="start", choices=("detections", "tracks", "features"), default="detections")
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--config", type=Path, default=None, help="TOML configuration (default: the one in the log)")
+    p.add_argument("--model", type=Path, default=None)
+    p.add_argument("--force", action="store_true")
+    p.set_defaults(func=cmd_replay)
+
+    p = sub.add_parser("view", help="replay an MCAP log into rerun (live viewer, or --rrd FILE)")
+    p.add_argument("log", type=Path)
+    p.add_argument("--rrd", type=Path, default=None)
+    p.set_defaults(func=cmd_view)
+
+    p = sub.add_parser("mcap-repair", help="rewrite a truncated MCAP log into a valid indexed file")
+    p.add_argument("src", type=Path)
+    p.add_argument("dst", type=Path)
+    p.set_defaults(func=cmd_mcap_repair)
+
+    p = sub.add_parser("tune-push", help="search push-detection thresholds by replaying logs against ground truth")
+    p.add_argument("logs", type=Path, nargs="+", help="run.mcap files from `boxintent process`")
+    p.add_argument("--truth", type=Path, nargs="+", required=True,
+                   help="one per log: truth.json from `boxintent synth` or a CSV of push end times")
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--config", type=Path, default=None)
+    p.add_argument("--trials", type=int, default=60, help="parameter sets to try (default 60)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--force", action="store_true")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_tune_push)
+
+    p = sub.add_parser("eval-tracking", help="score perception on rendered scenes (MOTA, IDF1, push F1)")
+    p.add_argument("scene_dirs", type=Path, nargs="+", help="folders from `boxintent synth` (scene video + truth.json)")
+    p.add_argument("--config", type=Path, default=None)
+    p.add_argument("--out-csv", type=Path, default=None, help="also write the per-scene table as CSV")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_eval_tracking)
+
+    p = sub.add_parser("train", help="rebuild the intent model from simulated position-level trials")
+    p.add_argument("--out", type=Path, default=Path("models/default_model.npz"))
+    p.add_argument("--trials", type=int, default=9)
+    p.add_argument("--goals", type=int, default=9)
+    p.add_argument("--seed", type=int, default=1000)
+    p.add_argument("--force", action="store_true")
+    p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("evaluate", help="the study's experiments: LOOCV over trials, feature sets x windows")
+    p.add_argument("--out", type=Path, required=True, help="report folder (report.md, PNG figures, results.json)")
+    p.add_argument("--trials", type=int, default=9)
+    p.add_argument("--goals", type=int, default=9)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("--videos", type=Path, nargs="*", default=None,
+                   help="also evaluate through perception on these rendered scene folders")
+    p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("config", help="print the configuration as TOML with comments")
+    p.add_argument("--defaults", action="store_true", help="print the defaults (the starting point for a file)")
+    p.add_argument("--config", type=Path, default=None, help="print this file's effective configuration")
+    p.set_defaults(func=cmd_config)
 
     return parser
 

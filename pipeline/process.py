@@ -173,8 +173,9 @@ def _report(summary: RunSummary, out_dir: Path, truth) -> None:
 
 
 def _print_truth_scores(estimates: list[IntentEstimate], truth) -> None:
-    from models.dataset import labels_at
     from models.metrics import summarize
+
+    from models.dataset import labels_at
     from pipeline.records import LABELS
 
     t_s = np.array([e.t_ns / NS_PER_S for e in estimates])
