@@ -1,0 +1,424 @@
+"""Persistent box identities from per-frame colour detections.
+
+Boxes do not appear or vanish: the number of boxes of each colour is learned from the
+first `init_s` seconds (or given), and from then on every box keeps one identity for the
+whole video. A box hidden by the person is coasted by its Kalman filter (velocity damped
+toward zero, covariance growing) and re-acquired under the same id when seen again.
+
+Rules, in the order they are applied each frame:
+
+1. Predict every track to the frame's time (dt from `t_ns`, so irregular rates work).
+2. Per colour, match tracks to detections with the Hungarian method on the Gaussian
+   negative log-likelihood, gated by the Mahalanobis distance and by a metric cap that
+   grows with the time the track has been unseen (`gate_cap_sides` box sides, plus
+   `coast_gate_speed_mps` times the unseen time, at most `max_gate_sides` box sides).
+   A detection whose area differs from the box's usual area (partly occluded, or merged
+   with a neighbour) updates with measurement noise inflated by the centroid shift that
+   such an area change implies, side * |1 - area ratio| / 2.
+3. A colour with fewer tracks than its count gets a track from an unmatched detection
+   that lies at least `min_birth_sep_sides` box sides away from its other tracks.
+4. Other unmatched detections far from every same-colour track feed tentative
+   candidates. A candidate seen in at least `candidate_hit_frac` of the frames for
+   `candidate_confirm_s` re-acquires the nearest same-colour track that has not been
+   seen since the candidate appeared (a box that reappears outside its gate keeps its
+   id). A candidate that persists for `extra_confirm_s` with no such track becomes a new
+   track and the colour's count grows by one: the only way the number of tracks changes
+   after initialisation.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pipeline.errors import ConfigError
+from pipeline.records import NS_PER_S, Detection, Track
+from tracking.association import (
+    CHI2_2DOF_999,
+    assign_per_color,
+    euclidean_distance,
+    gate,
+    gaussian_nll_cost,
+    innovation_covariance,
+)
+from tracking.kalman import BoxFilter, KalmanSettings
+
+# Bounded per-track area history; the usual area is a high quantile of it so that spells of
+# partial occlusion do not shrink it.
+_AREA_HISTORY = 128
+_AREA_QUANTILE = 0.9
+
+
+def _positive(name: str, value: float) -> None:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        raise ConfigError(f"tracker.{name} must be a finite number > 0, got {value!r}")
+
+
+@dataclass(frozen=True)
+class TrackerParams:
+    """Settings of `BoxTracker` (see the module docstring for the rules they drive).
+
+    counts_per_color: boxes per colour, e.g. {"red": 3, "green": 2}; None learns them as
+        the `count_quantile` quantile of per-frame detection counts over `init_s` seconds.
+    box_side_m: box side in metres; None estimates it from the detections (pixel area and
+        the pixel-to-metre scale implied by pairs of detections), else `default_box_side_m`.
+    gate_d2: squared-Mahalanobis gate (chi-square, 2 dof).
+    """
+
+    kalman: KalmanSettings = field(default_factory=KalmanSettings)
+    counts_per_color: dict[str, int] | None = None
+    init_s: float = 2.0
+    count_quantile: float = 0.8
+    box_side_m: float | None = None
+    default_box_side_m: float = 0.15
+    gate_d2: float = CHI2_2DOF_999
+    gate_cap_sides: float = 1.5
+    coast_gate_speed_mps: float = 0.3
+    max_gate_sides: float = 4.0
+    min_birth_sep_sides: float = 1.0
+    candidate_confirm_s: float = 1.0
+    extra_confirm_s: float = 5.0
+    candidate_hit_frac: float = 0.7
+    candidate_max_gap_s: float = 0.5
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.kalman, KalmanSettings):
+            raise ConfigError(f"tracker.kalman must be KalmanSettings, got {type(self.kalman).__name__}")
+        if self.counts_per_color is not None:
+            if not isinstance(self.counts_per_color, dict):
+                raise ConfigError("tracker.counts_per_color must be a dict colour -> count >= 0, or None")
+            for color, n in self.counts_per_color.items():
+                if not isinstance(color, str) or not isinstance(n, int) or isinstance(n, bool) or n < 0:
+                    raise ConfigError(
+                        f"tracker.counts_per_color[{color!r}] must be an int >= 0, got {n!r}"
+                    )
+        for key in ("init_s", "default_box_side_m", "gate_d2", "gate_cap_sides", "coast_gate_speed_mps",
+                    "max_gate_sides", "min_birth_sep_sides", "candidate_confirm_s", "extra_confirm_s",
+                    "candidate_max_gap_s"):
+            _positive(key, getattr(self, key))
+        if self.box_side_m is not None:
+            _positive("box_side_m", self.box_side_m)
+        for key in ("count_quantile", "candidate_hit_frac"):
+            v = getattr(self, key)
+            if not (isinstance(v, (int, float)) and 0.0 < v <= 1.0):
+                raise ConfigError(f"tracker.{key} must be in (0, 1], got {v!r}")
+        if self.max_gate_sides < self.gate_cap_sides:
+            raise ConfigError(
+                f"tracker.max_gate_sides must be >= gate_cap_sides ({self.gate_cap_sides}), "
+                f"got {self.max_gate_sides}"
+            )
+        if self.extra_confirm_s < self.candidate_confirm_s:
+            raise ConfigError(
+                f"tracker.extra_confirm_s must be >= candidate_confirm_s ({self.candidate_confirm_s}), "
+                f"got {self.extra_confirm_s}"
+            )
+
+
+class IdCounter:
+    """Hands out track ids 0, 1, 2, ... for one tracker."""
+
+    def __init__(self) -> None:
+        self._next = 0
+
+    def next(self) -> int:
+        value = self._next
+        self._next += 1
+        return value
+
+
+class BoxTrack:
+    """One box: its filter, colour, id and when it was last seen."""
+
+    def __init__(self, track_id: int, color: str, filt: BoxFilter, t_ns: int, area_px: float) -> None:
+        self.track_id = track_id
+        self.color = color
+        self.filter = filt
+        self.last_seen_ns = t_ns
+        self.visible = True
+        self.areas: deque[float] = deque([float(area_px)], maxlen=_AREA_HISTORY)
+
+    def predict(self, dt_s: float) -> None:
+        self.filter.predict(dt_s, coasting=not self.visible)
+        self.visible = False
+
+    def update(self, xy_m: np.ndarray, *, meas_std_m: float, area_px: float, t_ns: int) -> None:
+        self.filter.update(xy_m, meas_std_m=meas_std_m)
+        self.areas.append(float(area_px))
+        self.last_seen_ns = t_ns
+        self.visible = True
+
+    @property
+    def usual_area_px(self) -> float:
+        return float(np.quantile(np.fromiter(self.areas, dtype=float), _AREA_QUANTILE))
+
+    def unseen_s(self, t_ns: int) -> float:
+        return (t_ns - self.last_seen_ns) / NS_PER_S
+
+    def record(self, frame: int, t_ns: int) -> Track:
+        xy = self.filter.xy_m
+        v = self.filter.v_mps
+        return Track(
+            frame=frame,
+            t_ns=t_ns,
+            track_id=self.track_id,
+            color=self.color,
+            xy_m=(float(xy[0]), float(xy[1])),
+            v_mps=(float(v[0]), float(v[1])),
+            visible=self.visible,
+            pos_std_m=self.filter.pos_std_m,
+        )
+
+
+class _Candidate:
+    """A tentative box: unexplained detections of one colour that persist in one place."""
+
+    def __init__(self, color: str, filt: BoxFilter, t_ns: int, area_px: float) -> None:
+        self.color = color
+        self.filter = filt
+        self.t_first_ns = t_ns
+        self.t_last_ns = t_ns
+        self.frames = 1
+        self.hits = 1
+        self.area_px = float(area_px)
+        self.seen = True
+
+    def predict(self, dt_s: float) -> None:
+        self.filter.predict(dt_s, coasting=not self.seen)
+        self.frames += 1
+        self.seen = False
+
+    def update(self, xy_m: np.ndarray, area_px: float, t_ns: int) -> None:
+        self.filter.update(xy_m)
+        self.hits += 1
+        self.t_last_ns = t_ns
+        self.area_px = float(area_px)
+        self.seen = True
+
+    def age_s(self, t_ns: int) -> float:
+        return (t_ns - self.t_first_ns) / NS_PER_S
+
+
+def _estimate_m_per_px(frames: list[list[Detection]]) -> float | None:
+    """Pixel-to-metre scale from pairs of detections in the same frame (calibration is a similarity)."""
+    ratios = []
+    for dets in frames:
+        if len(dets) < 2:
+            continue
+        px = np.array([d.xy_px for d in dets], dtype=float)
+        m = np.array([d.xy_m for d in dets], dtype=float)
+        dpx = euclidean_distance(px, px)
+        dm = euclidean_distance(m, m)
+        ok = dpx > 5.0
+        ratios.extend((dm[ok] / dpx[ok]).tolist())
+    return float(np.median(ratios)) if ratios else None
+
+
+class BoxTracker:
+    """Tracks every box of every colour; one `update` per video frame."""
+
+    def __init__(self, params: TrackerParams | None = None) -> None:
+        self.params = params if params is not None else TrackerParams()
+        self._ids = IdCounter()
+        self._tracks: list[BoxTrack] = []
+        self._candidates: list[_Candidate] = []
+        self._counts: dict[str, int] | None = (
+            dict(self.params.counts_per_color) if self.params.counts_per_color is not None else None
+        )
+        self._side_m: float | None = self.params.box_side_m
+        self._buffer: list[tuple[list[Detection], int, int]] = []
+        self._t0_ns: int | None = None
+        self._last_t_ns: int | None = None
+        self._birth_from_frame: dict[str, int] = {}
+
+    # -- public -------------------------------------------------------------------------------
+
+    @property
+    def counts_per_color(self) -> dict[str, int] | None:
+        """Boxes per colour once known (learned or given), else None."""
+        return None if self._counts is None else dict(self._counts)
+
+    @property
+    def box_side_m(self) -> float:
+        """Box side used for gates, in metres (estimated, given, or the default)."""
+        return self._side_m if self._side_m is not None else self.params.default_box_side_m
+
+    def update(self, detections: list[Detection], *, frame: int, t_ns: int) -> list[Track]:
+        """Consume one frame's detections; return the confirmed tracks sorted by track_id.
+
+        Call every frame, even with no detections: hidden boxes are coasted and keep their
+        ids, and the returned list has one entry per box (visible=False when predicted).
+        Until the counts per colour are known (first `init_s` seconds when learned) the
+        frames are buffered and an empty list is returned; the buffer is then replayed.
+        """
+        dets = list(detections)
+        if self._t0_ns is None:
+            self._t0_ns = t_ns
+        if self._counts is None:
+            self._buffer.append((dets, frame, t_ns))
+            if (t_ns - self._t0_ns) / NS_PER_S < self.params.init_s:
+                return []
+            self._learn_from_buffer()
+            out: list[Track] = []
+            for b_dets, b_frame, b_t in self._buffer:
+                out = self._step(b_dets, b_frame, b_t)
+            self._buffer = []
+            return out
+        if self._side_m is None:
+            m_per_px = _estimate_m_per_px([dets])
+            if m_per_px is not None:
+                self._side_m = m_per_px * math.sqrt(float(np.median([d.area_px for d in dets])))
+        return self._step(dets, frame, t_ns)
+
+    # -- initialisation -----------------------------------------------------------------------
+
+    def _learn_from_buffer(self) -> None:
+        frames = [b[0] for b in self._buffer]
+        colors = sorted({d.color for dets in frames for d in dets})
+        counts: dict[str, int] = {}
+        for color in colors:
+            per_frame = np.array([sum(d.color == color for d in dets) for dets in frames])
+            n = int(np.quantile(per_frame, self.params.count_quantile, method="inverted_cdf"))
+            counts[color] = n
+            hit = np.flatnonzero(per_frame == n)
+            self._birth_from_frame[color] = self._buffer[int(hit[0])][1] if len(hit) else self._buffer[0][1]
+        self._counts = counts
+        if self._side_m is None:
+            m_per_px = _estimate_m_per_px(frames)
+            areas = [d.area_px for dets in frames for d in dets]
+            if m_per_px is not None and areas:
+                self._side_m = m_per_px * math.sqrt(float(np.median(areas)))
+
+    # -- per frame ----------------------------------------------------------------------------
+
+    def _step(self, dets: list[Detection], frame: int, t_ns: int) -> list[Track]:
+        side = self.box_side_m
+        dt_s = 0.0 if self._last_t_ns is None else max(0.0, (t_ns - self._last_t_ns) / NS_PER_S)
+        self._last_t_ns = t_ns
+        for tr in self._tracks:
+            tr.predict(dt_s)
+        for c in self._candidates:
+            c.predict(dt_s)
+
+        unmatched = self._match_tracks(dets, t_ns, side)
+        unmatched = self._birth(dets, unmatched, frame, t_ns, side)
+        self._feed_candidates(dets, unmatched, t_ns, side)
+        self._promote_candidates(t_ns)
+
+        return [tr.record(frame, t_ns) for tr in sorted(self._tracks, key=lambda t: t.track_id)]
+
+    def _match_tracks(self, dets: list[Detection], t_ns: int, side: float) -> list[int]:
+        """Update matched tracks; return indices of unmatched detections."""
+        p = self.params
+        if not self._tracks or not dets:
+            return list(range(len(dets)))
+        pred = np.array([tr.filter.xy_m for tr in self._tracks])  # (N,2)
+        cov = np.array([tr.filter.pos_cov for tr in self._tracks])  # (N,2,2)
+        z = np.array([d.xy_m for d in dets], dtype=float)  # (K,2)
+        area = np.array([d.area_px for d in dets], dtype=float)  # (K,)
+        usual = np.array([tr.usual_area_px for tr in self._tracks])  # (N,)
+        ratio = area[None, :] / np.maximum(usual[:, None], 1e-9)  # (N,K)
+        # Centroid shift of a box whose visible area is a fraction `ratio` of the whole (or a
+        # blob merged with a neighbour): about side * |1 - ratio| / 2.
+        shift = side * np.minimum(np.abs(1.0 - ratio), 1.0) / 2.0
+        meas_std = np.sqrt(p.kalman.pos_meas_std_m**2 + shift**2)  # (N,K)
+        S = innovation_covariance(cov, meas_std)
+        cost, d2 = gaussian_nll_cost(pred, S, z)
+        dist = euclidean_distance(pred, z)
+        unseen = np.array([tr.unseen_s(t_ns) for tr in self._tracks])
+        cap = np.minimum(p.max_gate_sides * side, p.gate_cap_sides * side + p.coast_gate_speed_mps * unseen)
+        gated = gate(cost, d2, dist, d2_max=p.gate_d2, max_dist_m=cap, min_dist_m=0.5 * side)
+        matches, _, un_cols = assign_per_color(
+            gated, [tr.color for tr in self._tracks], [d.color for d in dets]
+        )
+        for i, k in matches:
+            self._tracks[i].update(z[k], meas_std_m=float(meas_std[i, k]), area_px=area[k], t_ns=t_ns)
+        return [int(k) for k in un_cols]
+
+    def _far_from_tracks(self, xy: np.ndarray, color: str, min_sep_m: float) -> bool:
+        same = [tr.filter.xy_m for tr in self._tracks if tr.color == color]
+        if not same:
+            return True
+        return bool(euclidean_distance(np.array(same), xy).min() >= min_sep_m)
+
+    def _birth(self, dets: list[Detection], unmatched: list[int], frame: int, t_ns: int,
+               side: float) -> list[int]:
+        assert self._counts is not None
+        left = []
+        # Larger blobs first: they are the least occluded views of a box.
+        for k in sorted(unmatched, key=lambda k: -dets[k].area_px):
+            d = dets[k]
+            n_have = sum(tr.color == d.color for tr in self._tracks)
+            allowed = frame >= self._birth_from_frame.get(d.color, frame)
+            xy = np.asarray(d.xy_m, dtype=float)
+            if (
+                allowed
+                and n_have < self._counts.get(d.color, 0)
+                and self._far_from_tracks(xy, d.color, self.params.min_birth_sep_sides * side)
+            ):
+                self._tracks.append(
+                    BoxTrack(self._ids.next(), d.color, BoxFilter(xy, self.params.kalman), t_ns, d.area_px)
+                )
+            else:
+                left.append(k)
+        return sorted(left)
+
+    def _feed_candidates(self, dets: list[Detection], unmatched: list[int], t_ns: int, side: float) -> None:
+        p = self.params
+        far = [
+            k for k in unmatched
+            if self._far_from_tracks(np.asarray(dets[k].xy_m, dtype=float), dets[k].color,
+                                     p.min_birth_sep_sides * side)
+        ]
+        if self._candidates and far:
+            cand_xy = np.array([c.filter.xy_m for c in self._candidates])
+            z = np.array([dets[k].xy_m for k in far], dtype=float)
+            dist = euclidean_distance(cand_xy, z)
+            cost = np.where(dist <= p.gate_cap_sides * side, dist, np.inf)
+            matches, _, un_cols = assign_per_color(
+                cost, [c.color for c in self._candidates], [dets[k].color for k in far]
+            )
+            for i, j in matches:
+                d = dets[far[j]]
+                self._candidates[i].update(np.asarray(d.xy_m, dtype=float), d.area_px, t_ns)
+            far = [far[j] for j in un_cols]
+        for k in far:
+            d = dets[k]
+            self._candidates.append(
+                _Candidate(d.color, BoxFilter(np.asarray(d.xy_m, dtype=float), p.kalman), t_ns, d.area_px)
+            )
+        self._candidates = [
+            c for c in self._candidates if (t_ns - c.t_last_ns) / NS_PER_S <= p.candidate_max_gap_s
+        ]
+
+    def _promote_candidates(self, t_ns: int) -> None:
+        p = self.params
+        assert self._counts is not None
+        keep = []
+        for c in self._candidates:
+            age = c.age_s(t_ns)
+            steady = c.hits / c.frames >= p.candidate_hit_frac
+            if not steady or age < p.candidate_confirm_s:
+                keep.append(c)
+                continue
+            lost = [
+                tr for tr in self._tracks
+                if tr.color == c.color and not tr.visible and tr.last_seen_ns < c.t_first_ns
+            ]
+            if lost:
+                xy = c.filter.xy_m
+                nearest = min(lost, key=lambda tr: float(np.linalg.norm(tr.filter.xy_m - xy)))
+                nearest.filter = c.filter
+                nearest.areas.append(c.area_px)
+                nearest.last_seen_ns = c.t_last_ns
+                nearest.visible = c.seen
+            elif age >= p.extra_confirm_s:
+                self._tracks.append(BoxTrack(self._ids.next(), c.color, c.filter, c.t_last_ns, c.area_px))
+                self._tracks[-1].visible = c.seen
+                self._counts[c.color] = self._counts.get(c.color, 0) + 1
+            else:
+                keep.append(c)
+        self._candidates = keep
+
