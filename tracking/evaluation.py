@@ -1,0 +1,179 @@
+"""Scoring perception against synthetic ground truth with the field's peer metrics.
+
+Box tracking: CLEAR-MOT (MOTA), IDF1 and identity switches from py-motmetrics, and the mean
+position error of matched tracks in metres. Push events: precision, recall and F1, where a
+detected push matches a true push of the same box (the box its track followed most) when
+its end time is within `push_match_s` and its end position within one box side.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections import Counter
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.errors import InputError
+from pipeline.records import NS_PER_S, PushEvent, Track
+from recordings.truth import SceneTruth, load_truth
+
+PUSH_MATCH_S = 1.5
+
+
+@dataclass(frozen=True, slots=True)
+class TrackingScores:
+    scene: str
+    frames: int
+    mota: float
+    idf1: float
+    id_switches: int
+    mean_pos_err_m: float
+    mean_pos_err_r: float
+    push_precision: float
+    push_recall: float
+    push_f1: float
+    true_pushes: int
+    detected_pushes: int
+
+
+def score_tracks(
+    truth: SceneTruth, tracks_by_frame: list[list[Track]], pushes: list[PushEvent], *, scene: str = ""
+) -> TrackingScores:
+    """Score per-frame tracks (index k <-> truth frame k) and push events against `truth`."""
+    import motmetrics as mm
+
+    side_m = float(np.mean([b.side_m for b in truth.boxes]))
+    acc = mm.MOTAccumulator(auto_id=True)
+    gt_ids = [b.id for b in truth.boxes]
+    errors: list[float] = []
+    pairs: Counter[tuple[int, int]] = Counter()
+    n = min(len(tracks_by_frame), truth.n_frames)
+    for k in range(n):
+        tracks = tracks_by_frame[k]
+        gt_xy = truth.box_xy_m[k]
+        hyp_xy = np.array([t.xy_m for t in tracks], dtype=float).reshape(-1, 2)
+        d = np.linalg.norm(gt_xy[:, None, :] - hyp_xy[None, :, :], axis=2)
+        dist = np.where(d <= side_m, d, np.nan)
+        frame_id = acc.update(gt_ids, [t.track_id for t in tracks], dist)
+        events = acc.mot_events.loc[frame_id]
+        matched = events[events.Type.isin(["MATCH", "SWITCH"])]
+        for oid, hid, dd in zip(matched.OId, matched.HId, matched.D, strict=True):
+            errors.append(float(dd))
+            pairs[(int(hid), int(oid))] += 1
+    mh = mm.metrics.create()
+    summary = mh.compute(acc, metrics=["mota", "idf1", "num_switches"], name="scene")
+    track_to_box: dict[int, int] = {}
+    for (hid, oid), count in sorted(pairs.items(), key=lambda kv: -kv[1]):
+        track_to_box.setdefault(hid, oid)
+    precision, recall, f1 = score_pushes(truth, pushes, track_to_box, side_m=side_m)
+    mean_err = float(np.mean(errors)) if errors else float("nan")
+    return TrackingScores(
+        scene=scene,
+        frames=n,
+        mota=float(summary["mota"].iloc[0]),
+        idf1=float(summary["idf1"].iloc[0]),
+        id_switches=int(summary["num_switches"].iloc[0]),
+        mean_pos_err_m=mean_err,
+        mean_pos_err_r=mean_err / truth.arena_radius_m,
+        push_precision=precision,
+        push_recall=recall,
+        push_f1=f1,
+        true_pushes=len(truth.pushes),
+        detected_pushes=len(pushes),
+    )
+
+
+def score_pushes(
+    truth: SceneTruth, pushes: list[PushEvent], track_to_box: dict[int, int], *, side_m: float
+) -> tuple[float, float, float]:
+    """Greedy one-to-one matching by end-time difference; returns (precision, recall, F1)."""
+    candidates = []
+    for i, p in enumerate(pushes):
+        box = track_to_box.get(p.track_id)
+        for j, q in enumerate(truth.pushes):
+            if q.box_id != box:
+                continue
+            dt = abs(p.t_end_ns / NS_PER_S - q.t_end_s)
+            dxy = float(np.hypot(p.end_xy_m[0] - q.end_xy_m[0], p.end_xy_m[1] - q.end_xy_m[1]))
+            if dt <= PUSH_MATCH_S and dxy <= side_m:
+                candidates.append((dt, i, j))
+    used_p: set[int] = set()
+    used_q: set[int] = set()
+    for _, i, j in sorted(candidates):
+        if i not in used_p and j not in used_q:
+            used_p.add(i)
+            used_q.add(j)
+    tp = len(used_p)
+    precision = tp / len(pushes) if pushes else (1.0 if not truth.pushes else 0.0)
+    recall = tp / len(truth.pushes) if truth.pushes else 1.0
+    f1 = 2 * precision * recall / (precision + recall) if precision + recall > 0 else 0.0
+    return precision, recall, f1
+
+
+def scene_video(scene_dir: Path) -> Path:
+    for name in ("scene.mp4", "scene.avi"):
+        if (Path(scene_dir) / name).is_file():
+            return Path(scene_dir) / name
+    raise InputError(f"{scene_dir}: no scene.mp4 or scene.avi (make one with `boxintent synth`)")
+
+
+def perceive_scene(scene_dir: Path, *, config, progress: bool = False) -> tuple[SceneTruth, list[list[Track]], list]:
+    """Run calibration, detection, tracking and push detection on a rendered scene's video."""
+    from pipeline.downstream import DownstreamStages
+    from pipeline.process import calibrate
+    from pipeline.video import probe_video, read_frames
+    from tracking.detection import BoxDetector
+
+    truth = load_truth(Path(scene_dir) / "truth.json")
+    info = probe_video(scene_video(scene_dir))
+    arena = calibrate(info, arena_px=None, arena_radius_m=truth.arena_radius_m, config=config)
+    detector = BoxDetector(config.detection, arena)
+    stages = DownstreamStages(config, arena_radius_m=truth.arena_radius_m)
+    tracks_by_frame: list[list[Track]] = []
+    pushes: list[PushEvent] = []
+    frames = read_frames(info)
+    if progress:
+        from tqdm import tqdm
+
+        frames = tqdm(frames, total=info.frame_count or None, unit="frame", desc=Path(scene_dir).name, file=sys.stderr)
+    for vf in frames:
+        step = stages.on_detections(detector.detect(vf.image_bgr, frame=vf.index, t_ns=vf.t_ns), frame=vf.index, t_ns=vf.t_ns)
+        tracks_by_frame.append(step.tracks)
+        pushes += step.finished_pushes
+    return truth, tracks_by_frame, pushes
+
+
+def eval_tracking(scene_dirs: list[Path], *, config, out_csv: Path | None = None, progress: bool = True) -> list[TrackingScores]:
+    rows = []
+    for scene_dir in scene_dirs:
+        truth, tracks, pushes = perceive_scene(scene_dir, config=config, progress=progress)
+        rows.append(score_tracks(truth, tracks, pushes, scene=str(scene_dir)))
+    print(format_scores(rows))
+    if out_csv is not None:
+        import csv
+
+        with Path(out_csv).open("w", newline="") as fh:
+            writer = csv.DictWriter(fh, fieldnames=list(asdict(rows[0]).keys()))
+            writer.writeheader()
+            writer.writerows(asdict(r) for r in rows)
+    return rows
+
+
+def format_scores(rows: list[TrackingScores]) -> str:
+    head = f"{'scene':<28} {'frames':>6} {'MOTA':>6} {'IDF1':>6} {'IDsw':>5} {'err_r':>6} {'pushP':>6} {'pushR':>6} {'pushF1':>6}"
+    lines = [head]
+    for r in rows:
+        lines.append(
+            f"{Path(r.scene).name[:28]:<28} {r.frames:6d} {r.mota:6.3f} {r.idf1:6.3f} {r.id_switches:5d} "
+            f"{r.mean_pos_err_r:6.3f} {r.push_precision:6.3f} {r.push_recall:6.3f} {r.push_f1:6.3f}"
+        )
+    if len(rows) > 1:
+        lines.append(
+            f"{'mean':<28} {sum(r.frames for r in rows):6d} {np.mean([r.mota for r in rows]):6.3f} "
+            f"{np.mean([r.idf1 for r in rows]):6.3f} {np.mean([r.id_switches for r in rows]):5.2f} "
+            f"{np.mean([r.mean_pos_err_r for r in rows]):6.3f} {np.mean([r.push_precision for r in rows]):6.3f} "
+            f"{np.mean([r.push_recall for r in rows]):6.3f} {np.mean([r.push_f1 for r in rows]):6.3f}"
+        )
+    return "\n".join(lines)
