@@ -56,16 +56,17 @@ def score_tracks(
         hyp_xy = np.array([t.xy_m for t in tracks], dtype=float).reshape(-1, 2)
         d = np.linalg.norm(gt_xy[:, None, :] - hyp_xy[None, :, :], axis=2)
         dist = np.where(d <= side_m, d, np.nan)
-        frame_id = acc.update(gt_ids, [t.track_id for t in tracks], dist)
-        events = acc.mot_events.loc[frame_id]
-        matched = events[events.Type.isin(["MATCH", "SWITCH"])]
-        for oid, hid, dd in zip(matched.OId, matched.HId, matched.D, strict=True):
-            errors.append(float(dd))
-            pairs[(int(hid), int(oid))] += 1
+        acc.update(gt_ids, [t.track_id for t in tracks], dist)
+    # The events table is rebuilt on every access: read it once, after the last frame.
+    events = acc.mot_events
+    matched = events[events.Type.isin(["MATCH", "SWITCH"])]
+    for oid, hid, dd in zip(matched.OId, matched.HId, matched.D, strict=True):
+        errors.append(float(dd))
+        pairs[(int(hid), int(oid))] += 1
     mh = mm.metrics.create()
     summary = mh.compute(acc, metrics=["mota", "idf1", "num_switches"], name="scene")
     track_to_box: dict[int, int] = {}
-    for (hid, oid), count in sorted(pairs.items(), key=lambda kv: -kv[1]):
+    for (hid, oid), _ in sorted(pairs.items(), key=lambda kv: -kv[1]):
         track_to_box.setdefault(hid, oid)
     precision, recall, f1 = score_pushes(truth, pushes, track_to_box, side_m=side_m)
     mean_err = float(np.mean(errors)) if errors else float("nan")
