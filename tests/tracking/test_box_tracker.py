@@ -1,0 +1,311 @@
+"""BoxTracker on scripted detection streams with known box trajectories."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pipeline.errors import ConfigError
+from pipeline.records import ArenaCalibration, Detection, Track, s_to_ns
+from tracking.box_tracker import BoxTracker, IdCounter, TrackerParams
+
+CAL = ArenaCalibration(cx_px=320.0, cy_px=240.0, r_px=200.0, radius_m=1.5)
+SIDE_M = 0.15
+FULL_AREA_PX = (SIDE_M / CAL.m_per_px) ** 2
+
+
+def detections(
+    t_s: np.ndarray,
+    colors: list[str],
+    xy_m: np.ndarray,
+    *,
+    visible_frac: np.ndarray | None = None,
+    shift_m: np.ndarray | None = None,
+    noise_m: float = 0.015,
+    seed: int = 0,
+) -> list[list[Detection]]:
+    """Per-frame detection lists for boxes at (T,N,2) `xy_m`.
+
+    visible_frac (T,N): visible area fraction, 0 hides the box. shift_m (T,N,2): centroid
+    offset added to the measurement (a partly occluded box's blob centroid moves).
+    """
+    rng = np.random.default_rng(seed)
+    T, N, _ = xy_m.shape
+    vis = np.ones((T, N)) if visible_frac is None else visible_frac
+    shift = np.zeros((T, N, 2)) if shift_m is None else shift_m
+    out = []
+    for f in range(T):
+        dets = []
+        for i in range(N):
+            if vis[f, i] <= 0:
+                continue
+            z = xy_m[f, i] + shift[f, i] + rng.normal(0.0, noise_m, 2)
+            px = CAL.world_to_px(z)[0]
+            dets.append(
+                Detection(
+                    frame=f,
+                    t_ns=s_to_ns(t_s[f]),
+                    color=colors[i],
+                    xy_px=(float(px[0]), float(px[1])),
+                    xy_m=(float(z[0]), float(z[1])),
+                    area_px=float(FULL_AREA_PX * vis[f, i] * rng.uniform(0.9, 1.1)),
+                )
+            )
+        rng.shuffle(dets)
+        out.append(dets)
+    return out
+
+
+def run(tracker: BoxTracker, t_s: np.ndarray, dets: list[list[Detection]]) -> list[list[Track]]:
+    return [tracker.update(d, frame=f, t_ns=s_to_ns(t_s[f])) for f, d in enumerate(dets)]
+
+
+def id_mapping(tracks: list[Track], colors: list[str], xy_m: np.ndarray) -> dict[int, int]:
+    """truth box index -> track id, by nearest same-colour track at the first output frame."""
+    mapping = {}
+    for i, c in enumerate(colors):
+        cand = [t for t in tracks if t.color == c]
+        d = [np.hypot(t.xy_m[0] - xy_m[i, 0], t.xy_m[1] - xy_m[i, 1]) for t in cand]
+        mapping[i] = cand[int(np.argmin(d))].track_id
+    assert len(set(mapping.values())) == len(colors)
+    return mapping
+
+
+def identity_errors(
+    out: list[list[Track]], colors: list[str], xy_m: np.ndarray, visible: np.ndarray | None = None
+) -> tuple[int, float]:
+    """(frames where a box's track is nearer another box than its own, max error on visible frames)."""
+    first = next(f for f, tr in enumerate(out) if tr)
+    mapping = id_mapping(out[first], colors, xy_m[first])
+    errors = 0
+    max_err = 0.0
+    for f in range(first, len(out)):
+        by_id = {t.track_id: t for t in out[f]}
+        for i in range(len(colors)):
+            t = by_id[mapping[i]]
+            d = np.hypot(xy_m[f, :, 0] - t.xy_m[0], xy_m[f, :, 1] - t.xy_m[1])
+            same = [j for j in range(len(colors)) if colors[j] == colors[i]]
+            if min(same, key=lambda j: d[j]) != i:
+                errors += 1
+            if visible is None or visible[f, i] > 0:
+                max_err = max(max_err, float(d[i]))
+    return errors, max_err
+
+
+def bouncing_paths(n: int, T: int, dt: float, speed: float, seed: int, radius: float = 1.2) -> np.ndarray:
+    """(T,n,2) boxes moving at `speed` m/s on straight lines, reflecting inside a disc."""
+    rng = np.random.default_rng(seed)
+    xy = np.zeros((T, n, 2))
+    ang = rng.uniform(0, 2 * np.pi, n)
+    rad = np.sqrt(rng.uniform(0, 1, n)) * radius * 0.8
+    pos = np.column_stack((rad * np.cos(ang), rad * np.sin(ang)))
+    heading = rng.uniform(0, 2 * np.pi, n)
+    vel = speed * np.column_stack((np.cos(heading), np.sin(heading)))
+    for f in range(T):
+        xy[f] = pos
+        pos = pos + vel * dt
+        out = np.linalg.norm(pos, axis=1) > radius
+        vel[out] *= -1.0
+    return xy
+
+
+FPS = 15.0
+
+
+def test_moving_boxes_keep_ids_and_counts_are_learned_per_colour():
+    colors = ["red"] * 3 + ["green"] * 2 + ["blue"] * 4
+    T = int(20 * FPS)
+    t_s = np.arange(T) / FPS
+    xy = bouncing_paths(len(colors), T, 1 / FPS, 0.3, seed=1)
+    out = run(BoxTracker(TrackerParams(init_s=2.0)), t_s, detections(t_s, colors, xy, seed=1))
+    tracker_out = [tr for tr in out if tr]
+    assert all(len(tr) == len(colors) for tr in tracker_out)
+    assert [t.track_id for t in tracker_out[-1]] == list(range(len(colors)))
+    errors, max_err = identity_errors(out, colors, xy)
+    assert errors == 0
+    assert max_err < 0.1
+
+
+def test_counts_learned_despite_a_box_hidden_at_the_start():
+    colors = ["red", "red", "green", "blue", "blue", "blue"]
+    T = int(6 * FPS)
+    t_s = np.arange(T) / FPS
+    xy = bouncing_paths(len(colors), T, 1 / FPS, 0.0, seed=2)
+    vis = np.ones((T, len(colors)))
+    vis[: int(0.4 * FPS), 3] = 0.0
+    tracker = BoxTracker(TrackerParams(init_s=2.0))
+    out = run(tracker, t_s, detections(t_s, colors, xy, visible_frac=vis, seed=2))
+    assert tracker.counts_per_color == {"red": 2, "green": 1, "blue": 3}
+    assert len(out[-1]) == 6
+    assert identity_errors(out, colors, xy)[0] == 0
+
+
+def test_no_output_before_counts_are_known_then_exact_counts():
+    colors = ["red", "green"]
+    T = int(4 * FPS)
+    t_s = np.arange(T) / FPS
+    xy = bouncing_paths(2, T, 1 / FPS, 0.2, seed=3)
+    tracker = BoxTracker(TrackerParams(init_s=1.0))
+    out = run(tracker, t_s, detections(t_s, colors, xy, seed=3))
+    n_init = int(np.ceil(1.0 * FPS))
+    assert all(tr == [] for tr in out[:n_init])
+    assert all(len(tr) == 2 for tr in out[n_init + 1:])
+
+
+def test_full_occlusion_of_two_seconds_keeps_the_id():
+    colors = ["red", "red", "green"]
+    T = int(12 * FPS)
+    t_s = np.arange(T) / FPS
+    xy = np.zeros((T, 3, 2))
+    xy[:, 0] = np.column_stack((-0.6 + 0.1 * t_s, np.zeros(T)))  # slowly pushed, also while hidden
+    xy[:, 1] = (0.0, 0.35)
+    xy[:, 2] = (0.3, -0.4)
+    vis = np.ones((T, 3))
+    hidden = (t_s >= 4.0) & (t_s < 6.0)
+    vis[hidden, 0] = 0.0
+    out = run(BoxTracker(), t_s, detections(t_s, colors, xy, visible_frac=vis, seed=4))
+    errors, max_err = identity_errors(out, colors, xy, vis)
+    assert errors == 0
+    assert max_err < 0.1
+    mapping = id_mapping(out[-1], colors, xy[-1])
+    during = [next(t for t in out[f] if t.track_id == mapping[0]) for f in np.flatnonzero(hidden)]
+    assert not any(t.visible for t in during)
+    assert during[-1].pos_std_m > during[0].pos_std_m  # covariance grows while coasting
+    after = next(t for t in out[np.flatnonzero(hidden)[-1] + 3] if t.track_id == mapping[0])
+    assert after.visible
+
+
+def test_box_moved_far_while_hidden_is_reacquired_with_its_id():
+    colors = ["blue", "blue"]
+    T = int(12 * FPS)
+    t_s = np.arange(T) / FPS
+    xy = np.zeros((T, 2, 2))
+    xy[:, 1] = (0.6, 0.6)
+    hidden = (t_s >= 4.0) & (t_s < 6.0)
+    # pushed 0.7 m at 0.35 m/s while fully hidden by the person
+    xy[:, 0, 0] = -0.5 + np.clip((t_s - 4.0) * 0.35, 0.0, 0.7)
+    vis = np.ones((T, 2))
+    vis[hidden, 0] = 0.0
+    tracker = BoxTracker()
+    out = run(tracker, t_s, detections(t_s, colors, xy, visible_frac=vis, seed=5))
+    assert len(out[-1]) == 2
+    assert tracker.counts_per_color == {"blue": 2}
+    mapping = id_mapping(out[int(3 * FPS)], colors, xy[int(3 * FPS)])
+    last = {t.track_id: t for t in out[-1]}
+    assert np.hypot(last[mapping[0]].xy_m[0] - xy[-1, 0, 0], last[mapping[0]].xy_m[1] - xy[-1, 0, 1]) < 0.05
+    assert last[mapping[0]].visible
+
+
+def test_two_same_colour_boxes_passing_close_keep_ids():
+    colors = ["green", "green", "red"]
+    T = int(10 * FPS)
+    t_s = np.arange(T) / FPS
+    gap = 1.2 * SIDE_M
+    xy = np.zeros((T, 3, 2))
+    move = np.clip(t_s - 3.0, 0.0, 5.0) * 0.3
+    xy[:, 0] = np.column_stack((-0.75 + move, np.full(T, gap / 2)))
+    xy[:, 1] = np.column_stack((0.75 - move, np.full(T, -gap / 2)))
+    xy[:, 2] = (0.0, -0.8)
+    for seed in range(3):
+        out = run(BoxTracker(), t_s, detections(t_s, colors, xy, seed=seed))
+        assert identity_errors(out, colors, xy)[0] == 0
+
+
+def test_partial_occlusion_centroid_shift_does_not_swap_ids():
+    colors = ["red", "red"]
+    T = int(10 * FPS)
+    t_s = np.arange(T) / FPS
+    xy = np.zeros((T, 2, 2))
+    xy[:, 0] = (0.0, 0.0)
+    xy[:, 1] = (1.3 * SIDE_M, 0.0)
+    vis = np.ones((T, 2))
+    shift = np.zeros((T, 2, 2))
+    occl = (t_s >= 3.0) & (t_s < 7.0)
+    # The person covers box 0's left part: its blob shrinks and its centroid moves toward box 1.
+    vis[occl, 0] = 0.35
+    shift[occl, 0, 0] = 0.33 * SIDE_M
+    # ... and at times box 1 disappears behind the person entirely.
+    vis[(t_s >= 4.0) & (t_s < 5.5), 1] = 0.0
+    out = run(BoxTracker(), t_s, detections(t_s, colors, xy, visible_frac=vis, shift_m=shift, seed=6))
+    errors, _ = identity_errors(out, colors, xy)
+    assert errors == 0
+    mapping = id_mapping(out[-1], colors, xy[-1])
+    worst = max(
+        abs(next(t for t in tr if t.track_id == mapping[0]).xy_m[0]) for tr in out[int(2 * FPS):]
+    )
+    assert worst < 0.5 * SIDE_M
+
+
+def test_missed_frames_and_detections_and_irregular_rate():
+    colors = ["red", "green", "green", "blue"]
+    rng = np.random.default_rng(7)
+    dt = rng.uniform(0.03, 0.15, 250)  # irregular frame intervals
+    t_s = np.concatenate(([0.0], np.cumsum(dt)))
+    T = t_s.shape[0]
+    xy = np.zeros((T, 4, 2))
+    base = bouncing_paths(4, 2, 0.0, 0.0, seed=7)[0]
+    heading = rng.uniform(0, 2 * np.pi, 4)
+    for i in range(4):
+        v = 0.3 * np.array([np.cos(heading[i]), np.sin(heading[i])]) * (i % 2)
+        xy[:, i] = base[i] + np.outer(np.sin(t_s / 3.0) * 3.0, v)  # back and forth
+    vis = (rng.uniform(size=(T, 4)) > 0.08).astype(float)  # a missed detection here and there
+    out = run(BoxTracker(), t_s, detections(t_s, colors, xy, visible_frac=vis, seed=7))
+    errors, max_err = identity_errors(out, colors, xy, vis)
+    assert errors == 0
+    assert max_err < 0.1
+
+
+def test_given_counts_emit_from_the_first_frame():
+    colors = ["red", "blue", "blue"]
+    T = 30
+    t_s = np.arange(T) / FPS
+    xy = bouncing_paths(3, T, 1 / FPS, 0.2, seed=8)
+    tracker = BoxTracker(TrackerParams(counts_per_color={"red": 1, "blue": 2}))
+    out = run(tracker, t_s, detections(t_s, colors, xy, seed=8))
+    assert all(len(tr) == 3 for tr in out)
+    assert tracker.counts_per_color == {"red": 1, "blue": 2}
+
+
+def test_a_persistent_extra_box_is_added_after_extra_confirm_s():
+    colors = ["red", "green", "green"]
+    T = int(14 * FPS)
+    t_s = np.arange(T) / FPS
+    xy = np.zeros((T, 3, 2))
+    xy[:, 0] = (-0.5, 0.0)
+    xy[:, 1] = (0.5, 0.2)
+    xy[:, 2] = (0.2, -0.6)
+    vis = np.ones((T, 3))
+    vis[t_s < 4.0, 2] = 0.0  # a green box out of view during initialisation
+    params = TrackerParams(init_s=2.0, extra_confirm_s=3.0)
+    tracker = BoxTracker(params)
+    out = run(tracker, t_s, detections(t_s, colors, xy, visible_frac=vis, seed=9))
+    assert len(out[int(5 * FPS)]) == 2
+    assert len(out[-1]) == 3
+    assert tracker.counts_per_color == {"red": 1, "green": 2}
+    added = {t.track_id for t in out[-1]} - {t.track_id for t in out[int(5 * FPS)]}
+    assert added == {2}
+    t_added = next(f for f, tr in enumerate(out) if len(tr) == 3)
+    assert t_s[t_added] == pytest.approx(4.0 + params.extra_confirm_s, abs=0.3)
+
+
+def test_id_counter_counts_from_zero():
+    ids = IdCounter()
+    assert [ids.next() for _ in range(4)] == [0, 1, 2, 3]
+
+
+@pytest.mark.parametrize(
+    "kwargs, key",
+    [
+        ({"init_s": 0.0}, "init_s"),
+        ({"count_quantile": 1.5}, "count_quantile"),
+        ({"counts_per_color": {"red": -1}}, "counts_per_color"),
+        ({"counts_per_color": [3]}, "counts_per_color"),
+        ({"box_side_m": -0.1}, "box_side_m"),
+        ({"gate_cap_sides": 5.0, "max_gate_sides": 4.0}, "max_gate_sides"),
+        ({"candidate_confirm_s": 4.0, "extra_confirm_s": 2.0}, "extra_confirm_s"),
+        ({"candidate_hit_frac": 0.0}, "candidate_hit_frac"),
+    ],
+)
+def test_params_are_validated(kwargs, key):
+    with pytest.raises(ConfigError, match=key):
+        TrackerParams(**kwargs)
