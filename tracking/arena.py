@@ -1,0 +1,257 @@
+"""Arena calibration: the circle where the floor meets the wall, found in the first frames.
+
+The person moves, the arena does not, so a per-pixel median of a few frames shows the empty
+floor. Circle candidates come from a Hough transform on that background; each candidate is
+then refined by casting rays from its centre and locating, on every ray, the first step away
+from the floor colour (floor -> wall). A robust least-squares circle through those edge points
+is the calibration. A candidate is accepted only when most rays agree with one circle, which
+is what rejects uniform images, noise and round clutter.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from pipeline.errors import ConfigError, InputError
+from pipeline.records import ArenaCalibration
+
+_NO_ARENA_HINT = "pass --arena-px CX,CY,R"
+
+
+@dataclass(frozen=True, slots=True)
+class ArenaParams:
+    """Settings of the floor-edge search. Radii are fractions of the frame height (`_h`) or of
+    the candidate circle's radius (`_r`)."""
+
+    max_frames: int = 15  # frames entering the background median
+    work_height_px: int = 600  # the search runs on the median downscaled to at most this height
+    min_radius_h: float = 0.2  # smallest floor radius considered, fraction of the frame height
+    max_radius_h: float = 0.65  # largest floor radius considered
+    max_candidates: int = 8  # Hough circles refined per pass
+    n_rays: int = 360
+    ray_start_r: float = 0.6  # rays sample radii from ray_start_r * r ...
+    ray_end_r: float = 1.35  # ... to ray_end_r * r of the candidate
+    floor_end_r: float = 0.85  # the ray's floor colour is its median from ray_start_r to here
+    plateau_r: float = 0.02  # after a first crossing, the wall level is the max over this radial span
+    min_step_lab: float = 6.0  # smallest floor->wall colour step (CIELAB units) counted as an edge
+    inlier_tol_r: float = 0.015  # an edge point is an inlier within this distance of the circle
+    min_inlier_frac: float = 0.55  # fraction of rays that must agree with the fitted circle
+
+    def __post_init__(self) -> None:
+        _check_range("max_frames", self.max_frames, 1, 1000)
+        _check_range("work_height_px", self.work_height_px, 120, 4320)
+        _check_range("min_radius_h", self.min_radius_h, 0.05, 1.0)
+        _check_range("max_radius_h", self.max_radius_h, self.min_radius_h, 1.5)
+        _check_range("max_candidates", self.max_candidates, 1, 100)
+        _check_range("n_rays", self.n_rays, 16, 10000)
+        _check_range("ray_start_r", self.ray_start_r, 0.1, 0.95)
+        _check_range("ray_end_r", self.ray_end_r, 1.05, 3.0)
+        _check_range("floor_end_r", self.floor_end_r, self.ray_start_r + 0.05, 0.95)
+        _check_range("plateau_r", self.plateau_r, 0.0, 0.2)
+        _check_range("min_step_lab", self.min_step_lab, 0.5, 100.0)
+        _check_range("inlier_tol_r", self.inlier_tol_r, 0.001, 0.2)
+        _check_range("min_inlier_frac", self.min_inlier_frac, 0.1, 1.0)
+
+
+def _check_range(key: str, value: float, lo: float, hi: float) -> None:
+    if not (lo <= value <= hi):
+        raise ConfigError(f"arena.{key} = {value!r} is outside the allowed range [{lo}, {hi}]")
+
+
+def arena_from_override(cx: float, cy: float, r: float, *, radius_m: float) -> ArenaCalibration:
+    """A calibration from a user-given floor circle (pixels) and the floor radius in metres."""
+    if not r > 0:
+        raise InputError(f"arena radius must be > 0 pixels, got {r}")
+    if not radius_m > 0:
+        raise InputError(f"arena radius must be > 0 metres, got {radius_m}")
+    return ArenaCalibration(cx_px=float(cx), cy_px=float(cy), r_px=float(r), radius_m=float(radius_m))
+
+
+def calibrate_arena(
+    frames: list[np.ndarray], *, radius_m: float, params: ArenaParams | None = None
+) -> ArenaCalibration:
+    """Find the floor-edge circle in `frames` ((H,W,3) uint8 BGR, same size; a few spread over the
+    start of the video). Raises InputError when no arena circle can be found."""
+    p = params if params is not None else ArenaParams()
+    if not radius_m > 0:
+        raise InputError(f"arena radius must be > 0 metres, got {radius_m}")
+    background = _background(frames, p.max_frames)
+    h, w = background.shape[:2]
+    scale = min(1.0, p.work_height_px / h)
+    small = background if scale == 1.0 else cv2.resize(
+        background, (max(1, round(w * scale)), max(1, round(h * scale))), interpolation=cv2.INTER_AREA
+    )
+    sx = small.shape[1] / w
+    sy = small.shape[0] / h
+    lab = cv2.cvtColor(cv2.GaussianBlur(small, (0, 0), 1.0).astype(np.float32) / 255.0, cv2.COLOR_BGR2Lab)
+    best: tuple[float, np.ndarray] | None = None
+    for cand in _hough_candidates(small, p):
+        fit = _refine(lab, cand, p)
+        if fit is not None and (best is None or fit[0] > best[0]):
+            best = fit
+    if best is None:
+        raise InputError(f"no arena circle found in the first {len(frames)} frames; {_NO_ARENA_HINT}")
+    cx, cy, r = best[1]
+    # Work pixel centres map back through (x + 0.5) / s - 0.5; the radius scales by the mean factor.
+    return ArenaCalibration(
+        cx_px=float((cx + 0.5) / sx - 0.5),
+        cy_px=float((cy + 0.5) / sy - 0.5),
+        r_px=float(r * 2.0 / (sx + sy)),
+        radius_m=float(radius_m),
+    )
+
+
+def _background(frames: list[np.ndarray], max_frames: int) -> np.ndarray:
+    """Per-pixel median of up to `max_frames` evenly spaced frames -> (H,W,3) uint8."""
+    if len(frames) == 0:
+        raise InputError(f"no frames to calibrate the arena from; {_NO_ARENA_HINT}")
+    shapes = {np.asarray(f).shape for f in frames}
+    if len(shapes) != 1:
+        raise InputError(f"frames differ in size {sorted(shapes)}; cannot calibrate the arena")
+    shape = shapes.pop()
+    if len(shape) != 3 or shape[2] != 3:
+        raise InputError(f"expected BGR frames of shape (H,W,3), got {shape}")
+    idx = np.unique(np.linspace(0, len(frames) - 1, min(len(frames), max_frames)).round().astype(int))
+    if len(idx) == 1:
+        return np.asarray(frames[idx[0]], dtype=np.uint8)
+    stack = np.stack([np.asarray(frames[i], dtype=np.uint8) for i in idx])
+    return np.median(stack, axis=0).astype(np.uint8)
+
+
+def _hough_candidates(small: np.ndarray, p: ArenaParams) -> list[tuple[float, float, float]]:
+    """Circle candidates (cx, cy, r) in work pixels, strongest first, from a few Canny thresholds."""
+    h = small.shape[0]
+    gray = cv2.GaussianBlur(cv2.cvtColor(small, cv2.COLOR_BGR2GRAY), (0, 0), 1.5)
+    out: list[tuple[float, float, float]] = []
+    for canny_high in (80, 40, 20):
+        circles = cv2.HoughCircles(
+            gray,
+            cv2.HOUGH_GRADIENT,
+            dp=1.0,
+            minDist=max(4.0, 0.05 * h),
+            param1=canny_high,
+            param2=max(10, int(0.1 * h)),
+            minRadius=int(p.min_radius_h * h),
+            maxRadius=int(np.ceil(p.max_radius_h * h)),
+        )
+        if circles is not None:
+            for cx, cy, r in circles[0][: p.max_candidates]:
+                # Skip near-duplicates of a candidate already queued.
+                if all(abs(cx - a) + abs(cy - b) + abs(r - c) > 0.03 * h for a, b, c in out):
+                    out.append((float(cx), float(cy), float(r)))
+    return out
+
+
+def _refine(
+    lab: np.ndarray, cand: tuple[float, float, float], p: ArenaParams
+) -> tuple[float, np.ndarray] | None:
+    """Ray-cast refinement of one candidate on the (H,W,3) float CIELAB background.
+
+    Returns (inlier fraction, [cx, cy, r]) in work pixels, or None when the rays do not agree.
+    Two passes: the second casts rays from the first pass's centre.
+    """
+    cx, cy, r = cand
+    result = None
+    for _ in range(2):
+        pts = _ray_edges(lab, cx, cy, r, p)
+        if pts.shape[0] < p.min_inlier_frac * p.n_rays:
+            return None
+        fit = _robust_circle(pts, tol_r=p.inlier_tol_r)
+        if fit is None:
+            return None
+        (cx, cy, r), inlier_frac_of_pts = fit
+        frac = inlier_frac_of_pts * pts.shape[0] / p.n_rays
+        if frac < p.min_inlier_frac:
+            return None
+        result = (frac, np.array([cx, cy, r]))
+    return result
+
+
+def _ray_edges(lab: np.ndarray, cx: float, cy: float, r: float, p: ArenaParams) -> np.ndarray:
+    """(K,2) edge points (x, y), at most one per ray: the first floor->wall colour step.
+
+    On each ray the colour distance D(rho) to the floor colour is sampled; the edge is the first
+    radius where D reaches half of the level found just past the first clear rise (the 50% point
+    of a blurred step is the step's position).
+    """
+    step_px = 0.5
+    rho = np.arange(p.ray_start_r * r, p.ray_end_r * r, step_px, dtype=np.float32)
+    ang = np.linspace(0.0, 2 * np.pi, p.n_rays, endpoint=False, dtype=np.float32)
+    map_x = (cx + np.cos(ang)[:, None] * rho[None, :]).astype(np.float32)
+    map_y = (cy + np.sin(ang)[:, None] * rho[None, :]).astype(np.float32)
+    samples = cv2.remap(lab, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan)
+    # The floor colour is taken per ray, on its inner part, so a lighting gradient across the
+    # arena does not read as an edge.
+    n_inner = max(2, int(np.searchsorted(rho, p.floor_end_r * r)))
+    floor_lab = np.nanmedian(samples[:, :n_inner], axis=1)  # (K, 3)
+    dist = np.linalg.norm(samples - floor_lab[:, None, :], axis=2)  # (K, M); NaN outside the image
+    # Boxes are a small part of the floor, so the 80th percentile measures texture and noise.
+    noise = float(np.nanmedian(np.nanpercentile(dist[:, :n_inner], 80, axis=1)))
+    t_low = max(p.min_step_lab, 3.0 * noise)
+    above = np.nan_to_num(dist, nan=0.0) > t_low
+    has = above.any(axis=1)
+    first = np.argmax(above, axis=1)
+    m = rho.shape[0]
+    span = max(1, int(round(p.plateau_r * r / step_px)))
+    cols = np.clip(first[:, None] + np.arange(span + 1)[None, :], 0, m - 1)
+    plateau = np.nanmax(np.take_along_axis(dist, cols, axis=1), axis=1)
+    before = np.where(np.arange(m)[None, :] < first[:, None], dist, np.nan)
+    before[:, 0] = np.where(np.isnan(before[:, 0]), 0.0, before[:, 0])
+    base = np.nanmedian(before, axis=1)
+    half = 0.5 * (base + plateau)
+    # Walk back from the first crossing to where D last stood below half: sub-sample interpolation.
+    above_half = np.nan_to_num(dist, nan=0.0) >= half[:, None]
+    idx_cols = np.arange(m)[None, :]
+    search = above_half & (idx_cols <= cols[:, -1:])
+    j = np.argmax(search, axis=1)
+    ok = has & search.any(axis=1) & (j > 0) & np.isfinite(plateau)
+    rows = np.nonzero(ok)[0]
+    j = j[rows]
+    d0 = dist[rows, j - 1]
+    d1 = dist[rows, j]
+    frac = np.clip((half[rows] - d0) / np.maximum(d1 - d0, 1e-6), 0.0, 1.0)
+    rho_edge = rho[j - 1] + frac * step_px
+    good = np.isfinite(rho_edge)
+    rows, rho_edge = rows[good], rho_edge[good]
+    return np.column_stack((cx + np.cos(ang[rows]) * rho_edge, cy + np.sin(ang[rows]) * rho_edge))
+
+
+def _fit_circle(pts: np.ndarray) -> np.ndarray | None:
+    """Algebraic (Kasa) circle fit: x^2 + y^2 = 2a x + 2b y + c, least squares. (N,2) -> [a, b, r]."""
+    if pts.shape[0] < 3:
+        return None
+    x, y = pts[:, 0], pts[:, 1]
+    a_mat = np.column_stack((2 * x, 2 * y, np.ones_like(x)))
+    sol, *_ = np.linalg.lstsq(a_mat, x * x + y * y, rcond=None)
+    a, b, c = sol
+    r2 = c + a * a + b * b
+    if not r2 > 0:
+        return None
+    return np.array([a, b, np.sqrt(r2)])
+
+
+def _robust_circle(pts: np.ndarray, *, tol_r: float) -> tuple[np.ndarray, float] | None:
+    """Iteratively trimmed circle fit on (N,2) points -> ([cx, cy, r], inlier fraction).
+
+    Starts from a fit to all points and shrinks the tolerance from a wide band to `tol_r * r`,
+    so edges of boxes against the wall and the wall's outer edge are dropped as outliers.
+    """
+    circle = _fit_circle(pts)
+    if circle is None:
+        return None
+    inl = np.ones(pts.shape[0], dtype=bool)
+    for band in (0.15, 0.08, 0.04, tol_r, tol_r):
+        res = np.abs(np.hypot(pts[:, 0] - circle[0], pts[:, 1] - circle[1]) - circle[2])
+        # A median-based band as well, so a good fit is not held back by the fixed schedule.
+        tol = max(tol_r * circle[2], min(band * circle[2], 3.0 * 1.4826 * float(np.median(res))))
+        inl = res <= tol
+        refit = _fit_circle(pts[inl])
+        if refit is None:
+            return None
+        circle = refit
+    res = np.abs(np.hypot(pts[:, 0] - circle[0], pts[:, 1] - circle[1]) - circle[2])
+    inl = res <= max(tol_r * circle[2], 1.0)
+    return circle, float(inl.mean())
