@@ -1,0 +1,659 @@
+"""Intent features: one observation vector from the boxes' states and the pushed-box list.
+
+The study's features (Section III.C) plus an in-progress block:
+
+- S (simple, 5): f1 mean perpendicular distance of all boxes to their total-least-squares line,
+  f2 mean distance of all boxes to the wall, f3 mean distance to the colour's centroid (red, green, blue).
+- D (delta, 5): each simple feature now minus its value `delta_w_s` seconds ago.
+- I (indicator, binary): f4 a connected same-colour cluster of >= k boxes (k = 2..max_boxes_per_color,
+  per colour), f5 / f6 the p-th last pushed box ended near the wall / near a like-coloured box
+  (p = 1..last_pushes, 1 = most recent, B_p in the study), f7 the last b pushes' end positions lie
+  on a line (b = 3..last_pushes).
+- P (present): what the person is doing now (the moving box's heading against each goal, how much
+  closer the current push brought it to each goal) and how far each goal has progressed.
+
+Every distance is in arena radii (`_r`), so one model serves arenas of any size. Box positions
+are box centres in the world frame (origin at the arena centre).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from types import MappingProxyType
+
+import numpy as np
+
+from pipeline.errors import ConfigError
+from pipeline.records import COLORS, NS_PER_S, ActivePush, Observation, PushEvent, SceneSnapshot
+
+FEATURES_VERSION = 1
+
+COLOR_INDEX: Mapping[str, int] = MappingProxyType({c: i for i, c in enumerate(COLORS)})
+
+BLOCKS: tuple[str, ...] = ("S", "D", "I", "P")
+
+FEATURE_SETS: Mapping[str, tuple[str, ...]] = MappingProxyType(
+    {
+        # The study's sets.
+        "S": ("S",),
+        "D": ("D",),
+        "S+D": ("S", "D"),
+        "S+D+I": ("S", "D", "I"),
+        "D+I": ("D", "I"),
+        # Beyond the study: the in-progress block alone and combined.
+        "S+I": ("S", "I"),
+        "P": ("P",),
+        "S+D+P": ("S", "D", "P"),
+        "D+I+P": ("D", "I", "P"),
+        "S+D+I+P": ("S", "D", "I", "P"),
+    }
+)
+
+SIMPLE_NAMES: tuple[str, ...] = (
+    "f1_line_err_r",
+    "f2_wall_dist_r",
+    *(f"f3_centroid_dist_r_{c}" for c in COLORS),
+)
+
+PROGRESS_NAMES: tuple[str, ...] = (
+    # The moving box (all zero when no box moves).
+    "p_moving",
+    "p_cos_wall",  # heading . outward radial
+    "p_cos_like",  # heading . direction to the nearest like-coloured box
+    "p_cos_like_centroid",  # heading . direction to the like-coloured boxes' centroid
+    "p_cos_unlike",  # heading . direction to the nearest box of another colour
+    "p_cos_line",  # heading . direction toward the line through the other boxes
+    "p_wall_dist_r",
+    "p_like_dist_r",  # 2 (an arena diameter) when there is no like-coloured box
+    "p_line_dist_r",
+    "p_gain_wall_r",  # reduction of each distance since the push started
+    "p_gain_like_r",
+    "p_gain_line_r",
+    # Goal progress over all boxes.
+    "g_frac_wall",  # fraction of boxes within eps_wall of the wall
+    "g_frac_like",  # fraction with a like-coloured box within eps_group
+    "g_frac_line",  # fraction within eps_line of the line through all boxes
+    "g_like_pairs",  # close (<= eps_group) same-colour pairs per box
+    "g_mixed_pairs",  # close pairs of different colours per box
+    "g_push_collinearity",  # minor/major spread of the recent push ends: 0 a line, 1 a blob
+    "g_push_extent_r",  # length of the recent push ends along their line
+)
+
+# Box sides are 5-9% of the arena diameter, i.e. 0.10-0.18 arena radii. Touching boxes have
+# centres one side apart (0.10-0.18 r), or up to ~1.4 sides when touching corner to corner
+# (0.14-0.25 r).
+# eps_group_r 0.30: the largest boxes touching diagonally (0.25 r) plus ~0.05 r of placing slack.
+# eps_wall_r 0.15: a box resting on the wall has its centre half a side (0.05-0.09 r) in, up to
+#   0.7 side (0.13 r) when turned 45 degrees, plus a little slack.
+# eps_line_r 0.09: half the largest side, so the line still passes through every box it admits.
+DEFAULT_EPS_GROUP_R = 0.30
+DEFAULT_EPS_WALL_R = 0.15
+DEFAULT_EPS_LINE_R = 0.09
+
+# A heading needs a direction: below this speed (arena radii per second) the displacement
+# since the push started is used instead of the velocity.
+_MIN_SPEED_R_PER_S = 1e-6
+_TINY = 1e-12
+_NO_BOX_DIST_R = 2.0  # an arena diameter: farther than any two boxes can be
+
+
+@dataclass(frozen=True, slots=True)
+class FeatureParams:
+    """How the intent features are computed (distances in arena radii)."""
+
+    feature_set: str = "S+D+I+P"
+    rate_hz: float = 2.0  # observation rate
+    delta_w_s: float = 2.0  # delta window; 0 disables the D block
+    eps_group_r: float = DEFAULT_EPS_GROUP_R
+    eps_wall_r: float = DEFAULT_EPS_WALL_R
+    eps_line_r: float = DEFAULT_EPS_LINE_R
+    max_boxes_per_color: int = 5  # f4 cluster sizes k = 2..this, fixed vector length
+    last_pushes: int = 4  # f5/f6 for the last this-many pushes, f7 for the last 3..this
+
+    def __post_init__(self) -> None:
+        if self.feature_set not in FEATURE_SETS:
+            raise ConfigError(f"features.feature_set must be one of {list(FEATURE_SETS)}, got {self.feature_set!r}")
+        if not 0.1 <= self.rate_hz <= 30.0:
+            raise ConfigError(f"features.rate_hz must be in [0.1, 30], got {self.rate_hz}")
+        if not 0.0 <= self.delta_w_s <= 600.0:
+            raise ConfigError(f"features.delta_w_s must be in [0, 600] seconds, got {self.delta_w_s}")
+        for key in ("eps_group_r", "eps_wall_r", "eps_line_r"):
+            value = getattr(self, key)
+            if not 0.0 < value <= 2.0:
+                raise ConfigError(f"features.{key} must be in (0, 2] arena radii, got {value}")
+        if not 2 <= self.max_boxes_per_color <= 32:
+            raise ConfigError(f"features.max_boxes_per_color must be in [2, 32], got {self.max_boxes_per_color}")
+        if not 3 <= self.last_pushes <= 16:
+            raise ConfigError(f"features.last_pushes must be in [3, 16], got {self.last_pushes}")
+        if self.delta_w_s == 0.0 and FEATURE_SETS[self.feature_set] == ("D",):
+            raise ConfigError("features.delta_w_s must be > 0 for feature_set 'D' (0 disables the D block)")
+
+    @property
+    def blocks(self) -> tuple[str, ...]:
+        """The blocks actually computed, in vector order (D is dropped when delta_w_s == 0)."""
+        return tuple(b for b in FEATURE_SETS[self.feature_set] if b != "D" or self.delta_w_s > 0.0)
+
+    @property
+    def period_ns(self) -> int:
+        return int(round(NS_PER_S / self.rate_hz))
+
+
+def indicator_names(params: FeatureParams) -> list[str]:
+    ks = range(2, params.max_boxes_per_color + 1)
+    names = [f"f4_group_{c}_k{k}" for c in COLORS for k in ks]
+    names += [f"f5_wall_last{p}" for p in range(1, params.last_pushes + 1)]
+    names += [f"f6_group_last{p}" for p in range(1, params.last_pushes + 1)]
+    names += [f"f7_line_last{b}" for b in range(3, params.last_pushes + 1)]
+    return names
+
+
+def feature_names(params: FeatureParams, feature_set: str | None = None) -> list[str]:
+    """Names of the vector's entries, in order, for `feature_set` (default: the params' set)."""
+    if feature_set is not None and feature_set != params.feature_set:
+        if feature_set not in FEATURE_SETS:
+            raise ConfigError(f"features.feature_set must be one of {list(FEATURE_SETS)}, got {feature_set!r}")
+        params = FeatureParams(**{**_params_dict(params), "feature_set": feature_set})
+    block_names = {
+        "S": list(SIMPLE_NAMES),
+        "D": [f"d_{n}" for n in SIMPLE_NAMES],
+        "I": indicator_names(params),
+        "P": list(PROGRESS_NAMES),
+    }
+    return [n for b in params.blocks for n in block_names[b]]
+
+
+def _params_dict(params: FeatureParams) -> dict:
+    return {k: getattr(params, k) for k in FeatureParams.__slots__}
+
+
+def params_from_config(config: Mapping) -> FeatureParams:
+    """Rebuild the parameters stored with a model by `FeatureExtractor.config()`; checks version and names."""
+    version = config.get("version")
+    if version != FEATURES_VERSION:
+        raise ConfigError(f"features.version {version!r} is not supported (expected {FEATURES_VERSION})")
+    try:
+        params = FeatureParams(**{k: config[k] for k in FeatureParams.__slots__ if k in config})
+    except TypeError as exc:
+        raise ConfigError(f"features: {exc}") from None
+    names = config.get("names")
+    if names is not None and list(names) != feature_names(params):
+        raise ConfigError("features.names do not match the features these parameters compute")
+    return params
+
+
+# --- geometry helpers ------------------------------------------------------------------------------
+# N is about a dozen boxes: plain-float loops over boxes cost less than a chain of tiny numpy
+# calls (each ~1 us), which is what keeps `FeatureExtractor.step` within its budget. The (N,N)
+# pairwise tests stay in numpy.
+
+NCOL = len(COLORS)
+
+
+def color_indices(colors: Sequence[str]) -> np.ndarray:
+    """Colour names -> (N,) int indices into COLORS; an unknown colour raises ValueError."""
+    try:
+        return np.array([COLOR_INDEX[c] for c in colors], dtype=np.intp)
+    except KeyError as exc:
+        raise ValueError(f"unknown box colour {exc.args[0]!r} (expected one of {COLORS})") from None
+
+
+def _tls(xs: Sequence[float], ys: Sequence[float]) -> tuple[float, float, float, float]:
+    """Points (N >= 1) -> (mean x, mean y, unit normal x, unit normal y) of their total-least-squares line.
+
+    The line runs along the principal axis of the scatter matrix S, at angle
+    theta = atan2(2 Sxy, Sxx - Syy) / 2; it is orientation free (vertical lines are fine) and a
+    degenerate cloud (one point, all points equal) gets an arbitrary but finite normal.
+    """
+    n = len(xs)
+    mx = sum(xs) / n
+    my = sum(ys) / n
+    sxx = syy = sxy = 0.0
+    for x, y in zip(xs, ys, strict=True):
+        dx = x - mx
+        dy = y - my
+        sxx += dx * dx
+        syy += dy * dy
+        sxy += dx * dy
+    theta = 0.5 * math.atan2(2.0 * sxy, sxx - syy)
+    return mx, my, -math.sin(theta), math.cos(theta)
+
+
+def _tls_residual_list(xs: Sequence[float], ys: Sequence[float]) -> list[float]:
+    if len(xs) <= 2:
+        return [0.0] * len(xs)
+    mx, my, nx, ny = _tls(xs, ys)
+    return [abs((x - mx) * nx + (y - my) * ny) for x, y in zip(xs, ys, strict=True)]
+
+
+def tls_residuals(xy: np.ndarray) -> np.ndarray:
+    """(N,2) points -> (N,) perpendicular distances to their total-least-squares line (0 for N <= 2)."""
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    return np.array(_tls_residual_list(xy[:, 0].tolist(), xy[:, 1].tolist()))
+
+
+def _unit(dx: float, dy: float) -> tuple[float, float]:
+    norm = math.hypot(dx, dy)
+    return (dx / norm, dy / norm) if norm > _TINY else (0.0, 0.0)
+
+
+def _pair_masks(xy: np.ndarray, color_idx: np.ndarray, eps_r: float) -> tuple[np.ndarray, np.ndarray]:
+    """(N,2), (N,) -> (near (N,N): centres within eps_r, diagonal included; same (N,N): same colour)."""
+    x = xy[:, 0]
+    y = xy[:, 1]
+    dx = x[:, None] - x[None, :]
+    dy = y[:, None] - y[None, :]
+    near = dx * dx + dy * dy <= eps_r * eps_r
+    return near, color_idx[:, None] == color_idx[None, :]
+
+
+def _largest_clusters(close_same: np.ndarray, cs: Sequence[int]) -> list[int]:
+    """Largest single-linkage cluster per colour, from the (N,N) same-colour 'within eps' mask.
+
+    Union-find over the (few) close pairs; a colour with any box has a cluster of at least 1.
+    """
+    largest = [0] * NCOL
+    for c in cs:
+        largest[c] = 1
+    rows, cols = np.nonzero(close_same)
+    if rows.size <= len(cs):  # only the diagonal: no pairs
+        return largest
+    parent = list(range(len(cs)))
+
+    def find(a: int) -> int:
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+
+    for a, b in zip(rows.tolist(), cols.tolist(), strict=True):
+        if a < b:
+            ra, rb = find(a), find(b)
+            if ra != rb:
+                parent[ra] = rb
+    size: dict[int, int] = {}
+    for i in range(len(cs)):
+        r = find(i)
+        size[r] = size.get(r, 0) + 1
+    for r, s in size.items():
+        if s > largest[cs[r]]:
+            largest[cs[r]] = s
+    return largest
+
+
+# --- the three feature blocks --------------------------------------------------------------------
+
+
+def _box_pass(xs: list[float], ys: list[float], cs: list[int]) -> tuple[list[float], list[float], list[float]]:
+    """One pass over the boxes -> (simple features (5), TLS residuals (N), wall distances (N)), arena radii."""
+    n = len(xs)
+    if n == 0:
+        return [0.0] * (2 + NCOL), [], []
+    resid = _tls_residual_list(xs, ys)
+    cnt = [0] * NCOL
+    sx = [0.0] * NCOL
+    sy = [0.0] * NCOL
+    wall = [max(1.0 - math.hypot(x, y), 0.0) for x, y in zip(xs, ys, strict=True)]
+    for x, y, c in zip(xs, ys, cs, strict=True):
+        cnt[c] += 1
+        sx[c] += x
+        sy[c] += y
+    cx = [sx[k] / cnt[k] if cnt[k] else 0.0 for k in range(NCOL)]
+    cy = [sy[k] / cnt[k] if cnt[k] else 0.0 for k in range(NCOL)]
+    f3 = [0.0] * NCOL
+    for x, y, c in zip(xs, ys, cs, strict=True):
+        f3[c] += math.hypot(x - cx[c], y - cy[c])
+    simple = [sum(resid) / n, sum(wall) / n, *(f3[k] / cnt[k] if cnt[k] > 1 else 0.0 for k in range(NCOL))]
+    return simple, resid, wall
+
+
+def simple_features(xy_r: np.ndarray, color_idx: np.ndarray) -> np.ndarray:
+    """(N,2) positions in arena radii, (N,) colour indices -> (5,) [f1, f2, f3 red, f3 green, f3 blue].
+
+    f1 mean perpendicular distance to the total-least-squares line (0 for N <= 2), f2 mean of
+    max(1 - |p|, 0), f3 per colour the mean distance to that colour's centroid (0 for 0 or 1 boxes).
+    """
+    xy_r = np.asarray(xy_r, dtype=float).reshape(-1, 2)
+    cs = np.asarray(color_idx, dtype=np.intp).reshape(-1).tolist()
+    return np.array(_box_pass(xy_r[:, 0].tolist(), xy_r[:, 1].tolist(), cs)[0])
+
+
+@dataclass(frozen=True, slots=True)
+class _Ends:
+    """The last pushes (at most `last_pushes`), MOST RECENT FIRST, in arena radii."""
+
+    xs: list[float]
+    ys: list[float]
+    cs: list[int]
+    ids: list[int]
+
+
+def _ends_from_arrays(end_r: np.ndarray, color_idx: np.ndarray, ids: np.ndarray, last: int) -> _Ends:
+    end_r = np.asarray(end_r, dtype=float).reshape(-1, 2)[::-1][:last]
+    return _Ends(
+        end_r[:, 0].tolist(),
+        end_r[:, 1].tolist(),
+        np.asarray(color_idx, dtype=np.intp).reshape(-1)[::-1][:last].tolist(),
+        np.asarray(ids).reshape(-1)[::-1][:last].tolist(),
+    )
+
+
+def _ends_from_pushes(pushes: Sequence[PushEvent], last: int, scale: float) -> _Ends:
+    recent = pushes[::-1][:last]
+    return _Ends(
+        [e.end_xy_m[0] * scale for e in recent],
+        [e.end_xy_m[1] * scale for e in recent],
+        [COLOR_INDEX[e.color] for e in recent],
+        [e.track_id for e in recent],
+    )
+
+
+def _indicators(
+    xs: list[float],
+    ys: list[float],
+    cs: list[int],
+    ids: list[int],
+    close_same: np.ndarray,
+    ends: _Ends,
+    params: FeatureParams,
+) -> list[float]:
+    max_k = params.max_boxes_per_color
+    last = params.last_pushes
+    eps_g = params.eps_group_r
+    largest = _largest_clusters(close_same, cs)
+    out = [float(largest[c] >= k) for c in range(NCOL) for k in range(2, max_k + 1)]
+    n_e = len(ends.xs)
+    pad = [0.0] * (last - n_e)
+    # f5: end position within eps_wall of the wall.
+    out += [float(1.0 - math.hypot(x, y) <= params.eps_wall_r) for x, y in zip(ends.xs, ends.ys, strict=True)]
+    out += pad
+    # f6: end position within eps_group of another box of its colour, at the others' current positions.
+    for ex, ey, ec, eid in zip(ends.xs, ends.ys, ends.cs, ends.ids, strict=True):
+        hit = 0.0
+        for x, y, c, i in zip(xs, ys, cs, ids, strict=True):
+            if c == ec and i != eid and math.hypot(x - ex, y - ey) <= eps_g:
+                hit = 1.0
+                break
+        out.append(hit)
+    out += pad
+    # f7: the last b end positions within eps_line of their total-least-squares line.
+    for b in range(3, last + 1):
+        out.append(float(n_e >= b and max(_tls_residual_list(ends.xs[:b], ends.ys[:b])) <= params.eps_line_r))
+    return out
+
+
+def indicator_features(
+    xy_r: np.ndarray,
+    color_idx: np.ndarray,
+    track_ids: np.ndarray,
+    push_end_r: np.ndarray,
+    push_color_idx: np.ndarray,
+    push_track_ids: np.ndarray,
+    params: FeatureParams,
+) -> np.ndarray:
+    """The study's binary indicators f4..f7 as 0.0/1.0.
+
+    xy_r (N,2) current box positions (arena radii), color_idx (N,), track_ids (N,);
+    push_end_r (P,2), push_color_idx (P,), push_track_ids (P,): finished pushes, OLDEST first.
+    Returns (len(indicator_names(params)),): f4 colour-major over k = 2..max_boxes_per_color, then
+    f5 and f6 for p = 1..last_pushes (most recent first; missing pushes 0), then f7 for b = 3..last_pushes.
+    """
+    xy_r = np.asarray(xy_r, dtype=float).reshape(-1, 2)
+    ci = np.asarray(color_idx, dtype=np.intp).reshape(-1)
+    near, same = _pair_masks(xy_r, ci, params.eps_group_r)
+    ends = _ends_from_arrays(push_end_r, push_color_idx, push_track_ids, params.last_pushes)
+    ids = np.asarray(track_ids).reshape(-1).tolist()
+    out = _indicators(xy_r[:, 0].tolist(), xy_r[:, 1].tolist(), ci.tolist(), ids, near & same, ends, params)
+    return np.array(out)
+
+
+def _progress(
+    xs: list[float],
+    ys: list[float],
+    cs: list[int],
+    resid: list[float],
+    wall: list[float],
+    near: np.ndarray,
+    same: np.ndarray,
+    moving: int,
+    v: tuple[float, float],
+    start: tuple[float, float],
+    ends: _Ends,
+    params: FeatureParams,
+) -> list[float]:
+    n = len(xs)
+    out = [0.0] * len(PROGRESS_NAMES)
+
+    # Goal progress over all boxes.
+    if n > 0:
+        out[12] = sum(1 for x, y in zip(xs, ys, strict=True) if 1.0 - math.hypot(x, y) <= params.eps_wall_r) / n
+        like_near = near & same
+        out[13] = np.count_nonzero(np.count_nonzero(like_near, axis=1) > 1) / n
+        if n >= 3:
+            out[14] = sum(1 for r in _tls_residual_list(xs, ys) if r <= params.eps_line_r) / n
+        n_like = np.count_nonzero(like_near) - n  # without the diagonal
+        out[15] = 0.5 * n_like / n
+        out[16] = 0.5 * (np.count_nonzero(near) - n - n_like) / n
+
+    # Shape of the recent push end points.
+    out[17] = 1.0
+    n_e = len(ends.xs)
+    if n_e >= 2:
+        mx, my, nx, ny = _tls(ends.xs, ends.ys)
+        along = [(x - mx) * ny - (y - my) * nx for x, y in zip(ends.xs, ends.ys, strict=True)]
+        major = sum(a * a for a in along)
+        out[18] = max(along) - min(along)
+        if n_e >= 3 and major > _TINY:
+            minor = sum(((x - mx) * nx + (y - my) * ny) ** 2 for x, y in zip(ends.xs, ends.ys, strict=True))
+            out[17] = math.sqrt(minor / major)
+
+    if not 0 <= moving < n:
+        return out
+
+    mx, my = xs[moving], ys[moving]
+    sx, sy = start
+    if math.hypot(v[0], v[1]) > _MIN_SPEED_R_PER_S:
+        hx, hy = _unit(v[0], v[1])
+    else:
+        hx, hy = _unit(mx - sx, my - sy)
+    out[0] = 1.0
+    ux, uy = _unit(mx, my)
+    out[1] = hx * ux + hy * uy
+    out[6] = max(1.0 - math.hypot(mx, my), 0.0)
+    out[9] = max(1.0 - math.hypot(sx, sy), 0.0) - out[6]
+
+    mc = cs[moving]
+    like_d = unlike_d = like_start_d = math.inf
+    like_j = unlike_j = -1
+    like_sx = like_sy = 0.0
+    n_like = 0
+    oxs: list[float] = []
+    oys: list[float] = []
+    for i in range(n):
+        if i == moving:
+            continue
+        x, y = xs[i], ys[i]
+        oxs.append(x)
+        oys.append(y)
+        d = math.hypot(x - mx, y - my)
+        if cs[i] == mc:
+            n_like += 1
+            like_sx += x
+            like_sy += y
+            if d < like_d:
+                like_d, like_j = d, i
+            like_start_d = min(like_start_d, math.hypot(x - sx, y - sy))
+        elif d < unlike_d:
+            unlike_d, unlike_j = d, i
+    if like_j >= 0:
+        ux, uy = _unit(xs[like_j] - mx, ys[like_j] - my)
+        out[2] = hx * ux + hy * uy
+        ux, uy = _unit(like_sx / n_like - mx, like_sy / n_like - my)
+        out[3] = hx * ux + hy * uy
+        out[7] = like_d
+        out[10] = like_start_d - like_d
+    else:
+        out[7] = _NO_BOX_DIST_R
+    if unlike_j >= 0:
+        ux, uy = _unit(xs[unlike_j] - mx, ys[unlike_j] - my)
+        out[4] = hx * ux + hy * uy
+    if len(oxs) >= 2:
+        cx, cy, nx, ny = _tls(oxs, oys)
+        signed = (mx - cx) * nx + (my - cy) * ny
+        if abs(signed) > _TINY:
+            out[5] = -math.copysign(1.0, signed) * (hx * nx + hy * ny)
+        out[8] = abs(signed)
+        out[11] = abs((sx - cx) * nx + (sy - cy) * ny) - out[8]
+    return out
+
+
+def progress_features(
+    xy_r: np.ndarray,
+    color_idx: np.ndarray,
+    moving: int,
+    v_r_per_s: np.ndarray,
+    start_r: np.ndarray,
+    push_end_r: np.ndarray,
+    params: FeatureParams,
+) -> np.ndarray:
+    """The P block, (len(PROGRESS_NAMES),) in that order.
+
+    xy_r (N,2) current positions (arena radii), color_idx (N,); moving: index of the box being
+    pushed now, or -1 (then the p_* entries are 0); v_r_per_s (2,) its velocity (arena radii / s;
+    below a tiny speed the heading is taken from the displacement since start_r); start_r (2,)
+    where its push started; push_end_r (P,2) finished pushes' end positions, oldest first.
+
+    Why this block separates to-groups from to-line (a line also puts boxes close together): a
+    grouping push heads for a box of its own colour (p_cos_like high while p_cos_unlike need not
+    be), leaves close pairs that are same-coloured (g_like_pairs against g_mixed_pairs), and its
+    recent end points form compact blobs rather than a long thin streak (g_push_collinearity with
+    g_push_extent_r). A line push heads toward the other boxes' line whatever their colour.
+    """
+    xy_r = np.asarray(xy_r, dtype=float).reshape(-1, 2)
+    ci = np.asarray(color_idx, dtype=np.intp).reshape(-1)
+    near, same = _pair_masks(xy_r, ci, params.eps_group_r)
+    ends = _ends_from_arrays(
+        push_end_r, np.zeros(len(push_end_r), dtype=np.intp), np.zeros(len(push_end_r)), params.last_pushes
+    )
+    v = np.asarray(v_r_per_s, dtype=float).reshape(2)
+    s = np.asarray(start_r, dtype=float).reshape(2)
+    xs = xy_r[:, 0].tolist()
+    ys = xy_r[:, 1].tolist()
+    cs = ci.tolist()
+    _, resid, wall = _box_pass(xs, ys, cs)
+    out = _progress(
+        xs,
+        ys,
+        cs,
+        resid,
+        wall,
+        near,
+        same,
+        moving,
+        (float(v[0]), float(v[1])),
+        (float(s[0]), float(s[1])),
+        ends,
+        params,
+    )
+    return np.array(out)
+
+
+# --- the stage ------------------------------------------------------------------------------------
+
+
+class FeatureExtractor:
+    """Turns each SceneSnapshot into an Observation. Call `.step` once per observation time, in order.
+
+    The only state is the delta block's history of simple features: a time-ordered buffer that
+    keeps just enough entries to reach `delta_w_s` back. A snapshot whose time is not after the
+    previous one starts a new history (as after `.reset()`).
+    """
+
+    def __init__(self, params: FeatureParams | None = None) -> None:
+        self.params = params if params is not None else FeatureParams()
+        self.names: list[str] = feature_names(self.params)
+        blocks = self.params.blocks
+        self._use_s = "S" in blocks
+        self._use_d = "D" in blocks
+        self._use_i = "I" in blocks
+        self._use_p = "P" in blocks
+        self._w_ns = int(round(self.params.delta_w_s * NS_PER_S))
+        # Bound on memory even if stepped faster than rate_hz: 4x the entries w needs at rate_hz.
+        maxlen = 4 * int(math.ceil(self.params.delta_w_s * self.params.rate_hz)) + 4
+        self._history: deque[tuple[int, list[float]]] = deque(maxlen=maxlen)
+
+    def reset(self) -> None:
+        self._history.clear()
+
+    def config(self) -> dict:
+        """JSON-able feature configuration to store with a model (see `params_from_config`)."""
+        return {"version": FEATURES_VERSION, **_params_dict(self.params), "names": list(self.names)}
+
+    def _delta(self, t_ns: int, simple: list[float]) -> list[float]:
+        hist = self._history
+        if hist and t_ns <= hist[-1][0]:
+            hist.clear()
+        hist.append((t_ns, simple))
+        cutoff = t_ns - self._w_ns
+        # Keep the newest entry at or before t - w at the front; before w of history, the oldest.
+        while len(hist) >= 2 and hist[1][0] <= cutoff:
+            hist.popleft()
+        old = hist[0][1]
+        return [a - b for a, b in zip(simple, old, strict=True)]
+
+    def step(self, snapshot: SceneSnapshot) -> Observation:
+        """One observation from one snapshot: values (len(self.names),), finite for any input."""
+        p = self.params
+        scale = 1.0 / snapshot.arena_radius_m
+        xy = np.asarray(snapshot.xy_m, dtype=float).reshape(-1, 2) * scale
+        xs = xy[:, 0].tolist()
+        ys = xy[:, 1].tolist()
+        try:
+            cs = [COLOR_INDEX[c] for c in snapshot.colors]
+        except KeyError as exc:
+            raise ValueError(f"unknown box colour {exc.args[0]!r} (expected one of {COLORS})") from None
+        ids = list(snapshot.track_ids)
+        moving = -1
+        v = start = (0.0, 0.0)
+        if self._use_p and snapshot.active:
+            moving, v, start = _moving_box(snapshot, xs, ys, cs, ids, scale)
+        values: list[float] = []
+        simple, resid, wall = _box_pass(xs, ys, cs)
+        if self._use_s:
+            values += simple
+        if self._use_d:
+            values += self._delta(snapshot.t_ns, simple)
+        if self._use_i or self._use_p:
+            xy_all = np.column_stack((xs, ys)) if len(xs) != xy.shape[0] else xy
+            near, same = _pair_masks(xy_all, np.array(cs, dtype=np.intp), p.eps_group_r)
+            ends = _ends_from_pushes(snapshot.pushes, p.last_pushes, scale)
+            if self._use_i:
+                values += _indicators(xs, ys, cs, ids, near & same, ends, p)
+            if self._use_p:
+                values += _progress(xs, ys, cs, resid, wall, near, same, moving, v, start, ends, p)
+        return Observation(t_ns=snapshot.t_ns, values=np.array(values))
+
+
+def _moving_box(
+    snapshot: SceneSnapshot, xs: list[float], ys: list[float], cs: list[int], ids: list[int], scale: float
+) -> tuple[int, tuple[float, float], tuple[float, float]]:
+    """The fastest active push: (its box index, velocity, push start), in arena radii.
+
+    An active box missing from the snapshot's boxes is appended to xs/ys/cs/ids (in place).
+    """
+    best: ActivePush = max(snapshot.active, key=lambda a: a.v_mps[0] ** 2 + a.v_mps[1] ** 2)
+    try:
+        idx = ids.index(best.track_id)
+    except ValueError:
+        idx = len(xs)
+        xs.append(best.xy_m[0] * scale)
+        ys.append(best.xy_m[1] * scale)
+        cs.append(COLOR_INDEX[best.color])
+        ids.append(best.track_id)
+    vx, vy = best.v_mps[0] * scale, best.v_mps[1] * scale
+    if math.hypot(vx, vy) <= _MIN_SPEED_R_PER_S and idx < len(snapshot.track_ids):
+        tv = snapshot.v_mps[idx]
+        vx, vy = float(tv[0]) * scale, float(tv[1]) * scale
+    return idx, (vx, vy), (best.start_xy_m[0] * scale, best.start_xy_m[1] * scale)
