@@ -218,14 +218,26 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("process", help="video file -> tracks, pushes, on-line intent timeline (+ MCAP log)")
     p.add_argument("video", type=Path)
     p.add_argument("--out", type=Path, required=True, help="output directory")
-    p.add_argument("--arena-px", type=_arena_px, default=None, metavar="CX,CY,R",
-                   help="arena floor edge in pixels (skips automatic calibration)")
+    p.add_argument(
+        "--arena-px",
+        type=_arena_px,
+        default=None,
+        metavar="CX,CY,R",
+        help="arena floor edge in pixels (skips automatic calibration)",
+    )
     p.add_argument("--arena-radius-m", type=float, default=1.5, help="arena floor radius in metres (default 1.5)")
     p.add_argument("--model", type=Path, default=None, help="intent model (default: the shipped one)")
     p.add_argument("--config", type=Path, default=None, help="TOML configuration (see `boxintent config --defaults`)")
-    p.add_argument("--truth", type=Path, default=None, help="ground truth JSON: adds it to the plot, prints accuracy/TTCC")
-    p.add_argument("--log-images", type=int, default=None, metavar="N",
-                   help="log every Nth frame's image to the MCAP log (default: one per observation; 0: none)")
+    p.add_argument(
+        "--truth", type=Path, default=None, help="ground truth JSON: adds it to the plot, prints accuracy/TTCC"
+    )
+    p.add_argument(
+        "--log-images",
+        type=int,
+        default=None,
+        metavar="N",
+        help="log every Nth frame's image to the MCAP log (default: one per observation; 0: none)",
+    )
     p.add_argument("--no-mcap", action="store_true", help="do not write run.mcap")
     p.add_argument("--rerun", action="store_true", help="stream live to a spawned rerun viewer")
     p.add_argument("--rrd", type=Path, default=None, help="save a rerun recording to this .rrd file")
@@ -255,8 +267,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("tune-push", help="search push-detection thresholds by replaying logs against ground truth")
     p.add_argument("logs", type=Path, nargs="+", help="run.mcap files from `boxintent process`")
-    p.add_argument("--truth", type=Path, nargs="+", required=True,
-                   help="one per log: truth.json from `boxintent synth` or a CSV of push end times")
+    p.add_argument(
+        "--truth",
+        type=Path,
+        nargs="+",
+        required=True,
+        help="one per log: truth.json from `boxintent synth` or a CSV of push end times",
+    )
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--config", type=Path, default=None)
     p.add_argument("--trials", type=int, default=60, help="parameter sets to try (default 60)")
@@ -286,8 +303,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--goals", type=int, default=9)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--jobs", type=int, default=2)
-    p.add_argument("--videos", type=Path, nargs="*", default=None,
-                   help="also evaluate through perception on these rendered scene folders")
+    p.add_argument(
+        "--videos",
+        type=Path,
+        nargs="*",
+        default=None,
+        help="also evaluate through perception on these rendered scene folders",
+    )
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("config", help="print the configuration as TOML with comments")

@@ -24,3 +24,12 @@ def load_model(path: Path | None, config: PipelineConfig):
     model = LinearChainCRF.load(Path(path) if path else DEFAULT_MODEL_PATH)
     model.check_feature_config(features_config(config))
     return model
+
+
+def model_identity(model, path: Path | None) -> dict:
+    """What a log records about the model: where it came from and what it was trained on."""
+    return {
+        "path": str(path) if path else "default",
+        "classes": [int(c) for c in model.classes_],
+        "feature_config": model.feature_config_,
+    }

@@ -18,7 +18,7 @@ import numpy as np
 from pipeline.config import PipelineConfig, load_config
 from pipeline.downstream import DownstreamStages
 from pipeline.errors import BoxIntentError
-from pipeline.model_io import load_model
+from pipeline.model_io import load_model, model_identity
 from pipeline.outputs import prepare_out_dir
 from pipeline.records import NS_PER_S, ArenaCalibration, IntentEstimate
 from pipeline.report import format_segments, label_segments, plot_timeline
@@ -92,15 +92,11 @@ def process_video(
         log_images_every=log_images_every,
         rerun_spawn=rerun_spawn,
         rrd_path=rrd_path,
-        run_config={
-            "command": "process",
-            "video": str(video),
-            "config": config.to_dict(),
-            "model": {"path": str(model_path or "default"), "classes": [int(c) for c in model.classes_]},
-            "arena_radius_m": arena_radius_m,
-            "fps": info.fps,
-        },
+        run_info={"command": "process", "video": str(video), "arena_radius_m": arena_radius_m, "fps": info.fps},
+        config=config.to_dict(),
+        model_info=model_identity(model, model_path),
         arena=arena,
+        feature_names=list(stages.features.names),
     )
     bar = _progress(info, progress, max_frames)
     last_t_ns = 0
@@ -127,7 +123,7 @@ def process_video(
             sinks.write_step(tail)
             summary.estimates += tail.estimates
         sinks.close()
-    _report(summary, out_dir, truth)
+    report_run(summary, out_dir, truth)
     if summary.stopped_early:
         raise BoxIntentError(summary.stopped_early + f"; outputs cover frames 0..{summary.frames - 1}")
     return summary
@@ -152,7 +148,8 @@ def _load_truth(truth_path: Path | None):
     return load_truth(Path(truth_path))
 
 
-def _report(summary: RunSummary, out_dir: Path, truth) -> None:
+def report_run(summary: RunSummary, out_dir: Path, truth) -> None:
+    """Print the segment table (and scores against truth) and write timeline.png."""
     estimates = summary.estimates
     if summary.interrupted:
         print(
@@ -182,4 +179,7 @@ def _print_truth_scores(estimates: list[IntentEstimate], truth) -> None:
     y_true = labels_at(truth, t_s)
     y_pred = np.array([LABELS.index(e.label) for e in estimates])
     stats = summarize(y_true, y_pred, rate_hz=1.0 / max(t_s[1] - t_s[0], 1e-9) if len(t_s) > 1 else 2.0)
-    print("against ground truth: " + ", ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}" for k, v in stats.items()))
+    print(
+        "against ground truth: "
+        + ", ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}" for k, v in stats.items())
+    )

@@ -23,10 +23,14 @@ class RunSinks:
         log_images_every: int,
         rerun_spawn: bool,
         rrd_path: Path | None,
-        run_config: dict,
+        run_info: dict,
+        config: dict,
+        model_info: dict,
         arena: ArenaCalibration,
-        feature_names: list[str] | None = None,
+        feature_names: list[str],
     ) -> None:
+        """`config` is the full effective configuration (PipelineConfig.to_dict()); `run_info` says
+        what produced the run (command, input, arena size); both go to the log's /config message."""
         self.out_dir = Path(out_dir)
         self.log_images_every = log_images_every
         self.feature_names = feature_names
@@ -40,7 +44,7 @@ class RunSinks:
 
             self.mcap = McapLogger(self.out_dir / "run.mcap")
             self.mcap.start()
-            self.mcap.log_config(run_config)
+            self.mcap.log_config({"pipeline": config, "run": run_info}, model=model_info)
             self.mcap.log_arena(0, arena)
         if rerun_spawn or rrd_path is not None:
             from pipeline.rerun_sink import RerunSink

@@ -65,10 +65,7 @@ def score_tracks(
         pairs[(int(hid), int(oid))] += 1
     mh = mm.metrics.create()
     summary = mh.compute(acc, metrics=["mota", "idf1", "num_switches"], name="scene")
-    track_to_box: dict[int, int] = {}
-    for (hid, oid), _ in sorted(pairs.items(), key=lambda kv: -kv[1]):
-        track_to_box.setdefault(hid, oid)
-    precision, recall, f1 = score_pushes(truth, pushes, track_to_box, side_m=side_m)
+    precision, recall, f1 = score_pushes(truth, pushes, majority_box(pairs), side_m=side_m)
     mean_err = float(np.mean(errors)) if errors else float("nan")
     return TrackingScores(
         scene=scene,
@@ -84,6 +81,27 @@ def score_tracks(
         true_pushes=len(truth.pushes),
         detected_pushes=len(pushes),
     )
+
+
+def majority_box(pairs: Counter[tuple[int, int]]) -> dict[int, int]:
+    """track id -> the box id it was matched to most often."""
+    track_to_box: dict[int, int] = {}
+    for (hid, oid), _ in sorted(pairs.items(), key=lambda kv: (-kv[1], kv[0])):
+        track_to_box.setdefault(hid, oid)
+    return track_to_box
+
+
+def track_to_box_map(truth: SceneTruth, tracks_by_frame: list[list[Track]]) -> dict[int, int]:
+    """Which true box each track followed most: nearest box within one side, per frame."""
+    side_m = float(np.mean([b.side_m for b in truth.boxes]))
+    pairs: Counter[tuple[int, int]] = Counter()
+    for k in range(min(len(tracks_by_frame), truth.n_frames)):
+        for t in tracks_by_frame[k]:
+            d = np.linalg.norm(truth.box_xy_m[k] - np.asarray(t.xy_m), axis=1)
+            j = int(np.argmin(d))
+            if d[j] <= side_m:
+                pairs[(t.track_id, truth.boxes[j].id)] += 1
+    return majority_box(pairs)
 
 
 def score_pushes(
@@ -140,13 +158,17 @@ def perceive_scene(scene_dir: Path, *, config, progress: bool = False) -> tuple[
 
         frames = tqdm(frames, total=info.frame_count or None, unit="frame", desc=Path(scene_dir).name, file=sys.stderr)
     for vf in frames:
-        step = stages.on_detections(detector.detect(vf.image_bgr, frame=vf.index, t_ns=vf.t_ns), frame=vf.index, t_ns=vf.t_ns)
+        step = stages.on_detections(
+            detector.detect(vf.image_bgr, frame=vf.index, t_ns=vf.t_ns), frame=vf.index, t_ns=vf.t_ns
+        )
         tracks_by_frame.append(step.tracks)
         pushes += step.finished_pushes
     return truth, tracks_by_frame, pushes
 
 
-def eval_tracking(scene_dirs: list[Path], *, config, out_csv: Path | None = None, progress: bool = True) -> list[TrackingScores]:
+def eval_tracking(
+    scene_dirs: list[Path], *, config, out_csv: Path | None = None, progress: bool = True
+) -> list[TrackingScores]:
     rows = []
     for scene_dir in scene_dirs:
         truth, tracks, pushes = perceive_scene(scene_dir, config=config, progress=progress)

@@ -1,0 +1,124 @@
+"""`boxintent replay`: re-run the stages downstream of a logged one, without the video.
+
+    --from detections   tracker, push detection, features, CRF
+    --from tracks       push detection, features, CRF
+    --from features     CRF only (tracks and pushes are copied from the log)
+
+With the log's own configuration the outputs equal the original run's exactly: the same
+records go through the same deterministic stages in the same order.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from pipeline.config import PipelineConfig, config_from_dict
+from pipeline.downstream import DownstreamStages, StepOutput
+from pipeline.errors import InputError
+from pipeline.model_io import load_model, model_identity
+from pipeline.outputs import prepare_out_dir
+from pipeline.process import RunSummary, report_run
+from pipeline.sinks import RunSinks
+
+STARTS = ("detections", "tracks", "features")
+
+
+def logged_run(log_path: Path) -> tuple[dict, dict, object]:
+    """(pipeline config dict, run info, arena calibration) recorded in a log."""
+    from pipeline.mcap_log import TOPIC_ARENA, TOPIC_CONFIG, read_log
+
+    config = run = arena = None
+    for msg in read_log(log_path, topics=[TOPIC_CONFIG, TOPIC_ARENA], require=[TOPIC_ARENA]):
+        if msg.topic == TOPIC_CONFIG and config is None:
+            body = msg.value.get("config", {})
+            config, run = body.get("pipeline"), body.get("run", {})
+        elif msg.topic == TOPIC_ARENA and arena is None:
+            arena = msg.value
+        if config is not None and arena is not None:
+            break
+    if not isinstance(config, dict) or arena is None:
+        raise InputError(f"{log_path}: log has no pipeline configuration or arena calibration; not a `process` log?")
+    return config, run or {}, arena
+
+
+def replay_log(
+    log_path: Path,
+    *,
+    start: str,
+    out_dir: Path,
+    config: PipelineConfig | None = None,
+    model_path: Path | None = None,
+    force: bool = False,
+    write_mcap: bool = True,
+    quiet: bool = False,
+) -> RunSummary:
+    from pipeline.mcap_log import TOPIC_DETECTIONS, TOPIC_FEATURES, TOPIC_PUSHES, TOPIC_TRACKS, read_log
+
+    if start not in STARTS:
+        raise InputError(f"--from must be one of {STARTS}, got {start!r}")
+    logged_config, run, arena = logged_run(Path(log_path))
+    config = config if config is not None else config_from_dict(logged_config)
+    model = load_model(model_path, config)
+    out_dir = prepare_out_dir(out_dir, force=force)
+    radius_m = float(run.get("arena_radius_m", arena.radius_m))
+    stages = DownstreamStages(config, arena_radius_m=radius_m, model=model)
+    sinks = RunSinks(
+        out_dir,
+        write_mcap=write_mcap,
+        log_images_every=0,
+        rerun_spawn=False,
+        rrd_path=None,
+        run_info={**run, "command": f"replay --from {start}", "source_log": str(log_path)},
+        config=config.to_dict(),
+        model_info=model_identity(model, model_path),
+        arena=arena,
+        feature_names=list(stages.features.names),
+    )
+    summary = RunSummary(arena=arena, fps=float(run.get("fps", 0.0)))
+    topic = {"detections": TOPIC_DETECTIONS, "tracks": TOPIC_TRACKS, "features": TOPIC_FEATURES}[start]
+    topics = [topic] + ([TOPIC_TRACKS, TOPIC_PUSHES] if start == "features" else [])
+    last_t_ns = None
+    try:
+        for msg in read_log(log_path, topics=topics, require=[topic]):
+            if start == "detections":
+                step = stages.on_detections(msg.value, frame=msg.frame, t_ns=msg.t_ns)
+                sinks.write_frame(None, msg.value, step)
+            elif start == "tracks":
+                step = stages.on_tracks(msg.value, frame=msg.frame, t_ns=msg.t_ns)
+                sinks.write_frame(None, None, step)
+            else:
+                step = _copy_step(stages, msg)
+                sinks.write_step(step)
+            summary.estimates += step.estimates
+            summary.pushes += len(step.finished_pushes)
+            if msg.frame is not None:
+                summary.frames = msg.frame + 1
+                last_t_ns = msg.t_ns
+    except KeyboardInterrupt:
+        summary.interrupted = True
+    finally:
+        if last_t_ns is not None and start != "features":
+            tail = stages.finish(last_t_ns=last_t_ns)
+            sinks.write_step(tail)
+            summary.estimates += tail.estimates
+        sinks.close()
+    if not quiet:
+        report_run(summary, out_dir, truth=None)
+    else:
+        print(f"replayed {summary.frames} frames from {start}", file=sys.stderr)
+    return summary
+
+
+def _copy_step(stages: DownstreamStages, msg) -> StepOutput:
+    """--from features: decode logged observations; pass logged tracks and pushes through."""
+    from pipeline.mcap_log import TOPIC_FEATURES, TOPIC_PUSHES
+
+    if msg.topic == TOPIC_FEATURES:
+        out = StepOutput(frame=-1, t_ns=msg.t_ns, observations=[msg.value.observation])
+        estimate = stages.on_observation(msg.value.observation)
+        out.estimates = [estimate] if estimate is not None else []
+        return out
+    if msg.topic == TOPIC_PUSHES:
+        return StepOutput(frame=-1, t_ns=msg.t_ns, finished_pushes=list(msg.value))
+    return StepOutput(frame=msg.frame, t_ns=msg.t_ns, tracks=list(msg.value))

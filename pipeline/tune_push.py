@@ -1,0 +1,350 @@
+"""`boxintent tune-push`: search the push-detection hysteresis by replaying logged tracks.
+
+Push detection only reads tracks, so each candidate parameter set replays the logged
+`/tracks` (kept in memory after one read) through a fresh `PushDetector`: hundreds of
+candidates cost seconds, not re-runs of the video. Candidates are scored by push F1 against
+ground truth; the best few are also run through features and the CRF for on-line accuracy and
+TTCC when the truth has goal labels.
+
+Ground truth per log: a `truth.json` from `boxintent synth`, or a CSV of hand-labelled push
+ends with header `t_end_s` and optional `x_end_m,y_end_m` (one row per push; a detected push
+matches when its end is within 1.5 s, and within 0.15 arena radii when positions are given).
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import math
+import sys
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.config import PipelineConfig, config_from_dict, section_to_toml
+from pipeline.errors import ConfigError, InputError
+from pipeline.outputs import prepare_out_dir
+from pipeline.records import NS_PER_S, PushEvent, Track
+
+TUNE_FILES = ("tune_push.csv", "push.toml", "tune_push.png")
+HAND_LABEL_POS_TOL_R = 0.15
+PUSH_MATCH_S = 1.5
+SEARCH_FACTOR = 2.5  # candidates span [default / f, default * f], log-uniform
+
+
+@dataclass(frozen=True, slots=True)
+class HandPush:
+    t_end_s: float
+    end_xy_m: tuple[float, float] | None
+
+
+@dataclass(slots=True)
+class TuneScene:
+    name: str
+    tracks_by_frame: list[list[Track]]
+    truth: object | None  # SceneTruth
+    hand_pushes: list[HandPush] | None
+    track_to_box: dict[int, int]
+    arena_radius_m: float
+
+
+@dataclass(frozen=True, slots=True)
+class Candidate:
+    params: object  # PushParams
+    f1: float
+    precision: float
+    recall: float
+    accuracy: float = math.nan
+    mean_ttcc_obs: float = math.nan
+
+
+def read_hand_labels(path: Path) -> list[HandPush]:
+    try:
+        with Path(path).open(newline="") as fh:
+            reader = csv.DictReader(fh)
+            if not reader.fieldnames or "t_end_s" not in reader.fieldnames:
+                raise InputError(f"{path}: hand-labelled push CSV needs a header with t_end_s")
+            out = []
+            for line, row in enumerate(reader, start=2):
+                try:
+                    xy = None
+                    if row.get("x_end_m") not in (None, "") and row.get("y_end_m") not in (None, ""):
+                        xy = (float(row["x_end_m"]), float(row["y_end_m"]))
+                    out.append(HandPush(float(row["t_end_s"]), xy))
+                except (TypeError, ValueError):
+                    raise InputError(f"{path}: line {line}: t_end_s/x_end_m/y_end_m must be numbers") from None
+            return out
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not a text CSV file") from None
+
+
+def load_scene(log_path: Path, truth_path: Path) -> tuple[TuneScene, dict]:
+    from pipeline.mcap_log import TOPIC_TRACKS, read_log
+    from pipeline.replay import logged_run
+    from recordings.truth import load_truth
+    from tracking.evaluation import track_to_box_map
+
+    config, run, arena = logged_run(log_path)
+    tracks_by_frame = [msg.value for msg in read_log(log_path, topics=[TOPIC_TRACKS], require=[TOPIC_TRACKS])]
+    truth = hand = None
+    mapping: dict[int, int] = {}
+    if Path(truth_path).suffix.lower() == ".json":
+        truth = load_truth(truth_path)
+        mapping = track_to_box_map(truth, tracks_by_frame)
+    else:
+        hand = read_hand_labels(truth_path)
+    radius = float(run.get("arena_radius_m", arena.radius_m))
+    return TuneScene(str(log_path), tracks_by_frame, truth, hand, mapping, radius), config
+
+
+def detect(params, tracks_by_frame: list[list[Track]]) -> list[PushEvent]:
+    from tracking.push_detection import PushDetector
+
+    detector = PushDetector(params)
+    out: list[PushEvent] = []
+    for tracks in tracks_by_frame:
+        out += detector.update(tracks)
+    return out
+
+
+def push_scores(scene: TuneScene, pushes: list[PushEvent]) -> tuple[int, int, int]:
+    """(true positives, detected, true) for one scene."""
+    from tracking.evaluation import score_pushes
+
+    if scene.truth is not None:
+        p, r, _ = score_pushes(
+            scene.truth, pushes, scene.track_to_box, side_m=float(np.mean([b.side_m for b in scene.truth.boxes]))
+        )
+        n_true = len(scene.truth.pushes)
+        return int(round(r * n_true)), len(pushes), n_true
+    used: set[int] = set()
+    tp = 0
+    tol = HAND_LABEL_POS_TOL_R * scene.arena_radius_m
+    for p in sorted(pushes, key=lambda e: e.t_end_ns):
+        best = None
+        for j, h in enumerate(scene.hand_pushes or []):
+            if j in used or abs(p.t_end_ns / NS_PER_S - h.t_end_s) > PUSH_MATCH_S:
+                continue
+            if h.end_xy_m is not None and math.dist(p.end_xy_m, h.end_xy_m) > tol:
+                continue
+            if best is None or abs(h.t_end_s - p.t_end_ns / NS_PER_S) < abs(
+                scene.hand_pushes[best].t_end_s - p.t_end_ns / NS_PER_S
+            ):
+                best = j
+        if best is not None:
+            used.add(best)
+            tp += 1
+    return tp, len(pushes), len(scene.hand_pushes or [])
+
+
+def f1_of(scenes: list[TuneScene], params) -> tuple[float, float, float]:
+    tp = det = true = 0
+    for scene in scenes:
+        a, b, c = push_scores(scene, detect(params, scene.tracks_by_frame))
+        tp, det, true = tp + a, det + b, true + c
+    precision = tp / det if det else (1.0 if not true else 0.0)
+    recall = tp / true if true else 1.0
+    f1 = 2 * precision * recall / (precision + recall) if precision + recall else 0.0
+    return f1, precision, recall
+
+
+def tunable_fields(params) -> list[str]:
+    """Positive float thresholds of the push parameters (the search space)."""
+    return [
+        f.name for f in fields(params) if isinstance(getattr(params, f.name), float) and getattr(params, f.name) > 0
+    ]
+
+
+def sample_candidates(default, n: int, rng: np.random.Generator) -> list:
+    names = tunable_fields(default)
+    out = [default]
+    attempts = 0
+    while len(out) < n and attempts < 50 * n:
+        attempts += 1
+        values = {k: float(getattr(default, k) * SEARCH_FACTOR ** rng.uniform(-1, 1)) for k in names}
+        try:
+            out.append(dataclasses.replace(default, **values))
+        except ConfigError:
+            continue  # e.g. rest speed drawn above move speed
+    return out
+
+
+def downstream_scores(scenes: list[TuneScene], config: PipelineConfig, model) -> tuple[float, float]:
+    """Mean on-line accuracy and TTCC (observations) over scenes with goal labels."""
+    from models.metrics import summarize
+
+    from models.dataset import labels_at
+    from pipeline.downstream import DownstreamStages
+    from pipeline.records import LABELS
+
+    accs, ttccs = [], []
+    for scene in scenes:
+        if scene.truth is None:
+            continue
+        stages = DownstreamStages(config, arena_radius_m=scene.arena_radius_m, model=model)
+        estimates = []
+        last = 0
+        for tracks in scene.tracks_by_frame:
+            if tracks:
+                estimates += stages.on_tracks(tracks, frame=tracks[0].frame, t_ns=tracks[0].t_ns).estimates
+                last = tracks[0].t_ns
+        estimates += stages.finish(last_t_ns=last).estimates
+        if not estimates:
+            continue
+        t_s = np.array([e.t_ns / NS_PER_S for e in estimates])
+        y_true = labels_at(scene.truth, t_s)
+        y_pred = np.array([LABELS.index(e.label) for e in estimates])
+        stats = summarize(y_true, y_pred, rate_hz=config.features.rate_hz)
+        accs.append(stats["accuracy"])
+        ttccs.append(stats["mean_ttcc_obs"])
+    return (float(np.mean(accs)) if accs else math.nan, float(np.mean(ttccs)) if ttccs else math.nan)
+
+
+def tune_push(
+    logs: list[Path],
+    *,
+    truth_paths: list[Path],
+    config: PipelineConfig | None,
+    out_dir: Path,
+    trials: int = 60,
+    seed: int = 0,
+    top_k: int = 5,
+    force: bool = False,
+    progress: bool = True,
+) -> list[Candidate]:
+    """Random search around the configured push parameters; the defaults are always candidate 0."""
+    from pipeline.model_io import load_model
+
+    if len(logs) != len(truth_paths):
+        raise InputError(f"got {len(logs)} logs but {len(truth_paths)} --truth files; give one truth per log")
+    if trials < 1:
+        raise InputError("--trials must be >= 1")
+    out_dir = prepare_out_dir(out_dir, force=force, files=TUNE_FILES)
+    scenes = []
+    logged_config = None
+    for log, truth in zip(logs, truth_paths, strict=True):
+        scene, logged_config = load_scene(Path(log), Path(truth))
+        scenes.append(scene)
+    config = config if config is not None else config_from_dict(logged_config)
+    rng = np.random.default_rng(seed)
+    candidates = sample_candidates(config.push, trials, rng)
+    iterator = candidates
+    if progress:
+        from tqdm import tqdm
+
+        iterator = tqdm(candidates, desc="tune-push", unit="set", file=sys.stderr)
+    scored = [Candidate(p, *f1_of(scenes, p)) for p in iterator]
+    default = scored[0]
+    ranked = sorted(scored, key=lambda c: (-c.f1, scored.index(c)))
+    try:
+        model = load_model(None, config)
+    except (InputError, ConfigError):
+        model = None
+    if model is not None and any(s.truth is not None for s in scenes):
+        head = {id(c) for c in ranked[:top_k]} | {id(default)}
+        scored = [
+            dataclasses.replace(
+                c,
+                **dict(
+                    zip(
+                        ("accuracy", "mean_ttcc_obs"),
+                        downstream_scores(scenes, config.replace(push=c.params), model),
+                        strict=True,
+                    )
+                ),
+            )
+            if id(c) in head
+            else c
+            for c in scored
+        ]
+        default = scored[0]
+        ranked = sorted(scored, key=lambda c: (-c.f1, scored.index(c)))
+    best = ranked[0]
+    _write_outputs(out_dir, ranked, default, best)
+    print(_format_table(ranked[: max(top_k, 10)], default))
+    print(
+        f"best push F1 {best.f1:.3f} vs defaults {default.f1:.3f} ({best.f1 - default.f1:+.3f}); "
+        f"best section written to {out_dir / 'push.toml'}"
+    )
+    return ranked
+
+
+def _format_table(rows: list[Candidate], default: Candidate) -> str:
+    names = tunable_fields(default.params)
+    head = f"{'rank':>4} {'F1':>6} {'P':>6} {'R':>6} {'acc':>6} {'TTCC':>6}  " + " ".join(f"{n:>14}" for n in names)
+    lines = [head]
+    for i, c in enumerate(rows, start=1):
+        tag = " (defaults)" if c is default else ""
+        lines.append(
+            f"{i:4d} {c.f1:6.3f} {c.precision:6.3f} {c.recall:6.3f} {c.accuracy:6.3f} {c.mean_ttcc_obs:6.1f}  "
+            + " ".join(f"{getattr(c.params, n):14.4g}" for n in names)
+            + tag
+        )
+    return "\n".join(lines)
+
+
+def _write_outputs(out_dir: Path, ranked: list[Candidate], default: Candidate, best: Candidate) -> None:
+    names = tunable_fields(default.params)
+    with (out_dir / "tune_push.csv").open("w", newline="") as fh:
+        writer = csv.writer(fh, lineterminator="\n")
+        writer.writerow(["rank", "f1", "precision", "recall", "accuracy", "mean_ttcc_obs", "is_default", *names])
+        for i, c in enumerate(ranked, start=1):
+            writer.writerow(
+                [
+                    i,
+                    f"{c.f1:.4f}",
+                    f"{c.precision:.4f}",
+                    f"{c.recall:.4f}",
+                    f"{c.accuracy:.4f}",
+                    f"{c.mean_ttcc_obs:.2f}",
+                    int(c is default),
+                    *(f"{getattr(c.params, n):.6g}" for n in names),
+                ]
+            )
+    (out_dir / "push.toml").write_text(
+        f"# best of {len(ranked)} candidates by push F1 ({best.f1:.3f}; defaults {default.f1:.3f})\n"
+        + section_to_toml("push", best.params)
+    )
+    _plot(out_dir / "tune_push.png", ranked, names)
+
+
+def _plot(path: Path, ranked: list[Candidate], names: list[str]) -> None:
+    """F1 over the two thresholds it depends on most (largest rank correlation with F1)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from scipy.stats import spearmanr
+
+    f1 = np.array([c.f1 for c in ranked])
+    values = {n: np.array([getattr(c.params, n) for c in ranked]) for n in names}
+
+    def strength(n: str) -> float:
+        if np.ptp(values[n]) == 0 or np.ptp(f1) == 0:
+            return 0.0
+        rho = spearmanr(values[n], f1).statistic
+        return abs(float(rho)) if np.isfinite(rho) else 0.0
+
+    pick = sorted(names, key=strength, reverse=True)[:2]
+    fig, ax = plt.subplots(figsize=(6.5, 5))
+    if len(pick) == 2:
+        sc = ax.scatter(values[pick[0]], values[pick[1]], c=f1, cmap="viridis", s=40, edgecolors="k", linewidths=0.3)
+        ax.scatter(
+            [getattr(ranked[0].params, pick[0])],
+            [getattr(ranked[0].params, pick[1])],
+            marker="*",
+            s=250,
+            c="red",
+            label="best",
+        )
+        ax.set_xlabel(pick[0])
+        ax.set_ylabel(pick[1])
+        fig.colorbar(sc, ax=ax, label="push F1")
+        ax.legend(loc="best")
+    ax.set_title("push F1 across candidate thresholds")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
