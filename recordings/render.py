@@ -116,7 +116,7 @@ class RenderParams:
     shirt_sat_max: float = 0.3
     shirt_val_range: tuple[float, float] = (0.25, 0.75)
     head_val_max: float = 0.25
-    skin_sat_range: tuple[float, float] = (0.2, 0.42)
+    skin_sat_range: tuple[float, float] = (0.15, 0.35)
     skin_hue_range_deg: tuple[float, float] = (15.0, 32.0)
     # "skin": bare arms; "sleeve": arms in the shirt colour; "random": chosen per seed.
     arms: str = "random"
@@ -349,7 +349,7 @@ class SceneRenderer:
         shirt = _hsv_to_bgr(
             rng.uniform(0, 360), rng.uniform(0.0, p.shirt_sat_max), rng.uniform(*p.shirt_val_range)
         )
-        head = _hsv_to_bgr(rng.uniform(15, 40), rng.uniform(0.1, 0.5), rng.uniform(0.04, p.head_val_max))
+        head = _hsv_to_bgr(rng.uniform(15, 40), rng.uniform(0.05, 0.35), rng.uniform(0.04, p.head_val_max))
         skin = _hsv_to_bgr(
             rng.uniform(*p.skin_hue_range_deg), rng.uniform(*p.skin_sat_range), rng.uniform(0.45, 0.85)
         )
