@@ -84,6 +84,15 @@ class WindowSpeed:
         self._t.clear()
         self._xy.clear()
 
+    def settled_since(self, radius_m: float) -> tuple[float, tuple[float, float]] | None:
+        """Earliest window point after which every point lies within `radius_m` of the last one."""
+        if not self._t:
+            return None
+        xy = np.array(self._xy, dtype=float)  # (n,2)
+        far = np.flatnonzero(np.linalg.norm(xy - xy[-1], axis=1) > radius_m)
+        k = int(far[-1]) + 1 if len(far) else 0
+        return self._t[k], self._xy[k]
+
     def add(self, t_s: float, xy_m: tuple[float, float]) -> SpeedSample | None:
         """Add a visible position; return the estimate once the window spans half its length."""
         self._t.append(t_s)
@@ -139,14 +148,22 @@ class PushHysteresis:
             self._last_rest_t = None  # hidden time is not rest time
             if self._last_visible is not None:
                 t_prev, xy_prev = self._last_visible
-                if t_s - t_prev > p.speed_window_s:
-                    self._speed.clear()
                 jump = math.hypot(track.xy_m[0] - xy_prev[0], track.xy_m[1] - xy_prev[1])
                 if jump >= p.min_push_dist_m:
                     if self.moving:
                         self._rest_since = None  # it moved while hidden: the pause is over
                     else:
                         self._begin(t_prev, xy_prev)
+                elif self.moving and self._rest_since is None:
+                    # Back where it vanished: it had stopped by then. The window lags, so
+                    # recover when it settled from the positions seen just before hiding;
+                    # only that visible time counts as rest.
+                    settled = self._speed.settled_since(p.rest_speed_mps * p.speed_window_s)
+                    if settled is not None:
+                        self._rest_since = SpeedSample(settled[0], settled[1], (0.0, 0.0))
+                        self._rest_s = t_prev - settled[0]
+                if t_s - t_prev > p.speed_window_s:
+                    self._speed.clear()
         self._last_visible = (t_s, track.xy_m)
         sample = self._speed.add(t_s, track.xy_m)
         if sample is None:

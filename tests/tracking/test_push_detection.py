@@ -1,0 +1,182 @@
+"""PushDetector on synthetic speed profiles."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pipeline.errors import ConfigError
+from pipeline.records import NS_PER_S, Track, s_to_ns
+from tracking.push_detection import PushDetector, PushParams, WindowSpeed, detect_pushes_from_positions
+
+FPS = 15.0
+
+
+def profile(segments: list[tuple[float, float]], *, fps: float = FPS, heading_rad: float = 0.3):
+    """(T,) times and (T,1,2) positions of one box following (duration_s, speed_mps) segments."""
+    total = sum(d for d, _ in segments)
+    t = np.arange(0.0, total, 1.0 / fps)
+    bounds = np.cumsum([0.0] + [d for d, _ in segments])
+    speeds = np.array([s for _, s in segments])
+    seg = np.clip(np.searchsorted(bounds, t, side="right") - 1, 0, len(segments) - 1)
+    v = speeds[seg]
+    dist = np.concatenate(([0.0], np.cumsum(v[:-1] / fps)))
+    direction = np.array([np.cos(heading_rad), np.sin(heading_rad)])
+    return t, (dist[:, None] * direction[None, :])[:, None, :]
+
+
+def events_for(t, xy, visible=None, params=None):
+    return detect_pushes_from_positions(t, [7], ["red"], xy, visible, params)
+
+
+def test_simple_push_gives_one_event_with_start_and_end():
+    t, xy = profile([(2.0, 0.0), (2.0, 0.3), (3.0, 0.0)])
+    (ev,) = events_for(t, xy)
+    assert ev.track_id == 7 and ev.color == "red"
+    assert ev.t_start_ns / NS_PER_S == pytest.approx(2.0, abs=0.25)
+    assert ev.t_end_ns / NS_PER_S == pytest.approx(4.0, abs=0.3)
+    assert np.hypot(*ev.start_xy_m) < 0.05
+    assert np.hypot(*ev.end_xy_m) == pytest.approx(0.6, abs=0.05)
+
+
+@pytest.mark.parametrize(
+    "pause_s, n_events",
+    [(0.4, 1), (0.7, 1), (2.0, 2), (3.0, 2)],
+)
+def test_pause_mid_push(pause_s, n_events):
+    params = PushParams()
+    t, xy = profile([(2.0, 0.0), (1.5, 0.3), (pause_s, 0.0), (1.5, 0.3), (3.0, 0.0)])
+    events = events_for(t, xy, params=params)
+    assert len(events) == n_events
+    assert events[0].t_start_ns / NS_PER_S == pytest.approx(2.0, abs=0.25)
+    assert events[-1].t_end_ns / NS_PER_S == pytest.approx(5.0 + pause_s, abs=0.3)
+    if n_events == 2:
+        assert events[0].t_end_ns / NS_PER_S == pytest.approx(3.5, abs=0.3)
+        assert events[1].t_start_ns / NS_PER_S == pytest.approx(3.5 + pause_s, abs=0.25)
+        assert events[0].t_end_ns < events[1].t_start_ns
+
+
+@pytest.mark.parametrize("min_push_dist_m, n_events", [(0.2, 1), (0.4, 0)])
+def test_displacement_below_min_push_dist_is_not_a_push(min_push_dist_m, n_events):
+    t, xy = profile([(2.0, 0.0), (1.0, 0.3), (3.0, 0.0)])  # 0.3 m moved
+    assert len(events_for(t, xy, params=PushParams(min_push_dist_m=min_push_dist_m))) == n_events
+
+
+@pytest.mark.parametrize("arena_radius_m", [0.8, 1.5, 2.0])
+def test_detection_jitter_at_rest_gives_no_push(arena_radius_m):
+    rng = np.random.default_rng(int(arena_radius_m * 10))
+    t = np.arange(0.0, 60.0, 1.0 / FPS)
+    xy = rng.normal(0.0, 0.01 * arena_radius_m, (t.shape[0], 3, 2))
+    # plus a small wobble: 2 cm at 1 Hz, as when the person brushes a box
+    xy[:, 1, 0] += 0.02 * np.sin(2 * np.pi * t)
+    events = detect_pushes_from_positions(t, [0, 1, 2], ["red", "green", "blue"], xy)
+    assert events == []
+
+
+def test_a_nudge_shorter_than_min_push_dist_gives_no_push():
+    t, xy = profile([(2.0, 0.0), (0.3, 0.25), (3.0, 0.0)])  # 7.5 cm
+    assert events_for(t, xy) == []
+
+
+@pytest.mark.parametrize("arena_radius_m", [0.8, 1.5, 2.0])
+@pytest.mark.parametrize("push_speed_mps", [0.2, 0.5])
+def test_noisy_positions_still_give_one_push(arena_radius_m, push_speed_mps):
+    rng = np.random.default_rng(int(100 * arena_radius_m + 10 * push_speed_mps))
+    dur = 0.6 * arena_radius_m / push_speed_mps
+    t, xy = profile([(3.0, 0.0), (dur, push_speed_mps), (4.0, 0.0)])
+    truth_end = xy[-1, 0].copy()
+    xy = xy + rng.normal(0.0, 0.01 * arena_radius_m, xy.shape)
+    (ev,) = events_for(t, xy)
+    assert ev.t_start_ns / NS_PER_S == pytest.approx(3.0, abs=0.4)
+    assert ev.t_end_ns / NS_PER_S == pytest.approx(3.0 + dur, abs=0.5)
+    assert np.hypot(*(np.array(ev.end_xy_m) - truth_end)) < 0.1 * arena_radius_m
+
+
+def test_occlusion_during_rest_does_not_end_the_push_while_hidden():
+    params = PushParams()
+    t, xy = profile([(2.0, 0.0), (2.0, 0.3), (0.4, 0.0), (2.0, 0.0), (4.0, 0.0)])
+    vis = np.ones((t.shape[0], 1), dtype=bool)
+    hidden = (t >= 4.4) & (t < 6.4)
+    vis[hidden, 0] = False
+    det = PushDetector(params)
+    finished_at = []
+    for f in range(t.shape[0]):
+        tr = Track(f, s_to_ns(t[f]), 3, "blue", tuple(xy[f, 0]), (0.0, 0.0), bool(vis[f, 0]), 0.0)
+        if det.update([tr]):
+            finished_at.append(t[f])
+        if hidden[f]:
+            assert [a.track_id for a in det.active()] == [3]
+    assert len(finished_at) == 1
+    # visible rest before hiding is < min_rest_s, so the push can only end after reappearing
+    assert finished_at[0] > 6.4
+    (ev,) = det.pushes
+    assert ev.t_end_ns / NS_PER_S == pytest.approx(4.0, abs=0.3)
+
+
+def test_box_pushed_while_hidden_gives_a_push_from_its_last_visible_place():
+    t, xy = profile([(3.0, 0.0), (2.0, 0.25), (4.0, 0.0)])
+    vis = np.ones((t.shape[0], 1), dtype=bool)
+    vis[(t >= 2.5) & (t < 5.5), 0] = False
+    (ev,) = events_for(t, xy, vis)
+    assert ev.t_start_ns / NS_PER_S == pytest.approx(2.5, abs=0.1)
+    assert np.hypot(*(np.array(ev.end_xy_m) - xy[-1, 0])) < 0.05
+
+
+def test_active_push_is_reported_while_moving_and_cleared_after():
+    t, xy = profile([(2.0, 0.0), (3.0, 0.3), (3.0, 0.0)])
+    det = PushDetector()
+    active_at = {}
+    for f in range(t.shape[0]):
+        det.update([Track(f, s_to_ns(t[f]), 0, "green", tuple(xy[f, 0]), (0.0, 0.0), True, 0.0)])
+        active_at[round(t[f], 3)] = det.active()
+    mid = active_at[min(active_at, key=lambda k: abs(k - 4.0))]
+    assert len(mid) == 1 and mid[0].t_start_ns / NS_PER_S == pytest.approx(2.0, abs=0.25)
+    assert mid[0].v_mps[0] > 0.2
+    assert active_at[max(active_at)] == []
+    assert len(det.pushes) == 1
+
+
+def test_pushes_of_several_boxes_are_ordered_oldest_first():
+    t, a = profile([(1.0, 0.0), (2.0, 0.3), (6.0, 0.0)])
+    _, b = profile([(4.0, 0.0), (2.0, 0.3), (3.0, 0.0)])
+    xy = np.concatenate((b, a), axis=1)
+    events = detect_pushes_from_positions(t, [5, 9], ["red", "blue"], xy)
+    assert [e.track_id for e in events] == [9, 5]
+    assert events[0].t_end_ns < events[1].t_end_ns
+
+
+def test_low_observation_rate_works():
+    t, xy = profile([(3.0, 0.0), (3.0, 0.3), (5.0, 0.0)], fps=2.0)
+    (ev,) = events_for(t, xy)
+    assert ev.t_start_ns / NS_PER_S == pytest.approx(3.0, abs=0.6)
+
+
+def test_window_speed_is_the_least_squares_slope_at_the_mean_time():
+    ws = WindowSpeed(1.0)
+    out = None
+    for k in range(16):
+        out = ws.add(k / 15.0, (0.2 * k / 15.0, -0.1 * k / 15.0))
+    assert out is not None
+    assert out.v_mps == pytest.approx((0.2, -0.1))
+    assert out.t_s == pytest.approx(0.5)
+    assert out.xy_m == pytest.approx((0.1, -0.05))
+
+
+def test_detect_pushes_checks_shapes():
+    with pytest.raises(ValueError, match="xy_m"):
+        detect_pushes_from_positions(np.arange(5.0), [0, 1], ["red", "red"], np.zeros((5, 3, 2)))
+
+
+@pytest.mark.parametrize(
+    "kwargs, key",
+    [
+        ({"rest_speed_mps": 0.2, "move_speed_mps": 0.1}, "rest_speed_mps"),
+        ({"min_rest_s": 0.0}, "min_rest_s"),
+        ({"min_move_s": -1.0}, "min_move_s"),
+        ({"min_push_dist_m": float("nan")}, "min_push_dist_m"),
+        ({"speed_window_s": 0.0}, "speed_window_s"),
+    ],
+)
+def test_params_are_validated(kwargs, key):
+    with pytest.raises(ConfigError, match=key):
+        PushParams(**kwargs)
