@@ -1,0 +1,91 @@
+"""Constant-velocity box filter."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pipeline.errors import ConfigError
+from tracking.kalman import BoxFilter, KalmanSettings, cv_process_noise, cv_transition, make_cv_filter
+
+
+@pytest.mark.parametrize("dt_s", [1 / 30, 1 / 15, 0.5, 1.3])
+def test_constant_velocity_prediction(dt_s):
+    f = BoxFilter((0.2, -0.1), KalmanSettings())
+    f.kf.x = np.array([0.2, -0.1, 0.3, -0.2])
+    f.predict(dt_s)
+    assert f.xy_m == pytest.approx([0.2 + 0.3 * dt_s, -0.1 - 0.2 * dt_s])
+    assert f.v_mps == pytest.approx([0.3, -0.2])
+    assert f.kf.x_prior == pytest.approx(f.state)
+
+
+def test_coasting_damps_velocity_and_integrates_it():
+    s = KalmanSettings(coast_velocity_tau_s=0.5)
+    f = BoxFilter((0.0, 0.0), s)
+    f.kf.x = np.array([0.0, 0.0, 0.4, 0.0])
+    f.predict(1.0, coasting=True)
+    a = np.exp(-1.0 / 0.5)
+    assert f.v_mps[0] == pytest.approx(0.4 * a)
+    assert f.xy_m[0] == pytest.approx(0.4 * 0.5 * (1 - a))
+
+
+def test_covariance_grows_while_coasting_and_update_reduces_it():
+    f = BoxFilter((0.0, 0.0), KalmanSettings(max_pos_std_m=0.5))
+    stds = []
+    for _ in range(60):
+        f.predict(1 / 15, coasting=True)
+        stds.append(f.pos_std_m)
+    assert np.all(np.diff(stds) >= 0) and stds[-1] > 3 * stds[0]
+    assert stds[-1] <= 0.5 + 1e-9  # capped
+    before = f.pos_std_m
+    f.update((0.01, 0.0))
+    assert f.pos_std_m < before
+    assert np.allclose(f.kf.x_post, f.state)
+    assert np.all(np.linalg.eigvalsh(f.kf.P) > 0)
+
+
+def test_inflated_measurement_noise_moves_the_estimate_less():
+    moves = []
+    for std in (0.02, 0.1):
+        f = BoxFilter((0.0, 0.0), KalmanSettings())
+        for _ in range(10):
+            f.predict(1 / 15)
+            f.update((0.0, 0.0))
+        f.predict(1 / 15)
+        f.update((0.05, 0.0), meas_std_m=std)
+        moves.append(f.xy_m[0])
+    assert 0 < moves[1] < moves[0]
+
+
+def test_velocity_is_learned_from_irregular_timestamps():
+    rng = np.random.default_rng(0)
+    f = BoxFilter((0.0, 0.0), KalmanSettings(pos_meas_std_m=0.01))
+    t = 0.0
+    v = []
+    for _ in range(200):
+        dt = rng.uniform(0.02, 0.2)
+        t += dt
+        f.predict(dt)
+        f.update((0.25 * t + rng.normal(0, 0.01), -0.1 * t + rng.normal(0, 0.01)))
+        v.append(f.v_mps)
+    # unbiased on average (a filter assuming a fixed step would be off by the step ratio)
+    assert np.mean(v[100:], axis=0) == pytest.approx([0.25, -0.1], abs=0.02)
+
+
+def test_factory_and_model_matrices():
+    kf = make_cv_filter((1.0, 2.0), KalmanSettings(pos_meas_std_m=0.05))
+    assert kf.x == pytest.approx([1.0, 2.0, 0.0, 0.0])
+    assert kf.R == pytest.approx(np.eye(2) * 0.0025)
+    F = cv_transition(0.5)
+    assert F @ np.array([0, 0, 1.0, 2.0]) == pytest.approx([0.5, 1.0, 1.0, 2.0])
+    Q = cv_process_noise(0.5, 2.0)
+    assert Q == pytest.approx(Q.T)
+    assert Q[0, 0] == pytest.approx(4.0 * 0.5**4 / 4)
+
+
+@pytest.mark.parametrize("key", ["pos_meas_std_m", "accel_std_mps2", "init_vel_std_mps",
+                                 "coast_velocity_tau_s", "max_pos_std_m"])
+@pytest.mark.parametrize("bad", [0.0, -1.0, float("inf")])
+def test_settings_are_validated(key, bad):
+    with pytest.raises(ConfigError, match=key):
+        KalmanSettings(**{key: bad})
