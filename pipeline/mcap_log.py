@@ -763,7 +763,7 @@ def _is_complete(path: Path) -> bool:
         f.seek(0)
         try:
             make_reader(f).get_summary()
-        except _truncation_errors():
+        except (*_truncation_errors(), OSError):  # OSError: shorter than a footer
             return False
     return True
 

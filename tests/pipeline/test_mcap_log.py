@@ -391,3 +391,15 @@ def test_logging_cost_per_message(tmp_path: Path) -> None:
         print(f"\nviews={views}: detections {1e6 * (t1 - t0) / n:.1f} us/msg, tracks {1e6 * (t2 - t1) / n:.1f} us/msg"
               f" (avg {np.mean([len(d) * 3 for _, d, _ in frames]):.0f} records/msg)")
         assert sum(1 for _ in read_log(path, topics=[TOPIC_TRACKS])) == n
+
+
+@pytest.mark.parametrize("n_bytes", [8, 40, 300])
+def test_cut_before_the_first_chunk_reads_empty(scene, tmp_path: Path, n_bytes: int) -> None:
+    path, _ = scene
+    cut = tmp_path / "early.mcap"
+    _cut(path, cut, n_bytes)
+    with pytest.warns(TruncatedLogWarning):
+        assert list(read_log(cut)) == []
+    assert repair_log(cut, tmp_path / "early_fixed.mcap") == 0
+    with open(tmp_path / "early_fixed.mcap", "rb") as f:
+        assert sum(1 for _ in make_reader(f).iter_messages()) == 0
