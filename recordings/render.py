@@ -50,6 +50,19 @@ _GAIN_ONE = 128.0
 _STREAM_BACKGROUND, _STREAM_LIGHT, _STREAM_NOISE, _STREAM_BOXES, _STREAM_PERSON = range(5)
 
 
+_TUPLE_FIELDS: tuple[str, ...] = (
+    "arena_center_offset_frac",
+    "floor_bgr",
+    "wall_bgr",
+    "outside_bgr",
+    "sat_range",
+    "val_range",
+    "shirt_val_range",
+    "skin_sat_range",
+    "skin_hue_range_deg",
+)
+
+
 def _fail(key: str, value: object, allowed: str) -> ConfigError:
     return ConfigError(f"render.{key} = {value!r} is not allowed; expected {allowed}")
 
@@ -122,6 +135,11 @@ class RenderParams:
     arms: str = "random"
 
     def __post_init__(self) -> None:
+        # A TOML/JSON config gives lists; keep the dataclass hashable and comparable with tuples.
+        for key in _TUPLE_FIELDS:
+            value = getattr(self, key)
+            if isinstance(value, list):
+                object.__setattr__(self, key, tuple(value))
         _check_range("arena_radius_frac_h", self.arena_radius_frac_h, 0.3, 0.5)
         off = self.arena_center_offset_frac
         if not (
@@ -153,11 +171,7 @@ class RenderParams:
         _check_range("hue_jitter_deg", self.hue_jitter_deg, 0.0, 10.0)
         _check_interval("sat_range", self.sat_range, 0.5, 1.0)
         _check_interval("val_range", self.val_range, 0.4, 1.0)
-        if (
-            not isinstance(self.outline_px, int)
-            or isinstance(self.outline_px, bool)
-            or not (0 <= self.outline_px <= 4)
-        ):
+        if not isinstance(self.outline_px, int) or isinstance(self.outline_px, bool) or not (0 <= self.outline_px <= 4):
             raise _fail("outline_px", self.outline_px, "an integer in [0, 4] (0 disables)")
         if self.jpeg_quality is not None and (
             not isinstance(self.jpeg_quality, int)
@@ -280,9 +294,7 @@ class SceneRenderer:
         # the anti-aliased edge.
         in_floor = np.clip(r + 0.5 - dist, 0.0, 1.0)[..., None]
         in_arena = np.clip(r + self._wall_px + 0.5 - dist, 0.0, 1.0)[..., None]
-        texture = 0.8 * _smooth_field(rng, h, w, max(4, h // 24)) + 0.6 * rng.standard_normal(
-            (h, w), dtype=np.float32
-        )
+        texture = 0.8 * _smooth_field(rng, h, w, max(4, h // 24)) + 0.6 * rng.standard_normal((h, w), dtype=np.float32)
         # 0.8^2 + 0.6^2 = 1, so the mix has unit std before scaling.
         texture *= p.floor_texture_std
         floor = np.asarray(p.floor_bgr, np.float32) + texture[..., None]
@@ -346,13 +358,9 @@ class SceneRenderer:
 
     def _make_person(self, rng: np.random.Generator) -> _Person:
         p = self.params
-        shirt = _hsv_to_bgr(
-            rng.uniform(0, 360), rng.uniform(0.0, p.shirt_sat_max), rng.uniform(*p.shirt_val_range)
-        )
+        shirt = _hsv_to_bgr(rng.uniform(0, 360), rng.uniform(0.0, p.shirt_sat_max), rng.uniform(*p.shirt_val_range))
         head = _hsv_to_bgr(rng.uniform(15, 40), rng.uniform(0.05, 0.35), rng.uniform(0.04, p.head_val_max))
-        skin = _hsv_to_bgr(
-            rng.uniform(*p.skin_hue_range_deg), rng.uniform(*p.skin_sat_range), rng.uniform(0.45, 0.85)
-        )
+        skin = _hsv_to_bgr(rng.uniform(*p.skin_hue_range_deg), rng.uniform(*p.skin_sat_range), rng.uniform(0.45, 0.85))
         style = p.arms if p.arms != "random" else ("skin" if rng.random() < 0.5 else "sleeve")
         arm = skin if style == "skin" else _scaled(shirt, 0.8)
         return _Person(shirt, _scaled(shirt, 0.6), head, skin, arm)
@@ -396,9 +404,7 @@ class SceneRenderer:
             pts = _fixed(self.calibration.world_to_px(corners_m))
             cv2.fillConvexPoly(frame, pts, self._box_bgr[i], lineType=cv2.LINE_AA, shift=_SHIFT)
             if self.params.outline_px > 0:
-                cv2.polylines(
-                    frame, [pts], True, self._box_outline_bgr[i], self.params.outline_px, cv2.LINE_AA, _SHIFT
-                )
+                cv2.polylines(frame, [pts], True, self._box_outline_bgr[i], self.params.outline_px, cv2.LINE_AA, _SHIFT)
 
     def _draw_person(self, frame: np.ndarray, k: int) -> None:
         t = self.truth
@@ -434,9 +440,7 @@ class SceneRenderer:
 
         # Head seen from above: slightly longer front-to-back, a little ahead of the shoulders.
         head_c = pos + 0.06 * width_m * fwd
-        head_m = (
-            head_c + np.outer(np.cos(th) * 0.19 * width_m, lat) + np.outer(np.sin(th) * 0.23 * width_m, fwd)
-        )
+        head_m = head_c + np.outer(np.cos(th) * 0.19 * width_m, lat) + np.outer(np.sin(th) * 0.23 * width_m, fwd)
         cv2.fillConvexPoly(frame, _fixed(to_px(head_m)), look.head_bgr, lineType=cv2.LINE_AA, shift=_SHIFT)
 
     def _hand_points(
@@ -448,7 +452,8 @@ class SceneRenderer:
         shoulders: np.ndarray,
         width_m: float,
     ) -> np.ndarray:
-        """(2,2) world positions of the hands: on the near face of the target box while pushing,
+        """(2,2) world positions of the hands: on the near face of the target box (`person_target_box`
+        holds a box id) while pushing,
         otherwise held a little in front of the shoulders."""
         t = self.truth
         relaxed = shoulders + 0.3 * width_m * fwd - np.outer([1.0, -1.0], 0.05 * width_m * lat)
@@ -513,18 +518,14 @@ def write_video(
     if codec is None:
         raise BoxIntentError(f"{path}: video suffix must be one of {sorted(VIDEO_CODECS)}")
     if isinstance(fps, bool) or not isinstance(fps, int | float) or not (FPS_RANGE[0] <= fps <= FPS_RANGE[1]):
-        raise ConfigError(
-            f"render.fps = {fps!r} is not allowed; expected a number in [{FPS_RANGE[0]}, {FPS_RANGE[1]}]"
-        )
+        raise ConfigError(f"render.fps = {fps!r} is not allowed; expected a number in [{FPS_RANGE[0]}, {FPS_RANGE[1]}]")
     renderer = SceneRenderer(truth, size=size, params=params, seed=seed)
     w, h = renderer.width, renderer.height
     writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*codec), float(fps), (w, h))
     if not writer.isOpened():
         raise BoxIntentError(f"{path}: OpenCV cannot open a {codec} video writer here")
     try:
-        for k in tqdm(
-            range(truth.n_frames), desc=path.name, unit="frame", file=sys.stderr, disable=not progress
-        ):
+        for k in tqdm(range(truth.n_frames), desc=path.name, unit="frame", file=sys.stderr, disable=not progress):
             writer.write(renderer.render(k))
     finally:
         writer.release()

@@ -342,6 +342,13 @@ def test_invalid_params_name_the_key(changes: dict, key: str):
         replace(RenderParams(), **changes)
 
 
+def test_params_from_a_config_file_accept_lists():
+    params = RenderParams(arena_center_offset_frac=[0.05, 0.0], floor_bgr=[170, 175, 180], sat_range=[0.6, 0.8])
+    assert params == replace(
+        RenderParams(), arena_center_offset_frac=(0.05, 0.0), floor_bgr=(170, 175, 180), sat_range=(0.6, 0.8)
+    )
+
+
 @pytest.mark.parametrize("size", [(319, 240), (640, 239), (1921, 1080), (640.0, 480), (640,)])
 def test_invalid_size_is_rejected(size):
     truth = make_truth([], np.zeros((1, 2)), np.zeros(1))
