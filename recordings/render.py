@@ -452,9 +452,11 @@ class SceneRenderer:
         shoulders: np.ndarray,
         width_m: float,
     ) -> np.ndarray:
-        """(2,2) world positions of the hands: on the near face of the target box (`person_target_box`
-        holds a box id) while pushing,
-        otherwise held a little in front of the shoulders."""
+        """(2,2) world positions of the hands, metres.
+
+        While pushing they rest on the near face of the target box (`person_target_box` holds a
+        box id); otherwise they are held a little in front of the shoulders.
+        """
         t = self.truth
         relaxed = shoulders + 0.3 * width_m * fwd - np.outer([1.0, -1.0], 0.05 * width_m * lat)
         if not bool(t.pushing[k]):
