@@ -77,11 +77,13 @@ class _PerObservation:
 
     def predict(self, X: np.ndarray) -> np.ndarray:
         """(T, D) one sequence -> (T,) label indices."""
-        return np.asarray(self.model_.predict(self._check(X)), dtype=int)
+        X = self._check(X)
+        return np.asarray(self.model_.predict(X), dtype=int)
 
     def predict_proba(self, X: np.ndarray) -> np.ndarray:
         """(T, D) -> (T, len(classes_)) probabilities, columns in `classes_` order."""
-        return self.model_.predict_proba(self._check(X))
+        X = self._check(X)
+        return self.model_.predict_proba(X)
 
     def predict_list(self, X_list: Sequence[np.ndarray]) -> list[np.ndarray]:
         return [self.predict(X) for X in X_list]
