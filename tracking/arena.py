@@ -81,8 +81,10 @@ def calibrate_arena(
     background = _background(frames, p.max_frames)
     h, w = background.shape[:2]
     scale = min(1.0, p.work_height_px / h)
-    small = background if scale == 1.0 else cv2.resize(
-        background, (max(1, round(w * scale)), max(1, round(h * scale))), interpolation=cv2.INTER_AREA
+    small = (
+        background
+        if scale == 1.0
+        else cv2.resize(background, (max(1, round(w * scale)), max(1, round(h * scale))), interpolation=cv2.INTER_AREA)
     )
     sx = small.shape[1] / w
     sy = small.shape[0] / h
@@ -145,9 +147,7 @@ def _hough_candidates(small: np.ndarray, p: ArenaParams) -> list[tuple[float, fl
     return out
 
 
-def _refine(
-    lab: np.ndarray, cand: tuple[float, float, float], p: ArenaParams
-) -> tuple[float, np.ndarray] | None:
+def _refine(lab: np.ndarray, cand: tuple[float, float, float], p: ArenaParams) -> tuple[float, np.ndarray] | None:
     """Ray-cast refinement of one candidate on the (H,W,3) float CIELAB background.
 
     Returns (inlier fraction, [cx, cy, r]) in work pixels, or None when the rays do not agree.

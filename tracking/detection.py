@@ -1,0 +1,334 @@
+"""Colour-blob box detection: one `Detection` per visible box per frame.
+
+Per frame: crop the arena's bounding square, downscale it so that a box is still about a dozen
+pixels wide, convert to HSV once, and for each colour class threshold hue/saturation/value
+inside the floor disk, clean the mask with morphology sized from the expected box side, and
+label connected components. The person is rejected by colour (the shirt and head are
+unsaturated or dark, skin lies outside the box hue ranges) and by size (thin arms vanish in
+the opening; scraps smaller than a visible fraction of one box are dropped).
+
+Touching same-colour boxes give one blob; it holds n = round(area / single-box area) boxes
+and is split by k-means on its pixel coordinates. Boxes are equal squares, so the k-means
+(Voronoi) partition of their union puts a centre on each square, for rows, L shapes and 2x2
+blocks alike, where distance-transform peaks would be ambiguous along the flat ridge of a row.
+k-means is seeded deterministically (farthest-point from the deepest pixel), so the same frame
+always gives the same detections.
+
+The single-box area comes from the box side in metres when given, otherwise it is learned
+from the first frames as the median area of blobs that look like one square (filled
+rotated rectangle, aspect near 1, size within the prior range of box sides).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from pipeline.errors import ConfigError
+from pipeline.records import ArenaCalibration, Detection
+
+
+@dataclass(frozen=True, slots=True)
+class ColorClass:
+    """One box colour. Hue ranges are (lo, hi) in degrees 0-360; lo > hi wraps through 0 (red).
+
+    Saturation and value are fractions 0-1 of the HSV cone."""
+
+    name: str
+    hue_ranges_deg: tuple[tuple[float, float], ...]
+    min_saturation: float = 0.4
+    min_value: float = 0.2
+
+    def __post_init__(self) -> None:
+        if not self.name:
+            raise ConfigError("detection.colors[].name must be a non-empty string")
+        if len(self.hue_ranges_deg) == 0:
+            raise ConfigError(f"detection.colors[{self.name}].hue_ranges_deg needs at least one (lo, hi) pair")
+        for lo, hi in self.hue_ranges_deg:
+            if not (0.0 <= lo <= 360.0 and 0.0 <= hi <= 360.0):
+                raise ConfigError(
+                    f"detection.colors[{self.name}].hue_ranges_deg = ({lo}, {hi}) must lie in [0, 360] degrees"
+                )
+        _check_range(f"colors[{self.name}].min_saturation", self.min_saturation, 0.0, 1.0)
+        _check_range(f"colors[{self.name}].min_value", self.min_value, 0.0, 1.0)
+
+    def cv_bounds(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """inRange (lower, upper) bounds for 8-bit OpenCV HSV (H 0-179, S and V 0-255)."""
+        s_lo = int(np.ceil(self.min_saturation * 255))
+        v_lo = int(np.ceil(self.min_value * 255))
+        out = []
+        for lo, hi in self.hue_ranges_deg:
+            pieces = [(lo, hi)] if lo <= hi else [(lo, 360.0), (0.0, hi)]
+            for a, b in pieces:
+                h_lo = int(np.ceil(a / 2.0))
+                h_hi = min(179, int(np.floor(b / 2.0)))
+                if h_lo <= h_hi:
+                    out.append((np.array([h_lo, s_lo, v_lo], np.uint8), np.array([h_hi, 255, 255], np.uint8)))
+        return out
+
+
+def default_colors() -> tuple[ColorClass, ...]:
+    """Red, green and blue boxes: nominal hue +-10 degrees plus margin for compression and lighting."""
+    return (
+        ColorClass("red", ((345.0, 15.0),), min_saturation=0.42, min_value=0.2),
+        ColorClass("green", ((95.0, 145.0),), min_saturation=0.35, min_value=0.15),
+        ColorClass("blue", ((215.0, 265.0),), min_saturation=0.35, min_value=0.15),
+    )
+
+
+def _check_range(key: str, value: float, lo: float, hi: float) -> None:
+    if not (lo <= value <= hi):
+        raise ConfigError(f"detection.{key} = {value!r} is outside the allowed range [{lo}, {hi}]")
+
+
+@dataclass(frozen=True, slots=True)
+class DetectionParams:
+    """Box detector settings. `_d` = fraction of the arena floor diameter, `_side` = fraction of
+    the expected box side, `_area` = fraction of the single-box area."""
+
+    colors: tuple[ColorClass, ...] = field(default_factory=default_colors)
+    box_side_min_d: float = 0.05  # prior range of the box side ...
+    box_side_max_d: float = 0.09  # ... relative to the floor diameter
+    work_box_side_px: float = 12.0  # downscale until the smallest expected box side is this wide
+    open_side: float = 0.2  # opening kernel (removes speckle and thin arms)
+    close_side: float = 0.12  # closing kernel (fills compression holes, bridges a thin outline)
+    min_visible_area: float = 0.3  # a blob smaller than this is not a box (or too occluded to place)
+    disk_margin_d: float = 0.005  # the floor disk mask reaches this much past the floor edge
+    square_min_fill: float = 0.8  # area / min-area-rect area of a blob taken as one square
+    square_max_aspect: float = 1.35  # long / short side of that rectangle
+    learn_min_samples: int = 3  # square-looking blobs needed before the learned area is used
+    learn_max_frames: int = 50  # stop looking for them after this many frames (prior stays in use)
+    kmeans_iters: int = 20
+
+    def __post_init__(self) -> None:
+        if len(self.colors) == 0:
+            raise ConfigError("detection.colors must list at least one colour class")
+        names = [c.name for c in self.colors]
+        if len(set(names)) != len(names):
+            raise ConfigError(f"detection.colors has duplicate names {names}")
+        _check_range("box_side_min_d", self.box_side_min_d, 0.005, 0.5)
+        _check_range("box_side_max_d", self.box_side_max_d, self.box_side_min_d, 0.5)
+        _check_range("work_box_side_px", self.work_box_side_px, 4.0, 1000.0)
+        _check_range("open_side", self.open_side, 0.0, 0.6)
+        _check_range("close_side", self.close_side, 0.0, 0.6)
+        _check_range("min_visible_area", self.min_visible_area, 0.01, 1.0)
+        _check_range("disk_margin_d", self.disk_margin_d, -0.2, 0.2)
+        _check_range("square_min_fill", self.square_min_fill, 0.3, 1.0)
+        _check_range("square_max_aspect", self.square_max_aspect, 1.0, 3.0)
+        _check_range("learn_min_samples", self.learn_min_samples, 1, 1000)
+        _check_range("learn_max_frames", self.learn_max_frames, 0, 10**6)
+        _check_range("kmeans_iters", self.kmeans_iters, 1, 1000)
+
+
+@dataclass(frozen=True, slots=True)
+class _Blob:
+    color: str
+    xy_work: tuple[float, float]
+    area_work: float
+
+
+class BoxDetector:
+    """Finds boxes in BGR frames of one fixed camera view.
+
+    Learned attributes (work pixels converted to original image pixels):
+    `single_box_area_px_` the area of one unoccluded box (None while only the prior is known).
+    """
+
+    def __init__(self, params: DetectionParams, arena: ArenaCalibration, *, box_side_m: float | None = None):
+        if box_side_m is not None and not box_side_m > 0:
+            raise ConfigError(f"box_side_m = {box_side_m!r} must be > 0 metres")
+        self.params = params
+        self.arena = arena
+        self.box_side_m = box_side_m
+        diam_px = 2.0 * arena.r_px
+        if box_side_m is not None:
+            side_px = box_side_m / arena.m_per_px
+            self._side_range_px = (0.8 * side_px, 1.2 * side_px)
+        else:
+            self._side_range_px = (params.box_side_min_d * diam_px, params.box_side_max_d * diam_px)
+        self.single_box_area_px_: float | None = None
+        self._learn_samples: list[float] = []
+        self._frames_seen = 0
+        self._geometry_for: tuple[int, int] | None = None
+
+    # --- geometry, fixed per image size ---------------------------------------------------------
+
+    def _setup(self, shape: tuple[int, int]) -> None:
+        """Crop window, work scale and floor-disk mask for (H, W) frames."""
+        h, w = shape
+        a, p = self.arena, self.params
+        reach = a.r_px * (1.0 + 2.0 * p.disk_margin_d) + 1.0
+        x0, x1 = max(0, int(np.floor(a.cx_px - reach))), min(w, int(np.ceil(a.cx_px + reach)) + 1)
+        y0, y1 = max(0, int(np.floor(a.cy_px - reach))), min(h, int(np.ceil(a.cy_px + reach)) + 1)
+        if x1 - x0 < 4 or y1 - y0 < 4:
+            raise ConfigError(
+                f"arena circle ({a.cx_px:.0f}, {a.cy_px:.0f}, r={a.r_px:.0f}) lies outside {w}x{h} frames"
+            )
+        scale = min(1.0, p.work_box_side_px / self._side_range_px[0])
+        ww, wh = max(1, round((x1 - x0) * scale)), max(1, round((y1 - y0) * scale))
+        self._crop = (x0, x1, y0, y1)
+        self._work_size = (ww, wh)
+        self._sx, self._sy = ww / (x1 - x0), wh / (y1 - y0)
+        self._resize = ww != x1 - x0 or wh != y1 - y0
+        # Floor disk in work pixels: work pixel centre (u + 0.5) / s - 0.5 + crop offset.
+        u = (np.arange(ww) + 0.5) / self._sx - 0.5 + x0
+        v = (np.arange(wh) + 0.5) / self._sy - 0.5 + y0
+        rr = a.r_px * (1.0 + 2.0 * p.disk_margin_d)
+        disk = (u[None, :] - a.cx_px) ** 2 + (v[:, None] - a.cy_px) ** 2 <= rr * rr
+        self._disk = disk.astype(np.uint8) * 255
+        self._bounds = [(c.name, c.cv_bounds()) for c in p.colors]
+        self._geometry_for = shape
+
+    @property
+    def work_scale(self) -> tuple[float, float]:
+        """(sx, sy) work pixels per image pixel (valid after the first frame)."""
+        return self._sx, self._sy
+
+    def _work_area(self, area_px: float) -> float:
+        return area_px * self._sx * self._sy
+
+    def _prior_area_px(self) -> float:
+        lo, hi = self._side_range_px
+        # Geometric mean of the side range: the prior errs by the same factor either way.
+        return lo * hi
+
+    def _kernel(self, frac: float, side_work: float) -> np.ndarray | None:
+        # Odd sizes only: an even kernel's anchor is off-centre and would shift every blob.
+        k = 2 * int(round(frac * side_work / 2.0)) + 1
+        if k < 3:
+            return None
+        return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+
+    # --- per frame -----------------------------------------------------------------------------
+
+    def detect(self, frame_bgr: np.ndarray, *, frame: int, t_ns: int) -> list[Detection]:
+        """Boxes in one (H,W,3) uint8 BGR frame; xy_px in image pixels, xy_m via the calibration."""
+        if frame_bgr.ndim != 3 or frame_bgr.shape[2] != 3:
+            raise ConfigError(f"detect expects an (H,W,3) BGR frame, got shape {frame_bgr.shape}")
+        if self._geometry_for != frame_bgr.shape[:2]:
+            self._setup(frame_bgr.shape[:2])
+        p = self.params
+        x0, x1, y0, y1 = self._crop
+        crop = frame_bgr[y0:y1, x0:x1]
+        work = cv2.resize(crop, self._work_size, interpolation=cv2.INTER_AREA) if self._resize else crop
+        hsv = cv2.cvtColor(work, cv2.COLOR_BGR2HSV)
+
+        side_known_px = (
+            np.sqrt(self.single_box_area_px_) if self.single_box_area_px_ else np.sqrt(self._prior_area_px())
+        )
+        side_work = side_known_px * np.sqrt(self._sx * self._sy)
+        k_open = self._kernel(p.open_side, side_work)
+        k_close = self._kernel(p.close_side, side_work)
+
+        components = []  # (color, stats row, labels, index)
+        for name, bounds in self._bounds:
+            mask = cv2.inRange(hsv, bounds[0][0], bounds[0][1])
+            for lo, hi in bounds[1:]:
+                mask |= cv2.inRange(hsv, lo, hi)
+            mask &= self._disk
+            if k_open is not None:
+                mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, k_open)
+            if k_close is not None:
+                mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, k_close)
+            n_lab, labels, stats, cents = cv2.connectedComponentsWithStats(mask, connectivity=8)
+            for i in range(1, n_lab):
+                components.append((name, stats[i], cents[i], labels, i))
+
+        self._frames_seen += 1
+        if self.single_box_area_px_ is None and self._frames_seen <= p.learn_max_frames:
+            self._learn(components)
+
+        a1_work = self._work_area(self.single_box_area_px_ or self._prior_area_px())
+        blobs: list[_Blob] = []
+        for name, st, cent, labels, i in components:
+            area = float(st[cv2.CC_STAT_AREA])
+            if area < p.min_visible_area * a1_work:
+                continue
+            n = max(1, int(np.floor(area / a1_work + 0.5)))
+            if n == 1:
+                blobs.append(_Blob(name, (float(cent[0]), float(cent[1])), area))
+                continue
+            bx, by, bw, bh = (int(v) for v in st[:4])
+            ys, xs = np.nonzero(labels[by : by + bh, bx : bx + bw] == i)
+            pts = np.column_stack((xs + bx, ys + by)).astype(np.float64)
+            centres, counts = _kmeans(pts, n, iters=p.kmeans_iters)
+            for c, cnt in zip(centres, counts, strict=True):
+                blobs.append(_Blob(name, (float(c[0]), float(c[1])), float(cnt)))
+
+        if not blobs:
+            return []
+        xy_work = np.array([b.xy_work for b in blobs])
+        xy_px = np.column_stack(
+            ((xy_work[:, 0] + 0.5) / self._sx - 0.5 + x0, (xy_work[:, 1] + 0.5) / self._sy - 0.5 + y0)
+        )
+        xy_m = self.arena.px_to_world(xy_px)
+        inv_area = 1.0 / (self._sx * self._sy)
+        return [
+            Detection(
+                frame=frame,
+                t_ns=t_ns,
+                color=b.color,
+                xy_px=(float(xy_px[k, 0]), float(xy_px[k, 1])),
+                xy_m=(float(xy_m[k, 0]), float(xy_m[k, 1])),
+                area_px=b.area_work * inv_area,
+            )
+            for k, b in enumerate(blobs)
+        ]
+
+    def _learn(self, components: list) -> None:
+        """Collect areas of blobs that look like one whole square; fix the median once enough."""
+        p = self.params
+        lo_side, hi_side = self._side_range_px
+        scale_a = self._sx * self._sy
+        # Slightly wider than the side prior: outlines and blur shave a box's visible area.
+        lo_a, hi_a = 0.6 * lo_side * lo_side * scale_a, 1.15 * hi_side * hi_side * scale_a
+        for _name, st, _cent, labels, i in components:
+            area = float(st[cv2.CC_STAT_AREA])
+            if not lo_a <= area <= hi_a:
+                continue
+            bx, by, bw, bh = (int(v) for v in st[:4])
+            ys, xs = np.nonzero(labels[by : by + bh, bx : bx + bw] == i)
+            pts = np.column_stack((xs, ys)).astype(np.float32)
+            (_, _), (rw, rh), _ = cv2.minAreaRect(pts)
+            # Pixel centres under-measure the rectangle by one pixel per side.
+            rw, rh = rw + 1.0, rh + 1.0
+            if rw * rh <= 0:
+                continue
+            if area / (rw * rh) >= p.square_min_fill and max(rw, rh) / min(rw, rh) <= p.square_max_aspect:
+                self._learn_samples.append(area / scale_a)
+        if len(self._learn_samples) >= p.learn_min_samples:
+            self.single_box_area_px_ = float(np.median(self._learn_samples))
+
+
+def _kmeans(pts: np.ndarray, k: int, *, iters: int) -> tuple[np.ndarray, np.ndarray]:
+    """Lloyd's k-means on (P,2) points -> ((k,2) centres, (k,) member counts).
+
+    Seeded by farthest-point sampling from the point farthest from the centroid: for unions of
+    equal squares the seeds land on outer corners of distinct squares, so no random restarts.
+    """
+    k = min(k, pts.shape[0])
+    first = int(np.argmax(((pts - pts.mean(axis=0)) ** 2).sum(axis=1)))
+    centres = [pts[first]]
+    d2 = ((pts - centres[0]) ** 2).sum(axis=1)
+    for _ in range(1, k):
+        nxt = int(np.argmax(d2))
+        centres.append(pts[nxt])
+        d2 = np.minimum(d2, ((pts - pts[nxt]) ** 2).sum(axis=1))
+    c = np.array(centres)
+    labels = np.zeros(pts.shape[0], dtype=int)
+    for _ in range(iters):
+        dist = ((pts[:, None, :] - c[None, :, :]) ** 2).sum(axis=2)  # (P, k)
+        new_labels = np.argmin(dist, axis=1)
+        counts = np.bincount(new_labels, minlength=k)
+        sums = np.column_stack(
+            (np.bincount(new_labels, pts[:, 0], minlength=k), np.bincount(new_labels, pts[:, 1], minlength=k))
+        )
+        nonempty = counts > 0
+        c[nonempty] = sums[nonempty] / counts[nonempty, None]
+        if np.array_equal(new_labels, labels):
+            break
+        labels = new_labels
+    counts = np.bincount(labels, minlength=k)
+    return c, counts
