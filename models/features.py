@@ -124,6 +124,9 @@ class FeatureParams:
             value = getattr(self, key)
             if not 0.0 < value <= 2.0:
                 raise ConfigError(f"features.{key} must be in (0, 2] arena radii, got {value}")
+        for key in ("max_boxes_per_color", "last_pushes"):
+            if isinstance(getattr(self, key), bool) or not isinstance(getattr(self, key), int):
+                raise ConfigError(f"features.{key} must be an integer, got {getattr(self, key)!r}")
         if not 2 <= self.max_boxes_per_color <= 32:
             raise ConfigError(f"features.max_boxes_per_color must be in [2, 32], got {self.max_boxes_per_color}")
         if not 3 <= self.last_pushes <= 16:
@@ -370,13 +373,11 @@ def _indicators(
     out += [float(1.0 - math.hypot(x, y) <= params.eps_wall_r) for x, y in zip(ends.xs, ends.ys, strict=True)]
     out += pad
     # f6: end position within eps_group of another box of its colour, at the others' current positions.
+    by_color: list[list[tuple[float, float, int]]] = [[] for _ in range(NCOL)]
+    for x, y, c, i in zip(xs, ys, cs, ids, strict=True):
+        by_color[c].append((x, y, i))
     for ex, ey, ec, eid in zip(ends.xs, ends.ys, ends.cs, ends.ids, strict=True):
-        hit = 0.0
-        for x, y, c, i in zip(xs, ys, cs, ids, strict=True):
-            if c == ec and i != eid and math.hypot(x - ex, y - ey) <= eps_g:
-                hit = 1.0
-                break
-        out.append(hit)
+        out.append(float(any(i != eid and math.hypot(x - ex, y - ey) <= eps_g for x, y, i in by_color[ec])))
     out += pad
     # f7: the last b end positions within eps_line of their total-least-squares line.
     for b in range(3, last + 1):

@@ -395,6 +395,8 @@ def test_tls_residuals_small_cases():
         ({"eps_line_r": -0.1}, "eps_line_r"),
         ({"max_boxes_per_color": 1}, "max_boxes_per_color"),
         ({"last_pushes": 2}, "last_pushes"),
+        ({"last_pushes": 4.0}, "last_pushes"),
+        ({"max_boxes_per_color": 4.5}, "max_boxes_per_color"),
     ],
 )
 def test_params_validation_names_the_key(kwargs, key):
