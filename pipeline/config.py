@@ -15,7 +15,9 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+import inspect
 import math
+import re
 import tomllib
 import types
 import typing
@@ -216,7 +218,22 @@ def _toml_value(value: Any) -> str:
 
 def _doc_line(obj: Any) -> str:
     doc = (type(obj).__doc__ or "").strip().splitlines()
-    return doc[0] if doc else ""
+    # dataclasses without a docstring get their signature as __doc__: not worth printing.
+    return doc[0] if doc and not doc[0].startswith(type(obj).__name__ + "(") else ""
+
+
+def field_comments(cls: type) -> dict[str, str]:
+    """Trailing `# comments` on a dataclass's field lines, which document each key in the TOML."""
+    try:
+        source = inspect.getsource(cls)
+    except (OSError, TypeError):
+        return {}
+    out: dict[str, str] = {}
+    for line in source.splitlines():
+        m = re.match(r"^\s+(\w+)\s*:[^#]*#\s*(.+)$", line)
+        if m and m.group(1) not in out:
+            out[m.group(1)] = m.group(2).strip()
+    return out
 
 
 def section_to_toml(name: str, params: Any) -> str:
@@ -228,9 +245,10 @@ def section_to_toml(name: str, params: Any) -> str:
         lines.append(f"# {doc}")
     lines.append(f"[{name}]")
     tables: list[str] = []
+    comments = field_comments(type(params))
     for f in fields(params):
         value = getattr(params, f.name)
-        help_text = f.metadata.get("help") if f.metadata else None
+        help_text = (f.metadata.get("help") if f.metadata else None) or comments.get(f.name)
         if isinstance(value, tuple) and value and all(is_dataclass(v) for v in value):
             for item in value:
                 tables.append(f"\n[[{name}.{f.name}]]")

@@ -50,12 +50,15 @@ class DownstreamStages:
 
     # -- entry points ------------------------------------------------------------------------
 
-    def on_detections(self, detections: list[Detection], *, frame: int, t_ns: int) -> StepOutput:
-        out = StepOutput(frame=frame, t_ns=t_ns)
-        self._observe(self.clock.due_before(t_ns), out)
-        tracks = self.tracker.update(detections, frame=frame, t_ns=t_ns)
-        self._after_tracks(tracks, out)
-        return out
+    def on_detections(self, detections: list[Detection], *, frame: int, t_ns: int) -> list[StepOutput]:
+        """One frame's detections in; a StepOutput for every frame the tracker completed.
+
+        While the tracker learns the box counts (its first seconds) frames are held back and
+        this returns nothing; then all held frames come out at once, in order. Each frame's
+        observations still use only frames up to their own time, so they stay on-line.
+        """
+        done = self.tracker.update_frames(detections, frame=frame, t_ns=t_ns)
+        return [self.on_tracks(tracks, frame=f, t_ns=t) for f, t, tracks in done]
 
     def on_tracks(self, tracks: list[Track], *, frame: int, t_ns: int) -> StepOutput:
         out = StepOutput(frame=frame, t_ns=t_ns)
@@ -74,11 +77,12 @@ class DownstreamStages:
         label = LABELS[int(np.argmax(p))]
         return IntentEstimate(t_ns=observation.t_ns, label=label, p=tuple(float(v) for v in p))
 
-    def finish(self, *, last_t_ns: int) -> StepOutput:
-        """Observations up to the last frame's time, using the final state."""
-        out = StepOutput(frame=-1, t_ns=last_t_ns)
-        self._observe(self.clock.due_until(last_t_ns), out)
-        return out
+    def finish(self, *, last_t_ns: int) -> list[StepOutput]:
+        """End of stream: frames still held by the tracker, then observations up to the last frame's time."""
+        outs = [self.on_tracks(tracks, frame=f, t_ns=t) for f, t, tracks in self.tracker.flush()]
+        tail = StepOutput(frame=-1, t_ns=last_t_ns)
+        self._observe(self.clock.due_until(last_t_ns), tail)
+        return [*outs, tail]
 
     # -- internals -----------------------------------------------------------------------------
 

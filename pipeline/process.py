@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.config import PipelineConfig, load_config
-from pipeline.downstream import DownstreamStages
+from pipeline.downstream import DownstreamStages, StepOutput
 from pipeline.errors import BoxIntentError
 from pipeline.model_io import load_model, model_identity
 from pipeline.outputs import prepare_out_dir
@@ -38,6 +38,10 @@ class RunSummary:
     interrupted: bool = False
     stopped_early: str = ""
     arena: ArenaCalibration | None = None
+
+    def add(self, step: StepOutput) -> None:
+        self.estimates += step.estimates
+        self.pushes += len(step.finished_pushes)
 
 
 def calibrate(video_info, *, arena_px, arena_radius_m: float, config: PipelineConfig) -> ArenaCalibration:
@@ -103,10 +107,10 @@ def process_video(
     try:
         for vf in read_frames(info, max_frames=max_frames):
             detections = detector.detect(vf.image_bgr, frame=vf.index, t_ns=vf.t_ns)
-            step = stages.on_detections(detections, frame=vf.index, t_ns=vf.t_ns)
-            sinks.write_frame(vf, detections, step)
-            summary.estimates += step.estimates
-            summary.pushes += len(step.finished_pushes)
+            sinks.write_frame(vf, detections)
+            for step in stages.on_detections(detections, frame=vf.index, t_ns=vf.t_ns):
+                sinks.write_step(step)
+                summary.add(step)
             summary.frames = vf.index + 1
             last_t_ns = vf.t_ns
             if bar is not None:
@@ -119,9 +123,9 @@ def process_video(
         if bar is not None:
             bar.close()
         if summary.frames:
-            tail = stages.finish(last_t_ns=last_t_ns)
-            sinks.write_step(tail)
-            summary.estimates += tail.estimates
+            for step in stages.finish(last_t_ns=last_t_ns):
+                sinks.write_step(step)
+                summary.add(step)
         sinks.close()
     report_run(summary, out_dir, truth)
     if summary.stopped_early:

@@ -82,16 +82,15 @@ def replay_log(
     try:
         for msg in read_log(log_path, topics=topics, require=[topic]):
             if start == "detections":
-                step = stages.on_detections(msg.value, frame=msg.frame, t_ns=msg.t_ns)
-                sinks.write_frame(None, msg.value, step)
+                sinks.write_detections(msg.frame, msg.t_ns, msg.value)
+                steps = stages.on_detections(msg.value, frame=msg.frame, t_ns=msg.t_ns)
             elif start == "tracks":
-                step = stages.on_tracks(msg.value, frame=msg.frame, t_ns=msg.t_ns)
-                sinks.write_frame(None, None, step)
+                steps = [stages.on_tracks(msg.value, frame=msg.frame, t_ns=msg.t_ns)]
             else:
-                step = _copy_step(stages, msg)
+                steps = [_copy_step(stages, msg)]
+            for step in steps:
                 sinks.write_step(step)
-            summary.estimates += step.estimates
-            summary.pushes += len(step.finished_pushes)
+                summary.add(step)
             if msg.frame is not None:
                 summary.frames = msg.frame + 1
                 last_t_ns = msg.t_ns
@@ -99,9 +98,9 @@ def replay_log(
         summary.interrupted = True
     finally:
         if last_t_ns is not None and start != "features":
-            tail = stages.finish(last_t_ns=last_t_ns)
-            sinks.write_step(tail)
-            summary.estimates += tail.estimates
+            for step in stages.finish(last_t_ns=last_t_ns):
+                sinks.write_step(step)
+                summary.add(step)
         sinks.close()
     if not quiet:
         report_run(summary, out_dir, truth=None)

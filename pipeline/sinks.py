@@ -52,27 +52,31 @@ class RunSinks:
             self.rerun = RerunSink(spawn=rerun_spawn, rrd_path=rrd_path, arena=arena)
         self.arena = arena
 
-    def write_frame(self, vf: VideoFrame | None, detections: list[Detection] | None, step: StepOutput) -> None:
+    def write_frame(self, vf: VideoFrame, detections: list[Detection]) -> None:
+        """The per-frame records that exist before tracking: the image and its detections."""
         jpeg = None
-        wants_image = vf is not None and self.log_images_every > 0 and vf.index % self.log_images_every == 0
+        wants_image = self.log_images_every > 0 and vf.index % self.log_images_every == 0
         if wants_image and (self.mcap is not None or self.rerun is not None):
             ok, buf = cv2.imencode(".jpg", vf.image_bgr, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
             jpeg = buf.tobytes() if ok else None
+        self.write_detections(vf.index, vf.t_ns, detections, jpeg)
+
+    def write_detections(self, frame: int, t_ns: int, detections: list[Detection], jpeg: bytes | None = None) -> None:
         if self.mcap is not None:
             if jpeg is not None:
-                self.mcap.log_image(step.t_ns, jpeg, step.frame)
-            if detections is not None:
-                self.mcap.log_detections(step.t_ns, step.frame, detections)
+                self.mcap.log_image(t_ns, jpeg, frame)
+            self.mcap.log_detections(t_ns, frame, detections)
         if self.rerun is not None:
-            self.rerun.set_time(step.frame, step.t_ns)
+            self.rerun.set_time(frame, t_ns)
             if jpeg is not None:
                 self.rerun.log_image(jpeg)
-            if detections is not None:
-                self.rerun.log_detections(detections, self.arena)
-        self.write_step(step)
+            self.rerun.log_detections(detections, self.arena)
 
     def write_step(self, step: StepOutput) -> None:
-        # Observations made before this frame's update come first: they are older.
+        """Everything the downstream stages produced for one frame (frame -1: end of stream)."""
+        if self.rerun is not None and step.frame >= 0:
+            self.rerun.set_time(step.frame, step.t_ns)
+        # Observations were taken before this frame's update: they come first, as they are older.
         for obs, est in _pair(step):
             if self.mcap is not None:
                 self.mcap.log_features(obs.t_ns, obs, self.feature_names)
@@ -89,12 +93,11 @@ class RunSinks:
                 self.mcap.log_active(step.t_ns, step.active)
             if self.rerun is not None:
                 self.rerun.log_tracks(step.tracks)
+                self.rerun.log_pushes(step.finished_pushes, step.active)
         if step.finished_pushes:
             self.pushes.write(step.finished_pushes)
             if self.mcap is not None:
                 self.mcap.log_pushes(step.t_ns, step.finished_pushes)
-        if self.rerun is not None and step.frame >= 0:
-            self.rerun.log_pushes(step.finished_pushes, step.active)
 
     def close(self) -> None:
         for sink in (self.tracks, self.pushes, self.timeline):

@@ -191,7 +191,7 @@ def downstream_scores(scenes: list[TuneScene], config: PipelineConfig, model) ->
             if tracks:
                 estimates += stages.on_tracks(tracks, frame=tracks[0].frame, t_ns=tracks[0].t_ns).estimates
                 last = tracks[0].t_ns
-        estimates += stages.finish(last_t_ns=last).estimates
+        estimates += [e for step in stages.finish(last_t_ns=last) for e in step.estimates]
         if not estimates:
             continue
         t_s = np.array([e.t_ns / NS_PER_S for e in estimates])

@@ -92,12 +92,19 @@ class TrackerParams:
                 raise ConfigError("tracker.counts_per_color must be a dict colour -> count >= 0, or None")
             for color, n in self.counts_per_color.items():
                 if not isinstance(color, str) or not isinstance(n, int) or isinstance(n, bool) or n < 0:
-                    raise ConfigError(
-                        f"tracker.counts_per_color[{color!r}] must be an int >= 0, got {n!r}"
-                    )
-        for key in ("init_s", "default_box_side_m", "gate_d2", "gate_cap_sides", "coast_gate_speed_mps",
-                    "max_gate_sides", "min_birth_sep_sides", "candidate_confirm_s", "extra_confirm_s",
-                    "candidate_max_gap_s"):
+                    raise ConfigError(f"tracker.counts_per_color[{color!r}] must be an int >= 0, got {n!r}")
+        for key in (
+            "init_s",
+            "default_box_side_m",
+            "gate_d2",
+            "gate_cap_sides",
+            "coast_gate_speed_mps",
+            "max_gate_sides",
+            "min_birth_sep_sides",
+            "candidate_confirm_s",
+            "extra_confirm_s",
+            "candidate_max_gap_s",
+        ):
             _positive(key, getattr(self, key))
         if self.box_side_m is not None:
             _positive("box_side_m", self.box_side_m)
@@ -107,8 +114,7 @@ class TrackerParams:
                 raise ConfigError(f"tracker.{key} must be in (0, 1], got {v!r}")
         if self.max_gate_sides < self.gate_cap_sides:
             raise ConfigError(
-                f"tracker.max_gate_sides must be >= gate_cap_sides ({self.gate_cap_sides}), "
-                f"got {self.max_gate_sides}"
+                f"tracker.max_gate_sides must be >= gate_cap_sides ({self.gate_cap_sides}), got {self.max_gate_sides}"
             )
         if self.extra_confirm_s < self.candidate_confirm_s:
             raise ConfigError(
@@ -201,6 +207,9 @@ class _Candidate:
         return (t_ns - self.t_first_ns) / NS_PER_S
 
 
+FrameTracks = tuple[int, int, list[Track]]  # (frame, t_ns, tracks)
+
+
 def _estimate_m_per_px(frames: list[list[Detection]]) -> float | None:
     """Pixel-to-metre scale from pairs of detections in the same frame (calibration is a similarity)."""
     ratios = []
@@ -252,7 +261,15 @@ class BoxTracker:
         ids, and the returned list has one entry per box (visible=False when predicted).
         Until the counts per colour are known (first `init_s` seconds when learned) the
         frames are buffered and an empty list is returned; the buffer is then replayed.
+        Use `update_frames` to also receive the tracks of the buffered frames.
         """
+        done = self.update_frames(detections, frame=frame, t_ns=t_ns)
+        return done[-1][2] if done else []
+
+    def update_frames(self, detections: list[Detection], *, frame: int, t_ns: int) -> list[FrameTracks]:
+        """Consume one frame's detections; return (frame, t_ns, tracks) for every frame this call
+        completed: none while the first `init_s` seconds are buffered, all buffered frames (in
+        order) once the counts are learned, one per call after that."""
         dets = list(detections)
         if self._t0_ns is None:
             self._t0_ns = t_ns
@@ -260,17 +277,21 @@ class BoxTracker:
             self._buffer.append((dets, frame, t_ns))
             if (t_ns - self._t0_ns) / NS_PER_S < self.params.init_s:
                 return []
-            self._learn_from_buffer()
-            out: list[Track] = []
-            for b_dets, b_frame, b_t in self._buffer:
-                out = self._step(b_dets, b_frame, b_t)
-            self._buffer = []
-            return out
+            return self.flush()
         if self._side_m is None:
             m_per_px = _estimate_m_per_px([dets])
             if m_per_px is not None:
                 self._side_m = m_per_px * math.sqrt(float(np.median([d.area_px for d in dets])))
-        return self._step(dets, frame, t_ns)
+        return [(frame, t_ns, self._step(dets, frame, t_ns))]
+
+    def flush(self) -> list[FrameTracks]:
+        """Learn the counts from whatever is buffered (a video shorter than `init_s`) and track it."""
+        if self._counts is not None or not self._buffer:
+            return []
+        self._learn_from_buffer()
+        out = [(b_frame, b_t, self._step(b_dets, b_frame, b_t)) for b_dets, b_frame, b_t in self._buffer]
+        self._buffer = []
+        return out
 
     # -- initialisation -----------------------------------------------------------------------
 
@@ -330,9 +351,7 @@ class BoxTracker:
         unseen = np.array([tr.unseen_s(t_ns) for tr in self._tracks])
         cap = np.minimum(p.max_gate_sides * side, p.gate_cap_sides * side + p.coast_gate_speed_mps * unseen)
         gated = gate(cost, d2, dist, d2_max=p.gate_d2, max_dist_m=cap, min_dist_m=0.5 * side)
-        matches, _, un_cols = assign_per_color(
-            gated, [tr.color for tr in self._tracks], [d.color for d in dets]
-        )
+        matches, _, un_cols = assign_per_color(gated, [tr.color for tr in self._tracks], [d.color for d in dets])
         for i, k in matches:
             self._tracks[i].update(z[k], meas_std_m=float(meas_std[i, k]), area_px=area[k], t_ns=t_ns)
         return [int(k) for k in un_cols]
@@ -343,8 +362,7 @@ class BoxTracker:
             return True
         return bool(euclidean_distance(np.array(same), xy).min() >= min_sep_m)
 
-    def _birth(self, dets: list[Detection], unmatched: list[int], frame: int, t_ns: int,
-               side: float) -> list[int]:
+    def _birth(self, dets: list[Detection], unmatched: list[int], frame: int, t_ns: int, side: float) -> list[int]:
         assert self._counts is not None
         left = []
         # Larger blobs first: they are the least occluded views of a box.
@@ -368,9 +386,9 @@ class BoxTracker:
     def _feed_candidates(self, dets: list[Detection], unmatched: list[int], t_ns: int, side: float) -> None:
         p = self.params
         far = [
-            k for k in unmatched
-            if self._far_from_tracks(np.asarray(dets[k].xy_m, dtype=float), dets[k].color,
-                                     p.min_birth_sep_sides * side)
+            k
+            for k in unmatched
+            if self._far_from_tracks(np.asarray(dets[k].xy_m, dtype=float), dets[k].color, p.min_birth_sep_sides * side)
         ]
         if self._candidates and far:
             cand_xy = np.array([c.filter.xy_m for c in self._candidates])
@@ -389,9 +407,7 @@ class BoxTracker:
             self._candidates.append(
                 _Candidate(d.color, BoxFilter(np.asarray(d.xy_m, dtype=float), p.kalman), t_ns, d.area_px)
             )
-        self._candidates = [
-            c for c in self._candidates if (t_ns - c.t_last_ns) / NS_PER_S <= p.candidate_max_gap_s
-        ]
+        self._candidates = [c for c in self._candidates if (t_ns - c.t_last_ns) / NS_PER_S <= p.candidate_max_gap_s]
 
     def _promote_candidates(self, t_ns: int) -> None:
         p = self.params
@@ -404,8 +420,7 @@ class BoxTracker:
                 keep.append(c)
                 continue
             lost = [
-                tr for tr in self._tracks
-                if tr.color == c.color and not tr.visible and tr.last_seen_ns < c.t_first_ns
+                tr for tr in self._tracks if tr.color == c.color and not tr.visible and tr.last_seen_ns < c.t_first_ns
             ]
             if lost:
                 xy = c.filter.xy_m
@@ -421,4 +436,3 @@ class BoxTracker:
             else:
                 keep.append(c)
         self._candidates = keep
-

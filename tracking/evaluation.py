@@ -157,13 +157,22 @@ def perceive_scene(scene_dir: Path, *, config, progress: bool = False) -> tuple[
         from tqdm import tqdm
 
         frames = tqdm(frames, total=info.frame_count or None, unit="frame", desc=Path(scene_dir).name, file=sys.stderr)
+    last_t_ns = 0
     for vf in frames:
-        step = stages.on_detections(
-            detector.detect(vf.image_bgr, frame=vf.index, t_ns=vf.t_ns), frame=vf.index, t_ns=vf.t_ns
-        )
-        tracks_by_frame.append(step.tracks)
-        pushes += step.finished_pushes
+        detections = detector.detect(vf.image_bgr, frame=vf.index, t_ns=vf.t_ns)
+        steps = stages.on_detections(detections, frame=vf.index, t_ns=vf.t_ns)
+        last_t_ns = vf.t_ns
+        _collect(steps, tracks_by_frame, pushes)
+    _collect(stages.finish(last_t_ns=last_t_ns), tracks_by_frame, pushes)
     return truth, tracks_by_frame, pushes
+
+
+def _collect(steps, tracks_by_frame: list[list[Track]], pushes: list[PushEvent]) -> None:
+    for step in steps:
+        if step.frame >= 0:
+            assert step.frame == len(tracks_by_frame), "frames must arrive in order"
+            tracks_by_frame.append(step.tracks)
+        pushes += step.finished_pushes
 
 
 def eval_tracking(
