@@ -33,10 +33,9 @@ class DownstreamStages:
     """Stages after detection. `model` may be None to compute features only (training data)."""
 
     def __init__(self, config: PipelineConfig, *, arena_radius_m: float, model=None) -> None:
-        from tracking.push_detection import PushDetector
-
         from models.features import FeatureExtractor
         from tracking.box_tracker import BoxTracker
+        from tracking.push_detection import PushDetector
 
         self.config = config
         self.arena_radius_m = arena_radius_m
