@@ -30,7 +30,7 @@ def test_learns_a_separable_toy_problem(model):
     np.testing.assert_array_equal(model.classes_[p.argmax(axis=1)], model.predict(X_test[0]))
 
 
-def test_tree_beats_chance_only_on_the_informative_feature():
+def test_tree_cannot_learn_shuffled_labels():
     X_train, y_train = toy_sequences(8, seed=0)
     shuffled = [np.random.default_rng(2).permutation(y) for y in y_train]
     X_test, y_test = toy_sequences(3, seed=1)
