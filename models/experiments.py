@@ -1,0 +1,762 @@
+"""The study's experiments (Section IV): leave-one-out cross-validation over trials.
+
+For every held-out trial (fold), every feature set and every delta window w, three classifiers are
+trained on the other trials and scored on the held-out one:
+
+- `crf-online`: the CRF's forward filter, label_t = argmax p(y_t | x_1..t) (the study's on-line method);
+- `crf-prefix-viterbi`: the last label of the Viterbi path over x_1..t (reported for the best setting);
+- `crf-full`: Viterbi over the whole sequence (the study's full-observation method);
+- `tree`: a decision tree on single observations (always on-line, Fig. 4).
+
+Metrics per fold: accuracy, the study's Time To Correct Classification per goal segment (observations
+from the goal change until the label becomes correct and stays correct to the segment's end), the
+number of segments never steadily correct, and the earliest-evidence bound (observations from the
+goal change to the goal's first box motion: no observer can be right sooner except by luck).
+
+All feature blocks are computed once per trial (`models.dataset.TrialFeatures`); every (set, w)
+matrix is assembled from them. Folds x feature sets run in a process pool.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from collections.abc import Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from models import metrics
+from models.dataset import TrialFeatures, trial_features_from_sequence, trial_features_from_truth
+from models.features import FEATURE_SETS, FeatureParams
+from pipeline.config import PipelineConfig
+from pipeline.errors import ConfigError, InputError
+from pipeline.records import NS_PER_S
+
+DEFAULT_WINDOWS_S: tuple[float, ...] = (0, 0.5, 1, 2, 3, 4, 6, 8, 11, 15)
+STUDY_FEATURE_SETS: tuple[str, ...] = ("S", "D", "S+D", "S+D+I", "D+I")
+OUR_FEATURE_SETS: tuple[str, ...] = ("S+D+P", "S+D+I+P")
+DEFAULT_FEATURE_SETS: tuple[str, ...] = STUDY_FEATURE_SETS + OUR_FEATURE_SETS
+
+METHODS: tuple[str, ...] = ("crf-online", "crf-prefix-viterbi", "crf-full", "tree")
+
+# Table I of the study: the best human observers (subjects B and E).
+HUMAN_REFERENCE = {"accuracy": 0.76, "accuracy_std": 0.043, "ttcc_obs": 9.5, "ttcc_std_obs": 4.79}
+
+DEFAULT_L2 = 1.0
+DEFAULT_MAX_ITER = 200
+TIMING_DIAGRAMS = 3
+
+
+# --- per-sequence scores --------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class SequenceScore:
+    """Scores of one labelling of one test sequence (`models.metrics` definitions)."""
+
+    accuracy: float
+    ttcc_obs: tuple[int, ...]  # per goal segment; a never-correct segment counts its full length
+    never_correct: tuple[bool, ...]  # per goal segment: the label is wrong at its last observation
+
+    @property
+    def segments(self) -> int:
+        return len(self.ttcc_obs)
+
+    @property
+    def n_never_correct(self) -> int:
+        return sum(self.never_correct)
+
+    @property
+    def ttcc_correct_obs(self) -> tuple[int, ...]:
+        """TTCC of the segments that did become steadily correct."""
+        return tuple(t for t, n in zip(self.ttcc_obs, self.never_correct, strict=True) if not n)
+
+
+def _nonempty_segments(start_index: np.ndarray, n_obs: int) -> list[tuple[int, int, int]]:
+    """(S,) goal segment start observation indices -> (k, start, end) of each non-empty segment k."""
+    starts = np.clip(np.asarray(start_index, dtype=int), 0, n_obs)
+    ends = np.append(starts[1:], n_obs)
+    return [(k, int(a), int(b)) for k, (a, b) in enumerate(zip(starts, ends, strict=True)) if b > a]
+
+
+def segment_bounds(start_index: np.ndarray, n_obs: int) -> list[tuple[int, int]]:
+    """(S,) goal segment start observation indices -> [start, end) of each non-empty segment."""
+    return [(a, b) for _, a, b in _nonempty_segments(start_index, n_obs)]
+
+
+def score_sequence(y_true: np.ndarray, y_pred: np.ndarray, start_index: np.ndarray) -> SequenceScore:
+    """Accuracy and per-goal-segment TTCC of `y_pred` (T,) against `y_true` (T,)."""
+    y_true = np.asarray(y_true)
+    y_pred = np.asarray(y_pred)
+    per_segment = metrics.ttcc(y_true, y_pred, segment_bounds=segment_bounds(start_index, y_true.shape[0]))
+    return SequenceScore(
+        accuracy=metrics.accuracy(y_true, y_pred),
+        ttcc_obs=tuple(s.ttcc_obs for s in per_segment),
+        never_correct=tuple(s.never_correct for s in per_segment),
+    )
+
+
+def earliest_evidence_obs(trial: TrialFeatures) -> list[int]:
+    """Per goal segment: observations from the goal change to its first box motion (a TTCC lower bound)."""
+    segs = _nonempty_segments(trial.segment_start_index, trial.n_obs)
+    first = [int(trial.first_move_index[k]) if k < len(trial.first_move_index) else None for k, _, _ in segs]
+    return metrics.earliest_evidence(trial.y, first, segment_bounds=[(a, b) for _, a, b in segs])
+
+
+# --- one fold ----------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class FoldTask:
+    """Train on every trial but `test`, score on `test`, for one feature set over several windows."""
+
+    test: int
+    feature_set: str
+    windows_s: tuple[float, ...]
+    l2: float
+    max_iter: int
+    tree_params: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True, slots=True)
+class CellResult:
+    """One (fold, feature set, w, method) outcome, with the predicted labels for timing diagrams."""
+
+    test: int
+    feature_set: str
+    w_s: float
+    method: str
+    score: SequenceScore
+    y_pred: np.ndarray  # (T,) int8
+
+
+def applicable(feature_set: str, w_s: float) -> bool:
+    """False when the set has no features at this window (e.g. "D" at w = 0, which disables deltas)."""
+    blocks = [b for b in FEATURE_SETS[feature_set] if b != "D" or w_s > 0]
+    return bool(blocks)
+
+
+def train_indices(n_trials: int, test: int) -> list[int]:
+    """Training trials of fold `test`: every trial except the held-out one."""
+    return [i for i in range(n_trials) if i != test]
+
+
+def online_labels(model, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(T,D) -> ((T,) filter labels argmax p(y_t|x_1..t), (T,) prefix-Viterbi labels), in class values."""
+    decoder = model.online("prefix-viterbi")
+    classes = np.asarray(model.classes_)
+    filt = np.empty(X.shape[0], dtype=classes.dtype)
+    prefix = np.empty(X.shape[0], dtype=classes.dtype)
+    for t in range(X.shape[0]):
+        p = decoder.step(X[t])
+        filt[t] = classes[int(np.argmax(p))]
+        prefix[t] = decoder.label
+    return filt, prefix
+
+
+def run_fold(task: FoldTask, trials: Sequence[TrialFeatures]) -> list[CellResult]:
+    """Every window of one (fold, feature set): CRF (on-line, prefix Viterbi, full) and decision tree."""
+    from models.baselines import DecisionTreeBaseline
+    from models.crf import LinearChainCRF
+
+    train = [trials[i] for i in train_indices(len(trials), task.test)]
+    test = trials[task.test]
+    out: list[CellResult] = []
+    for w in task.windows_s:
+        if not applicable(task.feature_set, w):
+            continue
+        X_train = [t.matrix(task.feature_set, w) for t in train]
+        y_train = [t.y for t in train]
+        X_test = test.matrix(task.feature_set, w)
+        crf = LinearChainCRF(l2=task.l2, max_iter=task.max_iter).fit(X_train, y_train)
+        filt, prefix = online_labels(crf, X_test)
+        full = np.asarray(crf.predict(X_test))
+        tree = DecisionTreeBaseline(**task.tree_params).fit(X_train, y_train)
+        tree_pred = np.asarray(tree.predict(X_test))
+        for method, y_pred in (
+            ("crf-online", filt),
+            ("crf-prefix-viterbi", prefix),
+            ("crf-full", full),
+            ("tree", tree_pred),
+        ):
+            out.append(
+                CellResult(
+                    test=task.test,
+                    feature_set=task.feature_set,
+                    w_s=float(w),
+                    method=method,
+                    score=score_sequence(test.y, y_pred, test.segment_start_index),
+                    y_pred=np.asarray(y_pred, dtype=np.int8),
+                )
+            )
+    return out
+
+
+def _run_fold_star(args: tuple[FoldTask, Sequence[TrialFeatures]]) -> list[CellResult]:
+    return run_fold(*args)
+
+
+def _trial_features_star(args: tuple) -> TrialFeatures:
+    truth, config, name = args
+    return trial_features_from_truth(truth, config, name=name)
+
+
+def _pool_map(fn, items: list, jobs: int, *, desc: str, progress: bool) -> list:
+    """Ordered map, in a process pool when jobs > 1; a tqdm bar on stderr when asked."""
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(items), desc=desc, file=sys.stderr, dynamic_ncols=True)
+    results = []
+    try:
+        if jobs <= 1 or len(items) <= 1:
+            for item in items:
+                results.append(fn(item))
+                if bar is not None:
+                    bar.update(1)
+        else:
+            with ProcessPoolExecutor(max_workers=jobs) as pool:
+                for r in pool.map(fn, items):
+                    results.append(r)
+                    if bar is not None:
+                        bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+    return results
+
+
+# --- aggregation -----------------------------------------------------------------------------------
+
+
+def _std(values: Sequence[float]) -> float:
+    return float(np.std(values)) if len(values) > 1 else 0.0
+
+
+def aggregate(cells: Iterable[CellResult], n_folds: int) -> list[dict]:
+    """Per (feature set, w, method): mean/std over folds of accuracy and per-fold mean TTCC, totals."""
+    groups: dict[tuple[str, float, str], list[CellResult]] = {}
+    for c in cells:
+        groups.setdefault((c.feature_set, c.w_s, c.method), []).append(c)
+    rows = []
+    for (fs, w, method), group in sorted(groups.items(), key=lambda kv: (kv[0][0], kv[0][1], kv[0][2])):
+        group = sorted(group, key=lambda c: c.test)
+        acc = [c.score.accuracy for c in group]
+        fold_ttcc = [float(np.mean(c.score.ttcc_obs)) for c in group if c.score.segments]
+        correct = [v for c in group for v in c.score.ttcc_correct_obs]
+        never = sum(c.score.n_never_correct for c in group)
+        segments = sum(c.score.segments for c in group)
+        rows.append(
+            {
+                "feature_set": fs,
+                "w_s": w,
+                "method": method,
+                "folds": len(group),
+                "accuracy_mean": float(np.mean(acc)),
+                "accuracy_std": _std(acc),
+                "accuracy_per_fold": acc,
+                "ttcc_mean_obs": float(np.mean(fold_ttcc)) if fold_ttcc else None,
+                "ttcc_std_obs": _std(fold_ttcc) if fold_ttcc else None,
+                "ttcc_correct_mean_obs": float(np.mean(correct)) if correct else None,
+                "ttcc_per_fold_obs": fold_ttcc,
+                "never_correct": never,
+                "segments": segments,
+                "complete": len(group) == n_folds,
+            }
+        )
+    return rows
+
+
+def selection_key(row: dict) -> tuple[float, float, float]:
+    """Best = lowest mean TTCC (a goal never steadily correct counts its whole length), then the
+    fewest such goals, then the highest accuracy."""
+    ttcc = row["ttcc_mean_obs"] if row["ttcc_mean_obs"] is not None else math.inf
+    return (ttcc, row["never_correct"] / max(row["segments"], 1), -row["accuracy_mean"])
+
+
+def best_row(rows: Sequence[dict], method: str = "crf-online") -> dict | None:
+    candidates = [r for r in rows if r["method"] == method and r["complete"]]
+    return min(candidates, key=selection_key) if candidates else None
+
+
+def find_row(rows: Sequence[dict], feature_set: str, w_s: float, method: str) -> dict | None:
+    for r in rows:
+        if r["feature_set"] == feature_set and r["w_s"] == w_s and r["method"] == method:
+            return r
+    return None
+
+
+# --- the study ----------------------------------------------------------------------------------------
+
+
+@dataclass(slots=True)
+class StudyResult:
+    """What `run_study` measured; `results` is exactly what results.json holds."""
+
+    out_dir: Path
+    results: dict
+    trials: list[TrialFeatures]
+    cells: list[CellResult]
+
+    @property
+    def best(self) -> dict | None:
+        return self.results["best"]
+
+
+def _check_args(feature_sets: Sequence[str], windows_s: Sequence[float], jobs: int, n_trials: int) -> None:
+    unknown = [fs for fs in feature_sets if fs not in FEATURE_SETS]
+    if unknown:
+        raise ConfigError(f"evaluate: unknown feature set {unknown[0]!r} (allowed: {', '.join(FEATURE_SETS)})")
+    if not windows_s or any(not 0.0 <= float(w) <= 600.0 for w in windows_s):
+        raise ConfigError(f"evaluate: windows_s must be non-empty, each in [0, 600] seconds, got {list(windows_s)}")
+    if not 1 <= jobs <= 64:
+        raise ConfigError(f"evaluate: jobs must be in [1, 64], got {jobs}")
+    if n_trials < 2:
+        raise ConfigError(f"evaluate: leave-one-out needs at least 2 trials, got {n_trials}")
+
+
+def simulate_trial_features(
+    *, trials: int, goals: int, seed: int, config: PipelineConfig, jobs: int = 1, progress: bool = False
+) -> list[TrialFeatures]:
+    """Simulate position-level trials and compute every feature block of each once."""
+    from recordings.simulator import position_trials
+
+    truths = position_trials(trials=trials, seed=seed, goals=goals)
+    return features_of_truths(truths, config, jobs=jobs, progress=progress)
+
+
+def features_of_truths(truths: Sequence, config: PipelineConfig, *, jobs: int = 1, progress: bool = False):
+    items = [(t, config, f"trial{k}") for k, t in enumerate(truths)]
+    return _pool_map(_trial_features_star, items, jobs, desc="features", progress=progress)
+
+
+def run_study(
+    out_dir: Path,
+    *,
+    truths: list | None = None,
+    trials: int = 9,
+    goals: int = 9,
+    seed: int = 0,
+    windows_s: Sequence[float] = DEFAULT_WINDOWS_S,
+    feature_sets: Sequence[str] = DEFAULT_FEATURE_SETS,
+    l2: float = DEFAULT_L2,
+    max_iter: int = DEFAULT_MAX_ITER,
+    jobs: int = 2,
+    progress: bool = True,
+    config: PipelineConfig | None = None,
+    video_sequences: list[TrialFeatures] | None = None,
+    video_dirs: Sequence[Path] | None = None,
+    plots: bool = True,
+) -> StudyResult:
+    """LOOCV over trials for every feature set x window; writes report.md, results.json and figures.
+
+    `truths`: position-level trials to use (default: `trials` simulated trials of `goals` goals from
+    `seed`). `video_sequences` (or `video_dirs`, rendered scene folders run through perception with
+    `sequences_from_videos`): after the sweep, the best setting is trained on all position-level
+    trials and scored on-line on these, beside the same scenes' position-level features.
+    """
+    t0 = time.perf_counter()
+    config = config if config is not None else PipelineConfig.defaults()
+    windows = tuple(float(w) for w in windows_s)
+    n_trials = len(truths) if truths is not None else trials
+    _check_args(feature_sets, windows, jobs, n_trials)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+
+    if truths is None:
+        from recordings.simulator import position_trials
+
+        truths = position_trials(trials=trials, seed=seed, goals=goals)
+    trial_feats = features_of_truths(truths, config, jobs=jobs, progress=progress)
+    t_features = time.perf_counter() - t0
+
+    tasks = [
+        FoldTask(test=k, feature_set=fs, windows_s=windows, l2=float(l2), max_iter=int(max_iter))
+        for fs in feature_sets
+        for k in range(len(trial_feats))
+    ]
+    # Longest first (more features, more windows) keeps both workers busy to the end.
+    order = sorted(range(len(tasks)), key=lambda i: -_task_cost(tasks[i], trial_feats))
+    fold_out = _pool_map(
+        _run_fold_star, [(tasks[i], trial_feats) for i in order], jobs, desc="folds", progress=progress
+    )
+    cells = [c for group in fold_out for c in group]
+    t_sweep = time.perf_counter() - t0 - t_features
+
+    rows = aggregate(cells, len(trial_feats))
+    best = best_row(rows, "crf-online")
+    evidence = [v for t in trial_feats for v in earliest_evidence_obs(t)]
+    rate_hz = config.features.rate_hz
+    results: dict = {
+        "settings": {
+            "trials": len(trial_feats),
+            "goals": goals if truths is None else None,
+            "seed": seed,
+            "windows_s": list(windows),
+            "feature_sets": list(feature_sets),
+            "l2": float(l2),
+            "max_iter": int(max_iter),
+            "rate_hz": rate_hz,
+            "jobs": jobs,
+            "observations": int(sum(t.n_obs for t in trial_feats)),
+        },
+        "rows": rows,
+        "best": None,
+        "best_by_method": {},
+        "earliest_evidence": {
+            "mean_obs": float(np.mean(evidence)) if evidence else None,
+            "std_obs": _std(evidence) if evidence else None,
+            "segments": len(evidence),
+        },
+        "human_reference": dict(HUMAN_REFERENCE),
+        "video": None,
+        "runtime_s": {},
+    }
+    if best is not None:
+        results["best"] = {
+            "feature_set": best["feature_set"],
+            "w_s": best["w_s"],
+            **{m: find_row(rows, best["feature_set"], best["w_s"], m) for m in METHODS},
+        }
+    for m in METHODS:
+        b = best_row(rows, m)
+        if b is not None:
+            results["best_by_method"][m] = b
+
+    if video_sequences is None and video_dirs:
+        video_sequences = sequences_from_videos(video_dirs, config, progress=progress)
+    if video_sequences and best is not None:
+        results["video"] = video_comparison(
+            trial_feats, video_sequences, best["feature_set"], best["w_s"], l2=l2, max_iter=max_iter, config=config
+        )
+
+    results["runtime_s"] = {
+        "features": round(t_features, 2),
+        "sweep": round(t_sweep, 2),
+        "total": round(time.perf_counter() - t0, 2),
+    }
+    (out_dir / "results.json").write_text(json.dumps(_json_ready(results), indent=1, sort_keys=True) + "\n")
+    figures: list[str] = []
+    if plots:
+        from models.study_plots import write_figures
+
+        figures = write_figures(out_dir, results, timing=_timing_examples(trial_feats, cells, best))
+    (out_dir / "report.md").write_text(format_report(results, figures))
+    if progress:
+        print(_summary_line(results), file=sys.stderr)
+    return StudyResult(out_dir=out_dir, results=results, trials=trial_feats, cells=cells)
+
+
+def _task_cost(task: FoldTask, trials: Sequence[TrialFeatures]) -> float:
+    width = sum(
+        {"S": 5, "D": 5, "I": trials[0].indicator.shape[1], "P": trials[0].progress.shape[1]}[b]
+        for b in FEATURE_SETS[task.feature_set]
+    )
+    return width * len(task.windows_s)
+
+
+def _timing_examples(
+    trials: Sequence[TrialFeatures], cells: Sequence[CellResult], best: dict | None, count: int = TIMING_DIAGRAMS
+) -> list[dict]:
+    """Ground truth and each method's labels for the first `count` test trials at the best setting."""
+    if best is None:
+        return []
+    out = []
+    for k in range(min(count, len(trials))):
+        picked = {
+            c.method: c.y_pred
+            for c in cells
+            if c.test == k and c.feature_set == best["feature_set"] and c.w_s == best["w_s"]
+        }
+        if picked:
+            out.append({"name": trials[k].name, "t_s": trials[k].t_s, "y_true": trials[k].y, "pred": picked})
+    return out
+
+
+# --- through perception -------------------------------------------------------------------------------
+
+
+def sequences_from_videos(
+    scene_dirs: Sequence[Path], config: PipelineConfig | None = None, *, progress: bool = False
+) -> list[TrialFeatures]:
+    """Rendered scene folders (video + truth.json) -> every feature block, computed through perception.
+
+    Runs the pipeline's own stages (arena calibration, colour detection, tracking, push detection,
+    features) on each video exactly as `boxintent process` does; labels come from the folder's
+    ground truth at each observation time.
+    """
+    from models.dataset import ALL_BLOCKS_SET, first_move_indices, labels_at, segment_start_indices
+    from models.dataset import Sequence as DataSequence
+    from pipeline.downstream import DownstreamStages
+    from pipeline.process import calibrate
+    from pipeline.video import probe_video, read_frames
+    from recordings.truth import load_truth
+    from tracking.detection import BoxDetector
+
+    config = config if config is not None else PipelineConfig.defaults()
+    params = FeatureParams(**{**_params_dict(config.features), "feature_set": ALL_BLOCKS_SET})
+    run_config = config.replace(features=params)
+    out = []
+    for scene in scene_dirs:
+        scene = Path(scene)
+        truth = load_truth(scene / "truth.json")
+        if truth.video is None:
+            raise InputError(f"{scene}: truth.json names no video")
+        info = probe_video(scene / truth.video.file)
+        arena = calibrate(info, arena_px=None, arena_radius_m=truth.arena_radius_m, config=run_config)
+        detector = BoxDetector(run_config.detection, arena)
+        stages = DownstreamStages(run_config, arena_radius_m=truth.arena_radius_m)
+        observations = []
+        last_t_ns = 0
+        for vf in read_frames(info):
+            step = stages.on_detections(
+                detector.detect(vf.image_bgr, frame=vf.index, t_ns=vf.t_ns), frame=vf.index, t_ns=vf.t_ns
+            )
+            observations += step.observations
+            last_t_ns = vf.t_ns
+        observations += stages.finish(last_t_ns=last_t_ns).observations
+        if not observations:
+            raise InputError(f"{scene}: the video produced no observations")
+        t_s = np.array([o.t_ns / NS_PER_S for o in observations])
+        seq = DataSequence(
+            X=np.array([o.values for o in observations], dtype=float),
+            y=labels_at(truth, t_s),
+            t_s=t_s,
+            first_move_index=first_move_indices(truth, t_s),
+            name=scene.name,
+        )
+        out.append(trial_features_from_sequence(seq, params, segment_start_index=segment_start_indices(truth, t_s)))
+        if progress:
+            print(f"perception: {scene.name}: {len(observations)} observations", file=sys.stderr)
+    return out
+
+
+def _params_dict(params: FeatureParams) -> dict:
+    return {k: getattr(params, k) for k in FeatureParams.__slots__}
+
+
+def video_comparison(
+    position_trials: Sequence[TrialFeatures],
+    video_trials: Sequence[TrialFeatures],
+    feature_set: str,
+    w_s: float,
+    *,
+    l2: float,
+    max_iter: int,
+    config: PipelineConfig,
+    position_twins: Sequence[TrialFeatures] | None = None,
+) -> dict:
+    """Train the given setting on all position-level trials; score on-line on the perception sequences.
+
+    `position_twins`: the same scenes' position-level features (from their ground truth), so the
+    difference isolates what perception costs.
+    """
+    from models.crf import LinearChainCRF
+
+    model = LinearChainCRF(l2=l2, max_iter=max_iter).fit(
+        [t.matrix(feature_set, w_s) for t in position_trials], [t.y for t in position_trials]
+    )
+
+    def score_all(trials: Sequence[TrialFeatures]) -> dict:
+        scores = []
+        for t in trials:
+            filt, _ = online_labels(model, t.matrix(feature_set, w_s))
+            scores.append(score_sequence(t.y, filt, t.segment_start_index))
+        ttcc = [v for s in scores for v in s.ttcc_obs]
+        return {
+            "scenes": len(scores),
+            "accuracy_mean": float(np.mean([s.accuracy for s in scores])),
+            "accuracy_per_scene": [s.accuracy for s in scores],
+            "ttcc_mean_obs": float(np.mean(ttcc)) if ttcc else None,
+            "never_correct": sum(s.never_correct for s in scores),
+            "segments": sum(s.segments for s in scores),
+        }
+
+    out = {"feature_set": feature_set, "w_s": w_s, "perception": score_all(video_trials)}
+    if position_twins:
+        out["position_same_scenes"] = score_all(position_twins)
+    return out
+
+
+# --- report -----------------------------------------------------------------------------------------------
+
+
+def _json_ready(value):
+    if isinstance(value, dict):
+        return {str(k): _json_ready(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_json_ready(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def _f(v, digits: int = 3) -> str:
+    return "–" if v is None else f"{v:.{digits}g}" if isinstance(v, float) else str(v)
+
+
+def _pm(mean, std, digits: int = 3) -> str:
+    if mean is None:
+        return "–"
+    return f"{mean:.{digits}f} ± {std:.{digits}f}" if std is not None else f"{mean:.{digits}f}"
+
+
+def _grid_table(rows: Sequence[dict], method: str, key: str, std_key: str | None, windows, sets, digits=3) -> str:
+    head = "| set | " + " | ".join(f"w={w:g}" for w in windows) + " |"
+    sep = "|---|" + "---|" * len(windows)
+    lines = [head, sep]
+    for fs in sets:
+        cells = []
+        for w in windows:
+            r = find_row(rows, fs, w, method)
+            if r is None:
+                cells.append("n/a")
+            else:
+                cells.append(_pm(r[key], r[std_key] if std_key else None, digits))
+        lines.append(f"| {fs} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _never_table(rows: Sequence[dict], method: str, windows, sets) -> str:
+    head = "| set | " + " | ".join(f"w={w:g}" for w in windows) + " |"
+    lines = [head, "|---|" + "---|" * len(windows)]
+    for fs in sets:
+        cells = []
+        for w in windows:
+            r = find_row(rows, fs, w, method)
+            cells.append("n/a" if r is None else f"{r['never_correct']}/{r['segments']}")
+        lines.append(f"| {fs} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def format_report(results: dict, figures: Sequence[str] = ()) -> str:
+    s = results["settings"]
+    rows = results["rows"]
+    windows, sets = s["windows_s"], s["feature_sets"]
+    rate = s["rate_hz"]
+    lines = [
+        "# Intent recognition study: leave-one-out over trials",
+        "",
+        f"{s['trials']} position-level trials ({s['observations']} observations at {rate:g} Hz), "
+        f"seed {s['seed']}; CRF l2 = {s['l2']:g}, at most {s['max_iter']} L-BFGS iterations. "
+        "Each fold trains on every trial but one and tests on the one left out.",
+        "",
+        "TTCC (time to correct classification) counts observations from a goal change to the first label "
+        "that stays correct until the goal ends; it is averaged over a fold's goal segments, then mean ± std "
+        f"over folds (1 observation = {1 / rate:g} s). Goals never steadily correct are counted separately "
+        "(`never`). `n/a`: the set has no features at that window (w = 0 disables the D block).",
+        "",
+    ]
+    best = results["best"]
+    ev = results["earliest_evidence"]
+    human = results["human_reference"]
+    lines += ["## Best configuration (on-line CRF, by TTCC)", ""]
+    if best is None:
+        lines += ["No complete configuration.", ""]
+    else:
+        lines += [
+            f"Feature set **{best['feature_set']}**, delta window **w = {best['w_s']:g} s**.",
+            "",
+            "| method | accuracy | TTCC (obs) | TTCC (s) | never correct |",
+            "|---|---|---|---|---|",
+        ]
+        for m in METHODS:
+            r = best.get(m)
+            if r is None:
+                continue
+            ttcc_s = None if r["ttcc_mean_obs"] is None else r["ttcc_mean_obs"] / rate
+            lines.append(
+                f"| {m} | {_pm(r['accuracy_mean'], r['accuracy_std'])} | "
+                f"{_pm(r['ttcc_mean_obs'], r['ttcc_std_obs'], 2)} | {_f(ttcc_s)} | "
+                f"{r['never_correct']}/{r['segments']} |"
+            )
+        lines += [
+            f"| human (study, Table I) | {human['accuracy']:.2f} ± {human['accuracy_std']:.3f} | "
+            f"{human['ttcc_obs']:.1f} ± {human['ttcc_std_obs']:.2f} | {human['ttcc_obs'] / 2.0:.2f} (at 2 Hz) | – |",
+            f"| earliest evidence (first box motion) | – | {_pm(ev['mean_obs'], ev['std_obs'], 2)} | "
+            f"{_f(None if ev['mean_obs'] is None else ev['mean_obs'] / rate)} | – |",
+            "",
+        ]
+    lines += [
+        "### Best setting per method",
+        "",
+        "| method | set | w (s) | accuracy | TTCC (obs) | never |",
+        "|---|---|---|---|---|---|",
+    ]
+    for m, r in results["best_by_method"].items():
+        lines.append(
+            f"| {m} | {r['feature_set']} | {r['w_s']:g} | {_pm(r['accuracy_mean'], r['accuracy_std'])} | "
+            f"{_pm(r['ttcc_mean_obs'], r['ttcc_std_obs'], 2)} | {r['never_correct']}/{r['segments']} |"
+        )
+    lines.append("")
+    sections = [
+        ("Accuracy, on-line CRF (filter)", "crf-online", "accuracy_mean", "accuracy_std", 3),
+        ("Accuracy, full-sequence CRF (Viterbi)", "crf-full", "accuracy_mean", "accuracy_std", 3),
+        ("Accuracy, decision tree", "tree", "accuracy_mean", "accuracy_std", 3),
+        ("TTCC (observations), on-line CRF", "crf-online", "ttcc_mean_obs", "ttcc_std_obs", 1),
+        ("TTCC (observations), on-line CRF, prefix Viterbi", "crf-prefix-viterbi", "ttcc_mean_obs", "ttcc_std_obs", 1),
+        ("TTCC (observations), decision tree", "tree", "ttcc_mean_obs", "ttcc_std_obs", 1),
+    ]
+    for title, method, key, std_key, digits in sections:
+        lines += [f"## {title}", "", _grid_table(rows, method, key, std_key, windows, sets, digits), ""]
+    for title, method in (
+        ("Goals never steadily correct, on-line CRF", "crf-online"),
+        ("Goals never steadily correct, decision tree", "tree"),
+    ):
+        lines += [f"## {title}", "", _never_table(rows, method, windows, sets), ""]
+    video = results.get("video")
+    if video:
+        lines += [
+            "## Through perception (rendered videos)",
+            "",
+            f"Setting {video['feature_set']}, w = {video['w_s']:g} s, trained on all position-level trials.",
+            "",
+            "| input | scenes | on-line accuracy | TTCC (obs) | never |",
+            "|---|---|---|---|---|",
+        ]
+        for key, label in (
+            ("perception", "video through perception"),
+            ("position_same_scenes", "same scenes, true positions"),
+        ):
+            v = video.get(key)
+            if v:
+                lines.append(
+                    f"| {label} | {v['scenes']} | {v['accuracy_mean']:.3f} | {_f(v['ttcc_mean_obs'])} | "
+                    f"{v['never_correct']}/{v['segments']} |"
+                )
+        if best is not None and best.get("crf-online"):
+            lines.append(
+                f"| position-level LOOCV (above) | {s['trials']} | "
+                f"{best['crf-online']['accuracy_mean']:.3f} | {_f(best['crf-online']['ttcc_mean_obs'])} | "
+                f"{best['crf-online']['never_correct']}/{best['crf-online']['segments']} |"
+            )
+        lines.append("")
+    if figures:
+        lines += ["## Figures", ""] + [f"![{Path(f).stem}]({Path(f).name})" for f in figures] + [""]
+    rt = results["runtime_s"]
+    lines += [
+        f"Runtime: {rt.get('total', 0):.1f} s (features {rt.get('features', 0):.1f} s, sweep "
+        f"{rt.get('sweep', 0):.1f} s) with {s['jobs']} worker(s).",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _summary_line(results: dict) -> str:
+    best = results["best"]
+    if best is None:
+        return "evaluate: no complete configuration"
+    on = best["crf-online"]
+    return (
+        f"evaluate: best on-line {best['feature_set']} w={best['w_s']:g}s: accuracy {on['accuracy_mean']:.3f}, "
+        f"TTCC {_f(on['ttcc_mean_obs'])} obs, never correct {on['never_correct']}/{on['segments']}; "
+        f"{results['runtime_s']['total']:.0f} s"
+    )
