@@ -44,6 +44,8 @@ VERSION = 1
 Z_CLIP = 1e6
 # Columns whose spread is below this fraction of their magnitude are numerically constant.
 CONST_REL_STD = 1e-12
+# Chunk length of the scaled scan, in units of sqrt(chain length).
+CHUNK_FACTOR = 1.5
 # Below this many matrices the scan runs as a plain recursion on vectors.
 _SCAN_DIRECT = 16
 
@@ -141,64 +143,69 @@ def _rowmax(x: np.ndarray) -> np.ndarray:
 
 
 def _scan_scaled(v0: np.ndarray, e: np.ndarray, shift: np.ndarray) -> np.ndarray:
-    """Log-semiring prefix vectors a_t = lse_i(a_{t-1,i} + G_t[i,:]) computed in scaled probability space.
+    """Log-semiring prefix vectors a_t = lse_i(a_{t-1,i} + G_t[i,:]) of B independent recursions,
+    computed in scaled probability space.
 
-    v0: (M,) log vector a_0; e: (n,M,M) exp(G_t - shift_t), entries <= 1; shift: (n,) -> (n+1,M) log vectors.
-    Prefix products inside a chunk are renormalised row by row every step (row log scales accumulate in
-    `log_row`), so a row underflows only if one matrix's rows differ by ~700 nats; that, and an all-zero
-    vector, shows up as a non-finite output, on which callers use the safe log-space path.
+    v0: (B,M) log vectors a_0; e: (B,n,M,M) exp(G_t - shift_t), entries <= 1; shift: (B,n)
+    -> (B,n+1,M) log vectors. Prefix products inside a chunk are renormalised row by row every step (row
+    log scales accumulate in `log_row`), so a row underflows only if one matrix's rows differ by ~700 nats;
+    that, and an all-zero vector, shows up as a non-finite output, on which callers use the safe path.
     """
-    n, m = e.shape[0], v0.shape[0]
-    out = np.empty((n + 1, m))
-    out[0] = v0
+    bsz, n, m = e.shape[0], e.shape[1], v0.shape[1]
+    out = np.empty((bsz, n + 1, m))
+    out[:, 0] = v0
     if n == 0:
         return out
-    length = max(1, int(round(1.5 * math.sqrt(n))))
+    # chunk length: the in-chunk loop (length steps on many small matrices) costs more per step than the
+    # pass over chunks (one vector each), hence somewhat longer chunks than sqrt(n)
+    length = max(1, int(round(CHUNK_FACTOR * math.sqrt(n))))
     chunks = -(-n // length)
     pad = chunks * length - n
     if pad:
-        e = np.concatenate([e, np.broadcast_to(np.eye(m), (pad, m, m))], axis=0)
-        shift = np.concatenate([shift, np.zeros(pad)])
-    blocks = e.reshape(chunks, length, m, m)
+        e = np.concatenate([e, np.broadcast_to(np.eye(m), (bsz, pad, m, m))], axis=1)
+        shift = np.concatenate([shift, np.zeros((bsz, pad))], axis=1)
+    # position-major layout (length, B*chunks, M, M): every in-loop slice is contiguous
+    blocks = np.ascontiguousarray(e.reshape(bsz * chunks, length, m, m).transpose(1, 0, 2, 3))
     prefix = np.empty_like(blocks)
-    prefix[:, 0] = blocks[:, 0]
-    rows = np.ones((chunks, length, m))
+    prefix[0] = blocks[0]
+    rows = np.ones((length, bsz * chunks, m))
     for k in range(1, length):
-        p = prefix[:, k - 1] @ blocks[:, k]
+        p = prefix[k - 1] @ blocks[k]
         r = _rowmax(p)
-        np.divide(p, r[:, :, None], out=prefix[:, k])
-        rows[:, k] = r
+        np.divide(p, r[:, :, None], out=prefix[k])
+        rows[k] = r
     with np.errstate(divide="ignore"):
-        log_row = np.cumsum(np.log(rows), axis=1)  # (chunks, length, M): log scale of row i of prefix k
-    log_shift = np.cumsum(shift.reshape(chunks, length), axis=1)  # (chunks, length)
+        log_row = np.cumsum(np.log(rows), axis=0)  # (length, B*chunks, M): log scale of row i of prefix k
+    log_shift = np.cumsum(shift.reshape(bsz * chunks, length).T, axis=0)  # (length, B*chunks)
     # chunk totals with their row scales folded in, then a sequential pass over chunks
-    last = log_row[:, -1]
+    last = log_row[-1]
     last_max = _rowmax(last)
-    totals = np.exp(last - last_max[:, None])[:, :, None] * prefix[:, -1]
-    starts = np.empty((chunks, m))
-    tops = np.empty(chunks)
-    v0_max = float(v0.max())
-    vec = np.exp(v0 - v0_max)
+    totals = (np.exp(last - last_max[:, None])[:, :, None] * prefix[-1]).reshape(bsz, chunks, m, m)
+    starts = np.empty((bsz, chunks, m))
+    tops = np.empty((bsz, chunks))
+    v0_max = _rowmax(v0)
+    vec = np.exp(v0 - v0_max[:, None])[:, None, :]  # (B,1,M)
     for c in range(chunks):
-        starts[c] = vec
-        nxt = vec @ totals[c]
-        top = nxt.max()
-        if not top > 0:  # the whole vector underflowed: only the safe path can continue
-            out[1:] = np.nan
+        starts[:, c] = vec[:, 0]
+        nxt = vec @ totals[:, c]
+        top = _rowmax(nxt)  # (B,1)
+        if not (top > 0).all():  # a whole vector underflowed: only the safe path can continue
+            out[:, 1:] = np.nan
             return out
-        vec = nxt / top
-        tops[c] = top
+        vec = nxt / top[:, :, None]
+        tops[:, c] = top[:, 0]
     # log scale of the vector entering each chunk
-    log_step = np.log(tops) + last_max + log_shift[:, -1]
-    log_start = v0_max + np.concatenate([[0.0], np.cumsum(log_step[:-1])])
+    log_step = np.log(tops) + (last_max + log_shift[-1]).reshape(bsz, chunks)
+    log_start = np.cumsum(log_step, axis=1) - log_step + v0_max[:, None]  # (B, chunks), exclusive
     # every forward vector at once: a_{c,k} = start_c P_{c,k}
     with np.errstate(divide="ignore"):
-        q = np.log(starts)[:, None, :] + log_row  # (chunks, length, M)
+        q = np.log(starts.reshape(bsz * chunks, m))[None] + log_row  # (length, B*chunks, M)
     q_max = _rowmax(q)
-    inner = (np.exp(q - q_max[:, :, None])[:, :, None, :] @ prefix)[:, :, 0, :]
+    inner = np.einsum("kci,kcij->kcj", np.exp(q - q_max[:, :, None]), prefix)
     with np.errstate(divide="ignore"):
-        inner = np.log(inner) + (q_max + log_shift + log_start[:, None])[:, :, None]
-    out[1:] = inner.reshape(chunks * length, m)[:n]
+        inner = np.log(inner) + (q_max + log_shift + log_start.reshape(-1)[None, :])[:, :, None]
+    inner = inner.transpose(1, 0, 2).reshape(bsz, chunks * length, m)
+    out[:, 1:] = inner[:, :n]
     return out
 
 
@@ -240,8 +247,12 @@ class _Chain:
         e_fwd = kernel * eu[1:, None, :]
         e_bwd = np.ascontiguousarray(e_fwd[::-1].transpose(0, 2, 1))
         v0 = pi + u[0]
-        self.alpha = _scan_scaled(v0, e_fwd, shift)
-        self.beta = _scan_scaled(np.zeros(m), e_bwd, shift[::-1].copy())[::-1]
+        # forward and backward recursions run as one batch of two
+        both = _scan_scaled(
+            np.stack([v0, np.zeros(m)]), np.stack([e_fwd, e_bwd]), np.stack([shift, shift[::-1]])
+        )
+        self.alpha = both[0]
+        self.beta = both[1, ::-1]
         self.log_z = float(_lse(self.alpha[-1], axis=0))
         if not (math.isfinite(self.log_z) and np.isfinite(self.alpha).all() and np.isfinite(self.beta).all()):
             g = _transfer(u, a, pi, is_start)
