@@ -1,0 +1,212 @@
+"""The study's experiments: LOOCV bookkeeping, scoring, feature-block assembly, report outputs."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from models import experiments
+from models.dataset import TrialFeatures, sequence_from_truth, trial_features_from_truth
+from models.experiments import (
+    FoldTask,
+    applicable,
+    run_fold,
+    run_study,
+    score_sequence,
+    segment_bounds,
+    train_indices,
+)
+from models.features import FeatureParams
+from pipeline.config import PipelineConfig
+from pipeline.errors import ConfigError
+
+
+@pytest.fixture(scope="module")
+def tiny_truths():
+    from recordings.simulator import position_trials
+
+    return position_trials(trials=3, seed=0, goals=2)
+
+
+@pytest.fixture(scope="module")
+def tiny_study(tiny_truths, tmp_path_factory):
+    out = tmp_path_factory.mktemp("study")
+    result = run_study(
+        out, truths=tiny_truths, windows_s=(0, 2), feature_sets=("S+D", "D"), jobs=1, progress=False, max_iter=60
+    )
+    return out, result
+
+
+# --- feature blocks ---------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("feature_set", "w_s"), [("S+D", 2.0), ("D+I", 0.5), ("S+D+I+P", 6.0), ("S", 0.0)])
+def test_matrix_from_blocks_equals_running_the_extractor(tiny_truths, feature_set, w_s):
+    config = PipelineConfig.defaults()
+    truth = tiny_truths[0]
+    blocks = trial_features_from_truth(truth, config)
+    params = dataclasses.replace(config.features, feature_set=feature_set, delta_w_s=w_s)
+    direct = sequence_from_truth(truth, config.replace(features=params))
+    assembled = blocks.matrix(feature_set, w_s)
+    assert assembled.shape == direct.X.shape
+    np.testing.assert_allclose(assembled, direct.X, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(blocks.y, direct.y)
+
+
+def test_segment_starts_follow_the_goal_segments(tiny_truths):
+    blocks = trial_features_from_truth(tiny_truths[1], PipelineConfig.defaults())
+    starts = blocks.segment_start_index
+    assert starts[0] == 0 and np.all(np.diff(starts) > 0)
+    # Each segment's label is the truth's goal label there.
+    for k, g in enumerate(tiny_truths[1].goal_segments):
+        assert blocks.y[starts[k]] == ["to-line", "to-wall", "to-groups"].index(g.label)
+    assert np.all(blocks.first_move_index >= starts)
+
+
+# --- scoring ----------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("y_pred", "ttcc", "never", "acc"),
+    [
+        # truth: goal A (0) for 4 observations, then goal B (1) for 4
+        ([0, 0, 0, 0, 1, 1, 1, 1], (0, 0), (False, False), 1.0),
+        ([1, 0, 0, 0, 0, 0, 1, 1], (1, 2), (False, False), 0.625),
+        ([0, 1, 0, 0, 1, 0, 1, 0], (2, 4), (False, True), 0.625),
+        ([2, 2, 2, 2, 2, 2, 2, 2], (4, 4), (True, True), 0.0),
+    ],
+)
+def test_score_sequence_table(y_pred, ttcc, never, acc):
+    y_true = np.array([0, 0, 0, 0, 1, 1, 1, 1])
+    s = score_sequence(y_true, np.array(y_pred), np.array([0, 4]))
+    assert s.ttcc_obs == ttcc
+    assert s.never_correct == never
+    assert s.accuracy == pytest.approx(acc)
+
+
+def test_two_goals_with_the_same_label_are_scored_as_two_segments():
+    y_true = np.zeros(6, dtype=int)
+    y_pred = np.array([0, 0, 0, 1, 0, 0])
+    merged = score_sequence(y_true, y_pred, np.array([0]))
+    split = score_sequence(y_true, y_pred, np.array([0, 3]))
+    assert merged.ttcc_obs == (4,)
+    assert split.ttcc_obs == (0, 1)
+
+
+def test_segment_bounds_drop_empty_segments():
+    assert segment_bounds(np.array([0, 3, 3, 5]), 7) == [(0, 3), (3, 5), (5, 7)]
+
+
+def test_applicable_marks_d_at_zero_window_empty():
+    assert not applicable("D", 0.0)
+    assert applicable("D", 0.5)
+    assert applicable("S+D", 0.0)
+
+
+# --- cross-validation never sees its test trial ----------------------------------------------------------
+
+
+@pytest.mark.parametrize("n", [2, 3, 9])
+def test_train_indices_are_all_other_trials(n):
+    for k in range(n):
+        train = train_indices(n, k)
+        assert k not in train
+        assert sorted(train + [k]) == list(range(n))
+
+
+def _tagged_trial(tag: int, n_obs: int, rng: np.random.Generator) -> TrialFeatures:
+    """A trial whose first simple feature is its tag, so any matrix built from it shows where it came from."""
+    y = (np.arange(n_obs) * 3 // n_obs).astype(int)
+    simple = rng.normal(size=(n_obs, 5)) + y[:, None]
+    simple[:, 0] = tag
+    return TrialFeatures(
+        simple=simple,
+        indicator=np.zeros((n_obs, 22)),
+        progress=np.zeros((n_obs, 19)),
+        t_ns=(np.arange(n_obs) * 500_000_000).astype(np.int64),
+        y=y,
+        first_move_index=np.array([0, n_obs // 3, 2 * n_obs // 3]),
+        segment_start_index=np.array([0, n_obs // 3, 2 * n_obs // 3]),
+        params=FeatureParams(),
+        name=f"tagged{tag}",
+    )
+
+
+def test_run_fold_trains_only_on_other_trials(monkeypatch):
+    import models.baselines
+    import models.crf
+
+    seen: list[set[float]] = []
+    real_crf_fit = models.crf.LinearChainCRF.fit
+    real_tree_fit = models.baselines.DecisionTreeBaseline.fit
+
+    def crf_fit(self, X_list, y_list, feature_config=None):
+        seen.append({float(v) for X in X_list for v in np.unique(X[:, 0])})
+        return real_crf_fit(self, X_list, y_list, feature_config)
+
+    def tree_fit(self, X_list, y_list):
+        seen.append({float(v) for X in X_list for v in np.unique(X[:, 0])})
+        return real_tree_fit(self, X_list, y_list)
+
+    monkeypatch.setattr(models.crf.LinearChainCRF, "fit", crf_fit)
+    monkeypatch.setattr(models.baselines.DecisionTreeBaseline, "fit", tree_fit)
+    rng = np.random.default_rng(0)
+    trials = [_tagged_trial(tag, 60, rng) for tag in range(4)]
+    for test in range(4):
+        seen.clear()
+        cells = run_fold(FoldTask(test=test, feature_set="S+D", windows_s=(0.0, 1.0), l2=1.0, max_iter=20), trials)
+        assert seen and all(s == {float(t) for t in range(4) if t != test} for s in seen)
+        assert {c.test for c in cells} == {test}
+        assert all(c.y_pred.shape == (60,) for c in cells)
+
+
+# --- the study end to end (tiny) -------------------------------------------------------------------------
+
+
+def test_study_writes_report_figures_and_results(tiny_study):
+    out, _ = tiny_study
+    report = (out / "report.md").read_text()
+    assert "Best configuration" in report and "human" in report
+    for name in ("fig3_accuracy_vs_w.png", "fig4_tree_accuracy_vs_w.png", "fig5_ttcc_vs_w.png", "fig6_timing.png"):
+        data = (out / name).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 1000
+        assert name in report
+    results = json.loads((out / "results.json").read_text())
+    assert results["settings"]["trials"] == 3
+
+
+def test_study_numbers_are_in_range(tiny_study):
+    out, result = tiny_study
+    results = json.loads((out / "results.json").read_text())
+    rows = results["rows"]
+    assert rows
+    n_segments = sum(len(t.segment_start_index) for t in result.trials)
+    for r in rows:
+        assert 0.0 <= r["accuracy_mean"] <= 1.0
+        assert all(0.0 <= a <= 1.0 for a in r["accuracy_per_fold"])
+        assert r["ttcc_mean_obs"] is None or r["ttcc_mean_obs"] >= 0.0
+        assert r["ttcc_std_obs"] is None or r["ttcc_std_obs"] >= 0.0
+        assert 0 <= r["never_correct"] <= r["segments"] == n_segments
+        assert r["folds"] == 3 and r["complete"]
+    assert results["earliest_evidence"]["mean_obs"] >= 0.0
+    assert results["best"]["feature_set"] in ("S+D", "D")
+
+
+def test_study_skips_d_at_zero_window_and_covers_every_fold(tiny_study):
+    _, result = tiny_study
+    cells = result.cells
+    assert not any(c.feature_set == "D" and c.w_s == 0.0 for c in cells)
+    for fs, w in (("S+D", 0.0), ("S+D", 2.0), ("D", 2.0)):
+        for method in experiments.METHODS:
+            tests = sorted(c.test for c in cells if (c.feature_set, c.w_s, c.method) == (fs, w, method))
+            assert tests == [0, 1, 2]
+
+
+def test_study_rejects_bad_arguments(tmp_path, tiny_truths):
+    with pytest.raises(ConfigError, match="feature set"):
+        run_study(tmp_path, truths=tiny_truths, feature_sets=("S+Q",), progress=False)
+    with pytest.raises(ConfigError, match="at least 2 trials"):
+        run_study(tmp_path, truths=tiny_truths[:1], progress=False)

@@ -1,0 +1,93 @@
+"""Model training: scene variety, saved model matches its features, overwrite rules, learning works."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from models.crf import LinearChainCRF
+from models.dataset import Sequence
+from models.features import FeatureExtractor, FeatureParams
+from models.training import (
+    ARENA_RADIUS_RANGE_M,
+    BOXES_PER_COLOR_RANGE,
+    NOISE_STD_RANGE_R,
+    scene_specs,
+    train_default,
+    train_model,
+)
+from pipeline.config import PipelineConfig
+from pipeline.errors import BoxIntentError, ConfigError
+from pipeline.model_io import load_model
+
+
+def test_scene_specs_vary_arena_and_box_counts_within_ranges():
+    specs = scene_specs(trials=40, seed=1000)
+    radii = [s.arena_radius_m for s in specs]
+    assert all(ARENA_RADIUS_RANGE_M[0] <= r <= ARENA_RADIUS_RANGE_M[1] for r in radii)
+    assert max(radii) - min(radii) > 0.5 * (ARENA_RADIUS_RANGE_M[1] - ARENA_RADIUS_RANGE_M[0])
+    counts = [c for s in specs for c in s.boxes_per_color]
+    assert set(counts) == set(range(BOXES_PER_COLOR_RANGE[0], BOXES_PER_COLOR_RANGE[1] + 1))
+    assert any(len(set(s.boxes_per_color)) > 1 for s in specs)
+    assert all(NOISE_STD_RANGE_R[0] <= s.noise_std_r <= NOISE_STD_RANGE_R[1] for s in specs)
+    assert scene_specs(trials=40, seed=1000) == specs
+
+
+def test_training_seeds_are_apart_from_evaluation_seeds():
+    from recordings.simulator import trial_seed
+
+    evaluation = {trial_seed(0, i) for i in range(9)}
+    assert not evaluation & {s.seed for s in scene_specs(trials=9, seed=1000)}
+
+
+def test_train_default_writes_a_model_matching_its_features(tmp_path):
+    out = tmp_path / "model.npz"
+    params = FeatureParams(feature_set="S+D+I", delta_w_s=1.0)
+    config = PipelineConfig.defaults().replace(features=params)
+    path = train_default(out, trials=2, goals=2, seed=5, config=config, max_iter=30, progress=False)
+    assert path == out and out.is_file()
+    model = LinearChainCRF.load(out)
+    assert model.feature_config_ == FeatureExtractor(params).config()
+    assert model.n_features_ == len(FeatureExtractor(params).names)
+    load_model(out, config)  # the pipeline accepts it for this configuration
+    other = PipelineConfig.defaults().replace(features=dataclasses.replace(params, delta_w_s=3.0))
+    with pytest.raises(ConfigError, match="delta_w_s"):
+        load_model(out, other)
+
+
+def test_train_default_refuses_to_overwrite_without_force(tmp_path):
+    out = tmp_path / "model.npz"
+    out.write_bytes(b"not a model")
+    with pytest.raises(BoxIntentError, match="force"):
+        train_default(out, trials=1, goals=2, seed=5, progress=False)
+    assert out.read_bytes() == b"not a model"
+
+
+def _toy_sequence(rng: np.random.Generator, n_segments: int = 8) -> Sequence:
+    """Labels in runs of 15-40 observations; feature j is high while label j holds (plus noise)."""
+    y = np.concatenate([np.full(rng.integers(15, 40), rng.integers(3)) for _ in range(n_segments)])
+    X = 1.5 * np.eye(3)[y] + rng.normal(size=(y.size, 3))
+    return Sequence(X=X, y=y, t_s=np.arange(y.size) * 0.5, first_move_index=np.zeros(0, dtype=int))
+
+
+def test_model_trained_on_separable_toy_data_beats_chance_on_line():
+    rng = np.random.default_rng(3)
+    model = train_model([_toy_sequence(rng) for _ in range(4)], l2=1.0, max_iter=100)
+    test = _toy_sequence(rng)
+    decoder = model.online("filter")
+    on_line = np.array([model.classes_[int(np.argmax(decoder.step(x)))] for x in test.X])
+    per_observation = np.argmax(test.X, axis=1)  # what one observation alone gives
+    chance = np.max(np.bincount(test.y)) / test.y.size
+    assert np.mean(on_line == test.y) > chance + 0.3
+    # The chain pools evidence over time, so it beats reading each observation alone.
+    assert np.mean(on_line == test.y) > np.mean(per_observation == test.y)
+
+
+def test_train_model_rejects_mixed_widths():
+    rng = np.random.default_rng(0)
+    a = _toy_sequence(rng, 2)
+    b = dataclasses.replace(a, X=a.X[:, :2])
+    with pytest.raises(ConfigError, match="number of features"):
+        train_model([a, b])
