@@ -78,14 +78,8 @@ def calibrate_arena(
     p = params if params is not None else ArenaParams()
     if not radius_m > 0:
         raise InputError(f"arena radius must be > 0 metres, got {radius_m}")
-    background = _background(frames, p.max_frames)
-    h, w = background.shape[:2]
-    scale = min(1.0, p.work_height_px / h)
-    small = (
-        background
-        if scale == 1.0
-        else cv2.resize(background, (max(1, round(w * scale)), max(1, round(h * scale))), interpolation=cv2.INTER_AREA)
-    )
+    small = _background(frames, p.max_frames, p.work_height_px)
+    h, w = np.asarray(frames[0]).shape[:2]
     sx = small.shape[1] / w
     sy = small.shape[0] / h
     lab = cv2.cvtColor(cv2.GaussianBlur(small, (0, 0), 1.0).astype(np.float32) / 255.0, cv2.COLOR_BGR2Lab)
@@ -106,8 +100,9 @@ def calibrate_arena(
     )
 
 
-def _background(frames: list[np.ndarray], max_frames: int) -> np.ndarray:
-    """Per-pixel median of up to `max_frames` evenly spaced frames -> (H,W,3) uint8."""
+def _background(frames: list[np.ndarray], max_frames: int, work_height_px: int) -> np.ndarray:
+    """Per-pixel median of up to `max_frames` evenly spaced frames, each first downscaled to at
+    most `work_height_px` rows -> (h,w,3) uint8."""
     if len(frames) == 0:
         raise InputError(f"no frames to calibrate the arena from; {_NO_ARENA_HINT}")
     shapes = {np.asarray(f).shape for f in frames}
@@ -116,11 +111,19 @@ def _background(frames: list[np.ndarray], max_frames: int) -> np.ndarray:
     shape = shapes.pop()
     if len(shape) != 3 or shape[2] != 3:
         raise InputError(f"expected BGR frames of shape (H,W,3), got {shape}")
+    h, w = shape[:2]
+    scale = min(1.0, work_height_px / h)
+    size = (max(1, round(w * scale)), max(1, round(h * scale)))
     idx = np.unique(np.linspace(0, len(frames) - 1, min(len(frames), max_frames)).round().astype(int))
-    if len(idx) == 1:
-        return np.asarray(frames[idx[0]], dtype=np.uint8)
-    stack = np.stack([np.asarray(frames[i], dtype=np.uint8) for i in idx])
-    return np.median(stack, axis=0).astype(np.uint8)
+    small = [
+        np.asarray(frames[i], dtype=np.uint8)
+        if scale == 1.0
+        else cv2.resize(np.asarray(frames[i], dtype=np.uint8), size, interpolation=cv2.INTER_AREA)
+        for i in idx
+    ]
+    if len(small) == 1:
+        return small[0]
+    return np.median(np.stack(small), axis=0).astype(np.uint8)
 
 
 def _hough_candidates(small: np.ndarray, p: ArenaParams) -> list[tuple[float, float, float]]:

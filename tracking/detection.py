@@ -91,7 +91,7 @@ class DetectionParams:
     colors: tuple[ColorClass, ...] = field(default_factory=default_colors)
     box_side_min_d: float = 0.05  # prior range of the box side ...
     box_side_max_d: float = 0.09  # ... relative to the floor diameter
-    work_box_side_px: float = 12.0  # downscale until the smallest expected box side is this wide
+    work_box_side_px: float = 12.0  # halve the image while the smallest expected box side stays this wide
     open_side: float = 0.2  # opening kernel (removes speckle and thin arms)
     close_side: float = 0.12  # closing kernel (fills compression holes, bridges a thin outline)
     min_visible_area: float = 0.3  # a blob smaller than this is not a box (or too occluded to place)
@@ -127,6 +127,39 @@ class _Blob:
     color: str
     xy_work: tuple[float, float]
     area_work: float
+
+
+@dataclass(frozen=True, slots=True)
+class _Component:
+    color: str
+    contour: np.ndarray  # (K,1,2) int32 work pixels
+    xy_work: tuple[float, float]
+    area_work: float  # pixel count
+
+
+def _component(color: str, contour: np.ndarray) -> _Component:
+    """Area and centroid of one outer contour, counted in pixels.
+
+    The polygon through boundary pixel centres misses half a pixel along the perimeter:
+    pixels ~= polygon area + perimeter / 2 + 1 (exact for axis-aligned rectangles).
+    """
+    m = cv2.moments(contour)
+    area = m["m00"] + 0.5 * cv2.arcLength(contour, True) + 1.0
+    if m["m00"] > 0:
+        xy = (m["m10"] / m["m00"], m["m01"] / m["m00"])
+    else:
+        pts = contour.reshape(-1, 2)
+        xy = (float(pts[:, 0].mean()), float(pts[:, 1].mean()))
+    return _Component(color, contour, (float(xy[0]), float(xy[1])), float(area))
+
+
+def _pixels(contour: np.ndarray) -> np.ndarray:
+    """(P,2) float (x, y) coordinates of the pixels inside an outer contour."""
+    bx, by, bw, bh = cv2.boundingRect(contour)
+    canvas = np.zeros((bh, bw), np.uint8)
+    cv2.drawContours(canvas, [contour], -1, 1, thickness=-1, offset=(-bx, -by))
+    ys, xs = np.nonzero(canvas)
+    return np.column_stack((xs + bx, ys + by)).astype(np.float64)
 
 
 class BoxDetector:
@@ -166,12 +199,18 @@ class BoxDetector:
             raise ConfigError(
                 f"arena circle ({a.cx_px:.0f}, {a.cy_px:.0f}, r={a.r_px:.0f}) lies outside {w}x{h} frames"
             )
-        scale = min(1.0, p.work_box_side_px / self._side_range_px[0])
-        ww, wh = max(1, round((x1 - x0) * scale)), max(1, round((y1 - y0) * scale))
+        # Power-of-two block averaging (exact 2x2 INTER_AREA steps) is several times faster than
+        # an arbitrary-ratio resize and keeps the pixel-centre mapping exact.
+        halvings = 0
+        while self._side_range_px[0] / 2 ** (halvings + 1) >= p.work_box_side_px:
+            halvings += 1
+        f = 2**halvings
+        x0, x1 = _fit_multiple(x0, x1, f, w)
+        y0, y1 = _fit_multiple(y0, y1, f, h)
         self._crop = (x0, x1, y0, y1)
-        self._work_size = (ww, wh)
-        self._sx, self._sy = ww / (x1 - x0), wh / (y1 - y0)
-        self._resize = ww != x1 - x0 or wh != y1 - y0
+        self._halvings = halvings
+        ww, wh = (x1 - x0) // f, (y1 - y0) // f
+        self._sx = self._sy = 1.0 / f
         # Floor disk in work pixels: work pixel centre (u + 0.5) / s - 0.5 + crop offset.
         u = (np.arange(ww) + 0.5) / self._sx - 0.5 + x0
         v = (np.arange(wh) + 0.5) / self._sy - 0.5 + y0
@@ -212,7 +251,9 @@ class BoxDetector:
         p = self.params
         x0, x1, y0, y1 = self._crop
         crop = frame_bgr[y0:y1, x0:x1]
-        work = cv2.resize(crop, self._work_size, interpolation=cv2.INTER_AREA) if self._resize else crop
+        work = crop
+        for _ in range(self._halvings):
+            work = cv2.resize(work, (work.shape[1] // 2, work.shape[0] // 2), interpolation=cv2.INTER_AREA)
         hsv = cv2.cvtColor(work, cv2.COLOR_BGR2HSV)
 
         side_known_px = (
@@ -222,7 +263,7 @@ class BoxDetector:
         k_open = self._kernel(p.open_side, side_work)
         k_close = self._kernel(p.close_side, side_work)
 
-        components = []  # (color, stats row, labels, index)
+        components: list[_Component] = []
         for name, bounds in self._bounds:
             mask = cv2.inRange(hsv, bounds[0][0], bounds[0][1])
             for lo, hi in bounds[1:]:
@@ -232,9 +273,11 @@ class BoxDetector:
                 mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, k_open)
             if k_close is not None:
                 mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, k_close)
-            n_lab, labels, stats, cents = cv2.connectedComponentsWithStats(mask, connectivity=8)
-            for i in range(1, n_lab):
-                components.append((name, stats[i], cents[i], labels, i))
+            # Outer contours are several times cheaper than labelling every pixel; polygon moments
+            # give area and centroid, and the few merged blobs are rasterised again for k-means.
+            contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+            for c in contours:
+                components.append(_component(name, c))
 
         self._frames_seen += 1
         if self.single_box_area_px_ is None and self._frames_seen <= p.learn_max_frames:
@@ -242,20 +285,16 @@ class BoxDetector:
 
         a1_work = self._work_area(self.single_box_area_px_ or self._prior_area_px())
         blobs: list[_Blob] = []
-        for name, st, cent, labels, i in components:
-            area = float(st[cv2.CC_STAT_AREA])
-            if area < p.min_visible_area * a1_work:
+        for comp in components:
+            if comp.area_work < p.min_visible_area * a1_work:
                 continue
-            n = max(1, int(np.floor(area / a1_work + 0.5)))
+            n = max(1, int(np.floor(comp.area_work / a1_work + 0.5)))
             if n == 1:
-                blobs.append(_Blob(name, (float(cent[0]), float(cent[1])), area))
+                blobs.append(_Blob(comp.color, comp.xy_work, comp.area_work))
                 continue
-            bx, by, bw, bh = (int(v) for v in st[:4])
-            ys, xs = np.nonzero(labels[by : by + bh, bx : bx + bw] == i)
-            pts = np.column_stack((xs + bx, ys + by)).astype(np.float64)
-            centres, counts = _kmeans(pts, n, iters=p.kmeans_iters)
+            centres, counts = _kmeans(_pixels(comp.contour), n, iters=p.kmeans_iters)
             for c, cnt in zip(centres, counts, strict=True):
-                blobs.append(_Blob(name, (float(c[0]), float(c[1])), float(cnt)))
+                blobs.append(_Blob(comp.color, (float(c[0]), float(c[1])), float(cnt)))
 
         if not blobs:
             return []
@@ -277,29 +316,33 @@ class BoxDetector:
             for k, b in enumerate(blobs)
         ]
 
-    def _learn(self, components: list) -> None:
+    def _learn(self, components: list[_Component]) -> None:
         """Collect areas of blobs that look like one whole square; fix the median once enough."""
         p = self.params
         lo_side, hi_side = self._side_range_px
         scale_a = self._sx * self._sy
         # Slightly wider than the side prior: outlines and blur shave a box's visible area.
         lo_a, hi_a = 0.6 * lo_side * lo_side * scale_a, 1.15 * hi_side * hi_side * scale_a
-        for _name, st, _cent, labels, i in components:
-            area = float(st[cv2.CC_STAT_AREA])
-            if not lo_a <= area <= hi_a:
+        for comp in components:
+            if not lo_a <= comp.area_work <= hi_a:
                 continue
-            bx, by, bw, bh = (int(v) for v in st[:4])
-            ys, xs = np.nonzero(labels[by : by + bh, bx : bx + bw] == i)
-            pts = np.column_stack((xs, ys)).astype(np.float32)
-            (_, _), (rw, rh), _ = cv2.minAreaRect(pts)
-            # Pixel centres under-measure the rectangle by one pixel per side.
+            (_, _), (rw, rh), _ = cv2.minAreaRect(comp.contour)
+            # A rectangle through boundary pixel centres is one pixel short per side.
             rw, rh = rw + 1.0, rh + 1.0
-            if rw * rh <= 0:
-                continue
-            if area / (rw * rh) >= p.square_min_fill and max(rw, rh) / min(rw, rh) <= p.square_max_aspect:
-                self._learn_samples.append(area / scale_a)
+            if comp.area_work / (rw * rh) >= p.square_min_fill and max(rw, rh) / min(rw, rh) <= p.square_max_aspect:
+                self._learn_samples.append(comp.area_work / scale_a)
         if len(self._learn_samples) >= p.learn_min_samples:
             self.single_box_area_px_ = float(np.median(self._learn_samples))
+
+
+def _fit_multiple(lo: int, hi: int, f: int, limit: int) -> tuple[int, int]:
+    """Grow (or, at the image border, shrink) [lo, hi) within [0, limit) to a multiple of f long."""
+    extra = (-(hi - lo)) % f
+    grow_hi = min(extra, limit - hi)
+    hi += grow_hi
+    lo -= min(extra - grow_hi, lo)
+    short = (hi - lo) % f
+    return lo, hi - short
 
 
 def _kmeans(pts: np.ndarray, k: int, *, iters: int) -> tuple[np.ndarray, np.ndarray]:
