@@ -160,23 +160,34 @@ def _scan_scaled(v0: np.ndarray, e: np.ndarray, shift: np.ndarray) -> np.ndarray
     # pass over chunks (one vector each), hence somewhat longer chunks than sqrt(n)
     length = max(1, int(round(CHUNK_FACTOR * math.sqrt(n))))
     chunks = -(-n // length)
-    pad = chunks * length - n
-    if pad:
-        e = np.concatenate([e, np.broadcast_to(np.eye(m), (bsz, pad, m, m))], axis=1)
-        shift = np.concatenate([shift, np.zeros((bsz, pad))], axis=1)
-    # position-major layout (length, B*chunks, M, M): every in-loop slice is contiguous
-    blocks = np.ascontiguousarray(e.reshape(bsz * chunks, length, m, m).transpose(1, 0, 2, 3))
+    full = chunks - 1
+    rem = n - full * length
+    # position-major layout (length, B*chunks, M, M) so every in-loop slice is contiguous, filled in one
+    # strided copy; the padded tail of the last chunk holds identity matrices
+    blocks = np.empty((length, bsz * chunks, m, m))
+    view = blocks.reshape(length, bsz, chunks, m, m).transpose(1, 2, 0, 3, 4)  # (B, chunks, length, M, M)
+    view[:, :full] = e[:, : full * length].reshape(bsz, full, length, m, m)
+    view[:, full, :rem] = e[:, full * length :]
+    view[:, full, rem:] = np.eye(m)
+    shift_b = np.zeros((length, bsz * chunks))
+    shift_view = shift_b.reshape(length, bsz, chunks).transpose(1, 2, 0)
+    shift_view[:, :full] = shift[:, : full * length].reshape(bsz, full, length)
+    shift_view[:, full, :rem] = shift[:, full * length :]
     prefix = np.empty_like(blocks)
     prefix[0] = blocks[0]
-    rows = np.ones((length, bsz * chunks, m))
+    rows = np.empty((length, bsz * chunks, m))
+    rows[0] = 1.0
     for k in range(1, length):
-        p = prefix[k - 1] @ blocks[k]
-        r = _rowmax(p)
-        np.divide(p, r[:, :, None], out=prefix[k])
-        rows[k] = r
+        # P_k = diag(1/r) P_{k-1} E_k with r the row maxima; written in place, no temporaries
+        p, r = prefix[k], rows[k]
+        np.matmul(prefix[k - 1], blocks[k], out=p)
+        np.maximum(p[:, :, 0], p[:, :, -1], out=r)
+        for j in range(1, m - 1):
+            np.maximum(r, p[:, :, j], out=r)
+        np.divide(p, r[:, :, None], out=p)
     with np.errstate(divide="ignore"):
         log_row = np.cumsum(np.log(rows), axis=0)  # (length, B*chunks, M): log scale of row i of prefix k
-    log_shift = np.cumsum(shift.reshape(bsz * chunks, length).T, axis=0)  # (length, B*chunks)
+    log_shift = np.cumsum(shift_b, axis=0)  # (length, B*chunks)
     # chunk totals with their row scales folded in, then a sequential pass over chunks
     last = log_row[-1]
     last_max = _rowmax(last)
@@ -234,7 +245,7 @@ class _Chain:
 
     def __init__(self, u: np.ndarray, a: np.ndarray, pi: np.ndarray, is_start: np.ndarray):
         self.u = u
-        m = u.shape[1]
+        n, m = u.shape
         reset = is_start[1:]
         self.a_max = float(a.max())
         self.ea = np.exp(a - self.a_max)
@@ -242,15 +253,15 @@ class _Chain:
         eu = np.exp(u - u_max[:, None])
         # exp(G_t) = kernel_t * exp(U_t) per column; the kernel is exp(A), or rows of exp(pi) at resets
         pi_max = float(pi.max())
-        kernel = np.where(reset[:, None, None], np.exp(pi - pi_max)[None, None, :], self.ea[None])
         shift = u_max[1:] + np.where(reset, pi_max, self.a_max)
-        e_fwd = kernel * eu[1:, None, :]
-        e_bwd = np.ascontiguousarray(e_fwd[::-1].transpose(0, 2, 1))
+        # forward matrices, and the backward recursion's (reversed, transposed), run as one batch of two
+        e = np.empty((2, n - 1, m, m))
+        np.multiply(self.ea[None], eu[1:, None, :], out=e[0])
+        if reset.any():
+            e[0, reset] = np.exp(pi - pi_max)[None, None, :] * eu[1:][reset][:, None, :]
+        e[1] = e[0, ::-1].transpose(0, 2, 1)
         v0 = pi + u[0]
-        # forward and backward recursions run as one batch of two
-        both = _scan_scaled(
-            np.stack([v0, np.zeros(m)]), np.stack([e_fwd, e_bwd]), np.stack([shift, shift[::-1]])
-        )
+        both = _scan_scaled(np.stack([v0, np.zeros(m)]), e, np.stack([shift, shift[::-1]]))
         self.alpha = both[0]
         self.beta = both[1, ::-1]
         self.log_z = float(_lse(self.alpha[-1], axis=0))
@@ -605,8 +616,7 @@ class LinearChainCRF:
                 raise ConfigError(f"feature configuration mismatch at key {key!r}: not in the pipeline's config")
             if stored[key] != want[key]:
                 raise ConfigError(
-                    f"feature configuration mismatch at key {key!r}: model {stored[key]!r} != "
-                    f"pipeline {want[key]!r}"
+                    f"feature configuration mismatch at key {key!r}: model {stored[key]!r} != pipeline {want[key]!r}"
                 )
 
 

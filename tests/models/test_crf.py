@@ -77,9 +77,7 @@ def test_gradient_matches_central_differences(seed: int) -> None:
     theta = rng.normal(size=obj.size)
     analytic = obj(theta)[1]
     h = 1e-5
-    numeric = np.array(
-        [(obj(theta + h * e)[0] - obj(theta - h * e)[0]) / (2 * h) for e in np.eye(obj.size)]
-    )
+    numeric = np.array([(obj(theta + h * e)[0] - obj(theta - h * e)[0]) / (2 * h) for e in np.eye(obj.size)])
     np.testing.assert_allclose(analytic, numeric, rtol=1e-6, atol=1e-6)
     # independent check with scipy's forward differences
     np.testing.assert_allclose(analytic, approx_fprime(theta, lambda t: obj(t)[0], 1e-7), atol=1e-4)
@@ -154,8 +152,9 @@ def test_marginals_sum_to_one_and_extreme_inputs_stay_finite() -> None:
 def test_fit_maps_arbitrary_int_labels_and_handles_degenerate_columns() -> None:
     rng = np.random.default_rng(11)
     means = rng.normal(size=(3, 3)) * 3
-    xs, ys = sticky_sequences(rng, means, n_sequences=3, n_steps=40, stay_prob=0.9, noise_std=0.5,
-                              labels=np.array([-5, 7, 42]))
+    xs, ys = sticky_sequences(
+        rng, means, n_sequences=3, n_steps=40, stay_prob=0.9, noise_std=0.5, labels=np.array([-5, 7, 42])
+    )
     xs = [np.column_stack([x, np.full(len(x), 3.0), 1e200 * x[:, :1]]) for x in xs]  # constant, huge
     xs.append(xs[0][:1])  # a length-1 sequence
     ys.append(ys[0][:1])
@@ -332,8 +331,16 @@ def test_accuracy_matches_crfsuite_when_transitions_matter(tmp_path) -> None:
         return [{f"f{j}": float(v) for j, v in enumerate(row)} | {"bias": 1.0} for row in z]
 
     trainer = pycrfsuite.Trainer(algorithm="lbfgs", verbose=False)
-    trainer.set_params({"c1": 0.0, "c2": l2 / 2, "max_iterations": 300, "feature.minfreq": -1e9,
-                        "feature.possible_states": True, "feature.possible_transitions": True})
+    trainer.set_params(
+        {
+            "c1": 0.0,
+            "c2": l2 / 2,
+            "max_iterations": 300,
+            "feature.minfreq": -1e9,
+            "feature.possible_states": True,
+            "feature.possible_transitions": True,
+        }
+    )
     for x, y in zip(x_tr, y_tr, strict=True):
         trainer.append(items(x), [str(v) for v in y])
     trainer.train(str(tmp_path / "ref.crfsuite"))
