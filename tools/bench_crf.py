@@ -126,31 +126,34 @@ def main(argv: list[str] | None = None) -> None:
     x_tr, y_tr = sticky_hmm_sequences(**kw, seed=args.seed)
     x_te, y_te = sticky_hmm_sequences(**kw, seed=args.seed + 1)
 
-    ours_s = []
-    for _ in range(args.repeats):
-        t0 = time.perf_counter()
-        model = LinearChainCRF(l2=args.l2, max_iter=args.max_iter).fit(x_tr, y_tr)
-        ours_s.append(time.perf_counter() - t0)
-    ours_acc = accuracy(model.predict(x_te), y_te)
-
-    # CRFsuite sees exactly our standardised inputs
-    z_tr = [model._standardise(x) for x in x_tr]
-    z_te = [model._standardise(x) for x in x_te]
+    # standardisation statistics depend on the training data only; CRFsuite sees exactly our inputs
+    scaler = LinearChainCRF(max_iter=1).fit(x_tr, y_tr)
+    z_tr = [scaler._standardise(x) for x in x_tr]
+    z_te = [scaler._standardise(x) for x in x_te]
+    ours_s, ours_cpu, runs = [], [], []
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "bench.crfsuite")
-        runs = [
-            train_crfsuite(z_tr, y_tr, c2=args.l2 / 2, max_iter=args.max_iter, model_path=path)
-            for _ in range(args.repeats)
-        ]
+        # interleaved repeats, so load from other processes hits both sides alike
+        for _ in range(args.repeats):
+            t0, c0 = time.perf_counter(), time.process_time()
+            model = LinearChainCRF(l2=args.l2, max_iter=args.max_iter).fit(x_tr, y_tr)
+            ours_s.append(time.perf_counter() - t0)
+            ours_cpu.append(time.process_time() - c0)
+            c0 = time.process_time()
+            add, train = train_crfsuite(z_tr, y_tr, c2=args.l2 / 2, max_iter=args.max_iter, model_path=path)
+            runs.append((add, train, time.process_time() - c0))
         theirs_acc = accuracy(crfsuite_predict(z_te, path), y_te)
+    ours_acc = accuracy(model.predict(x_te), y_te)
     add_s = min(r[0] for r in runs)
     train_s = min(r[1] for r in runs)
+    theirs_cpu = min(r[2] for r in runs)
 
     ours = min(ours_s)
     print(f"data: {args.sequences} sequences x {args.steps} steps x D={args.features}, M=3, l2={args.l2}")
     print(f"ours      fit: {ours:.3f} s  ({model.n_iter_} L-BFGS iterations)  accuracy {ours_acc:.4f}")
     print(f"crfsuite  train(): {train_s:.3f} s  (+ {add_s:.3f} s building items)  accuracy {theirs_acc:.4f}")
     print(f"ratio ours / crfsuite train(): {ours / train_s:.2f}   vs train()+items: {ours / (train_s + add_s):.2f}")
+    print(f"CPU time: ours {min(ours_cpu):.3f} s, crfsuite train()+items {theirs_cpu:.3f} s")
     for method in ("filter", "prefix-viterbi"):
         print(f"online step ({method}): {online_step_us(model, x_te[0], method):.1f} us")
 
