@@ -16,9 +16,12 @@ same optimum is reached with ``c2 = l2 / 2`` when CRFsuite is given the same sta
 constant-1 attribute (which plays the role of ``b``). CRFsuite has no start weights; ``pi`` is the only
 parameter without a counterpart there.
 
-The time recursion is a blocked scan: the chain is cut into chunks, the per-chunk prefix products of the
-M x M transfer matrices are built with one vectorised step per chunk position, the chunk totals are scanned
-recursively, and every forward vector is then one vectorised matrix-vector product. A training batch is a
+The time recursion is a blocked scan: the chain is cut into ~sqrt(N) chunks, the per-chunk prefix products
+of the M x M transfer matrices are built with one vectorised step per chunk position (exponentiated and
+renormalised row by row, log scales kept apart), one short pass carries the forward vector across chunk
+boundaries, and every forward vector is then one vectorised vector-matrix product; forward and backward run
+as one batch. Any non-finite result (pathological ranges of ~700 nats) falls back to an exact log-space
+(log-sum-exp) version of the same scan; Viterbi uses its max-plus form. A training batch is a
 single concatenated stream in which each sequence start uses a rank-1 "reset" matrix (every row equal to
 pi + U_t), which factorises the stream into independent chains, so padding is never needed.
 """
@@ -74,15 +77,6 @@ def _lse(a: np.ndarray, axis: int) -> np.ndarray:
 def _lse_mul_safe(p: np.ndarray, g: np.ndarray) -> np.ndarray:
     """Log-semiring product R_ij = log sum_k exp(P_ik + G_kj): (C,M,M),(C,M,M) -> (C,M,M)."""
     return _lse(p[:, :, :, None] + g[:, None, :, :], axis=2)
-
-
-def _lse_mul_fast(p: np.ndarray, g: np.ndarray) -> np.ndarray:
-    """Same product through a BLAS matmul of max-shifted exponentials (may underflow to -inf / NaN on
-    pathological ranges; callers check and fall back to the safe product)."""
-    pr = p.max(axis=2, keepdims=True)
-    gc = g.max(axis=1, keepdims=True)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.log(np.exp(p - pr) @ np.exp(g - gc)) + pr + gc
 
 
 def _max_mul(p: np.ndarray, g: np.ndarray) -> np.ndarray:
