@@ -28,6 +28,8 @@ class ArenaParams:
 
     max_frames: int = 15  # frames entering the background median
     work_height_px: int = 600  # the search runs on the median downscaled to at most this height
+    hough_height_px: int = 240  # circle candidates are searched at most this tall
+    max_edge_frac: float = 0.2  # a Canny pass with more edge pixels than this is skipped
     min_radius_h: float = 0.2  # smallest floor radius considered, fraction of the frame height
     max_radius_h: float = 0.65  # largest floor radius considered
     max_candidates: int = 8  # Hough circles refined per pass
@@ -43,6 +45,8 @@ class ArenaParams:
     def __post_init__(self) -> None:
         _check_range("max_frames", self.max_frames, 1, 1000)
         _check_range("work_height_px", self.work_height_px, 120, 4320)
+        _check_range("hough_height_px", self.hough_height_px, 60, 4320)
+        _check_range("max_edge_frac", self.max_edge_frac, 0.001, 1.0)
         _check_range("min_radius_h", self.min_radius_h, 0.05, 1.0)
         _check_range("max_radius_h", self.max_radius_h, self.min_radius_h, 1.5)
         _check_range("max_candidates", self.max_candidates, 1, 100)
@@ -127,11 +131,27 @@ def _background(frames: list[np.ndarray], max_frames: int, work_height_px: int) 
 
 
 def _hough_candidates(small: np.ndarray, p: ArenaParams) -> list[tuple[float, float, float]]:
-    """Circle candidates (cx, cy, r) in work pixels, strongest first, from a few Canny thresholds."""
-    h = small.shape[0]
-    gray = cv2.GaussianBlur(cv2.cvtColor(small, cv2.COLOR_BGR2GRAY), (0, 0), 1.5)
+    """Circle candidates (cx, cy, r) in `small`'s pixels, strongest first, from a few Canny thresholds.
+
+    The Hough transform runs on a copy at most `hough_height_px` tall: its cost grows with the
+    cube of the size, and the ray refinement only needs a centre within a few percent.
+    """
+    f = min(1.0, p.hough_height_px / small.shape[0])
+    img = (
+        small
+        if f == 1.0
+        else cv2.resize(
+            small, (max(1, round(small.shape[1] * f)), max(1, round(small.shape[0] * f))), interpolation=cv2.INTER_AREA
+        )
+    )
+    h = img.shape[0]
+    gray = cv2.GaussianBlur(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), (0, 0), 1.5)
     out: list[tuple[float, float, float]] = []
     for canny_high in (80, 40, 20):
+        # An image full of edges (noise, clutter) is no overhead arena view, and would make the
+        # Hough accumulator very slow.
+        if np.count_nonzero(cv2.Canny(gray, canny_high / 2, canny_high)) > p.max_edge_frac * gray.size:
+            continue
         circles = cv2.HoughCircles(
             gray,
             cv2.HOUGH_GRADIENT,
@@ -144,9 +164,10 @@ def _hough_candidates(small: np.ndarray, p: ArenaParams) -> list[tuple[float, fl
         )
         if circles is not None:
             for cx, cy, r in circles[0][: p.max_candidates]:
+                cand = ((cx + 0.5) / f - 0.5, (cy + 0.5) / f - 0.5, r / f)
                 # Skip near-duplicates of a candidate already queued.
-                if all(abs(cx - a) + abs(cy - b) + abs(r - c) > 0.03 * h for a, b, c in out):
-                    out.append((float(cx), float(cy), float(r)))
+                if all(abs(cand[0] - a) + abs(cand[1] - b) + abs(cand[2] - c) > 0.03 * h / f for a, b, c in out):
+                    out.append((float(cand[0]), float(cand[1]), float(cand[2])))
     return out
 
 
