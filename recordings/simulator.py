@@ -72,6 +72,7 @@ class SimParams:
     in_place_tol_side: float = 0.15  # a box this close to its slot (in its sides) is skipped
     in_place_tol_rad: float = 0.15
     choice_noise: float = 0.35  # log-normal whim on the distance when picking the next box
+    max_turn_rate_rad_s: float = 2.5  # a push that turns its box hard slows down (even below push_speed_mps)
 
     def __post_init__(self) -> None:
         intervals = {
@@ -105,6 +106,7 @@ class SimParams:
             "in_place_tol_side": (0.0, 1.0),
             "in_place_tol_rad": (0.0, 0.7),
             "choice_noise": (0.0, 2.0),
+            "max_turn_rate_rad_s": (0.1, 10.0),
         }
         for key, (lo, hi) in scalars.items():
             v = getattr(self, key)
@@ -448,7 +450,7 @@ class _SceneBuilder:
         b = self.xy[box]
         u = d / length
         t_proj = float(np.dot(b - start, u))
-        lateral = float(np.cross(u, b - start))
+        lateral = float(u[0] * (b - start)[1] - u[1] * (b - start)[0])
         clearance = 0.75 * self.side[box] + 0.5 * self.p.hand_reach_m
         if 0 < t_proj < length and abs(lateral) < clearance:
             n = np.array([-u[1], u[0]])
@@ -475,6 +477,10 @@ class _SceneBuilder:
         self.walk_to(behind, h0, i)
         v = self.rng.uniform(*self.p.push_speed_mps)
         length = path.length_m
+        # Turning a box quickly takes effort: slow down so the turn rate stays bounded.
+        dtheta_ds = np.abs(np.gradient(turn.angle(path.s), path.s)).max() if len(path.s) > 2 else 0.0
+        if dtheta_ds > 0:
+            v = min(v, self.p.max_turn_rate_rad_s / dtheta_ds)
         if self.rng.uniform() < self.p.pause_prob:
             f = self.rng.uniform(0.25, 0.75)
             prof = _Profile.build([f * length, (1 - f) * length], [self.rng.uniform(*self.p.pause_s)], v,
@@ -527,14 +533,17 @@ class _SceneBuilder:
 
     def _turn(self, i: int, a1: float, length: float) -> _Turn:
         s = self.side[i]
+        hold0, hold1 = min(0.7 * s, 0.25 * length), min(1.3 * s, 0.6 * length)
+        # A short push wobbles less: the wobble's amplitude grows with the distance it has.
+        scale = min(1.0, (length - hold0 - hold1) / (3.0 * s))
         return _Turn(
             a0=float(self.ang[i]),
             a1=float(a1),
             length_m=length,
-            hold0_m=min(0.7 * s, 0.25 * length),
-            hold1_m=min(1.3 * s, 0.6 * length),
-            amp_rad=float(self.rng.uniform(-1, 1) * self.p.push_turn_max_rad),
-            cycles=float(self.rng.uniform(0.5, 1.5)),
+            hold0_m=hold0,
+            hold1_m=hold1,
+            amp_rad=float(self.rng.uniform(-1, 1) * self.p.push_turn_max_rad * max(scale, 0.0)),
+            cycles=float(self.rng.uniform(0.5, 1.0)),
             phase=float(self.rng.uniform(0, 2 * np.pi)),
         )
 
