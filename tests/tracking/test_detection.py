@@ -1,0 +1,348 @@
+"""Box detection on hand-drawn and rendered frames with known box positions."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from pipeline.errors import ConfigError
+from pipeline.records import ArenaCalibration
+from tracking.arena import arena_from_override
+from tracking.detection import BoxDetector, ColorClass, DetectionParams, default_colors
+
+SHIFT = 4
+ONE = 1 << SHIFT
+BGR = {"red": (40, 36, 205), "green": (50, 175, 45), "blue": (190, 70, 35)}
+
+
+def hsv_bgr(h_deg: float, s: float, v: float) -> tuple[int, int, int]:
+    px = np.uint8([[[round(h_deg / 2) % 180, round(s * 255), round(v * 255)]]])
+    b, g, r = cv2.cvtColor(px, cv2.COLOR_HSV2BGR)[0, 0]
+    return int(b), int(g), int(r)
+
+
+def square(x: float, y: float, side: float, angle_deg: float) -> np.ndarray:
+    """(4,2) fixed-point corners of a rotated square."""
+    return np.round(cv2.boxPoints(((x, y), (side, side), angle_deg)) * ONE).astype(np.int32)
+
+
+def draw(
+    size: tuple[int, int],
+    arena: tuple[float, float, float],
+    boxes: list[tuple[str, float, float, float, float]],
+    *,
+    person: tuple[float, float, float] | None = None,
+    arms_to: tuple[float, float] | None = None,
+    skin_bgr: tuple[int, int, int] = (120, 160, 210),
+    gradient: float = 0.25,
+    noise_std: float = 4.0,
+    outline_px: int = 1,
+    jpeg_quality: int | None = 60,
+    seed: int = 0,
+) -> np.ndarray:
+    """(H,W,3) uint8 overhead frame.
+
+    boxes: (colour, x_px, y_px, side_px, angle_deg); person: (x_px, y_px, shoulder width px),
+    drawn over the boxes as a grey shirt ellipse, a dark head and two arms to `arms_to`.
+    """
+    w, h = size
+    cx, cy, r = arena
+    img = np.empty((h, w, 3), np.float32)
+    img[:] = (45, 50, 48)
+    c = (round(cx * ONE), round(cy * ONE))
+    cv2.circle(img, c, round(1.04 * r * ONE), (90, 94, 98), -1, cv2.LINE_AA, SHIFT)
+    cv2.circle(img, c, round(r * ONE), (170, 178, 186), -1, cv2.LINE_AA, SHIFT)
+    for color, x, y, side, ang in boxes:
+        pts = square(x, y, side, ang)
+        cv2.fillConvexPoly(img, pts, BGR[color], cv2.LINE_AA, SHIFT)
+        if outline_px:
+            dark = tuple(0.35 * v for v in BGR[color])
+            cv2.polylines(img, [pts], True, dark, outline_px, cv2.LINE_AA, SHIFT)
+    if person is not None:
+        px, py, pw = person
+        if arms_to is not None:
+            for dy in (-0.3 * pw, 0.3 * pw):
+                cv2.line(
+                    img,
+                    (round(px), round(py + dy)),
+                    (round(arms_to[0]), round(arms_to[1] + 0.4 * dy)),
+                    skin_bgr,
+                    max(1, round(0.11 * pw)),
+                    cv2.LINE_AA,
+                )
+        cv2.ellipse(img, (round(px), round(py)), (round(0.39 * pw), round(0.5 * pw)), 0, 0, 360, (110, 118, 125), -1)
+        cv2.ellipse(
+            img, (round(px + 0.06 * pw), round(py)), (round(0.23 * pw), round(0.19 * pw)), 0, 0, 360, (25, 30, 38), -1
+        )
+    ramp = np.linspace(-1.0, 1.0, w, dtype=np.float32)[None, :, None]
+    img *= 1.0 + gradient * ramp
+    img += np.random.default_rng(seed).normal(0.0, noise_std, img.shape).astype(np.float32)
+    out = np.clip(img, 0, 255).astype(np.uint8)
+    if jpeg_quality is not None:
+        ok, buf = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality])
+        assert ok
+        out = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+    return out
+
+
+def match(dets, boxes, side: float) -> list[int]:
+    """Index of the detection matched to each box (same colour, nearest, each used once); -1 if none."""
+    used: set[int] = set()
+    out = []
+    for color, x, y, *_ in boxes:
+        cands = [
+            (math.hypot(d.xy_px[0] - x, d.xy_px[1] - y), j)
+            for j, d in enumerate(dets)
+            if d.color == color and j not in used
+        ]
+        best = min(cands, default=(np.inf, -1))
+        if best[0] < 0.15 * side:
+            used.add(best[1])
+            out.append(best[1])
+        else:
+            out.append(-1)
+    return out
+
+
+def assert_all_found_once(dets, boxes, side: float) -> None:
+    idx = match(dets, boxes, side)
+    errs = [
+        (b[0], round(min((math.hypot(d.xy_px[0] - b[1], d.xy_px[1] - b[2]) / side for d in dets), default=-1), 3))
+        for b in boxes
+    ]
+    assert -1 not in idx, f"a box was missed or misplaced; nearest error / side per box: {errs}"
+    assert len(dets) == len(boxes), f"{len(dets)} detections for {len(boxes)} boxes"
+
+
+def spread_boxes(arena: tuple[float, float, float], side: float, n_per_color: int, seed: int) -> list:
+    """Non-touching boxes of every colour on a jittered ring pattern inside the floor."""
+    cx, cy, r = arena
+    rng = np.random.default_rng(seed)
+    n = 3 * n_per_color
+    out = []
+    for i in range(n):
+        rad = (0.35 if i % 2 else 0.7) * r
+        a = 2 * math.pi * i / n + rng.uniform(-0.1, 0.1)
+        out.append(
+            ("red green blue".split()[i % 3], cx + rad * math.cos(a), cy + rad * math.sin(a), side, rng.uniform(0, 90))
+        )
+    return out
+
+
+def detector(arena, **kw) -> BoxDetector:
+    return BoxDetector(DetectionParams(), arena_from_override(*arena, radius_m=1.5), **kw)
+
+
+@pytest.mark.parametrize("size", [(320, 240), (640, 480), (1920, 1080)])
+@pytest.mark.parametrize("side_d", [0.05, 0.09])
+def test_every_box_found_once_with_its_colour(size, side_d):
+    w, h = size
+    arena = (0.52 * w, 0.5 * h, 0.42 * h)
+    side = side_d * 2 * arena[2]
+    boxes = spread_boxes(arena, side, 3, seed=w)
+    det = detector(arena)
+    dets = det.detect(draw(size, arena, boxes), frame=7, t_ns=123)
+    assert_all_found_once(dets, boxes, side)
+    assert all(d.frame == 7 and d.t_ns == 123 for d in dets)
+    # The learned single-box area is the boxes' (outline and blur included).
+    # The dark outline is drawn centred on the edge, so a box's blob may include up to a pixel more.
+    assert side * side * 0.8 < det.single_box_area_px_ < (side + 1.5) ** 2 * 1.2
+
+
+def test_world_coordinates_follow_the_calibration():
+    size, arena = (640, 480), (320.0, 240.0, 200.0)
+    side = 0.07 * 400
+    boxes = [("red", 420.0, 240.0, side, 0.0), ("blue", 320.0, 140.0, side, 0.0), ("green", 250.0, 300.0, side, 0.0)]
+    cal = ArenaCalibration(*arena, radius_m=2.0)
+    dets = BoxDetector(DetectionParams(), cal).detect(draw(size, arena, boxes), frame=0, t_ns=0)
+    assert_all_found_once(dets, boxes, side)
+    for d in dets:
+        expect = cal.px_to_world(np.array(d.xy_px))[0]
+        assert d.xy_m == pytest.approx(tuple(expect))
+    red = next(d for d in dets if d.color == "red")
+    assert red.xy_m == pytest.approx((1.0, 0.0), abs=0.15 * side * cal.m_per_px)
+
+
+LAYOUTS = {
+    "row2": [(0, 0), (1, 0)],
+    "row3": [(0, 0), (1, 0), (2, 0)],
+    "row4": [(0, 0), (1, 0), (2, 0), (3, 0)],
+    "block2x2": [(0, 0), (1, 0), (0, 1), (1, 1)],
+    "L3": [(0, 0), (1, 0), (0, 1)],
+}
+
+
+@pytest.mark.parametrize("layout", sorted(LAYOUTS))
+@pytest.mark.parametrize("angle_deg", [0.0, 35.0])
+@pytest.mark.parametrize("learned", [True, False], ids=["learned-area", "given-side"])
+def test_touching_boxes_split_into_one_detection_each(layout, angle_deg, learned):
+    size = (640, 480)
+    arena = (320.0, 240.0, 200.0)
+    side = 0.07 * 400
+    a = math.radians(angle_deg)
+    rot = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+    cells = np.array(LAYOUTS[layout], dtype=float)
+    cells -= cells.mean(axis=0)
+    centres = (cells * side) @ rot.T + [arena[0] - 40, arena[1] + 10]
+    group = [("green", x, y, side, angle_deg) for x, y in centres]
+    singles = [("red", 420.0, 140.0, side, 10.0), ("blue", 430.0, 330.0, side, 50.0), ("red", 200.0, 380.0, side, 70)]
+    boxes = group + (singles if learned else [])
+    kw = {} if learned else {"box_side_m": side * 1.5 / arena[2]}
+    dets = detector(arena, **kw).detect(draw(size, arena, boxes, seed=len(group)), frame=0, t_ns=0)
+    assert_all_found_once(dets, boxes, side)
+
+
+def test_person_alone_is_not_a_box():
+    size, arena = (640, 480), (320.0, 240.0, 200.0)
+    for skin in [(120, 160, 210), (70, 100, 150), hsv_bgr(15, 0.35, 0.8), (100, 110, 120)]:
+        img = draw(size, arena, [], person=(300.0, 250.0, 0.34 * 200), arms_to=(360.0, 250.0), skin_bgr=skin)
+        assert detector(arena).detect(img, frame=0, t_ns=0) == [], f"skin {skin}"
+
+
+def test_pushed_box_touched_by_arms_is_one_detection():
+    size, arena = (640, 480), (320.0, 240.0, 200.0)
+    side = 0.07 * 400
+    boxes = spread_boxes(arena, side, 2, seed=3)
+    # The person stands behind the first box, hands on its near face.
+    _, bx, by, _, _ = boxes[0]
+    dx, dy = (bx - arena[0]), (by - arena[1])
+    n = math.hypot(dx, dy)
+    person = (bx - 1.3 * side * dx / n, by - 1.3 * side * dy / n, 0.34 * 200)
+    img = draw(size, arena, boxes, person=person, arms_to=(bx - 0.45 * side * dx / n, by - 0.45 * side * dy / n))
+    dets = detector(arena).detect(img, frame=0, t_ns=0)
+    idx = match(dets, boxes[:1], side)
+    assert idx != [-1]
+    assert sum(d.color == boxes[0][0] for d in dets) == sum(b[0] == boxes[0][0] for b in boxes)
+
+
+def test_fully_hidden_box_gives_none_and_half_hidden_box_is_found():
+    size, arena = (640, 480), (320.0, 240.0, 200.0)
+    side = 0.07 * 400
+    pw = 0.34 * 200  # shirt ellipse semi-axes 0.39 pw x 0.5 pw = 26.5 x 34 px
+    px, py = 300.0, 240.0
+    hidden = ("blue", px, py, side * 0.6, 0.0)
+    # Straddles the ellipse's right edge: about half of it shows.
+    half = ("red", px + 0.39 * pw, py, side, 0.0)
+    others = [("green", 420.0, 150.0, side, 0.0), ("blue", 430.0, 330.0, side, 30.0), ("red", 200.0, 380.0, side, 60)]
+    img = draw(size, arena, [hidden, half, *others], person=(px, py, pw))
+    det = detector(arena, box_side_m=side * 1.5 / arena[2])
+    dets = det.detect(img, frame=0, t_ns=0)
+    assert not any(d.color == "blue" and math.hypot(d.xy_px[0] - px, d.xy_px[1] - py) < side for d in dets)
+    reds = [d for d in dets if d.color == "red" and math.hypot(d.xy_px[0] - half[1], d.xy_px[1] - half[2]) < side]
+    assert len(reds) == 1
+    assert match(dets, others, side).count(-1) == 0
+
+
+def test_boxes_outside_the_floor_and_small_specks_are_ignored():
+    size, arena = (640, 480), (320.0, 240.0, 180.0)
+    side = 0.07 * 360
+    inside = [("red", 320.0, 240.0, side, 0.0), ("green", 380.0, 200.0, side, 20.0), ("blue", 260.0, 300.0, side, 0)]
+    outside = [("red", 40.0, 40.0, side, 0.0), ("blue", 600.0, 440.0, side, 0.0)]
+    specks = [("green", 250.0, 180.0, 0.2 * side, 0.0), ("red", 400.0, 300.0, 0.25 * side, 0.0)]
+    dets = detector(arena).detect(draw(size, arena, inside + outside + specks), frame=0, t_ns=0)
+    assert_all_found_once(dets, inside, side)
+
+
+def test_strong_light_gradient_and_noise_without_jpeg_or_outline():
+    size, arena = (320, 240), (150.0, 125.0, 0.45 * 240)
+    side = 0.06 * 2 * arena[2]
+    boxes = spread_boxes(arena, side, 4, seed=9)
+    img = draw(size, arena, boxes, gradient=0.25, noise_std=8.0, outline_px=0, jpeg_quality=None, seed=9)
+    assert_all_found_once(detector(arena).detect(img, frame=0, t_ns=0), boxes, side)
+
+
+def test_added_colour_class_is_detected():
+    size, arena = (640, 480), (320.0, 240.0, 200.0)
+    side = 0.07 * 400
+    BGR_YELLOW = hsv_bgr(58, 0.85, 0.85)
+    img = draw(size, arena, spread_boxes(arena, side, 2, seed=1))
+    cv2.fillConvexPoly(img, np.round(cv2.boxPoints(((330, 250), (side, side), 15))).astype(np.int32), BGR_YELLOW)
+    params = DetectionParams(colors=(*default_colors(), ColorClass("yellow", ((45.0, 70.0),), 0.5, 0.3)))
+    dets = BoxDetector(params, arena_from_override(*arena, radius_m=1.5)).detect(img, frame=0, t_ns=0)
+    yellow = [d for d in dets if d.color == "yellow"]
+    assert len(yellow) == 1 and math.hypot(yellow[0].xy_px[0] - 330, yellow[0].xy_px[1] - 250) < 0.15 * side
+
+
+def test_red_hue_range_wraps_through_zero():
+    (lo1, hi1), (lo2, hi2) = [(lo[0], hi[0]) for lo, hi in default_colors()[0].cv_bounds()]
+    assert (lo1, hi2) != (0, 179) and hi1 == 179 and lo2 == 0
+
+
+def test_parameter_validation_names_the_key():
+    with pytest.raises(ConfigError, match="min_visible_area"):
+        DetectionParams(min_visible_area=0.0)
+    with pytest.raises(ConfigError, match="box_side_max_d"):
+        DetectionParams(box_side_min_d=0.1, box_side_max_d=0.05)
+    with pytest.raises(ConfigError, match="hue_ranges_deg"):
+        ColorClass("pink", ((300.0, 400.0),))
+    with pytest.raises(ConfigError, match="duplicate"):
+        DetectionParams(colors=(default_colors()[0], default_colors()[0]))
+    with pytest.raises(ConfigError, match="box_side_m"):
+        BoxDetector(DetectionParams(), arena_from_override(10, 10, 5, radius_m=1.0), box_side_m=0.0)
+
+
+# --- rendered frames ------------------------------------------------------------------------
+
+
+def _truth_with_groups(n_frames: int = 3):
+    from recordings.truth import BoxSpec, GoalSegment, SceneTruth
+
+    side = 0.2
+    xy = [
+        (0.8, 0.0),
+        (-0.6, 0.5),
+        (0.0, -0.9),  # singles: red, green, blue
+        (-0.5, -0.3),
+        (-0.5 + side, -0.3),  # touching blue pair
+        (0.3, 0.6),
+        (0.3 + side, 0.6),
+        (0.3, 0.6 + side),  # touching red L
+        (0.95, -0.7),
+        (-1.0, -0.55),
+    ]  # near the wall
+    colors = ["red", "green", "blue", "blue", "blue", "red", "red", "red", "green", "green"]
+    n = len(xy)
+    t = n_frames
+    return SceneTruth(
+        seed=0,
+        rate_hz=10.0,
+        arena_radius_m=1.5,
+        wall_thickness_m=0.06,
+        boxes=[BoxSpec(i, c, side) for i, c in enumerate(colors)],
+        t_s=np.arange(t) / 10.0,
+        box_xy_m=np.repeat(np.array(xy, float)[None], t, axis=0),
+        box_angle_rad=np.zeros((t, n)),
+        # The person stands in the middle, clear of every box; arms reach for box 0 while pushing.
+        person_xy_m=np.tile([0.2, -0.1], (t, 1)),
+        person_heading_rad=np.zeros(t),
+        person_target_box=np.zeros(t, int),
+        pushing=np.ones(t, bool),
+        goal_index=np.zeros(t, int),
+        goal_segments=[GoalSegment("to-line", 0.0, 0.2, 0.0)],
+        pushes=[],
+    )
+
+
+@pytest.mark.parametrize(
+    "size, kw",
+    [
+        ((320, 240), {}),
+        ((1280, 720), {"jpeg_quality": 50, "light_gradient": 0.25}),
+        ((1920, 1080), {"arena_radius_frac_h": 0.32, "arena_center_offset_frac": (0.3, 0.1), "noise_std": 6.0}),
+    ],
+)
+@pytest.mark.parametrize("arms", ["skin", "sleeve"])
+def test_rendered_frames_every_box_once(size, kw, arms):
+    render = pytest.importorskip("recordings.render")
+    truth = _truth_with_groups()
+    ren = render.SceneRenderer(truth, size=size, params=render.RenderParams(arms=arms, **kw), seed=5)
+    side = 0.2 / ren.calibration.m_per_px
+    boxes = [(b.color, *ren.calibration.world_to_px(truth.box_xy_m[0, i])[0]) for i, b in enumerate(truth.boxes)]
+    det = BoxDetector(DetectionParams(), ren.calibration)
+    for k in range(truth.n_frames):
+        assert_all_found_once(det.detect(ren.render(k), frame=k, t_ns=k), boxes, side)
+    # The dark outline is drawn centred on the edge, so a box's blob may include up to a pixel more.
+    assert side * side * 0.8 < det.single_box_area_px_ < (side + 1.5) ** 2 * 1.2
