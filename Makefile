@@ -22,7 +22,7 @@ lint: $(VENV)/.installed
 
 # Regenerate the committed sample recording.
 sample: $(VENV)/.installed
-	$(BIN)/boxintent synth recordings/sample --seed 7 --goals 2 --size 640x480 --fps 15 --force
+	$(BIN)/boxintent synth recordings/sample --seed 4 --goals 3 --boxes-per-color 2 --size 640x480 --fps 10 --force
 
 # Rebuild the shipped intent model from synthetic position-level trials.
 model: $(VENV)/.installed
