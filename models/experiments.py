@@ -49,6 +49,9 @@ HUMAN_REFERENCE = {"accuracy": 0.76, "accuracy_std": 0.043, "ttcc_obs": 9.5, "tt
 
 DEFAULT_L2 = 1.0
 DEFAULT_MAX_ITER = 200
+# L-BFGS relative-decrease stop for the sweep's many fits: the optimum's log-likelihood moves by
+# well under 1% past this, at about half the iterations of the CRF's default 1e-6.
+DEFAULT_TOL = 1e-4
 TIMING_DIAGRAMS = 3
 
 
@@ -120,6 +123,7 @@ class FoldTask:
     windows_s: tuple[float, ...]
     l2: float
     max_iter: int
+    tol: float = DEFAULT_TOL
     tree_params: dict = field(default_factory=dict)
 
 
@@ -173,7 +177,7 @@ def run_fold(task: FoldTask, trials: Sequence[TrialFeatures]) -> list[CellResult
         X_train = [t.matrix(task.feature_set, w) for t in train]
         y_train = [t.y for t in train]
         X_test = test.matrix(task.feature_set, w)
-        crf = LinearChainCRF(l2=task.l2, max_iter=task.max_iter).fit(X_train, y_train)
+        crf = LinearChainCRF(l2=task.l2, max_iter=task.max_iter, tol=task.tol).fit(X_train, y_train)
         filt, prefix = online_labels(crf, X_test)
         full = np.asarray(crf.predict(X_test))
         tree = DecisionTreeBaseline(**task.tree_params).fit(X_train, y_train)
@@ -321,14 +325,24 @@ def _check_args(feature_sets: Sequence[str], windows_s: Sequence[float], jobs: i
         raise ConfigError(f"evaluate: leave-one-out needs at least 2 trials, got {n_trials}")
 
 
+def _simulated_trial_features(args: tuple) -> TrialFeatures:
+    scene_seed, goals, config, name = args
+    from recordings.simulator import simulate_scene
+
+    return trial_features_from_truth(simulate_scene(seed=scene_seed, goals=goals), config, name=name)
+
+
 def simulate_trial_features(
     *, trials: int, goals: int, seed: int, config: PipelineConfig, jobs: int = 1, progress: bool = False
 ) -> list[TrialFeatures]:
-    """Simulate position-level trials and compute every feature block of each once."""
-    from recordings.simulator import position_trials
+    """Simulate position-level trials (as `recordings.simulator.position_trials`) and compute every
+    feature block of each once, one trial per pool task."""
+    from recordings.simulator import trial_seed
 
-    truths = position_trials(trials=trials, seed=seed, goals=goals)
-    return features_of_truths(truths, config, jobs=jobs, progress=progress)
+    if not isinstance(trials, int) or trials < 1:
+        raise ConfigError(f"evaluate: trials must be an integer >= 1, got {trials!r}")
+    items = [(trial_seed(seed, i), goals, config, f"trial{i}") for i in range(trials)]
+    return _pool_map(_simulated_trial_features, items, jobs, desc="trials", progress=progress)
 
 
 def features_of_truths(truths: Sequence, config: PipelineConfig, *, jobs: int = 1, progress: bool = False):
@@ -347,6 +361,7 @@ def run_study(
     feature_sets: Sequence[str] = DEFAULT_FEATURE_SETS,
     l2: float = DEFAULT_L2,
     max_iter: int = DEFAULT_MAX_ITER,
+    tol: float = DEFAULT_TOL,
     jobs: int = 2,
     progress: bool = True,
     config: PipelineConfig | None = None,
@@ -370,14 +385,15 @@ def run_study(
     out_dir.mkdir(parents=True, exist_ok=True)
 
     if truths is None:
-        from recordings.simulator import position_trials
-
-        truths = position_trials(trials=trials, seed=seed, goals=goals)
-    trial_feats = features_of_truths(truths, config, jobs=jobs, progress=progress)
+        trial_feats = simulate_trial_features(
+            trials=trials, goals=goals, seed=seed, config=config, jobs=jobs, progress=progress
+        )
+    else:
+        trial_feats = features_of_truths(truths, config, jobs=jobs, progress=progress)
     t_features = time.perf_counter() - t0
 
     tasks = [
-        FoldTask(test=k, feature_set=fs, windows_s=windows, l2=float(l2), max_iter=int(max_iter))
+        FoldTask(test=k, feature_set=fs, windows_s=windows, l2=float(l2), max_iter=int(max_iter), tol=float(tol))
         for fs in feature_sets
         for k in range(len(trial_feats))
     ]
@@ -402,6 +418,7 @@ def run_study(
             "feature_sets": list(feature_sets),
             "l2": float(l2),
             "max_iter": int(max_iter),
+            "tol": float(tol),
             "rate_hz": rate_hz,
             "jobs": jobs,
             "observations": int(sum(t.n_obs for t in trial_feats)),
@@ -429,11 +446,23 @@ def run_study(
         if b is not None:
             results["best_by_method"][m] = b
 
+    twins = None
     if video_sequences is None and video_dirs:
+        from recordings.truth import load_truth
+
         video_sequences = sequences_from_videos(video_dirs, config, progress=progress)
+        twins = [
+            trial_features_from_truth(load_truth(Path(d) / "truth.json"), config, name=Path(d).name) for d in video_dirs
+        ]
     if video_sequences and best is not None:
         results["video"] = video_comparison(
-            trial_feats, video_sequences, best["feature_set"], best["w_s"], l2=l2, max_iter=max_iter, config=config
+            trial_feats,
+            video_sequences,
+            best["feature_set"],
+            best["w_s"],
+            l2=l2,
+            max_iter=max_iter,
+            position_twins=twins,
         )
 
     results["runtime_s"] = {
@@ -515,12 +544,12 @@ def sequences_from_videos(
         observations = []
         last_t_ns = 0
         for vf in read_frames(info):
-            step = stages.on_detections(
-                detector.detect(vf.image_bgr, frame=vf.index, t_ns=vf.t_ns), frame=vf.index, t_ns=vf.t_ns
-            )
-            observations += step.observations
+            detections = detector.detect(vf.image_bgr, frame=vf.index, t_ns=vf.t_ns)
+            for step in stages.on_detections(detections, frame=vf.index, t_ns=vf.t_ns):
+                observations += step.observations
             last_t_ns = vf.t_ns
-        observations += stages.finish(last_t_ns=last_t_ns).observations
+        for step in stages.finish(last_t_ns=last_t_ns):
+            observations += step.observations
         if not observations:
             raise InputError(f"{scene}: the video produced no observations")
         t_s = np.array([o.t_ns / NS_PER_S for o in observations])
@@ -549,7 +578,6 @@ def video_comparison(
     *,
     l2: float,
     max_iter: int,
-    config: PipelineConfig,
     position_twins: Sequence[TrialFeatures] | None = None,
 ) -> dict:
     """Train the given setting on all position-level trials; score on-line on the perception sequences.
@@ -574,7 +602,7 @@ def video_comparison(
             "accuracy_mean": float(np.mean([s.accuracy for s in scores])),
             "accuracy_per_scene": [s.accuracy for s in scores],
             "ttcc_mean_obs": float(np.mean(ttcc)) if ttcc else None,
-            "never_correct": sum(s.never_correct for s in scores),
+            "never_correct": sum(s.n_never_correct for s in scores),
             "segments": sum(s.segments for s in scores),
         }
 

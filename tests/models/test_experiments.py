@@ -210,3 +210,55 @@ def test_study_rejects_bad_arguments(tmp_path, tiny_truths):
         run_study(tmp_path, truths=tiny_truths, feature_sets=("S+Q",), progress=False)
     with pytest.raises(ConfigError, match="at least 2 trials"):
         run_study(tmp_path, truths=tiny_truths[:1], progress=False)
+
+
+# --- through perception -----------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def rendered_scene(tmp_path_factory):
+    from recordings.render import write_video
+    from recordings.simulator import simulate_scene
+    from recordings.truth import save_truth
+
+    scene = tmp_path_factory.mktemp("scene")
+    truth = simulate_scene(seed=4, goals=2, boxes_per_color=2, rate_hz=10.0)
+    truth.video = write_video(truth, scene / "scene.avi", size=(320, 240), fps=10.0, progress=False)
+    save_truth(truth, scene / "truth.json")
+    return scene, truth
+
+
+def test_sequences_from_videos_match_the_position_level_features(rendered_scene):
+    from models.experiments import sequences_from_videos
+
+    scene, truth = rendered_scene
+    (video,) = sequences_from_videos([scene], PipelineConfig.defaults())
+    position = trial_features_from_truth(truth, PipelineConfig.defaults())
+    assert video.n_obs == position.n_obs
+    np.testing.assert_array_equal(video.y, position.y)
+    np.testing.assert_array_equal(video.segment_start_index, position.segment_start_index)
+    assert video.matrix("S+D+I+P", 2.0).shape == position.matrix("S+D+I+P", 2.0).shape
+    # Perception's box centres sit well within a box side (>= 0.1 arena radii) of the truth.
+    err = np.abs(video.simple - position.simple)
+    assert np.median(err) < 0.02
+
+
+def test_study_reports_perception_beside_position_level(rendered_scene, tiny_truths, tmp_path):
+    scene, _ = rendered_scene
+    result = run_study(
+        tmp_path,
+        truths=tiny_truths,
+        windows_s=(2,),
+        feature_sets=("S+D",),
+        jobs=1,
+        progress=False,
+        max_iter=40,
+        video_dirs=[scene],
+        plots=False,
+    )
+    video = result.results["video"]
+    assert video["feature_set"] == "S+D" and video["w_s"] == 2.0
+    for key in ("perception", "position_same_scenes"):
+        assert video[key]["scenes"] == 1
+        assert 0.0 <= video[key]["accuracy_mean"] <= 1.0
+    assert "Through perception" in (tmp_path / "report.md").read_text()
