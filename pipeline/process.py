@@ -174,16 +174,26 @@ def report_run(summary: RunSummary, out_dir: Path, truth) -> None:
 
 
 def _print_truth_scores(estimates: list[IntentEstimate], truth) -> None:
-    from models.metrics import summarize
-
     from models.dataset import labels_at
+    from models.metrics import summarize
     from pipeline.records import LABELS
 
     t_s = np.array([e.t_ns / NS_PER_S for e in estimates])
     y_true = labels_at(truth, t_s)
     y_pred = np.array([LABELS.index(e.label) for e in estimates])
-    stats = summarize(y_true, y_pred, rate_hz=1.0 / max(t_s[1] - t_s[0], 1e-9) if len(t_s) > 1 else 2.0)
-    print(
-        "against ground truth: "
-        + ", ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}" for k, v in stats.items())
+    rate_hz = 1.0 / float(t_s[1] - t_s[0]) if len(t_s) > 1 else 2.0
+    first_move = np.searchsorted(t_s, [g.t_first_move_s - 1e-9 for g in truth.goal_segments])
+    starts = np.searchsorted(t_s, [g.t_start_s - 1e-9 for g in truth.goal_segments])
+    bounds = [(int(a), int(b)) for a, b in zip(starts, [*starts[1:], len(t_s)], strict=True) if b > a]
+    kept = [i for i, (a, b) in enumerate(zip(starts, [*starts[1:], len(t_s)], strict=True)) if b > a]
+    stats = summarize(
+        y_true, y_pred, rate_hz=rate_hz, segment_bounds=bounds, first_move_index=[int(first_move[i]) for i in kept]
     )
+    line = f"against ground truth: on-line accuracy {stats['accuracy']:.3f}"
+    if stats.get("mean_ttcc_obs") is not None:
+        line += (
+            f", mean TTCC {stats['mean_ttcc_obs']:.1f} observations ({stats['mean_ttcc_s']:.1f} s) over "
+            f"{stats['n_segments']} goals ({stats['n_never_correct']} never correct; "
+            f"earliest-evidence bound {stats.get('mean_bound_obs') or 0:.1f} observations)"
+        )
+    print(line)
