@@ -45,8 +45,8 @@ def decode_fps(path: Path) -> tuple[float, int]:
     return n / (time.perf_counter() - start), n
 
 
-def perception_fps(path: Path, *, radius_m: float) -> tuple[float, float, int, float | None]:
-    """(decode+detect+track fps, calibration seconds, detections per frame, learned box side px)."""
+def perception_fps(path: Path, *, radius_m: float, track: bool = True) -> tuple[float, float, int, float | None]:
+    """(decode+detect(+track) fps, calibration seconds, detections per frame, learned box side px)."""
     cap = cv2.VideoCapture(str(path))
     fps = cap.get(cv2.CAP_PROP_FPS) or 15.0
     head = []
@@ -61,7 +61,7 @@ def perception_fps(path: Path, *, radius_m: float) -> tuple[float, float, int, f
     calib_s = time.perf_counter() - start
 
     detector = BoxDetector(DetectionParams(), arena)
-    tracker = _make_tracker()
+    tracker = _make_tracker() if track else None
     n_det = 0
     start = time.perf_counter()
     n = 0
@@ -120,15 +120,16 @@ def main(argv: list[str] | None = None) -> None:
             paths, radius_m, source = made
         print(f"source: {source}; OpenCV threads {args.threads}; pipeline: decode+{tracked}")
         print(
-            f"{'video':>22} {'frames':>6} {'decode fps':>10} {'pipeline fps':>12} {'ratio':>6} "
-            f"{'calib s':>7} {'dets/frame':>10} {'box side px':>11}"
+            f"{'video':>22} {'frames':>6} {'decode fps':>10} {'+detect fps':>11} {'pipeline fps':>12} "
+            f"{'ratio':>6} {'calib s':>7} {'dets/frame':>10} {'box side px':>11}"
         )
         for path in paths:
             dec, n = decode_fps(path)
+            det_only, *_ = perception_fps(path, radius_m=radius_m, track=False)
             rate, calib_s, per_frame, side = perception_fps(path, radius_m=radius_m)
             side_txt = "-" if side is None else f"{side:.1f}"
             print(
-                f"{path.name:>22} {n:>6} {dec:>10.0f} {rate:>12.0f} {rate / dec:>6.2f} "
+                f"{path.name:>22} {n:>6} {dec:>10.0f} {det_only:>11.0f} {rate:>12.0f} {rate / dec:>6.2f} "
                 f"{calib_s:>7.2f} {per_frame:>10} {side_txt:>11}"
             )
 

@@ -91,7 +91,7 @@ class DetectionParams:
     colors: tuple[ColorClass, ...] = field(default_factory=default_colors)
     box_side_min_d: float = 0.05  # prior range of the box side ...
     box_side_max_d: float = 0.09  # ... relative to the floor diameter
-    work_box_side_px: float = 12.0  # halve the image while the smallest expected box side stays this wide
+    work_box_side_px: float = 10.0  # halve the image while the smallest expected box side stays this wide
     open_side: float = 0.2  # opening kernel (removes speckle and thin arms)
     close_side: float = 0.12  # closing kernel (fills compression holes, bridges a thin outline)
     min_visible_area: float = 0.3  # a blob smaller than this is not a box (or too occluded to place)
@@ -178,9 +178,14 @@ class BoxDetector:
         diam_px = 2.0 * arena.r_px
         if box_side_m is not None:
             side_px = box_side_m / arena.m_per_px
-            self._side_range_px = (0.8 * side_px, 1.2 * side_px)
+            # The learning window allows for outlines and blur around the nominal side.
+            self._side_range_px = (0.8 * side_px, 1.25 * side_px)
+            self._prior_area = side_px * side_px
         else:
-            self._side_range_px = (params.box_side_min_d * diam_px, params.box_side_max_d * diam_px)
+            lo, hi = params.box_side_min_d * diam_px, params.box_side_max_d * diam_px
+            self._side_range_px = (lo, hi)
+            # Geometric mean of the side range: the prior errs by the same factor either way.
+            self._prior_area = lo * hi
         self.single_box_area_px_: float | None = None
         self._learn_samples: list[float] = []
         self._frames_seen = 0
@@ -229,9 +234,7 @@ class BoxDetector:
         return area_px * self._sx * self._sy
 
     def _prior_area_px(self) -> float:
-        lo, hi = self._side_range_px
-        # Geometric mean of the side range: the prior errs by the same factor either way.
-        return lo * hi
+        return self._prior_area
 
     def _kernel(self, frac: float, side_work: float) -> np.ndarray | None:
         # Odd sizes only: an even kernel's anchor is off-centre and would shift every blob.
@@ -346,32 +349,83 @@ def _fit_multiple(lo: int, hi: int, f: int, limit: int) -> tuple[int, int]:
 
 
 def _kmeans(pts: np.ndarray, k: int, *, iters: int) -> tuple[np.ndarray, np.ndarray]:
-    """Lloyd's k-means on (P,2) points -> ((k,2) centres, (k,) member counts).
+    """k-means on (P,2) points -> ((k,2) centres, (k,) member counts), best of three seedings.
 
-    Seeded by farthest-point sampling from the point farthest from the centroid: for unions of
-    equal squares the seeds land on outer corners of distinct squares, so no random restarts.
+    Lloyd's iterations stop in local minima that matter here (a row of four seeded at both ends
+    and twice in the middle splits the middle pair across the row), so it starts from three
+    deterministic seedings and keeps the lowest within-cluster sum of squares:
+    farthest-point sampling (good for blocks and L shapes), quantiles along the principal axis
+    (rows), and a rows x cols grid in the blob's minimum-area rectangle (rectangular blocks).
     """
     k = min(k, pts.shape[0])
-    first = int(np.argmax(((pts - pts.mean(axis=0)) ** 2).sum(axis=1)))
-    centres = [pts[first]]
-    d2 = ((pts - centres[0]) ** 2).sum(axis=1)
-    for _ in range(1, k):
-        nxt = int(np.argmax(d2))
-        centres.append(pts[nxt])
-        d2 = np.minimum(d2, ((pts - pts[nxt]) ** 2).sum(axis=1))
-    c = np.array(centres)
-    labels = np.zeros(pts.shape[0], dtype=int)
+    best: tuple[float, np.ndarray, np.ndarray] | None = None
+    for seeds in (_farthest_seeds(pts, k), _axis_seeds(pts, k), _grid_seeds(pts, k)):
+        if seeds is None:
+            continue
+        sse, c, counts = _lloyd(pts, seeds, iters)
+        if best is None or sse < best[0] - 1e-9:
+            best = (sse, c, counts)
+    if best is None:  # unreachable: farthest-point seeds always exist
+        raise ValueError("k-means needs at least one seeding")
+    return best[1], best[2]
+
+
+def _lloyd(pts: np.ndarray, seeds: np.ndarray, iters: int) -> tuple[float, np.ndarray, np.ndarray]:
+    """Lloyd's iterations from (k,2) seeds -> (sum of squared distances, centres, counts)."""
+    c = np.array(seeds, dtype=float)
+    k = c.shape[0]
+    labels = np.full(pts.shape[0], -1)
     for _ in range(iters):
         dist = ((pts[:, None, :] - c[None, :, :]) ** 2).sum(axis=2)  # (P, k)
         new_labels = np.argmin(dist, axis=1)
-        counts = np.bincount(new_labels, minlength=k)
-        sums = np.column_stack(
-            (np.bincount(new_labels, pts[:, 0], minlength=k), np.bincount(new_labels, pts[:, 1], minlength=k))
-        )
-        nonempty = counts > 0
-        c[nonempty] = sums[nonempty] / counts[nonempty, None]
         if np.array_equal(new_labels, labels):
             break
         labels = new_labels
-    counts = np.bincount(labels, minlength=k)
-    return c, counts
+        counts = np.bincount(labels, minlength=k)
+        sums = np.column_stack(
+            (np.bincount(labels, pts[:, 0], minlength=k), np.bincount(labels, pts[:, 1], minlength=k))
+        )
+        nonempty = counts > 0
+        c[nonempty] = sums[nonempty] / counts[nonempty, None]
+    dist = ((pts[:, None, :] - c[None, :, :]) ** 2).sum(axis=2)
+    labels = np.argmin(dist, axis=1)
+    return float(dist[np.arange(pts.shape[0]), labels].sum()), c, np.bincount(labels, minlength=k)
+
+
+def _farthest_seeds(pts: np.ndarray, k: int) -> np.ndarray:
+    """Farthest-point sampling from the point farthest from the centroid -> (k,2)."""
+    idx = [int(np.argmax(((pts - pts.mean(axis=0)) ** 2).sum(axis=1)))]
+    d2 = ((pts - pts[idx[0]]) ** 2).sum(axis=1)
+    for _ in range(1, k):
+        idx.append(int(np.argmax(d2)))
+        d2 = np.minimum(d2, ((pts - pts[idx[-1]]) ** 2).sum(axis=1))
+    return pts[idx]
+
+
+def _axis_seeds(pts: np.ndarray, k: int) -> np.ndarray | None:
+    """Centres of k equal-count slices along the principal axis -> (k,2)."""
+    if k < 2:
+        return None
+    mean = pts.mean(axis=0)
+    _, vecs = np.linalg.eigh(np.cov((pts - mean).T))
+    t = (pts - mean) @ vecs[:, -1]
+    q = np.quantile(t, (np.arange(k) + 0.5) / k)
+    return mean + q[:, None] * vecs[:, -1][None, :]
+
+
+def _grid_seeds(pts: np.ndarray, k: int) -> np.ndarray | None:
+    """Cell centres of the rows x cols grid (rows * cols == k, closest to the blob's aspect) laid
+    over its minimum-area rectangle -> (k,2); None when k has no factorisation with rows > 1."""
+    pairs = [(a, k // a) for a in range(2, int(np.sqrt(k)) + 1) if k % a == 0]
+    if not pairs:
+        return None
+    (cx, cy), (w, h), ang = cv2.minAreaRect(pts.astype(np.float32))
+    long_, short = max(w, h), max(min(w, h), 1e-6)
+    rows, cols = min(pairs, key=lambda p: abs(np.log((p[1] / p[0]) / (long_ / short))))
+    u = (np.arange(cols) + 0.5) / cols - 0.5
+    v = (np.arange(rows) + 0.5) / rows - 0.5
+    gu, gv = np.meshgrid(u * long_, v * short)
+    a = np.radians(ang) if w >= h else np.radians(ang + 90.0)
+    axis_u = np.array([np.cos(a), np.sin(a)])
+    axis_v = np.array([-np.sin(a), np.cos(a)])
+    return np.array([cx, cy]) + gu.reshape(-1, 1) * axis_u + gv.reshape(-1, 1) * axis_v
