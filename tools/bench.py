@@ -42,7 +42,8 @@ def machine() -> str:
         )
     except OSError:
         model = platform.processor()
-    return f"{platform.system()} {platform.machine()}, {os.cpu_count()} cores, {model}, Python {platform.python_version()}"
+    cores = os.cpu_count()
+    return f"{platform.system()} {platform.machine()}, {cores} cores, {model}, Python {platform.python_version()}"
 
 
 def main(argv: list[str] | None = None) -> int:
