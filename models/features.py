@@ -188,9 +188,11 @@ def params_from_config(config: Mapping) -> FeatureParams:
 
 
 # --- geometry helpers ------------------------------------------------------------------------------
-# N is about a dozen boxes: plain-float loops over boxes cost less than a chain of tiny numpy
-# calls (each ~1 us), which is what keeps `FeatureExtractor.step` within its budget. The (N,N)
-# pairwise tests stay in numpy.
+# N is about a dozen boxes: list comprehensions over plain floats cost less than a chain of tiny
+# numpy calls (each ~1 us). What several features need is computed once per step and shared:
+# one line fit (f1, g_frac_line), one list of wall distances (f2, g_frac_wall), one sweep for
+# close pairs (f4, g_frac_like, g_like_pairs, g_mixed_pairs). Quantities of the finished pushes
+# alone (f5, f7, the push-end shape) are computed once per new push, not once per step.
 
 NCOL = len(COLORS)
 
@@ -203,32 +205,42 @@ def color_indices(colors: Sequence[str]) -> np.ndarray:
         raise ValueError(f"unknown box colour {exc.args[0]!r} (expected one of {COLORS})") from None
 
 
-def _tls(xs: Sequence[float], ys: Sequence[float]) -> tuple[float, float, float, float]:
-    """Points (N >= 1) -> (mean x, mean y, unit normal x, unit normal y) of their total-least-squares line.
+def _color_groups(cs: Sequence[int]) -> list[list[int]]:
+    """(N,) colour indices -> per colour (NCOL lists) the box indices of that colour, ascending."""
+    groups: list[list[int]] = [[] for _ in range(NCOL)]
+    for i, c in enumerate(cs):
+        groups[c].append(i)
+    return groups
 
+
+def _tls(xs: Sequence[float], ys: Sequence[float]) -> tuple[float, float, float, float, list[float], list[float]]:
+    """Points (N >= 1) -> their total-least-squares line and centred coordinates.
+
+    Returns (mean x, mean y, unit normal x, unit normal y, x - mean x (N,), y - mean y (N,)).
     The line runs along the principal axis of the scatter matrix S, at angle
     theta = atan2(2 Sxy, Sxx - Syy) / 2; it is orientation free (vertical lines are fine) and a
-    degenerate cloud (one point, all points equal) gets an arbitrary but finite normal.
+    degenerate cloud (one point, all points equal) gets an arbitrary but finite normal. The
+    moments are taken about the mean (two passes) so that a tight cloud far from the origin
+    keeps its shape.
     """
     n = len(xs)
     mx = sum(xs) / n
     my = sum(ys) / n
-    sxx = syy = sxy = 0.0
-    for x, y in zip(xs, ys, strict=True):
-        dx = x - mx
-        dy = y - my
-        sxx += dx * dx
-        syy += dy * dy
-        sxy += dx * dy
+    dxs = [x - mx for x in xs]
+    dys = [y - my for y in ys]
+    sxx = sum([d * d for d in dxs])
+    syy = sum([d * d for d in dys])
+    sxy = sum([a * b for a, b in zip(dxs, dys, strict=True)])
     theta = 0.5 * math.atan2(2.0 * sxy, sxx - syy)
-    return mx, my, -math.sin(theta), math.cos(theta)
+    return mx, my, -math.sin(theta), math.cos(theta), dxs, dys
 
 
 def _tls_residual_list(xs: Sequence[float], ys: Sequence[float]) -> list[float]:
+    """Points (N) -> (N) perpendicular distances to their total-least-squares line (all 0 for N <= 2)."""
     if len(xs) <= 2:
         return [0.0] * len(xs)
-    mx, my, nx, ny = _tls(xs, ys)
-    return [abs((x - mx) * nx + (y - my) * ny) for x, y in zip(xs, ys, strict=True)]
+    _, _, nx, ny, dxs, dys = _tls(xs, ys)
+    return [abs(dx * nx + dy * ny) for dx, dy in zip(dxs, dys, strict=True)]
 
 
 def tls_residuals(xy: np.ndarray) -> np.ndarray:
@@ -242,26 +254,45 @@ def _unit(dx: float, dy: float) -> tuple[float, float]:
     return (dx / norm, dy / norm) if norm > _TINY else (0.0, 0.0)
 
 
-def _pair_masks(xy: np.ndarray, color_idx: np.ndarray, eps_r: float) -> tuple[np.ndarray, np.ndarray]:
-    """(N,2), (N,) -> (near (N,N): centres within eps_r, diagonal included; same (N,N): same colour)."""
-    x = xy[:, 0]
-    y = xy[:, 1]
-    dx = x[:, None] - x[None, :]
-    dy = y[:, None] - y[None, :]
-    near = dx * dx + dy * dy <= eps_r * eps_r
-    return near, color_idx[:, None] == color_idx[None, :]
+def _close_pairs(xs: Sequence[float], ys: Sequence[float], cs: Sequence[int], eps_r: float) -> tuple[list, int]:
+    """Box pairs with centres within eps_r (dx^2 + dy^2 <= eps_r^2).
+
+    xs, ys (N,) arena radii, cs (N,) colour indices -> (same-colour pairs as (i, j) index tuples,
+    number of close pairs of different colours). A sweep along x: with the boxes sorted by x, the
+    boxes after i can only be close to it while dx^2 <= eps_r^2, so each scan stops at the first
+    box beyond that; about N log N + (close-in-x pairs) work instead of N^2.
+    """
+    e2 = eps_r * eps_r
+    order = sorted(range(len(xs)), key=xs.__getitem__)
+    like: list[tuple[int, int]] = []
+    n_mixed = 0
+    for a, i in enumerate(order, start=1):
+        xi = xs[i]
+        yi = ys[i]
+        ci = cs[i]
+        for j in order[a:]:
+            dx = xs[j] - xi
+            dxx = dx * dx
+            if dxx > e2:  # rounding is monotone, so dxx + dy^2 > e2 as well: stop here
+                break
+            dy = ys[j] - yi
+            if dxx + dy * dy <= e2:
+                if cs[j] == ci:
+                    like.append((i, j))
+                else:
+                    n_mixed += 1
+    return like, n_mixed
 
 
-def _largest_clusters(close_same: np.ndarray, cs: Sequence[int]) -> list[int]:
-    """Largest single-linkage cluster per colour, from the (N,N) same-colour 'within eps' mask.
+def _largest_clusters(like_pairs: Sequence[tuple[int, int]], cs: Sequence[int]) -> list[int]:
+    """Largest single-linkage cluster per colour (NCOL,), from the close same-colour pairs.
 
-    Union-find over the (few) close pairs; a colour with any box has a cluster of at least 1.
+    Union-find over the (few) pairs; a colour with any box has a cluster of at least 1.
     """
     largest = [0] * NCOL
     for c in cs:
         largest[c] = 1
-    rows, cols = np.nonzero(close_same)
-    if rows.size <= len(cs):  # only the diagonal: no pairs
+    if not like_pairs:
         return largest
     parent = list(range(len(cs)))
 
@@ -271,13 +302,12 @@ def _largest_clusters(close_same: np.ndarray, cs: Sequence[int]) -> list[int]:
             a = parent[a]
         return a
 
-    for a, b in zip(rows.tolist(), cols.tolist(), strict=True):
-        if a < b:
-            ra, rb = find(a), find(b)
-            if ra != rb:
-                parent[ra] = rb
+    for a, b in like_pairs:
+        ra, rb = find(a), find(b)
+        if ra != rb:
+            parent[ra] = rb
     size: dict[int, int] = {}
-    for i in range(len(cs)):
+    for i in {i for pair in like_pairs for i in pair}:
         r = find(i)
         size[r] = size.get(r, 0) + 1
     for r, s in size.items():
@@ -289,26 +319,30 @@ def _largest_clusters(close_same: np.ndarray, cs: Sequence[int]) -> list[int]:
 # --- the three feature blocks --------------------------------------------------------------------
 
 
-def _box_pass(xs: list[float], ys: list[float], cs: list[int]) -> tuple[list[float], list[float], list[float]]:
-    """One pass over the boxes -> (simple features (5), TLS residuals (N), wall distances (N)), arena radii."""
+def _box_pass(
+    xs: Sequence[float], ys: Sequence[float], groups: Sequence[Sequence[int]]
+) -> tuple[list[float], list[float], list[float]]:
+    """One pass over the boxes -> (simple features (5), TLS residuals (N), wall distances (N)), arena radii.
+
+    groups: per colour the indices of its boxes (see `_color_groups`).
+    """
     n = len(xs)
     if n == 0:
         return [0.0] * (2 + NCOL), [], []
+    hypot = math.hypot
     resid = _tls_residual_list(xs, ys)
-    cnt = [0] * NCOL
-    sx = [0.0] * NCOL
-    sy = [0.0] * NCOL
-    wall = [max(1.0 - math.hypot(x, y), 0.0) for x, y in zip(xs, ys, strict=True)]
-    for x, y, c in zip(xs, ys, cs, strict=True):
-        cnt[c] += 1
-        sx[c] += x
-        sy[c] += y
-    cx = [sx[k] / cnt[k] if cnt[k] else 0.0 for k in range(NCOL)]
-    cy = [sy[k] / cnt[k] if cnt[k] else 0.0 for k in range(NCOL)]
-    f3 = [0.0] * NCOL
-    for x, y, c in zip(xs, ys, cs, strict=True):
-        f3[c] += math.hypot(x - cx[c], y - cy[c])
-    simple = [sum(resid) / n, sum(wall) / n, *(f3[k] / cnt[k] if cnt[k] > 1 else 0.0 for k in range(NCOL))]
+    wall = [max(1.0 - hypot(x, y), 0.0) for x, y in zip(xs, ys, strict=True)]
+    simple = [sum(resid) / n, sum(wall) / n]
+    for idx in groups:
+        k = len(idx)
+        if k > 1:
+            gx = [xs[i] for i in idx]
+            gy = [ys[i] for i in idx]
+            cx = sum(gx) / k
+            cy = sum(gy) / k
+            simple.append(sum([hypot(x - cx, y - cy) for x, y in zip(gx, gy, strict=True)]) / k)
+        else:
+            simple.append(0.0)
     return simple, resid, wall
 
 
@@ -319,69 +353,101 @@ def simple_features(xy_r: np.ndarray, color_idx: np.ndarray) -> np.ndarray:
     max(1 - |p|, 0), f3 per colour the mean distance to that colour's centroid (0 for 0 or 1 boxes).
     """
     xy_r = np.asarray(xy_r, dtype=float).reshape(-1, 2)
-    cs = np.asarray(color_idx, dtype=np.intp).reshape(-1).tolist()
-    return np.array(_box_pass(xy_r[:, 0].tolist(), xy_r[:, 1].tolist(), cs)[0])
+    groups = _color_groups(np.asarray(color_idx, dtype=np.intp).reshape(-1).tolist())
+    return np.array(_box_pass(xy_r[:, 0].tolist(), xy_r[:, 1].tolist(), groups)[0])
 
 
 @dataclass(frozen=True, slots=True)
 class _Ends:
-    """The last pushes (at most `last_pushes`), MOST RECENT FIRST, in arena radii."""
+    """The last pushes (at most `last_pushes`), MOST RECENT FIRST, in arena radii, and what they alone decide.
+
+    A finished push never changes, so everything here is computed once per new push.
+    """
 
     xs: list[float]
     ys: list[float]
     cs: list[int]
     ids: list[int]
+    at_wall: list[float]  # f5 for p = 1..last_pushes (0 for missing pushes)
+    on_line: list[float]  # f7 for b = 3..last_pushes
+    collinearity: float  # g_push_collinearity
+    extent_r: float  # g_push_extent_r
 
 
-def _ends_from_arrays(end_r: np.ndarray, color_idx: np.ndarray, ids: np.ndarray, last: int) -> _Ends:
+def _ends(xs: list[float], ys: list[float], cs: list[int], ids: list[int], params: FeatureParams) -> _Ends:
+    """End positions (P <= last_pushes, most recent first, arena radii), colours, track ids -> `_Ends`."""
+    last = params.last_pushes
+    n_e = len(xs)
+    at_wall = [float(1.0 - math.hypot(x, y) <= params.eps_wall_r) for x, y in zip(xs, ys, strict=True)]
+    at_wall += [0.0] * (last - n_e)
+    # f7: the last b end positions within eps_line of their total-least-squares line.
+    on_line = [
+        float(n_e >= b and max(_tls_residual_list(xs[:b], ys[:b])) <= params.eps_line_r) for b in range(3, last + 1)
+    ]
+    # Shape of the end points: spread across (minor) against along (major) their line.
+    collinearity = 1.0
+    extent = 0.0
+    if n_e >= 2:
+        _, _, nx, ny, dxs, dys = _tls(xs, ys)
+        along = [dx * ny - dy * nx for dx, dy in zip(dxs, dys, strict=True)]
+        major = sum(a * a for a in along)
+        extent = max(along) - min(along)
+        if n_e >= 3 and major > _TINY:
+            minor = sum((dx * nx + dy * ny) ** 2 for dx, dy in zip(dxs, dys, strict=True))
+            collinearity = math.sqrt(minor / major)
+    return _Ends(xs, ys, cs, ids, at_wall, on_line, collinearity, extent)
+
+
+def _ends_from_arrays(end_r: np.ndarray, color_idx: np.ndarray, ids: np.ndarray, params: FeatureParams) -> _Ends:
+    """(P,2) end positions (arena radii), (P,) colours, (P,) track ids, OLDEST first -> `_Ends`."""
+    last = params.last_pushes
     end_r = np.asarray(end_r, dtype=float).reshape(-1, 2)[::-1][:last]
-    return _Ends(
+    return _ends(
         end_r[:, 0].tolist(),
         end_r[:, 1].tolist(),
         np.asarray(color_idx, dtype=np.intp).reshape(-1)[::-1][:last].tolist(),
         np.asarray(ids).reshape(-1)[::-1][:last].tolist(),
+        params,
     )
 
 
-def _ends_from_pushes(pushes: Sequence[PushEvent], last: int, scale: float) -> _Ends:
-    recent = pushes[::-1][:last]
-    return _Ends(
+def _ends_from_pushes(pushes: Sequence[PushEvent], scale: float, params: FeatureParams) -> _Ends:
+    """Finished pushes (oldest first, metres), scale (arena radii per metre) -> `_Ends`."""
+    recent = pushes[::-1][: params.last_pushes]
+    return _ends(
         [e.end_xy_m[0] * scale for e in recent],
         [e.end_xy_m[1] * scale for e in recent],
         [COLOR_INDEX[e.color] for e in recent],
         [e.track_id for e in recent],
+        params,
     )
 
 
 def _indicators(
-    xs: list[float],
-    ys: list[float],
-    cs: list[int],
-    ids: list[int],
-    close_same: np.ndarray,
+    xs: Sequence[float],
+    ys: Sequence[float],
+    ids: Sequence[int],
+    groups: Sequence[Sequence[int]],
+    largest: Sequence[int],
     ends: _Ends,
     params: FeatureParams,
 ) -> list[float]:
-    max_k = params.max_boxes_per_color
-    last = params.last_pushes
-    eps_g = params.eps_group_r
-    largest = _largest_clusters(close_same, cs)
-    out = [float(largest[c] >= k) for c in range(NCOL) for k in range(2, max_k + 1)]
-    n_e = len(ends.xs)
-    pad = [0.0] * (last - n_e)
-    # f5: end position within eps_wall of the wall.
-    out += [float(1.0 - math.hypot(x, y) <= params.eps_wall_r) for x, y in zip(ends.xs, ends.ys, strict=True)]
-    out += pad
+    """The I block as a list: f4 from the per-colour largest clusters, f5/f7 from `ends`, f6 here."""
+    ks = range(2, params.max_boxes_per_color + 1)
+    out = [float(largest[c] >= k) for c in range(NCOL) for k in ks]
+    out += ends.at_wall
     # f6: end position within eps_group of another box of its colour, at the others' current positions.
-    by_color: list[list[tuple[float, float, int]]] = [[] for _ in range(NCOL)]
-    for x, y, c, i in zip(xs, ys, cs, ids, strict=True):
-        by_color[c].append((x, y, i))
+    eps_g = params.eps_group_r
+    hypot = math.hypot
     for ex, ey, ec, eid in zip(ends.xs, ends.ys, ends.cs, ends.ids, strict=True):
-        out.append(float(any(i != eid and math.hypot(x - ex, y - ey) <= eps_g for x, y, i in by_color[ec])))
-    out += pad
-    # f7: the last b end positions within eps_line of their total-least-squares line.
-    for b in range(3, last + 1):
-        out.append(float(n_e >= b and max(_tls_residual_list(ends.xs[:b], ends.ys[:b])) <= params.eps_line_r))
+        hit = 0.0
+        for i in groups[ec]:
+            if ids[i] != eid and hypot(xs[i] - ex, ys[i] - ey) <= eps_g:
+                hit = 1.0
+                break
+        out.append(hit)
+    out += [0.0] * (params.last_pushes - len(ends.xs))
+    out += ends.on_line
     return out
 
 
@@ -402,53 +468,45 @@ def indicator_features(
     f5 and f6 for p = 1..last_pushes (most recent first; missing pushes 0), then f7 for b = 3..last_pushes.
     """
     xy_r = np.asarray(xy_r, dtype=float).reshape(-1, 2)
-    ci = np.asarray(color_idx, dtype=np.intp).reshape(-1)
-    near, same = _pair_masks(xy_r, ci, params.eps_group_r)
-    ends = _ends_from_arrays(push_end_r, push_color_idx, push_track_ids, params.last_pushes)
+    xs = xy_r[:, 0].tolist()
+    ys = xy_r[:, 1].tolist()
+    cs = np.asarray(color_idx, dtype=np.intp).reshape(-1).tolist()
+    like, _ = _close_pairs(xs, ys, cs, params.eps_group_r)
+    ends = _ends_from_arrays(push_end_r, push_color_idx, push_track_ids, params)
     ids = np.asarray(track_ids).reshape(-1).tolist()
-    out = _indicators(xy_r[:, 0].tolist(), xy_r[:, 1].tolist(), ci.tolist(), ids, near & same, ends, params)
-    return np.array(out)
+    return np.array(_indicators(xs, ys, ids, _color_groups(cs), _largest_clusters(like, cs), ends, params))
 
 
 def _progress(
-    xs: list[float],
-    ys: list[float],
-    cs: list[int],
-    resid: list[float],
-    wall: list[float],
-    near: np.ndarray,
-    same: np.ndarray,
+    xs: Sequence[float],
+    ys: Sequence[float],
+    cs: Sequence[int],
+    resid: Sequence[float],
+    wall: Sequence[float],
+    like_pairs: Sequence[tuple[int, int]],
+    n_mixed: int,
     moving: int,
     v: tuple[float, float],
     start: tuple[float, float],
     ends: _Ends,
     params: FeatureParams,
 ) -> list[float]:
+    """The P block as a list (PROGRESS_NAMES order), from the step's shared per-box quantities."""
     n = len(xs)
     out = [0.0] * len(PROGRESS_NAMES)
 
-    # Goal progress over all boxes.
+    # Goal progress over all boxes. wall = max(1 - |p|, 0) <= eps_wall iff 1 - |p| <= eps_wall (eps > 0).
     if n > 0:
-        out[12] = sum(1 for x, y in zip(xs, ys, strict=True) if 1.0 - math.hypot(x, y) <= params.eps_wall_r) / n
-        like_near = near & same
-        out[13] = np.count_nonzero(np.count_nonzero(like_near, axis=1) > 1) / n
+        eps_w = params.eps_wall_r
+        out[12] = sum([1 for w in wall if w <= eps_w]) / n
+        out[13] = len({i for pair in like_pairs for i in pair}) / n
         if n >= 3:
-            out[14] = sum(1 for r in _tls_residual_list(xs, ys) if r <= params.eps_line_r) / n
-        n_like = np.count_nonzero(like_near) - n  # without the diagonal
-        out[15] = 0.5 * n_like / n
-        out[16] = 0.5 * (np.count_nonzero(near) - n - n_like) / n
-
-    # Shape of the recent push end points.
-    out[17] = 1.0
-    n_e = len(ends.xs)
-    if n_e >= 2:
-        mx, my, nx, ny = _tls(ends.xs, ends.ys)
-        along = [(x - mx) * ny - (y - my) * nx for x, y in zip(ends.xs, ends.ys, strict=True)]
-        major = sum(a * a for a in along)
-        out[18] = max(along) - min(along)
-        if n_e >= 3 and major > _TINY:
-            minor = sum(((x - mx) * nx + (y - my) * ny) ** 2 for x, y in zip(ends.xs, ends.ys, strict=True))
-            out[17] = math.sqrt(minor / major)
+            eps_l = params.eps_line_r
+            out[14] = sum([1 for r in resid if r <= eps_l]) / n
+        out[15] = len(like_pairs) / n
+        out[16] = n_mixed / n
+    out[17] = ends.collinearity
+    out[18] = ends.extent_r
 
     if not 0 <= moving < n:
         return out
@@ -501,7 +559,7 @@ def _progress(
         ux, uy = _unit(xs[unlike_j] - mx, ys[unlike_j] - my)
         out[4] = hx * ux + hy * uy
     if len(oxs) >= 2:
-        cx, cy, nx, ny = _tls(oxs, oys)
+        cx, cy, nx, ny, _, _ = _tls(oxs, oys)
         signed = (mx - cx) * nx + (my - cy) * ny
         if abs(signed) > _TINY:
             out[5] = -math.copysign(1.0, signed) * (hx * nx + hy * ny)
@@ -533,31 +591,16 @@ def progress_features(
     g_push_extent_r). A line push heads toward the other boxes' line whatever their colour.
     """
     xy_r = np.asarray(xy_r, dtype=float).reshape(-1, 2)
-    ci = np.asarray(color_idx, dtype=np.intp).reshape(-1)
-    near, same = _pair_masks(xy_r, ci, params.eps_group_r)
-    ends = _ends_from_arrays(
-        push_end_r, np.zeros(len(push_end_r), dtype=np.intp), np.zeros(len(push_end_r)), params.last_pushes
-    )
-    v = np.asarray(v_r_per_s, dtype=float).reshape(2)
-    s = np.asarray(start_r, dtype=float).reshape(2)
     xs = xy_r[:, 0].tolist()
     ys = xy_r[:, 1].tolist()
-    cs = ci.tolist()
-    _, resid, wall = _box_pass(xs, ys, cs)
-    out = _progress(
-        xs,
-        ys,
-        cs,
-        resid,
-        wall,
-        near,
-        same,
-        moving,
-        (float(v[0]), float(v[1])),
-        (float(s[0]), float(s[1])),
-        ends,
-        params,
-    )
+    cs = np.asarray(color_idx, dtype=np.intp).reshape(-1).tolist()
+    n_p = len(push_end_r)
+    ends = _ends_from_arrays(push_end_r, np.zeros(n_p, dtype=np.intp), np.zeros(n_p, dtype=np.intp), params)
+    v = np.asarray(v_r_per_s, dtype=float).reshape(2).tolist()
+    s = np.asarray(start_r, dtype=float).reshape(2).tolist()
+    _, resid, wall = _box_pass(xs, ys, _color_groups(cs))
+    like, n_mixed = _close_pairs(xs, ys, cs, params.eps_group_r)
+    out = _progress(xs, ys, cs, resid, wall, like, n_mixed, moving, (v[0], v[1]), (s[0], s[1]), ends, params)
     return np.array(out)
 
 
@@ -567,9 +610,11 @@ def progress_features(
 class FeatureExtractor:
     """Turns each SceneSnapshot into an Observation. Call `.step` once per observation time, in order.
 
-    The only state is the delta block's history of simple features: a time-ordered buffer that
-    keeps just enough entries to reach `delta_w_s` back. A snapshot whose time is not after the
-    previous one starts a new history (as after `.reset()`).
+    The only state that changes the output is the delta block's history of simple features: a
+    time-ordered buffer that keeps just enough entries to reach `delta_w_s` back. A snapshot whose
+    time is not after the previous one starts a new history (as after `.reset()`). Two caches
+    save work without changing any value: the colour indices of the last track set, and the
+    quantities of the last `last_pushes` finished pushes (recomputed when a push is added).
     """
 
     def __init__(self, params: FeatureParams | None = None) -> None:
@@ -584,9 +629,15 @@ class FeatureExtractor:
         # Bound on memory even if stepped faster than rate_hz: 4x the entries w needs at rate_hz.
         maxlen = 4 * int(math.ceil(self.params.delta_w_s * self.params.rate_hz)) + 4
         self._history: deque[tuple[int, list[float]]] = deque(maxlen=maxlen)
+        self.reset()
 
     def reset(self) -> None:
         self._history.clear()
+        self._colors_key: tuple[str, ...] | None = None
+        self._cs: list[int] = []
+        self._groups: list[list[int]] = []
+        self._ends_key: tuple | None = None
+        self._ends: _Ends | None = None
 
     def config(self) -> dict:
         """JSON-able feature configuration to store with a model (see `params_from_config`)."""
@@ -604,57 +655,77 @@ class FeatureExtractor:
         old = hist[0][1]
         return [a - b for a, b in zip(simple, old, strict=True)]
 
+    def _colors(self, colors: tuple[str, ...]) -> tuple[list[int], list[list[int]]]:
+        """Colour indices (N,) and per-colour box indices, recomputed only when the colours change."""
+        if colors != self._colors_key:
+            try:
+                cs = [COLOR_INDEX[c] for c in colors]
+            except KeyError as exc:
+                raise ValueError(f"unknown box colour {exc.args[0]!r} (expected one of {COLORS})") from None
+            self._cs, self._groups, self._colors_key = cs, _color_groups(cs), colors
+        return self._cs, self._groups
+
+    def _recent_ends(self, pushes: tuple[PushEvent, ...], scale: float) -> _Ends:
+        """The last pushes' `_Ends`, recomputed only when they (or the arena scale) change."""
+        key = (scale, pushes[-self.params.last_pushes :])
+        if self._ends is None or key != self._ends_key:
+            self._ends = _ends_from_pushes(pushes, scale, self.params)
+            self._ends_key = key
+        return self._ends
+
     def step(self, snapshot: SceneSnapshot) -> Observation:
         """One observation from one snapshot: values (len(self.names),), finite for any input."""
         p = self.params
         scale = 1.0 / snapshot.arena_radius_m
-        xy = np.asarray(snapshot.xy_m, dtype=float).reshape(-1, 2) * scale
-        xs = xy[:, 0].tolist()
-        ys = xy[:, 1].tolist()
-        try:
-            cs = [COLOR_INDEX[c] for c in snapshot.colors]
-        except KeyError as exc:
-            raise ValueError(f"unknown box colour {exc.args[0]!r} (expected one of {COLORS})") from None
-        ids = list(snapshot.track_ids)
+        flat = np.asarray(snapshot.xy_m, dtype=float).reshape(-1).tolist()
+        xs = [x * scale for x in flat[0::2]]
+        ys = [y * scale for y in flat[1::2]]
+        cs, groups = self._colors(snapshot.colors)
+        ids: Sequence[int] = snapshot.track_ids
         moving = -1
         v = start = (0.0, 0.0)
         if self._use_p and snapshot.active:
-            moving, v, start = _moving_box(snapshot, xs, ys, cs, ids, scale)
+            moving, v, start, extra = _moving_box(snapshot, scale)
+            if extra is not None:  # the pushed box is not among the tracks: count it as one more box
+                x, y, c, track_id = extra
+                xs.append(x)
+                ys.append(y)
+                groups = [g + [moving] if k == c else g for k, g in enumerate(groups)]
+                cs = [*cs, c]
+                ids = (*ids, track_id)
         values: list[float] = []
-        simple, resid, wall = _box_pass(xs, ys, cs)
+        simple, resid, wall = _box_pass(xs, ys, groups)
         if self._use_s:
             values += simple
         if self._use_d:
             values += self._delta(snapshot.t_ns, simple)
         if self._use_i or self._use_p:
-            xy_all = np.column_stack((xs, ys)) if len(xs) != xy.shape[0] else xy
-            near, same = _pair_masks(xy_all, np.array(cs, dtype=np.intp), p.eps_group_r)
-            ends = _ends_from_pushes(snapshot.pushes, p.last_pushes, scale)
+            like, n_mixed = _close_pairs(xs, ys, cs, p.eps_group_r)
+            ends = self._recent_ends(snapshot.pushes, scale)
             if self._use_i:
-                values += _indicators(xs, ys, cs, ids, near & same, ends, p)
+                values += _indicators(xs, ys, ids, groups, _largest_clusters(like, cs), ends, p)
             if self._use_p:
-                values += _progress(xs, ys, cs, resid, wall, near, same, moving, v, start, ends, p)
+                values += _progress(xs, ys, cs, resid, wall, like, n_mixed, moving, v, start, ends, p)
         return Observation(t_ns=snapshot.t_ns, values=np.array(values))
 
 
 def _moving_box(
-    snapshot: SceneSnapshot, xs: list[float], ys: list[float], cs: list[int], ids: list[int], scale: float
-) -> tuple[int, tuple[float, float], tuple[float, float]]:
-    """The fastest active push: (its box index, velocity, push start), in arena radii.
+    snapshot: SceneSnapshot, scale: float
+) -> tuple[int, tuple[float, float], tuple[float, float], tuple[float, float, int, int] | None]:
+    """The fastest active push: (its box index, velocity, push start, extra box), in arena radii.
 
-    An active box missing from the snapshot's boxes is appended to xs/ys/cs/ids (in place).
+    An active box missing from the snapshot's boxes gets index N, and extra = (x, y, colour index,
+    track id) for the caller to append; otherwise extra is None.
     """
     best: ActivePush = max(snapshot.active, key=lambda a: a.v_mps[0] ** 2 + a.v_mps[1] ** 2)
+    extra = None
     try:
-        idx = ids.index(best.track_id)
+        idx = snapshot.track_ids.index(best.track_id)
     except ValueError:
-        idx = len(xs)
-        xs.append(best.xy_m[0] * scale)
-        ys.append(best.xy_m[1] * scale)
-        cs.append(COLOR_INDEX[best.color])
-        ids.append(best.track_id)
+        idx = len(snapshot.track_ids)
+        extra = (best.xy_m[0] * scale, best.xy_m[1] * scale, COLOR_INDEX[best.color], best.track_id)
     vx, vy = best.v_mps[0] * scale, best.v_mps[1] * scale
     if math.hypot(vx, vy) <= _MIN_SPEED_R_PER_S and idx < len(snapshot.track_ids):
         tv = snapshot.v_mps[idx]
         vx, vy = float(tv[0]) * scale, float(tv[1]) * scale
-    return idx, (vx, vy), (best.start_xy_m[0] * scale, best.start_xy_m[1] * scale)
+    return idx, (vx, vy), (best.start_xy_m[0] * scale, best.start_xy_m[1] * scale), extra
