@@ -22,6 +22,7 @@ import math
 from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from operator import mul
 from types import MappingProxyType
 
 import numpy as np
@@ -228,9 +229,9 @@ def _tls(xs: Sequence[float], ys: Sequence[float]) -> tuple[float, float, float,
     my = sum(ys) / n
     dxs = [x - mx for x in xs]
     dys = [y - my for y in ys]
-    sxx = sum([d * d for d in dxs])
-    syy = sum([d * d for d in dys])
-    sxy = sum([a * b for a, b in zip(dxs, dys, strict=True)])
+    sxx = sum(map(mul, dxs, dxs))
+    syy = sum(map(mul, dys, dys))
+    sxy = sum(map(mul, dxs, dys))
     theta = 0.5 * math.atan2(2.0 * sxy, sxx - syy)
     return mx, my, -math.sin(theta), math.cos(theta), dxs, dys
 
@@ -287,32 +288,34 @@ def _close_pairs(xs: Sequence[float], ys: Sequence[float], cs: Sequence[int], ep
 def _largest_clusters(like_pairs: Sequence[tuple[int, int]], cs: Sequence[int]) -> list[int]:
     """Largest single-linkage cluster per colour (NCOL,), from the close same-colour pairs.
 
-    Union-find over the (few) pairs; a colour with any box has a cluster of at least 1.
+    Each paired box maps to the member list of its cluster; a pair joining two clusters moves the
+    smaller list into the larger. A colour with any box has a cluster of at least 1.
     """
     largest = [0] * NCOL
     for c in cs:
         largest[c] = 1
-    if not like_pairs:
-        return largest
-    parent = list(range(len(cs)))
-
-    def find(a: int) -> int:
-        while parent[a] != a:
-            parent[a] = parent[parent[a]]
-            a = parent[a]
-        return a
-
-    for a, b in like_pairs:
-        ra, rb = find(a), find(b)
-        if ra != rb:
-            parent[ra] = rb
-    size: dict[int, int] = {}
-    for i in {i for pair in like_pairs for i in pair}:
-        r = find(i)
-        size[r] = size.get(r, 0) + 1
-    for r, s in size.items():
-        if s > largest[cs[r]]:
-            largest[cs[r]] = s
+    cluster: dict[int, list[int]] = {}
+    for i, j in like_pairs:
+        a = cluster.get(i)
+        b = cluster.get(j)
+        if a is None and b is None:
+            cluster[i] = cluster[j] = [i, j]
+        elif a is None:
+            b.append(i)
+            cluster[i] = b
+        elif b is None:
+            a.append(j)
+            cluster[j] = a
+        elif a is not b:
+            if len(a) < len(b):
+                a, b = b, a
+            a += b
+            for k in b:
+                cluster[k] = a
+    for members in cluster.values():
+        c = cs[members[0]]
+        if len(members) > largest[c]:
+            largest[c] = len(members)
     return largest
 
 
@@ -320,29 +323,31 @@ def _largest_clusters(like_pairs: Sequence[tuple[int, int]], cs: Sequence[int]) 
 
 
 def _box_pass(
-    xs: Sequence[float], ys: Sequence[float], groups: Sequence[Sequence[int]]
+    xs: Sequence[float], ys: Sequence[float], cs: Sequence[int], counts: Sequence[int]
 ) -> tuple[list[float], list[float], list[float]]:
     """One pass over the boxes -> (simple features (5), TLS residuals (N), wall distances (N)), arena radii.
 
-    groups: per colour the indices of its boxes (see `_color_groups`).
+    xs, ys (N,) arena radii, cs (N,) colour indices, counts (NCOL,) boxes per colour.
     """
     n = len(xs)
     if n == 0:
         return [0.0] * (2 + NCOL), [], []
     hypot = math.hypot
     resid = _tls_residual_list(xs, ys)
-    wall = [max(1.0 - hypot(x, y), 0.0) for x, y in zip(xs, ys, strict=True)]
+    wall = [1.0 - h if h < 1.0 else 0.0 for h in map(hypot, xs, ys)]  # max(1 - |p|, 0)
+    # f3: colour centroids, then each box's distance to its own colour's centroid.
+    sx = [0.0] * NCOL
+    sy = [0.0] * NCOL
+    for x, y, c in zip(xs, ys, cs, strict=True):
+        sx[c] += x
+        sy[c] += y
+    cx = [s / k if k else 0.0 for s, k in zip(sx, counts, strict=True)]
+    cy = [s / k if k else 0.0 for s, k in zip(sy, counts, strict=True)]
+    f3 = [0.0] * NCOL
+    for x, y, c in zip(xs, ys, cs, strict=True):
+        f3[c] += hypot(x - cx[c], y - cy[c])
     simple = [sum(resid) / n, sum(wall) / n]
-    for idx in groups:
-        k = len(idx)
-        if k > 1:
-            gx = [xs[i] for i in idx]
-            gy = [ys[i] for i in idx]
-            cx = sum(gx) / k
-            cy = sum(gy) / k
-            simple.append(sum([hypot(x - cx, y - cy) for x, y in zip(gx, gy, strict=True)]) / k)
-        else:
-            simple.append(0.0)
+    simple += [s / k if k > 1 else 0.0 for s, k in zip(f3, counts, strict=True)]
     return simple, resid, wall
 
 
@@ -353,8 +358,9 @@ def simple_features(xy_r: np.ndarray, color_idx: np.ndarray) -> np.ndarray:
     max(1 - |p|, 0), f3 per colour the mean distance to that colour's centroid (0 for 0 or 1 boxes).
     """
     xy_r = np.asarray(xy_r, dtype=float).reshape(-1, 2)
-    groups = _color_groups(np.asarray(color_idx, dtype=np.intp).reshape(-1).tolist())
-    return np.array(_box_pass(xy_r[:, 0].tolist(), xy_r[:, 1].tolist(), groups)[0])
+    cs = np.asarray(color_idx, dtype=np.intp).reshape(-1).tolist()
+    counts = [len(g) for g in _color_groups(cs)]
+    return np.array(_box_pass(xy_r[:, 0].tolist(), xy_r[:, 1].tolist(), cs, counts)[0])
 
 
 @dataclass(frozen=True, slots=True)
@@ -598,7 +604,7 @@ def progress_features(
     ends = _ends_from_arrays(push_end_r, np.zeros(n_p, dtype=np.intp), np.zeros(n_p, dtype=np.intp), params)
     v = np.asarray(v_r_per_s, dtype=float).reshape(2).tolist()
     s = np.asarray(start_r, dtype=float).reshape(2).tolist()
-    _, resid, wall = _box_pass(xs, ys, _color_groups(cs))
+    _, resid, wall = _box_pass(xs, ys, cs, [len(g) for g in _color_groups(cs)])
     like, n_mixed = _close_pairs(xs, ys, cs, params.eps_group_r)
     out = _progress(xs, ys, cs, resid, wall, like, n_mixed, moving, (v[0], v[1]), (s[0], s[1]), ends, params)
     return np.array(out)
@@ -677,9 +683,7 @@ class FeatureExtractor:
         """One observation from one snapshot: values (len(self.names),), finite for any input."""
         p = self.params
         scale = 1.0 / snapshot.arena_radius_m
-        flat = np.asarray(snapshot.xy_m, dtype=float).reshape(-1).tolist()
-        xs = [x * scale for x in flat[0::2]]
-        ys = [y * scale for y in flat[1::2]]
+        xs, ys = (np.asarray(snapshot.xy_m, dtype=float).reshape(-1, 2) * scale).T.tolist()
         cs, groups = self._colors(snapshot.colors)
         ids: Sequence[int] = snapshot.track_ids
         moving = -1
@@ -694,7 +698,7 @@ class FeatureExtractor:
                 cs = [*cs, c]
                 ids = (*ids, track_id)
         values: list[float] = []
-        simple, resid, wall = _box_pass(xs, ys, groups)
+        simple, resid, wall = _box_pass(xs, ys, cs, [len(g) for g in groups])
         if self._use_s:
             values += simple
         if self._use_d:
