@@ -34,18 +34,25 @@ def innovation_covariance(pred_cov: np.ndarray, meas_std_m: np.ndarray) -> np.nd
     return pred_cov[:, None, :, :] + r[:, :, None, None] * np.eye(2)
 
 
+def _d2_and_det(pred_xy: np.ndarray, S: np.ndarray, det_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(N,2), (N,K,2,2), (K,2) -> ((N,K) y^T S^-1 y, (N,K) det S), S inverted in closed form."""
+    pred_xy = np.asarray(pred_xy, dtype=float).reshape(-1, 2)
+    det_xy = np.asarray(det_xy, dtype=float).reshape(-1, 2)
+    y0 = det_xy[None, :, 0] - pred_xy[:, None, 0]
+    y1 = det_xy[None, :, 1] - pred_xy[:, None, 1]
+    S = np.asarray(S, dtype=float)
+    a, b, c, d = S[..., 0, 0], S[..., 0, 1], S[..., 1, 0], S[..., 1, 1]
+    det = a * d - b * c
+    # S^-1 = [[d, -b], [-c, a]] / det S
+    return (y0 * (d * y0 - b * y1) + y1 * (a * y1 - c * y0)) / det, det
+
+
 def mahalanobis_sq(pred_xy: np.ndarray, S: np.ndarray, det_xy: np.ndarray) -> np.ndarray:
     """(N,2) predictions, (N,K,2,2) innovation covariances, (K,2) detections -> (N,K) d^2.
 
     d^2 = y^T S^-1 y with innovation y = z - H x-.
     """
-    pred_xy = np.asarray(pred_xy, dtype=float).reshape(-1, 2)
-    det_xy = np.asarray(det_xy, dtype=float).reshape(-1, 2)
-    y = det_xy[None, :, :] - pred_xy[:, None, :]
-    if y.size == 0:
-        return np.zeros(y.shape[:2])
-    sol = np.linalg.solve(S, y[..., None])[..., 0]
-    return np.einsum("nki,nki->nk", y, sol)
+    return _d2_and_det(pred_xy, S, det_xy)[0]
 
 
 def gaussian_nll_cost(
@@ -57,11 +64,8 @@ def gaussian_nll_cost(
     track's prediction (constant dropped). The log-determinant stops a coasting track with
     a wide covariance from winning detections that a confident track explains better.
     """
-    d2 = mahalanobis_sq(pred_xy, S, det_xy)
-    if d2.size == 0:
-        return d2, d2
-    _, logdet = np.linalg.slogdet(S)
-    return d2 + logdet, d2
+    d2, det = _d2_and_det(pred_xy, S, det_xy)
+    return d2 + np.log(det), d2
 
 
 def gate(
@@ -106,9 +110,14 @@ def assign(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     rows, cols = linear_sum_assignment(np.where(allowed, shifted - big, 0.0))
     keep = allowed[rows, cols]
     matches = np.column_stack((rows[keep], cols[keep])).astype(int)
-    un_rows = np.setdiff1d(np.arange(n), matches[:, 0])
-    un_cols = np.setdiff1d(np.arange(k), matches[:, 1])
-    return matches, un_rows, un_cols
+    return matches, _unused(n, matches[:, 0]), _unused(k, matches[:, 1])
+
+
+def _unused(n: int, used: np.ndarray) -> np.ndarray:
+    """Sorted indices in 0..n-1 not in `used`."""
+    free = np.ones(n, dtype=bool)
+    free[used] = False
+    return np.flatnonzero(free)
 
 
 def assign_per_color(cost: np.ndarray, row_colors: list[str], col_colors: list[str]
@@ -116,19 +125,23 @@ def assign_per_color(cost: np.ndarray, row_colors: list[str], col_colors: list[s
     """Like `assign`, but a track may only take a detection of its own colour.
 
     (N,K) cost, N row colours, K column colours -> (M,2) matches (indices into the full
-    matrix), unmatched rows, unmatched cols.
+    matrix, grouped by colour in sorted colour order), unmatched rows, unmatched cols.
     """
     cost = np.asarray(cost, dtype=float)
-    rc = np.asarray(row_colors, dtype=object)
-    cc = np.asarray(col_colors, dtype=object)
+    n, k = cost.shape
+    rows_of: dict[str, list[int]] = {}
+    for i, color in enumerate(row_colors):
+        rows_of.setdefault(color, []).append(i)
+    cols_of: dict[str, list[int]] = {}
+    for j, color in enumerate(col_colors):
+        cols_of.setdefault(color, []).append(j)
     matches = []
-    for color in sorted(set(rc.tolist()) | set(cc.tolist())):
-        r_idx = np.flatnonzero(rc == color)
-        c_idx = np.flatnonzero(cc == color)
+    # Only colours with both tracks and detections can match anything.
+    for color in sorted(rows_of.keys() & cols_of.keys()):
+        r_idx = np.array(rows_of[color])
+        c_idx = np.array(cols_of[color])
         m, _, _ = assign(cost[np.ix_(r_idx, c_idx)])
         if len(m):
             matches.append(np.column_stack((r_idx[m[:, 0]], c_idx[m[:, 1]])))
     matched = np.concatenate(matches).astype(int) if matches else np.zeros((0, 2), dtype=int)
-    un_rows = np.setdiff1d(np.arange(cost.shape[0]), matched[:, 0])
-    un_cols = np.setdiff1d(np.arange(cost.shape[1]), matched[:, 1])
-    return matched, un_rows, un_cols
+    return matched, _unused(n, matched[:, 0]), _unused(k, matched[:, 1])

@@ -29,7 +29,9 @@ Rules, in the order they are applied each frame:
 from __future__ import annotations
 
 import math
+from bisect import bisect_left, insort
 from collections import deque
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -44,7 +46,7 @@ from tracking.association import (
     gaussian_nll_cost,
     innovation_covariance,
 )
-from tracking.kalman import BoxFilter, KalmanSettings
+from tracking.kalman import BoxFilter, CvModel, KalmanSettings, predict_filters, update_filters
 
 # Bounded per-track area history; the usual area is a high quantile of it so that spells of
 # partial occlusion do not shrink it.
@@ -135,6 +137,48 @@ class IdCounter:
         return value
 
 
+class AreaHistory:
+    """The last `maxlen` blob areas of a track (px) and their `quantile` quantile.
+
+    `usual_px` equals `np.quantile(list(history), quantile)` (numpy's default linear
+    method) but reads a sorted copy of the window that each `append` keeps up to date, so
+    asking for it every frame costs no sort.
+    """
+
+    def __init__(self, first_px: float, *, maxlen: int = _AREA_HISTORY, quantile: float = _AREA_QUANTILE) -> None:
+        self.quantile = float(quantile)
+        self._window: deque[float] = deque(maxlen=maxlen)
+        self._sorted: list[float] = []
+        self.append(first_px)
+
+    def append(self, area_px: float) -> None:
+        value = float(area_px)
+        if len(self._window) == self._window.maxlen:
+            del self._sorted[bisect_left(self._sorted, self._window[0])]
+        self._window.append(value)
+        insort(self._sorted, value)
+
+    def __len__(self) -> int:
+        return len(self._window)
+
+    def __iter__(self) -> Iterator[float]:
+        return iter(self._window)
+
+    @property
+    def usual_px(self) -> float:
+        """Linear-interpolated quantile of the window: index h = (n - 1) q between order statistics."""
+        a = self._sorted
+        n = len(a)
+        h = (n - 1) * self.quantile
+        if h >= n - 1:
+            return a[-1]
+        lo = math.floor(h)
+        gamma = h - lo
+        diff = a[lo + 1] - a[lo]
+        # numpy's lerp: from the nearer end, so the result is exact at gamma 0 and 1
+        return a[lo + 1] - diff * (1.0 - gamma) if gamma >= 0.5 else a[lo] + diff * gamma
+
+
 class BoxTrack:
     """One box: its filter, colour, id and when it was last seen."""
 
@@ -144,7 +188,7 @@ class BoxTrack:
         self.filter = filt
         self.last_seen_ns = t_ns
         self.visible = True
-        self.areas: deque[float] = deque([float(area_px)], maxlen=_AREA_HISTORY)
+        self.areas = AreaHistory(area_px)
 
     def predict(self, dt_s: float) -> None:
         self.filter.predict(dt_s, coasting=not self.visible)
@@ -152,27 +196,30 @@ class BoxTrack:
 
     def update(self, xy_m: np.ndarray, *, meas_std_m: float, area_px: float, t_ns: int) -> None:
         self.filter.update(xy_m, meas_std_m=meas_std_m)
-        self.areas.append(float(area_px))
+        self.seen(area_px=area_px, t_ns=t_ns)
+
+    def seen(self, *, area_px: float, t_ns: int) -> None:
+        """Book-keeping of a detection whose filter update was done (batched) elsewhere."""
+        self.areas.append(area_px)
         self.last_seen_ns = t_ns
         self.visible = True
 
     @property
     def usual_area_px(self) -> float:
-        return float(np.quantile(np.fromiter(self.areas, dtype=float), _AREA_QUANTILE))
+        return self.areas.usual_px
 
     def unseen_s(self, t_ns: int) -> float:
         return (t_ns - self.last_seen_ns) / NS_PER_S
 
     def record(self, frame: int, t_ns: int) -> Track:
-        xy = self.filter.xy_m
-        v = self.filter.v_mps
+        x = self.filter.kf.x.tolist()
         return Track(
             frame=frame,
             t_ns=t_ns,
             track_id=self.track_id,
             color=self.color,
-            xy_m=(float(xy[0]), float(xy[1])),
-            v_mps=(float(v[0]), float(v[1])),
+            xy_m=(x[0], x[1]),
+            v_mps=(x[2], x[3]),
             visible=self.visible,
             pos_std_m=self.filter.pos_std_m,
         )
@@ -190,11 +237,6 @@ class _Candidate:
         self.hits = 1
         self.area_px = float(area_px)
         self.seen = True
-
-    def predict(self, dt_s: float) -> None:
-        self.filter.predict(dt_s, coasting=not self.seen)
-        self.frames += 1
-        self.seen = False
 
     def update(self, xy_m: np.ndarray, area_px: float, t_ns: int) -> None:
         self.filter.update(xy_m)
@@ -241,6 +283,7 @@ class BoxTracker:
         self._t0_ns: int | None = None
         self._last_t_ns: int | None = None
         self._birth_from_frame: dict[str, int] = {}
+        self._model = CvModel(self.params.kalman)
 
     # -- public -------------------------------------------------------------------------------
 
@@ -314,32 +357,44 @@ class BoxTracker:
 
     # -- per frame ----------------------------------------------------------------------------
 
+    def _new_filter(self, xy_m: np.ndarray) -> BoxFilter:
+        return BoxFilter(xy_m, self.params.kalman, model=self._model)
+
     def _step(self, dets: list[Detection], frame: int, t_ns: int) -> list[Track]:
         side = self.box_side_m
         dt_s = 0.0 if self._last_t_ns is None else max(0.0, (t_ns - self._last_t_ns) / NS_PER_S)
         self._last_t_ns = t_ns
+        # Every track and candidate predicted in one pass; equivalent to calling each one's predict.
+        n = len(self._tracks)
+        filters = [tr.filter for tr in self._tracks] + [c.filter for c in self._candidates]
+        coasting = [not tr.visible for tr in self._tracks] + [not c.seen for c in self._candidates]
+        X, P = predict_filters(filters, dt_s, coasting, self._model)
         for tr in self._tracks:
-            tr.predict(dt_s)
+            tr.visible = False
         for c in self._candidates:
-            c.predict(dt_s)
+            c.frames += 1
+            c.seen = False
 
-        unmatched = self._match_tracks(dets, t_ns, side)
+        unmatched = self._match_tracks(dets, t_ns, side, X[:n, :2], P[:n, :2, :2])
         unmatched = self._birth(dets, unmatched, frame, t_ns, side)
         self._feed_candidates(dets, unmatched, t_ns, side)
         self._promote_candidates(t_ns)
 
         return [tr.record(frame, t_ns) for tr in sorted(self._tracks, key=lambda t: t.track_id)]
 
-    def _match_tracks(self, dets: list[Detection], t_ns: int, side: float) -> list[int]:
-        """Update matched tracks; return indices of unmatched detections."""
+    def _match_tracks(
+        self, dets: list[Detection], t_ns: int, side: float, pred: np.ndarray, cov: np.ndarray
+    ) -> list[int]:
+        """Update matched tracks; return indices of unmatched detections.
+
+        pred (N,2) and cov (N,2,2) are the tracks' predicted positions and covariances.
+        """
         p = self.params
         if not self._tracks or not dets:
             return list(range(len(dets)))
-        pred = np.array([tr.filter.xy_m for tr in self._tracks])  # (N,2)
-        cov = np.array([tr.filter.pos_cov for tr in self._tracks])  # (N,2,2)
         z = np.array([d.xy_m for d in dets], dtype=float)  # (K,2)
         area = np.array([d.area_px for d in dets], dtype=float)  # (K,)
-        usual = np.array([tr.usual_area_px for tr in self._tracks])  # (N,)
+        usual = np.array([tr.areas.usual_px for tr in self._tracks])  # (N,)
         ratio = area[None, :] / np.maximum(usual[:, None], 1e-9)  # (N,K)
         # Centroid shift of a box whose visible area is a fraction `ratio` of the whole (or a
         # blob merged with a neighbour): about side * |1 - ratio| / 2.
@@ -352,15 +407,22 @@ class BoxTracker:
         cap = np.minimum(p.max_gate_sides * side, p.gate_cap_sides * side + p.coast_gate_speed_mps * unseen)
         gated = gate(cost, d2, dist, d2_max=p.gate_d2, max_dist_m=cap, min_dist_m=0.5 * side)
         matches, _, un_cols = assign_per_color(gated, [tr.color for tr in self._tracks], [d.color for d in dets])
-        for i, k in matches:
-            self._tracks[i].update(z[k], meas_std_m=float(meas_std[i, k]), area_px=area[k], t_ns=t_ns)
-        return [int(k) for k in un_cols]
+        if len(matches):
+            rows, cols = matches[:, 0], matches[:, 1]
+            update_filters([self._tracks[i].filter for i in rows], z[cols], meas_std[rows, cols])
+            for i, k in matches.tolist():
+                self._tracks[i].seen(area_px=area[k], t_ns=t_ns)
+        return un_cols.tolist()
 
     def _far_from_tracks(self, xy: np.ndarray, color: str, min_sep_m: float) -> bool:
-        same = [tr.filter.xy_m for tr in self._tracks if tr.color == color]
-        if not same:
-            return True
-        return bool(euclidean_distance(np.array(same), xy).min() >= min_sep_m)
+        x, y = float(xy[0]), float(xy[1])
+        for tr in self._tracks:
+            if tr.color == color:
+                tx, ty = tr.filter.kf.x[:2].tolist()
+                # same operations as euclidean_distance: sqrt(dx^2 + dy^2)
+                if math.sqrt((tx - x) ** 2 + (ty - y) ** 2) < min_sep_m:
+                    return False
+        return True
 
     def _birth(self, dets: list[Detection], unmatched: list[int], frame: int, t_ns: int, side: float) -> list[int]:
         assert self._counts is not None
@@ -377,7 +439,7 @@ class BoxTracker:
                 and self._far_from_tracks(xy, d.color, self.params.min_birth_sep_sides * side)
             ):
                 self._tracks.append(
-                    BoxTrack(self._ids.next(), d.color, BoxFilter(xy, self.params.kalman), t_ns, d.area_px)
+                    BoxTrack(self._ids.next(), d.color, self._new_filter(xy), t_ns, d.area_px)
                 )
             else:
                 left.append(k)
@@ -405,7 +467,7 @@ class BoxTracker:
         for k in far:
             d = dets[k]
             self._candidates.append(
-                _Candidate(d.color, BoxFilter(np.asarray(d.xy_m, dtype=float), p.kalman), t_ns, d.area_px)
+                _Candidate(d.color, self._new_filter(np.asarray(d.xy_m, dtype=float)), t_ns, d.area_px)
             )
         self._candidates = [c for c in self._candidates if (t_ns - c.t_last_ns) / NS_PER_S <= p.candidate_max_gap_s]
 

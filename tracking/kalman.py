@@ -4,11 +4,17 @@ State x = [x_m, y_m, vx_mps, vy_mps] (world frame), measurement z = [x_m, y_m].
 The filter is a `filterpy.kalman.KalmanFilter` built by `make_cv_filter` from named
 settings; `BoxFilter` wraps it with the time step taken from frame timestamps, so
 irregular frame rates work, and with a coasting model for boxes hidden by the person.
+
+A tracker steps a dozen filters every frame, so besides the per-box `predict` / `update`
+(which call filterpy) there are batched twins, `predict_filters` and `update_filters`, that
+apply the same equations to stacked states in one numpy pass and write the results back to
+each filter. `CvModel` caches F and Q per time step, which is nearly constant in a video.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -88,28 +94,62 @@ def make_cv_filter(xy_m: tuple[float, float] | np.ndarray, settings: KalmanSetti
     return kf
 
 
+# Distinct time steps kept by one CvModel; frame timestamps in integer nanoseconds give a
+# handful of distinct steps per video, irregular ones are recomputed after a reset.
+_MAX_CACHED_STEPS = 64
+
+
+class CvModel:
+    """F (seen and coasting) and Q of the constant-velocity model per time step, cached.
+
+    One instance can be shared by every filter of a tracker; the cache is bounded.
+    """
+
+    def __init__(self, settings: KalmanSettings) -> None:
+        self.settings = settings
+        self._steps: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+    def matrices(self, dt_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(4,4) F when seen, (4,4) F when coasting, (4,4) Q for a step of `dt_s` seconds (read-only)."""
+        cached = self._steps.get(dt_s)
+        if cached is not None:
+            return cached
+        if len(self._steps) >= _MAX_CACHED_STEPS:
+            self._steps.clear()
+        s = self.settings
+        decay = math.exp(-dt_s / s.coast_velocity_tau_s)
+        mats = (
+            cv_transition(dt_s),
+            cv_transition(dt_s, velocity_decay=decay, tau_s=s.coast_velocity_tau_s),
+            cv_process_noise(dt_s, s.accel_std_mps2),
+        )
+        for m in mats:
+            m.flags.writeable = False
+        self._steps[dt_s] = mats
+        return mats
+
+
 class BoxFilter:
     """One box's filter: `predict(dt_s)` each frame, `update(z)` when it is seen.
 
     `kf.x_prior` / `kf.x_post` (filterpy) hold the last prediction and correction.
+    `model` shares cached transition matrices between filters (one is made if omitted).
     """
 
-    def __init__(self, xy_m: tuple[float, float] | np.ndarray, settings: KalmanSettings) -> None:
+    def __init__(
+        self, xy_m: tuple[float, float] | np.ndarray, settings: KalmanSettings, *, model: CvModel | None = None
+    ) -> None:
         self.settings = settings
+        self.model = model if model is not None and model.settings == settings else CvModel(settings)
         self.kf = make_cv_filter(xy_m, settings)
 
     def predict(self, dt_s: float, *, coasting: bool = False) -> None:
         """Advance by `dt_s` seconds; `coasting` (unseen last frame) damps the velocity."""
         if dt_s <= 0.0:
             return
-        s = self.settings
-        if coasting:
-            decay = math.exp(-dt_s / s.coast_velocity_tau_s)
-            F = cv_transition(dt_s, velocity_decay=decay, tau_s=s.coast_velocity_tau_s)
-        else:
-            F = cv_transition(dt_s)
+        F_seen, F_coast, Q = self.model.matrices(dt_s)
         # x- = F x ; P- = F P F^T + Q
-        self.kf.predict(F=F, Q=cv_process_noise(dt_s, s.accel_std_mps2))
+        self.kf.predict(F=F_coast if coasting else F_seen, Q=Q)
         self._cap_position_covariance()
 
     def update(self, z_xy_m: tuple[float, float] | np.ndarray, *, meas_std_m: float | None = None) -> None:
@@ -152,3 +192,102 @@ class BoxFilter:
     def state(self) -> np.ndarray:
         """(4,) [x_m, y_m, vx_mps, vy_mps]."""
         return self.kf.x.copy()
+
+
+def stack_states(filters: Sequence[BoxFilter]) -> tuple[np.ndarray, np.ndarray]:
+    """N filters -> ((N,4) states, (N,4,4) covariances), copies."""
+    if not filters:
+        return np.zeros((0, 4)), np.zeros((0, 4, 4))
+    return np.array([f.kf.x for f in filters], dtype=float), np.array([f.kf.P for f in filters], dtype=float)
+
+
+def predict_filters(
+    filters: Sequence[BoxFilter], dt_s: float, coasting: Sequence[bool], model: CvModel
+) -> tuple[np.ndarray, np.ndarray]:
+    """`BoxFilter.predict(dt_s, coasting=c)` for every filter in one numpy pass.
+
+    All filters must use `model.settings`. Writes x, P, x_prior, P_prior back to each filter
+    and returns the predicted ((N,4) states, (N,4,4) covariances); with `dt_s <= 0` nothing
+    moves and the current states are returned.
+    """
+    X, P = stack_states(filters)
+    if dt_s <= 0.0 or not filters:
+        return X, P
+    F_seen, F_coast, Q = model.matrices(dt_s)
+    F = np.where(np.asarray(coasting, dtype=bool)[:, None, None], F_coast, F_seen)  # (N,4,4)
+    # x- = F x ; P- = F P F^T + Q
+    X = (F @ X[:, :, None])[:, :, 0]
+    P = (F @ P) @ F.transpose(0, 2, 1) + Q
+    x_prior = X.copy()
+    P_prior = P.copy()
+    # Cap the positional variance as `BoxFilter._cap_position_covariance`: P <- S P S with
+    # S = diag(k, k, 1, 1), k = sqrt(cap / max(P_xx, P_yy)).
+    var_max = np.maximum(P[:, 0, 0], P[:, 1, 1])
+    cap = model.settings.max_pos_std_m**2
+    over = var_max > cap
+    if over.any():
+        s = np.ones((len(filters), 4))
+        s[over, :2] = np.sqrt(cap / var_max[over])[:, None]
+        P = (P * s[:, :, None]) * s[:, None, :]
+    for i, f in enumerate(filters):
+        kf = f.kf
+        kf.x = X[i]
+        kf.P = P[i]
+        kf.x_prior = x_prior[i]
+        kf.P_prior = P_prior[i]
+    return X, P
+
+
+def update_filters(
+    filters: Sequence[BoxFilter], z_xy_m: np.ndarray, meas_std_m: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """`BoxFilter.update(z_xy_m[i], meas_std_m=meas_std_m[i])` for every filter in one numpy pass.
+
+    (M,2) measured centroids in metres, (M,) measurement stds in metres. Writes the posterior
+    (and filterpy's y, S, SI, K, z) back to each filter; returns ((M,4) x+, (M,4,4) P+).
+    The 2x2 innovation covariance is inverted in closed form.
+    """
+    X, P = stack_states(filters)
+    if not filters:
+        return X, P
+    z = np.asarray(z_xy_m, dtype=float).reshape(-1, 2)
+    r = np.asarray(meas_std_m, dtype=float).reshape(-1) ** 2  # R = r I
+    # y = z - H x-
+    y = z - X[:, :2]
+    # S = H P- H^T + R ; P- H^T is P-'s first two columns
+    PHT = P[:, :, :2]
+    S = PHT[:, :2, :].copy()
+    S[:, 0, 0] += r
+    S[:, 1, 1] += r
+    # S^-1 = [[s11, -s01], [-s10, s00]] / det S
+    det = S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] * S[:, 1, 0]
+    SI = np.empty_like(S)
+    SI[:, 0, 0] = S[:, 1, 1]
+    SI[:, 1, 1] = S[:, 0, 0]
+    SI[:, 0, 1] = -S[:, 0, 1]
+    SI[:, 1, 0] = -S[:, 1, 0]
+    SI /= det[:, None, None]
+    # K = P- H^T S^-1 ; x+ = x- + K y
+    K = PHT @ SI
+    X = X + (K @ y[:, :, None])[:, :, 0]
+    # Joseph form, as filterpy: P+ = (I - K H) P- (I - K H)^T + K R K^T
+    I_KH = np.broadcast_to(np.eye(4), P.shape).copy()
+    I_KH[:, :, :2] -= K
+    KT = K.transpose(0, 2, 1)
+    P = (I_KH @ P) @ I_KH.transpose(0, 2, 1) + (K * r[:, None, None]) @ KT
+    x_post = X.copy()
+    P_post = P.copy()
+    for i, f in enumerate(filters):
+        kf = f.kf
+        kf.x = X[i]
+        kf.P = P[i]
+        kf.x_post = x_post[i]
+        kf.P_post = P_post[i]
+        kf.y = y[i]
+        kf.S = S[i]
+        kf.SI = SI[i]
+        kf.K = K[i]
+        kf.z = z[i]
+        # filterpy computes these lazily from y and S; clear the cached values as its update does.
+        kf._log_likelihood = kf._likelihood = kf._mahalanobis = None
+    return X, P
