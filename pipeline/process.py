@@ -35,6 +35,7 @@ class RunSummary:
     fps: float = 0.0
     estimates: list[IntentEstimate] = field(default_factory=list)
     pushes: int = 0
+    detections: int = 0
     interrupted: bool = False
     stopped_early: str = ""
     arena: ArenaCalibration | None = None
@@ -79,6 +80,16 @@ def process_video(
 
     if not 0.3 <= arena_radius_m <= 20.0:
         raise BoxIntentError(f"--arena-radius-m must be in [0.3, 20] metres, got {arena_radius_m}")
+    if max_frames is not None and max_frames < 1:
+        raise BoxIntentError(f"--max-frames must be >= 1, got {max_frames}")
+    if rerun_spawn and rrd_path is not None:
+        raise BoxIntentError("--rerun and --rrd exclude each other: stream live or save a recording")
+    if rerun_spawn:
+        from pipeline.rerun_sink import live_viewer_problem
+
+        problem = live_viewer_problem()
+        if problem:
+            raise BoxIntentError(problem)
     config = config if config is not None else load_config(config_path)
     info = probe_video(Path(video))
     truth = _load_truth(truth_path)
@@ -107,6 +118,7 @@ def process_video(
     try:
         for vf in read_frames(info, max_frames=max_frames):
             detections = detector.detect(vf.image_bgr, frame=vf.index, t_ns=vf.t_ns)
+            summary.detections += len(detections)
             sinks.write_frame(vf, detections)
             for step in stages.on_detections(detections, frame=vf.index, t_ns=vf.t_ns):
                 sinks.write_step(step)
@@ -122,11 +134,21 @@ def process_video(
     finally:
         if bar is not None:
             bar.close()
-        if summary.frames:
-            for step in stages.finish(last_t_ns=last_t_ns):
-                sinks.write_step(step)
-                summary.add(step)
-        sinks.close()
+        # close() even when finishing fails (disk full): the MCAP gets its footer if at all possible.
+        try:
+            if summary.frames:
+                for step in stages.finish(last_t_ns=last_t_ns):
+                    sinks.write_step(step)
+                    summary.add(step)
+        finally:
+            sinks.close()
+    if summary.frames and not summary.detections:
+        names = ", ".join(c.name for c in config.detection.colors)
+        warnings.warn(
+            f"no boxes were detected in {summary.frames} frames (colours looked for: {names}); "
+            "outputs hold no tracks or pushes. Check the [detection] colour classes and --arena-px",
+            stacklevel=2,
+        )
     report_run(summary, out_dir, truth)
     if summary.stopped_early:
         raise BoxIntentError(summary.stopped_early + f"; outputs cover frames 0..{summary.frames - 1}")
