@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
@@ -137,7 +138,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 def cmd_replay(args: argparse.Namespace) -> int:
     from pipeline.replay import replay_log
 
-    replay_log(
+    summary = replay_log(
         args.log,
         start=args.start,
         out_dir=args.out,
@@ -145,7 +146,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
         model_path=args.model,
         force=args.force,
     )
-    return 0
+    return 130 if summary.interrupted else 0
 
 
 def cmd_view(args: argparse.Namespace) -> int:
@@ -326,8 +327,15 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+
+    def show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+        # A user reads warnings about their input, not the source line that raised them.
+        print(f"boxintent {args.command}: warning: {message}", file=sys.stderr)
+
     try:
-        return int(args.func(args) or 0)
+        with warnings.catch_warnings():
+            warnings.showwarning = show_warning
+            return int(args.func(args) or 0)
     except BoxIntentError as exc:
         print(f"boxintent {args.command}: error: {exc}", file=sys.stderr)
         return exc.exit_code

@@ -26,25 +26,31 @@ class _CsvSink:
 
     def __init__(self, path: Path) -> None:
         self.path = Path(path)
+        self.rows = 0
         try:
             self._fh: io.TextIOBase | None = self.path.open("w", newline="", buffering=1)
+            self._writer = csv.writer(self._fh, lineterminator="\n")
+            self._writer.writerow(self.header)
         except OSError as exc:
-            raise InputError(f"{self.path}: cannot write ({exc.strerror})") from None
-        self._writer = csv.writer(self._fh, lineterminator="\n")
-        self._writer.writerow(self.header)
-        self.rows = 0
+            raise InputError(f"{self.path}: cannot write ({exc.strerror or exc})") from None
 
     def _write(self, rows: Iterable[tuple]) -> None:
         assert self._fh is not None, "sink already closed"
-        for row in rows:
-            self._writer.writerow(row)
-            self.rows += 1
-        self._fh.flush()
+        try:
+            for row in rows:
+                self._writer.writerow(row)
+                self.rows += 1
+            self._fh.flush()
+        except OSError as exc:
+            raise InputError(f"{self.path}: cannot write ({exc.strerror or exc})") from None
 
     def close(self) -> None:
-        if self._fh is not None:
-            self._fh.close()
-            self._fh = None
+        fh, self._fh = self._fh, None
+        if fh is not None:
+            try:
+                fh.close()
+            except OSError as exc:
+                raise InputError(f"{self.path}: cannot write ({exc.strerror or exc})") from None
 
     def __enter__(self):
         return self

@@ -10,12 +10,13 @@ records go through the same deterministic stages in the same order.
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
 from pipeline.config import PipelineConfig, config_from_dict
 from pipeline.downstream import DownstreamStages, StepOutput
-from pipeline.errors import InputError
+from pipeline.errors import ConfigError, InputError
 from pipeline.model_io import load_model, model_identity
 from pipeline.outputs import prepare_out_dir
 from pipeline.process import RunSummary, report_run
@@ -58,8 +59,17 @@ def replay_log(
     if start not in STARTS:
         raise InputError(f"--from must be one of {STARTS}, got {start!r}")
     logged_config, run, arena = logged_run(Path(log_path))
-    config = config if config is not None else config_from_dict(logged_config)
+    if config is None:
+        try:
+            config = config_from_dict(logged_config)
+        except ConfigError as exc:
+            # A log written by another version of the tool may hold keys this version does not know.
+            raise ConfigError(
+                f"{log_path}: the configuration recorded in the log does not load here ({exc}); "
+                "pass --config FILE"
+            ) from None
     model = load_model(model_path, config)
+    _refuse_overwriting_source(Path(log_path), Path(out_dir), write_mcap=write_mcap)
     out_dir = prepare_out_dir(out_dir, force=force)
     radius_m = float(run.get("arena_radius_m", arena.radius_m))
     stages = DownstreamStages(config, arena_radius_m=radius_m, model=model)
@@ -107,6 +117,13 @@ def replay_log(
     else:
         print(f"replayed {summary.frames} frames from {start}", file=sys.stderr)
     return summary
+
+
+def _refuse_overwriting_source(log_path: Path, out_dir: Path, *, write_mcap: bool) -> None:
+    """The replay's own run.mcap must not be the log being read: with --force it would be truncated."""
+    target = out_dir / "run.mcap"
+    if write_mcap and target.exists() and os.path.samefile(target, log_path):
+        raise InputError(f"--out {out_dir} would overwrite the log being replayed ({log_path}); choose another folder")
 
 
 def _copy_step(stages: DownstreamStages, msg) -> StepOutput:

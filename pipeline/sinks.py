@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import cv2
 
 from pipeline.csv_sinks import PushesCsv, TimelineCsv, TracksCsv
 from pipeline.downstream import StepOutput
+from pipeline.errors import InputError
 from pipeline.records import ArenaCalibration, Detection
 from pipeline.video import VideoFrame
 
@@ -43,14 +46,23 @@ class RunSinks:
             from pipeline.mcap_log import McapLogger
 
             self.mcap = McapLogger(self.out_dir / "run.mcap")
-            self.mcap.start()
-            self.mcap.log_config({"pipeline": config, "run": run_info}, model=model_info)
-            self.mcap.log_arena(0, arena)
+            with self._writing():
+                self.mcap.start()
+                self.mcap.log_config({"pipeline": config, "run": run_info}, model=model_info)
+                self.mcap.log_arena(0, arena)
         if rerun_spawn or rrd_path is not None:
             from pipeline.rerun_sink import RerunSink
 
             self.rerun = RerunSink(spawn=rerun_spawn, rrd_path=rrd_path, arena=arena)
         self.arena = arena
+
+    @contextmanager
+    def _writing(self) -> Iterator[None]:
+        # A failing write (disk full, device gone) is the environment, not a bug: one-line error.
+        try:
+            yield
+        except OSError as exc:
+            raise InputError(f"{self.out_dir}: cannot write outputs ({exc.strerror or exc})") from None
 
     def write_frame(self, vf: VideoFrame, detections: list[Detection]) -> None:
         """The per-frame records that exist before tracking: the image and its detections."""
@@ -63,9 +75,10 @@ class RunSinks:
 
     def write_detections(self, frame: int, t_ns: int, detections: list[Detection], jpeg: bytes | None = None) -> None:
         if self.mcap is not None:
-            if jpeg is not None:
-                self.mcap.log_image(t_ns, jpeg, frame)
-            self.mcap.log_detections(t_ns, frame, detections)
+            with self._writing():
+                if jpeg is not None:
+                    self.mcap.log_image(t_ns, jpeg, frame)
+                self.mcap.log_detections(t_ns, frame, detections)
         if self.rerun is not None:
             self.rerun.set_time(frame, t_ns)
             if jpeg is not None:
@@ -74,6 +87,10 @@ class RunSinks:
 
     def write_step(self, step: StepOutput) -> None:
         """Everything the downstream stages produced for one frame (frame -1: end of stream)."""
+        with self._writing():
+            self._write_step(step)
+
+    def _write_step(self, step: StepOutput) -> None:
         if self.rerun is not None and step.frame >= 0:
             self.rerun.set_time(step.frame, step.t_ns)
         # Observations were taken before this frame's update: they come first, as they are older.
@@ -100,12 +117,19 @@ class RunSinks:
                 self.mcap.log_pushes(step.t_ns, step.finished_pushes)
 
     def close(self) -> None:
-        for sink in (self.tracks, self.pushes, self.timeline):
-            sink.close()
-        if self.mcap is not None:
-            self.mcap.finish()
-        if self.rerun is not None:
-            self.rerun.close()
+        """Close every output even if one fails, then raise the first failure."""
+        closers = [self.tracks.close, self.pushes.close, self.timeline.close]
+        closers += [self.mcap.finish] if self.mcap is not None else []
+        closers += [self.rerun.close] if self.rerun is not None else []
+        first: InputError | None = None
+        for close in closers:
+            try:
+                with self._writing():
+                    close()
+            except InputError as exc:
+                first = first or exc
+        if first is not None:
+            raise first
 
 
 def _pair(step: StepOutput):

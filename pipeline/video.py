@@ -100,7 +100,8 @@ def read_frames(
             index += 1
         decoded = index - start_frame
         expected = info.frame_count - start_frame
-        if max_frames is None and info.frame_count and decoded < expected - 1:
+        # A --max-frames limit the stream did not reach still means the file ended early.
+        if (max_frames is None or decoded < max_frames) and info.frame_count and decoded < expected - 1:
             warnings.warn(
                 f"{info.path}: video ended after {decoded} of {expected} frames (truncated file?); "
                 "outputs cover the decoded part",
