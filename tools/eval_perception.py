@@ -1,0 +1,276 @@
+"""Perception quality across recording conditions: render a suite of synthetic scenes, run
+calibration + detection + tracking + push detection on each video and score it.
+
+    python -m tools.eval_perception CACHE_DIR [--only NAME ...] [--jobs 2] [--scenes 1]
+                                    [--out-csv FILE] [--out-md FILE] [--save-failures]
+
+Scenes are rendered once into `CACHE_DIR/<condition>_<i>/` (truth.json + scene.mp4) and reused
+while their description (`condition.json`) is unchanged. Per condition the table gives MOTA,
+IDF1, identity switches, the mean position error as a fraction of the arena radius and push
+precision / recall / F1 (`tracking.evaluation.score_tracks`), then the mean and the worst row.
+Seeds start at 9100 so that no scene repeats one used by the tests.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+SEED_BASE = 9100
+
+
+@dataclass(frozen=True)
+class Condition:
+    """One recording condition: video geometry, scene content and renderer realism overrides."""
+
+    name: str
+    size: tuple[int, int] = (640, 480)
+    fps: float = 15.0
+    counts: tuple[int, int, int] = (3, 3, 3)
+    radius_m: float = 1.5
+    goals: int = 2
+    render: dict = field(default_factory=dict)  # RenderParams field -> value
+
+
+HARSH = {"light_gradient": 0.25, "vignette": 0.25, "noise_std": 8.0, "hue_jitter_deg": 10.0, "jpeg_quality": 40}
+
+
+def default_conditions() -> list[Condition]:
+    return [
+        Condition("default_640x480@15"),
+        Condition("small_320x240@10", size=(320, 240), fps=10.0),
+        Condition("full_1920x1080@30", size=(1920, 1080), fps=30.0, goals=1),
+        Condition("hd_1280x720@24", size=(1280, 720), fps=24.0),
+        Condition("counts_2,2,2", counts=(2, 2, 2)),
+        Condition("counts_5,5,5", counts=(5, 5, 5)),
+        Condition("counts_3,2,5", counts=(3, 2, 5)),
+        Condition("radius_0.8m", radius_m=0.8),
+        Condition("radius_2.0m", radius_m=2.0),
+        Condition("arena_0.3H_offcentre",
+                  render={"arena_radius_frac_h": 0.3, "arena_center_offset_frac": (0.25, 0.12)}),
+        Condition("arena_0.5H", render={"arena_radius_frac_h": 0.5}),
+        Condition("harsh_realism", render=dict(HARSH)),
+        # Smallest boxes in pixels (small frame, small arena in the frame, large arena in metres),
+        # low rate, most boxes, harsh lighting and compression: every weakness at once.
+        Condition(
+            "hardest",
+            size=(320, 240),
+            fps=10.0,
+            counts=(5, 4, 5),
+            radius_m=2.0,
+            render={**HARSH, "arena_radius_frac_h": 0.3, "arena_center_offset_frac": (-0.3, -0.15)},
+        ),
+    ]
+
+
+def _render_params(cond: Condition):
+    from recordings.render import RenderParams
+
+    return replace(RenderParams(), **cond.render)
+
+
+def _describe(cond: Condition, seed: int) -> dict:
+    d = asdict(cond)
+    d["seed"] = seed
+    return json.loads(json.dumps(d))
+
+
+def ensure_scene(scene_dir: Path, cond: Condition, seed: int) -> Path:
+    """Render `cond` with `seed` into `scene_dir` unless an identical scene is already there."""
+    from recordings.render import write_video
+    from recordings.simulator import simulate_scene
+    from recordings.truth import save_truth
+
+    scene_dir = Path(scene_dir)
+    desc_path = scene_dir / "condition.json"
+    desc = _describe(cond, seed)
+    if desc_path.is_file() and (scene_dir / "truth.json").is_file() and (scene_dir / "scene.mp4").is_file():
+        if json.loads(desc_path.read_text()) == desc:
+            return scene_dir
+    scene_dir.mkdir(parents=True, exist_ok=True)
+    truth = simulate_scene(seed=seed, goals=cond.goals, rate_hz=cond.fps, boxes_per_color=cond.counts,
+                           arena_radius_m=cond.radius_m)
+    truth.video = write_video(truth, scene_dir / "scene.mp4", size=cond.size, fps=cond.fps,
+                              params=_render_params(cond), seed=seed, progress=False)
+    save_truth(truth, scene_dir / "truth.json")
+    desc_path.write_text(json.dumps(desc, indent=1) + "\n")
+    return scene_dir
+
+
+@dataclass(frozen=True)
+class Row:
+    condition: str
+    scene: str
+    frames: int
+    mota: float
+    idf1: float
+    id_switches: int
+    err_r: float
+    push_p: float
+    push_r: float
+    push_f1: float
+    true_pushes: int
+    detected_pushes: int
+    seconds: float
+
+
+def _run_one(args: tuple[Condition, int, str, bool]) -> Row:
+    cond, seed, scene_dir, save_failures = args
+    from pipeline.config import PipelineConfig
+    from tracking.evaluation import perceive_scene, score_tracks
+
+    start = time.perf_counter()
+    ensure_scene(Path(scene_dir), cond, seed)
+    truth, tracks, pushes = perceive_scene(Path(scene_dir), config=PipelineConfig.defaults())
+    s = score_tracks(truth, tracks, pushes, scene=scene_dir)
+    if save_failures:
+        write_diagnostics(Path(scene_dir), truth, tracks, pushes)
+    return Row(cond.name, Path(scene_dir).name, s.frames, s.mota, s.idf1, s.id_switches, s.mean_pos_err_r,
+               s.push_precision, s.push_recall, s.push_f1, s.true_pushes, s.detected_pushes,
+               time.perf_counter() - start)
+
+
+def write_diagnostics(scene_dir: Path, truth, tracks, pushes) -> None:
+    """`diagnostics.json`: unmatched true pushes, unmatched detected pushes and id switches (frames)."""
+    from tracking.evaluation import PUSH_MATCH_S, track_to_box_map
+
+    side_m = float(np.mean([b.side_m for b in truth.boxes]))
+    t2b = track_to_box_map(truth, tracks)
+    det = [
+        {"track": p.track_id, "box": t2b.get(p.track_id), "t0": p.t_start_ns / 1e9, "t1": p.t_end_ns / 1e9,
+         "end": [round(v, 3) for v in p.end_xy_m]}
+        for p in pushes
+    ]
+    true = [{"box": q.box_id, "t0": q.t_start_s, "t1": q.t_end_s, "end": [round(v, 3) for v in q.end_xy_m]}
+            for q in truth.pushes]
+
+    def near(a: dict, b: dict) -> bool:
+        return (a["box"] == b["box"] and abs(a["t1"] - b["t1"]) <= PUSH_MATCH_S
+                and float(np.hypot(a["end"][0] - b["end"][0], a["end"][1] - b["end"][1])) <= side_m)
+
+    # Which box each track sits on, frame by frame: a change marks an id switch or a swap.
+    owner_changes = []
+    last: dict[int, int] = {}
+    for k, frame_tracks in enumerate(tracks[: truth.n_frames]):
+        for t in frame_tracks:
+            d = np.linalg.norm(truth.box_xy_m[k] - np.asarray(t.xy_m), axis=1)
+            j = int(np.argmin(d))
+            if d[j] > side_m:
+                continue
+            box = truth.boxes[j].id
+            if t.track_id in last and last[t.track_id] != box:
+                owner_changes.append({"frame": k, "t": round(float(truth.t_s[k]), 2), "track": t.track_id,
+                                      "from": last[t.track_id], "to": box})
+            last[t.track_id] = box
+    doc = {
+        "missed_true": [q for q in true if not any(near(p, q) for p in det)],
+        "spurious_detected": [p for p in det if not any(near(p, q) for q in true)],
+        "owner_changes": owner_changes,
+    }
+    (scene_dir / "diagnostics.json").write_text(json.dumps(doc, indent=1) + "\n")
+
+
+HEADER = ("condition", "MOTA", "IDF1", "IDsw", "err %r", "push P", "push R", "push F1", "pushes t/d")
+
+
+def _cells(name: str, mota: float, idf1: float, idsw: float, err: float, p: float, r: float, f1: float,
+           pushes: str) -> tuple[str, ...]:
+    idsw_s = f"{idsw:.0f}" if float(idsw).is_integer() else f"{idsw:.2f}"
+    return (name, f"{mota:.3f}", f"{idf1:.3f}", idsw_s, f"{100 * err:.2f}", f"{p:.3f}", f"{r:.3f}", f"{f1:.3f}",
+            pushes)
+
+
+def summary_rows(rows: list[Row]) -> list[tuple[str, ...]]:
+    """Per-scene cells, then the mean and the worst value of each column."""
+    out = [_cells(f"{r.condition}/{r.scene.rsplit('_', 1)[-1]}", r.mota, r.idf1, r.id_switches, r.err_r,
+                  r.push_p, r.push_r, r.push_f1, f"{r.true_pushes}/{r.detected_pushes}") for r in rows]
+    if rows:
+        col = {k: np.array([getattr(r, k) for r in rows], dtype=float)
+               for k in ("mota", "idf1", "id_switches", "err_r", "push_p", "push_r", "push_f1")}
+        out.append(_cells("mean", *(float(col[k].mean()) for k in col), ""))
+        out.append(_cells("worst", col["mota"].min(), col["idf1"].min(), col["id_switches"].max(),
+                          col["err_r"].max(), col["push_p"].min(), col["push_r"].min(), col["push_f1"].min(), ""))
+    return out
+
+
+def format_table(rows: list[Row]) -> str:
+    cells = [HEADER, *summary_rows(rows)]
+    widths = [max(len(c[i]) for c in cells) for i in range(len(HEADER))]
+    return "\n".join("  ".join(c[i].ljust(widths[i]) if i == 0 else c[i].rjust(widths[i])
+                               for i in range(len(HEADER))) for c in cells)
+
+
+def format_markdown(rows: list[Row]) -> str:
+    cells = summary_rows(rows)
+    lines = ["| " + " | ".join(HEADER) + " |", "|" + "---|" * len(HEADER)]
+    lines += ["| " + " | ".join(c) + " |" for c in cells]
+    return "\n".join(lines) + "\n"
+
+
+def run_suite(cache_dir: Path, *, conditions: list[Condition], scenes: int = 1, jobs: int = 2,
+              save_failures: bool = False) -> list[Row]:
+    """Render (if needed) and score every condition's scenes; rows in condition order."""
+    cache_dir = Path(cache_dir)
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    work = []
+    for ci, cond in enumerate(conditions):
+        for i in range(scenes):
+            seed = SEED_BASE + 10 * ci + i
+            work.append((cond, seed, str(cache_dir / f"{cond.name}_{i}"), save_failures))
+    # Largest videos first so the pool is not left waiting on one at the end.
+    order = sorted(range(len(work)), key=lambda j: -work[j][0].size[0] * work[j][0].size[1] * work[j][0].fps)
+    results: dict[int, Row] = {}
+    if jobs <= 1:
+        for j in order:
+            results[j] = _run_one(work[j])
+    else:
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            for j, row in zip(order, pool.map(_run_one, [work[j] for j in order]), strict=True):
+                results[j] = row
+    return [results[j] for j in range(len(work))]
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("cache_dir", type=Path, help="folder for the rendered scenes (reused between runs)")
+    ap.add_argument("--only", nargs="*", default=None, help="condition names to run (default: all)")
+    ap.add_argument("--scenes", type=int, default=1, help="scenes (seeds) per condition")
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--out-csv", type=Path, default=None, help="default CACHE_DIR/perception.csv")
+    ap.add_argument("--out-md", type=Path, default=None, help="default CACHE_DIR/perception.md")
+    ap.add_argument("--save-failures", action="store_true",
+                    help="write diagnostics.json (missed / spurious pushes, id changes) in each scene folder")
+    args = ap.parse_args(argv)
+    conditions = default_conditions()
+    if args.only:
+        known = {c.name for c in conditions}
+        unknown = sorted(set(args.only) - known)
+        if unknown:
+            print(f"eval_perception: unknown condition(s) {unknown}; known: {sorted(known)}", file=sys.stderr)
+            return 2
+        conditions = [c for c in conditions if c.name in args.only]
+    start = time.perf_counter()
+    rows = run_suite(args.cache_dir, conditions=conditions, scenes=args.scenes, jobs=args.jobs,
+                     save_failures=args.save_failures)
+    print(format_table(rows))
+    print(f"{len(rows)} scenes, {sum(r.frames for r in rows)} frames, {time.perf_counter() - start:.0f} s wall")
+    out_csv = args.out_csv or args.cache_dir / "perception.csv"
+    out_md = args.out_md or args.cache_dir / "perception.md"
+    with out_csv.open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(asdict(rows[0]).keys()))
+        writer.writeheader()
+        writer.writerows(asdict(r) for r in rows)
+    out_md.write_text(format_markdown(rows))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
