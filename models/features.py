@@ -22,6 +22,7 @@ import math
 from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from itertools import chain
 from operator import mul
 from types import MappingProxyType
 
@@ -505,7 +506,7 @@ def _progress(
     if n > 0:
         eps_w = params.eps_wall_r
         out[12] = sum([1 for w in wall if w <= eps_w]) / n
-        out[13] = len({i for pair in like_pairs for i in pair}) / n
+        out[13] = len(set(chain.from_iterable(like_pairs))) / n
         if n >= 3:
             eps_l = params.eps_line_r
             out[14] = sum([1 for r in resid if r <= eps_l]) / n
@@ -526,30 +527,29 @@ def _progress(
     out[0] = 1.0
     ux, uy = _unit(mx, my)
     out[1] = hx * ux + hy * uy
-    out[6] = max(1.0 - math.hypot(mx, my), 0.0)
+    out[6] = wall[moving]
     out[9] = max(1.0 - math.hypot(sx, sy), 0.0) - out[6]
 
+    # Nearest like / unlike box (the first wins a tie), like boxes' centroid and distance to the start.
     mc = cs[moving]
+    hypot = math.hypot
     like_d = unlike_d = like_start_d = math.inf
     like_j = unlike_j = -1
     like_sx = like_sy = 0.0
     n_like = 0
-    oxs: list[float] = []
-    oys: list[float] = []
-    for i in range(n):
+    for i, (x, y, c) in enumerate(zip(xs, ys, cs, strict=True)):
         if i == moving:
             continue
-        x, y = xs[i], ys[i]
-        oxs.append(x)
-        oys.append(y)
-        d = math.hypot(x - mx, y - my)
-        if cs[i] == mc:
+        d = hypot(x - mx, y - my)
+        if c == mc:
             n_like += 1
             like_sx += x
             like_sy += y
             if d < like_d:
                 like_d, like_j = d, i
-            like_start_d = min(like_start_d, math.hypot(x - sx, y - sy))
+            d = hypot(x - sx, y - sy)
+            if d < like_start_d:
+                like_start_d = d
         elif d < unlike_d:
             unlike_d, unlike_j = d, i
     if like_j >= 0:
@@ -564,8 +564,8 @@ def _progress(
     if unlike_j >= 0:
         ux, uy = _unit(xs[unlike_j] - mx, ys[unlike_j] - my)
         out[4] = hx * ux + hy * uy
-    if len(oxs) >= 2:
-        cx, cy, nx, ny, _, _ = _tls(oxs, oys)
+    if n >= 3:
+        cx, cy, nx, ny, _, _ = _tls(xs[:moving] + xs[moving + 1 :], ys[:moving] + ys[moving + 1 :])
         signed = (mx - cx) * nx + (my - cy) * ny
         if abs(signed) > _TINY:
             out[5] = -math.copysign(1.0, signed) * (hx * nx + hy * ny)
@@ -604,7 +604,8 @@ def progress_features(
     ends = _ends_from_arrays(push_end_r, np.zeros(n_p, dtype=np.intp), np.zeros(n_p, dtype=np.intp), params)
     v = np.asarray(v_r_per_s, dtype=float).reshape(2).tolist()
     s = np.asarray(start_r, dtype=float).reshape(2).tolist()
-    _, resid, wall = _box_pass(xs, ys, cs, [len(g) for g in _color_groups(cs)])
+    groups = _color_groups(cs)
+    _, resid, wall = _box_pass(xs, ys, cs, [len(g) for g in groups])
     like, n_mixed = _close_pairs(xs, ys, cs, params.eps_group_r)
     out = _progress(xs, ys, cs, resid, wall, like, n_mixed, moving, (v[0], v[1]), (s[0], s[1]), ends, params)
     return np.array(out)
