@@ -68,6 +68,32 @@ def gaussian_nll_cost(
     return d2 + np.log(det), d2
 
 
+def track_detection_costs(
+    pred_xy: np.ndarray, pred_cov: np.ndarray, meas_std_m: np.ndarray, det_xy: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(N,2) predictions, (N,2,2) their covariances, (N,K) measurement stds, (K,2) detections
+    -> ((N,K) cost, (N,K) d^2, (N,K) Euclidean distance).
+
+    The same numbers as `gaussian_nll_cost(pred_xy, innovation_covariance(pred_cov, meas_std_m),
+    det_xy)` and `euclidean_distance(pred_xy, det_xy)`, from the components of S = P + r I
+    without forming the (N,K,2,2) array.
+    """
+    pred_xy = np.asarray(pred_xy, dtype=float).reshape(-1, 2)
+    det_xy = np.asarray(det_xy, dtype=float).reshape(-1, 2)
+    cov = np.asarray(pred_cov, dtype=float).reshape(-1, 2, 2)
+    r = np.asarray(meas_std_m, dtype=float) ** 2  # (N,K)
+    y0 = det_xy[None, :, 0] - pred_xy[:, None, 0]
+    y1 = det_xy[None, :, 1] - pred_xy[:, None, 1]
+    a = cov[:, 0, 0, None] + r
+    d = cov[:, 1, 1, None] + r
+    b = cov[:, 0, 1, None]
+    c = cov[:, 1, 0, None]
+    det = a * d - b * c
+    # d^2 = y^T S^-1 y with S^-1 = [[d, -b], [-c, a]] / det S
+    d2 = (y0 * (d * y0 - b * y1) + y1 * (a * y1 - c * y0)) / det
+    return d2 + np.log(det), d2, np.sqrt(y0 * y0 + y1 * y1)
+
+
 def gate(
     cost: np.ndarray,
     d2: np.ndarray,
@@ -104,6 +130,8 @@ def assign(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     allowed = np.isfinite(cost)
     if not allowed.any():
         return np.zeros((0, 2), dtype=int), np.arange(n), np.arange(k)
+    if _conflict_free(allowed):
+        return _all_pairs(allowed)
     finite = cost[allowed]
     shifted = np.where(allowed, cost - finite.min(), 0.0)
     big = (shifted.max() + 1.0) * (min(n, k) + 1)
@@ -111,6 +139,18 @@ def assign(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     keep = allowed[rows, cols]
     matches = np.column_stack((rows[keep], cols[keep])).astype(int)
     return matches, _unused(n, matches[:, 0]), _unused(k, matches[:, 1])
+
+
+def _conflict_free(allowed: np.ndarray) -> bool:
+    """True when no row and no column of the (N,K) mask has two allowed pairs."""
+    return bool(allowed.sum(axis=0).max() <= 1 and allowed.sum(axis=1).max() <= 1)
+
+
+def _all_pairs(allowed: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    # With at most one allowed pair per row and column, taking every allowed pair is the one
+    # assignment of maximum size, so no solver is needed.
+    rows, cols = np.nonzero(allowed)
+    return np.column_stack((rows, cols)).astype(int), _unused(allowed.shape[0], rows), _unused(allowed.shape[1], cols)
 
 
 def _unused(n: int, used: np.ndarray) -> np.ndarray:
@@ -129,6 +169,10 @@ def assign_per_color(cost: np.ndarray, row_colors: list[str], col_colors: list[s
     """
     cost = np.asarray(cost, dtype=float)
     n, k = cost.shape
+    if n and k:
+        allowed = np.isfinite(cost) & (np.asarray(row_colors)[:, None] == np.asarray(col_colors)[None, :])
+        if _conflict_free(allowed):
+            return _all_pairs(allowed)
     rows_of: dict[str, list[int]] = {}
     for i, color in enumerate(row_colors):
         rows_of.setdefault(color, []).append(i)

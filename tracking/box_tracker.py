@@ -43,8 +43,7 @@ from tracking.association import (
     assign_per_color,
     euclidean_distance,
     gate,
-    gaussian_nll_cost,
-    innovation_covariance,
+    track_detection_costs,
 )
 from tracking.kalman import BoxFilter, CvModel, KalmanSettings, predict_filters, update_filters
 
@@ -400,9 +399,7 @@ class BoxTracker:
         # blob merged with a neighbour): about side * |1 - ratio| / 2.
         shift = side * np.minimum(np.abs(1.0 - ratio), 1.0) / 2.0
         meas_std = np.sqrt(p.kalman.pos_meas_std_m**2 + shift**2)  # (N,K)
-        S = innovation_covariance(cov, meas_std)
-        cost, d2 = gaussian_nll_cost(pred, S, z)
-        dist = euclidean_distance(pred, z)
+        cost, d2, dist = track_detection_costs(pred, cov, meas_std, z)
         unseen = np.array([tr.unseen_s(t_ns) for tr in self._tracks])
         cap = np.minimum(p.max_gate_sides * side, p.gate_cap_sides * side + p.coast_gate_speed_mps * unseen)
         gated = gate(cost, d2, dist, d2_max=p.gate_d2, max_dist_m=cap, min_dist_m=0.5 * side)
