@@ -1,11 +1,17 @@
 """Per-observation cost of the on-line path: features `.step` + CRF decoder `.step`.
 
 Snapshots come from a simulated scene run through the push detector (as at run time); the CRF is
-a short fit on that scene's own observations (its weights do not change the cost). The baseline,
-timed in the same run, is one bare numpy matrix-vector product of the decoder's size, so the
-ratio is comparable across machines.
+a short fit on that scene's own observations (its weights do not change the cost). Two
+baselines are timed in the same run, interleaved with the measured calls, so the ratios are
+comparable across machines and loads: one bare numpy matrix-vector product of the decoder's
+size, and the features' "S" set (the study's five simple features) on the same snapshots.
 
-    python -m tools.bench_online [--feature-set S+D+I+P] [--delta-w-s 2] [--repeats 5]
+Each call is timed on its own, every repeat; a call's cost is its fastest repeat (what it costs
+when nothing else holds the core), and the reported figure is the mean of those over the
+observations. The time of the fastest whole pass is printed beside it.
+
+    python -m tools.bench_online [--feature-set S+D+I+P] [--delta-w-s 2] [--repeats 15]
+    python -m tools.bench_online --all-sets
 """
 
 from __future__ import annotations
@@ -13,10 +19,12 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import time
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
 TARGET_US = 50.0
+BASELINE_SET = "S"
 
 
 def scene_snapshots(*, seed: int, goals: int, params) -> list:
@@ -45,14 +53,30 @@ def scene_snapshots(*, seed: int, goals: int, params) -> list:
     return snapshots
 
 
-def best_of(repeats: int, fn) -> float:
-    """Smallest wall time (s) of `repeats` calls of fn()."""
-    best = float("inf")
+def per_call_us(
+    passes: Sequence[tuple[Callable[[], None], Callable[[object], object], Sequence]], repeats: int
+) -> list[tuple[float, float]]:
+    """Time each (reset, step, inputs) pass `repeats` times, interleaved.
+
+    Returns per pass (mean over inputs of each call's fastest repeat, fastest whole pass / inputs),
+    both in microseconds per call.
+    """
+    clock = time.perf_counter_ns
+    best = [np.full(len(inputs), np.inf) for _, _, inputs in passes]
+    whole = [np.inf] * len(passes)
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
+        for k, (reset, step, inputs) in enumerate(passes):
+            reset()
+            cost = np.empty(len(inputs))
+            for i, item in enumerate(inputs):
+                t0 = clock()
+                step(item)
+                cost[i] = clock() - t0
+            np.minimum(best[k], cost, out=best[k])
+            whole[k] = min(whole[k], float(cost.sum()))
+    return [
+        (float(b.mean()) / 1e3, w / len(inputs) / 1e3) for b, w, (_, _, inputs) in zip(best, whole, passes, strict=True)
+    ]
 
 
 def bench(*, feature_set: str, delta_w_s: float, seed: int, goals: int, repeats: int) -> dict:
@@ -65,60 +89,77 @@ def bench(*, feature_set: str, delta_w_s: float, seed: int, goals: int, repeats:
     params = dataclasses.replace(FeatureParams(), feature_set=feature_set, delta_w_s=delta_w_s)
     snapshots = scene_snapshots(seed=seed, goals=goals, params=params)
     extractor = FeatureExtractor(params)
+    baseline = FeatureExtractor(dataclasses.replace(params, feature_set=BASELINE_SET))
     X = np.array([extractor.step(s).values for s in snapshots])
     truth = simulate_scene(seed=seed, goals=goals)
     y = labels_at(truth, np.array([s.t_ns / NS_PER_S for s in snapshots]))
     model = LinearChainCRF(l2=1.0, max_iter=30).fit([X], [y])
-    n = len(snapshots)
-
-    def run_features() -> None:
-        extractor.reset()
-        for s in snapshots:
-            extractor.step(s)
-
     decoder = model.online("filter")
-
-    def run_decoder() -> None:
-        decoder.reset()
-        for x in X:
-            decoder.step(x)
-
     w = np.ascontiguousarray(model.W_)
-    z = X[n // 2].copy()
-
-    def run_dot() -> None:
-        for _ in range(n):
-            w @ z
-
-    t_feat = best_of(repeats, run_features) / n * 1e6
-    t_dec = best_of(repeats, run_decoder) / n * 1e6
-    t_dot = best_of(repeats, run_dot) / n * 1e6
+    z = X[len(X) // 2].copy()
+    (feat, feat_pass), (dec, dec_pass), (base, _), (dot, _) = per_call_us(
+        [
+            (extractor.reset, extractor.step, snapshots),
+            (decoder.reset, decoder.step, list(X)),
+            (baseline.reset, baseline.step, snapshots),
+            (lambda: None, lambda _: w @ z, range(len(X))),
+        ],
+        repeats,
+    )
     return {
-        "observations": n,
+        "observations": len(snapshots),
         "features": X.shape[1],
-        "features_us": t_feat,
-        "decoder_us": t_dec,
-        "total_us": t_feat + t_dec,
-        "dot_us": t_dot,
+        "features_us": feat,
+        "decoder_us": dec,
+        "total_us": feat + dec,
+        "total_pass_us": feat_pass + dec_pass,
+        "baseline_s_us": base,
+        "dot_us": dot,
     }
 
 
+def report(r: dict, *, feature_set: str, delta_w_s: float) -> str:
+    total = r["total_us"]
+    verdict = "meets" if total <= TARGET_US else "misses"
+    return "\n".join(
+        [
+            f"{r['observations']} observations, {r['features']} features ({feature_set}, w={delta_w_s:g} s)",
+            f"features.step   {r['features_us']:8.1f} us/obs",
+            f"decoder.step    {r['decoder_us']:8.1f} us/obs",
+            f"total           {total:8.1f} us/obs  ({verdict} the target of {TARGET_US:g};"
+            f" fastest whole pass {r['total_pass_us']:.1f})",
+            f"baseline '{BASELINE_SET}' features {r['baseline_s_us']:6.1f} us/obs -> total is"
+            f" {total / r['baseline_s_us']:.1f}x the simple features",
+            f"baseline W @ z  {r['dot_us']:8.2f} us/call -> total is {total / r['dot_us']:.0f}x the bare product",
+        ]
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
+    from models.features import FEATURE_SETS
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--feature-set", default="S+D+I+P")
+    parser.add_argument("--feature-set", default="S+D+I+P", choices=list(FEATURE_SETS))
+    parser.add_argument("--all-sets", action="store_true", help="one line per feature set instead")
     parser.add_argument("--delta-w-s", type=float, default=2.0)
     parser.add_argument("--seed", type=int, default=3)
     parser.add_argument("--goals", type=int, default=3)
-    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--repeats", type=int, default=15)
     args = parser.parse_args(argv)
-    r = bench(
-        feature_set=args.feature_set, delta_w_s=args.delta_w_s, seed=args.seed, goals=args.goals, repeats=args.repeats
-    )
-    print(f"{r['observations']} observations, {r['features']} features ({args.feature_set}, w={args.delta_w_s:g} s)")
-    print(f"features.step   {r['features_us']:8.1f} us/obs")
-    print(f"decoder.step    {r['decoder_us']:8.1f} us/obs")
-    print(f"total           {r['total_us']:8.1f} us/obs  (target <= {TARGET_US:g})")
-    print(f"baseline W @ z  {r['dot_us']:8.2f} us/call -> total is {r['total_us'] / r['dot_us']:.0f}x the bare product")
+    common = {"delta_w_s": args.delta_w_s, "seed": args.seed, "goals": args.goals, "repeats": args.repeats}
+    if not args.all_sets:
+        r = bench(feature_set=args.feature_set, **common)
+        print(report(r, feature_set=args.feature_set, delta_w_s=args.delta_w_s))
+        return 0
+    print(f"{'set':10s} {'features':>9s} {'decoder':>8s} {'total':>7s}  us/obs   x'{BASELINE_SET}'  x(W@z)")
+    for name in FEATURE_SETS:
+        if name == "D" and args.delta_w_s == 0.0:
+            continue
+        r = bench(feature_set=name, **common)
+        print(
+            f"{name:10s} {r['features_us']:9.1f} {r['decoder_us']:8.1f} {r['total_us']:7.1f}"
+            f"         {r['total_us'] / r['baseline_s_us']:6.1f}  {r['total_us'] / r['dot_us']:6.0f}"
+        )
     return 0
 
 
