@@ -440,8 +440,13 @@ def _indicators(
     params: FeatureParams,
 ) -> list[float]:
     """The I block as a list: f4 from the per-colour largest clusters, f5/f7 from `ends`, f6 here."""
-    ks = range(2, params.max_boxes_per_color + 1)
-    out = [float(largest[c] >= k) for c in range(NCOL) for k in ks]
+    # f4 for one colour is a row of ones for k <= its largest cluster, then zeros.
+    max_k = params.max_boxes_per_color
+    out: list[float] = []
+    for size in largest:
+        ones = min(max(size - 1, 0), max_k - 1)
+        out += [1.0] * ones
+        out += [0.0] * (max_k - 1 - ones)
     out += ends.at_wall
     # f6: end position within eps_group of another box of its colour, at the others' current positions.
     eps_g = params.eps_group_r
@@ -722,7 +727,8 @@ def _moving_box(
     An active box missing from the snapshot's boxes gets index N, and extra = (x, y, colour index,
     track id) for the caller to append; otherwise extra is None.
     """
-    best: ActivePush = max(snapshot.active, key=lambda a: a.v_mps[0] ** 2 + a.v_mps[1] ** 2)
+    active = snapshot.active
+    best: ActivePush = active[0] if len(active) == 1 else max(active, key=lambda a: a.v_mps[0] ** 2 + a.v_mps[1] ** 2)
     extra = None
     try:
         idx = snapshot.track_ids.index(best.track_id)
