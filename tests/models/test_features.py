@@ -428,3 +428,228 @@ def test_config_round_trip_through_json():
 def test_unknown_colour_is_rejected():
     with pytest.raises(ValueError, match="purple"):
         FeatureExtractor().step(snap([[0.0, 0.0]], ["purple"]))
+
+
+# --- the fast step against a straightforward reference ---------------------------------------------
+# The extractor shares one line fit, one close-pair sweep and cached push-end quantities between
+# blocks and steps. This reference computes every feature from its definition alone, with numpy,
+# eigen-decompositions for the line fits and scipy's connected components for the clusters.
+
+
+def ref_line(pts):
+    """(K,2) -> (centroid (2,), unit normal (2,), unit direction (2,), eigenvalues ascending (2,))."""
+    c = pts.mean(axis=0)
+    d = pts - c
+    evals, evecs = np.linalg.eigh(d.T @ d)
+    return c, evecs[:, 0], evecs[:, 1], evals
+
+
+def ref_residuals(pts):
+    if len(pts) <= 2:
+        return np.zeros(len(pts))
+    c, normal, _, _ = ref_line(pts)
+    return np.abs((pts - c) @ normal)
+
+
+def ref_unit(d):
+    norm = np.linalg.norm(d)
+    return d / norm if norm > 1e-12 else np.zeros(2)
+
+
+def ref_simple(xy, ci):
+    if len(xy) == 0:
+        return np.zeros(5)
+    f3 = [np.linalg.norm(xy[ci == c] - xy[ci == c].mean(axis=0), axis=1).mean() if (ci == c).sum() > 1 else 0.0
+          for c in range(3)]  # fmt: skip
+    return np.array([ref_residuals(xy).mean(), np.maximum(1 - np.linalg.norm(xy, axis=1), 0).mean(), *f3])
+
+
+def ref_indicators(xy, ci, ids, ends, end_ci, end_ids, p):
+    from scipy.sparse.csgraph import connected_components
+
+    n = len(xy)
+    dist = np.linalg.norm(xy[:, None] - xy[None, :], axis=2) if n else np.zeros((0, 0))
+    like = (dist <= p.eps_group_r) & (ci[:, None] == ci[None, :])
+    largest = np.zeros(3, dtype=int)
+    if n:
+        _, comp = connected_components(like, directed=False)
+        for k in np.unique(comp):
+            members = comp == k
+            largest[ci[members][0]] = max(largest[ci[members][0]], members.sum())
+    out = [float(largest[c] >= k) for c in range(3) for k in range(2, p.max_boxes_per_color + 1)]
+    last = p.last_pushes
+    out += [float(1 - np.linalg.norm(e) <= p.eps_wall_r) for e in ends] + [0.0] * (last - len(ends))
+    for e, c, i in zip(ends, end_ci, end_ids, strict=True):
+        others = (ci == c) & (ids != i)
+        out.append(float(np.any(np.linalg.norm(xy[others] - e, axis=1) <= p.eps_group_r)))
+    out += [0.0] * (last - len(ends))
+    out += [float(len(ends) >= b and ref_residuals(ends[:b]).max() <= p.eps_line_r) for b in range(3, last + 1)]
+    return np.array(out)
+
+
+def ref_progress(xy, ci, moving, v, start, ends, p):
+    n = len(xy)
+    out = dict.fromkeys(PROGRESS_NAMES, 0.0)
+    if n:
+        dist = np.linalg.norm(xy[:, None] - xy[None, :], axis=2)
+        close = (dist <= p.eps_group_r) & ~np.eye(n, dtype=bool)
+        same = ci[:, None] == ci[None, :]
+        out["g_frac_wall"] = np.mean(1 - np.linalg.norm(xy, axis=1) <= p.eps_wall_r)
+        out["g_frac_like"] = np.mean((close & same).any(axis=1))
+        out["g_frac_line"] = np.mean(ref_residuals(xy) <= p.eps_line_r) if n >= 3 else 0.0
+        out["g_like_pairs"] = (close & same).sum() / 2 / n
+        out["g_mixed_pairs"] = (close & ~same).sum() / 2 / n
+    out["g_push_collinearity"] = 1.0
+    if len(ends) >= 2:
+        c, normal, direction, _ = ref_line(ends)
+        along = (ends - c) @ direction
+        out["g_push_extent_r"] = along.max() - along.min()
+        if len(ends) >= 3 and along @ along > 1e-12:
+            across = (ends - c) @ normal
+            out["g_push_collinearity"] = math.sqrt((across @ across) / (along @ along))
+    if moving < 0:
+        return np.array(list(out.values()))
+    m = xy[moving]
+    h = ref_unit(v) if np.linalg.norm(v) > 1e-6 else ref_unit(m - start)
+    others = np.delete(np.arange(n), moving)
+    like = others[ci[others] == ci[moving]]
+    unlike = others[ci[others] != ci[moving]]
+    out["p_moving"] = 1.0
+    out["p_cos_wall"] = h @ ref_unit(m)
+    out["p_wall_dist_r"] = max(1 - np.linalg.norm(m), 0.0)
+    out["p_gain_wall_r"] = max(1 - np.linalg.norm(start), 0.0) - out["p_wall_dist_r"]
+    out["p_like_dist_r"] = 2.0
+    if len(like):
+        d = np.linalg.norm(xy[like] - m, axis=1)
+        out["p_cos_like"] = h @ ref_unit(xy[like[np.argmin(d)]] - m)
+        out["p_cos_like_centroid"] = h @ ref_unit(xy[like].mean(axis=0) - m)
+        out["p_like_dist_r"] = d.min()
+        out["p_gain_like_r"] = np.linalg.norm(xy[like] - start, axis=1).min() - d.min()
+    if len(unlike):
+        d = np.linalg.norm(xy[unlike] - m, axis=1)
+        out["p_cos_unlike"] = h @ ref_unit(xy[unlike[np.argmin(d)]] - m)
+    if len(others) >= 2:
+        c, normal, _, _ = ref_line(xy[others])
+        signed = (m - c) @ normal
+        if abs(signed) > 1e-12:
+            out["p_cos_line"] = -np.sign(signed) * (h @ normal)
+        out["p_line_dist_r"] = abs(signed)
+        out["p_gain_line_r"] = abs((start - c) @ normal) - abs(signed)
+    return np.array(list(out.values()))
+
+
+class ReferenceExtractor:
+    """Every block from its definition for each snapshot; the delta history kept as a plain list."""
+
+    def __init__(self, params):
+        self.params = params
+        self.history = []
+
+    def step(self, s):
+        p = self.params
+        scale = 1.0 / s.arena_radius_m
+        xy = np.asarray(s.xy_m, dtype=float).reshape(-1, 2) * scale
+        ci = ci_ = color_indices(s.colors)
+        ids = np.array(s.track_ids, dtype=int)
+        moving, v, start = -1, np.zeros(2), np.zeros(2)
+        if "P" in p.blocks and s.active:
+            best = max(s.active, key=lambda a: a.v_mps[0] ** 2 + a.v_mps[1] ** 2)
+            v = np.array(best.v_mps) * scale
+            start = np.array(best.start_xy_m) * scale
+            if best.track_id in s.track_ids:
+                moving = s.track_ids.index(best.track_id)
+                if np.linalg.norm(v) <= 1e-6:
+                    v = np.asarray(s.v_mps[moving], dtype=float) * scale
+            else:
+                moving = len(xy)
+                xy = np.vstack([xy, np.array(best.xy_m) * scale])
+                ci_ = np.append(ci, COLORS.index(best.color))
+                ids = np.append(ids, best.track_id)
+        recent = s.pushes[::-1][: p.last_pushes]
+        ends = np.array([e.end_xy_m for e in recent], dtype=float).reshape(-1, 2) * scale
+        end_ci = color_indices([e.color for e in recent])
+        end_ids = np.array([e.track_id for e in recent], dtype=int)
+        simple = ref_simple(xy, ci_)
+        if self.history and s.t_ns <= self.history[-1][0]:
+            self.history = []
+        self.history.append((s.t_ns, simple))
+        before = [f for t, f in self.history if t <= s.t_ns - round(p.delta_w_s * NS_PER_S)]
+        blocks = {
+            "S": simple,
+            "D": simple - (before[-1] if before else self.history[0][1]),
+            "I": lambda: ref_indicators(xy, ci_, ids, ends, end_ci, end_ids, p),
+            "P": lambda: ref_progress(xy, ci_, moving, v, start, ends, p),
+        }
+        return np.concatenate([blocks[b]() if callable(blocks[b]) else blocks[b] for b in p.blocks])
+
+
+def random_scene_sequence(rng, length):
+    """Snapshots of one wandering scene: boxes drift, pushes accumulate, tracks and arena size change."""
+    n = int(rng.integers(3, 16))
+    radius = float(rng.uniform(0.6, 2.5))
+    ids = list(range(100, 100 + n))
+    cols = [COLORS[i] for i in rng.integers(0, 3, n)]
+    xy = rng.uniform(-0.9, 0.9, (n, 2)) * radius
+    pushes, out = [], []
+    t_s = 0.0
+    for k in range(length):
+        t_s += 0.5 if rng.random() > 0.05 else -3.0  # sometimes time goes back
+        xy = xy + rng.normal(0, 0.03 * radius, xy.shape) * (rng.random((len(xy), 1)) < 0.3)
+        if rng.random() < 0.05 and len(ids) > 3:  # a track is lost
+            j = int(rng.integers(len(ids)))
+            del ids[j], cols[j]
+            xy = np.delete(xy, j, axis=0)
+        if rng.random() < 0.05:  # the arena is re-measured
+            xy *= 1.5 / radius
+            pushes = [PushEvent(e.track_id, e.color, 0, 1, e.start_xy_m, tuple(np.array(e.end_xy_m) * 1.5 / radius))
+                      for e in pushes]  # fmt: skip
+            radius = 1.5
+        active = []
+        if rng.random() < 0.7:
+            j = int(rng.integers(len(ids)))
+            v = tuple(rng.normal(0, 0.3, 2)) if rng.random() < 0.8 else (0.0, 0.0)
+            start = tuple(xy[j] + rng.normal(0, 0.2 * radius, 2))
+            active.append(ActivePush(ids[j], cols[j], 0, start, tuple(xy[j]), v))
+            if rng.random() < 0.2:  # an active box the tracker does not hold, pushed faster
+                pos = tuple(rng.uniform(-0.8, 0.8, 2) * radius)
+                active.append(ActivePush(999, COLORS[k % 3], 0, (0.0, 0.0), pos, (2.0, -1.0)))
+        if rng.random() < 0.3:
+            j = int(rng.integers(len(ids)))
+            pushes.append(PushEvent(ids[j], cols[j], 0, 1, (0.0, 0.0), tuple(float(c) for c in xy[j])))
+        v_tracks = rng.normal(0, 0.2, xy.shape)
+        out.append(snap(xy, cols, pushes=pushes, active=active, t_s=t_s, radius_m=radius, v=v_tracks, ids=ids))
+    return out
+
+
+REFERENCE_PARAMS = [
+    FeatureParams(),
+    FeatureParams(feature_set="S+D+I", delta_w_s=1.0, last_pushes=6, max_boxes_per_color=3),
+    FeatureParams(feature_set="D+I+P", eps_group_r=0.5, eps_wall_r=0.3, eps_line_r=0.2, last_pushes=3),
+    FeatureParams(feature_set="P", delta_w_s=0.0),
+]
+
+
+@pytest.mark.parametrize("params", REFERENCE_PARAMS, ids=lambda p: p.feature_set)
+def test_step_matches_reference_on_random_sequences(params):
+    rng = np.random.default_rng(11)
+    for _ in range(8):
+        fast, ref = FeatureExtractor(params), ReferenceExtractor(params)
+        for s in random_scene_sequence(rng, 30):
+            np.testing.assert_allclose(fast.step(s).values, ref.step(s), rtol=0, atol=1e-9)
+
+
+def test_caches_do_not_change_values():
+    # One extractor over a sequence against a fresh one per snapshot (the D block needs history).
+    params = FeatureParams(feature_set="S+D+I+P", delta_w_s=0.0)  # no D block: no history
+    long_lived = FeatureExtractor(params)
+    for s in random_scene_sequence(np.random.default_rng(5), 120):
+        np.testing.assert_array_equal(long_lived.step(s).values, FeatureExtractor(params).step(s).values)
+
+
+def test_push_cache_follows_the_arena_scale():
+    xy = [[0.0, 0.0], [0.5, 0.0], [0.0, 0.5]]
+    pushes = [push(0, "red", (0.9, 0.0))]
+    fe = FeatureExtractor(FeatureParams(feature_set="S+I"))
+    near_wall = values_by_name(fe, snap(xy, COLORS, pushes=pushes, radius_m=1.0))
+    far_from_wall = values_by_name(fe, snap(xy, COLORS, pushes=pushes, radius_m=2.0, t_s=1.0))
+    assert (near_wall["f5_wall_last1"], far_from_wall["f5_wall_last1"]) == (1.0, 0.0)
