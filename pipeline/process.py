@@ -50,6 +50,12 @@ def calibrate(video_info, *, arena_px, arena_radius_m: float, config: PipelineCo
 
     if arena_px is not None:
         cx, cy, r = arena_px
+        # Checked here, before any output exists, rather than at the first frame's detection.
+        if cx + r < 4 or cy + r < 4 or cx - r > video_info.width - 4 or cy - r > video_info.height - 4:
+            raise BoxIntentError(
+                f"--arena-px circle ({cx}, {cy}, r={r}) lies outside the video's "
+                f"{video_info.width}x{video_info.height} frames"
+            )
         return arena_from_override(cx, cy, r, radius_m=arena_radius_m)
     n = max(1, min(CALIBRATION_MAX_FRAMES, int(CALIBRATION_S * video_info.fps)))
     step = max(1, int(CALIBRATION_S * video_info.fps) // n)

@@ -70,6 +70,10 @@ def replay_log(
             ) from None
     model = load_model(model_path, config)
     _refuse_overwriting_source(Path(log_path), Path(out_dir), write_mcap=write_mcap)
+    topic = {"detections": TOPIC_DETECTIONS, "tracks": TOPIC_TRACKS, "features": TOPIC_FEATURES}[start]
+    topics = [topic] + ([TOPIC_TRACKS, TOPIC_PUSHES] if start == "features" else [])
+    # read_log checks the channels at once: a log without the start's channel fails before any output.
+    messages = read_log(log_path, topics=topics, require=[topic])
     out_dir = prepare_out_dir(out_dir, force=force)
     radius_m = float(run.get("arena_radius_m", arena.radius_m))
     stages = DownstreamStages(config, arena_radius_m=radius_m, model=model)
@@ -86,11 +90,9 @@ def replay_log(
         feature_names=list(stages.features.names),
     )
     summary = RunSummary(arena=arena, fps=float(run.get("fps", 0.0)))
-    topic = {"detections": TOPIC_DETECTIONS, "tracks": TOPIC_TRACKS, "features": TOPIC_FEATURES}[start]
-    topics = [topic] + ([TOPIC_TRACKS, TOPIC_PUSHES] if start == "features" else [])
     last_t_ns = None
     try:
-        for msg in read_log(log_path, topics=topics, require=[topic]):
+        for msg in messages:
             if start == "detections":
                 sinks.write_detections(msg.frame, msg.t_ns, msg.value)
                 steps = stages.on_detections(msg.value, frame=msg.frame, t_ns=msg.t_ns)

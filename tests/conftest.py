@@ -43,3 +43,25 @@ def processed_short_scene(short_scene, tmp_path_factory) -> Path:
     result = run_cli("process", str(short_scene / "scene.mp4"), "--out", str(out), "--quiet")
     assert result.returncode == 0, result.stderr
     return out
+
+
+def assert_user_error(result, command: str, *words: str, exit_code: int = 2) -> str:
+    """A user mistake: exit `exit_code`, no traceback, and stderr's last line is
+    `boxintent COMMAND: error: ...` naming every one of `words` (case-insensitive). Returns that line."""
+    assert "Traceback" not in result.stderr, result.stderr
+    assert result.returncode == exit_code, (result.returncode, result.stderr)
+    lines = result.stderr.strip().splitlines()
+    assert lines, "nothing on stderr"
+    last = lines[-1]
+    assert last.startswith(f"boxintent {command}: error: "), last
+    for word in words:
+        assert word.lower() in last.lower(), (word, last)
+    return last
+
+
+def snapshot_files(folder: Path) -> dict[str, bytes]:
+    """Every regular file under `folder` (relative path -> bytes), to prove a failed run touched nothing."""
+    folder = Path(folder)
+    if not folder.exists():
+        return {}
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}

@@ -1,0 +1,524 @@
+"""Users' mistakes through the real CLI: one-line errors, exit code 2, nothing already written destroyed.
+
+Every test drives `boxintent` in a subprocess. Clips are rendered once per session at 320x240
+and 10 fps from a simulated scene (a few seconds each), so the whole file stays short.
+
+Unwritable outputs while running as root: permission bits do not stop root, so the tests use
+failures root gets too: an `--out` whose parent is a regular file (ENOTDIR), an `--out` that is
+a regular file, a result name that is a directory (EISDIR), and a result file symlinked to
+`/dev/full`, where every write fails with ENOSPC (a disk that fills up mid-run).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap.writer import Writer
+
+from tests.conftest import assert_user_error, run_cli, snapshot_files
+
+FPS = 10.0
+SIZE = (320, 240)
+CLIP_FRAMES = 80
+BOX_YELLOW_BGR = (0, 210, 230)
+
+
+def _render_clip(path: Path, *, frames: int, boxes: str = "drawn", arena: bool = True) -> Path:
+    """An MJPG AVI of a simulated scene. boxes: "drawn" | "hidden" | "yellow" (unconfigured colour)."""
+    from recordings.render import SceneRenderer
+    from recordings.simulator import simulate_scene
+
+    truth = simulate_scene(seed=5, goals=1, rate_hz=FPS, boxes_per_color=(2, 2, 2), arena_radius_m=1.5)
+    xy = truth.box_xy_m.copy()
+    if boxes != "drawn":
+        truth.box_xy_m[:] = np.nan  # the renderer skips boxes without a position
+    renderer = SceneRenderer(truth, size=SIZE, seed=5)
+    cal = renderer.calibration
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), FPS, SIZE)
+    assert writer.isOpened()
+    for k in range(frames):
+        image = renderer.render(k) if arena else np.full((SIZE[1], SIZE[0], 3), 120, np.uint8)
+        if boxes == "yellow":
+            for i, box in enumerate(truth.boxes):
+                cx, cy = cal.world_to_px(xy[k, i][None])[0]
+                half = box.side_m / cal.m_per_px / 2
+                cv2.rectangle(image, (int(cx - half), int(cy - half)), (int(cx + half), int(cy + half)),
+                              BOX_YELLOW_BGR, -1)
+        writer.write(image)
+    writer.release()
+    return path
+
+
+@pytest.fixture(scope="session")
+def clips(tmp_path_factory) -> dict[str, Path]:
+    d = tmp_path_factory.mktemp("clips")
+    return {
+        "scene": _render_clip(d / "scene.avi", frames=CLIP_FRAMES),
+        "no_boxes": _render_clip(d / "no_boxes.avi", frames=40, boxes="hidden"),
+        "yellow": _render_clip(d / "yellow.avi", frames=40, boxes="yellow"),
+        "no_arena": _render_clip(d / "no_arena.avi", frames=30, arena=False),
+    }
+
+
+@pytest.fixture(scope="session")
+def clip_run(clips, tmp_path_factory) -> Path:
+    """`process` outputs of the scene clip (a small, real run.mcap)."""
+    out = tmp_path_factory.mktemp("clip_run") / "run"
+    result = run_cli("process", str(clips["scene"]), "--out", str(out), "--quiet")
+    assert result.returncode == 0, result.stderr
+    return out
+
+
+@pytest.fixture
+def earlier_results(tmp_path) -> Path:
+    """An output folder holding an earlier run's results and a file of the user's."""
+    out = tmp_path / "out"
+    out.mkdir()
+    for name in ("tracks.csv", "pushes.csv", "timeline.csv", "run.mcap"):
+        (out / name).write_text(f"earlier {name}\n")
+    (out / "notes.txt").write_text("the user's own file\n")
+    return out
+
+
+def _csv_rows(path: Path) -> tuple[list[str], list[list[str]]]:
+    text = path.read_text()
+    assert text.endswith("\n")
+    rows = list(csv.reader(io.StringIO(text)))
+    return rows[0], rows[1:]
+
+
+def _check_outputs_valid(out: Path) -> None:
+    """The CSVs parse with their headers; every timeline row is a distribution with its argmax label."""
+    for name, first in (("tracks.csv", "frame"), ("pushes.csv", "track_id"), ("timeline.csv", "t_s")):
+        header, rows = _csv_rows(out / name)
+        assert header[0] == first
+        assert all(len(r) == len(header) for r in rows)
+    _, rows = _csv_rows(out / "timeline.csv")
+    assert rows, "no timeline rows"
+    for t_s, label, *p in rows:
+        probs = np.array([float(v) for v in p])
+        assert np.isfinite(float(t_s)) and np.all(np.isfinite(probs))
+        assert abs(probs.sum() - 1.0) < 1e-4
+        assert label == ("to-line", "to-wall", "to-groups")[int(np.argmax(probs))]
+
+
+# --- the video argument -------------------------------------------------------------------------
+
+
+def _truncated_mp4(p: Path, scene: Path) -> None:
+    # OpenCV writes the mp4 index (moov) at the end: a file cut mid-way has no decodable frame.
+    from recordings.render import write_video
+    from recordings.simulator import simulate_scene
+
+    truth = simulate_scene(seed=1, goals=1, rate_hz=FPS, boxes_per_color=2)
+    truth.t_s = truth.t_s[:20]
+    full = p.with_name("full.mp4")
+    write_video(truth, full, size=SIZE, fps=FPS, progress=False)
+    data = full.read_bytes()
+    p.write_bytes(data[: len(data) // 2])
+
+
+BAD_VIDEOS = {
+    "missing": (lambda p, scene: None, ["no such file"]),
+    "directory": (lambda p, scene: p.mkdir(), ["is a directory"]),
+    "zero_bytes": (lambda p, scene: p.write_bytes(b""), ["empty"]),
+    "text_named_mp4": (lambda p, scene: p.write_text("this is not a video\n" * 100), ["decode"]),
+    "truncated_mp4": (_truncated_mp4, ["decode"]),
+}
+
+
+@pytest.mark.parametrize("kind", list(BAD_VIDEOS))
+def test_bad_video_is_a_one_line_error_and_keeps_earlier_results(kind, tmp_path, clips, earlier_results):
+    make, words = BAD_VIDEOS[kind]
+    video = tmp_path / "clip.mp4"
+    make(video, clips["scene"])
+    before = snapshot_files(earlier_results)
+    # --force: even when overwriting is allowed, a run that cannot start must not touch anything.
+    result = run_cli("process", str(video), "--out", str(earlier_results), "--force", "--quiet")
+    assert_user_error(result, "process", str(video), *words)
+    assert snapshot_files(earlier_results) == before
+
+
+def test_truncated_avi_processes_what_decodes_and_warns(tmp_path, clips):
+    data = clips["scene"].read_bytes()
+    cut = tmp_path / "cut.avi"
+    cut.write_bytes(data[: len(data) // 2])
+    out = tmp_path / "out"
+    result = run_cli("process", str(cut), "--out", str(out), "--quiet")
+    assert result.returncode == 0, result.stderr
+    assert "Traceback" not in result.stderr
+    warning = [line for line in result.stderr.splitlines() if line.startswith("boxintent process: warning:")]
+    assert any("truncated" in line for line in warning), result.stderr
+    _check_outputs_valid(out)
+    _, rows = _csv_rows(out / "tracks.csv")
+    last_frame = max(int(r[0]) for r in rows)
+    assert CLIP_FRAMES // 4 <= last_frame < CLIP_FRAMES - 1
+    assert (out / "timeline.png").stat().st_size > 0
+    with open(out / "run.mcap", "rb") as fh:
+        assert make_reader(fh).get_summary() is not None
+
+
+@pytest.mark.parametrize("clip", ["no_boxes", "yellow"])
+def test_no_configured_boxes_visible_finishes_with_a_clear_warning(clip, tmp_path, clips):
+    """Boxes hidden, or of a colour no [detection] class describes: a valid, empty-handed run."""
+    out = tmp_path / "out"
+    result = run_cli("process", str(clips[clip]), "--out", str(out), "--quiet")
+    assert result.returncode == 0, result.stderr
+    assert "Traceback" not in result.stderr
+    warnings = [line for line in result.stderr.splitlines() if line.startswith("boxintent process: warning:")]
+    assert any("no boxes were detected" in line and "red, green, blue" in line for line in warnings), result.stderr
+    _check_outputs_valid(out)
+    assert _csv_rows(out / "tracks.csv")[1] == []
+    assert _csv_rows(out / "pushes.csv")[1] == []
+    assert (out / "timeline.png").is_file()
+
+
+def test_video_without_an_arena_fails_calibration_suggesting_arena_px(tmp_path, clips):
+    out = tmp_path / "out"
+    result = run_cli("process", str(clips["no_arena"]), "--out", str(out), "--quiet")
+    assert_user_error(result, "process", "arena", "--arena-px")
+    assert snapshot_files(out) == {}
+    # The suggested override is enough to run it.
+    result = run_cli("process", str(clips["no_arena"]), "--out", str(out), "--arena-px", "160,120,100", "--quiet")
+    assert result.returncode == 0, result.stderr
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["--arena-px", "5000,5000,10"], ["arena"]),
+        (["--arena-radius-m", "0"], ["--arena-radius-m"]),
+        (["--max-frames", "0"], ["--max-frames"]),
+        (["--max-frames", "-5"], ["--max-frames"]),
+    ],
+)
+def test_impossible_process_options(args, words, tmp_path, clips):
+    out = tmp_path / "out"
+    result = run_cli("process", str(clips["scene"]), "--out", str(out), "--quiet", *args)
+    assert_user_error(result, "process", *words)
+    assert snapshot_files(out) == {}
+
+
+def test_malformed_arena_px_is_a_usage_error(tmp_path, clips):
+    result = run_cli("process", str(clips["scene"]), "--out", str(tmp_path / "o"), "--arena-px", "1,2")
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert "--arena-px" in result.stderr.strip().splitlines()[-1]
+
+
+# --- the output folder --------------------------------------------------------------------------
+
+
+def test_folder_with_results_is_refused_without_force(clips, earlier_results):
+    before = snapshot_files(earlier_results)
+    result = run_cli("process", str(clips["scene"]), "--out", str(earlier_results), "--quiet", "--max-frames", "20")
+    assert_user_error(result, "process", "already holds results", "--force", "tracks.csv")
+    assert snapshot_files(earlier_results) == before
+
+
+def test_force_overwrites_only_the_tools_files(clips, earlier_results):
+    (earlier_results / "sub").mkdir()
+    (earlier_results / "sub" / "data.csv").write_text("keep me\n")
+    result = run_cli("process", str(clips["scene"]), "--out", str(earlier_results), "--quiet", "--force",
+                     "--max-frames", "30")
+    assert result.returncode == 0, result.stderr
+    assert (earlier_results / "notes.txt").read_text() == "the user's own file\n"
+    assert (earlier_results / "sub" / "data.csv").read_text() == "keep me\n"
+    assert _csv_rows(earlier_results / "timeline.csv")[0][0] == "t_s"
+    assert (earlier_results / "run.mcap").read_bytes()[:8] == b"\x89MCAP0\r\n"
+
+
+def test_out_whose_parent_is_a_file(tmp_path, clips):
+    parent = tmp_path / "a_file"
+    parent.write_text("x\n")
+    result = run_cli("process", str(clips["scene"]), "--out", str(parent / "out"), "--quiet")
+    assert_user_error(result, "process", str(parent / "out"), "cannot create")
+    assert parent.read_text() == "x\n"
+
+
+def test_out_that_is_a_file(tmp_path, clips):
+    target = tmp_path / "a_file"
+    target.write_text("x\n")
+    result = run_cli("process", str(clips["scene"]), "--out", str(target), "--quiet", "--force")
+    assert_user_error(result, "process", "not a directory")
+    assert target.read_text() == "x\n"
+
+
+def test_result_name_taken_by_a_directory(tmp_path, clips):
+    out = tmp_path / "out"
+    (out / "timeline.csv").mkdir(parents=True)
+    (out / "timeline.csv" / "inside.txt").write_text("keep\n")
+    result = run_cli("process", str(clips["scene"]), "--out", str(out), "--quiet", "--force")
+    assert_user_error(result, "process", "timeline.csv", "cannot write")
+    assert (out / "timeline.csv" / "inside.txt").read_text() == "keep\n"
+
+
+@pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs /dev/full")
+@pytest.mark.parametrize("name", ["tracks.csv", "run.mcap"])
+def test_disk_full_mid_run_is_a_one_line_error(name, tmp_path, clips):
+    """Every write to /dev/full fails with ENOSPC, for root too: a disk that fills up."""
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / name).symlink_to("/dev/full")
+    result = run_cli("process", str(clips["scene"]), "--out", str(out), "--quiet", "--force")
+    assert_user_error(result, "process", "cannot write", "no space left")
+
+
+# --- model files ----------------------------------------------------------------------------------
+
+
+def _default_model_arrays() -> dict[str, np.ndarray]:
+    from pipeline.model_io import DEFAULT_MODEL_PATH
+
+    with np.load(DEFAULT_MODEL_PATH, allow_pickle=False) as data:
+        return {k: data[k] for k in data.files}
+
+
+def _model_other_version(p: Path) -> None:
+    arrays = _default_model_arrays()
+    arrays["version"] = np.array(int(arrays["version"]) + 98)
+    with open(p, "wb") as fh:
+        np.savez(fh, **arrays)
+
+
+def _model_other_format(p: Path) -> None:
+    arrays = _default_model_arrays()
+    arrays["format"] = np.array("someone-elses-model")
+    with open(p, "wb") as fh:
+        np.savez(fh, **arrays)
+
+
+def _model_other_features(p: Path) -> None:
+    arrays = _default_model_arrays()
+    cfg = json.loads(str(arrays["feature_config"]))
+    cfg["rate_hz"] = float(cfg["rate_hz"]) * 2
+    arrays["feature_config"] = np.array(json.dumps(cfg, sort_keys=True))
+    with open(p, "wb") as fh:
+        np.savez(fh, **arrays)
+
+
+def _model_truncated(p: Path) -> None:
+    from pipeline.model_io import DEFAULT_MODEL_PATH
+
+    data = DEFAULT_MODEL_PATH.read_bytes()
+    p.write_bytes(data[: len(data) // 2])
+
+
+BAD_MODELS = {
+    "garbage": (lambda p: p.write_bytes(os.urandom(300)), ["model"]),
+    "truncated": (_model_truncated, ["model"]),
+    "other_format": (_model_other_format, ["someone-elses-model"]),
+    "other_version": (_model_other_version, ["version"]),
+    "other_features": (_model_other_features, ["feature configuration", "rate_hz"]),
+    "missing": (lambda p: None, ["not found"]),
+}
+
+
+@pytest.mark.parametrize("kind", list(BAD_MODELS))
+def test_bad_model_file(kind, tmp_path, clips, earlier_results):
+    make, words = BAD_MODELS[kind]
+    model = tmp_path / "model.npz"
+    make(model)
+    before = snapshot_files(earlier_results)
+    result = run_cli("process", str(clips["scene"]), "--out", str(earlier_results), "--model", str(model),
+                     "--force", "--quiet")
+    assert_user_error(result, "process", *words)
+    assert snapshot_files(earlier_results) == before
+
+
+# --- configuration files ------------------------------------------------------------------------
+
+
+def _impossible_push_pair() -> str:
+    """The push thresholds whose order matters (rest below move), whichever names this version uses."""
+    from dataclasses import fields
+
+    from tracking.push_detection import PushParams
+
+    names = {f.name for f in fields(PushParams)}
+    for rest, move in (("rest_speed_mps", "move_speed_mps"), ("rest_radius_m", "move_dist_m")):
+        if rest in names and move in names:
+            move_value = getattr(PushParams(), move)
+            return f"[push]\n{rest} = {move_value * 2}\n{move} = {move_value}\n", rest
+    pytest.skip("PushParams has no rest/move threshold pair")
+
+
+BAD_CONFIGS = {
+    "unknown_key": ("[push]\nno_such_key = 1\n", ["push.no_such_key"]),
+    "unknown_section": ("[nonsense]\na = 1\n", ["nonsense"]),
+    "wrong_type": ('[features]\nrate_hz = "fast"\n', ["features.rate_hz"]),
+    "out_of_range": ("[features]\nrate_hz = -1.0\n", ["features.rate_hz"]),
+    "not_finite": ("[features]\nrate_hz = nan\n", ["features.rate_hz"]),
+    "section_not_table": ("features = 3\n", ["features"]),
+    "not_toml": ("this is = = not toml\n", ["TOML"]),
+    "binary": (b"\xff\xfe\x00\x01garbage", ["TOML"]),
+    "bad_online_method": ('[intent]\nonline_method = "guess"\n', ["intent.online_method"]),
+}
+
+
+def _write_config(p: Path, body: str | bytes) -> None:
+    if isinstance(body, bytes):
+        p.write_bytes(body)
+    else:
+        p.write_text(body)
+
+
+@pytest.mark.parametrize("kind", list(BAD_CONFIGS))
+def test_bad_config_for_config_command(kind, tmp_path):
+    body, words = BAD_CONFIGS[kind]
+    cfg = tmp_path / "c.toml"
+    _write_config(cfg, body)
+    result = run_cli("config", "--config", str(cfg))
+    assert_user_error(result, "config", *words)
+    assert result.stdout == ""
+
+
+def test_impossible_push_thresholds(tmp_path):
+    body, key = _impossible_push_pair()
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(body)
+    assert_user_error(run_cli("config", "--config", str(cfg)), "config", f"push.{key}")
+
+
+@pytest.mark.parametrize("kind", ["unknown_key", "wrong_type", "not_toml"])
+def test_bad_config_for_process_keeps_earlier_results(kind, tmp_path, clips, earlier_results):
+    body, words = BAD_CONFIGS[kind]
+    cfg = tmp_path / "c.toml"
+    _write_config(cfg, body)
+    before = snapshot_files(earlier_results)
+    result = run_cli("process", str(clips["scene"]), "--out", str(earlier_results), "--config", str(cfg),
+                     "--force", "--quiet")
+    assert_user_error(result, "process", *words)
+    assert snapshot_files(earlier_results) == before
+
+
+def test_missing_config_file(tmp_path):
+    result = run_cli("config", "--config", str(tmp_path / "nope.toml"))
+    assert_user_error(result, "config", "nope.toml", "not found")
+
+
+def test_bad_truth_file(tmp_path, clips):
+    truth = tmp_path / "truth.json"
+    truth.write_text('{"format": "boxintent-truth", "version": 1}')
+    out = tmp_path / "out"
+    result = run_cli("process", str(clips["scene"]), "--out", str(out), "--truth", str(truth), "--quiet")
+    assert_user_error(result, "process", "truth.json", "malformed")
+    assert snapshot_files(out) == {}
+
+
+# --- MCAP logs ------------------------------------------------------------------------------------
+
+
+def _rewrite_log(src: Path, dst: Path, *, drop: set[str] = frozenset(), config_edit=None) -> None:
+    """Copy a log record by record, leaving out channels in `drop` and editing the /config message."""
+    with open(src, "rb") as fin, open(dst, "wb") as fout:
+        reader = make_reader(fin)
+        writer = Writer(fout)
+        writer.start(profile="", library="test rewrite")
+        summary = reader.get_summary()
+        schema_ids = {sid: writer.register_schema(s.name, s.encoding, s.data) for sid, s in summary.schemas.items()}
+        channel_ids = {
+            cid: writer.register_channel(c.topic, c.message_encoding, schema_ids.get(c.schema_id, 0), c.metadata)
+            for cid, c in summary.channels.items()
+            if c.topic not in drop
+        }
+        for _, channel, message in reader.iter_messages(log_time_order=False):
+            if channel.topic in drop:
+                continue
+            data = message.data
+            if channel.topic == "/config" and config_edit is not None:
+                body = json.loads(data)
+                config_edit(body)
+                data = json.dumps(body).encode()
+            writer.add_message(channel_ids[channel.id], log_time=message.log_time, data=data,
+                               publish_time=message.publish_time, sequence=message.sequence)
+        writer.finish()
+
+
+def _other_version(body: dict) -> None:
+    body["log_format_version"] = 99
+
+
+def _newer_config_key(body: dict) -> None:
+    body["config"]["pipeline"]["push"]["key_from_a_newer_version"] = 1.0
+
+
+def test_replay_missing_log(tmp_path):
+    result = run_cli("replay", str(tmp_path / "nope.mcap"), "--out", str(tmp_path / "o"))
+    assert_user_error(result, "replay", "nope.mcap")
+
+
+def test_replay_of_a_video_file(tmp_path, clips):
+    result = run_cli("replay", str(clips["scene"]), "--out", str(tmp_path / "o"))
+    assert_user_error(result, "replay", "not an MCAP file")
+
+
+def test_replay_log_without_detections_channel(tmp_path, clip_run):
+    log = tmp_path / "nodet.mcap"
+    _rewrite_log(clip_run / "run.mcap", log, drop={"/detections"})
+    out = tmp_path / "o"
+    result = run_cli("replay", str(log), "--from", "detections", "--out", str(out))
+    assert_user_error(result, "replay", "/detections")
+    assert snapshot_files(out) == {}
+    # The stages it does hold still replay.
+    result = run_cli("replay", str(log), "--from", "tracks", "--out", str(out))
+    assert result.returncode == 0, result.stderr
+
+
+def test_replay_log_of_another_format_version(tmp_path, clip_run):
+    log = tmp_path / "v99.mcap"
+    _rewrite_log(clip_run / "run.mcap", log, config_edit=_other_version)
+    result = run_cli("replay", str(log), "--out", str(tmp_path / "o"))
+    assert_user_error(result, "replay", "log_format_version", "99")
+
+
+def test_replay_log_whose_config_this_version_does_not_know(tmp_path, clip_run):
+    log = tmp_path / "newer.mcap"
+    _rewrite_log(clip_run / "run.mcap", log, config_edit=_newer_config_key)
+    result = run_cli("replay", str(log), "--out", str(tmp_path / "o"))
+    assert_user_error(result, "replay", "key_from_a_newer_version", "--config")
+
+
+def test_replay_log_cut_before_its_configuration(tmp_path, clip_run):
+    log = tmp_path / "cut.mcap"
+    log.write_bytes((clip_run / "run.mcap").read_bytes()[:600])
+    out = tmp_path / "o"
+    result = run_cli("replay", str(log), "--out", str(out))
+    assert_user_error(result, "replay", str(log))
+    assert snapshot_files(out) == {}
+
+
+def test_replay_truncated_log_replays_its_complete_part(tmp_path, clip_run):
+    data = (clip_run / "run.mcap").read_bytes()
+    log = tmp_path / "cut.mcap"
+    log.write_bytes(data[: len(data) * 2 // 3])
+    out = tmp_path / "o"
+    result = run_cli("replay", str(log), "--out", str(out))
+    assert result.returncode == 0, result.stderr
+    assert "Traceback" not in result.stderr
+    assert "truncated" in result.stderr
+    _check_outputs_valid(out)
+
+
+def test_replay_refuses_to_overwrite_the_log_it_reads(tmp_path, clip_run):
+    run = tmp_path / "run"
+    run.mkdir()
+    for f in clip_run.iterdir():
+        (run / f.name).write_bytes(f.read_bytes())
+    before = snapshot_files(run)
+    result = run_cli("replay", str(run / "run.mcap"), "--out", str(run), "--force")
+    assert_user_error(result, "replay", "overwrite the log")
+    assert snapshot_files(run) == before
+
+
+def test_mcap_repair_of_a_non_mcap_file(tmp_path, clips):
+    result = run_cli("mcap-repair", str(clips["scene"]), str(tmp_path / "fixed.mcap"))
+    assert_user_error(result, "mcap-repair", "not an MCAP file")
+    assert not (tmp_path / "fixed.mcap").exists()
