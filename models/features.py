@@ -646,8 +646,7 @@ class FeatureExtractor:
     def reset(self) -> None:
         self._history.clear()
         self._colors_key: tuple[str, ...] | None = None
-        self._cs: list[int] = []
-        self._groups: list[list[int]] = []
+        self._by_color: tuple[list[int], list[list[int]], list[int]] = ([], [], [])
         self._ends_key: tuple | None = None
         self._ends: _Ends | None = None
 
@@ -667,15 +666,17 @@ class FeatureExtractor:
         old = hist[0][1]
         return [a - b for a, b in zip(simple, old, strict=True)]
 
-    def _colors(self, colors: tuple[str, ...]) -> tuple[list[int], list[list[int]]]:
-        """Colour indices (N,) and per-colour box indices, recomputed only when the colours change."""
+    def _colors(self, colors: tuple[str, ...]) -> tuple[list[int], list[list[int]], list[int]]:
+        """Colour indices (N,), per-colour box indices and counts (NCOL,), recomputed when the colours change."""
         if colors != self._colors_key:
             try:
                 cs = [COLOR_INDEX[c] for c in colors]
             except KeyError as exc:
                 raise ValueError(f"unknown box colour {exc.args[0]!r} (expected one of {COLORS})") from None
-            self._cs, self._groups, self._colors_key = cs, _color_groups(cs), colors
-        return self._cs, self._groups
+            groups = _color_groups(cs)
+            self._by_color = (cs, groups, [len(g) for g in groups])
+            self._colors_key = colors
+        return self._by_color
 
     def _recent_ends(self, pushes: tuple[PushEvent, ...], scale: float) -> _Ends:
         """The last pushes' `_Ends`, recomputed only when they (or the arena scale) change."""
@@ -690,7 +691,7 @@ class FeatureExtractor:
         p = self.params
         scale = 1.0 / snapshot.arena_radius_m
         xs, ys = (np.asarray(snapshot.xy_m, dtype=float).reshape(-1, 2) * scale).T.tolist()
-        cs, groups = self._colors(snapshot.colors)
+        cs, groups, counts = self._colors(snapshot.colors)
         ids: Sequence[int] = snapshot.track_ids
         moving = -1
         v = start = (0.0, 0.0)
@@ -701,10 +702,11 @@ class FeatureExtractor:
                 xs.append(x)
                 ys.append(y)
                 groups = [g + [moving] if k == c else g for k, g in enumerate(groups)]
+                counts = [len(g) for g in groups]
                 cs = [*cs, c]
                 ids = (*ids, track_id)
         values: list[float] = []
-        simple, resid, wall = _box_pass(xs, ys, cs, [len(g) for g in groups])
+        simple, resid, wall = _box_pass(xs, ys, cs, counts)
         if self._use_s:
             values += simple
         if self._use_d:
