@@ -149,15 +149,15 @@ def _conflict_free(allowed: np.ndarray) -> bool:
 def _all_pairs(allowed: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     # With at most one allowed pair per row and column, taking every allowed pair is the one
     # assignment of maximum size, so no solver is needed.
-    rows, cols = np.nonzero(allowed)
-    return np.column_stack((rows, cols)).astype(int), _unused(allowed.shape[0], rows), _unused(allowed.shape[1], cols)
+    rows, cols = allowed.nonzero()
+    return np.stack((rows, cols), axis=1).astype(int), _unused(allowed.shape[0], rows), _unused(allowed.shape[1], cols)
 
 
 def _unused(n: int, used: np.ndarray) -> np.ndarray:
     """Sorted indices in 0..n-1 not in `used`."""
     free = np.ones(n, dtype=bool)
     free[used] = False
-    return np.flatnonzero(free)
+    return free.nonzero()[0]
 
 
 def assign_per_color(cost: np.ndarray, row_colors: list[str], col_colors: list[str]

@@ -271,8 +271,9 @@ def update_filters(
     K = PHT @ SI
     X = X + (K @ y[:, :, None])[:, :, 0]
     # Joseph form, as filterpy: P+ = (I - K H) P- (I - K H)^T + K R K^T
-    I_KH = np.broadcast_to(np.eye(4), P.shape).copy()
+    I_KH = np.zeros(P.shape)
     I_KH[:, :, :2] -= K
+    I_KH += np.eye(4)
     KT = K.transpose(0, 2, 1)
     P = (I_KH @ P) @ I_KH.transpose(0, 2, 1) + (K * r[:, None, None]) @ KT
     x_post = X.copy()

@@ -16,6 +16,7 @@ from tracking.association import (
     gaussian_nll_cost,
     innovation_covariance,
     mahalanobis_sq,
+    track_detection_costs,
 )
 
 
@@ -122,3 +123,79 @@ def test_empty_inputs():
     assert m.shape == (0, 2) and r.size == 0 and c.tolist() == [0, 1, 2]
     m, r, c = assign_per_color(np.zeros((2, 0)), ["red", "red"], [])
     assert m.shape == (0, 2) and r.tolist() == [0, 1]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_fused_costs_equal_the_step_by_step_costs(seed):
+    rng = np.random.default_rng(seed)
+    n, k = 5, 7
+    pred = rng.uniform(-1, 1, (n, 2))
+    det = rng.uniform(-1, 1, (k, 2))
+    L = rng.normal(0, 0.1, (n, 2, 2))
+    cov = L @ L.transpose(0, 2, 1) + 1e-4 * np.eye(2)  # correlated, non-diagonal
+    std = rng.uniform(0.01, 0.1, (n, k))
+    cost, d2, dist = track_detection_costs(pred, cov, std, det)
+    S = innovation_covariance(cov, std)
+    cost_ref, d2_ref = gaussian_nll_cost(pred, S, det)
+    # reference with a general solver, independent of the closed forms
+    y = det[None] - pred[:, None]
+    d2_solve = np.einsum("nki,nki->nk", y, np.linalg.solve(S, y[..., None])[..., 0])
+    np.testing.assert_allclose(d2, d2_solve, rtol=1e-10)
+    np.testing.assert_allclose(cost, d2_solve + np.linalg.slogdet(S)[1], rtol=1e-10)
+    np.testing.assert_array_equal(cost, cost_ref)
+    np.testing.assert_array_equal(d2, d2_ref)
+    np.testing.assert_array_equal(dist, euclidean_distance(pred, det))
+
+
+def _best_allowed(cost: np.ndarray) -> tuple[int, float]:
+    """(largest number of allowed pairs, least cost among assignments of that size), by enumeration."""
+    n, k = cost.shape
+    best = (0, 0.0)
+    for size in range(min(n, k), 0, -1):
+        costs = [
+            sum(cost[r, c] for r, c in zip(rows, cols, strict=True))
+            for rows in itertools.combinations(range(n), size)
+            for cols in itertools.permutations(range(k), size)
+        ]
+        finite = [c for c in costs if np.isfinite(c)]
+        if finite:
+            return size, min(finite)
+    return best
+
+
+@pytest.mark.parametrize("density", [0.15, 0.5, 0.9])
+def test_sparse_gates_are_solved_optimally_with_or_without_the_solver(density):
+    rng = np.random.default_rng(int(density * 100))
+    fast_path = 0
+    for _ in range(30):
+        cost = np.where(rng.uniform(size=(4, 5)) < density, rng.uniform(0, 5, (4, 5)), np.inf)
+        allowed = np.isfinite(cost)
+        fast_path += int(allowed.sum(0).max() <= 1 and allowed.sum(1).max() <= 1)
+        matches, un_r, un_c = assign(cost)
+        size, total = _best_allowed(cost)
+        assert len(matches) == size
+        assert cost[matches[:, 0], matches[:, 1]].sum() == pytest.approx(total)
+        assert sorted(un_r.tolist() + matches[:, 0].tolist()) == list(range(4))
+        assert sorted(un_c.tolist() + matches[:, 1].tolist()) == list(range(5))
+    if density < 0.2:
+        assert fast_path > 0
+
+
+def test_per_colour_assignment_equals_assignment_of_each_colour_alone():
+    rng = np.random.default_rng(5)
+    palette = ["red", "green", "blue"]
+    for density in (0.2, 0.6):
+        for _ in range(20):
+            rows = list(rng.choice(palette, 6))
+            cols = list(rng.choice(palette, 7))
+            cost = np.where(rng.uniform(size=(6, 7)) < density, rng.uniform(0, 5, (6, 7)), np.inf)
+            matches, un_r, un_c = assign_per_color(cost, rows, cols)
+            expect = set()
+            for color in palette:
+                r = [i for i, c in enumerate(rows) if c == color]
+                c = [j for j, cc in enumerate(cols) if cc == color]
+                m, _, _ = assign(cost[np.ix_(r, c)]) if r and c else (np.zeros((0, 2), int), None, None)
+                expect |= {(r[a], c[b]) for a, b in m.tolist()}
+            assert set(map(tuple, matches.tolist())) == expect
+            assert un_r.tolist() == sorted(set(range(6)) - {a for a, _ in expect})
+            assert un_c.tolist() == sorted(set(range(7)) - {b for _, b in expect})

@@ -7,7 +7,9 @@ import pytest
 
 from pipeline.errors import ConfigError
 from pipeline.records import ArenaCalibration, Detection, Track, s_to_ns
-from tracking.box_tracker import BoxTracker, IdCounter, TrackerParams
+from tracking import box_tracker
+from tracking.box_tracker import AreaHistory, BoxTracker, IdCounter, TrackerParams
+from tracking.kalman import stack_states
 
 CAL = ArenaCalibration(cx_px=320.0, cy_px=240.0, r_px=200.0, radius_m=1.5)
 SIDE_M = 0.15
@@ -309,3 +311,50 @@ def test_id_counter_counts_from_zero():
 def test_params_are_validated(kwargs, key):
     with pytest.raises(ConfigError, match=key):
         TrackerParams(**kwargs)
+
+
+@pytest.mark.parametrize("maxlen, quantile", [(128, 0.9), (5, 0.5), (7, 0.25), (3, 1.0)])
+def test_area_history_quantile_is_numpys_over_the_window(maxlen, quantile):
+    rng = np.random.default_rng(maxlen)
+    values = np.round(rng.uniform(50, 150, 400), 1)  # rounded, so equal values occur
+    h = AreaHistory(values[0], maxlen=maxlen, quantile=quantile)
+    assert h.usual_px == values[0]
+    for i, v in enumerate(values[1:], start=2):
+        h.append(v)
+        window = values[max(0, i - maxlen):i]
+        assert list(h) == window.tolist()
+        assert h.usual_px == np.quantile(window, quantile)
+
+
+def _per_box_predict(filters, dt_s, coasting, model):
+    for f, c in zip(filters, coasting, strict=True):
+        f.predict(dt_s, coasting=bool(c))
+    return stack_states(filters)
+
+
+def _per_box_update(filters, z, std):
+    for f, zi, si in zip(filters, z, std, strict=True):
+        f.update(zi, meas_std_m=float(si))
+    return stack_states(filters)
+
+
+def test_batched_filter_steps_give_the_tracks_of_per_box_filterpy_steps(monkeypatch):
+    colors = ["red", "red", "green", "blue", "blue"]
+    rng = np.random.default_rng(11)
+    t_s = np.concatenate(([0.0], np.cumsum(rng.uniform(0.04, 0.12, 180))))
+    T = len(t_s)
+    xy = bouncing_paths(len(colors), T, 0.07, 0.25, seed=11)
+    vis = (rng.uniform(size=(T, len(colors))) > 0.1).astype(float)
+    vis[60:90, 0] = 0.0  # a long occlusion: coasting, the cap, a candidate
+    dets = detections(t_s, colors, xy, visible_frac=vis, seed=11)
+    batched = run(BoxTracker(), t_s, dets)
+    monkeypatch.setattr(box_tracker, "predict_filters", _per_box_predict)
+    monkeypatch.setattr(box_tracker, "update_filters", _per_box_update)
+    single = run(BoxTracker(), t_s, dets)
+    assert len(batched) == len(single) and any(batched)
+    for a, b in zip(batched, single, strict=True):
+        assert [(t.track_id, t.color, t.visible) for t in a] == [(t.track_id, t.color, t.visible) for t in b]
+        for ta, tb in zip(a, b, strict=True):
+            assert ta.xy_m == pytest.approx(tb.xy_m, abs=1e-9)
+            assert ta.v_mps == pytest.approx(tb.v_mps, abs=1e-9)
+            assert ta.pos_std_m == pytest.approx(tb.pos_std_m, abs=1e-9)

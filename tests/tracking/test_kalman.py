@@ -6,7 +6,16 @@ import numpy as np
 import pytest
 
 from pipeline.errors import ConfigError
-from tracking.kalman import BoxFilter, KalmanSettings, cv_process_noise, cv_transition, make_cv_filter
+from tracking.kalman import (
+    BoxFilter,
+    CvModel,
+    KalmanSettings,
+    cv_process_noise,
+    cv_transition,
+    make_cv_filter,
+    predict_filters,
+    update_filters,
+)
 
 
 @pytest.mark.parametrize("dt_s", [1 / 30, 1 / 15, 0.5, 1.3])
@@ -89,3 +98,69 @@ def test_factory_and_model_matrices():
 def test_settings_are_validated(key, bad):
     with pytest.raises(ConfigError, match=key):
         KalmanSettings(**{key: bad})
+
+
+def _random_walk_filters(n: int, settings: KalmanSettings, model: CvModel, seed: int) -> list[BoxFilter]:
+    rng = np.random.default_rng(seed)
+    return [BoxFilter(rng.uniform(-1, 1, 2), settings, model=model) for _ in range(n)]
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_batched_predict_and_update_match_the_per_box_filterpy_calls(seed):
+    s = KalmanSettings(max_pos_std_m=0.08)  # small cap, so coasting filters hit it
+    model = CvModel(s)
+    single = _random_walk_filters(7, s, model, seed)
+    batched = _random_walk_filters(7, s, model, seed)
+    rng = np.random.default_rng(seed + 10)
+    capped = 0
+    for _ in range(150):
+        dt = float(rng.choice([1 / 15, 1 / 30, rng.uniform(0.01, 0.4)]))
+        coasting = rng.uniform(size=7) < 0.3
+        for f, c in zip(single, coasting, strict=True):
+            f.predict(dt, coasting=bool(c))
+        X, P = predict_filters(batched, dt, coasting, model)
+        capped += int(np.sum(np.isclose(P[:, 0, 0], s.max_pos_std_m**2)))
+        seen = np.flatnonzero(~coasting)
+        z = rng.uniform(-1, 1, (len(seen), 2))
+        std = rng.uniform(0.01, 0.2, len(seen))
+        for j, i in enumerate(seen):
+            single[i].update(z[j], meas_std_m=std[j])
+        update_filters([batched[i] for i in seen], z, std)
+        for a, b in zip(single, batched, strict=True):
+            for name in ("x", "P", "x_prior", "P_prior"):
+                np.testing.assert_allclose(getattr(b.kf, name), getattr(a.kf, name), rtol=0, atol=1e-12)
+        for i in seen:
+            a, b = single[i].kf, batched[i].kf
+            for name in ("x_post", "P_post", "y", "S", "SI", "K"):
+                np.testing.assert_allclose(getattr(b, name), getattr(a, name), rtol=1e-9, atol=1e-12)
+            assert b.log_likelihood == pytest.approx(a.log_likelihood, rel=1e-9)
+    assert capped > 0
+
+
+def test_batched_predict_without_elapsed_time_changes_nothing():
+    s = KalmanSettings()
+    model = CvModel(s)
+    filters = _random_walk_filters(3, s, model, 2)
+    for f in filters:
+        f.kf.x = np.array([0.1, 0.2, 0.3, 0.4])
+    before = [f.state for f in filters]
+    X, _ = predict_filters(filters, 0.0, [False, True, False], model)
+    assert np.array_equal(X, np.array(before))
+    assert all(np.array_equal(f.state, b) for f, b in zip(filters, before, strict=True))
+    assert predict_filters([], 0.1, [], model)[0].shape == (0, 4)
+
+
+def test_model_caches_read_only_matrices_per_step_and_stays_bounded():
+    s = KalmanSettings(coast_velocity_tau_s=0.4, accel_std_mps2=2.0)
+    model = CvModel(s)
+    F, Fc, Q = model.matrices(0.1)
+    assert model.matrices(0.1)[0] is F
+    assert np.array_equal(F, cv_transition(0.1))
+    a = np.exp(-0.1 / 0.4)
+    assert np.array_equal(Fc, cv_transition(0.1, velocity_decay=a, tau_s=0.4))
+    assert np.array_equal(Q, cv_process_noise(0.1, 2.0))
+    with pytest.raises(ValueError):
+        F[0, 0] = 2.0
+    for k in range(500):
+        model.matrices(0.01 + k * 1e-4)
+    assert len(model._steps) <= 64
