@@ -8,8 +8,11 @@ or cut-short run still finishes every output for the part it processed.
 
 from __future__ import annotations
 
+import signal
 import sys
 import warnings
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -43,6 +46,29 @@ class RunSummary:
     def add(self, step: StepOutput) -> None:
         self.estimates += step.estimates
         self.pushes += len(step.finished_pushes)
+
+
+@contextmanager
+def deferred_sigint() -> Iterator[Callable[[], bool]]:
+    """Yield `stop_requested()`: Ctrl-C only sets a flag the frame loop checks between frames, so
+    every output (CSVs, MCAP) stops after the same frame. A second Ctrl-C interrupts at once."""
+    requested = False
+
+    def handler(signum, frame) -> None:
+        nonlocal requested
+        if requested:
+            raise KeyboardInterrupt
+        requested = True
+
+    try:
+        previous = signal.signal(signal.SIGINT, handler)
+    except ValueError:  # not the main thread: Ctrl-C stays a plain KeyboardInterrupt
+        yield lambda: False
+        return
+    try:
+        yield lambda: requested
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def calibrate(video_info, *, arena_px, arena_radius_m: float, config: PipelineConfig) -> ArenaCalibration:
@@ -121,33 +147,37 @@ def process_video(
     )
     bar = _progress(info, progress, max_frames)
     last_t_ns = 0
-    try:
-        for vf in read_frames(info, max_frames=max_frames):
-            detections = detector.detect(vf.image_bgr, frame=vf.index, t_ns=vf.t_ns)
-            summary.detections += len(detections)
-            sinks.write_frame(vf, detections)
-            for step in stages.on_detections(detections, frame=vf.index, t_ns=vf.t_ns):
-                sinks.write_step(step)
-                summary.add(step)
-            summary.frames = vf.index + 1
-            last_t_ns = vf.t_ns
-            if bar is not None:
-                bar.update(1)
-    except KeyboardInterrupt:
-        summary.interrupted = True
-    except VideoFrameSizeChanged as exc:
-        summary.stopped_early = str(exc)
-    finally:
-        if bar is not None:
-            bar.close()
-        # close() even when finishing fails (disk full): the MCAP gets its footer if at all possible.
+    with deferred_sigint() as stop_requested:
         try:
-            if summary.frames:
-                for step in stages.finish(last_t_ns=last_t_ns):
+            for vf in read_frames(info, max_frames=max_frames):
+                detections = detector.detect(vf.image_bgr, frame=vf.index, t_ns=vf.t_ns)
+                summary.detections += len(detections)
+                sinks.write_frame(vf, detections)
+                for step in stages.on_detections(detections, frame=vf.index, t_ns=vf.t_ns):
                     sinks.write_step(step)
                     summary.add(step)
+                summary.frames = vf.index + 1
+                last_t_ns = vf.t_ns
+                if bar is not None:
+                    bar.update(1)
+                if stop_requested():
+                    summary.interrupted = True
+                    break
+        except KeyboardInterrupt:
+            summary.interrupted = True
+        except VideoFrameSizeChanged as exc:
+            summary.stopped_early = str(exc)
         finally:
-            sinks.close()
+            if bar is not None:
+                bar.close()
+            # close() even when finishing fails (disk full): the MCAP gets its footer if at all possible.
+            try:
+                if summary.frames:
+                    for step in stages.finish(last_t_ns=last_t_ns):
+                        sinks.write_step(step)
+                        summary.add(step)
+            finally:
+                sinks.close()
     if summary.frames and not summary.detections:
         names = ", ".join(c.name for c in config.detection.colors)
         warnings.warn(

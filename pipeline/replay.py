@@ -19,7 +19,7 @@ from pipeline.downstream import DownstreamStages, StepOutput
 from pipeline.errors import ConfigError, InputError
 from pipeline.model_io import load_model, model_identity
 from pipeline.outputs import prepare_out_dir
-from pipeline.process import RunSummary, report_run
+from pipeline.process import RunSummary, deferred_sigint, report_run
 from pipeline.sinks import RunSinks
 
 STARTS = ("detections", "tracks", "features")
@@ -91,29 +91,35 @@ def replay_log(
     )
     summary = RunSummary(arena=arena, fps=float(run.get("fps", 0.0)))
     last_t_ns = None
-    try:
-        for msg in messages:
-            if start == "detections":
-                sinks.write_detections(msg.frame, msg.t_ns, msg.value)
-                steps = stages.on_detections(msg.value, frame=msg.frame, t_ns=msg.t_ns)
-            elif start == "tracks":
-                steps = [stages.on_tracks(msg.value, frame=msg.frame, t_ns=msg.t_ns)]
-            else:
-                steps = [_copy_step(stages, msg)]
-            for step in steps:
-                sinks.write_step(step)
-                summary.add(step)
-            if msg.frame is not None:
-                summary.frames = msg.frame + 1
-                last_t_ns = msg.t_ns
-    except KeyboardInterrupt:
-        summary.interrupted = True
-    finally:
-        if last_t_ns is not None and start != "features":
-            for step in stages.finish(last_t_ns=last_t_ns):
-                sinks.write_step(step)
-                summary.add(step)
-        sinks.close()
+    with deferred_sigint() as stop_requested:
+        try:
+            for msg in messages:
+                if start == "detections":
+                    sinks.write_detections(msg.frame, msg.t_ns, msg.value)
+                    steps = stages.on_detections(msg.value, frame=msg.frame, t_ns=msg.t_ns)
+                elif start == "tracks":
+                    steps = [stages.on_tracks(msg.value, frame=msg.frame, t_ns=msg.t_ns)]
+                else:
+                    steps = [_copy_step(stages, msg)]
+                for step in steps:
+                    sinks.write_step(step)
+                    summary.add(step)
+                if msg.frame is not None:
+                    summary.frames = msg.frame + 1
+                    last_t_ns = msg.t_ns
+                if stop_requested():
+                    summary.interrupted = True
+                    break
+        except KeyboardInterrupt:
+            summary.interrupted = True
+        finally:
+            try:
+                if last_t_ns is not None and start != "features":
+                    for step in stages.finish(last_t_ns=last_t_ns):
+                        sinks.write_step(step)
+                        summary.add(step)
+            finally:
+                sinks.close()
     if not quiet:
         report_run(summary, out_dir, truth=None)
     else:

@@ -93,7 +93,8 @@ def read_frames(
                     f"the stream started at {info.width}x{info.height}; stopped there"
                 )
             pos_ms = float(cap.get(cv2.CAP_PROP_POS_MSEC) or 0.0)
-            if index > start_frame and pos_ms <= last_pos_ms:
+            # A gap of more than two frame periods is a jump (dropped frames or an edited stream).
+            if index > start_frame and not 0.0 < pos_ms - last_pos_ms <= 2000.0 / info.fps:
                 irregular += 1
             last_pos_ms = pos_ms
             yield VideoFrame(index=index, t_ns=int(round(index * NS_PER_S / info.fps)), image_bgr=image)
@@ -109,7 +110,7 @@ def read_frames(
             )
         if irregular:
             warnings.warn(
-                f"{info.path}: {irregular} container timestamps repeat or go backwards; "
+                f"{info.path}: {irregular} container timestamps repeat, go backwards or jump; "
                 "frame times use index / fps",
                 stacklevel=2,
             )
