@@ -145,6 +145,15 @@ def applicable(feature_set: str, w_s: float) -> bool:
     return bool(blocks)
 
 
+def windows_for(feature_set: str, windows_s: Sequence[float]) -> tuple[float, ...]:
+    """The windows worth running for a set: all of them with a D block, else only the smallest
+    (without D the features, hence every result, are the same at every w)."""
+    windows = tuple(float(w) for w in windows_s)
+    if "D" not in FEATURE_SETS[feature_set]:
+        return (min(windows),) if windows else ()
+    return tuple(w for w in windows if applicable(feature_set, w))
+
+
 def train_indices(n_trials: int, test: int) -> list[int]:
     """Training trials of fold `test`: every trial except the held-out one."""
     return [i for i in range(n_trials) if i != test]
@@ -171,9 +180,7 @@ def run_fold(task: FoldTask, trials: Sequence[TrialFeatures]) -> list[CellResult
     train = [trials[i] for i in train_indices(len(trials), task.test)]
     test = trials[task.test]
     out: list[CellResult] = []
-    for w in task.windows_s:
-        if not applicable(task.feature_set, w):
-            continue
+    for w in windows_for(task.feature_set, task.windows_s):
         X_train = [t.matrix(task.feature_set, w) for t in train]
         y_train = [t.y for t in train]
         X_test = test.matrix(task.feature_set, w)
@@ -377,6 +384,7 @@ def run_study(
     trials and scored on-line on these, beside the same scenes' position-level features.
     """
     t0 = time.perf_counter()
+    cpu0 = _cpu_s()
     config = config if config is not None else PipelineConfig.defaults()
     windows = tuple(float(w) for w in windows_s)
     n_trials = len(truths) if truths is not None else trials
@@ -419,6 +427,7 @@ def run_study(
             "l2": float(l2),
             "max_iter": int(max_iter),
             "tol": float(tol),
+            "tree": _tree_settings(),
             "rate_hz": rate_hz,
             "jobs": jobs,
             "observations": int(sum(t.n_obs for t in trial_feats)),
@@ -469,6 +478,9 @@ def run_study(
         "features": round(t_features, 2),
         "sweep": round(t_sweep, 2),
         "total": round(time.perf_counter() - t0, 2),
+        # This process plus finished pool workers: the wall time on an otherwise idle machine is
+        # about cpu / jobs.
+        "cpu": round(_cpu_s() - cpu0, 2),
     }
     (out_dir / "results.json").write_text(json.dumps(_json_ready(results), indent=1, sort_keys=True) + "\n")
     figures: list[str] = []
@@ -482,12 +494,28 @@ def run_study(
     return StudyResult(out_dir=out_dir, results=results, trials=trial_feats, cells=cells)
 
 
+def _cpu_s() -> float:
+    """CPU seconds of this process and of its waited-for children (the pool's workers)."""
+    import resource
+
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
+def _tree_settings() -> dict:
+    from models.baselines import DecisionTreeBaseline
+
+    tree = DecisionTreeBaseline()
+    return {k: getattr(tree, k) for k in ("max_depth", "min_samples_leaf", "class_weight")}
+
+
 def _task_cost(task: FoldTask, trials: Sequence[TrialFeatures]) -> float:
     width = sum(
         {"S": 5, "D": 5, "I": trials[0].indicator.shape[1], "P": trials[0].progress.shape[1]}[b]
         for b in FEATURE_SETS[task.feature_set]
     )
-    return width * len(task.windows_s)
+    return width * len(windows_for(task.feature_set, task.windows_s))
 
 
 def _timing_examples(
@@ -646,7 +674,7 @@ def _grid_table(rows: Sequence[dict], method: str, key: str, std_key: str | None
         for w in windows:
             r = find_row(rows, fs, w, method)
             if r is None:
-                cells.append("n/a")
+                cells.append("=" if "D" not in FEATURE_SETS[fs] else "n/a")
             else:
                 cells.append(_pm(r[key], r[std_key] if std_key else None, digits))
         lines.append(f"| {fs} | " + " | ".join(cells) + " |")
@@ -660,7 +688,10 @@ def _never_table(rows: Sequence[dict], method: str, windows, sets) -> str:
         cells = []
         for w in windows:
             r = find_row(rows, fs, w, method)
-            cells.append("n/a" if r is None else f"{r['never_correct']}/{r['segments']}")
+            if r is None:
+                cells.append("=" if "D" not in FEATURE_SETS[fs] else "n/a")
+            else:
+                cells.append(f"{r['never_correct']}/{r['segments']}")
         lines.append(f"| {fs} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -675,12 +706,15 @@ def format_report(results: dict, figures: Sequence[str] = ()) -> str:
         "",
         f"{s['trials']} position-level trials ({s['observations']} observations at {rate:g} Hz), "
         f"seed {s['seed']}; CRF l2 = {s['l2']:g}, at most {s['max_iter']} L-BFGS iterations. "
-        "Each fold trains on every trial but one and tests on the one left out.",
+        "Each fold trains on every trial but one and tests on the one left out. Decision tree: "
+        + ", ".join(f"{k} {v}" for k, v in s.get("tree", {}).items())
+        + ".",
         "",
         "TTCC (time to correct classification) counts observations from a goal change to the first label "
         "that stays correct until the goal ends; it is averaged over a fold's goal segments, then mean ± std "
         f"over folds (1 observation = {1 / rate:g} s). Goals never steadily correct are counted separately "
-        "(`never`). `n/a`: the set has no features at that window (w = 0 disables the D block).",
+        "(`never`). `n/a`: the set has no features at that window (w = 0 disables the D block); a set "
+        "without D does not depend on w and is run once, at the smallest w (`=`: same as there).",
         "",
     ]
     best = results["best"]
@@ -772,7 +806,7 @@ def format_report(results: dict, figures: Sequence[str] = ()) -> str:
     rt = results["runtime_s"]
     lines += [
         f"Runtime: {rt.get('total', 0):.1f} s (features {rt.get('features', 0):.1f} s, sweep "
-        f"{rt.get('sweep', 0):.1f} s) with {s['jobs']} worker(s).",
+        f"{rt.get('sweep', 0):.1f} s) with {s['jobs']} worker(s); CPU time {rt.get('cpu', 0):.1f} s.",
         "",
     ]
     return "\n".join(lines)

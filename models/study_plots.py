@@ -49,7 +49,10 @@ def _sweep_panel(ax, results: dict, method: str, key: str, std_key: str, title: 
     for i, fs in enumerate(s["feature_sets"]):
         w, m, sd = _series(results["rows"], fs, method, key, std_key, s["windows_s"])
         if w.size:
-            ax.errorbar(w, m, yerr=sd, marker=MARKERS[i % len(MARKERS)], capsize=3, label=fs, linewidth=1.2)
+            line = ax.errorbar(w, m, yerr=sd, marker=MARKERS[i % len(MARKERS)], capsize=3, label=fs, linewidth=1.2)
+            if w.size == 1 and len(s["windows_s"]) > 1:
+                # A set without deltas is the same at every w: carry its one value across.
+                ax.hlines(m[0], min(s["windows_s"]), max(s["windows_s"]), colors=line[0].get_color(), linestyles=":")
     ax.set_title(title)
     ax.set_xlabel("delta window w (s)")
     ax.set_ylabel(ylabel)

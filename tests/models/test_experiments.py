@@ -228,12 +228,17 @@ def rendered_scene(tmp_path_factory):
     return scene, truth
 
 
-def test_sequences_from_videos_match_the_position_level_features(rendered_scene):
+@pytest.fixture(scope="module")
+def perceived(rendered_scene):
     from models.experiments import sequences_from_videos
 
     scene, truth = rendered_scene
     (video,) = sequences_from_videos([scene], PipelineConfig.defaults())
-    position = trial_features_from_truth(truth, PipelineConfig.defaults())
+    return video, trial_features_from_truth(truth, PipelineConfig.defaults())
+
+
+def test_sequences_from_videos_match_the_position_level_features(perceived):
+    video, position = perceived
     assert video.n_obs == position.n_obs
     np.testing.assert_array_equal(video.y, position.y)
     np.testing.assert_array_equal(video.segment_start_index, position.segment_start_index)
@@ -243,8 +248,8 @@ def test_sequences_from_videos_match_the_position_level_features(rendered_scene)
     assert np.median(err) < 0.02
 
 
-def test_study_reports_perception_beside_position_level(rendered_scene, tiny_truths, tmp_path):
-    scene, _ = rendered_scene
+def test_study_reports_perception_beside_position_level(perceived, tiny_truths, tmp_path):
+    video, _ = perceived
     result = run_study(
         tmp_path,
         truths=tiny_truths,
@@ -253,12 +258,22 @@ def test_study_reports_perception_beside_position_level(rendered_scene, tiny_tru
         jobs=1,
         progress=False,
         max_iter=40,
-        video_dirs=[scene],
+        video_sequences=[video],
         plots=False,
     )
-    video = result.results["video"]
-    assert video["feature_set"] == "S+D" and video["w_s"] == 2.0
-    for key in ("perception", "position_same_scenes"):
-        assert video[key]["scenes"] == 1
-        assert 0.0 <= video[key]["accuracy_mean"] <= 1.0
+    scores = result.results["video"]
+    assert scores["feature_set"] == "S+D" and scores["w_s"] == 2.0
+    assert scores["perception"]["scenes"] == 1
+    assert 0.0 <= scores["perception"]["accuracy_mean"] <= 1.0
     assert "Through perception" in (tmp_path / "report.md").read_text()
+
+
+def test_video_comparison_scores_the_same_scenes_both_ways(perceived, tiny_study):
+    video, position = perceived
+    _, study = tiny_study
+    out = experiments.video_comparison(
+        study.trials, [video], "S+D", 2.0, l2=1.0, max_iter=40, position_twins=[position]
+    )
+    for key in ("perception", "position_same_scenes"):
+        assert out[key]["scenes"] == 1 and out[key]["segments"] == 2
+        assert 0.0 <= out[key]["accuracy_mean"] <= 1.0
