@@ -1,0 +1,185 @@
+"""`boxintent process` and `replay` through the real CLI: output contract, determinism, on-line, replay.
+
+All runs use the session's `short_scene` (one goal, 640x480 at 15 fps) and its processed
+outputs; each extra run here happens once per session.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline.records import LABELS
+from tests.conftest import run_cli
+
+CSV_OUTPUTS = ("tracks.csv", "pushes.csv", "timeline.csv")
+PREFIX_FRAMES = 150
+
+
+def _rows(path: Path) -> tuple[list[str], list[list[str]]]:
+    rows = list(csv.reader(io.StringIO(path.read_text())))
+    return rows[0], rows[1:]
+
+
+def _fps(scene: Path) -> float:
+    return float(json.loads((scene / "truth.json").read_text())["video"]["fps"])
+
+
+@pytest.fixture(scope="module")
+def second_run(short_scene, tmp_path_factory):
+    """The same video and config processed again (stdout kept for the segment table)."""
+    out = tmp_path_factory.mktemp("second") / "run"
+    result = run_cli("process", str(short_scene / "scene.mp4"), "--out", str(out), "--quiet")
+    assert result.returncode == 0, result.stderr
+    return out, result
+
+
+@pytest.fixture(scope="module")
+def prefix_run(short_scene, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("prefix") / "run"
+    result = run_cli(
+        "process", str(short_scene / "scene.mp4"), "--out", str(out), "--quiet", "--max-frames", str(PREFIX_FRAMES)
+    )
+    assert result.returncode == 0, result.stderr
+    return out
+
+
+# --- output contract ------------------------------------------------------------------------------
+
+
+def test_tracks_csv_contract(processed_short_scene, short_scene):
+    header, rows = _rows(processed_short_scene / "tracks.csv")
+    assert header[:6] == ["frame", "t_s", "track_id", "color", "x_m", "y_m"]
+    assert rows
+    frames = [int(r[0]) for r in rows]
+    assert frames[0] >= 0 and frames == sorted(frames)
+    fps = _fps(short_scene)
+    for r in rows:
+        assert float(r[1]) == pytest.approx(int(r[0]) / fps, abs=1e-6)
+        assert r[3] in ("red", "green", "blue")
+        assert np.isfinite([float(r[4]), float(r[5])]).all()
+    # A box of the scene is inside the arena (radius 1.5 m plus its wall).
+    xy = np.array([[float(r[4]), float(r[5])] for r in rows])
+    assert np.hypot(xy[:, 0], xy[:, 1]).max() < 1.5 * 1.2
+
+
+def test_pushes_csv_contract(processed_short_scene):
+    header, rows = _rows(processed_short_scene / "pushes.csv")
+    assert header == ["track_id", "color", "t_start_s", "t_end_s", "x_start_m", "y_start_m", "x_end_m", "y_end_m"]
+    assert rows, "the scene has pushes"
+    track_ids = {r[2] for r in _rows(processed_short_scene / "tracks.csv")[1]}
+    for r in rows:
+        assert r[0] in track_ids
+        assert float(r[2]) < float(r[3])
+        assert np.isfinite([float(v) for v in r[4:]]).all()
+
+
+def test_timeline_csv_contract(processed_short_scene):
+    header, rows = _rows(processed_short_scene / "timeline.csv")
+    assert header == ["t_s", "label", "p_to_line", "p_to_wall", "p_to_groups"]
+    t = np.array([float(r[0]) for r in rows])
+    assert t[0] == 0.0
+    np.testing.assert_allclose(np.diff(t), 0.5, atol=1e-9)
+    p = np.array([[float(v) for v in r[2:]] for r in rows])
+    assert (p >= 0).all() and (p <= 1).all()
+    np.testing.assert_allclose(p.sum(axis=1), 1.0, atol=1e-5)
+    labels = [r[1] for r in rows]
+    assert set(labels) <= set(LABELS)
+    assert labels == [LABELS[i] for i in p.argmax(axis=1)]
+
+
+def test_timeline_covers_the_video(processed_short_scene, short_scene):
+    frames = max(int(r[0]) for r in _rows(processed_short_scene / "tracks.csv")[1]) + 1
+    last_t = float(_rows(processed_short_scene / "timeline.csv")[1][-1][0])
+    video_end = (frames - 1) / _fps(short_scene)
+    assert video_end - 0.5 < last_t <= video_end + 1e-9
+
+
+def test_timeline_png_written(processed_short_scene):
+    data = (processed_short_scene / "timeline.png").read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 1000
+
+
+def test_segment_table_printed(second_run):
+    out, result = second_run
+    lines = [ln.split() for ln in result.stdout.strip().splitlines()]
+    assert lines[0][:3] == ["start_s", "end_s", "label"]
+    segments = lines[1:]
+    assert segments and all(s[2] in LABELS for s in segments)
+    starts, ends = [float(s[0]) for s in segments], [float(s[1]) for s in segments]
+    assert starts[0] == 0.0 and starts[1:] == ends[:-1]
+    # Segments are the timeline's runs of one label.
+    _, rows = _rows(out / "timeline.csv")
+    runs = sum(1 for a, b in zip(rows, rows[1:], strict=False) if a[1] != b[1]) + 1
+    assert len(segments) == runs
+
+
+# --- determinism, on-line ---------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", CSV_OUTPUTS)
+def test_same_input_same_bytes(name, processed_short_scene, second_run):
+    out, _ = second_run
+    assert (out / name).read_bytes() == (processed_short_scene / name).read_bytes()
+
+
+def test_max_frames_timeline_is_a_prefix_of_the_full_run(processed_short_scene, prefix_run, short_scene):
+    """On-line: a row at t_s never uses frames after t_s, so stopping early changes no earlier row."""
+    _, part = _rows(prefix_run / "timeline.csv")
+    _, full = _rows(processed_short_scene / "timeline.csv")
+    assert part and len(part) < len(full)
+    assert part == full[: len(part)]
+    assert float(part[-1][0]) <= (PREFIX_FRAMES - 1) / _fps(short_scene) + 1e-9
+    frames = {int(r[0]) for r in _rows(prefix_run / "tracks.csv")[1]}
+    assert max(frames) == PREFIX_FRAMES - 1
+
+
+# --- replay -------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module", params=["detections", "tracks", "features"])
+def replayed(request, processed_short_scene, tmp_path_factory):
+    out = tmp_path_factory.mktemp(f"replay_{request.param}") / "run"
+    result = run_cli("replay", str(processed_short_scene / "run.mcap"), "--from", request.param, "--out", str(out))
+    assert result.returncode == 0, result.stderr
+    assert "Traceback" not in result.stderr
+    return out
+
+
+@pytest.mark.parametrize("name", CSV_OUTPUTS)
+def test_replay_reproduces_the_run_byte_for_byte(name, replayed, processed_short_scene):
+    assert (replayed / name).read_bytes() == (processed_short_scene / name).read_bytes()
+
+
+def test_replay_writes_a_finished_log_naming_its_source(replayed, processed_short_scene):
+    from mcap.reader import make_reader
+
+    from pipeline.mcap_log import TOPIC_CONFIG, read_log
+
+    with open(replayed / "run.mcap", "rb") as fh:
+        assert make_reader(fh).get_summary() is not None
+    config = next(iter(read_log(replayed / "run.mcap", topics=[TOPIC_CONFIG]))).value
+    assert config["config"]["run"]["source_log"] == str(processed_short_scene / "run.mcap")
+    assert config["config"]["run"]["command"].startswith("replay --from ")
+
+
+def test_replay_with_a_changed_config_changes_the_outputs(processed_short_scene, tmp_path):
+    """The byte-identity above is not vacuous: other push thresholds give other pushes."""
+    from pipeline.config import config_to_toml, load_config
+
+    config = load_config(None)
+    rest_s = config.push.min_rest_s
+    text = config_to_toml(config).replace(f"min_rest_s = {rest_s!r}", f"min_rest_s = {rest_s * 0.4!r}")
+    assert text != config_to_toml(config)
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(text)
+    out = tmp_path / "o"
+    result = run_cli("replay", str(processed_short_scene / "run.mcap"), "--from", "tracks", "--out", str(out),
+                     "--config", str(cfg))
+    assert result.returncode == 0, result.stderr
+    assert (out / "pushes.csv").read_bytes() != (processed_short_scene / "pushes.csv").read_bytes()
