@@ -164,6 +164,8 @@ def perceive_scene(scene_dir: Path, *, config, progress: bool = False) -> tuple[
         last_t_ns = vf.t_ns
         _collect(steps, tracks_by_frame, pushes)
     _collect(stages.finish(last_t_ns=last_t_ns), tracks_by_frame, pushes)
+    # Pushes that ended too close to the end of the video for the full rest time to pass.
+    pushes += [p for p in stages.push_detector.finish() if p not in pushes]
     return truth, tracks_by_frame, pushes
 
 
@@ -194,7 +196,8 @@ def eval_tracking(
 
 
 def format_scores(rows: list[TrackingScores]) -> str:
-    head = f"{'scene':<28} {'frames':>6} {'MOTA':>6} {'IDF1':>6} {'IDsw':>5} {'err_r':>6} {'pushP':>6} {'pushR':>6} {'pushF1':>6}"
+    head = (f"{'scene':<28} {'frames':>6} {'MOTA':>6} {'IDF1':>6} {'IDsw':>5} {'err_r':>6} {'pushP':>6} "
+            f"{'pushR':>6} {'pushF1':>6}")
     lines = [head]
     for r in rows:
         lines.append(

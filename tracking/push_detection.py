@@ -1,28 +1,37 @@
-"""Push detection: stop hysteresis on each box's speed.
+"""Push detection: rest/moving hysteresis on each box's position.
 
-A box starts *moving* once its speed stays above `move_speed_mps` for `min_move_s`; it has
-been *pushed* once it then stays below `rest_speed_mps` for `min_rest_s` (a shorter pause
-does not end the push). The push starts where and when the speed first exceeded the move
-speed and ends where and when the rest period began. A push shorter than
-`min_push_dist_m` (start to end) is jitter and yields no event.
+A box is *at rest* while its smoothed positions over the last `min_rest_s` seconds of visible
+time stay within `rest_radius_m` of their median (a fraction `rest_outlier_frac` of stray positions
+is tolerated). From rest it starts *moving* once its smoothed position leaves the rest
+position by more than `move_dist_m`; it has been *pushed* once it is at rest again. The push
+starts where the box rested and when its smoothed position was last near there, and ends
+where it came to rest and when it first arrived there (the first of the positions that stay
+near the new rest position). A push shorter than `min_push_dist_m` (start to end) is
+jitter and yields no event.
 
-Speed. The Kalman velocity of a track lags a start or stop by the filter's time constant
-and is damped artificially while a box is hidden, so it is not used. Instead each sample
-is the least-squares line through the visible positions of the last `speed_window_s`
-seconds: its slope is the velocity and the line passes through the mean position at the
-mean time, so the estimate is attributed to that time (a centred finite difference, no
-lag in the reported times, only a delay of about half a window in reporting them).
+Why positions rather than a speed threshold. Pushes that turn a box are slowed to a few
+cm/s, and mid-push pauses last up to ~1.5 s. A speed threshold low enough for slow pushes
+sits inside the speed noise, and every noisy sample above the rest speed restarts the rest
+clock. Spread of positions over a rest window averages the noise over many samples: a box
+at rest spreads by its detection noise only (a few mm to ~1 cm), a box pushed even at
+0.03 m/s spreads by ~4 cm over a 2.5 s window. `min_rest_s` is longer than the longest
+mid-push pause plus the time a starting or stopping box spends within `rest_radius_m` of
+its stop, so a pause does not split a push; the end time is taken from the positions, so
+this wait delays when a push is reported but not the end time reported.
+
+Smoothed position and velocity come from the least-squares line through the visible
+positions of the last `speed_window_s` seconds (`WindowSpeed`): the line passes through the
+mean position at the mean time, so each estimate is attributed to that time.
 
 Occlusion. Hidden samples (track.visible False) are ignored: they neither start nor end a
-push, and rest time does not accumulate while a box is hidden. A box that reappears more
-than `min_push_dist_m` from where it was last seen was pushed while hidden: if it was at
-rest, a push starts at its last visible time and position; if it was pausing mid-push,
-the pause is over.
+push, and rest time counts visible time only, so a box hidden by the person never comes to
+rest while hidden. A box that reappears more than `move_dist_m` from where it was last
+seen, while at rest, was pushed while hidden: the push starts at its last visible time and
+position.
 
-Units. Thresholds are absolute (m/s, m): people push boxes at similar speeds whatever the
-arena size, and the defaults sit between detection noise (about 1% of an arena radius of
-0.8-2.0 m, i.e. speed noise of at most ~0.02 m/s over a 1 s window) and push speeds of
-0.2-0.5 m/s.
+Units. Thresholds are absolute (m, s): people push boxes at similar speeds whatever the
+arena size, and the defaults sit between detection noise (at most ~1 cm for arenas of
+0.8-2.0 m radius seen at 320x240 or more) and push displacements.
 """
 
 from __future__ import annotations
@@ -39,23 +48,24 @@ from pipeline.records import NS_PER_S, ActivePush, PushEvent, Track
 
 @dataclass(frozen=True, slots=True)
 class PushParams:
-    move_speed_mps: float = 0.12
-    rest_speed_mps: float = 0.06
-    min_move_s: float = 0.3
-    min_rest_s: float = 1.0
-    min_push_dist_m: float = 0.1
+    move_dist_m: float = 0.04
+    rest_radius_m: float = 0.025
+    min_rest_s: float = 2.5
+    rest_outlier_frac: float = 0.1
+    min_push_dist_m: float = 0.05
     speed_window_s: float = 1.0
 
     def __post_init__(self) -> None:
-        for key in ("move_speed_mps", "rest_speed_mps", "min_move_s", "min_rest_s", "min_push_dist_m",
-                    "speed_window_s"):
+        for key in ("move_dist_m", "rest_radius_m", "min_rest_s", "min_push_dist_m", "speed_window_s"):
             value = getattr(self, key)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ConfigError(f"push.{key} must be a finite number > 0, got {value!r}")
-        if self.rest_speed_mps >= self.move_speed_mps:
+        f = self.rest_outlier_frac
+        if not (isinstance(f, (int, float)) and 0.0 <= f < 0.5):
+            raise ConfigError(f"push.rest_outlier_frac must be in [0, 0.5), got {f!r}")
+        if self.rest_radius_m >= self.move_dist_m:
             raise ConfigError(
-                f"push.rest_speed_mps must be < move_speed_mps ({self.move_speed_mps}), "
-                f"got {self.rest_speed_mps}"
+                f"push.rest_radius_m must be < move_dist_m ({self.move_dist_m}), got {self.rest_radius_m}"
             )
 
 
@@ -84,15 +94,6 @@ class WindowSpeed:
         self._t.clear()
         self._xy.clear()
 
-    def settled_since(self, radius_m: float) -> tuple[float, tuple[float, float]] | None:
-        """Earliest window point after which every point lies within `radius_m` of the last one."""
-        if not self._t:
-            return None
-        xy = np.array(self._xy, dtype=float)  # (n,2)
-        far = np.flatnonzero(np.linalg.norm(xy - xy[-1], axis=1) > radius_m)
-        k = int(far[-1]) + 1 if len(far) else 0
-        return self._t[k], self._xy[k]
-
     def add(self, t_s: float, xy_m: tuple[float, float]) -> SpeedSample | None:
         """Add a visible position; return the estimate once the window spans half its length."""
         self._t.append(t_s)
@@ -112,6 +113,88 @@ class WindowSpeed:
         return SpeedSample(t_mean, (float(xy_mean[0]), float(xy_mean[1])), (float(v[0]), float(v[1])))
 
 
+@dataclass(frozen=True, slots=True)
+class Rest:
+    """A box found at rest: where (median position) and since when (first position near it)."""
+
+    t_since_s: float
+    xy_m: tuple[float, float]
+
+
+class RestWindow:
+    """Recent visible positions of one box and the at-rest test over `min_rest_s` of visible time.
+
+    Positions are kept for `horizon_s` seconds of wall time; the gap across a hidden spell
+    does not count as rest time.
+    """
+
+    def __init__(self, min_rest_s: float, radius_m: float, outlier_frac: float, horizon_s: float) -> None:
+        self.min_rest_s = min_rest_s
+        self.radius_m = radius_m
+        self.outlier_frac = outlier_frac
+        self.horizon_s = horizon_s
+        self._t: deque[float] = deque()
+        self._xy: deque[tuple[float, float]] = deque()
+        self._after_gap: deque[bool] = deque()  # True: a hidden spell lies between this and the previous
+
+    def add(self, t_s: float, xy_m: tuple[float, float], *, after_gap: bool) -> None:
+        self._t.append(t_s)
+        self._xy.append(xy_m)
+        self._after_gap.append(after_gap)
+        while self._t[0] < t_s - self.horizon_s - 1e-9:
+            self._t.popleft()
+            self._xy.popleft()
+            self._after_gap.popleft()
+
+    def rest(self, min_rest_s: float | None = None) -> Rest | None:
+        """The rest the box is in now, or None when it moved within the last `min_rest_s` visible
+        seconds (default: the window's own `min_rest_s`)."""
+        min_rest_s = self.min_rest_s if min_rest_s is None else min_rest_s
+        n = len(self._t)
+        if n < 3:
+            return None
+        t = np.fromiter(self._t, dtype=float)  # (n,)
+        dt = np.diff(t)
+        dt[np.fromiter(self._after_gap, dtype=bool)[1:]] = 0.0
+        visible_s = np.concatenate((np.cumsum(dt[::-1])[::-1], [0.0]))  # (n,) visible time from sample k to now
+        first = np.flatnonzero(visible_s >= min_rest_s - 1e-9)
+        if len(first) == 0:
+            return None
+        k0 = int(first[-1])
+        xy = np.array(self._xy, dtype=float)  # (n,2)
+        med = np.median(xy[k0:], axis=0)
+        d = np.linalg.norm(xy - med, axis=1)  # (n,)
+        if float(np.quantile(d[k0:], 1.0 - self.outlier_frac)) > self.radius_m:
+            return None
+        # Arrival: just after the last position, before the rest window, that lay outside the radius.
+        # The tolerated outliers may include the tail of the arrival at the window's start: skip
+        # that run too, so the end is not dated early by up to outlier_frac * min_rest_s.
+        far = np.flatnonzero(d[:k0] > self.radius_m)
+        k_arrive = int(far[-1]) + 1 if len(far) else 0
+        k_arrive += int(np.argmax(d[k_arrive:] <= self.radius_m))
+        return Rest(float(t[k_arrive]), (float(med[0]), float(med[1])))
+
+
+def raw_arrival_s(t_s: np.ndarray, xy_m: np.ndarray, rest_xy_m: tuple[float, float], radius_m: float) -> float | None:
+    """Time of the first raw position after which the box stays within `radius_m` of `rest_xy_m`.
+
+    t_s (n,), xy_m (n,2) visible positions, oldest first. A median of three neighbours stands
+    for each position, so one stray detection does not postpone the arrival. None if the
+    newest position is not near the rest position.
+    """
+    n = t_s.shape[0]
+    if n == 0:
+        return None
+    if n >= 3:
+        stack = np.stack((xy_m[:-2], xy_m[1:-1], xy_m[2:]))  # (3, n-2, 2)
+        xy_m = np.concatenate((xy_m[:1], np.median(stack, axis=0), xy_m[-1:]))
+    far = np.linalg.norm(xy_m - np.asarray(rest_xy_m), axis=1) > radius_m
+    if far[-1]:
+        return None
+    k = int(np.flatnonzero(far)[-1]) + 1 if far.any() else 0
+    return float(t_s[k])
+
+
 def _ns(t_s: float) -> int:
     return int(round(t_s * NS_PER_S))
 
@@ -125,13 +208,15 @@ class PushHysteresis:
         self.params = params
         self.moving = False
         self._speed = WindowSpeed(params.speed_window_s)
-        self._move_since: SpeedSample | None = None
+        self._window = RestWindow(params.min_rest_s, params.rest_radius_m, params.rest_outlier_frac,
+                                  horizon_s=2.0 * params.min_rest_s + params.speed_window_s)
+        self._anchor: tuple[float, float] | None = None  # where the box rests (before a push starts)
+        self._near_anchor_t: float | None = None  # last time the smoothed position was near it
         self._start: tuple[float, tuple[float, float]] | None = None
-        self._rest_since: SpeedSample | None = None
-        self._rest_s = 0.0
-        self._last_rest_t: float | None = None
         self._last_visible: tuple[float, tuple[float, float]] | None = None
+        self._raw: deque[tuple[float, tuple[float, float]]] = deque()  # visible (t_s, xy_m)
         self._hidden = False
+        self._gap_pending = False
         self.xy_m: tuple[float, float] = (0.0, 0.0)
         self.v_mps: tuple[float, float] = (0.0, 0.0)
 
@@ -144,76 +229,75 @@ class PushHysteresis:
             self._hidden = True
             return None
         if self._hidden:
+            self._gap_pending = True
             self._hidden = False
-            self._last_rest_t = None  # hidden time is not rest time
             if self._last_visible is not None:
                 t_prev, xy_prev = self._last_visible
                 jump = math.hypot(track.xy_m[0] - xy_prev[0], track.xy_m[1] - xy_prev[1])
-                if jump >= p.min_push_dist_m:
-                    if self.moving:
-                        self._rest_since = None  # it moved while hidden: the pause is over
-                    else:
-                        self._begin(t_prev, xy_prev)
-                elif self.moving and self._rest_since is None:
-                    # Back where it vanished: it had stopped by then. The window lags, so
-                    # recover when it settled from the positions seen just before hiding;
-                    # only that visible time counts as rest.
-                    settled = self._speed.settled_since(p.rest_speed_mps * p.speed_window_s)
-                    if settled is not None:
-                        self._rest_since = SpeedSample(settled[0], settled[1], (0.0, 0.0))
-                        self._rest_s = t_prev - settled[0]
+                if jump > p.move_dist_m and not self.moving:
+                    self._begin(t_prev, self._anchor if self._anchor is not None else xy_prev)
                 if t_s - t_prev > p.speed_window_s:
                     self._speed.clear()
         self._last_visible = (t_s, track.xy_m)
+        self._raw.append((t_s, track.xy_m))
+        while self._raw[0][0] < t_s - self._window.horizon_s - 1e-9:
+            self._raw.popleft()
         sample = self._speed.add(t_s, track.xy_m)
         if sample is None:
             return None
         self.v_mps = sample.v_mps
-        speed = sample.speed_mps
+        # The rest test runs on the smoothed positions: raw detections of a still box scatter by
+        # up to ~1 cm, their window means by a few mm.
+        self._window.add(sample.t_s, sample.xy_m, after_gap=self._gap_pending)
+        self._gap_pending = False
+        rest = self._window.rest()
+        if self.moving:
+            return self._finish(rest) if rest is not None else None
+        if rest is not None:
+            self._anchor = rest.xy_m
+        if self._anchor is None:
+            self._anchor = sample.xy_m
+        off = math.hypot(sample.xy_m[0] - self._anchor[0], sample.xy_m[1] - self._anchor[1])
+        if off <= p.rest_radius_m or self._near_anchor_t is None:
+            self._near_anchor_t = sample.t_s
+        if off > p.move_dist_m:
+            self._begin(self._near_anchor_t, self._anchor)
+        return None
+
+    def finish(self) -> PushEvent | None:
+        """End of stream: a moving box that has been still for at least half a speed window ends
+        its push now (the stream stopped before the full rest time could pass)."""
         if not self.moving:
-            if speed > p.move_speed_mps:
-                if self._move_since is None:
-                    self._move_since = sample
-                if sample.t_s - self._move_since.t_s >= p.min_move_s:
-                    self._begin(self._move_since.t_s, self._move_since.xy_m)
-            else:
-                self._move_since = None
             return None
-        if speed >= p.rest_speed_mps:
-            self._rest_since = None  # a pause shorter than min_rest_s does not end the push
-            return None
-        if self._rest_since is None:
-            self._rest_since = sample
-            self._rest_s = 0.0
-        elif self._last_rest_t is not None:
-            self._rest_s += sample.t_s - self._last_rest_t
-        self._last_rest_t = sample.t_s
-        if self._rest_s < p.min_rest_s:
-            return None
-        return self._finish()
+        rest = self._window.rest(min(self.params.min_rest_s, 0.5 * self.params.speed_window_s))
+        return self._finish(rest) if rest is not None else None
 
     def _begin(self, t_s: float, xy_m: tuple[float, float]) -> None:
         self.moving = True
         self._start = (t_s, xy_m)
-        self._rest_since = None
-        self._move_since = None
 
-    def _finish(self) -> PushEvent | None:
-        assert self._start is not None and self._rest_since is not None
-        (t0, xy0), end = self._start, self._rest_since
+    def _finish(self, rest: Rest) -> PushEvent | None:
+        assert self._start is not None
+        t0, xy0 = self._start
+        # The smoothed positions date the arrival well under detection noise; right before a
+        # hidden spell their window is one-sided and lags, where the raw positions still date it.
+        raw_t = np.fromiter((r[0] for r in self._raw), dtype=float, count=len(self._raw))
+        raw_xy = np.array([r[1] for r in self._raw], dtype=float).reshape(-1, 2)
+        t_raw = raw_arrival_s(raw_t, raw_xy, rest.xy_m, self.params.rest_radius_m)
+        t_end = rest.t_since_s if t_raw is None else min(rest.t_since_s, t_raw)
         self.moving = False
         self._start = None
-        self._rest_since = None
-        self._move_since = None
-        if math.hypot(end.xy_m[0] - xy0[0], end.xy_m[1] - xy0[1]) < self.params.min_push_dist_m:
+        self._anchor = rest.xy_m
+        self._near_anchor_t = None
+        if math.hypot(rest.xy_m[0] - xy0[0], rest.xy_m[1] - xy0[1]) < self.params.min_push_dist_m:
             return None
         return PushEvent(
             track_id=self.track_id,
             color=self.color,
             t_start_ns=_ns(t0),
-            t_end_ns=_ns(end.t_s),
+            t_end_ns=_ns(max(t_end, t0)),
             start_xy_m=xy0,
-            end_xy_m=end.xy_m,
+            end_xy_m=rest.xy_m,
         )
 
     def active(self) -> ActivePush | None:
@@ -254,13 +338,21 @@ class PushDetector:
         self._pushes.extend(events)
         return events
 
+    def finish(self) -> list[PushEvent]:
+        """End of stream: the pushes of boxes that stopped shortly before the last frame (too
+        recently for `min_rest_s` to pass). Call once, after the last `update`."""
+        events = [e for e in (d.finish() for d in self._per_track.values()) if e is not None]
+        events.sort(key=lambda e: (e.t_end_ns, e.track_id))
+        self._pushes.extend(events)
+        return events
+
     @property
     def pushes(self) -> list[PushEvent]:
         """Finished pushes, oldest first."""
         return list(self._pushes)
 
     def active(self) -> list[ActivePush]:
-        """Pushes in progress (box moving, or paused for less than min_rest_s), by track id."""
+        """Pushes in progress (box moving, or still for less than min_rest_s), by track id."""
         out = [a for a in (d.active() for d in self._per_track.values()) if a is not None]
         return sorted(out, key=lambda a: a.track_id)
 
@@ -276,8 +368,9 @@ def detect_pushes_from_positions(
     """Run `PushDetector` over known trajectories (e.g. simulated ground truth).
 
     t_s (T,) seconds, ids (N,), colors (N,), xy_m (T,N,2) metres, visible (T,N) bool or
-    None (all visible). Returns the finished pushes, oldest first; a push still in
-    progress at the last frame is not reported. Used so that training data built from
+    None (all visible). Returns the finished pushes, oldest first, including those of
+    boxes that came to rest just before the last frame (`PushDetector.finish`); a box still
+    moving at the last frame gives no push. Used so that training data built from
     positions and the video pipeline share one push definition.
     """
     t_s = np.asarray(t_s, dtype=float).reshape(-1)
@@ -306,4 +399,5 @@ def detect_pushes_from_positions(
                 for i in range(N)
             ]
         )
+    detector.finish()
     return detector.pushes

@@ -39,21 +39,70 @@ def test_simple_push_gives_one_event_with_start_and_end():
     assert np.hypot(*ev.end_xy_m) == pytest.approx(0.6, abs=0.05)
 
 
-@pytest.mark.parametrize(
-    "pause_s, n_events",
-    [(0.4, 1), (0.7, 1), (2.0, 2), (3.0, 2)],
-)
-def test_pause_mid_push(pause_s, n_events):
+def accel_profile(moves: list[tuple[float, float]], *, v_mps: float, a_mps2: float = 0.8, rest_s: float = 2.0,
+                  fps: float = FPS):
+    """(T,) times, (T,1,2) positions: rest, then moves of `length_m` (trapezoidal speed, accel
+    `a_mps2`) each followed by `pause_s` still -> also the times each move ends."""
+    t_parts, s_parts, ends = [np.arange(0.0, rest_s, 1.0 / fps)], [np.zeros(int(np.ceil(rest_s * fps)))], []
+    t0, s0 = t_parts[0][-1] + 1.0 / fps, 0.0
+    for length_m, pause_s in moves:
+        t_acc = min(v_mps / a_mps2, np.sqrt(length_m / a_mps2))
+        v_top = a_mps2 * t_acc
+        dur = 2 * t_acc + (length_m - a_mps2 * t_acc**2) / v_top
+        tau = np.arange(0.0, dur + pause_s, 1.0 / fps)
+        s = np.where(tau < t_acc, 0.5 * a_mps2 * tau**2,
+                     np.where(tau < dur - t_acc, 0.5 * a_mps2 * t_acc**2 + v_top * (tau - t_acc),
+                              length_m - 0.5 * a_mps2 * np.clip(dur - tau, 0.0, None) ** 2))
+        t_parts.append(t0 + tau)
+        s_parts.append(s0 + np.minimum(s, length_m))
+        ends.append(t0 + dur)
+        t0, s0 = t0 + tau[-1] + 1.0 / fps, s0 + length_m
+    t = np.concatenate(t_parts)
+    s = np.concatenate(s_parts)[: t.shape[0]]
+    return t, np.column_stack((s * np.cos(0.3), s * np.sin(0.3)))[:, None, :], ends
+
+
+@pytest.mark.parametrize("v_mps", [0.2, 0.5])
+@pytest.mark.parametrize("pause_s", [0.3, 0.8, 1.5])
+def test_mid_push_pause_does_not_split_the_push(pause_s, v_mps):
+    t, xy, ends = accel_profile([(0.4, pause_s), (0.4, 4.0)], v_mps=v_mps)
+    (ev,) = events_for(t, xy)
+    assert ev.t_start_ns / NS_PER_S == pytest.approx(2.0, abs=0.4)
+    assert ev.t_end_ns / NS_PER_S == pytest.approx(ends[-1], abs=0.5)
+    assert np.hypot(*ev.end_xy_m) == pytest.approx(0.8, abs=0.03)
+
+
+@pytest.mark.parametrize("v_mps", [0.2, 0.5])
+def test_a_rest_longer_than_min_rest_s_splits_the_push(v_mps):
     params = PushParams()
-    t, xy = profile([(2.0, 0.0), (1.5, 0.3), (pause_s, 0.0), (1.5, 0.3), (3.0, 0.0)])
-    events = events_for(t, xy, params=params)
-    assert len(events) == n_events
-    assert events[0].t_start_ns / NS_PER_S == pytest.approx(2.0, abs=0.25)
-    assert events[-1].t_end_ns / NS_PER_S == pytest.approx(5.0 + pause_s, abs=0.3)
-    if n_events == 2:
-        assert events[0].t_end_ns / NS_PER_S == pytest.approx(3.5, abs=0.3)
-        assert events[1].t_start_ns / NS_PER_S == pytest.approx(3.5 + pause_s, abs=0.25)
-        assert events[0].t_end_ns < events[1].t_start_ns
+    gap_s = params.min_rest_s + 1.0
+    t, xy, ends = accel_profile([(0.4, gap_s), (0.4, 4.0)], v_mps=v_mps)
+    first, second = events_for(t, xy, params=params)
+    assert first.t_end_ns / NS_PER_S == pytest.approx(ends[0], abs=0.5)
+    assert second.t_end_ns / NS_PER_S == pytest.approx(ends[1], abs=0.5)
+    assert first.t_end_ns < second.t_start_ns
+
+
+@pytest.mark.parametrize("v_mps", [0.03, 0.06])
+def test_slow_push_is_found(v_mps):
+    # Pushes that turn a box are slowed to a few cm/s.
+    params = PushParams()
+    t, xy, ends = accel_profile([(0.15, 4.0)], v_mps=v_mps)
+    (ev,) = events_for(t, xy, params=params)
+    # The end is dated to the arrival within rest_radius_m of the stop: earlier by up to that
+    # distance at the push speed.
+    assert ends[0] - params.rest_radius_m / v_mps - 0.2 <= ev.t_end_ns / NS_PER_S <= ends[0] + 0.3
+
+
+def test_push_ending_just_before_the_last_frame_is_reported():
+    params = PushParams()
+    t, xy, ends = accel_profile([(0.5, 0.5 * params.min_rest_s)], v_mps=0.3)
+    det = PushDetector(params)
+    for f in range(t.shape[0]):
+        assert det.update([Track(f, s_to_ns(t[f]), 1, "red", tuple(xy[f, 0]), (0.0, 0.0), True, 0.0)]) == []
+    (ev,) = det.finish()
+    assert ev.t_end_ns / NS_PER_S == pytest.approx(ends[0], abs=0.5)
+    assert det.pushes == [ev] and det.finish() == []
 
 
 @pytest.mark.parametrize("min_push_dist_m, n_events", [(0.2, 1), (0.4, 0)])
@@ -74,8 +123,10 @@ def test_detection_jitter_at_rest_gives_no_push(arena_radius_m):
 
 
 def test_a_nudge_shorter_than_min_push_dist_gives_no_push():
-    t, xy = profile([(2.0, 0.0), (0.3, 0.25), (3.0, 0.0)])  # 7.5 cm
-    assert events_for(t, xy) == []
+    params = PushParams()
+    nudge_m = 0.7 * params.min_push_dist_m
+    t, xy = profile([(2.0, 0.0), (0.3, nudge_m / 0.3), (4.0, 0.0)])
+    assert events_for(t, xy, params=params) == []
 
 
 @pytest.mark.parametrize("arena_radius_m", [0.8, 1.5, 2.0])
@@ -170,9 +221,10 @@ def test_detect_pushes_checks_shapes():
 @pytest.mark.parametrize(
     "kwargs, key",
     [
-        ({"rest_speed_mps": 0.2, "move_speed_mps": 0.1}, "rest_speed_mps"),
+        ({"rest_radius_m": 0.2, "move_dist_m": 0.1}, "rest_radius_m"),
         ({"min_rest_s": 0.0}, "min_rest_s"),
-        ({"min_move_s": -1.0}, "min_move_s"),
+        ({"move_dist_m": -1.0}, "move_dist_m"),
+        ({"rest_outlier_frac": 0.5}, "rest_outlier_frac"),
         ({"min_push_dist_m": float("nan")}, "min_push_dist_m"),
         ({"speed_window_s": 0.0}, "speed_window_s"),
     ],
