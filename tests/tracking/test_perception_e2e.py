@@ -1,0 +1,73 @@
+"""End to end on short rendered videos: calibration, detection, tracking and push detection
+scored against ground truth (MOTA, IDF1, identity switches, position error, push F1)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pytest
+
+from pipeline.config import PipelineConfig
+from tracking.evaluation import perceive_scene, score_tracks
+
+HARSH = {"light_gradient": 0.25, "vignette": 0.25, "noise_std": 8.0, "hue_jitter_deg": 10.0, "jpeg_quality": 40}
+
+
+@dataclass(frozen=True)
+class Scene:
+    name: str
+    seed: int
+    size: tuple[int, int]
+    fps: float
+    counts: tuple[int, int, int]
+    radius_m: float
+    render: dict = field(default_factory=dict)
+
+
+SCENES = (
+    Scene("default", 5101, (640, 480), 15.0, (2, 3, 2), 1.5),
+    Scene("harsh_small", 5102, (480, 360), 10.0, (3, 2, 2), 0.8,
+          {**HARSH, "arena_radius_frac_h": 0.4, "arena_center_offset_frac": (0.1, 0.05)}),
+)
+
+
+@pytest.fixture(scope="module")
+def scored(tmp_path_factory) -> dict[str, object]:
+    """Each scene rendered once (one goal, ~50 s), perceived and scored."""
+    from dataclasses import replace
+
+    from recordings.render import RenderParams, write_video
+    from recordings.simulator import simulate_scene
+    from recordings.truth import save_truth
+
+    out = {}
+    for sc in SCENES:
+        d: Path = tmp_path_factory.mktemp(f"e2e_{sc.name}")
+        truth = simulate_scene(seed=sc.seed, goals=1, rate_hz=sc.fps, boxes_per_color=sc.counts,
+                               arena_radius_m=sc.radius_m)
+        truth.video = write_video(truth, d / "scene.mp4", size=sc.size, fps=sc.fps,
+                                  params=replace(RenderParams(), **sc.render), seed=sc.seed, progress=False)
+        save_truth(truth, d / "truth.json")
+        truth, tracks, pushes = perceive_scene(d, config=PipelineConfig.defaults())
+        out[sc.name] = score_tracks(truth, tracks, pushes, scene=sc.name)
+    return out
+
+
+@pytest.mark.parametrize("name", [s.name for s in SCENES])
+def test_boxes_are_tracked_with_stable_identities(scored, name):
+    s = scored[name]
+    assert s.frames >= 250  # every frame of a ~30-50 s scene comes out of the tracker
+    assert s.mota >= 0.98, s
+    assert s.idf1 >= 0.97, s
+    assert s.id_switches <= 1, s
+    assert s.mean_pos_err_r <= 0.02, s
+
+
+@pytest.mark.parametrize("name", [s.name for s in SCENES])
+def test_pushes_are_found_with_their_ends(scored, name):
+    s = scored[name]
+    assert s.true_pushes >= 4
+    # A one-goal scene has ~5-10 pushes, so one miss or one split already costs ~0.1 of F1:
+    # the floor allows one such error, not more.
+    assert s.push_f1 >= 1.0 - 1.2 / s.true_pushes, s
