@@ -1,0 +1,77 @@
+"""Scoring against hand-built ground truth: push matching rules and track metrics."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pipeline.records import PushEvent, Track, s_to_ns
+from recordings.truth import BoxSpec, GoalSegment, SceneTruth, TruePush
+from tracking.evaluation import PUSH_MATCH_S, majority_box, score_pushes, score_tracks
+
+SIDE = 0.15
+
+
+def truth_with(box_xy_m: np.ndarray, pushes: list[TruePush], rate_hz: float = 10.0) -> SceneTruth:
+    T, N, _ = box_xy_m.shape
+    return SceneTruth(
+        seed=0, rate_hz=rate_hz, arena_radius_m=1.5, wall_thickness_m=0.05,
+        boxes=[BoxSpec(i, "red", SIDE) for i in range(N)],
+        t_s=np.arange(T) / rate_hz, box_xy_m=box_xy_m, box_angle_rad=np.zeros((T, N)),
+        person_xy_m=np.zeros((T, 2)), person_heading_rad=np.zeros(T), person_target_box=-np.ones(T, int),
+        pushing=np.zeros(T, bool), goal_index=np.zeros(T, int),
+        goal_segments=[GoalSegment("to-line", 0.0, T / rate_hz, 0.0)], pushes=pushes,
+    )
+
+
+def push(track_id: int, t_end_s: float, end_xy: tuple[float, float]) -> PushEvent:
+    return PushEvent(track_id, "red", s_to_ns(max(0.0, t_end_s - 2.0)), s_to_ns(t_end_s), (0.0, 0.0), end_xy)
+
+
+TRUE = [TruePush(0, 1.0, 3.0, (0.0, 0.0), (0.5, 0.0)), TruePush(1, 4.0, 6.0, (0.0, 0.5), (0.5, 0.5))]
+STILL = np.zeros((70, 2, 2))
+
+
+@pytest.mark.parametrize(
+    "detected, expected_prf",
+    [
+        ([push(10, 3.2, (0.5, 0.02)), push(11, 6.0, (0.5, 0.5))], (1.0, 1.0, 1.0)),
+        ([push(10, 3.0 + PUSH_MATCH_S + 0.1, (0.5, 0.0))], (0.0, 0.0, 0.0)),  # end too late
+        ([push(10, 3.0, (0.5 + 1.1 * SIDE, 0.0))], (0.0, 0.0, 0.0)),  # end too far
+        ([push(11, 3.0, (0.5, 0.0))], (0.0, 0.0, 0.0)),  # track follows another box
+        ([push(10, 2.5, (0.5, 0.0)), push(10, 3.1, (0.5, 0.0))], (0.5, 0.5, 0.5)),  # split: one counts
+        ([], (0.0, 0.0, 0.0)),
+    ],
+)
+def test_push_matching_rules(detected, expected_prf):
+    truth = truth_with(STILL, TRUE)
+    assert score_pushes(truth, detected, {10: 0, 11: 1}, side_m=SIDE) == pytest.approx(expected_prf)
+
+
+def test_majority_box_picks_the_most_followed_box():
+    from collections import Counter
+
+    assert majority_box(Counter({(5, 0): 10, (5, 1): 3, (6, 1): 7})) == {5: 0, 6: 1}
+
+
+def _tracks(xy: np.ndarray, ids: list[int], rate_hz: float = 10.0) -> list[list[Track]]:
+    return [
+        [Track(k, s_to_ns(k / rate_hz), ids[i], "red", (float(xy[k, i, 0]), float(xy[k, i, 1])), (0.0, 0.0), True, 0.0)
+         for i in range(len(ids))]
+        for k in range(xy.shape[0])
+    ]
+
+
+def test_perfect_tracks_score_one_and_a_swap_is_an_id_switch():
+    gt = np.zeros((40, 2, 2))
+    gt[:, 1, 0] = 1.0
+    truth = truth_with(gt, [])
+    perfect = score_tracks(truth, _tracks(gt + 0.01, [3, 4]), [])
+    assert perfect.mota == pytest.approx(1.0) and perfect.idf1 == pytest.approx(1.0)
+    assert perfect.id_switches == 0
+    assert perfect.mean_pos_err_m == pytest.approx(np.hypot(0.01, 0.01))
+    swapped = gt.copy()
+    swapped[20:] = gt[20:, ::-1]
+    s = score_tracks(truth, _tracks(swapped, [3, 4]), [])
+    assert s.id_switches == 2
+    assert s.idf1 == pytest.approx(0.5)
