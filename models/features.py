@@ -256,7 +256,9 @@ def _unit(dx: float, dy: float) -> tuple[float, float]:
     return (dx / norm, dy / norm) if norm > _TINY else (0.0, 0.0)
 
 
-def _close_pairs(xs: Sequence[float], ys: Sequence[float], cs: Sequence[int], eps_r: float) -> tuple[list, int]:
+def _close_pairs(
+    xs: Sequence[float], ys: Sequence[float], cs: Sequence[int], eps_r: float
+) -> tuple[list[tuple[int, int]], int]:
     """Box pairs with centres within eps_r (dx^2 + dy^2 <= eps_r^2).
 
     xs, ys (N,) arena radii, cs (N,) colour indices -> (same-colour pairs as (i, j) index tuples,
@@ -320,7 +322,7 @@ def _largest_clusters(like_pairs: Sequence[tuple[int, int]], cs: Sequence[int]) 
     return largest
 
 
-# --- the three feature blocks --------------------------------------------------------------------
+# --- the feature blocks --------------------------------------------------------------------------
 
 
 def _box_pass(
