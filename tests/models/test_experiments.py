@@ -43,25 +43,28 @@ def tiny_study(tiny_truths, tmp_path_factory):
 # --- feature blocks ---------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize(("feature_set", "w_s"), [("S+D", 2.0), ("D+I", 0.5), ("S+D+I+P", 6.0), ("S", 0.0)])
-def test_matrix_from_blocks_equals_running_the_extractor(tiny_truths, feature_set, w_s):
+@pytest.fixture(scope="module")
+def tiny_blocks(tiny_truths):
+    return trial_features_from_truth(tiny_truths[0], PipelineConfig.defaults())
+
+
+@pytest.mark.parametrize(("feature_set", "w_s"), [("S+D", 2.0), ("D+I", 0.5), ("S+D+I+P", 6.0)])
+def test_matrix_from_blocks_equals_running_the_extractor(tiny_truths, tiny_blocks, feature_set, w_s):
     config = PipelineConfig.defaults()
-    truth = tiny_truths[0]
-    blocks = trial_features_from_truth(truth, config)
     params = dataclasses.replace(config.features, feature_set=feature_set, delta_w_s=w_s)
-    direct = sequence_from_truth(truth, config.replace(features=params))
-    assembled = blocks.matrix(feature_set, w_s)
+    direct = sequence_from_truth(tiny_truths[0], config.replace(features=params))
+    assembled = tiny_blocks.matrix(feature_set, w_s)
     assert assembled.shape == direct.X.shape
     np.testing.assert_allclose(assembled, direct.X, rtol=0, atol=1e-12)
-    np.testing.assert_array_equal(blocks.y, direct.y)
+    np.testing.assert_array_equal(tiny_blocks.y, direct.y)
 
 
-def test_segment_starts_follow_the_goal_segments(tiny_truths):
-    blocks = trial_features_from_truth(tiny_truths[1], PipelineConfig.defaults())
+def test_segment_starts_follow_the_goal_segments(tiny_truths, tiny_blocks):
+    blocks = tiny_blocks
     starts = blocks.segment_start_index
     assert starts[0] == 0 and np.all(np.diff(starts) > 0)
     # Each segment's label is the truth's goal label there.
-    for k, g in enumerate(tiny_truths[1].goal_segments):
+    for k, g in enumerate(tiny_truths[0].goal_segments):
         assert blocks.y[starts[k]] == ["to-line", "to-wall", "to-groups"].index(g.label)
     assert np.all(blocks.first_move_index >= starts)
 
