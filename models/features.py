@@ -225,16 +225,55 @@ def _tls(xs: Sequence[float], ys: Sequence[float]) -> tuple[float, float, float,
     moments are taken about the mean (two passes) so that a tight cloud far from the origin
     keeps its shape.
     """
+    mx, my, sxx, syy, sxy, dxs, dys = _scatter(xs, ys)
+    nx, ny = _normal(sxx, syy, sxy)
+    return mx, my, nx, ny, dxs, dys
+
+
+def _scatter(xs: Sequence[float], ys: Sequence[float]) -> tuple[float, float, float, float, float, list, list]:
+    """Points (N >= 1) -> (mean x, mean y, Sxx, Syy, Sxy, x - mean x (N,), y - mean y (N,)), moments about the mean."""
     n = len(xs)
     mx = sum(xs) / n
     my = sum(ys) / n
     dxs = [x - mx for x in xs]
     dys = [y - my for y in ys]
-    sxx = sum(map(mul, dxs, dxs))
-    syy = sum(map(mul, dys, dys))
-    sxy = sum(map(mul, dxs, dys))
+    return mx, my, sum(map(mul, dxs, dxs)), sum(map(mul, dys, dys)), sum(map(mul, dxs, dys)), dxs, dys
+
+
+def _normal(sxx: float, syy: float, sxy: float) -> tuple[float, float]:
+    """Scatter matrix entries -> unit normal of its principal axis, theta = atan2(2 Sxy, Sxx - Syy) / 2."""
     theta = 0.5 * math.atan2(2.0 * sxy, sxx - syy)
-    return mx, my, -math.sin(theta), math.cos(theta), dxs, dys
+    return -math.sin(theta), math.cos(theta)
+
+
+# Relative eigen-gap below which `_line_without` refits instead of updating (see there).
+_MIN_UPDATE_GAP = 0.01
+
+
+def _line_without(
+    xs: Sequence[float], ys: Sequence[float], k: int, fit: tuple[float, float, float, float, float]
+) -> tuple[float, float, float, float]:
+    """Total-least-squares line of all N >= 3 points but the k-th -> (centroid x, y, unit normal x, y).
+
+    fit: (mean x, mean y, Sxx, Syy, Sxy) of all N points. Removing point p from N points with mean
+    m and scatter S leaves mean m - (p - m) / (N - 1) and scatter S - N / (N - 1) (p - m)(p - m)^T.
+    The update's rounding error is a few ulps of trace(S); it is used only when the remaining
+    scatter's eigen-gap is at least _MIN_UPDATE_GAP trace(S), so the normal turns by under 1e-13
+    rad. A nearly isotropic or degenerate remainder is refitted from its points.
+    """
+    mx, my, sxx, syy, sxy = fit
+    n = len(xs)
+    ex = xs[k] - mx
+    ey = ys[k] - my
+    w = n / (n - 1)
+    sxx_o = sxx - w * ex * ex
+    syy_o = syy - w * ey * ey
+    sxy_o = sxy - w * ex * ey
+    if math.hypot(sxx_o - syy_o, 2.0 * sxy_o) > _MIN_UPDATE_GAP * (sxx + syy):
+        nx, ny = _normal(sxx_o, syy_o, sxy_o)
+        return mx - ex / (n - 1), my - ey / (n - 1), nx, ny
+    cx, cy, nx, ny, _, _ = _tls(xs[:k] + xs[k + 1 :], ys[:k] + ys[k + 1 :])
+    return cx, cy, nx, ny
 
 
 def _tls_residual_list(xs: Sequence[float], ys: Sequence[float]) -> list[float]:
@@ -327,16 +366,24 @@ def _largest_clusters(like_pairs: Sequence[tuple[int, int]], cs: Sequence[int]) 
 
 def _box_pass(
     xs: Sequence[float], ys: Sequence[float], cs: Sequence[int], counts: Sequence[int]
-) -> tuple[list[float], list[float], list[float]]:
-    """One pass over the boxes -> (simple features (5), TLS residuals (N), wall distances (N)), arena radii.
+) -> tuple[list[float], list[float], list[float], tuple[float, float, float, float, float] | None]:
+    """One pass over the boxes -> (simple features (5), TLS residuals (N), wall distances (N), fit), arena radii.
 
-    xs, ys (N,) arena radii, cs (N,) colour indices, counts (NCOL,) boxes per colour.
+    xs, ys (N,) arena radii, cs (N,) colour indices, counts (NCOL,) boxes per colour. fit is
+    (mean x, mean y, Sxx, Syy, Sxy) of all boxes' line for N >= 3, else None.
     """
     n = len(xs)
     if n == 0:
-        return [0.0] * (2 + NCOL), [], []
+        return [0.0] * (2 + NCOL), [], [], None
     hypot = math.hypot
-    resid = _tls_residual_list(xs, ys)
+    fit = None
+    if n <= 2:
+        resid = [0.0] * n
+    else:
+        mx, my, sxx, syy, sxy, dxs, dys = _scatter(xs, ys)
+        nx, ny = _normal(sxx, syy, sxy)
+        resid = [abs(dx * nx + dy * ny) for dx, dy in zip(dxs, dys, strict=True)]
+        fit = (mx, my, sxx, syy, sxy)
     wall = [1.0 - h if h < 1.0 else 0.0 for h in map(hypot, xs, ys)]  # max(1 - |p|, 0)
     # f3: colour centroids, then each box's distance to its own colour's centroid.
     sx = [0.0] * NCOL
@@ -351,7 +398,7 @@ def _box_pass(
         f3[c] += hypot(x - cx[c], y - cy[c])
     simple = [sum(resid) / n, sum(wall) / n]
     simple += [s / k if k > 1 else 0.0 for s, k in zip(f3, counts, strict=True)]
-    return simple, resid, wall
+    return simple, resid, wall, fit
 
 
 def simple_features(xy_r: np.ndarray, color_idx: np.ndarray) -> np.ndarray:
@@ -497,6 +544,7 @@ def _progress(
     cs: Sequence[int],
     resid: Sequence[float],
     wall: Sequence[float],
+    fit: tuple[float, float, float, float, float] | None,
     like_pairs: Sequence[tuple[int, int]],
     n_mixed: int,
     moving: int,
@@ -571,8 +619,8 @@ def _progress(
     if unlike_j >= 0:
         ux, uy = _unit(xs[unlike_j] - mx, ys[unlike_j] - my)
         out[4] = hx * ux + hy * uy
-    if n >= 3:
-        cx, cy, nx, ny, _, _ = _tls(xs[:moving] + xs[moving + 1 :], ys[:moving] + ys[moving + 1 :])
+    if fit is not None:  # N >= 3: at least two other boxes
+        cx, cy, nx, ny = _line_without(xs, ys, moving, fit)
         signed = (mx - cx) * nx + (my - cy) * ny
         if abs(signed) > _TINY:
             out[5] = -math.copysign(1.0, signed) * (hx * nx + hy * ny)
@@ -612,9 +660,9 @@ def progress_features(
     v = np.asarray(v_r_per_s, dtype=float).reshape(2).tolist()
     s = np.asarray(start_r, dtype=float).reshape(2).tolist()
     groups = _color_groups(cs)
-    _, resid, wall = _box_pass(xs, ys, cs, [len(g) for g in groups])
+    _, resid, wall, fit = _box_pass(xs, ys, cs, [len(g) for g in groups])
     like, n_mixed = _close_pairs(xs, ys, cs, params.eps_group_r)
-    out = _progress(xs, ys, cs, resid, wall, like, n_mixed, moving, (v[0], v[1]), (s[0], s[1]), ends, params)
+    out = _progress(xs, ys, cs, resid, wall, fit, like, n_mixed, moving, (v[0], v[1]), (s[0], s[1]), ends, params)
     return np.array(out)
 
 
@@ -708,7 +756,7 @@ class FeatureExtractor:
                 cs = [*cs, c]
                 ids = (*ids, track_id)
         values: list[float] = []
-        simple, resid, wall = _box_pass(xs, ys, cs, counts)
+        simple, resid, wall, fit = _box_pass(xs, ys, cs, counts)
         if self._use_s:
             values += simple
         if self._use_d:
@@ -719,7 +767,7 @@ class FeatureExtractor:
             if self._use_i:
                 values += _indicators(xs, ys, ids, groups, _largest_clusters(like, cs), ends, p)
             if self._use_p:
-                values += _progress(xs, ys, cs, resid, wall, like, n_mixed, moving, v, start, ends, p)
+                values += _progress(xs, ys, cs, resid, wall, fit, like, n_mixed, moving, v, start, ends, p)
         return Observation(t_ns=snapshot.t_ns, values=np.array(values))
 
 
