@@ -653,3 +653,22 @@ def test_push_cache_follows_the_arena_scale():
     near_wall = values_by_name(fe, snap(xy, COLORS, pushes=pushes, radius_m=1.0))
     far_from_wall = values_by_name(fe, snap(xy, COLORS, pushes=pushes, radius_m=2.0, t_s=1.0))
     assert (near_wall["f5_wall_last1"], far_from_wall["f5_wall_last1"]) == (1.0, 0.0)
+
+
+@pytest.mark.parametrize("stretch", [1.0 + 1e-9, 1.005, 1.02, 1.5, 20.0])
+def test_line_of_the_other_boxes_from_nearly_round_to_thin(stretch):
+    # The other boxes' line comes from the all-box fit minus the moving box, or from a refit when
+    # the rest is nearly isotropic: every case must match a fit of the other boxes alone.
+    ang = np.linspace(0, 2 * np.pi, 6, endpoint=False) + 0.3
+    others = np.column_stack((0.3 * stretch * np.cos(ang), 0.3 * np.sin(ang))) @ np.array([[0.8, 0.6], [-0.6, 0.8]])
+    xy = np.vstack([others + [0.1, -0.05], [[0.35, 0.45]]])
+    cols = ["red", "green", "blue"] * 2 + ["red"]
+    v, start = np.array([0.2, -0.1]), np.array([0.5, 0.6])
+    p = FeatureParams()
+    got = dict(zip(PROGRESS_NAMES, progress_features(xy, ci(cols), 6, v, start, np.zeros((0, 2)), p), strict=True))
+    want = dict(zip(PROGRESS_NAMES, ref_progress(xy, ci(cols), 6, v, start, np.zeros((0, 2)), p), strict=True))
+    if stretch - 1.0 < 1e-6:  # isotropic: any line through the centroid; only the distance's bound is defined
+        assert got["p_line_dist_r"] <= np.linalg.norm(xy[6] - xy[:6].mean(axis=0)) + 1e-12
+    else:
+        for name in ("p_cos_line", "p_line_dist_r", "p_gain_line_r"):
+            assert got[name] == pytest.approx(want[name], abs=1e-9), name
