@@ -77,10 +77,13 @@ class DownstreamStages:
         return IntentEstimate(t_ns=observation.t_ns, label=label, p=tuple(float(v) for v in p))
 
     def finish(self, *, last_t_ns: int) -> list[StepOutput]:
-        """End of stream: frames still held by the tracker, then observations up to the last frame's time."""
+        """End of stream: frames still held by the tracker, observations up to the last frame's time,
+        then pushes that were still waiting out their rest time (reported after those observations,
+        which must not see a decision made with frames later than themselves)."""
         outs = [self.on_tracks(tracks, frame=f, t_ns=t) for f, t, tracks in self.tracker.flush()]
         tail = StepOutput(frame=-1, t_ns=last_t_ns)
         self._observe(self.clock.due_until(last_t_ns), tail)
+        tail.finished_pushes = self.push_detector.finish()
         return [*outs, tail]
 
     # -- internals -----------------------------------------------------------------------------

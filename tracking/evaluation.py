@@ -164,8 +164,6 @@ def perceive_scene(scene_dir: Path, *, config, progress: bool = False) -> tuple[
         last_t_ns = vf.t_ns
         _collect(steps, tracks_by_frame, pushes)
     _collect(stages.finish(last_t_ns=last_t_ns), tracks_by_frame, pushes)
-    # Pushes that ended too close to the end of the video for the full rest time to pass.
-    pushes += [p for p in stages.push_detector.finish() if p not in pushes]
     return truth, tracks_by_frame, pushes
 
 

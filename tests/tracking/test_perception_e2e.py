@@ -68,6 +68,4 @@ def test_boxes_are_tracked_with_stable_identities(scored, name):
 def test_pushes_are_found_with_their_ends(scored, name):
     s = scored[name]
     assert s.true_pushes >= 4
-    # A one-goal scene has ~5-10 pushes, so one miss or one split already costs ~0.1 of F1:
-    # the floor allows one such error, not more.
-    assert s.push_f1 >= 1.0 - 1.2 / s.true_pushes, s
+    assert s.push_f1 >= 0.95, s
