@@ -171,14 +171,17 @@ def _scan_scaled(v0: np.ndarray, e: np.ndarray, shift: np.ndarray) -> np.ndarray
     prefix[0] = blocks[0]
     rows = np.empty((length, bsz * chunks, m))
     rows[0] = 1.0
-    for k in range(1, length):
-        # P_k = diag(1/r) P_{k-1} E_k with r the row maxima; written in place, no temporaries
-        p, r = prefix[k], rows[k]
-        np.matmul(prefix[k - 1], blocks[k], out=p)
-        np.maximum(p[:, :, 0], p[:, :, -1], out=r)
-        for j in range(1, m - 1):
-            np.maximum(r, p[:, :, j], out=r)
-        np.divide(p, r[:, :, None], out=p)
+    # An underflowed row (max 0) divides 0/0 here; the NaN it leaves is the caller's cue to take the
+    # safe path, so the division warning is expected and silenced.
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for k in range(1, length):
+            # P_k = diag(1/r) P_{k-1} E_k with r the row maxima; written in place, no temporaries
+            p, r = prefix[k], rows[k]
+            np.matmul(prefix[k - 1], blocks[k], out=p)
+            np.maximum(p[:, :, 0], p[:, :, -1], out=r)
+            for j in range(1, m - 1):
+                np.maximum(r, p[:, :, j], out=r)
+            np.divide(p, r[:, :, None], out=p)
     with np.errstate(divide="ignore"):
         log_row = np.cumsum(np.log(rows), axis=0)  # (length, B*chunks, M): log scale of row i of prefix k
     log_shift = np.cumsum(shift_b, axis=0)  # (length, B*chunks)
@@ -359,6 +362,18 @@ def _normalise_config(cfg: dict | None) -> dict | None:
 
 
 # ----------------------------------------------------------------------------------------------------------
+
+
+_ZIP_MAGIC = b"PK\x03\x04"
+
+
+def _looks_like_npz(path: str | Path) -> bool:
+    """True when the file starts like a zip archive (what .npz files are)."""
+    try:
+        with open(path, "rb") as fh:
+            return fh.read(len(_ZIP_MAGIC)) == _ZIP_MAGIC
+    except OSError:
+        return False
 
 
 class LinearChainCRF:
@@ -551,7 +566,11 @@ class LinearChainCRF:
         except FileNotFoundError:
             raise InputError(f"CRF model file not found: {path}") from None
         except (OSError, ValueError, EOFError) as exc:
-            raise InputError(f"CRF model file {path} is not a readable .npz: {exc}") from None
+            # np.load falls back to unpickling anything that is neither a zip nor a .npy file, so for an
+            # arbitrary file its message ("contains pickled data") would point the wrong way.
+            if _looks_like_npz(path):
+                raise InputError(f"CRF model file {path} is not a readable .npz: {exc}") from None
+            raise InputError(f"{path} is not a boxintent model (not an .npz archive)") from None
         except Exception as exc:  # zipfile.BadZipFile and friends raised from inside np.load
             raise InputError(f"CRF model file {path} is corrupt: {exc}") from None
         fmt = str(fields.get("format", ""))

@@ -357,3 +357,14 @@ def test_accuracy_matches_crfsuite_when_transitions_matter(tmp_path) -> None:
     info = tagger.info()
     ref_a = np.array([[info.transitions[(str(i), str(j))] for j in range(3)] for i in range(3)])
     np.testing.assert_allclose(ours.A_, ref_a, atol=0.15)
+
+
+def test_load_of_a_file_that_is_no_archive_names_the_model_format(tmp_path):
+    from models.crf import LinearChainCRF
+    from pipeline.errors import InputError
+
+    path = tmp_path / "garbage.npz"
+    path.write_bytes(b"this is plain text, neither a zip archive nor a .npy array\n" * 4)
+    with pytest.raises(InputError, match="not a boxintent model") as info:
+        LinearChainCRF.load(path)
+    assert "pickled" not in str(info.value)

@@ -198,11 +198,6 @@ json_values = st.recursive(
 )
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="recordings.truth.truth_from_dict: int()/float() of an infinite or huge JSON number raises "
-    "OverflowError, which load_truth does not turn into InputError",
-)
 @FUZZ_NO_SHRINK
 @given(st.sampled_from(TRUTH_FIELDS), json_values)
 @example("seed", math.inf)
@@ -234,12 +229,6 @@ def test_read_log_truncated_anywhere(small_run, scratch, cut):
     _succeeds_or_project_error(_read_everything, path)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="pipeline.mcap_log.read_log: a corrupted chunk or message in a log with an intact footer raises "
-    "the decoder's own error (zstd, protobuf DecodeError, JSONDecodeError, UnicodeDecodeError, KeyError, "
-    "OverflowError) instead of InputError",
-)
 @settings(FUZZ_NO_SHRINK, max_examples=40)
 @given(flips_st)
 def test_read_log_byte_flips(small_run, scratch, flips):
@@ -361,11 +350,6 @@ def test_features_finite_on_degenerate_scenes(model, snaps):
         assert np.isfinite(p).all()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="models.crf._scan_scaled: on extreme features the scaled scan divides 0/0 (np.divide without "
-    "errstate) before falling back to the safe path, so a RuntimeWarning leaks although the result is finite",
-)
 def test_crf_marginals_on_extreme_features_raise_no_numpy_warning(model):
     x = np.full((3, model.n_features_), 1e6)
     with warnings.catch_warnings():
