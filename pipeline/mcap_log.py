@@ -309,14 +309,10 @@ class McapLogger:
     ) -> None:
         compression = _default_compression() if compression is None else compression
         if compression not in COMPRESSIONS:
-            raise ConfigError(
-                f"mcap compression must be one of {', '.join(COMPRESSIONS)}, got {compression!r}"
-            )
+            raise ConfigError(f"mcap compression must be one of {', '.join(COMPRESSIONS)}, got {compression!r}")
         module = {"zstd": "zstandard", "lz4": "lz4"}.get(compression)
         if module is not None and importlib.util.find_spec(module) is None:
-            raise ConfigError(
-                f"mcap compression {compression!r} needs the {module} package, which is missing"
-            )
+            raise ConfigError(f"mcap compression {compression!r} needs the {module} package, which is missing")
         if not 1024 <= chunk_size <= 64 * 1024 * 1024:
             raise ConfigError(f"mcap chunk_size must be in [1024, 67108864] bytes, got {chunk_size}")
         if max_chunk_frames < 1:
@@ -649,8 +645,7 @@ def _to_record(topic: str, t_ns: int, frame: int, obj: Any) -> tuple[int | None,
     if topic == TOPIC_DETECTIONS:
         f = obj["frame"]
         return f, [
-            Detection(f, t_ns, d["color"], _pair(d["xy_px"]), _pair(d["xy_m"]), d["area_px"])
-            for d in obj["detections"]
+            Detection(f, t_ns, d["color"], _pair(d["xy_px"]), _pair(d["xy_m"]), d["area_px"]) for d in obj["detections"]
         ]
     if topic == TOPIC_TRACKS:
         f = obj["frame"]
@@ -696,15 +691,19 @@ def _to_record(topic: str, t_ns: int, frame: int, obj: Any) -> tuple[int | None,
             for d in obj["active"]
         ]
     if topic == TOPIC_FEATURES:
-        return None, FeatureVector(
-            Observation(t_ns, np.asarray(obj["values"], dtype=float)), tuple(obj["names"])
-        )
+        return None, FeatureVector(Observation(t_ns, np.asarray(obj["values"], dtype=float)), tuple(obj["names"]))
     if topic == TOPIC_INTENT:
         p = obj["p"]
         return None, IntentEstimate(t_ns, obj["label"], (p[0], p[1], p[2]))
     if topic == TOPIC_ARENA:
         return None, ArenaCalibration(obj["cx_px"], obj["cy_px"], obj["r_px"], obj["radius_m"])
     return None, obj
+
+
+def _corruption_errors() -> tuple[type[BaseException], ...]:
+    from google.protobuf.message import DecodeError
+
+    return (*_truncation_errors(), DecodeError, KeyError, TypeError, IndexError, OverflowError, RuntimeError)
 
 
 def _truncation_errors() -> tuple[type[BaseException], ...]:
@@ -774,8 +773,7 @@ def _check_config(path: Path, config: Mapping[str, Any] | None) -> None:
     got = config.get("log_format_version")
     if got != LOG_FORMAT_VERSION:
         raise InputError(
-            f"{path}: log_format_version {got!r} is not supported "
-            f"(this tool reads version {LOG_FORMAT_VERSION})"
+            f"{path}: log_format_version {got!r} is not supported (this tool reads version {LOG_FORMAT_VERSION})"
         )
 
 
@@ -832,11 +830,17 @@ def read_log(
     wanted = None if topics is None else set(topics)
     require = tuple(require)
     if _is_complete(p):
-        with open(p, "rb") as f:
-            summary = make_reader(f).get_summary()
-        present = {c.topic for c in summary.channels.values()} if summary else set()
+        try:
+            with open(p, "rb") as f:
+                summary = make_reader(f).get_summary()
+            present = {c.topic for c in summary.channels.values()} if summary else set()
+            config = _read_config_indexed(p)
+        except _corruption_errors() as exc:
+            raise InputError(
+                f"{p}: corrupted log ({type(exc).__name__}); `boxintent mcap-repair` may recover it"
+            ) from None
         _check_channels(p, present, require, truncated=False)
-        _check_config(p, _read_config_indexed(p))
+        _check_config(p, config)
         return _iter_indexed(p, wanted, start_ns, end_ns)
     present, config, _ = _header_scan(p)
     _check_channels(p, present, require, truncated=True)
@@ -844,21 +848,32 @@ def read_log(
     return _iter_truncated(p, wanted, start_ns, end_ns)
 
 
-def _iter_indexed(
-    p: Path, wanted: set[str] | None, start_ns: int | None, end_ns: int | None
-) -> Iterator[LogMessage]:
+def _iter_indexed(p: Path, wanted: set[str] | None, start_ns: int | None, end_ns: int | None) -> Iterator[LogMessage]:
+    count = 0
     with open(p, "rb") as f:
         reader = make_reader(f, decoder_factories=[_Decoders()])
-        for _, channel, message, obj in reader.iter_decoded_messages(
+        messages = reader.iter_decoded_messages(
             topics=None if wanted is None else sorted(wanted), starting_at=start_ns, ending_before=end_ns
-        ):
-            frame, value = _to_record(channel.topic, message.log_time, message.sequence, obj)
+        )
+        while True:
+            # A log with an intact footer can still hold damaged chunks or messages: every decoder's
+            # own error (compression, protobuf, JSON, a missing field) is the user's corrupt file.
+            try:
+                item = next(messages, None)
+                if item is None:
+                    return
+                _, channel, message, obj = item
+                frame, value = _to_record(channel.topic, message.log_time, message.sequence, obj)
+            except _corruption_errors() as exc:
+                raise InputError(
+                    f"{p}: corrupted log after {count} messages ({type(exc).__name__}); "
+                    "`boxintent mcap-repair` may recover the intact part"
+                ) from None
+            count += 1
             yield LogMessage(channel.topic, message.log_time, frame, value)
 
 
-def _iter_truncated(
-    p: Path, wanted: set[str] | None, start_ns: int | None, end_ns: int | None
-) -> Iterator[LogMessage]:
+def _iter_truncated(p: Path, wanted: set[str] | None, start_ns: int | None, end_ns: int | None) -> Iterator[LogMessage]:
     decoders = _Decoders()
     schemas: dict[int, Schema] = {}
     channels: dict[int, tuple[Channel, Any]] = {}

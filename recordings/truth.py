@@ -170,7 +170,7 @@ def load_truth(path: Path) -> SceneTruth:
         raise InputError(f"{path}: not a JSON ground truth file ({exc})") from None
     try:
         return truth_from_dict(doc)
-    except (KeyError, TypeError, ValueError, IndexError) as exc:
+    except (KeyError, TypeError, ValueError, IndexError, OverflowError) as exc:
         raise InputError(f"{path}: malformed ground truth ({type(exc).__name__}: {exc})") from None
 
 
