@@ -1,0 +1,143 @@
+"""Goal evidence: completion tests on hand-built layouts and the "left a finished goal" event."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from models.goal_evidence import (
+    EVIDENCE_NAMES,
+    GOALS,
+    GoalEvidence,
+    Thresholds,
+    completion,
+    group_fraction,
+    line_fraction,
+)
+from pipeline.records import NS_PER_S, ActivePush, PushEvent, SceneSnapshot
+
+TH = Thresholds(eps_group_r=0.30, eps_wall_r=0.15, eps_line_r=0.09)
+SIDE_R = 0.14  # a mid-sized box side, arena radii
+
+
+def _line(n: int, spacing: float = 1.08 * SIDE_R, angle: float = 0.7, offset: float = 0.2):
+    u = np.array([math.cos(angle), math.sin(angle)])
+    normal = np.array([-u[1], u[0]])
+    t = (np.arange(n) - 0.5 * (n - 1)) * spacing
+    return offset * normal + t[:, None] * u
+
+
+def _groups():
+    """Three 2x2 grids of one colour each, 120 degrees apart at half the radius."""
+    xy, cs = [], []
+    for c in range(3):
+        phi = 2 * math.pi * c / 3
+        centre = 0.5 * np.array([math.cos(phi), math.sin(phi)])
+        for dx, dy in ((0, 0), (1, 0), (0, 1), (1, 1)):
+            xy.append(centre + 1.04 * SIDE_R * np.array([dx - 0.5, dy - 0.5]))
+            cs.append(c)
+    return np.array(xy), cs
+
+
+def _wall(n: int):
+    phi = 2 * math.pi * np.arange(n) / n + 0.3
+    return (1.0 - 0.6 * SIDE_R) * np.stack([np.cos(phi), np.sin(phi)], axis=1)
+
+
+def _frac(xy, cs):
+    return dict(zip(GOALS, completion(xy[:, 0].tolist(), xy[:, 1].tolist(), cs, TH), strict=True))
+
+
+def test_each_finished_layout_completes_its_goal_only():
+    cs_line = [0, 1, 2] * 4
+    line = _frac(_line(12), cs_line)
+    assert line["to-line"] == 1.0 and line["to-wall"] < 1.0 and line["to-groups"] < 1.0
+    wall = _frac(_wall(12), cs_line)
+    assert wall["to-wall"] == 1.0 and wall["to-line"] < 1.0 and wall["to-groups"] < 1.0
+    xy, cs = _groups()
+    groups = _frac(xy, cs)
+    assert groups["to-groups"] == 1.0 and groups["to-line"] < 1.0 and groups["to-wall"] < 1.0
+
+
+def test_line_with_colours_in_runs_is_not_read_as_groups():
+    # Like colours next to each other along a line are connected, but their nearest unlike box is as
+    # close as their nearest like box: not a set-apart group.
+    xy = _line(9)
+    cs = [0, 0, 0, 1, 1, 1, 2, 2, 2]
+    assert group_fraction(xy[:, 0].tolist(), xy[:, 1].tolist(), cs, TH.eps_group_r) < 1.0
+
+
+def test_line_fraction_is_robust_to_one_box_off_the_line():
+    xy = _line(11)
+    xs, ys = xy[:, 0].tolist() + [-0.2], xy[:, 1].tolist() + [0.7]
+    assert line_fraction(xs, ys, TH.eps_line_r) == pytest.approx(11 / 12)
+
+
+@pytest.mark.parametrize("n", [0, 1, 2])
+def test_line_fraction_needs_three_points(n):
+    assert line_fraction([0.1 * k for k in range(n)], [0.0] * n, TH.eps_line_r) == 0.0
+
+
+def _snap(t_s: float, xy, colors, pushes=(), active=()):
+    return SceneSnapshot(
+        t_ns=int(t_s * NS_PER_S),
+        track_ids=tuple(range(len(xy))),
+        colors=tuple(colors),
+        xy_m=np.asarray(xy, dtype=float),
+        v_mps=np.zeros((len(xy), 2)),
+        pushes=tuple(pushes),
+        active=tuple(active),
+        arena_radius_m=1.0,
+    )
+
+
+def _step(ev: GoalEvidence, snap: SceneSnapshot) -> dict[str, float]:
+    xy = np.asarray(snap.xy_m)
+    cs = [("red", "green", "blue").index(c) for c in snap.colors]
+    values = ev.step(snap, xy[:, 0].tolist(), xy[:, 1].tolist(), cs)
+    assert len(values) == len(EVIDENCE_NAMES) and all(math.isfinite(v) for v in values)
+    return dict(zip(EVIDENCE_NAMES, values, strict=True))
+
+
+def test_pushing_a_box_off_the_wall_records_leaving_to_wall_and_it_persists():
+    colors = ["red", "green", "blue"] * 3
+    xy = _wall(9)
+    ev = GoalEvidence(TH)
+    before = _step(ev, _snap(0.0, xy, colors))
+    assert before["e_frac_to-wall"] == 1.0 and before["e_left_to-wall"] == 0.0
+    moved = xy.copy()
+    moved[0] = 0.4 * xy[0]  # box 0 pushed well inside
+    push = ActivePush(0, "red", int(0.5 * NS_PER_S), tuple(xy[0]), tuple(moved[0]), (-0.2, 0.0))
+    during = _step(ev, _snap(1.0, moved, colors, active=[push]))
+    assert during["e_left_to-wall"] == 1.0 and during["e_push_left_to-wall"] == 1.0
+    assert during["e_push_active"] == 1.0 and during["e_push_wall_gain_r"] < 0.0
+    done = PushEvent(0, "red", int(0.5 * NS_PER_S), int(1.2 * NS_PER_S), tuple(xy[0]), tuple(moved[0]))
+    later = _step(ev, _snap(3.0, moved, colors, pushes=[done]))
+    assert later["e_left_to-wall"] == 1.0 and later["e_push_active"] == 0.0
+    assert later["e_left_to-line"] == 0.0 and later["e_left_to-groups"] == 0.0
+
+
+def test_an_adjustment_that_keeps_the_goal_finished_leaves_nothing():
+    colors = ["red", "green", "blue"] * 3
+    xy = _wall(9)
+    nudged = xy.copy()
+    nudged[0] = 1.02 * xy[0]  # still by the wall
+    ev = GoalEvidence(TH)
+    _step(ev, _snap(0.0, xy, colors))
+    done = PushEvent(0, "red", int(0.2 * NS_PER_S), int(0.4 * NS_PER_S), tuple(xy[0]), tuple(nudged[0]))
+    out = _step(ev, _snap(1.0, nudged, colors, pushes=[done]))
+    assert out["e_left_to-wall"] == 0.0 and out["e_push_left_to-wall"] == 0.0
+
+
+def test_time_going_back_resets_the_record():
+    colors = ["red", "green", "blue"] * 3
+    xy = _wall(9)
+    moved = xy.copy()
+    moved[0] = 0.4 * xy[0]
+    ev = GoalEvidence(TH)
+    _step(ev, _snap(0.0, xy, colors))
+    done = PushEvent(0, "red", int(0.5 * NS_PER_S), int(1.2 * NS_PER_S), tuple(xy[0]), tuple(moved[0]))
+    assert _step(ev, _snap(2.0, moved, colors, pushes=[done]))["e_left_to-wall"] == 1.0
+    assert _step(ev, _snap(0.0, xy, colors))["e_left_to-wall"] == 0.0
