@@ -84,6 +84,10 @@ class TrackerParams:
     extra_confirm_s: float = 5.0
     candidate_hit_frac: float = 0.7
     candidate_max_gap_s: float = 0.5
+    blob_link_sides: float = 1.25
+    blob_reach_sides: float = 1.0
+    split_std_sides: float = 0.5
+    still_speed_sides_per_s: float = 0.5
 
     def __post_init__(self) -> None:
         if not isinstance(self.kalman, KalmanSettings):
@@ -105,6 +109,10 @@ class TrackerParams:
             "candidate_confirm_s",
             "extra_confirm_s",
             "candidate_max_gap_s",
+            "blob_link_sides",
+            "blob_reach_sides",
+            "split_std_sides",
+            "still_speed_sides_per_s",
         ):
             _positive(key, getattr(self, key))
         if self.box_side_m is not None:
@@ -266,6 +274,49 @@ def _estimate_m_per_px(frames: list[list[Detection]]) -> float | None:
     return float(np.median(ratios)) if ratios else None
 
 
+def detection_clusters(xy_m: np.ndarray, colors: list[str], *, link_m: float) -> np.ndarray:
+    """(K,2) detections and their K colours -> (K,) cluster labels (the smallest member index).
+
+    Single linkage: same-colour detections closer than `link_m` share a cluster. Separate blobs
+    of one colour are at least a box side apart, so with `link_m` a little over one side a
+    cluster holds the parts of one merged blob and the boxes touching it.
+    """
+    xy_m = np.asarray(xy_m, dtype=float).reshape(-1, 2)
+    k = xy_m.shape[0]
+    col = np.asarray(colors)
+    adj = (euclidean_distance(xy_m, xy_m) < link_m) & (col[:, None] == col[None, :])  # (K,K), diagonal set
+    labels = np.arange(k)
+    # Minimum-label propagation converges in at most the cluster's diameter steps.
+    for _ in range(k):
+        new = np.where(adj, labels[None, :], k).min(axis=1)
+        if np.array_equal(new, labels):
+            break
+        labels = new
+    return labels
+
+
+def ambiguous_detections(
+    dist_m: np.ndarray, track_colors: list[str], det_xy_m: np.ndarray, det_colors: list[str], *,
+    link_m: float, reach_m: float,
+) -> np.ndarray:
+    """(N,K) track-detection distances, N track colours, (K,2) detections, K colours -> (K,) bool.
+
+    A detection is ambiguous when its cluster (`detection_clusters`) has fewer members than
+    there are same-colour tracks within `reach_m` of any member: the blob was split into too
+    few parts (a box in it is partly hidden, or blur shaved its area), so its centres lie
+    between boxes and say little about where any one box is.
+    """
+    k = len(det_colors)
+    if k == 0 or len(track_colors) == 0:
+        return np.zeros(k, dtype=bool)
+    labels = detection_clusters(det_xy_m, det_colors, link_m=link_m)
+    ids, inverse, sizes = np.unique(labels, return_inverse=True, return_counts=True)
+    member = inverse[None, :] == np.arange(len(ids))[:, None]  # (C,K)
+    near = (np.asarray(dist_m) <= reach_m) & (np.asarray(track_colors)[:, None] == np.asarray(det_colors)[None, :])
+    covered = (near.astype(np.int32) @ member.T.astype(np.int32)) > 0  # (N,C)
+    return (covered.sum(axis=0) > sizes)[inverse]
+
+
 class BoxTracker:
     """Tracks every box of every colour; one `update` per video frame."""
 
@@ -399,7 +450,22 @@ class BoxTracker:
         # blob merged with a neighbour): about side * |1 - ratio| / 2.
         shift = side * np.minimum(np.abs(1.0 - ratio), 1.0) / 2.0
         meas_std = np.sqrt(p.kalman.pos_meas_std_m**2 + shift**2)  # (N,K)
+        dist = euclidean_distance(pred, z)
+        det_colors = [d.color for d in dets]
+        ambiguous = ambiguous_detections(
+            dist, [tr.color for tr in self._tracks], z, det_colors,
+            link_m=p.blob_link_sides * side, reach_m=p.blob_reach_sides * side,
+        )
+        if ambiguous.any():
+            # Parts of a blob that covers more boxes than it was split into sit between boxes.
+            meas_std[:, ambiguous] = np.maximum(meas_std[:, ambiguous], p.split_std_sides * side)
         cost, d2, dist = track_detection_costs(pred, cov, meas_std, z)
+        held = np.zeros(len(self._tracks), dtype=bool)
+        if ambiguous.any():
+            # A track is not dragged by a centre that lies between it and its neighbour; it
+            # keeps its place until the blob is resolved.
+            held = (dist[:, ambiguous] <= p.blob_reach_sides * side).any(axis=1)
+            cost[np.ix_(held, ambiguous)] = np.inf
         unseen = np.array([tr.unseen_s(t_ns) for tr in self._tracks])
         cap = np.minimum(p.max_gate_sides * side, p.gate_cap_sides * side + p.coast_gate_speed_mps * unseen)
         gated = gate(cost, d2, dist, d2_max=p.gate_d2, max_dist_m=cap, min_dist_m=0.5 * side)
@@ -409,7 +475,14 @@ class BoxTracker:
             update_filters([self._tracks[i].filter for i in rows], z[cols], meas_std[rows, cols])
             for i, k in matches.tolist():
                 self._tracks[i].seen(area_px=area[k], t_ns=t_ns)
-        return un_cols.tolist()
+            held[rows] = False
+        if held.any():
+            # Zero-innovation pseudo-measurement as uncertain as a split centre: the held box
+            # stays put and its covariance stays near that level instead of growing unbounded.
+            idx = np.flatnonzero(held)
+            update_filters([self._tracks[i].filter for i in idx], pred[idx],
+                           np.full(len(idx), p.split_std_sides * side))
+        return [k for k in un_cols.tolist() if not ambiguous[k]]
 
     def _far_from_tracks(self, xy: np.ndarray, color: str, min_sep_m: float) -> bool:
         x, y = float(xy[0]), float(xy[1])

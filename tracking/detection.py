@@ -103,8 +103,8 @@ class DetectionParams:
     kmeans_iters: int = 20
 
     def __post_init__(self) -> None:
-        if len(self.colors) == 0:
-            raise ConfigError("detection.colors must list at least one colour class")
+        if not 1 <= len(self.colors) <= 8:
+            raise ConfigError(f"detection.colors must list 1 to 8 colour classes, got {len(self.colors)}")
         names = [c.name for c in self.colors]
         if len(set(names)) != len(names):
             raise ConfigError(f"detection.colors has duplicate names {names}")
@@ -222,7 +222,7 @@ class BoxDetector:
         rr = a.r_px * (1.0 + 2.0 * p.disk_margin_d)
         disk = (u[None, :] - a.cx_px) ** 2 + (v[:, None] - a.cy_px) ** 2 <= rr * rr
         self._disk = disk.astype(np.uint8) * 255
-        self._bounds = [(c.name, c.cv_bounds()) for c in p.colors]
+        self._luts = _class_luts(p.colors)
         self._geometry_for = shape
 
     @property
@@ -266,14 +266,23 @@ class BoxDetector:
         k_open = self._kernel(p.open_side, side_work)
         k_close = self._kernel(p.close_side, side_work)
 
+        # Every colour class in one pass: bit i of `label` says pixel passes class i's hue range
+        # and its saturation and value gates (the union of its inRange boxes), inside the disk.
+        h, s, v = cv2.split(hsv)
+        lut_h, lut_s, lut_v = self._luts
+        label = cv2.bitwise_and(cv2.LUT(h, lut_h), cv2.LUT(s, lut_s))
+        label = cv2.bitwise_and(label, cv2.LUT(v, lut_v))
+        label = cv2.bitwise_and(label, self._disk)
+        if k_open is not None:
+            # One opening of the union of all classes: speckle and thin arms go the same way as
+            # per class, at a third of the cost (classes hardly ever share a thin structure).
+            any_class = cv2.compare(label, 0, cv2.CMP_GT)
+            label = cv2.bitwise_and(label, cv2.morphologyEx(any_class, cv2.MORPH_OPEN, k_open))
+
         components: list[_Component] = []
-        for name, bounds in self._bounds:
-            mask = cv2.inRange(hsv, bounds[0][0], bounds[0][1])
-            for lo, hi in bounds[1:]:
-                mask |= cv2.inRange(hsv, lo, hi)
-            mask &= self._disk
-            if k_open is not None:
-                mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, k_open)
+        for bit, c in enumerate(p.colors):
+            name = c.name
+            mask = cv2.compare(cv2.bitwise_and(label, 1 << bit), 0, cv2.CMP_GT)
             if k_close is not None:
                 mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, k_close)
             # Outer contours are several times cheaper than labelling every pixel; polygon moments
@@ -336,6 +345,20 @@ class BoxDetector:
                 self._learn_samples.append(comp.area_work / scale_a)
         if len(self._learn_samples) >= p.learn_min_samples:
             self.single_box_area_px_ = float(np.median(self._learn_samples))
+
+
+def _class_luts(colors: tuple[ColorClass, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(256,) uint8 lookup tables for H, S and V: bit i set where class i's inRange bounds admit
+    the channel value. ANDing the three looked-up bytes gives bit i iff some (H, S, V) box of
+    class i holds the pixel, because a class's boxes share their S and V bounds."""
+    lut_h, lut_s, lut_v = (np.zeros(256, np.uint8) for _ in range(3))
+    for i, c in enumerate(colors):
+        bit = np.uint8(1 << i)
+        for lo, hi in c.cv_bounds():
+            lut_h[int(lo[0]) : int(hi[0]) + 1] |= bit
+            lut_s[int(lo[1]) : int(hi[1]) + 1] |= bit
+            lut_v[int(lo[2]) : int(hi[2]) + 1] |= bit
+    return lut_h, lut_s, lut_v
 
 
 def _fit_multiple(lo: int, hi: int, f: int, limit: int) -> tuple[int, int]:

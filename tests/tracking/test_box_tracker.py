@@ -358,3 +358,58 @@ def test_batched_filter_steps_give_the_tracks_of_per_box_filterpy_steps(monkeypa
             assert ta.xy_m == pytest.approx(tb.xy_m, abs=1e-9)
             assert ta.v_mps == pytest.approx(tb.v_mps, abs=1e-9)
             assert ta.pos_std_m == pytest.approx(tb.pos_std_m, abs=1e-9)
+
+
+def test_detection_clusters_chain_same_colour_neighbours_only():
+    xy = np.array([[0.0, 0.0], [0.1, 0.0], [0.2, 0.0], [0.5, 0.0], [0.05, 0.0]])
+    labels = box_tracker.detection_clusters(xy, ["red", "red", "red", "red", "blue"], link_m=0.12)
+    # 0-1-2 chained although 0 and 2 are 0.2 apart; 3 alone; blue never joins red.
+    assert labels.tolist() == [0, 0, 0, 3, 4]
+
+
+@pytest.mark.parametrize(
+    "track_xy, det_xy, want",
+    [
+        # three still boxes in a row seen as a blob split in two: both centres are ambiguous
+        ([[0.0, 0.0], [0.15, 0.0], [0.30, 0.0]], [[0.075, 0.0], [0.225, 0.0]], [True, True]),
+        # the same row correctly split in three: nothing ambiguous
+        ([[0.0, 0.0], [0.15, 0.0], [0.30, 0.0]], [[0.0, 0.0], [0.15, 0.0], [0.30, 0.0]], [False, False, False]),
+        # a lone box far from the others
+        ([[0.0, 0.0], [1.0, 0.0]], [[0.0, 0.0]], [False]),
+    ],
+)
+def test_ambiguous_detections_when_a_cluster_covers_more_tracks_than_parts(track_xy, det_xy, want):
+    from tracking.association import euclidean_distance
+
+    dist = euclidean_distance(np.array(track_xy), np.array(det_xy))
+    got = box_tracker.ambiguous_detections(
+        dist, ["red"] * len(track_xy), np.array(det_xy), ["red"] * len(det_xy), link_m=1.25 * 0.15, reach_m=0.15
+    )
+    assert got.tolist() == want
+
+
+def test_still_boxes_keep_ids_when_their_merged_blob_is_split_between_them():
+    """Three touching still boxes; for 3 s the middle one is half hidden and the blob is split in
+    two centres between boxes. No track may move toward a neighbour or swap."""
+    fps = 15.0
+    t = np.arange(0, 10.0, 1 / fps)
+    rest = np.array([[0.0, 0.0], [SIDE_M, 0.0], [2 * SIDE_M, 0.0]])
+    xy = np.broadcast_to(rest, (len(t), 3, 2)).copy()
+    dets = detections(t, ["blue"] * 3, xy, noise_m=0.005, seed=3)
+    merged = (t >= 4.0) & (t < 7.0)
+    for f in np.flatnonzero(merged):
+        parts = [(0.5 * SIDE_M, 0.0), (1.5 * SIDE_M, 0.0)]
+        dets[f] = [
+            Detection(frame=int(f), t_ns=s_to_ns(t[f]), color="blue", xy_px=tuple(CAL.world_to_px(p)[0]),
+                      xy_m=p, area_px=1.1 * FULL_AREA_PX)
+            for p in parts
+        ]
+    tracker = BoxTracker(TrackerParams(counts_per_color={"blue": 3}, box_side_m=SIDE_M))
+    out = [tracker.update(d, frame=f, t_ns=s_to_ns(t[f])) for f, d in enumerate(dets)]
+    owner = {}
+    for f, tracks in enumerate(out):
+        for tr in tracks:
+            d = np.linalg.norm(rest - np.array(tr.xy_m), axis=1)
+            assert d.min() < 0.25 * SIDE_M, (f, tr)
+            owner.setdefault(tr.track_id, int(np.argmin(d)))
+            assert owner[tr.track_id] == int(np.argmin(d))

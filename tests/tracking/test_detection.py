@@ -346,3 +346,27 @@ def test_rendered_frames_every_box_once(size, kw, arms):
         assert_all_found_once(det.detect(ren.render(k), frame=k, t_ns=k), boxes, side)
     # The dark outline is drawn centred on the edge, so a box's blob may include up to a pixel more.
     assert side * side * 0.8 < det.single_box_area_px_ < (side + 1.5) ** 2 * 1.2
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_class_lookup_tables_equal_the_union_of_inrange_boxes(seed):
+    from tracking.detection import _class_luts
+
+    rng = np.random.default_rng(seed)
+    colors = (*default_colors(), ColorClass("teal", ((160.0, 200.0), (300.0, 320.0)), 0.6, 0.5))
+    hsv = np.column_stack(
+        (rng.integers(0, 180, 20000), rng.integers(0, 256, 20000), rng.integers(0, 256, 20000))
+    ).astype(np.uint8).reshape(100, 200, 3)
+    lut_h, lut_s, lut_v = _class_luts(colors)
+    label = lut_h[hsv[..., 0]] & lut_s[hsv[..., 1]] & lut_v[hsv[..., 2]]
+    for bit, c in enumerate(colors):
+        want = np.zeros(hsv.shape[:2], bool)
+        for lo, hi in c.cv_bounds():
+            want |= cv2.inRange(hsv, lo, hi) > 0
+        np.testing.assert_array_equal((label & (1 << bit)) > 0, want)
+
+
+def test_more_than_eight_colour_classes_is_a_config_error():
+    colors = tuple(ColorClass(f"c{i}", ((10.0 * i, 10.0 * i + 5.0),)) for i in range(9))
+    with pytest.raises(ConfigError, match="detection.colors"):
+        DetectionParams(colors=colors)
