@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from models.features import PROGRESS_NAMES, SIMPLE_NAMES, FeatureParams, indicator_names
+from models.goal_evidence import EVIDENCE_NAMES
 from pipeline.config import PipelineConfig
 from pipeline.downstream import DownstreamStages
 from pipeline.records import LABELS, NS_PER_S, Track
@@ -99,13 +100,13 @@ def label_names(y: np.ndarray) -> list[str]:
 
 # --- every feature block once per trial -----------------------------------------------------------
 
-# A set computing every block, so one pass over a trial yields S, I and P (D is rebuilt per window).
-ALL_BLOCKS_SET = "S+D+I+P"
+# A set computing every block, so one pass over a trial yields S, I, P and E (D is rebuilt per window).
+ALL_BLOCKS_SET = "S+D+I+P+E"
 
 
 @dataclass(frozen=True, slots=True)
 class TrialFeatures:
-    """One trial's S, I and P blocks at the observation rate, computed once.
+    """One trial's S, I, P and E blocks at the observation rate, computed once.
 
     Any (feature set, delta window w) sequence is assembled from these arrays without rerunning
     push detection: the D block is rebuilt from the stored simple-feature series exactly as
@@ -116,6 +117,7 @@ class TrialFeatures:
     simple: np.ndarray  # (T, 5) S block
     indicator: np.ndarray  # (T, K) I block
     progress: np.ndarray  # (T, 19) P block
+    evidence: np.ndarray  # (T, len(EVIDENCE_NAMES)) E block
     t_ns: np.ndarray  # (T,) int64 observation times
     y: np.ndarray  # (T,) label index into LABELS
     first_move_index: np.ndarray  # (S,) per goal segment
@@ -145,6 +147,7 @@ class TrialFeatures:
         parts = {"S": lambda: self.simple, "D": lambda: self.delta(delta_w_s)}
         parts["I"] = lambda: self.indicator
         parts["P"] = lambda: self.progress
+        parts["E"] = lambda: self.evidence
         blocks = [parts[b]() for b in params.blocks]
         if not blocks:
             return np.zeros((self.n_obs, 0))
@@ -175,6 +178,7 @@ def split_blocks(X: np.ndarray, params: FeatureParams) -> dict[str, np.ndarray]:
         "D": len(SIMPLE_NAMES),
         "I": len(indicator_names(params)),
         "P": len(PROGRESS_NAMES),
+        "E": len(EVIDENCE_NAMES),
     }
     out: dict[str, np.ndarray] = {}
     start = 0
@@ -189,9 +193,9 @@ def split_blocks(X: np.ndarray, params: FeatureParams) -> dict[str, np.ndarray]:
 def trial_features_from_sequence(
     seq: Sequence, params: FeatureParams, *, segment_start_index: np.ndarray | None = None
 ) -> TrialFeatures:
-    """Blocks of a sequence computed with a set holding S, I and P (e.g. `ALL_BLOCKS_SET`)."""
+    """Blocks of a sequence computed with a set holding S, I, P and E (e.g. `ALL_BLOCKS_SET`)."""
     blocks = split_blocks(seq.X, params)
-    missing = [b for b in ("S", "I", "P") if b not in blocks]
+    missing = [b for b in ("S", "I", "P", "E") if b not in blocks]
     if missing:
         raise ValueError(f"feature set {params.feature_set!r} lacks blocks {missing}")
     if segment_start_index is None:
@@ -201,6 +205,7 @@ def trial_features_from_sequence(
         simple=np.ascontiguousarray(blocks["S"]),
         indicator=np.ascontiguousarray(blocks["I"]),
         progress=np.ascontiguousarray(blocks["P"]),
+        evidence=np.ascontiguousarray(blocks["E"]),
         t_ns=np.round(np.asarray(seq.t_s) * NS_PER_S).astype(np.int64),
         y=np.asarray(seq.y, dtype=int),
         first_move_index=np.asarray(seq.first_move_index, dtype=int),

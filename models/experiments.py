@@ -39,7 +39,7 @@ from pipeline.records import NS_PER_S
 
 DEFAULT_WINDOWS_S: tuple[float, ...] = (0, 0.5, 1, 2, 3, 4, 6, 8, 11, 15)
 STUDY_FEATURE_SETS: tuple[str, ...] = ("S", "D", "S+D", "S+D+I", "D+I")
-OUR_FEATURE_SETS: tuple[str, ...] = ("S+D+P", "S+D+I+P")
+OUR_FEATURE_SETS: tuple[str, ...] = ("S+E", "S+D+E", "S+D+I+P+E")
 DEFAULT_FEATURE_SETS: tuple[str, ...] = STUDY_FEATURE_SETS + OUR_FEATURE_SETS
 
 METHODS: tuple[str, ...] = ("crf-online", "crf-prefix-viterbi", "crf-full", "tree")
@@ -512,7 +512,13 @@ def _tree_settings() -> dict:
 
 def _task_cost(task: FoldTask, trials: Sequence[TrialFeatures]) -> float:
     width = sum(
-        {"S": 5, "D": 5, "I": trials[0].indicator.shape[1], "P": trials[0].progress.shape[1]}[b]
+        {
+            "S": 5,
+            "D": 5,
+            "I": trials[0].indicator.shape[1],
+            "P": trials[0].progress.shape[1],
+            "E": trials[0].evidence.shape[1],
+        }[b]
         for b in FEATURE_SETS[task.feature_set]
     )
     return width * len(windows_for(task.feature_set, task.windows_s))

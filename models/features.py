@@ -11,6 +11,9 @@ The study's features (Section III.C) plus an in-progress block:
   on a line (b = 3..last_pushes).
 - P (present): what the person is doing now (the moving box's heading against each goal, how much
   closer the current push brought it to each goal) and how far each goal has progressed.
+- E (goal evidence, `models.goal_evidence`): which finished configuration the person just left (the
+  new goal is never that one), what the latest push did (kept between pushes), and how consistent
+  the boxes placed since then are with each goal.
 
 Every distance is in arena radii (`_r`), so one model serves arenas of any size. Box positions
 are box centres in the world frame (origin at the arena centre).
@@ -28,6 +31,7 @@ from types import MappingProxyType
 
 import numpy as np
 
+from models.goal_evidence import EVIDENCE_NAMES, GoalEvidence, Thresholds
 from pipeline.errors import ConfigError
 from pipeline.records import COLORS, NS_PER_S, ActivePush, Observation, PushEvent, SceneSnapshot
 
@@ -35,7 +39,7 @@ FEATURES_VERSION = 1
 
 COLOR_INDEX: Mapping[str, int] = MappingProxyType({c: i for i, c in enumerate(COLORS)})
 
-BLOCKS: tuple[str, ...] = ("S", "D", "I", "P")
+BLOCKS: tuple[str, ...] = ("S", "D", "I", "P", "E")
 
 FEATURE_SETS: Mapping[str, tuple[str, ...]] = MappingProxyType(
     {
@@ -51,6 +55,12 @@ FEATURE_SETS: Mapping[str, tuple[str, ...]] = MappingProxyType(
         "S+D+P": ("S", "D", "P"),
         "D+I+P": ("D", "I", "P"),
         "S+D+I+P": ("S", "D", "I", "P"),
+        # With the goal-evidence block.
+        "S+E": ("S", "E"),
+        "S+D+E": ("S", "D", "E"),
+        "S+D+I+E": ("S", "D", "I", "E"),
+        "S+D+P+E": ("S", "D", "P", "E"),
+        "S+D+I+P+E": ("S", "D", "I", "P", "E"),
     }
 )
 
@@ -106,7 +116,7 @@ _NO_BOX_DIST_R = 2.0  # an arena diameter: farther than any two boxes can be
 class FeatureParams:
     """How the intent features are computed (distances in arena radii)."""
 
-    feature_set: str = "S+D+I+P"
+    feature_set: str = "S+E"
     rate_hz: float = 2.0  # observation rate
     delta_w_s: float = 2.0  # delta window; 0 disables the D block
     eps_group_r: float = DEFAULT_EPS_GROUP_R
@@ -166,6 +176,7 @@ def feature_names(params: FeatureParams, feature_set: str | None = None) -> list
         "D": [f"d_{n}" for n in SIMPLE_NAMES],
         "I": indicator_names(params),
         "P": list(PROGRESS_NAMES),
+        "E": list(EVIDENCE_NAMES),
     }
     return [n for b in params.blocks for n in block_names[b]]
 
@@ -687,6 +698,10 @@ class FeatureExtractor:
         self._use_d = "D" in blocks
         self._use_i = "I" in blocks
         self._use_p = "P" in blocks
+        self._use_e = "E" in blocks
+        self._evidence = GoalEvidence(
+            Thresholds(self.params.eps_group_r, self.params.eps_wall_r, self.params.eps_line_r)
+        )
         self._w_ns = int(round(self.params.delta_w_s * NS_PER_S))
         # Bound on memory even if stepped faster than rate_hz: 4x the entries w needs at rate_hz.
         maxlen = 4 * int(math.ceil(self.params.delta_w_s * self.params.rate_hz)) + 4
@@ -695,6 +710,7 @@ class FeatureExtractor:
 
     def reset(self) -> None:
         self._history.clear()
+        self._evidence.reset()
         self._colors_key: tuple[str, ...] | None = None
         self._by_color: tuple[list[int], list[list[int]], list[int]] = ([], [], [])
         self._ends_key: tuple | None = None
@@ -768,6 +784,8 @@ class FeatureExtractor:
                 values += _indicators(xs, ys, ids, groups, _largest_clusters(like, cs), ends, p)
             if self._use_p:
                 values += _progress(xs, ys, cs, resid, wall, fit, like, n_mixed, moving, v, start, ends, p)
+        if self._use_e:
+            values += self._evidence.step(snapshot, xs, ys, cs)
         return Observation(t_ns=snapshot.t_ns, values=np.array(values))
 
 

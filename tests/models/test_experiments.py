@@ -20,6 +20,7 @@ from models.experiments import (
     train_indices,
 )
 from models.features import FeatureParams
+from models.goal_evidence import EVIDENCE_NAMES
 from pipeline.config import PipelineConfig
 from pipeline.errors import ConfigError
 
@@ -129,6 +130,7 @@ def _tagged_trial(tag: int, n_obs: int, rng: np.random.Generator) -> TrialFeatur
         simple=simple,
         indicator=np.zeros((n_obs, 22)),
         progress=np.zeros((n_obs, 19)),
+        evidence=np.zeros((n_obs, len(EVIDENCE_NAMES))),
         t_ns=(np.arange(n_obs) * 500_000_000).astype(np.int64),
         y=y,
         first_move_index=np.array([0, n_obs // 3, 2 * n_obs // 3]),

@@ -20,6 +20,7 @@ from models.features import (
     simple_features,
     tls_residuals,
 )
+from models.goal_evidence import EVIDENCE_NAMES
 from pipeline.errors import ConfigError
 from pipeline.records import COLORS, NS_PER_S, ActivePush, PushEvent, SceneSnapshot
 
@@ -408,10 +409,34 @@ def test_feature_set_names_and_lengths():
     p = FeatureParams()
     n_i = len(indicator_names(p))
     assert n_i == 3 * 4 + 4 + 4 + 2
-    expected = {"S": 5, "D": 5, "S+D": 10, "S+D+I": 10 + n_i, "D+I": 5 + n_i, "S+D+I+P": 10 + n_i + len(PROGRESS_NAMES)}
+    n_p, n_e = len(PROGRESS_NAMES), len(EVIDENCE_NAMES)
+    expected = {"S": 5, "D": 5, "S+D": 10, "S+D+I": 10 + n_i, "D+I": 5 + n_i, "S+D+I+P": 10 + n_i + n_p}
+    expected |= {"S+D+E": 10 + n_e, "S+D+I+P+E": 10 + n_i + n_p + n_e}
     for name, length in expected.items():
         assert len(feature_names(p, name)) == length
         assert len(set(feature_names(p, name))) == length
+
+
+def test_evidence_block_is_in_the_vector_and_follows_the_scene():
+    # Nine boxes on the wall, then one pushed well inside: the E entries say the wall layout was left.
+    n = 9
+    phi = 2 * np.pi * np.arange(n) / n
+    xy = 1.4 * np.stack([np.cos(phi), np.sin(phi)], axis=1)  # arena radius 1.5 m
+    colors = tuple(COLORS[k % 3] for k in range(n))
+    fe = FeatureExtractor(FeatureParams(feature_set="S+D+E"))
+    names = fe.names
+    assert names[10:] == list(EVIDENCE_NAMES)
+
+    def snap(t_s, xy_m, pushes=()):
+        return SceneSnapshot(int(t_s * NS_PER_S), tuple(range(n)), colors, xy_m, np.zeros((n, 2)), pushes, (), 1.5)
+
+    first = dict(zip(names, fe.step(snap(0.0, xy)).values, strict=True))
+    moved = xy.copy()
+    moved[0] *= 0.3
+    push = PushEvent(0, colors[0], NS_PER_S // 2, NS_PER_S, tuple(xy[0]), tuple(moved[0]))
+    later = dict(zip(names, fe.step(snap(2.0, moved, (push,))).values, strict=True))
+    assert first["e_frac_to-wall"] == 1.0 and first["e_left_to-wall"] == 0.0
+    assert later["e_left_to-wall"] == 1.0 and later["e_frac_to-wall"] < 1.0
 
 
 def test_config_round_trip_through_json():
