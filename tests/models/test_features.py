@@ -24,6 +24,9 @@ from models.goal_evidence import EVIDENCE_NAMES
 from pipeline.errors import ConfigError
 from pipeline.records import COLORS, NS_PER_S, ActivePush, PushEvent, SceneSnapshot
 
+# Every block, so tests of any block work whatever the default set is.
+ALL_BLOCKS = FeatureParams(feature_set="S+D+I+P+E")
+
 
 def snap(xy, colors, *, pushes=(), active=(), t_s=0.0, radius_m=1.0, v=None, ids=None):
     xy = np.asarray(xy, dtype=float).reshape(-1, 2)
@@ -98,10 +101,10 @@ def test_features_are_in_arena_radii():
     cols = COLORS * 2
     pushes = [push(1, "green", (0.5, -0.3)), push(4, "green", (-0.7, -0.1))]
     active = [ActivePush(2, "blue", 0, (-0.2, 0.2), (-0.4, 0.4), (-0.1, 0.05))]
-    a = FeatureExtractor().step(snap(xy, cols, pushes=pushes, active=active)).values
+    a = FeatureExtractor(ALL_BLOCKS).step(snap(xy, cols, pushes=pushes, active=active)).values
     big = [push(e.track_id, e.color, tuple(3 * np.array(e.end_xy_m))) for e in pushes]
     big_active = [ActivePush(2, "blue", 0, (-0.6, 0.6), (-1.2, 1.2), (-0.3, 0.15))]
-    b = FeatureExtractor().step(snap(3 * xy, cols, pushes=big, active=big_active, radius_m=3.0)).values
+    b = FeatureExtractor(ALL_BLOCKS).step(snap(3 * xy, cols, pushes=big, active=big_active, radius_m=3.0)).values
     np.testing.assert_allclose(a, b, atol=1e-12)
 
 
@@ -180,9 +183,9 @@ def test_fixed_vector_length_for_any_box_counts(counts):
     rng = np.random.default_rng(sum(counts))
     cols = [c for c, k in zip(COLORS, counts, strict=True) for _ in range(k)]
     xy = rng.uniform(-0.7, 0.7, (len(cols), 2))
-    fe = FeatureExtractor()
+    fe = FeatureExtractor(ALL_BLOCKS)
     v = fe.step(snap(xy, cols, pushes=[push(0, cols[0], xy[0])])).values
-    assert v.shape == (len(fe.names),) == (len(feature_names(FeatureParams())),)
+    assert v.shape == (len(fe.names),) == (len(feature_names(ALL_BLOCKS)),)
 
 
 def test_f5_f6_for_the_last_pushes_most_recent_first():
@@ -293,7 +296,7 @@ def test_moving_features_zero_when_nothing_moves():
 def test_extractor_uses_the_active_push():
     xy = [[0.3, 0.4], [-0.5, 0.1], [0.1, -0.6]]
     active = [ActivePush(0, "red", 0, (0.15, 0.2), (0.3, 0.4), (0.3, 0.4))]
-    v = values_by_name(FeatureExtractor(), snap(xy, COLORS, active=active))
+    v = values_by_name(FeatureExtractor(ALL_BLOCKS), snap(xy, COLORS, active=active))
     assert v["p_moving"] == 1.0 and v["p_cos_wall"] == pytest.approx(1.0)
 
 
@@ -370,7 +373,7 @@ def test_property_finite_and_fixed_length(n, seed, snap_to, n_pushes, moving):
     if moving and n:
         i = int(rng.integers(0, n))
         active = [ActivePush(i, cols[i], 0, tuple(xy[i] * 0.5), tuple(xy[i]), tuple(rng.normal(size=2)))]
-    fe = FeatureExtractor()
+    fe = FeatureExtractor(ALL_BLOCKS)
     for k in range(3):
         v = fe.step(snap(xy, cols, pushes=pushes, active=active, t_s=0.5 * k)).values
         assert v.shape == (len(fe.names),)
@@ -452,7 +455,7 @@ def test_config_round_trip_through_json():
 
 def test_unknown_colour_is_rejected():
     with pytest.raises(ValueError, match="purple"):
-        FeatureExtractor().step(snap([[0.0, 0.0]], ["purple"]))
+        FeatureExtractor(ALL_BLOCKS).step(snap([[0.0, 0.0]], ["purple"]))
 
 
 # --- the fast step against a straightforward reference ---------------------------------------------
@@ -647,7 +650,7 @@ def random_scene_sequence(rng, length):
 
 
 REFERENCE_PARAMS = [
-    FeatureParams(),
+    FeatureParams(feature_set="S+D+I+P"),
     FeatureParams(feature_set="S+D+I", delta_w_s=1.0, last_pushes=6, max_boxes_per_color=3),
     FeatureParams(feature_set="D+I+P", eps_group_r=0.5, eps_wall_r=0.3, eps_line_r=0.2, last_pushes=3),
     FeatureParams(feature_set="P", delta_w_s=0.0),
