@@ -15,6 +15,13 @@ Rules, in the order they are applied each frame:
    A detection whose area differs from the box's usual area (partly occluded, or merged
    with a neighbour) updates with measurement noise inflated by the centroid shift that
    such an area change implies, side * |1 - area ratio| / 2.
+   Same-colour detections closer than `blob_link_sides` box sides form a cluster (the
+   parts of one merged blob and the boxes touching it). A cluster with fewer members than
+   same-colour tracks within `blob_reach_sides` of it was split into too few parts (a box
+   in it is partly hidden, or blur shaved its area): its centres lie between boxes. Those
+   tracks take none of its detections; they hold their place with a zero-innovation
+   update of std `split_std_sides` box sides (a box moves only when pushed, and the
+   pushed box leaves the cluster). Other tracks matching such a centre use that std.
 3. A colour with fewer tracks than its count gets a track from an unmatched detection
    that lies at least `min_birth_sep_sides` box sides away from its other tracks.
 4. Other unmatched detections far from every same-colour track feed tentative
@@ -87,7 +94,6 @@ class TrackerParams:
     blob_link_sides: float = 1.25
     blob_reach_sides: float = 1.0
     split_std_sides: float = 0.5
-    still_speed_sides_per_s: float = 0.5
 
     def __post_init__(self) -> None:
         if not isinstance(self.kalman, KalmanSettings):
@@ -112,7 +118,6 @@ class TrackerParams:
             "blob_link_sides",
             "blob_reach_sides",
             "split_std_sides",
-            "still_speed_sides_per_s",
         ):
             _positive(key, getattr(self, key))
         if self.box_side_m is not None:
