@@ -174,6 +174,7 @@ def cmd_tune_push(args: argparse.Namespace) -> int:
         out_dir=args.out,
         trials=args.trials,
         seed=args.seed,
+        jobs=args.jobs,
         force=args.force,
         progress=not args.quiet,
     )
@@ -278,6 +279,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--config", type=Path, default=None)
     p.add_argument("--trials", type=int, default=60, help="parameter sets to try (default 60)")
+    p.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--force", action="store_true")
     p.add_argument("--quiet", action="store_true")

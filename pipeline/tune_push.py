@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import functools
 import math
 import sys
 from dataclasses import dataclass, fields
@@ -174,9 +175,8 @@ def sample_candidates(default, n: int, rng: np.random.Generator) -> list:
 
 def downstream_scores(scenes: list[TuneScene], config: PipelineConfig, model) -> tuple[float, float]:
     """Mean on-line accuracy and TTCC (observations) over scenes with goal labels."""
-    from models.metrics import summarize
-
     from models.dataset import labels_at
+    from models.metrics import summarize
     from pipeline.downstream import DownstreamStages
     from pipeline.records import LABELS
 
@@ -212,6 +212,7 @@ def tune_push(
     trials: int = 60,
     seed: int = 0,
     top_k: int = 5,
+    jobs: int = 2,
     force: bool = False,
     progress: bool = True,
 ) -> list[Candidate]:
@@ -231,12 +232,7 @@ def tune_push(
     config = config if config is not None else config_from_dict(logged_config)
     rng = np.random.default_rng(seed)
     candidates = sample_candidates(config.push, trials, rng)
-    iterator = candidates
-    if progress:
-        from tqdm import tqdm
-
-        iterator = tqdm(candidates, desc="tune-push", unit="set", file=sys.stderr)
-    scored = [Candidate(p, *f1_of(scenes, p)) for p in iterator]
+    scored = _score_all(scenes, candidates, jobs=jobs, progress=progress)
     default = scored[0]
     ranked = sorted(scored, key=lambda c: (-c.f1, scored.index(c)))
     try:
@@ -270,6 +266,37 @@ def tune_push(
         f"best section written to {out_dir / 'push.toml'}"
     )
     return ranked
+
+
+def _score_all(scenes: list[TuneScene], candidates: list, *, jobs: int, progress: bool) -> list[Candidate]:
+    """Push F1 of every candidate; candidates are independent, so they spread over `jobs` processes."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(candidates), desc="tune-push", unit="set", file=sys.stderr)
+    try:
+        if jobs <= 1:
+            results = []
+            for p in candidates:
+                results.append(f1_of(scenes, p))
+                if bar is not None:
+                    bar.update(1)
+        else:
+            # The scenes travel with each chunk of candidates: a few MB, against seconds of work per chunk.
+            with ProcessPoolExecutor(max_workers=jobs) as pool:
+                results = []
+                chunk = max(1, len(candidates) // (4 * jobs))
+                for r in pool.map(functools.partial(f1_of, scenes), candidates, chunksize=chunk):
+                    results.append(r)
+                    if bar is not None:
+                        bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+    return [Candidate(p, *r) for p, r in zip(candidates, results, strict=True)]
 
 
 def _format_table(rows: list[Candidate], default: Candidate) -> str:
