@@ -32,6 +32,13 @@ position.
 Units. Thresholds are absolute (m, s): people push boxes at similar speeds whatever the
 arena size, and the defaults sit between detection noise (at most ~1 cm for arenas of
 0.8-2.0 m radius seen at 320x240 or more) and push displacements.
+
+Cost. The detector runs every frame on every box, live, in replays and over hours of
+simulated trials, so the per-frame step avoids the median and quantile of the rest test
+whenever a bound decides it (`RestWindow.check`), keeps running windows instead of
+rebuilding arrays, and takes the velocity slope only when it is read. The shortcuts give
+the verdicts, positions and times of the plain computation (`RestWindow.rest` with an
+explicit `min_rest_s` is that computation).
 """
 
 from __future__ import annotations
@@ -39,6 +46,8 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
+from enum import Enum
+from itertools import islice
 
 import numpy as np
 
@@ -82,35 +91,109 @@ class SpeedSample:
         return math.hypot(*self.v_mps)
 
 
-class WindowSpeed:
-    """Least-squares velocity over the visible positions of the last `window_s` seconds."""
+class TimeMeans:
+    """Means of windows of times, shared by the boxes of one detector.
 
-    def __init__(self, window_s: float) -> None:
+    Boxes seen in the same frames hold the same window of times, so its mean is taken once per
+    frame. It stays numpy's mean (pairwise summation) rather than a running sum: reported times
+    are rounded to the nanosecond from it, and a window of frame times often averages to exactly
+    half a nanosecond, where the last bit decides the rounding.
+    """
+
+    def __init__(self, max_windows: int = 64) -> None:
+        self._max_windows = max_windows
+        self._by_window: dict[tuple[float, ...], float] = {}
+
+    def mean(self, t_s: deque[float]) -> float:
+        """Mean (s) of the (n,) times, n >= 1."""
+        key = tuple(t_s)
+        mean = self._by_window.get(key)
+        if mean is None:
+            if len(self._by_window) >= self._max_windows:
+                self._by_window.clear()
+            mean = self._by_window[key] = float(np.fromiter(key, dtype=float, count=len(key)).mean())
+        return mean
+
+
+class WindowSpeed:
+    """Least-squares velocity over the visible positions of the last `window_s` seconds.
+
+    `push` is the per-frame step: it leaves the estimate's time and mean position in `t_s`,
+    `x_m`, `y_m` and defers the slope to `velocity()`, which boxes at rest never need.
+    """
+
+    def __init__(self, window_s: float, *, time_means: TimeMeans | None = None) -> None:
         self.window_s = window_s
+        self._means = time_means if time_means is not None else TimeMeans()
         self._t: deque[float] = deque()
-        self._xy: deque[tuple[float, float]] = deque()
+        self._x: deque[float] = deque()
+        self._y: deque[float] = deque()
+        self._slope_due = False  # the window holds the last estimate's samples; its slope is not taken yet
+        self._v: tuple[float, float] = (0.0, 0.0)
+        self.t_s = 0.0
+        self.x_m = 0.0
+        self.y_m = 0.0
 
     def clear(self) -> None:
+        self._take_slope()
         self._t.clear()
-        self._xy.clear()
+        self._x.clear()
+        self._y.clear()
 
     def add(self, t_s: float, xy_m: tuple[float, float]) -> SpeedSample | None:
         """Add a visible position; return the estimate once the window spans half its length."""
-        self._t.append(t_s)
-        self._xy.append(xy_m)
-        while self._t and self._t[0] < t_s - self.window_s - 1e-9:
-            self._t.popleft()
-            self._xy.popleft()
-        if len(self._t) < 2 or self._t[-1] - self._t[0] < 0.5 * self.window_s:
+        if not self.push(t_s, xy_m[0], xy_m[1]):
             return None
-        t = np.fromiter(self._t, dtype=float)  # (n,)
-        xy = np.array(self._xy, dtype=float)  # (n,2)
-        t_mean = float(t.mean())
-        xy_mean = xy.mean(axis=0)
-        tc = t - t_mean
+        return SpeedSample(self.t_s, (self.x_m, self.y_m), self.velocity())
+
+    def push(self, t_s: float, x_m: float, y_m: float) -> bool:
+        """Add a visible position; True when a new estimate (`t_s`, `x_m`, `y_m`, `velocity()`) is ready."""
+        t = self._t
+        cut_s = t_s - self.window_s - 1e-9
+        if self._slope_due and not self._estimates_after(t_s, cut_s):
+            self._take_slope()  # the window changes without a new estimate: the old one's slope stays readable
+        t.append(t_s)
+        self._x.append(x_m)
+        self._y.append(y_m)
+        while t and t[0] < cut_s:
+            t.popleft()
+            self._x.popleft()
+            self._y.popleft()
+        n = len(t)
+        if n < 2 or t[-1] - t[0] < 0.5 * self.window_s:
+            return False
+        self.t_s = self._means.mean(t)
+        # Sequential sums: bit for bit numpy's mean over axis 0 of the (n,2) positions.
+        self.x_m = sum(self._x) / n
+        self.y_m = sum(self._y) / n
+        self._slope_due = True
+        return True
+
+    def velocity(self) -> tuple[float, float]:
+        """Velocity (m/s) of the last estimate; (0, 0) before the first."""
+        self._take_slope()
+        return self._v
+
+    def _estimates_after(self, t_s: float, cut_s: float) -> bool:
+        """Whether adding a sample at `t_s` (evicting those before `cut_s`) gives an estimate."""
+        t = self._t
+        i = 0
+        while i < len(t) and t[i] < cut_s:
+            i += 1
+        oldest_s = t[i] if i < len(t) else t_s
+        return len(t) - i + 1 >= 2 and not t_s - oldest_s < 0.5 * self.window_s
+
+    def _take_slope(self) -> None:
+        if not self._slope_due:
+            return
+        self._slope_due = False
+        n = len(self._t)
+        t = np.fromiter(self._t, dtype=float, count=n)  # (n,)
+        xy = np.column_stack((np.fromiter(self._x, dtype=float, count=n), np.fromiter(self._y, dtype=float, count=n)))
+        tc = t - self.t_s
         # slope = sum(tc * (xy - mean)) / sum(tc^2)   (ordinary least squares)
-        v = (tc[:, None] * (xy - xy_mean)).sum(axis=0) / float((tc**2).sum())
-        return SpeedSample(t_mean, (float(xy_mean[0]), float(xy_mean[1])), (float(v[0]), float(v[1])))
+        v = (tc[:, None] * (xy - np.array((self.x_m, self.y_m)))).sum(axis=0) / float((tc**2).sum())
+        self._v = (float(v[0]), float(v[1]))
 
 
 @dataclass(frozen=True, slots=True)
@@ -121,11 +204,34 @@ class Rest:
     xy_m: tuple[float, float]
 
 
+class RestCheck(Enum):
+    """Verdict of `RestWindow.check`."""
+
+    MOVED = "moved"  # not at rest over the last min_rest_s of visible time
+    AT_REST = "at rest"
+    AT_REST_NEAR = "at rest, newest near"  # at rest, and the newest position within radius_m of the rest position
+
+
 class RestWindow:
     """Recent visible positions of one box and the at-rest test over `min_rest_s` of visible time.
 
     Positions are kept for `horizon_s` seconds of wall time; the gap across a hidden spell
     does not count as rest time.
+
+    The test (`rest`) takes the median of the window's n positions and the `1 - outlier_frac`
+    quantile of their distances d to it. `check` gives the same verdict and mostly skips both,
+    using a = n - 1 - floor((1 - outlier_frac)(n - 1)), the number of distances above the
+    quantile's lower neighbour:
+
+    - At rest for sure. All but m positions lie within core = radius_m / (1 + sqrt 2) of a
+      reference point c (the last median computed). When those inliers are the majority, the
+      coordinate-wise median lies in the square of half-side core about c, so every inlier lies
+      within core + sqrt(2) core = radius_m of it; with m < a (or m = 0) both neighbours of the
+      quantile are inliers.
+    - Moved for sure. At rest, at most a distances exceed radius_m, so one of the oldest a + 1
+      and one of the newest a + 1 positions lie within radius_m of the median: within
+      2 radius_m of each other. If the oldest are all farther than that from the newest, the
+      box moved.
     """
 
     def __init__(self, min_rest_s: float, radius_m: float, outlier_frac: float, horizon_s: float) -> None:
@@ -134,45 +240,205 @@ class RestWindow:
         self.outlier_frac = outlier_frac
         self.horizon_s = horizon_s
         self._t: deque[float] = deque()
-        self._xy: deque[tuple[float, float]] = deque()
+        self._x: deque[float] = deque()
+        self._y: deque[float] = deque()
         self._after_gap: deque[bool] = deque()  # True: a hidden spell lies between this and the previous
+        self._visible_s: deque[float] = deque()  # visible time accumulated up to each sample
+        self._first = 0  # absolute index of the oldest kept sample
+        self._backward = -1  # absolute index of the newest sample dated before its predecessor
+        self._k0: int | None = None  # absolute index where the last min_rest_s of visible time starts
+        # The at-rest bound: samples farther than core from the reference point.
+        self._core_m = radius_m / (1.0 + math.sqrt(2.0)) * (1.0 - 1e-9)
+        self._ref: tuple[float, float] | None = None
+        self._far: deque[int] = deque()  # absolute indices
+        # The window last found at rest, [start, end) absolute; its median once computed.
+        self._rest_span: tuple[int, int] | None = None
+        self._rest_xy: tuple[float, float] | None = None
 
     def add(self, t_s: float, xy_m: tuple[float, float], *, after_gap: bool) -> None:
+        x, y = xy_m
+        index = self._first + len(self._t)
+        if self._t:
+            dt = 0.0 if after_gap else t_s - self._t[-1]
+            if dt < 0.0:
+                self._backward = index
+                self._k0 = None
+            visible_s = self._visible_s[-1] + dt
+        else:
+            visible_s = 0.0
         self._t.append(t_s)
-        self._xy.append(xy_m)
+        self._x.append(x)
+        self._y.append(y)
         self._after_gap.append(after_gap)
-        while self._t[0] < t_s - self.horizon_s - 1e-9:
+        self._visible_s.append(visible_s)
+        if self._ref is not None:
+            dx, dy = x - self._ref[0], y - self._ref[1]
+            if dx * dx + dy * dy > self._core_m * self._core_m:
+                self._far.append(index)
+        cut_s = t_s - self.horizon_s - 1e-9
+        while self._t[0] < cut_s:
+            if self._rest_span is not None and self._rest_span[0] == self._first:
+                self.rest_xy_m()  # its first sample is about to go
             self._t.popleft()
-            self._xy.popleft()
+            self._x.popleft()
+            self._y.popleft()
             self._after_gap.popleft()
+            self._visible_s.popleft()
+            self._first += 1
 
     def rest(self, min_rest_s: float | None = None) -> Rest | None:
         """The rest the box is in now, or None when it moved within the last `min_rest_s` visible
         seconds (default: the window's own `min_rest_s`)."""
-        min_rest_s = self.min_rest_s if min_rest_s is None else min_rest_s
+        if min_rest_s is not None or not self._bounds_apply():
+            return self._plain_rest(self.min_rest_s if min_rest_s is None else min_rest_s)
+        if len(self._t) < 3:
+            return None
+        k0 = self._rest_start()
+        if k0 is None or self._surely_moved(k0):
+            return None
+        return self._exact_rest(k0, arrival=True)
+
+    def check(self) -> RestCheck:
+        """Whether `rest()` would find the box at rest, computing its median only when no bound decides."""
+        if not self._bounds_apply():
+            rest = self._plain_rest(self.min_rest_s)
+            if rest is None:
+                return RestCheck.MOVED
+            self._rest_span, self._rest_xy = None, rest.xy_m
+            return RestCheck.AT_REST
+        if len(self._t) < 3:
+            return RestCheck.MOVED
+        k0 = self._rest_start()
+        if k0 is None:
+            return RestCheck.MOVED
+        end = self._first + len(self._t)
+        if self._ref is not None:
+            while self._far and self._far[0] < k0:
+                self._far.popleft()
+            m, n = len(self._far), end - k0
+            if m == 0 or (m < self._beyond_quantile(n) and 2 * m < n):
+                self._rest_span, self._rest_xy = (k0, end), None
+                newest_far = m > 0 and self._far[-1] == end - 1
+                return RestCheck.AT_REST if newest_far else RestCheck.AT_REST_NEAR
+        if self._surely_moved(k0):
+            return RestCheck.MOVED
+        return RestCheck.MOVED if self._exact_rest(k0, arrival=False) is None else RestCheck.AT_REST
+
+    def rest_xy_m(self) -> tuple[float, float]:
+        """Median position (m) of the window last found at rest by `check` or `rest`."""
+        if self._rest_xy is None:
+            assert self._rest_span is not None, "no window found at rest yet"
+            start, end = (k - self._first for k in self._rest_span)
+            x = np.fromiter(islice(self._x, start, end), dtype=float, count=end - start)
+            y = np.fromiter(islice(self._y, start, end), dtype=float, count=end - start)
+            med = np.median(np.column_stack((x, y)), axis=0)
+            self._rest_span, self._rest_xy = None, (float(med[0]), float(med[1]))
+        return self._rest_xy
+
+    # -- internals -----------------------------------------------------------------------------
+
+    def _bounds_apply(self) -> bool:
+        """The monotone window start and the bounds need time to run forward inside the window."""
+        return self._backward <= self._first
+
+    def _rest_start(self) -> int | None:
+        """Absolute index of the newest sample with at least min_rest_s of visible time after it."""
+        first = self._first
+        visible_s = self._visible_s
+        need_s = self.min_rest_s - 1e-9
+        now_s = visible_s[-1]
+        k = first if self._k0 is None or self._k0 < first else self._k0
+        if now_s - visible_s[k - first] < need_s:
+            return None
+        # Visible time after a sample only grows as samples arrive, so the start only moves forward.
+        end = first + len(visible_s)
+        while k + 1 < end and now_s - visible_s[k + 1 - first] >= need_s:
+            k += 1
+        self._k0 = k
+        return k
+
+    def _beyond_quantile(self, n: int) -> int:
+        """a: how many of n distances lie above the quantile's lower neighbour (numpy's 'linear' index)."""
+        return n - 1 - math.floor((n - 1) * (1.0 - self.outlier_frac))
+
+    def _surely_moved(self, k0: int) -> bool:
+        first, end = self._first, self._first + len(self._t)
+        a = self._beyond_quantile(end - k0)
+        if 2 * (a + 1) > end - k0:
+            return False
+        x, y = self._x, self._y
+        px, py = x[-1], y[-1]
+        newest_spread2 = 0.0
+        for j in range(end - 1 - a - first, end - 1 - first):
+            newest_spread2 = max(newest_spread2, (x[j] - px) ** 2 + (y[j] - py) ** 2)
+        oldest_gap2 = math.inf
+        for j in range(k0 - first, k0 + a + 1 - first):
+            oldest_gap2 = min(oldest_gap2, (x[j] - px) ** 2 + (y[j] - py) ** 2)
+        return math.sqrt(oldest_gap2) - math.sqrt(newest_spread2) > 2.0 * self.radius_m * (1.0 + 1e-9)
+
+    def _exact_rest(self, k0: int, *, arrival: bool) -> Rest | None:
+        """The rest test on the window from absolute index k0, as `_plain_rest` computes it.
+
+        Without `arrival`, t_since_s is left NaN. Re-centres the at-rest bound on the median.
+        """
+        n = len(self._t)
+        k = k0 - self._first
+        xy = np.column_stack(
+            (np.fromiter(self._x, dtype=float, count=n), np.fromiter(self._y, dtype=float, count=n))
+        )  # (n,2)
+        med = np.median(xy[k:], axis=0)
+        d = np.linalg.norm(xy - med, axis=1)  # (n,)
+        if not self._quantile_within(d[k:]):
+            return None
+        med_xy = (float(med[0]), float(med[1]))
+        self._ref = med_xy
+        self._far = deque((np.flatnonzero(d[k:] > self._core_m) + k0).tolist())
+        self._rest_span, self._rest_xy = None, med_xy
+        if not arrival:
+            return Rest(math.nan, med_xy)
+        return Rest(self._t[_arrival_index(d, k, self.radius_m)], med_xy)
+
+    def _quantile_within(self, d: np.ndarray) -> bool:
+        """quantile(d, 1 - outlier_frac) <= radius_m, d (n,); counts decide unless a neighbour is at the radius."""
+        n = d.shape[0]
+        lo = math.floor((n - 1) * (1.0 - self.outlier_frac))
+        if int(np.count_nonzero(d <= self.radius_m * (1.0 - 1e-9))) >= min(lo + 2, n):
+            return True
+        if int(np.count_nonzero(d <= self.radius_m * (1.0 + 1e-9))) <= lo:
+            return False
+        return float(np.quantile(d, 1.0 - self.outlier_frac)) <= self.radius_m
+
+    def _plain_rest(self, min_rest_s: float) -> Rest | None:
+        """The rest test computed directly over the whole window."""
         n = len(self._t)
         if n < 3:
             return None
-        t = np.fromiter(self._t, dtype=float)  # (n,)
+        t = np.fromiter(self._t, dtype=float, count=n)  # (n,)
         dt = np.diff(t)
-        dt[np.fromiter(self._after_gap, dtype=bool)[1:]] = 0.0
+        dt[np.fromiter(self._after_gap, dtype=bool, count=n)[1:]] = 0.0
         visible_s = np.concatenate((np.cumsum(dt[::-1])[::-1], [0.0]))  # (n,) visible time from sample k to now
         first = np.flatnonzero(visible_s >= min_rest_s - 1e-9)
         if len(first) == 0:
             return None
         k0 = int(first[-1])
-        xy = np.array(self._xy, dtype=float)  # (n,2)
+        xy = np.column_stack(
+            (np.fromiter(self._x, dtype=float, count=n), np.fromiter(self._y, dtype=float, count=n))
+        )  # (n,2)
         med = np.median(xy[k0:], axis=0)
         d = np.linalg.norm(xy - med, axis=1)  # (n,)
         if float(np.quantile(d[k0:], 1.0 - self.outlier_frac)) > self.radius_m:
             return None
-        # Arrival: just after the last position, before the rest window, that lay outside the radius.
-        # The tolerated outliers may include the tail of the arrival at the window's start: skip
-        # that run too, so the end is not dated early by up to outlier_frac * min_rest_s.
-        far = np.flatnonzero(d[:k0] > self.radius_m)
-        k_arrive = int(far[-1]) + 1 if len(far) else 0
-        k_arrive += int(np.argmax(d[k_arrive:] <= self.radius_m))
-        return Rest(float(t[k_arrive]), (float(med[0]), float(med[1])))
+        return Rest(float(t[_arrival_index(d, k0, self.radius_m)]), (float(med[0]), float(med[1])))
+
+
+def _arrival_index(d: np.ndarray, k0: int, radius_m: float) -> int:
+    """Index of the arrival at rest: d (n,) distances to the rest position, k0 the rest window's start."""
+    # Arrival: just after the last position, before the rest window, that lay outside the radius.
+    # The tolerated outliers may include the tail of the arrival at the window's start: skip
+    # that run too, so the end is not dated early by up to outlier_frac * min_rest_s.
+    far = np.flatnonzero(d[:k0] > radius_m)
+    k_arrive = int(far[-1]) + 1 if len(far) else 0
+    return k_arrive + int(np.argmax(d[k_arrive:] <= radius_m))
 
 
 def raw_arrival_s(t_s: np.ndarray, xy_m: np.ndarray, rest_xy_m: tuple[float, float], radius_m: float) -> float | None:
@@ -202,15 +468,16 @@ def _ns(t_s: float) -> int:
 class PushHysteresis:
     """The rest/moving state machine of one track."""
 
-    def __init__(self, track_id: int, color: str, params: PushParams) -> None:
+    def __init__(self, track_id: int, color: str, params: PushParams, *, time_means: TimeMeans | None = None) -> None:
         self.track_id = track_id
         self.color = color
         self.params = params
         self.moving = False
-        self._speed = WindowSpeed(params.speed_window_s)
+        self._speed = WindowSpeed(params.speed_window_s, time_means=time_means)
         self._window = RestWindow(params.min_rest_s, params.rest_radius_m, params.rest_outlier_frac,
                                   horizon_s=2.0 * params.min_rest_s + params.speed_window_s)
         self._anchor: tuple[float, float] | None = None  # where the box rests (before a push starts)
+        self._anchor_in_window = False  # the anchor is the rest window's median, computed when read
         self._near_anchor_t: float | None = None  # last time the smoothed position was near it
         self._start: tuple[float, tuple[float, float]] | None = None
         self._last_visible: tuple[float, tuple[float, float]] | None = None
@@ -218,14 +485,22 @@ class PushHysteresis:
         self._hidden = False
         self._gap_pending = False
         self.xy_m: tuple[float, float] = (0.0, 0.0)
-        self.v_mps: tuple[float, float] = (0.0, 0.0)
+
+    @property
+    def v_mps(self) -> tuple[float, float]:
+        """Smoothed velocity (m/s) at the last estimate."""
+        return self._speed.velocity()
 
     def update(self, track: Track) -> PushEvent | None:
         """Feed this track's state for one frame; return a push that ended now, if any."""
+        return self.step(track.t_ns, track.xy_m, track.visible)
+
+    def step(self, t_ns: int, xy_m: tuple[float, float], visible: bool) -> PushEvent | None:
+        """`update` from the track's time (ns), position (m) and visibility."""
         p = self.params
-        t_s = track.t_ns / NS_PER_S
-        self.xy_m = track.xy_m
-        if not track.visible:
+        t_s = t_ns / NS_PER_S
+        self.xy_m = xy_m
+        if not visible:
             self._hidden = True
             return None
         if self._hidden:
@@ -233,35 +508,42 @@ class PushHysteresis:
             self._hidden = False
             if self._last_visible is not None:
                 t_prev, xy_prev = self._last_visible
-                jump = math.hypot(track.xy_m[0] - xy_prev[0], track.xy_m[1] - xy_prev[1])
+                jump = math.hypot(xy_m[0] - xy_prev[0], xy_m[1] - xy_prev[1])
                 if jump > p.move_dist_m and not self.moving:
-                    self._begin(t_prev, self._anchor if self._anchor is not None else xy_prev)
+                    anchor = self._anchor_xy()
+                    self._begin(t_prev, anchor if anchor is not None else xy_prev)
                 if t_s - t_prev > p.speed_window_s:
                     self._speed.clear()
-        self._last_visible = (t_s, track.xy_m)
-        self._raw.append((t_s, track.xy_m))
+        self._last_visible = (t_s, xy_m)
+        self._raw.append((t_s, xy_m))
         while self._raw[0][0] < t_s - self._window.horizon_s - 1e-9:
             self._raw.popleft()
-        sample = self._speed.add(t_s, track.xy_m)
-        if sample is None:
+        speed = self._speed
+        if not speed.push(t_s, xy_m[0], xy_m[1]):
             return None
-        self.v_mps = sample.v_mps
+        xy_s = (speed.x_m, speed.y_m)
         # The rest test runs on the smoothed positions: raw detections of a still box scatter by
         # up to ~1 cm, their window means by a few mm.
-        self._window.add(sample.t_s, sample.xy_m, after_gap=self._gap_pending)
+        self._window.add(speed.t_s, xy_s, after_gap=self._gap_pending)
         self._gap_pending = False
-        rest = self._window.rest()
         if self.moving:
+            rest = self._window.rest()
             return self._finish(rest) if rest is not None else None
-        if rest is not None:
-            self._anchor = rest.xy_m
-        if self._anchor is None:
-            self._anchor = sample.xy_m
-        off = math.hypot(sample.xy_m[0] - self._anchor[0], sample.xy_m[1] - self._anchor[1])
-        if off <= p.rest_radius_m or self._near_anchor_t is None:
-            self._near_anchor_t = sample.t_s
-        if off > p.move_dist_m:
-            self._begin(self._near_anchor_t, self._anchor)
+        check = self._window.check()
+        if check is not RestCheck.MOVED:
+            self._anchor, self._anchor_in_window = None, True
+        elif self._anchor is None and not self._anchor_in_window:
+            self._anchor = xy_s
+        if check is RestCheck.AT_REST_NEAR:
+            near, far = True, False  # within rest_radius_m, which is < move_dist_m
+        else:
+            ax, ay = self._anchor_xy()
+            off = math.hypot(xy_s[0] - ax, xy_s[1] - ay)
+            near, far = off <= p.rest_radius_m, off > p.move_dist_m
+        if near or self._near_anchor_t is None:
+            self._near_anchor_t = speed.t_s
+        if far:
+            self._begin(self._near_anchor_t, self._anchor_xy())
         return None
 
     def finish(self) -> PushEvent | None:
@@ -271,6 +553,11 @@ class PushHysteresis:
             return None
         rest = self._window.rest(min(self.params.min_rest_s, 0.5 * self.params.speed_window_s))
         return self._finish(rest) if rest is not None else None
+
+    def _anchor_xy(self) -> tuple[float, float] | None:
+        if self._anchor_in_window:
+            self._anchor, self._anchor_in_window = self._window.rest_xy_m(), False
+        return self._anchor
 
     def _begin(self, t_s: float, xy_m: tuple[float, float]) -> None:
         self.moving = True
@@ -287,7 +574,7 @@ class PushHysteresis:
         t_end = rest.t_since_s if t_raw is None else min(rest.t_since_s, t_raw)
         self.moving = False
         self._start = None
-        self._anchor = rest.xy_m
+        self._anchor, self._anchor_in_window = rest.xy_m, False
         self._near_anchor_t = None
         if math.hypot(rest.xy_m[0] - xy0[0], rest.xy_m[1] - xy0[1]) < self.params.min_push_dist_m:
             return None
@@ -323,6 +610,7 @@ class PushDetector:
         self.params = params if params is not None else PushParams()
         self._per_track: dict[int, PushHysteresis] = {}
         self._pushes: list[PushEvent] = []
+        self._time_means = TimeMeans()
 
     def update(self, tracks: list[Track]) -> list[PushEvent]:
         """Feed one frame's tracks (visible or coasted); return the pushes that ended this frame."""
@@ -330,21 +618,16 @@ class PushDetector:
         for track in tracks:
             det = self._per_track.get(track.track_id)
             if det is None:
-                det = self._per_track[track.track_id] = PushHysteresis(track.track_id, track.color, self.params)
-            event = det.update(track)
+                det = self._track(track.track_id, track.color)
+            event = det.step(track.t_ns, track.xy_m, track.visible)
             if event is not None:
                 events.append(event)
-        events.sort(key=lambda e: (e.t_end_ns, e.track_id))
-        self._pushes.extend(events)
-        return events
+        return self._record(events)
 
     def finish(self) -> list[PushEvent]:
         """End of stream: the pushes of boxes that stopped shortly before the last frame (too
         recently for `min_rest_s` to pass). Call once, after the last `update`."""
-        events = [e for e in (d.finish() for d in self._per_track.values()) if e is not None]
-        events.sort(key=lambda e: (e.t_end_ns, e.track_id))
-        self._pushes.extend(events)
-        return events
+        return self._record([e for e in (d.finish() for d in self._per_track.values()) if e is not None])
 
     @property
     def pushes(self) -> list[PushEvent]:
@@ -353,8 +636,20 @@ class PushDetector:
 
     def active(self) -> list[ActivePush]:
         """Pushes in progress (box moving, or still for less than min_rest_s), by track id."""
-        out = [a for a in (d.active() for d in self._per_track.values()) if a is not None]
-        return sorted(out, key=lambda a: a.track_id)
+        out = [a for a in (d.active() for d in self._per_track.values() if d.moving) if a is not None]
+        return sorted(out, key=lambda a: a.track_id) if len(out) > 1 else out
+
+    def _track(self, track_id: int, color: str) -> PushHysteresis:
+        det = self._per_track.get(track_id)
+        if det is None:
+            det = self._per_track[track_id] = PushHysteresis(track_id, color, self.params, time_means=self._time_means)
+        return det
+
+    def _record(self, events: list[PushEvent]) -> list[PushEvent]:
+        if events:
+            events.sort(key=lambda e: (e.t_end_ns, e.track_id))
+            self._pushes.extend(events)
+        return events
 
 
 def detect_pushes_from_positions(
@@ -380,24 +675,16 @@ def detect_pushes_from_positions(
     if xy_m.shape != (T, N, 2) or len(colors) != N:
         raise ValueError(f"xy_m must be (T,N,2) = ({T},{N},2) with N colours, got {xy_m.shape}, {len(colors)}")
     vis = np.ones((T, N), dtype=bool) if visible is None else np.asarray(visible, dtype=bool).reshape(T, N)
-    v = np.gradient(xy_m, t_s, axis=0) if T > 1 else np.zeros_like(xy_m)
     detector = PushDetector(params)
-    for f in range(T):
-        t_ns = _ns(float(t_s[f]))
-        detector.update(
-            [
-                Track(
-                    frame=f,
-                    t_ns=t_ns,
-                    track_id=int(ids[i]),
-                    color=str(colors[i]),
-                    xy_m=(float(xy_m[f, i, 0]), float(xy_m[f, i, 1])),
-                    v_mps=(float(v[f, i, 0]), float(v[f, i, 1])),
-                    visible=bool(vis[f, i]),
-                    pos_std_m=0.0,
-                )
-                for i in range(N)
-            ]
-        )
+    boxes = [detector._track(int(ids[i]), str(colors[i])) for i in range(N)]
+    # Python floats and bools up front: the per-frame step is scalar code.
+    for t, xy_row, vis_row in zip(t_s.tolist(), xy_m.tolist(), vis.tolist(), strict=True):
+        t_ns = _ns(t)
+        events = []
+        for box, xy, seen in zip(boxes, xy_row, vis_row, strict=True):
+            event = box.step(t_ns, (xy[0], xy[1]), seen)
+            if event is not None:
+                events.append(event)
+        detector._record(events)
     detector.finish()
     return detector.pushes

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from pipeline.errors import ConfigError
-from pipeline.records import NS_PER_S, Track, s_to_ns
+from pipeline.records import NS_PER_S, ActivePush, PushEvent, Track, s_to_ns
 from tracking.push_detection import PushDetector, PushParams, WindowSpeed, detect_pushes_from_positions
 
 FPS = 15.0
@@ -232,3 +232,194 @@ def test_detect_pushes_checks_shapes():
 def test_params_are_validated(kwargs, key):
     with pytest.raises(ConfigError, match=key):
         PushParams(**kwargs)
+
+
+# --- the per-frame shortcuts against a plain computation -------------------------------------
+
+
+class PlainPushes:
+    """The push definition computed directly: every frame rebuilds the windows as arrays and
+    takes their mean, least-squares slope, median and quantile (no bounds, no caches)."""
+
+    def __init__(self, params: PushParams) -> None:
+        self.p = params
+        self.horizon_s = 2.0 * params.min_rest_s + params.speed_window_s
+        self.boxes: dict[int, dict] = {}
+        self.pushes: list = []
+
+    def update(self, tracks: list[Track]) -> list:
+        events = [e for e in (self._step(tr) for tr in tracks) if e is not None]
+        events.sort(key=lambda e: (e.t_end_ns, e.track_id))
+        self.pushes += events
+        return events
+
+    def finish(self) -> list:
+        events = []
+        for b in self.boxes.values():
+            if b["moving"]:
+                rest = self._rest(b, min(self.p.min_rest_s, 0.5 * self.p.speed_window_s))
+                if rest is not None and (e := self._end(b, rest)) is not None:
+                    events.append(e)
+        events.sort(key=lambda e: (e.t_end_ns, e.track_id))
+        self.pushes += events
+        return events
+
+    def active(self) -> list:
+        out = []
+        for tid, b in sorted(self.boxes.items()):
+            if b["moving"]:
+                t0, xy0 = b["start"]
+                out.append(ActivePush(tid, b["color"], s_to_ns(t0), xy0, b["xy"], b["v"]))
+        return out
+
+    def _step(self, tr: Track):
+        p = self.p
+        b = self.boxes.setdefault(tr.track_id, dict(
+            id=tr.track_id, color=tr.color, moving=False, speed=[], rest=[], raw=[], anchor=None, near_t=None,
+            start=None, last=None, hidden=False, gap=False, xy=(0.0, 0.0), v=(0.0, 0.0)))
+        t = tr.t_ns / NS_PER_S
+        b["xy"] = tr.xy_m
+        if not tr.visible:
+            b["hidden"] = True
+            return None
+        if b["hidden"]:
+            b["hidden"], b["gap"] = False, True
+            if b["last"] is not None:
+                t_prev, xy_prev = b["last"]
+                if np.hypot(*np.subtract(tr.xy_m, xy_prev)) > p.move_dist_m and not b["moving"]:
+                    b["moving"], b["start"] = True, (t_prev, b["anchor"] if b["anchor"] is not None else xy_prev)
+                if t - t_prev > p.speed_window_s:
+                    b["speed"] = []
+        b["last"] = (t, tr.xy_m)
+        b["raw"] = drop_older(b["raw"] + [(t, tr.xy_m)], t - self.horizon_s - 1e-9)
+        b["speed"] = drop_older(b["speed"] + [(t, tr.xy_m)], t - p.speed_window_s - 1e-9)
+        ts = np.array([s[0] for s in b["speed"]])
+        if len(ts) < 2 or ts[-1] - ts[0] < 0.5 * p.speed_window_s:
+            return None
+        xys = np.array([s[1] for s in b["speed"]])
+        tm, xym = float(ts.mean()), xys.mean(axis=0)
+        v = ((ts - tm)[:, None] * (xys - xym)).sum(axis=0) / float(((ts - tm) ** 2).sum())
+        b["v"] = (float(v[0]), float(v[1]))
+        sample = (float(xym[0]), float(xym[1]))
+        b["rest"] = drop_older(b["rest"] + [(tm, sample, b["gap"])], tm - self.horizon_s - 1e-9)
+        b["gap"] = False
+        rest = self._rest(b, p.min_rest_s)
+        if b["moving"]:
+            return self._end(b, rest) if rest is not None else None
+        if rest is not None:
+            b["anchor"] = rest[1]
+        if b["anchor"] is None:
+            b["anchor"] = sample
+        off = float(np.hypot(sample[0] - b["anchor"][0], sample[1] - b["anchor"][1]))
+        if off <= p.rest_radius_m or b["near_t"] is None:
+            b["near_t"] = tm
+        if off > p.move_dist_m:
+            b["moving"], b["start"] = True, (b["near_t"], b["anchor"])
+        return None
+
+    def _rest(self, b: dict, min_rest_s: float):
+        """(t_since_s, median xy) when the smoothed positions of the last min_rest_s visible
+        seconds stay within the rest radius of their median (up to the outlier fraction)."""
+        if len(b["rest"]) < 3:
+            return None
+        t = np.array([r[0] for r in b["rest"]])
+        xy = np.array([r[1] for r in b["rest"]])
+        dt = np.where([r[2] for r in b["rest"]][1:], 0.0, np.diff(t))
+        visible_after = np.append(np.cumsum(dt[::-1])[::-1], 0.0)
+        k0s = np.flatnonzero(visible_after >= min_rest_s - 1e-9)
+        if len(k0s) == 0:
+            return None
+        k0 = int(k0s[-1])
+        med = np.median(xy[k0:], axis=0)
+        d = np.linalg.norm(xy - med, axis=1)
+        if np.quantile(d[k0:], 1.0 - self.p.rest_outlier_frac) > self.p.rest_radius_m:
+            return None
+        outside = np.flatnonzero(d[:k0] > self.p.rest_radius_m)
+        k = int(outside[-1]) + 1 if len(outside) else 0
+        k += int(np.argmax(d[k:] <= self.p.rest_radius_m))
+        return float(t[k]), (float(med[0]), float(med[1]))
+
+    def _end(self, b: dict, rest):
+        t0, xy0 = b["start"]
+        t_since, xy = rest
+        raw_t = np.array([r[0] for r in b["raw"]])
+        raw_xy = np.array([r[1] for r in b["raw"]]).reshape(-1, 2)
+        if len(raw_t) >= 3:
+            raw_xy = np.concatenate((raw_xy[:1], np.median(np.stack((raw_xy[:-2], raw_xy[1:-1], raw_xy[2:])), axis=0),
+                                     raw_xy[-1:]))
+        far = np.linalg.norm(raw_xy - np.array(xy), axis=1) > self.p.rest_radius_m
+        if len(far) and not far[-1]:
+            t_since = min(t_since, float(raw_t[int(np.flatnonzero(far)[-1]) + 1 if far.any() else 0]))
+        b.update(moving=False, start=None, anchor=xy, near_t=None)
+        if np.hypot(xy[0] - xy0[0], xy[1] - xy0[1]) < self.p.min_push_dist_m:
+            return None
+        return PushEvent(b["id"], b["color"], s_to_ns(t0), s_to_ns(max(t_since, t0)), xy0, xy)
+
+
+def drop_older(samples: list[tuple], cut_s: float) -> list[tuple]:
+    """Drop samples from the oldest while they are dated before cut_s (arrival order, as
+    timestamps may step back)."""
+    k = 0
+    while samples[k][0] < cut_s:
+        k += 1
+    return samples[k:]
+
+
+def random_trial(rng: np.random.Generator, n_boxes: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(T,) times in ns, (T,N,2) positions in m and (T,N) visibility of boxes that rest, are
+    pushed (slowly or fast, with pauses), jitter, hide for short or long spells, at a random
+    frame rate with irregular, sometimes repeated or backward timestamps."""
+    fps = float(rng.choice([4.0, 10.0, 15.0, 30.0]))
+    T = int(fps * rng.uniform(25.0, 45.0))
+    dt = np.full(T, 1.0 / fps) * rng.uniform(0.7, 1.3, T)
+    dt[rng.random(T) < 0.02] = 0.0
+    dt[rng.random(T) < 0.01] *= -1.0
+    t_ns = np.round(np.cumsum(dt) * NS_PER_S).astype(np.int64)
+    xy = np.zeros((T, n_boxes, 2))
+    vis = np.ones((T, n_boxes), dtype=bool)
+    for i in range(n_boxes):
+        pos, k = rng.uniform(-1.0, 1.0, 2), 0
+        while k < T:
+            n = int(rng.uniform(0.3, 5.0) * fps) + 1
+            if rng.random() < 0.5:
+                speed, heading = rng.choice([0.02, 0.05, 0.2, 0.5]), rng.uniform(0.0, 2 * np.pi)
+                steps = speed / fps * np.array([np.cos(heading), np.sin(heading)])
+                path = pos + np.arange(1, n + 1)[:, None] * steps
+            else:
+                path = np.repeat(pos[None], n, axis=0)
+            xy[k: k + n, i] = path[: T - k]
+            pos, k = path[-1], k + n
+        xy[:, i] += rng.normal(0.0, rng.choice([0.0, 0.002, 0.008, 0.015]), (T, 2))
+        for _ in range(int(rng.integers(0, 4))):
+            k0 = int(rng.integers(T))
+            vis[k0: k0 + int(rng.choice([0.2, 1.5, 8.0]) * fps), i] = False
+    return t_ns, xy, vis
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_detector_matches_the_plain_computation_on_random_trials(seed):
+    rng = np.random.default_rng(seed)
+    params = [PushParams(), PushParams(rest_outlier_frac=0.0), PushParams(min_rest_s=1.2, speed_window_s=0.6),
+              PushParams(rest_outlier_frac=0.3, rest_radius_m=0.01, move_dist_m=0.02)][seed % 4]
+    t_ns, xy, vis = random_trial(rng, n_boxes=3)
+    fast, plain = PushDetector(params), PlainPushes(params)
+    for f in range(t_ns.shape[0]):
+        tracks = [Track(f, int(t_ns[f]), 10 + i, "red", (float(xy[f, i, 0]), float(xy[f, i, 1])), (0.0, 0.0),
+                        bool(vis[f, i]), 0.0) for i in range(xy.shape[1])]
+        assert_same(fast.update(tracks), plain.update(tracks))
+        assert_same(fast.active(), plain.active())
+    assert_same(fast.finish(), plain.finish())
+    assert_same(fast.pushes, plain.pushes)
+
+
+def assert_same(got: list, want: list) -> None:
+    """Same records: integers, ids and colours equal, floats within 1e-12."""
+    assert len(got) == len(want)
+    for g, w in zip(got, want, strict=True):
+        assert type(g) is type(w)
+        for name in g.__dataclass_fields__:
+            a, b = getattr(g, name), getattr(w, name)
+            if isinstance(a, tuple):
+                assert a == pytest.approx(b, abs=1e-12, rel=0), name
+            else:
+                assert a == b, name
