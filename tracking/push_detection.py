@@ -243,10 +243,13 @@ class RestWindow:
         self._x: deque[float] = deque()
         self._y: deque[float] = deque()
         self._after_gap: deque[bool] = deque()  # True: a hidden spell lies between this and the previous
-        self._visible_s: deque[float] = deque()  # visible time accumulated up to each sample
+        self._dt: deque[float] = deque()  # visible time since the previous sample (0 across a hidden spell)
         self._first = 0  # absolute index of the oldest kept sample
         self._backward = -1  # absolute index of the newest sample dated before its predecessor
-        self._k0: int | None = None  # absolute index where the last min_rest_s of visible time starts
+        # The rest window's start: the newest sample k0 with min_rest_s of visible time after it,
+        # once there is one (absolute index; None: to be found from the oldest sample).
+        self._k0: int | None = None
+        self._visible_after_k0_s = 0.0  # visible time from sample k0 to the newest
         # The at-rest bound: samples farther than core from the reference point.
         self._core_m = radius_m / (1.0 + math.sqrt(2.0)) * (1.0 - 1e-9)
         self._ref: tuple[float, float] | None = None
@@ -258,19 +261,16 @@ class RestWindow:
     def add(self, t_s: float, xy_m: tuple[float, float], *, after_gap: bool) -> None:
         x, y = xy_m
         index = self._first + len(self._t)
-        if self._t:
-            dt = 0.0 if after_gap else t_s - self._t[-1]
-            if dt < 0.0:
-                self._backward = index
-                self._k0 = None
-            visible_s = self._visible_s[-1] + dt
-        else:
-            visible_s = 0.0
+        dt = 0.0 if after_gap or not self._t else t_s - self._t[-1]
+        if dt < 0.0:
+            self._backward = index
+            self._k0 = None
+        self._visible_after_k0_s += dt
         self._t.append(t_s)
         self._x.append(x)
         self._y.append(y)
         self._after_gap.append(after_gap)
-        self._visible_s.append(visible_s)
+        self._dt.append(dt)
         if self._ref is not None:
             dx, dy = x - self._ref[0], y - self._ref[1]
             if dx * dx + dy * dy > self._core_m * self._core_m:
@@ -279,11 +279,14 @@ class RestWindow:
         while self._t[0] < cut_s:
             if self._rest_span is not None and self._rest_span[0] == self._first:
                 self.rest_xy_m()  # its first sample is about to go
+            if self._k0 == self._first:
+                self._k0 += 1
+                self._visible_after_k0_s -= self._dt[1]
             self._t.popleft()
             self._x.popleft()
             self._y.popleft()
             self._after_gap.popleft()
-            self._visible_s.popleft()
+            self._dt.popleft()
             self._first += 1
 
     def rest(self, min_rest_s: float | None = None) -> Rest | None:
@@ -343,16 +346,20 @@ class RestWindow:
 
     def _rest_start(self) -> int | None:
         """Absolute index of the newest sample with at least min_rest_s of visible time after it."""
-        first = self._first
-        visible_s = self._visible_s
+        first, dt = self._first, self._dt
         need_s = self.min_rest_s - 1e-9
-        now_s = visible_s[-1]
-        k = first if self._k0 is None or self._k0 < first else self._k0
-        if now_s - visible_s[k - first] < need_s:
+        k = self._k0
+        if k is None:
+            k = self._k0 = first
+            self._visible_after_k0_s = sum(islice(dt, 1, None))
+        if self._visible_after_k0_s < need_s:
             return None
         # Visible time after a sample only grows as samples arrive, so the start only moves forward.
-        end = first + len(visible_s)
-        while k + 1 < end and now_s - visible_s[k + 1 - first] >= need_s:
+        # A running sum of the steps after it (rather than a clock since the first sample) keeps
+        # the rounding at that of a few seconds, however long the stream.
+        end = first + len(dt)
+        while k + 1 < end and self._visible_after_k0_s - dt[k + 1 - first] >= need_s:
+            self._visible_after_k0_s -= dt[k + 1 - first]
             k += 1
         self._k0 = k
         return k

@@ -7,7 +7,14 @@ import pytest
 
 from pipeline.errors import ConfigError
 from pipeline.records import NS_PER_S, ActivePush, PushEvent, Track, s_to_ns
-from tracking.push_detection import PushDetector, PushParams, WindowSpeed, detect_pushes_from_positions
+from tracking.push_detection import (
+    PushDetector,
+    PushParams,
+    RestCheck,
+    RestWindow,
+    WindowSpeed,
+    detect_pushes_from_positions,
+)
 
 FPS = 15.0
 
@@ -423,3 +430,53 @@ def assert_same(got: list, want: list) -> None:
                 assert a == pytest.approx(b, abs=1e-12, rel=0), name
             else:
                 assert a == b, name
+
+
+@pytest.mark.parametrize("outlier_frac", [0.0, 0.1, 0.3])
+def test_rest_window_check_and_rest_agree_with_the_plain_test(outlier_frac):
+    # Three windows fed alike: `check` and `rest()` (bounds) against `rest(min_rest_s)` (computed directly).
+    rng = np.random.default_rng(int(outlier_frac * 10))
+    windows = [RestWindow(2.5, 0.025, outlier_frac, horizon_s=6.0) for _ in range(3)]
+    checked, rested, plain = windows
+    xy, t, verdicts = np.zeros(2), 0.0, set()
+    for k in range(1500):
+        phase = (k // 60) % 4  # still, drifting slowly, still, pushed
+        xy = xy + {0: 0.0, 1: 0.012, 2: 0.0, 3: 0.03}[phase] * np.array([1.0, 0.4])
+        t += 1.0 / 15.0
+        gap = rng.random() < 0.01
+        sample = tuple(xy + rng.normal(0.0, 0.004, 2) * (1 + 4 * (rng.random() < 0.05)))
+        for w in windows:
+            w.add(t, sample, after_gap=gap)
+        want = plain.rest(2.5)
+        verdict = checked.check()
+        verdicts.add(verdict)
+        assert (verdict is not RestCheck.MOVED) == (want is not None)
+        got = rested.rest()
+        assert (got is None) == (want is None)
+        if want is not None:
+            assert checked.rest_xy_m() == pytest.approx(want.xy_m, abs=1e-12, rel=0)
+            assert got.xy_m == pytest.approx(want.xy_m, abs=1e-12, rel=0) and got.t_since_s == want.t_since_s
+    assert verdicts == set(RestCheck)
+
+
+def test_still_box_is_found_at_rest_without_its_median():
+    # AT_REST_NEAR: the bound decided, no median taken.
+    w = RestWindow(2.5, 0.025, 0.1, horizon_s=6.0)
+    rng = np.random.default_rng(3)
+    verdicts = []
+    for k in range(300):
+        w.add(k / 15.0, tuple(rng.normal(0.5, 0.002, 2)), after_gap=False)
+        verdicts.append(w.check())
+    assert verdicts[:37] == [RestCheck.MOVED] * 37  # under min_rest_s of samples
+    assert verdicts[-200:].count(RestCheck.AT_REST_NEAR) >= 190
+
+
+def test_window_speed_keeps_the_last_velocity_when_its_window_changes_without_an_estimate():
+    ws = WindowSpeed(1.0)
+    for k in range(16):
+        assert ws.push(k / 15.0, 0.3 * k / 15.0, 0.0) == (k / 15.0 >= 0.5)
+    assert ws.velocity() == pytest.approx((0.3, 0.0))
+    assert not ws.push(3.0, 5.0, 5.0)  # everything older evicted: no estimate
+    assert ws.velocity() == pytest.approx((0.3, 0.0))
+    ws.clear()
+    assert ws.velocity() == pytest.approx((0.3, 0.0))
