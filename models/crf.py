@@ -431,8 +431,14 @@ class LinearChainCRF:
         X_list: Sequence[np.ndarray],
         y_list: Sequence[np.ndarray],
         feature_config: dict | None = None,
+        init: LinearChainCRF | None = None,
     ) -> LinearChainCRF:
-        """Learn W_, b_, A_, pi_ from sequences X_list[n] (T_n,D) with labels y_list[n] (T_n,) ints."""
+        """Learn W_, b_, A_, pi_ from sequences X_list[n] (T_n,D) with labels y_list[n] (T_n,) ints.
+
+        init: a fitted model with the same classes and number of features whose parameters (in its
+        standardised space) start the optimisation instead of zeros, e.g. the fit of a neighbouring
+        setting; the optimum is the same, it is reached in fewer iterations.
+        """
         self._check_params()
         if isinstance(X_list, np.ndarray) or isinstance(y_list, np.ndarray):
             raise ValueError("X_list and y_list must be lists of per-sequence arrays")
@@ -467,9 +473,18 @@ class LinearChainCRF:
         is_start[np.concatenate([[0], np.cumsum(lengths)[:-1]])] = True
 
         objective = _Objective(z, y_idx, is_start, m, float(self.l2))
+        theta0 = np.zeros(objective.size)
+        if init is not None:
+            init._check_fitted()
+            if init.n_features_ != d or not np.array_equal(np.asarray(init.classes_), self.classes_):
+                raise ValueError(
+                    f"fit: init has {init.n_features_} features and classes {list(init.classes_)}, "
+                    f"the data {d} and {list(self.classes_)}"
+                )
+            theta0 = np.concatenate([init.W_.ravel(), init.b_, init.A_.ravel(), init.pi_])
         options = {"maxiter": int(self.max_iter), "ftol": float(self.tol), "gtol": float(self.tol) * z.shape[0]}
         with _serial_blas():
-            res = minimize(objective, np.zeros(objective.size), jac=True, method="L-BFGS-B", options=options)
+            res = minimize(objective, theta0, jac=True, method="L-BFGS-B", options=options)
         self.W_, self.b_, self.A_, self.pi_ = objective.unpack(res.x)
         self.n_iter_ = int(res.nit)
         self.converged_ = bool(res.success)

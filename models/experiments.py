@@ -180,11 +180,15 @@ def run_fold(task: FoldTask, trials: Sequence[TrialFeatures]) -> list[CellResult
     train = [trials[i] for i in train_indices(len(trials), task.test)]
     test = trials[task.test]
     out: list[CellResult] = []
+    crf = None
     for w in windows_for(task.feature_set, task.windows_s):
         X_train = [t.matrix(task.feature_set, w) for t in train]
         y_train = [t.y for t in train]
         X_test = test.matrix(task.feature_set, w)
-        crf = LinearChainCRF(l2=task.l2, max_iter=task.max_iter, tol=task.tol).fit(X_train, y_train)
+        # Neighbouring windows change only the D block: the previous window's optimum starts this one.
+        # (w = 0 drops the D block: a different width starts from zeros.)
+        init = crf if crf is not None and crf.n_features_ == X_test.shape[1] else None
+        crf = LinearChainCRF(l2=task.l2, max_iter=task.max_iter, tol=task.tol).fit(X_train, y_train, init=init)
         filt, prefix = online_labels(crf, X_test)
         full = np.asarray(crf.predict(X_test))
         tree = DecisionTreeBaseline(**task.tree_params).fit(X_train, y_train)

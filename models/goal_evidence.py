@@ -26,6 +26,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from itertools import chain
 
 from pipeline.records import LABELS, SceneSnapshot
 
@@ -54,8 +55,21 @@ EVIDENCE_NAMES: tuple[str, ...] = (
     "e_ep_line",  # ... within eps_line of the episode boxes' line (>= 3 of them, else 0)
     "e_ep_like_dist_r",  # mean distance of episode boxes to their nearest like-coloured box (capped at 1)
     "e_ep_unlike_dist_r",  # ... to their nearest box of another colour (capped at 1)
+    # From the current positions (not push events), so a completion is seen when the last box arrives:
+    *(f"e_now_{g}" for g in GOALS),  # goal g is complete now
+    *(f"e_done_{g}" for g in GOALS),  # the goals complete at the latest completion onset
+    "e_started",  # a push started after that onset: the person is on a new goal
+    *(f"e_gone_{g}" for g in GOALS),  # e_done_g and e_started: the new goal is not g
+    "e_since_wall",  # boxes pushed since that onset: fraction now at the wall
+    "e_since_grouped",  # ... fraction beside a like box with no unlike box nearly as close
+    "e_since_count",  # ... their number / all boxes
+    "e_since_any",  # 1 when any box was pushed since that onset
 )
-_N_EP = 7  # trailing episode entries
+_N_EP = 7  # episode entries, just before the _N_NOW current-position entries
+_N_NOW = 14
+# Completion is re-tested only once some box has moved this far (arena radii) since the last test:
+# the tests' thresholds are 0.09 r and more, and resting boxes jitter by about a millimetre.
+_RETEST_MOVE_R = 0.005
 
 _NO_BOX_DIST_R = 2.0  # an arena diameter: farther than any two boxes can be
 _TINY = 1e-12
@@ -248,6 +262,11 @@ class GoalEvidence:
         self._left_index = -1
         self._rest_key: tuple | None = None
         self._rest_values: list[float] = []
+        self._now_xy: tuple[list[float], list[float]] | None = None
+        self._now: list[float] = [0.0, 0.0, 0.0]
+        self._done: list[float] = [0.0, 0.0, 0.0]
+        self._done_t: int | None = None
+        self._started = 0.0
 
     def step(
         self,
@@ -277,7 +296,8 @@ class GoalEvidence:
         out[3:6] = self._left_goal
         if self._left_index >= 0:
             out[6] = 1.0 / (1.0 + len(self._records) - 1 - self._left_index)
-        out[-_N_EP:] = ep_values
+        out[-_N_EP - _N_NOW : -_N_NOW] = ep_values
+        out[-_N_NOW:] = self._since(snapshot.t_ns, pushes, xs, ys, cs, index)
         if not pushes:
             return out
         tid, t0, start = pushes[-1]
@@ -309,6 +329,42 @@ class GoalEvidence:
         return out
 
     # -- internals -------------------------------------------------------------------------------
+
+    def _since(self, t_ns: int, pushes, xs, ys, cs, index: dict[int, int]) -> list[float]:
+        """The current-position entries: completion now, the latest completion onset, and the boxes
+        pushed since (a goal is finished when its last box arrives; the next push starts another)."""
+        th = self.th
+        prev = self._now_xy
+        if prev is None or len(prev[0]) != len(xs) or any(
+            abs(a - b) > _RETEST_MOVE_R for a, b in zip(chain(xs, ys), chain(*prev), strict=True)
+        ):
+            now = complete_goals(completion(xs, ys, cs, th))
+            if any(now) and now != self._now:  # an onset: some goal became complete
+                self._done = now
+                self._done_t = t_ns
+                self._started = 0.0
+            self._now = now
+            self._now_xy = (list(xs), list(ys))
+        since: list[int] = []
+        if self._done_t is not None:
+            for tid, t0, _ in pushes:
+                k = index.get(tid)
+                if t0 > self._done_t and k is not None and k not in since:
+                    since.append(k)
+        else:
+            since = list(dict.fromkeys(k for tid, _, _ in pushes if (k := index.get(tid)) is not None))
+        if since:
+            self._started = 1.0
+        out = [*self._now, *self._done, self._started, *(d * self._started for d in self._done)]
+        if not since:
+            return out + [0.0, 0.0, 0.0, 0.0]
+        wall = grouped = 0
+        for k in since:
+            wall += wall_dist(xs[k], ys[k]) <= th.eps_wall_r
+            like, unlike = _nearest(xs[k], ys[k], k, xs, ys, cs, cs[k])
+            grouped += like <= th.eps_group_r and unlike > GROUP_SEPARATION * like
+        m = len(since)
+        return out + [wall / m, grouped / m, m / max(len(xs), 1), 1.0]
 
     def _record_new(self, pushes, xs, ys, cs, index, scale) -> None:
         """Make records for pushes not seen before, oldest first, rebuilding their start configuration."""

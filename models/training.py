@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import sys
 from collections.abc import Sequence as SequenceOf
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -81,29 +82,60 @@ def simulate_spec(spec: SceneSpec, *, goals: int):
     raise BoxIntentError(f"train: could not simulate a scene for {spec} ({last})")
 
 
+def _spec_sequences(args: tuple[SceneSpec, int, PipelineConfig, bool]) -> list[Sequence]:
+    """One training scene -> its clean sequence, plus the noisy copy if asked (a pool task)."""
+    spec, goals, config, augment = args
+    truth = simulate_spec(spec, goals=goals)
+    out = [sequence_from_truth(truth, config, name=f"seed{spec.seed}")]
+    if augment:
+        out.append(
+            sequence_from_truth(
+                truth, config, noise_std_r=spec.noise_std_r, seed=spec.seed, name=f"seed{spec.seed}-noisy"
+            )
+        )
+    return out
+
+
 def training_sequences(
-    *, trials: int, goals: int, seed: int, config: PipelineConfig, augment: bool = True, progress: bool = False
+    *,
+    trials: int,
+    goals: int,
+    seed: int,
+    config: PipelineConfig,
+    augment: bool = True,
+    progress: bool = False,
+    jobs: int = 1,
 ) -> list[Sequence]:
-    """Simulated trials -> sequences with `config`'s features: each clean, plus a noisy copy if `augment`."""
+    """Simulated trials -> sequences with `config`'s features: each clean, plus a noisy copy if `augment`.
+
+    jobs > 1 simulates and builds the scenes in that many worker processes; the result (and its
+    order) is the same as with one.
+    """
+    if not isinstance(jobs, int) or not 1 <= jobs <= 64:
+        raise ConfigError(f"train: jobs must be an integer in [1, 64], got {jobs!r}")
     specs = scene_specs(trials=trials, seed=seed)
+    items = [(spec, goals, config, augment) for spec in specs]
     bar = None
     if progress:
         from tqdm import tqdm
 
         bar = tqdm(total=len(specs), desc="train scenes", file=sys.stderr, dynamic_ncols=True)
-    out = []
+    out: list[Sequence] = []
     try:
-        for spec in specs:
-            truth = simulate_spec(spec, goals=goals)
-            out.append(sequence_from_truth(truth, config, name=f"seed{spec.seed}"))
-            if augment:
-                out.append(
-                    sequence_from_truth(
-                        truth, config, noise_std_r=spec.noise_std_r, seed=spec.seed, name=f"seed{spec.seed}-noisy"
-                    )
-                )
-            if bar is not None:
-                bar.update(1)
+        if jobs == 1 or len(items) == 1:
+            results = map(_spec_sequences, items)
+            pool = None
+        else:
+            pool = ProcessPoolExecutor(max_workers=jobs)
+            results = pool.map(_spec_sequences, items)
+        try:
+            for seqs in results:
+                out += seqs
+                if bar is not None:
+                    bar.update(1)
+        finally:
+            if pool is not None:
+                pool.shutdown()
     finally:
         if bar is not None:
             bar.close()
@@ -148,6 +180,7 @@ def train_default(
     augment: bool = True,
     force: bool = False,
     progress: bool = True,
+    jobs: int = 2,
 ) -> Path:
     """Simulate, build sequences, train and save the model to `out_path`; returns the path.
 
@@ -165,7 +198,7 @@ def train_default(
         params = dataclasses.replace(params, **overrides)
         config = config.replace(features=params)
     sequences = training_sequences(
-        trials=trials, goals=goals, seed=seed, config=config, augment=augment, progress=progress
+        trials=trials, goals=goals, seed=seed, config=config, augment=augment, progress=progress, jobs=jobs
     )
     model = train_model(sequences, l2=l2, max_iter=max_iter, feature_config=FeatureExtractor(params).config())
     out_path.parent.mkdir(parents=True, exist_ok=True)

@@ -368,3 +368,21 @@ def test_load_of_a_file_that_is_no_archive_names_the_model_format(tmp_path):
     with pytest.raises(InputError, match="not a boxintent model") as info:
         LinearChainCRF.load(path)
     assert "pickled" not in str(info.value)
+
+
+def test_fit_from_init_reaches_the_same_optimum_in_fewer_iterations() -> None:
+    model, xs, ys = fitted_model(seed=3)
+    cold = LinearChainCRF(l2=model.l2, max_iter=500, tol=1e-10).fit(xs, ys)
+    warm = LinearChainCRF(l2=model.l2, max_iter=500, tol=1e-10).fit(xs, ys, init=cold)
+    assert warm.n_iter_ < cold.n_iter_
+    for a, b in ((warm.W_, cold.W_), (warm.A_, cold.A_), (warm.b_, cold.b_), (warm.pi_, cold.pi_)):
+        np.testing.assert_allclose(a, b, atol=1e-4)
+
+
+def test_fit_rejects_an_init_of_another_shape() -> None:
+    model, xs, ys = fitted_model(seed=4, n_features=4)
+    wider = [np.concatenate([x, x[:, :1]], axis=1) for x in xs]
+    with pytest.raises(ValueError, match="init"):
+        LinearChainCRF().fit(wider, ys, init=model)
+    with pytest.raises(ValueError, match="not fitted"):
+        LinearChainCRF().fit(xs, ys, init=LinearChainCRF())

@@ -148,9 +148,9 @@ def test_run_fold_trains_only_on_other_trials(monkeypatch):
     real_crf_fit = models.crf.LinearChainCRF.fit
     real_tree_fit = models.baselines.DecisionTreeBaseline.fit
 
-    def crf_fit(self, X_list, y_list, feature_config=None):
+    def crf_fit(self, X_list, y_list, feature_config=None, init=None):
         seen.append({float(v) for X in X_list for v in np.unique(X[:, 0])})
-        return real_crf_fit(self, X_list, y_list, feature_config)
+        return real_crf_fit(self, X_list, y_list, feature_config, init)
 
     def tree_fit(self, X_list, y_list):
         seen.append({float(v) for X in X_list for v in np.unique(X[:, 0])})

@@ -91,3 +91,18 @@ def test_train_model_rejects_mixed_widths():
     b = dataclasses.replace(a, X=a.X[:, :2])
     with pytest.raises(ConfigError, match="number of features"):
         train_model([a, b])
+
+
+def test_training_sequences_in_worker_processes_equal_the_serial_ones():
+    from models.training import training_sequences
+
+    config = PipelineConfig.defaults()
+    kwargs = dict(trials=2, goals=2, seed=7, config=config, augment=True)
+    serial = training_sequences(**kwargs, jobs=1)
+    pooled = training_sequences(**kwargs, jobs=2)
+    assert [s.name for s in pooled] == [s.name for s in serial] and len(serial) == 4
+    for a, b in zip(serial, pooled, strict=True):
+        np.testing.assert_array_equal(a.X, b.X)
+        np.testing.assert_array_equal(a.y, b.y)
+    with pytest.raises(ConfigError, match="jobs"):
+        training_sequences(**kwargs, jobs=0)
