@@ -17,11 +17,17 @@ Rules, in the order they are applied each frame:
    such an area change implies, side * |1 - area ratio| / 2.
    Same-colour detections closer than `blob_link_sides` box sides form a cluster (the
    parts of one merged blob and the boxes touching it). A cluster with fewer members than
-   same-colour tracks within `blob_reach_sides` of it was split into too few parts (a box
-   in it is partly hidden, or blur shaved its area): its centres lie between boxes. Those
-   tracks take none of its detections; they hold their place with a zero-innovation
-   update of std `split_std_sides` box sides (a box moves only when pushed, and the
-   pushed box leaves the cluster). Other tracks matching such a centre use that std.
+   same-colour tracks within `blob_reach_sides` of it (the tracks it covers; the reach
+   grows with a member's area beyond the track's usual area, up to twice) was split into
+   too few parts (a box in it is partly hidden, or blur shaved its area): its centres lie
+   between boxes, so no track takes them (with the assignment maximising the number of
+   matches, a track taking one would also push its neighbour onto a centre farther off).
+   The covered tracks coast as hidden boxes do, with a zero-innovation update of std
+   `split_std_sides` box sides: every frame for a still track (slower than
+   `still_speed_sides_per_s` when last seen), which stays put and confident; for a moving
+   one (a box pushed into or past the others) only once its positional std passes that
+   level, so its gate stays open to re-acquire the box from the first detection that is
+   not ambiguous.
 3. A colour with fewer tracks than its count gets a track from an unmatched detection
    that lies at least `min_birth_sep_sides` box sides away from its other tracks.
 4. Other unmatched detections far from every same-colour track feed tentative
@@ -94,6 +100,7 @@ class TrackerParams:
     blob_link_sides: float = 1.25
     blob_reach_sides: float = 1.0
     split_std_sides: float = 0.5
+    still_speed_sides_per_s: float = 0.5
 
     def __post_init__(self) -> None:
         if not isinstance(self.kalman, KalmanSettings):
@@ -118,6 +125,7 @@ class TrackerParams:
             "blob_link_sides",
             "blob_reach_sides",
             "split_std_sides",
+            "still_speed_sides_per_s",
         ):
             _positive(key, getattr(self, key))
         if self.box_side_m is not None:
@@ -201,6 +209,8 @@ class BoxTrack:
         self.last_seen_ns = t_ns
         self.visible = True
         self.areas = AreaHistory(area_px)
+        # Speed after the last real detection (m/s): whether an unseen box was being pushed.
+        self.seen_speed_mps = 0.0
 
     def predict(self, dt_s: float) -> None:
         self.filter.predict(dt_s, coasting=not self.visible)
@@ -300,26 +310,43 @@ def detection_clusters(xy_m: np.ndarray, colors: list[str], *, link_m: float) ->
     return labels
 
 
-def ambiguous_detections(
+def cluster_cover(
     dist_m: np.ndarray, track_colors: list[str], det_xy_m: np.ndarray, det_colors: list[str], *,
-    link_m: float, reach_m: float,
-) -> np.ndarray:
-    """(N,K) track-detection distances, N track colours, (K,2) detections, K colours -> (K,) bool.
+    link_m: float, reach_m: float | np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(N,K) track-detection distances, N track colours, (K,2) detections, K colours
+    -> ((K,) ambiguous, (N,K) covered).
 
-    A detection is ambiguous when its cluster (`detection_clusters`) has fewer members than
-    there are same-colour tracks within `reach_m` of any member: the blob was split into too
-    few parts (a box in it is partly hidden, or blur shaved its area), so its centres lie
-    between boxes and say little about where any one box is.
+    Track i covers detection k when it lies within `reach_m` (a scalar, or (N,K) per pair)
+    of any member of k's cluster (`detection_clusters`) and has its colour. A detection is
+    ambiguous when its cluster has fewer members than tracks covering it: the blob was split
+    into too few parts (a box in it is partly hidden, or blur shaved its area), so its
+    centres lie between boxes and say little about where any one box is.
     """
-    k = len(det_colors)
-    if k == 0 or len(track_colors) == 0:
-        return np.zeros(k, dtype=bool)
-    labels = detection_clusters(det_xy_m, det_colors, link_m=link_m)
+    n, k = len(track_colors), len(det_colors)
+    if k == 0 or n == 0:
+        return np.zeros(k, dtype=bool), np.zeros((n, k), dtype=bool)
+    det_col = np.asarray(det_colors)
+    near = (np.asarray(dist_m) <= reach_m) & (np.asarray(track_colors)[:, None] == det_col[None, :])  # (N,K)
+    xy_m = np.asarray(det_xy_m, dtype=float).reshape(-1, 2)
+    linked = (euclidean_distance(xy_m, xy_m) < link_m) & (det_col[:, None] == det_col[None, :])
+    if int(linked.sum()) == k:
+        # Only the diagonal: every cluster is one detection, covered by the tracks near it.
+        return near.sum(axis=0) > 1, near
+    labels = detection_clusters(xy_m, det_colors, link_m=link_m)
     ids, inverse, sizes = np.unique(labels, return_inverse=True, return_counts=True)
     member = inverse[None, :] == np.arange(len(ids))[:, None]  # (C,K)
-    near = (np.asarray(dist_m) <= reach_m) & (np.asarray(track_colors)[:, None] == np.asarray(det_colors)[None, :])
-    covered = (near.astype(np.int32) @ member.T.astype(np.int32)) > 0  # (N,C)
-    return (covered.sum(axis=0) > sizes)[inverse]
+    covers = (near.astype(np.int32) @ member.T.astype(np.int32)) > 0  # (N,C)
+    return (covers.sum(axis=0) > sizes)[inverse], covers[:, inverse]
+
+
+def ambiguous_detections(
+    dist_m: np.ndarray, track_colors: list[str], det_xy_m: np.ndarray, det_colors: list[str], *,
+    link_m: float, reach_m: float | np.ndarray,
+) -> np.ndarray:
+    """(N,K) distances, N track colours, (K,2) detections, K colours, `reach_m` scalar or
+    (N,K) -> (K,) bool: the ambiguous detections of `cluster_cover`."""
+    return cluster_cover(dist_m, track_colors, det_xy_m, det_colors, link_m=link_m, reach_m=reach_m)[0]
 
 
 class BoxTracker:
@@ -455,38 +482,49 @@ class BoxTracker:
         # blob merged with a neighbour): about side * |1 - ratio| / 2.
         shift = side * np.minimum(np.abs(1.0 - ratio), 1.0) / 2.0
         meas_std = np.sqrt(p.kalman.pos_meas_std_m**2 + shift**2)  # (N,K)
-        dist = euclidean_distance(pred, z)
-        det_colors = [d.color for d in dets]
-        ambiguous = ambiguous_detections(
-            dist, [tr.color for tr in self._tracks], z, det_colors,
-            link_m=p.blob_link_sides * side, reach_m=p.blob_reach_sides * side,
-        )
-        if ambiguous.any():
-            # Parts of a blob that covers more boxes than it was split into sit between boxes.
-            meas_std[:, ambiguous] = np.maximum(meas_std[:, ambiguous], p.split_std_sides * side)
         cost, d2, dist = track_detection_costs(pred, cov, meas_std, z)
+        track_colors = [tr.color for tr in self._tracks]
+        det_colors = [d.color for d in dets]
+        # A blob larger than one box has the rest of its area (a neighbour merged with it)
+        # attached somewhere: its reach grows by the excess, up to one more box side.
+        reach = p.blob_reach_sides * side * np.clip(ratio, 1.0, 2.0)  # (N,K)
+        ambiguous, covered = cluster_cover(
+            dist, track_colors, z, det_colors, link_m=p.blob_link_sides * side, reach_m=reach,
+        )
         held = np.zeros(len(self._tracks), dtype=bool)
         if ambiguous.any():
-            # A track is not dragged by a centre that lies between it and its neighbour; it
-            # keeps its place until the blob is resolved.
-            held = (dist[:, ambiguous] <= p.blob_reach_sides * side).any(axis=1)
-            cost[np.ix_(held, ambiguous)] = np.inf
+            # Centres of a blob that covers more boxes than it was split into sit between
+            # boxes: taking one would drag a track toward its neighbour (and, with the
+            # assignment maximising the number of matches, push its neighbour onto a centre
+            # farther off). The covered tracks wait for the blob to be resolved.
+            cost[:, ambiguous] = np.inf
+            held = covered[:, ambiguous].any(axis=1)
         unseen = np.array([tr.unseen_s(t_ns) for tr in self._tracks])
         cap = np.minimum(p.max_gate_sides * side, p.gate_cap_sides * side + p.coast_gate_speed_mps * unseen)
         gated = gate(cost, d2, dist, d2_max=p.gate_d2, max_dist_m=cap, min_dist_m=0.5 * side)
         matches, _, un_cols = assign_per_color(gated, [tr.color for tr in self._tracks], [d.color for d in dets])
         if len(matches):
             rows, cols = matches[:, 0], matches[:, 1]
-            update_filters([self._tracks[i].filter for i in rows], z[cols], meas_std[rows, cols])
-            for i, k in matches.tolist():
+            x_post, _ = update_filters([self._tracks[i].filter for i in rows], z[cols], meas_std[rows, cols])
+            speed_post = np.hypot(x_post[:, 2], x_post[:, 3]).tolist()
+            for (i, k), v in zip(matches.tolist(), speed_post, strict=True):
                 self._tracks[i].seen(area_px=area[k], t_ns=t_ns)
+                self._tracks[i].seen_speed_mps = v
             held[rows] = False
+        split_std = p.split_std_sides * side
+        # A held box coasts (velocity damped as a hidden box's) and gets a zero-innovation
+        # pseudo-measurement of a split centre's std. For a still box that is every frame: it
+        # stays put and confident, so it keeps its own detection when the blob is resolved.
+        # A moving one (pushed into or past the others) gets it only once its positional
+        # variance passes that level, so it does not grow unbounded; repeated every frame
+        # it would shrink the variance and close the gate on the box pushed on.
+        # Judged by the speed when last seen: a hidden box's velocity decays by model, not
+        # because the box stopped.
+        still = np.array([tr.seen_speed_mps for tr in self._tracks]) <= p.still_speed_sides_per_s * side
+        held &= still | (np.maximum(cov[:, 0, 0], cov[:, 1, 1]) > split_std**2)
         if held.any():
-            # Zero-innovation pseudo-measurement as uncertain as a split centre: the held box
-            # stays put and its covariance stays near that level instead of growing unbounded.
             idx = np.flatnonzero(held)
-            update_filters([self._tracks[i].filter for i in idx], pred[idx],
-                           np.full(len(idx), p.split_std_sides * side))
+            update_filters([self._tracks[i].filter for i in idx], pred[idx], np.full(len(idx), split_std))
         return [k for k in un_cols.tolist() if not ambiguous[k]]
 
     def _far_from_tracks(self, xy: np.ndarray, color: str, min_sep_m: float) -> bool:

@@ -413,3 +413,45 @@ def test_still_boxes_keep_ids_when_their_merged_blob_is_split_between_them():
             assert d.min() < 0.25 * SIDE_M, (f, tr)
             owner.setdefault(tr.track_id, int(np.argmin(d)))
             assert owner[tr.track_id] == int(np.argmin(d))
+
+
+def _merged_pass(t_s: np.ndarray, xy: np.ndarray, merged: np.ndarray, visible_b: float) -> list[list[Detection]]:
+    """Detections of two green boxes at (T,2,2) `xy`; on `merged` frames one blob centre instead.
+
+    The merged blob is box 0 whole plus the `visible_b` fraction of box 1 that the pusher's
+    hand leaves in view: one part, at the area-weighted centroid of the two squares.
+    """
+    dets = detections(t_s, ["green", "green"], xy, noise_m=0.004, seed=11)
+    for f in np.flatnonzero(merged):
+        p = (xy[f, 0] + visible_b * xy[f, 1]) / (1.0 + visible_b)
+        dets[f] = [Detection(frame=int(f), t_ns=s_to_ns(t_s[f]), color="green",
+                             xy_px=tuple(float(v) for v in CAL.world_to_px(p)[0]),
+                             xy_m=(float(p[0]), float(p[1])), area_px=(1.0 + visible_b) * FULL_AREA_PX)]
+    return dets
+
+
+@pytest.mark.parametrize("visible_b", [0.3, 0.45])
+def test_box_pushed_past_a_still_neighbour_is_followed_through_their_merged_blob(visible_b):
+    """A box pushed at 0.2 m/s along a still same-colour box, touching it: for the ~1.6 s their
+    squares overlap sideways the pair is one blob split into one part, its centre near the
+    still box. Neither track takes that centre: the still box's track stays put, the pushed
+    box's track coasts and takes its box back as soon as the blob is resolved; no swap."""
+    T = int(10 * FPS)
+    t_s = np.arange(T) / FPS
+    xy = np.zeros((T, 2, 2))
+    xb = -4 * SIDE_M + 0.2 * np.clip(t_s - 2.0, 0.0, 6.0)
+    xy[:, 1] = np.column_stack((xb, np.full(T, 1.05 * SIDE_M)))
+    merged = np.abs(xb) < 1.05 * SIDE_M
+    assert merged.sum() > FPS
+    dets = _merged_pass(t_s, xy, merged, visible_b)
+    out = run(BoxTracker(TrackerParams(counts_per_color={"green": 2}, box_side_m=SIDE_M)), t_s, dets)
+    mapping = id_mapping(out[0], ["green", "green"], xy[0])
+    track_xy = np.array([[next(t for t in tr if t.track_id == mapping[i]).xy_m for i in range(2)]
+                         for tr in out])  # (T,2,2): box i's track
+    err = np.linalg.norm(track_xy - xy, axis=2)  # (T,2)
+    # each track nearest its own box whenever the boxes are seen apart
+    to_other = np.linalg.norm(track_xy - xy[:, ::-1], axis=2)
+    assert (err[~merged] < to_other[~merged]).all()
+    assert err[:, 0].max() < 0.25 * SIDE_M
+    assert err[~merged, 1].max() < 0.5 * SIDE_M
+    assert err[-int(FPS):, 1].max() < 0.1 * SIDE_M
