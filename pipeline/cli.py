@@ -124,14 +124,24 @@ def cmd_eval_tracking(args: argparse.Namespace) -> int:
 def cmd_train(args: argparse.Namespace) -> int:
     from models.training import train_default
 
-    train_default(args.out, trials=args.trials, goals=args.goals, seed=args.seed, force=args.force)
+    train_default(
+        args.out, trials=args.trials, goals=args.goals, seed=args.seed, config=_config(args), force=args.force
+    )
     return 0
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from models.experiments import run_study
 
-    run_study(args.out, trials=args.trials, goals=args.goals, seed=args.seed, jobs=args.jobs, video_dirs=args.videos)
+    run_study(
+        args.out,
+        trials=args.trials,
+        goals=args.goals,
+        seed=args.seed,
+        jobs=args.jobs,
+        config=_config(args),
+        video_dirs=args.videos,
+    )
     return 0
 
 
@@ -297,6 +307,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--trials", type=int, default=9)
     p.add_argument("--goals", type=int, default=9)
     p.add_argument("--seed", type=int, default=1000)
+    p.add_argument("--config", type=Path, default=None, help="TOML configuration ([features], [push] used)")
     p.add_argument("--force", action="store_true")
     p.set_defaults(func=cmd_train)
 
