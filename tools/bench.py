@@ -50,6 +50,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="shorter memory benchmark (1, 3, 10 minutes)")
     ap.add_argument("--only", nargs="+", choices=sorted(PARTS), default=None)
+    ap.add_argument("--cache", default=None, help="folder keeping the memory part's rendered videos between runs")
     args = ap.parse_args(argv)
     print(f"machine: {machine()}")
     failed = []
@@ -57,6 +58,8 @@ def main(argv: list[str] | None = None) -> int:
         cmd = [sys.executable, "-m", *PARTS[name]]
         if name == "memory" and args.quick:
             cmd += ["--minutes", "1", "3", "10"]
+        if name == "memory" and args.cache:
+            cmd += ["--cache", args.cache]
         print(f"\n## {name}: {' '.join(cmd[2:])}", flush=True)
         t0 = time.perf_counter()
         result = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
