@@ -19,7 +19,10 @@ def euclidean_distance(a_xy: np.ndarray, b_xy: np.ndarray) -> np.ndarray:
     """(N,2), (K,2) -> (N,K) Euclidean distances."""
     a_xy = np.asarray(a_xy, dtype=float).reshape(-1, 2)
     b_xy = np.asarray(b_xy, dtype=float).reshape(-1, 2)
-    return np.linalg.norm(a_xy[:, None, :] - b_xy[None, :, :], axis=-1)
+    # sqrt(dx^2 + dy^2) spelled out: several times cheaper than np.linalg.norm on small arrays
+    dx = b_xy[None, :, 0] - a_xy[:, None, 0]
+    dy = b_xy[None, :, 1] - a_xy[:, None, 1]
+    return np.sqrt(dx * dx + dy * dy)
 
 
 def innovation_covariance(pred_cov: np.ndarray, meas_std_m: np.ndarray) -> np.ndarray:

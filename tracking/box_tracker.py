@@ -58,7 +58,7 @@ from tracking.association import (
     gate,
     track_detection_costs,
 )
-from tracking.kalman import BoxFilter, CvModel, KalmanSettings, predict_filters, update_filters
+from tracking.kalman import BoxFilter, CvModel, KalmanSettings, predict_filters, stack_states, update_filters
 
 # Bounded per-track area history; the usual area is a high quantile of it so that spells of
 # partial occlusion do not shrink it.
@@ -328,6 +328,10 @@ def cluster_cover(
         return np.zeros(k, dtype=bool), np.zeros((n, k), dtype=bool)
     det_col = np.asarray(det_colors)
     near = (np.asarray(dist_m) <= reach_m) & (np.asarray(track_colors)[:, None] == det_col[None, :])  # (N,K)
+    if near.sum(axis=0).max() <= 1:
+        # A cluster of m members whose members each have at most one track near covers at
+        # most m tracks: nothing is ambiguous, whatever the clusters (the common frame).
+        return np.zeros(k, dtype=bool), near
     xy_m = np.asarray(det_xy_m, dtype=float).reshape(-1, 2)
     linked = (euclidean_distance(xy_m, xy_m) < link_m) & (det_col[:, None] == det_col[None, :])
     if int(linked.sum()) == k:
@@ -462,7 +466,20 @@ class BoxTracker:
         self._feed_candidates(dets, unmatched, t_ns, side)
         self._promote_candidates(t_ns)
 
-        return [tr.record(frame, t_ns) for tr in sorted(self._tracks, key=lambda t: t.track_id)]
+        return self._records(frame, t_ns)
+
+    def _records(self, frame: int, t_ns: int) -> list[Track]:
+        """Every track's `BoxTrack.record`, sorted by id, from one stacked read of the filters."""
+        tracks = sorted(self._tracks, key=lambda t: t.track_id)
+        if not tracks:
+            return []
+        X, P = stack_states([tr.filter for tr in tracks])
+        pos_std = np.sqrt(0.5 * (P[:, 0, 0] + P[:, 1, 1])).tolist()
+        return [
+            Track(frame=frame, t_ns=t_ns, track_id=tr.track_id, color=tr.color, xy_m=(x[0], x[1]),
+                  v_mps=(x[2], x[3]), visible=tr.visible, pos_std_m=std)
+            for tr, x, std in zip(tracks, X.tolist(), pos_std, strict=True)
+        ]
 
     def _match_tracks(
         self, dets: list[Detection], t_ns: int, side: float, pred: np.ndarray, cov: np.ndarray

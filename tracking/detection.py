@@ -78,6 +78,11 @@ def default_colors() -> tuple[ColorClass, ...]:
     )
 
 
+# detection.downscale -> OpenCV interpolation for an exact power-of-two reduction. Nearest-exact
+# takes source pixel floor((u + 0.5) f) = f u + f // 2 of block u; area averages the f x f block.
+DOWNSCALE_METHODS: dict[str, int] = {"sample": cv2.INTER_NEAREST_EXACT, "area": cv2.INTER_AREA}
+
+
 def _check_range(key: str, value: float, lo: float, hi: float) -> None:
     if not (lo <= value <= hi):
         raise ConfigError(f"detection.{key} = {value!r} is outside the allowed range [{lo}, {hi}]")
@@ -101,6 +106,10 @@ class DetectionParams:
     learn_min_samples: int = 3  # square-looking blobs needed before the learned area is used
     learn_max_frames: int = 50  # stop looking for them after this many frames (prior stays in use)
     kmeans_iters: int = 20
+    # "area" averages each power-of-two block, "sample" takes its centre pixel: sampling reads
+    # half the frame's rows and is faster, averaging halves the pixel noise and places boxes
+    # more precisely.
+    downscale: str = "area"
 
     def __post_init__(self) -> None:
         if not 1 <= len(self.colors) <= 8:
@@ -120,6 +129,8 @@ class DetectionParams:
         _check_range("learn_min_samples", self.learn_min_samples, 1, 1000)
         _check_range("learn_max_frames", self.learn_max_frames, 0, 10**6)
         _check_range("kmeans_iters", self.kmeans_iters, 1, 1000)
+        if self.downscale not in DOWNSCALE_METHODS:
+            raise ConfigError(f"detection.downscale = {self.downscale!r} must be one of {list(DOWNSCALE_METHODS)}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -204,8 +215,8 @@ class BoxDetector:
             raise ConfigError(
                 f"arena circle ({a.cx_px:.0f}, {a.cy_px:.0f}, r={a.r_px:.0f}) lies outside {w}x{h} frames"
             )
-        # Power-of-two block averaging (exact 2x2 INTER_AREA steps) is several times faster than
-        # an arbitrary-ratio resize and keeps the pixel-centre mapping exact.
+        # A power-of-two reduction (block sampling, or exact 2x2 INTER_AREA steps) is several times
+        # faster than an arbitrary-ratio resize and keeps the pixel-centre mapping exact.
         halvings = 0
         while self._side_range_px[0] / 2 ** (halvings + 1) >= p.work_box_side_px:
             halvings += 1
@@ -216,9 +227,11 @@ class BoxDetector:
         self._halvings = halvings
         ww, wh = (x1 - x0) // f, (y1 - y0) // f
         self._sx = self._sy = 1.0 / f
-        # Floor disk in work pixels: work pixel centre (u + 0.5) / s - 0.5 + crop offset.
-        u = (np.arange(ww) + 0.5) / self._sx - 0.5 + x0
-        v = (np.arange(wh) + 0.5) / self._sy - 0.5 + y0
+        # Work pixel u stands for image pixel x0 + f u + offset: the block's centre (f - 1) / 2
+        # when averaged, its sampled pixel f // 2 otherwise.
+        self._offset_px = f // 2 if p.downscale == "sample" else (f - 1) / 2.0
+        u = f * np.arange(ww) + self._offset_px + x0
+        v = f * np.arange(wh) + self._offset_px + y0
         rr = a.r_px * (1.0 + 2.0 * p.disk_margin_d)
         disk = (u[None, :] - a.cx_px) ** 2 + (v[:, None] - a.cy_px) ** 2 <= rr * rr
         self._disk = disk.astype(np.uint8) * 255
@@ -255,8 +268,12 @@ class BoxDetector:
         x0, x1, y0, y1 = self._crop
         crop = frame_bgr[y0:y1, x0:x1]
         work = crop
-        for _ in range(self._halvings):
-            work = cv2.resize(work, (work.shape[1] // 2, work.shape[0] // 2), interpolation=cv2.INTER_AREA)
+        if self._halvings and p.downscale == "sample":
+            f = 2**self._halvings
+            work = cv2.resize(crop, (crop.shape[1] // f, crop.shape[0] // f), interpolation=cv2.INTER_NEAREST_EXACT)
+        else:
+            for _ in range(self._halvings):
+                work = cv2.resize(work, (work.shape[1] // 2, work.shape[0] // 2), interpolation=cv2.INTER_AREA)
         hsv = cv2.cvtColor(work, cv2.COLOR_BGR2HSV)
 
         side_known_px = (
@@ -282,7 +299,8 @@ class BoxDetector:
         components: list[_Component] = []
         for bit, c in enumerate(p.colors):
             name = c.name
-            mask = cv2.compare(cv2.bitwise_and(label, 1 << bit), 0, cv2.CMP_GT)
+            # 0 / (1 << bit): morphology and contours only look at nonzero, so no 0/255 compare.
+            mask = cv2.bitwise_and(label, 1 << bit)
             if k_close is not None:
                 mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, k_close)
             # Outer contours are several times cheaper than labelling every pixel; polygon moments
@@ -312,7 +330,7 @@ class BoxDetector:
             return []
         xy_work = np.array([b.xy_work for b in blobs])
         xy_px = np.column_stack(
-            ((xy_work[:, 0] + 0.5) / self._sx - 0.5 + x0, (xy_work[:, 1] + 0.5) / self._sy - 0.5 + y0)
+            (xy_work[:, 0] / self._sx + self._offset_px + x0, xy_work[:, 1] / self._sy + self._offset_px + y0)
         )
         xy_m = self.arena.px_to_world(xy_px)
         inv_area = 1.0 / (self._sx * self._sy)

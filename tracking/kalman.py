@@ -229,12 +229,9 @@ def predict_filters(
         s = np.ones((len(filters), 4))
         s[over, :2] = np.sqrt(cap / var_max[over])[:, None]
         P = (P * s[:, :, None]) * s[:, None, :]
-    for i, f in enumerate(filters):
+    for f, x_i, P_i, x_prior_i, P_prior_i in zip(filters, X, P, x_prior, P_prior, strict=True):
         kf = f.kf
-        kf.x = X[i]
-        kf.P = P[i]
-        kf.x_prior = x_prior[i]
-        kf.P_prior = P_prior[i]
+        kf.x, kf.P, kf.x_prior, kf.P_prior = x_i, P_i, x_prior_i, P_prior_i
     return X, P
 
 
@@ -276,19 +273,12 @@ def update_filters(
     I_KH += np.eye(4)
     KT = K.transpose(0, 2, 1)
     P = (I_KH @ P) @ I_KH.transpose(0, 2, 1) + (K * r[:, None, None]) @ KT
-    x_post = X.copy()
-    P_post = P.copy()
-    for i, f in enumerate(filters):
+    # Iterating the stacked arrays hands out the per-filter row views in one pass each.
+    rows = zip(filters, X, P, X.copy(), P.copy(), y, S, SI, K, z, strict=True)
+    for f, x_i, P_i, x_post_i, P_post_i, y_i, S_i, SI_i, K_i, z_i in rows:
         kf = f.kf
-        kf.x = X[i]
-        kf.P = P[i]
-        kf.x_post = x_post[i]
-        kf.P_post = P_post[i]
-        kf.y = y[i]
-        kf.S = S[i]
-        kf.SI = SI[i]
-        kf.K = K[i]
-        kf.z = z[i]
+        kf.x, kf.P, kf.x_post, kf.P_post = x_i, P_i, x_post_i, P_post_i
+        kf.y, kf.S, kf.SI, kf.K, kf.z = y_i, S_i, SI_i, K_i, z_i
         # filterpy computes these lazily from y and S; clear the cached values as its update does.
         kf._log_likelihood = kf._likelihood = kf._mahalanobis = None
     return X, P

@@ -370,3 +370,29 @@ def test_more_than_eight_colour_classes_is_a_config_error():
     colors = tuple(ColorClass(f"c{i}", ((10.0 * i, 10.0 * i + 5.0),)) for i in range(9))
     with pytest.raises(ConfigError, match="detection.colors"):
         DetectionParams(colors=colors)
+
+
+@pytest.mark.parametrize("downscale", ["sample", "area"])
+@pytest.mark.parametrize("size", [(1280, 720), (1920, 1080)])
+def test_both_downscale_methods_find_every_box_without_offset(size, downscale):
+    """Frames large enough to be reduced 2x or 4x, with harsh noise and compression: each method
+    finds every box once, and the work-to-image mapping leaves no bias beyond a quarter of a
+    work pixel (dropping the block offset would shift every centroid by half a block)."""
+    w, h = size
+    arena = (0.52 * w, 0.5 * h, 0.42 * h)
+    side = 0.07 * 2 * arena[2]
+    boxes = spread_boxes(arena, side, 3, seed=5)
+    det = BoxDetector(DetectionParams(downscale=downscale), arena_from_override(*arena, radius_m=1.5))
+    dets = det.detect(draw(size, arena, boxes, noise_std=8.0, jpeg_quality=40), frame=0, t_ns=0)
+    assert_all_found_once(dets, boxes, side)
+    block = 1.0 / det.work_scale[0]
+    assert block >= 2
+    err = np.array([[dets[j].xy_px[0] - b[1], dets[j].xy_px[1] - b[2]] for b, j in zip(boxes, match(dets, boxes, side),
+                                                                                     strict=True)])
+    assert np.abs(err).max() < 0.05 * side
+    assert np.abs(err.mean(axis=0)).max() < 0.25 * block
+
+
+def test_unknown_downscale_method_is_a_config_error():
+    with pytest.raises(ConfigError, match="downscale"):
+        DetectionParams(downscale="bicubic")
