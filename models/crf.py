@@ -45,6 +45,7 @@ VERSION = 1
 # A standardised feature this many standard deviations out carries no more evidence than a saturated one;
 # clipping keeps every state score finite for any finite input.
 Z_CLIP = 1e6
+_TINY_SUM = 1e-280  # below this a probability-space sum has lost its precision
 # Columns whose spread is below this fraction of their magnitude are numerically constant.
 CONST_REL_STD = 1e-12
 # Chunk length of the scaled scan, in units of sqrt(chain length).
@@ -726,12 +727,22 @@ class OnlineDecoder:
         self._inv_scale = 1.0 / model.scale_
         self._n_features = model.W_.shape[1]
         self._viterbi = method == "prefix-viterbi"
+        with np.errstate(over="ignore"):
+            self._x_hi = self._mean + Z_CLIP * model.scale_
+            self._x_lo = self._mean - Z_CLIP * model.scale_
+        # p(y_{t-1}) and exp(A - max A) for the filter's sum-product in probability space
+        self._shift = float(self._a.max()) if self._a.size else 0.0
+        self._ea_cols: list[list[float]] = np.exp(self._a - self._shift).T.tolist()
+        self._a_cols: list[list[float]] = self._a.T.tolist()  # (M,) columns A[:, j]
+        self._labels: list = list(self.classes)
+        self._pi_list: list[float] = self._pi.tolist()
         self.reset()
 
     def reset(self) -> None:
-        self._log_alpha: np.ndarray | None = None  # log p(y_t | x_1..t), normalised
-        self._delta: np.ndarray | None = None  # max-product forward scores, shifted to max 0
+        self._log_alpha: list[float] | None = None  # log p(y_t | x_1..t), normalised, (M,)
+        self._delta: list[float] | None = None  # max-product forward scores, shifted to max 0, (M,)
         self.proba: np.ndarray | None = None
+        self._prev_p: list[float] = []  # proba as floats
         self.label = None
 
     def step(self, x: np.ndarray) -> np.ndarray:
@@ -739,34 +750,56 @@ class OnlineDecoder:
         x = np.asarray(x, dtype=float)
         if x.shape != (self._n_features,):
             raise ValueError(f"step: expected ({self._n_features},) features, got shape {x.shape}")
-        with np.errstate(over="ignore"):
-            z = (x - self._mean) * self._inv_scale
         # one cheap reduction on the fast path; only a non-finite sum needs the element-wise check
-        if not math.isfinite(z.sum()) and not np.isfinite(x).all():
+        if not math.isfinite(x.sum()) and not np.isfinite(x).all():
             raise ValueError("step: observation contains NaN or infinite values")
-        np.minimum(z, Z_CLIP, out=z)
-        np.maximum(z, -Z_CLIP, out=z)
-        u = self._w @ z
-        u += self._b
+        # Clipping x to mean +- Z_CLIP scale before standardising clips z to +-Z_CLIP and keeps
+        # (x - mean) / scale from overflowing.
+        z = np.minimum(x, self._x_hi)
+        np.maximum(z, self._x_lo, out=z)
+        z -= self._mean
+        z *= self._inv_scale
+        u = (self._w @ z + self._b).tolist()
+        # M is a handful of labels: the recursions run on plain floats (numpy's per-call overhead
+        # would dominate the M x M work).
+        exp = math.exp
         if self._log_alpha is None:
-            la = self._pi + u
+            la = [p0 + uj for p0, uj in zip(self._pi_list, u, strict=True)]
             if self._viterbi:
-                self._delta = la - la.max()
+                top = max(la)
+                self._delta = [v - top for v in la]
         else:
             # forward filter: log alpha_t(j) = lse_i(log alpha_{t-1}(i) + A_ij) + U_tj
-            s = self._log_alpha[:, None] + self._a
-            mx = s.max(axis=0)
-            la = np.log(np.exp(s - mx).sum(axis=0)) + mx + u
+            # = log sum_i p(y_{t-1} = i) exp(A_ij) + U_tj, as log alpha_{t-1} is normalised; the
+            # log-space form is kept for a column whose sum underflows.
+            prev_p = self._prev_p
+            shift = self._shift
+            la = []
+            for ecol, col, uj in zip(self._ea_cols, self._a_cols, u, strict=True):
+                q = sum([p0 * e0 for p0, e0 in zip(prev_p, ecol, strict=True)])
+                if q > _TINY_SUM:
+                    la.append(math.log(q) + shift + uj)
+                    continue
+                s = [l0 + aij for l0, aij in zip(self._log_alpha, col, strict=True)]
+                mx = max(s)
+                la.append(math.log(sum([exp(v - mx) for v in s])) + mx + uj)
             if self._viterbi:
                 # max-product: delta_t(j) = max_i(delta_{t-1}(i) + A_ij) + U_tj
-                dl = (self._delta[:, None] + self._a).max(axis=0) + u
-                self._delta = dl - dl.max()
-        mx = la.max()
-        p = np.exp(la - mx)
-        tot = p.sum()
-        p /= tot
-        self._log_alpha = la - (mx + math.log(tot))
+                dprev = self._delta
+                dl = [
+                    max([d0 + aij for d0, aij in zip(dprev, col, strict=True)]) + uj
+                    for col, uj in zip(self._a_cols, u, strict=True)
+                ]
+                top = max(dl)
+                self._delta = [v - top for v in dl]
+        mx = max(la)
+        e = [exp(v - mx) for v in la]
+        tot = sum(e)
+        norm = mx + math.log(tot)
+        self._log_alpha = [v - norm for v in la]
+        self._prev_p = [v / tot for v in e]
+        p = np.array(self._prev_p)
         self.proba = p
-        best = int(np.argmax(self._delta)) if self._viterbi else int(np.argmax(p))
-        self.label = self.classes[best]
+        scores = self._delta if self._viterbi else e
+        self.label = self._labels[scores.index(max(scores))]
         return p

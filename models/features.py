@@ -715,6 +715,8 @@ class FeatureExtractor:
         self._by_color: tuple[list[int], list[list[int]], list[int]] = ([], [], [])
         self._ends_key: tuple | None = None
         self._ends: _Ends | None = None
+        self._pass_key: tuple | None = None
+        self._pass: tuple = ()
 
     def config(self) -> dict:
         """JSON-able feature configuration to store with a model (see `params_from_config`)."""
@@ -772,7 +774,11 @@ class FeatureExtractor:
                 cs = [*cs, c]
                 ids = (*ids, track_id)
         values: list[float] = []
-        simple, resid, wall, fit = _box_pass(xs, ys, cs, counts)
+        # Between pushes nothing moves: the box pass of the last step still holds.
+        pass_key = (xs, ys, cs)
+        if pass_key != self._pass_key:
+            self._pass_key, self._pass = pass_key, _box_pass(xs, ys, cs, counts)
+        simple, resid, wall, fit = self._pass
         if self._use_s:
             values += simple
         if self._use_d:

@@ -26,7 +26,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from itertools import chain
+from operator import mul
 
 from pipeline.records import LABELS, SceneSnapshot
 
@@ -100,12 +100,9 @@ def line_fit(xs: Sequence[float], ys: Sequence[float]) -> tuple[float, float, fl
     n = len(xs)
     mx = sum(xs) / n
     my = sum(ys) / n
-    sxx = syy = sxy = 0.0
-    for x, y in zip(xs, ys, strict=True):
-        dx, dy = x - mx, y - my
-        sxx += dx * dx
-        syy += dy * dy
-        sxy += dx * dy
+    dxs = [x - mx for x in xs]
+    dys = [y - my for y in ys]
+    sxx, syy, sxy = sum(map(mul, dxs, dxs)), sum(map(mul, dys, dys)), sum(map(mul, dxs, dys))
     theta = 0.5 * math.atan2(2.0 * sxy, sxx - syy)
     return mx, my, -math.sin(theta), math.cos(theta)
 
@@ -141,16 +138,25 @@ def line_fraction(xs: Sequence[float], ys: Sequence[float], eps_r: float) -> flo
 GROUP_SEPARATION = 1.5
 
 
-def group_fraction(xs: Sequence[float], ys: Sequence[float], cs: Sequence[int], eps_r: float) -> float:
+def group_fraction(
+    xs: Sequence[float],
+    ys: Sequence[float],
+    cs: Sequence[int],
+    eps_r: float,
+    near: Sequence[tuple[float, float]] | None = None,
+) -> float:
     """Fraction of boxes that are grouped: in their colour's largest same-colour cluster (neighbours
     <= eps_r apart) and with no box of another colour within GROUP_SEPARATION x their nearest like box.
 
     1.0 exactly when every colour forms one connected cluster set apart from the others (a colour
-    with one box counts as one cluster).
+    with one box counts as one cluster). `near` (N,) optionally gives each box's squared distances
+    to its nearest like- and unlike-coloured box (inf if none), as `_nearest_d2` returns them.
     """
     n = len(xs)
     if n == 0:
         return 0.0
+    if near is None:
+        near = _nearest_d2(xs, ys, cs)
     parent = list(range(n))
 
     def root(i: int) -> int:
@@ -160,20 +166,18 @@ def group_fraction(xs: Sequence[float], ys: Sequence[float], cs: Sequence[int], 
         return i
 
     e2 = eps_r * eps_r
-    like_d2 = [math.inf] * n
-    unlike_d2 = [math.inf] * n
-    for i in range(n):
-        for j in range(i + 1, n):
-            dx, dy = xs[i] - xs[j], ys[i] - ys[j]
-            d2 = dx * dx + dy * dy
-            if cs[i] == cs[j]:
-                like_d2[i] = min(like_d2[i], d2)
-                like_d2[j] = min(like_d2[j], d2)
-                if d2 <= e2:
+    by_colour: dict[int, list[int]] = {}
+    for i, c in enumerate(cs):
+        by_colour.setdefault(c, []).append(i)
+    for members in by_colour.values():
+        for a, i in enumerate(members):
+            if near[i][0] > e2:  # no like box close enough to join
+                continue
+            xi, yi = xs[i], ys[i]
+            for j in members[a + 1 :]:
+                dx, dy = xi - xs[j], yi - ys[j]
+                if dx * dx + dy * dy <= e2:
                     parent[root(i)] = root(j)
-            else:
-                unlike_d2[i] = min(unlike_d2[i], d2)
-                unlike_d2[j] = min(unlike_d2[j], d2)
     sizes: dict[int, int] = {}
     roots = [root(i) for i in range(n)]
     for r in roots:
@@ -187,24 +191,116 @@ def group_fraction(xs: Sequence[float], ys: Sequence[float], cs: Sequence[int], 
     for i in range(n):
         if roots[i] != largest[cs[i]]:
             continue
-        if like_d2[i] < math.inf and unlike_d2[i] < s2 * like_d2[i]:
+        like_d2, unlike_d2 = near[i]
+        if like_d2 < math.inf and unlike_d2 < s2 * like_d2:
             continue
         good += 1
     return good / n
 
 
-def completion(xs: Sequence[float], ys: Sequence[float], cs: Sequence[int], th: Thresholds) -> list[float]:
-    """Per goal (GOALS order) the fraction of boxes that satisfy it, (3,) in [0, 1]."""
+def completion(
+    xs: Sequence[float],
+    ys: Sequence[float],
+    cs: Sequence[int],
+    th: Thresholds,
+    near: Sequence[tuple[float, float]] | None = None,
+) -> list[float]:
+    """Per goal (GOALS order) the fraction of boxes that satisfy it, (3,) in [0, 1]; `near` as in
+    `group_fraction`."""
     n = len(xs)
     if n == 0:
         return [0.0, 0.0, 0.0]
     wall = sum(1 for x, y in zip(xs, ys, strict=True) if wall_dist(x, y) <= th.eps_wall_r) / n
-    return [line_fraction(xs, ys, th.eps_line_r), wall, group_fraction(xs, ys, cs, th.eps_group_r)]
+    return [line_fraction(xs, ys, th.eps_line_r), wall, group_fraction(xs, ys, cs, th.eps_group_r, near)]
 
 
 def complete_goals(frac: Sequence[float]) -> list[float]:
     """Completion fractions -> 1.0 for each goal every box satisfies, else 0.0."""
     return [1.0 if f >= 1.0 - 1e-9 else 0.0 for f in frac]
+
+
+def _colours_connected(xs: Sequence[float], ys: Sequence[float], cs: Sequence[int], eps_r: float) -> bool:
+    """True when every colour's boxes form one cluster of same-colour neighbours <= eps_r apart."""
+    n = len(xs)
+    parent = list(range(n))
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    e2 = eps_r * eps_r
+    for i in range(n):
+        for j in range(i + 1, n):
+            if cs[i] == cs[j]:
+                dx, dy = xs[i] - xs[j], ys[i] - ys[j]
+                if dx * dx + dy * dy <= e2:
+                    parent[root(i)] = root(j)
+    first: dict[int, int] = {}
+    for i in range(n):
+        r = root(i)
+        if first.setdefault(cs[i], r) != r:
+            return False
+    return True
+
+
+def complete_flags(
+    xs: Sequence[float],
+    ys: Sequence[float],
+    cs: Sequence[int],
+    th: Thresholds,
+    near: Sequence[tuple[float, float]] | None = None,
+) -> list[float]:
+    """`complete_goals(completion(...))` without the fractions, (3,) of 0.0 / 1.0.
+
+    Each test stops at its first failing box, so a configuration far from every goal (the usual
+    case while a goal is under way) costs about one pass over the boxes. `near` (N,) optionally
+    gives each box's squared distances to its nearest like- and unlike-coloured box (inf if none).
+    """
+    n = len(xs)
+    if n == 0:
+        return [0.0, 0.0, 0.0]
+    eps_w = th.eps_wall_r
+    wall = 1.0 if all(wall_dist(x, y) <= eps_w for x, y in zip(xs, ys, strict=True)) else 0.0
+    line = 1.0 if n >= 3 and line_fraction(xs, ys, th.eps_line_r) >= 1.0 - 1e-9 else 0.0
+    # group_fraction == 1: no box has an unlike box within GROUP_SEPARATION x its nearest like box,
+    # every box of a colour with more boxes has a like box within eps_group, and each colour is one cluster.
+    if near is None:
+        near = _nearest_d2(xs, ys, cs)
+    s2 = GROUP_SEPARATION * GROUP_SEPARATION
+    e2 = th.eps_group_r * th.eps_group_r
+    groups = 1.0
+    for like_d2, unlike_d2 in near:
+        if like_d2 < math.inf and (unlike_d2 < s2 * like_d2 or like_d2 > e2):
+            groups = 0.0
+            break
+    if groups and not _colours_connected(xs, ys, cs, th.eps_group_r):
+        groups = 0.0
+    return [line, wall, groups]
+
+
+def _nearest_d2(xs: Sequence[float], ys: Sequence[float], cs: Sequence[int]) -> list[tuple[float, float]]:
+    """Per box (N,) the squared distances to its nearest like- and unlike-coloured box (inf if none)."""
+    n = len(xs)
+    like = [math.inf] * n
+    unlike = [math.inf] * n
+    for i in range(n):
+        xi, yi, ci = xs[i], ys[i], cs[i]
+        for j in range(i + 1, n):
+            dx, dy = xi - xs[j], yi - ys[j]
+            d2 = dx * dx + dy * dy
+            if ci == cs[j]:
+                if d2 < like[i]:
+                    like[i] = d2
+                if d2 < like[j]:
+                    like[j] = d2
+            else:
+                if d2 < unlike[i]:
+                    unlike[i] = d2
+                if d2 < unlike[j]:
+                    unlike[j] = d2
+    return list(zip(like, unlike, strict=True))
 
 
 def _nearest(x: float, y: float, skip: int, xs, ys, cs, c: int) -> tuple[float, float]:
@@ -223,6 +319,103 @@ def _nearest(x: float, y: float, skip: int, xs, ys, cs, c: int) -> tuple[float, 
 
 
 # --- the stateful block -----------------------------------------------------------------------------
+
+
+class _Neighbours:
+    """Each box's squared distance to its nearest like- and unlike-coloured box, kept across steps.
+
+    Between steps usually one box moves (the one being pushed), so only the pairs with a moved box
+    are re-measured: a box's row is rescanned when it moved or its nearest box did, else the moved
+    boxes' new distances are merged into its minimum. Same values as `_nearest_d2`.
+    """
+
+    def __init__(self) -> None:
+        self.xs: list[float] = []
+        self.ys: list[float] = []
+        self.cs: list[int] = []
+        self.near: list[tuple[float, float]] = []
+        self._arg: list[tuple[int, int]] = []
+        self.moved = True  # whether the last update saw any change
+        self.moved_boxes: list[int] | None = None  # the boxes it saw move, None for a new box set
+
+    def _row(self, i: int) -> None:
+        xs, ys, cs = self.xs, self.ys, self.cs
+        xi, yi, ci = xs[i], ys[i], cs[i]
+        like = unlike = math.inf
+        lj = uj = -1
+        for j in range(len(xs)):
+            if j == i:
+                continue
+            dx, dy = xi - xs[j], yi - ys[j]
+            d2 = dx * dx + dy * dy
+            if cs[j] == ci:
+                if d2 < like:
+                    like, lj = d2, j
+            elif d2 < unlike:
+                unlike, uj = d2, j
+        self.near[i] = (like, unlike)
+        self._arg[i] = (lj, uj)
+
+    def update(self, xs: Sequence[float], ys: Sequence[float], cs: Sequence[int]) -> list[tuple[float, float]]:
+        """Boxes (N,) -> per box (squared like distance, squared unlike distance), inf if none."""
+        n = len(xs)
+        if xs == self.xs and ys == self.ys and cs == self.cs:
+            self.moved, self.moved_boxes = False, []
+            return self.near
+        same = n == len(self.xs) and list(cs) == self.cs
+        moved = [i for i in range(n) if xs[i] != self.xs[i] or ys[i] != self.ys[i]] if same else []
+        self.moved = not same or bool(moved)
+        self.moved_boxes = moved if same else None
+        if not self.moved:
+            return self.near
+        self.xs, self.ys = list(xs), list(ys)
+        if not same or 3 * len(moved) > n:
+            self.cs = list(cs)
+            self.near = [(math.inf, math.inf)] * n
+            self._arg = [(-1, -1)] * n
+            for i in range(n):
+                self._row(i)
+            return self.near
+        is_moved = set(moved)
+        for i in range(n):
+            lj, uj = self._arg[i]
+            if i in is_moved or lj in is_moved or uj in is_moved:
+                self._row(i)
+                continue
+            like, unlike = self.near[i]
+            xi, yi, ci = xs[i], ys[i], cs[i]
+            for j in moved:
+                dx, dy = xi - xs[j], yi - ys[j]
+                d2 = dx * dx + dy * dy
+                if cs[j] == ci:
+                    if d2 < like:
+                        like, lj = d2, j
+                elif d2 < unlike:
+                    unlike, uj = d2, j
+            self.near[i] = (like, unlike)
+            self._arg[i] = (lj, uj)
+        return self.near
+
+    def others_still(self, k: int) -> bool:
+        """Whether the last update saw no box move but (perhaps) box k."""
+        return self.moved_boxes is not None and all(i == k for i in self.moved_boxes)
+
+
+def _moved_since(
+    xs: Sequence[float], ys: Sequence[float], prev: tuple[list[float], list[float]] | None, tol: float
+) -> bool:
+    """Whether the boxes (N,) differ in number from `prev` or some box moved more than tol in x or y."""
+    if prev is None or len(prev[0]) != len(xs):
+        return True
+    for a, b in zip(xs, prev[0], strict=True):
+        if abs(a - b) > tol:
+            return True
+    return any(abs(a - b) > tol for a, b in zip(ys, prev[1], strict=True))
+
+
+def _capped(d2: float) -> float:
+    """A squared nearest-box distance -> the distance, at most _NO_BOX_DIST_R."""
+    return math.sqrt(d2) if d2 < _NO_BOX_DIST_R * _NO_BOX_DIST_R else _NO_BOX_DIST_R
 
 
 @dataclass(slots=True)
@@ -267,6 +460,24 @@ class GoalEvidence:
         self._done: list[float] = [0.0, 0.0, 0.0]
         self._done_t: int | None = None
         self._started = 0.0
+        self._nb = _Neighbours()
+        self._ids: tuple[int, ...] | None = None
+        self._index: dict[int, int] = {}
+        self._finished: tuple | None = None
+        self._active_key: list | None = None
+        self._pushes: list = []
+        self._pushes_version = 0
+        self._since_key: tuple | None = None
+        self._since_boxes: list[int] = []
+        self._episode_key: tuple | None = None
+        self._episode: list[int] = []
+        self._memo_key: tuple | None = None
+        self._memo: list[float] = []
+        self._start_key: tuple | None = None
+        self._like_start = 0.0
+        self._line_key: tuple | None = None
+        self._line: tuple[float, float, float, float] | None = None
+        self._near: list[tuple[float, float]] = []
 
     def step(
         self,
@@ -282,16 +493,32 @@ class GoalEvidence:
         self._last_t = snapshot.t_ns
         scale = 1.0 / snapshot.arena_radius_m
         ids = snapshot.track_ids
-        index = {tid: i for i, tid in enumerate(ids)}
-        pushes = [(e.track_id, e.t_start_ns, e.start_xy_m) for e in snapshot.pushes]
+        if ids != self._ids:
+            self._ids = ids
+            self._index = {tid: i for i, tid in enumerate(ids)}
+        index = self._index
         active = sorted(snapshot.active, key=lambda a: a.t_start_ns)
-        pushes += [(a.track_id, a.t_start_ns, a.start_xy_m) for a in active]
-        pushes.sort(key=lambda p: p[1])
-        self._record_new(pushes, xs, ys, cs, index, scale)
+        active_key = [(a.track_id, a.t_start_ns, a.start_xy_m) for a in active]
+        self._near = self._nb.update(xs, ys, cs)
+        # Finished pushes only grow and an active push keeps its start: an unchanged push list
+        # (the usual case) has no new records to make.
+        if snapshot.pushes != self._finished or active_key != self._active_key:
+            pushes = [(e.track_id, e.t_start_ns, e.start_xy_m) for e in snapshot.pushes]
+            pushes += active_key
+            pushes.sort(key=lambda p: p[1])
+            self._finished, self._active_key, self._pushes = snapshot.pushes, active_key, pushes
+            self._pushes_version += 1
+            self._record_new(pushes, xs, ys, cs, index, scale)
+        pushes = self._pushes
+        # Nothing moved and no push began or ended: every entry is as at the last step.
+        memo_key = (self._pushes_version, ids, scale)
+        if not self._nb.moved and memo_key == self._memo_key:
+            return list(self._memo)
         self._confirm(xs, ys, cs)
 
         n = len(xs)
         out = [0.0] * len(EVIDENCE_NAMES)
+        self._memo_key, self._memo = memo_key, out
         out[0:3], ep_values = self._rest(snapshot, xs, ys, cs, index, n)
         out[3:6] = self._left_goal
         if self._left_index >= 0:
@@ -299,6 +526,7 @@ class GoalEvidence:
         out[-_N_EP - _N_NOW : -_N_NOW] = ep_values
         out[-_N_NOW:] = self._since(snapshot.t_ns, pushes, xs, ys, cs, index)
         if not pushes:
+            self._start_key = self._line_key = None  # the boxes may move before the tail runs again
             return out
         tid, t0, start = pushes[-1]
         rec = self._records[self._keys[(tid, t0)]]
@@ -306,21 +534,31 @@ class GoalEvidence:
         out[10] = 1.0 if active and (active[-1].track_id, active[-1].t_start_ns) == (tid, t0) else 0.0
         k = index.get(tid, -1)
         if k < 0:
+            self._start_key = self._line_key = None
             return out
         x, y, c = xs[k], ys[k], cs[k]
         sx, sy = start[0] * scale, start[1] * scale
         th = self.th
         w_now = wall_dist(x, y)
         out[11] = wall_dist(sx, sy) - w_now
-        like, unlike = _nearest(x, y, k, xs, ys, cs, c)
-        like_start, _ = _nearest(sx, sy, k, xs, ys, cs, c)
+        like_d2, unlike_d2 = self._near[k]
+        like, unlike = _capped(like_d2), _capped(unlike_d2)
+        start_key = (k, sx, sy)
+        if start_key != self._start_key or not self._nb.others_still(k):
+            self._start_key, self._like_start = start_key, _nearest(sx, sy, k, xs, ys, cs, c)[0]
+        like_start = self._like_start
         out[12] = like_start - like if like < _NO_BOX_DIST_R else 0.0
         out[13] = 1.0 if w_now <= th.eps_wall_r else 0.0
         out[14] = 1.0 if like <= th.eps_group_r else 0.0
         out[15] = 1.0 if unlike <= th.eps_group_r else 0.0
-        others = [i for i in self._episode_boxes(index) if i != k]
-        if len(others) >= 2:
-            mx, my, nx, ny = line_fit([xs[i] for i in others], [ys[i] for i in others])
+        boxes = self._episode_boxes(index)
+        line_key = (k, self._episode_key)
+        if line_key != self._line_key or not self._nb.others_still(k):
+            others = [i for i in boxes if i != k]
+            fit = line_fit([xs[i] for i in others], [ys[i] for i in others]) if len(others) >= 2 else None
+            self._line_key, self._line = line_key, fit
+        if self._line is not None:
+            mx, my, nx, ny = self._line
             d = abs((x - mx) * nx + (y - my) * ny)
             out[16] = 1.0 if d <= th.eps_line_r else 0.0
             out[17] = d
@@ -334,34 +572,36 @@ class GoalEvidence:
         """The current-position entries: completion now, the latest completion onset, and the boxes
         pushed since (a goal is finished when its last box arrives; the next push starts another)."""
         th = self.th
-        prev = self._now_xy
-        if prev is None or len(prev[0]) != len(xs) or any(
-            abs(a - b) > _RETEST_MOVE_R for a, b in zip(chain(xs, ys), chain(*prev), strict=True)
-        ):
-            now = complete_goals(completion(xs, ys, cs, th))
+        if self._nb.moved and _moved_since(xs, ys, self._now_xy, _RETEST_MOVE_R):
+            now = complete_flags(xs, ys, cs, th, self._near)
             if any(now) and now != self._now:  # an onset: some goal became complete
                 self._done = now
                 self._done_t = t_ns
                 self._started = 0.0
             self._now = now
             self._now_xy = (list(xs), list(ys))
-        since: list[int] = []
-        if self._done_t is not None:
-            for tid, t0, _ in pushes:
-                k = index.get(tid)
-                if t0 > self._done_t and k is not None and k not in since:
-                    since.append(k)
-        else:
-            since = list(dict.fromkeys(k for tid, _, _ in pushes if (k := index.get(tid)) is not None))
+        key = (self._pushes_version, self._done_t, self._ids)
+        if key != self._since_key:
+            since: list[int] = []
+            if self._done_t is not None:
+                for tid, t0, _ in pushes:
+                    k = index.get(tid)
+                    if t0 > self._done_t and k is not None and k not in since:
+                        since.append(k)
+            else:
+                since = list(dict.fromkeys(k for tid, _, _ in pushes if (k := index.get(tid)) is not None))
+            self._since_key, self._since_boxes = key, since
+        since = self._since_boxes
         if since:
             self._started = 1.0
         out = [*self._now, *self._done, self._started, *(d * self._started for d in self._done)]
         if not since:
             return out + [0.0, 0.0, 0.0, 0.0]
         wall = grouped = 0
+        near = self._near
         for k in since:
             wall += wall_dist(xs[k], ys[k]) <= th.eps_wall_r
-            like, unlike = _nearest(xs[k], ys[k], k, xs, ys, cs, cs[k])
+            like, unlike = _capped(near[k][0]), _capped(near[k][1])
             grouped += like <= th.eps_group_r and unlike > GROUP_SEPARATION * like
         m = len(since)
         return out + [wall / m, grouped / m, m / max(len(xs), 1), 1.0]
@@ -379,7 +619,7 @@ class GoalEvidence:
                 k = index.get(tid)
                 if k is not None:
                     bx[k], by[k] = start[0] * scale, start[1] * scale
-            was = complete_goals(completion(bx, by, cs, self.th))
+            was = complete_flags(bx, by, cs, self.th)
             tid, t0, _ = pushes[j]
             self._keys[(tid, t0)] = len(self._records)
             self._records.append(_PushRecord(tid, t0, was, [0.0, 0.0, 0.0], any(was)))
@@ -389,7 +629,7 @@ class GoalEvidence:
         if not self._records or not self._records[-1].open:
             return
         rec = self._records[-1]
-        now = complete_goals(completion(xs, ys, cs, self.th))
+        now = complete_flags(xs, ys, cs, self.th, self._near)
         broken = [1.0 if w and not c else 0.0 for w, c in zip(rec.was_complete, now, strict=True)]
         if any(broken):
             rec.left = broken
@@ -400,12 +640,15 @@ class GoalEvidence:
 
     def _episode_boxes(self, index: dict[int, int]) -> list[int]:
         """Box indices pushed in the current episode, in first-push order."""
-        seen: dict[int, None] = {}
-        for rec in self._records[self._episode_from :]:
-            k = index.get(rec.track_id)
-            if k is not None:
-                seen.setdefault(k, None)
-        return list(seen)
+        key = (len(self._records), self._episode_from, self._ids)
+        if key != self._episode_key:
+            seen: dict[int, None] = {}
+            for rec in self._records[self._episode_from :]:
+                k = index.get(rec.track_id)
+                if k is not None:
+                    seen.setdefault(k, None)
+            self._episode_key, self._episode = key, list(seen)
+        return self._episode
 
     def _rest(self, snapshot, xs, ys, cs, index, n) -> tuple[list[float], list[float]]:
         """Completion fractions and episode consistency, recomputed only when a push starts or ends or
@@ -414,7 +657,7 @@ class GoalEvidence:
         key = (len(snapshot.pushes), len(self._records), self._episode_from, snapshot.track_ids)
         if key == self._rest_key:
             return self._rest_values[:3], self._rest_values[3:]
-        frac = completion(xs, ys, cs, self.th)
+        frac = completion(xs, ys, cs, self.th, self._near)
         ep = [0.0] * _N_EP
         boxes = self._episode_boxes(index)
         if boxes and n:
@@ -425,7 +668,7 @@ class GoalEvidence:
             for k in boxes:
                 if wall_dist(xs[k], ys[k]) <= th.eps_wall_r:
                     at_wall += 1
-                like, unlike = _nearest(xs[k], ys[k], k, xs, ys, cs, cs[k])
+                like, unlike = _capped(self._near[k][0]), _capped(self._near[k][1])
                 by_like += like <= th.eps_group_r
                 by_unlike += unlike <= th.eps_group_r
                 like_sum += min(like, 1.0)
@@ -437,4 +680,3 @@ class GoalEvidence:
         self._rest_key = key
         self._rest_values = frac + ep
         return frac, ep
-

@@ -10,7 +10,9 @@ Each call is timed on its own, every repeat; a call's cost is its fastest repeat
 when nothing else holds the core), and the reported figure is the mean of those over the
 observations. The time of the fastest whole pass is printed beside it.
 
-    python -m tools.bench_online [--feature-set S+D+I+P] [--delta-w-s 2] [--repeats 15]
+    python -m tools.bench_online [--feature-set S+E] [--delta-w-s 2] [--repeats 15]
+
+Without --feature-set / --delta-w-s the shipped defaults (`FeatureParams()`) are timed.
     python -m tools.bench_online --all-sets
 """
 
@@ -136,12 +138,13 @@ def report(r: dict, *, feature_set: str, delta_w_s: float) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from models.features import FEATURE_SETS
+    from models.features import FEATURE_SETS, FeatureParams
 
+    defaults = FeatureParams()
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--feature-set", default="S+D+I+P", choices=list(FEATURE_SETS))
+    parser.add_argument("--feature-set", default=defaults.feature_set, choices=list(FEATURE_SETS))
     parser.add_argument("--all-sets", action="store_true", help="one line per feature set instead")
-    parser.add_argument("--delta-w-s", type=float, default=2.0)
+    parser.add_argument("--delta-w-s", type=float, default=defaults.delta_w_s)
     parser.add_argument("--seed", type=int, default=3)
     parser.add_argument("--goals", type=int, default=3)
     parser.add_argument("--repeats", type=int, default=15)

@@ -12,6 +12,10 @@ from models.goal_evidence import (
     GOALS,
     GoalEvidence,
     Thresholds,
+    _nearest_d2,
+    _Neighbours,
+    complete_flags,
+    complete_goals,
     completion,
     group_fraction,
     line_fraction,
@@ -189,3 +193,47 @@ def test_boxes_pushed_since_onset_count_as_grouped_only_beside_their_own_colour(
     back = PushEvent(0, "red", int(2.5 * NS_PER_S), int(3.5 * NS_PER_S), tuple(by_green[0]), tuple(wall[0]))
     out = _step(ev, _snap(4.0, wall, colors, pushes=[push, back]))
     assert out["e_now_to-wall"] == 1.0 and out["e_started"] == 0.0 and out["e_since_any"] == 0.0
+
+
+def _layouts(rng: np.random.Generator):
+    """Finished and nearly finished layouts (each goal, with one box nudged) and random scatters."""
+    g_xy, g_cs = _groups()
+    yield g_xy, g_cs
+    yield _line(7), [0, 1, 2, 0, 1, 2, 0]
+    yield _wall(9), [k % 3 for k in range(9)]
+    for xy, cs in ((g_xy, g_cs), (_line(7), [0, 1, 2, 0, 1, 2, 0]), (_wall(9), [k % 3 for k in range(9)])):
+        for scale in (0.05, 0.15, 0.4):
+            nudged = xy.copy()
+            nudged[rng.integers(len(xy))] += rng.normal(0.0, scale, 2)
+            yield nudged, cs
+    for n in (1, 2, 3, 6, 12):
+        r = np.sqrt(rng.uniform(0, 0.9, n))
+        phi = rng.uniform(0, 2 * math.pi, n)
+        yield np.stack([r * np.cos(phi), r * np.sin(phi)], axis=1), rng.integers(0, 3, n).tolist()
+
+
+def test_complete_flags_agree_with_the_completion_fractions():
+    rng = np.random.default_rng(5)
+    seen = set()
+    for xy, cs in _layouts(rng):
+        xs, ys = xy[:, 0].tolist(), xy[:, 1].tolist()
+        expected = complete_goals(completion(xs, ys, cs, TH))
+        assert complete_flags(xs, ys, cs, TH) == expected
+        assert complete_flags(xs, ys, cs, TH, _nearest_d2(xs, ys, cs)) == expected
+        seen.add(tuple(expected))
+    assert len(seen) >= 3  # complete and incomplete layouts were both exercised
+
+
+def test_neighbours_follow_single_and_multiple_moves():
+    rng = np.random.default_rng(11)
+    xy, cs = _groups()
+    nb = _Neighbours()
+    for step in range(60):
+        if step % 10 == 0:
+            moving = rng.choice(len(xy), size=1 + step % 3, replace=False)
+        if step % 7 != 3:  # every seventh step nothing moves
+            xy[moving] += rng.normal(0.0, 0.04, (len(moving), 2))
+        xs, ys = xy[:, 0].tolist(), xy[:, 1].tolist()
+        assert nb.update(xs, ys, cs) == _nearest_d2(xs, ys, cs)
+    fewer = (xs[:-1], ys[:-1], cs[:-1])  # a box lost: rebuilt from scratch
+    assert nb.update(*fewer) == _nearest_d2(*fewer)
