@@ -165,7 +165,8 @@ def sample_candidates(default, n: int, rng: np.random.Generator) -> list:
     attempts = 0
     while len(out) < n and attempts < 50 * n:
         attempts += 1
-        values = {k: float(getattr(default, k) * SEARCH_FACTOR ** rng.uniform(-1, 1)) for k in names}
+        # Three significant digits: finer steps are below what F1 on a few scenes can tell apart.
+        values = {k: float(f"{getattr(default, k) * SEARCH_FACTOR ** rng.uniform(-1, 1):.3g}") for k in names}
         try:
             out.append(dataclasses.replace(default, **values))
         except ConfigError:
