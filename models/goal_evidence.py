@@ -11,9 +11,11 @@ Three kinds of evidence, all causal (they use the snapshots up to now only):
   persists while the person walks to the next box): its gain toward the wall, toward the nearest
   like-coloured box, whether it now rests by the wall, by a like-coloured box, by a box of another
   colour, and how far it is from the line through the other boxes placed since the last goal change.
-- How consistent the current episode is (the boxes pushed since the last "left a complete
-  configuration" event, i.e. the boxes placed for the current goal): the fraction of them at the
-  wall, beside a like-coloured box, beside a box of another colour, on one line.
+- What the boxes do now: the goals complete at the latest completion onset (a goal is finished when
+  its last box arrives), whether a push started after it (the person is on another goal, so not
+  those), and where the boxes pushed since then are (at the wall, grouped by colour). Per-episode
+  consistency fractions and the completion flags themselves were dropped from the vector: on-line
+  (leave-one-scene-out) they delayed the switch to the next goal without adding accuracy.
 
 Completion tests, in arena radii (the thresholds are the study's, see `models.features`):
 to-wall: every box within eps_wall of the wall; to-line: every box within eps_line of the
@@ -48,16 +50,9 @@ EVIDENCE_NAMES: tuple[str, ...] = (
     "e_push_line_dist_r",  # distance to that line (0 when there is none)
     "e_push_like_dist_r",  # now: distance to the nearest like-coloured box (capped at 1)
     "e_push_unlike_dist_r",  # now: distance to the nearest box of another colour (capped at 1)
-    "e_ep_count",  # episode boxes / all boxes
-    "e_ep_wall",  # fraction of episode boxes at the wall
-    "e_ep_like",  # ... beside a like-coloured box
-    "e_ep_unlike",  # ... beside a box of another colour
-    "e_ep_line",  # ... within eps_line of the episode boxes' line (>= 3 of them, else 0)
-    "e_ep_like_dist_r",  # mean distance of episode boxes to their nearest like-coloured box (capped at 1)
-    "e_ep_unlike_dist_r",  # ... to their nearest box of another colour (capped at 1)
     # From the current positions (not push events), so a completion is seen when the last box arrives:
-    *(f"e_now_{g}" for g in GOALS),  # goal g is complete now
-    *(f"e_done_{g}" for g in GOALS),  # the goals complete at the latest completion onset
+    *(f"e_done_{g}" for g in GOALS),  # the goals complete at the latest completion onset (an onset: some
+    # goal became complete; which goals are complete now is kept inside, see `GoalEvidence.complete_now`)
     "e_started",  # a push started after that onset: the person is on a new goal
     *(f"e_gone_{g}" for g in GOALS),  # e_done_g and e_started: the new goal is not g
     "e_since_wall",  # boxes pushed since that onset: fraction now at the wall
@@ -65,8 +60,7 @@ EVIDENCE_NAMES: tuple[str, ...] = (
     "e_since_count",  # ... their number / all boxes
     "e_since_any",  # 1 when any box was pushed since that onset
 )
-_N_EP = 7  # episode entries, just before the _N_NOW current-position entries
-_N_NOW = 14
+_N_SINCE = 11  # the current-position entries, last in the vector
 # Completion is re-tested only once some box has moved this far (arena radii) since the last test:
 # the tests' thresholds are 0.09 r and more, and resting boxes jitter by about a millimetre.
 _RETEST_MOVE_R = 0.005
@@ -479,6 +473,11 @@ class GoalEvidence:
         self._line: tuple[float, float, float, float] | None = None
         self._near: list[tuple[float, float]] = []
 
+    @property
+    def complete_now(self) -> list[float]:
+        """(3,) 1.0 for each goal the boxes satisfied at the last completion test, in GOALS order."""
+        return list(self._now)
+
     def step(
         self,
         snapshot: SceneSnapshot,
@@ -516,15 +515,13 @@ class GoalEvidence:
             return list(self._memo)
         self._confirm(xs, ys, cs)
 
-        n = len(xs)
         out = [0.0] * len(EVIDENCE_NAMES)
         self._memo_key, self._memo = memo_key, out
-        out[0:3], ep_values = self._rest(snapshot, xs, ys, cs, index, n)
+        out[0:3] = self._rest(snapshot, xs, ys, cs)
         out[3:6] = self._left_goal
         if self._left_index >= 0:
             out[6] = 1.0 / (1.0 + len(self._records) - 1 - self._left_index)
-        out[-_N_EP - _N_NOW : -_N_NOW] = ep_values
-        out[-_N_NOW:] = self._since(snapshot.t_ns, pushes, xs, ys, cs, index)
+        out[-_N_SINCE:] = self._since(snapshot.t_ns, pushes, xs, ys, cs, index)
         if not pushes:
             self._start_key = self._line_key = None  # the boxes may move before the tail runs again
             return out
@@ -594,7 +591,7 @@ class GoalEvidence:
         since = self._since_boxes
         if since:
             self._started = 1.0
-        out = [*self._now, *self._done, self._started, *(d * self._started for d in self._done)]
+        out = [*self._done, self._started, *(d * self._started for d in self._done)]
         if not since:
             return out + [0.0, 0.0, 0.0, 0.0]
         wall = grouped = 0
@@ -650,33 +647,12 @@ class GoalEvidence:
             self._episode_key, self._episode = key, list(seen)
         return self._episode
 
-    def _rest(self, snapshot, xs, ys, cs, index, n) -> tuple[list[float], list[float]]:
-        """Completion fractions and episode consistency, recomputed only when a push starts or ends or
-        the track set changes: between pushes nothing moves, and during a push the values of its
-        start are kept (the box in flight says where it goes through the e_push_* entries)."""
+    def _rest(self, snapshot, xs, ys, cs) -> list[float]:
+        """Completion fractions (3,), recomputed only when a push starts or ends or the track set
+        changes: between pushes nothing moves, and during a push the values of its start are kept
+        (the box in flight says where it goes through the e_push_* entries)."""
         key = (len(snapshot.pushes), len(self._records), self._episode_from, snapshot.track_ids)
-        if key == self._rest_key:
-            return self._rest_values[:3], self._rest_values[3:]
-        frac = completion(xs, ys, cs, self.th, self._near)
-        ep = [0.0] * _N_EP
-        boxes = self._episode_boxes(index)
-        if boxes and n:
-            th = self.th
-            ep[0] = len(boxes) / n
-            at_wall = by_like = by_unlike = 0
-            like_sum = unlike_sum = 0.0
-            for k in boxes:
-                if wall_dist(xs[k], ys[k]) <= th.eps_wall_r:
-                    at_wall += 1
-                like, unlike = _capped(self._near[k][0]), _capped(self._near[k][1])
-                by_like += like <= th.eps_group_r
-                by_unlike += unlike <= th.eps_group_r
-                like_sum += min(like, 1.0)
-                unlike_sum += min(unlike, 1.0)
-            m = len(boxes)
-            ep[1], ep[2], ep[3] = at_wall / m, by_like / m, by_unlike / m
-            ep[4] = line_fraction([xs[k] for k in boxes], [ys[k] for k in boxes], th.eps_line_r)
-            ep[5], ep[6] = like_sum / m, unlike_sum / m
-        self._rest_key = key
-        self._rest_values = frac + ep
-        return frac, ep
+        if key != self._rest_key:
+            self._rest_key = key
+            self._rest_values = completion(xs, ys, cs, self.th, self._near)
+        return self._rest_values

@@ -25,7 +25,7 @@ from pipeline.errors import BoxIntentError, ConfigError
 
 DEFAULT_TRAIN_SEED = 1000
 DEFAULT_L2 = 1.0
-DEFAULT_MAX_ITER = 200
+DEFAULT_MAX_ITER = 1000  # L-BFGS stopped at 200 on the full training set before converging
 ARENA_RADIUS_RANGE_M = (0.8, 2.0)
 BOXES_PER_COLOR_RANGE = (2, 5)
 # Position noise of the augmented copy, as a fraction of the arena radius (drawn per trial).

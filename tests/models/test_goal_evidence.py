@@ -154,17 +154,17 @@ def test_completion_onset_then_a_new_push_marks_the_finished_goal_gone():
     inside[0] = 0.5 * wall[0]  # one box short of the wall layout
     ev = GoalEvidence(TH)
     before = _step(ev, _snap(0.0, inside, colors))
-    assert before["e_now_to-wall"] == 0.0 and before["e_done_to-wall"] == 0.0
+    assert ev.complete_now[GOALS.index("to-wall")] == 0.0 and before["e_done_to-wall"] == 0.0
     arrive = PushEvent(0, "red", int(0.5 * NS_PER_S), int(1.5 * NS_PER_S), tuple(inside[0]), tuple(wall[0]))
     done = _step(ev, _snap(2.0, wall, colors, pushes=[arrive]))
     # The push that completed the layout started before the onset: the goal is not yet left.
-    assert done["e_now_to-wall"] == 1.0 and done["e_done_to-wall"] == 1.0
+    assert ev.complete_now[GOALS.index("to-wall")] == 1.0 and done["e_done_to-wall"] == 1.0
     assert done["e_started"] == 0.0 and done["e_gone_to-wall"] == 0.0
     moved = wall.copy()
     moved[4] = 0.7 * wall[4]
     push = ActivePush(4, "green", int(3.0 * NS_PER_S), tuple(wall[4]), tuple(moved[4]), (-0.2, 0.0))
     after = _step(ev, _snap(3.5, moved, colors, pushes=[arrive], active=[push]))
-    assert after["e_now_to-wall"] == 0.0 and after["e_done_to-wall"] == 1.0
+    assert ev.complete_now[GOALS.index("to-wall")] == 0.0 and after["e_done_to-wall"] == 1.0
     assert after["e_started"] == 1.0 and after["e_gone_to-wall"] == 1.0
     assert after["e_gone_to-line"] == 0.0 and after["e_gone_to-groups"] == 0.0
     assert after["e_since_any"] == 1.0 and after["e_since_count"] == 1.0 / 9
@@ -192,7 +192,7 @@ def test_boxes_pushed_since_onset_count_as_grouped_only_beside_their_own_colour(
     # Back on the wall: a new onset of the same goal, nothing pushed since it.
     back = PushEvent(0, "red", int(2.5 * NS_PER_S), int(3.5 * NS_PER_S), tuple(by_green[0]), tuple(wall[0]))
     out = _step(ev, _snap(4.0, wall, colors, pushes=[push, back]))
-    assert out["e_now_to-wall"] == 1.0 and out["e_started"] == 0.0 and out["e_since_any"] == 0.0
+    assert ev.complete_now[GOALS.index("to-wall")] == 1.0 and out["e_started"] == 0.0 and out["e_since_any"] == 0.0
 
 
 def _layouts(rng: np.random.Generator):
