@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from itertools import compress
 from operator import mul
 
 from pipeline.records import LABELS, SceneSnapshot
@@ -116,12 +117,12 @@ def line_fraction(xs: Sequence[float], ys: Sequence[float], eps_r: float) -> flo
     for _ in range(3):
         mx, my, nx, ny = line_fit(px, py)
         inside = [abs((x - mx) * nx + (y - my) * ny) <= eps_r for x, y in zip(xs, ys, strict=True)]
-        count = sum(inside)
+        count = inside.count(True)
         best = max(best, count)
         if count < 2 or count == len(px):
             break
-        px = [x for x, k in zip(xs, inside, strict=True) if k]
-        py = [y for y, k in zip(ys, inside, strict=True) if k]
+        px = list(compress(xs, inside))
+        py = list(compress(ys, inside))
     return best / n
 
 
