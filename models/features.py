@@ -116,11 +116,12 @@ _NO_BOX_DIST_R = 2.0  # an arena diameter: farther than any two boxes can be
 class FeatureParams:
     """How the intent features are computed (distances in arena radii)."""
 
-    # S+D+E at w = 0.5 s (one observation back at 2 Hz) beat S+E on leave-one-scene-out on-line
-    # accuracy, TTCC and full-sequence accuracy alike.
-    feature_set: str = "S+D+E"
+    # S+D+E at w = 0.5 s scores better on leave-one-scene-out over simulated positions, but on a
+    # tracked video the one-step differences follow the tracker's jitter (much later steady labels):
+    # S+E stays the default.
+    feature_set: str = "S+E"
     rate_hz: float = 2.0  # observation rate
-    delta_w_s: float = 0.5  # delta window; 0 disables the D block
+    delta_w_s: float = 2.0  # delta window; 0 disables the D block
     eps_group_r: float = DEFAULT_EPS_GROUP_R
     eps_wall_r: float = DEFAULT_EPS_WALL_R
     eps_line_r: float = DEFAULT_EPS_LINE_R
