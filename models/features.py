@@ -116,12 +116,12 @@ _NO_BOX_DIST_R = 2.0  # an arena diameter: farther than any two boxes can be
 class FeatureParams:
     """How the intent features are computed (distances in arena radii)."""
 
-    # S+D+E at w = 0.5 s scores better on leave-one-scene-out over simulated positions, but on a
-    # tracked video the one-step differences follow the tracker's jitter (much later steady labels):
-    # S+E stays the default.
-    feature_set: str = "S+E"
+    # S+D+E at w = 8 s: lowest on-line TTCC in the study's sweep (LOOCV 9x9: 29.1 observations, accuracy
+    # 0.879, against 32.3 / 0.871 for S+E) and better on the tracked sample video too (TTCC 10.7 vs 14.0).
+    # Short windows (w = 0.5 s) won on simulated positions but follow the tracker's jitter on video.
+    feature_set: str = "S+D+E"
     rate_hz: float = 2.0  # observation rate
-    delta_w_s: float = 2.0  # delta window; 0 disables the D block
+    delta_w_s: float = 8.0  # delta window; 0 disables the D block
     eps_group_r: float = DEFAULT_EPS_GROUP_R
     eps_wall_r: float = DEFAULT_EPS_WALL_R
     eps_line_r: float = DEFAULT_EPS_LINE_R
