@@ -15,8 +15,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from pipeline.errors import ConfigError, InputError
+from pipeline.errors import InputError
 from pipeline.records import ArenaCalibration
+from pipeline.validation import check_range
 
 _NO_ARENA_HINT = "pass --arena-px CX,CY,R"
 
@@ -43,26 +44,21 @@ class ArenaParams:
     min_inlier_frac: float = 0.55  # fraction of rays that must agree with the fitted circle
 
     def __post_init__(self) -> None:
-        _check_range("max_frames", self.max_frames, 1, 1000)
-        _check_range("work_height_px", self.work_height_px, 120, 4320)
-        _check_range("hough_height_px", self.hough_height_px, 60, 4320)
-        _check_range("max_edge_frac", self.max_edge_frac, 0.001, 1.0)
-        _check_range("min_radius_h", self.min_radius_h, 0.05, 1.0)
-        _check_range("max_radius_h", self.max_radius_h, self.min_radius_h, 1.5)
-        _check_range("max_candidates", self.max_candidates, 1, 100)
-        _check_range("n_rays", self.n_rays, 16, 10000)
-        _check_range("ray_start_r", self.ray_start_r, 0.1, 0.95)
-        _check_range("ray_end_r", self.ray_end_r, 1.05, 3.0)
-        _check_range("floor_end_r", self.floor_end_r, self.ray_start_r + 0.05, 0.95)
-        _check_range("plateau_r", self.plateau_r, 0.0, 0.2)
-        _check_range("min_step_lab", self.min_step_lab, 0.5, 100.0)
-        _check_range("inlier_tol_r", self.inlier_tol_r, 0.001, 0.2)
-        _check_range("min_inlier_frac", self.min_inlier_frac, 0.1, 1.0)
-
-
-def _check_range(key: str, value: float, lo: float, hi: float) -> None:
-    if not (lo <= value <= hi):
-        raise ConfigError(f"arena.{key} = {value!r} is outside the allowed range [{lo}, {hi}]")
+        check_range("arena", "max_frames", self.max_frames, 1, 1000)
+        check_range("arena", "work_height_px", self.work_height_px, 120, 4320)
+        check_range("arena", "hough_height_px", self.hough_height_px, 60, 4320)
+        check_range("arena", "max_edge_frac", self.max_edge_frac, 0.001, 1.0)
+        check_range("arena", "min_radius_h", self.min_radius_h, 0.05, 1.0)
+        check_range("arena", "max_radius_h", self.max_radius_h, self.min_radius_h, 1.5)
+        check_range("arena", "max_candidates", self.max_candidates, 1, 100)
+        check_range("arena", "n_rays", self.n_rays, 16, 10000)
+        check_range("arena", "ray_start_r", self.ray_start_r, 0.1, 0.95)
+        check_range("arena", "ray_end_r", self.ray_end_r, 1.05, 3.0)
+        check_range("arena", "floor_end_r", self.floor_end_r, self.ray_start_r + 0.05, 0.95)
+        check_range("arena", "plateau_r", self.plateau_r, 0.0, 0.2)
+        check_range("arena", "min_step_lab", self.min_step_lab, 0.5, 100.0)
+        check_range("arena", "inlier_tol_r", self.inlier_tol_r, 0.001, 0.2)
+        check_range("arena", "min_inlier_frac", self.min_inlier_frac, 0.1, 1.0)
 
 
 def arena_from_override(cx: float, cy: float, r: float, *, radius_m: float) -> ArenaCalibration:

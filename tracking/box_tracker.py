@@ -51,6 +51,7 @@ import numpy as np
 
 from pipeline.errors import ConfigError
 from pipeline.records import NS_PER_S, Detection, Track
+from pipeline.validation import check_positive
 from tracking.association import (
     CHI2_2DOF_999,
     assign_per_color,
@@ -64,11 +65,6 @@ from tracking.kalman import BoxFilter, CvModel, KalmanSettings, predict_filters,
 # partial occlusion do not shrink it.
 _AREA_HISTORY = 128
 _AREA_QUANTILE = 0.9
-
-
-def _positive(name: str, value: float) -> None:
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-        raise ConfigError(f"tracker.{name} must be a finite number > 0, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -104,13 +100,13 @@ class TrackerParams:
 
     def __post_init__(self) -> None:
         if not isinstance(self.kalman, KalmanSettings):
-            raise ConfigError(f"tracker.kalman must be KalmanSettings, got {type(self.kalman).__name__}")
+            raise ConfigError(f"tracking.kalman must be KalmanSettings, got {type(self.kalman).__name__}")
         if self.counts_per_color is not None:
             if not isinstance(self.counts_per_color, dict):
-                raise ConfigError("tracker.counts_per_color must be a dict colour -> count >= 0, or None")
+                raise ConfigError("tracking.counts_per_color must be a dict colour -> count >= 0, or None")
             for color, n in self.counts_per_color.items():
                 if not isinstance(color, str) or not isinstance(n, int) or isinstance(n, bool) or n < 0:
-                    raise ConfigError(f"tracker.counts_per_color[{color!r}] must be an int >= 0, got {n!r}")
+                    raise ConfigError(f"tracking.counts_per_color[{color!r}] must be an int >= 0, got {n!r}")
         for key in (
             "init_s",
             "default_box_side_m",
@@ -127,20 +123,20 @@ class TrackerParams:
             "split_std_sides",
             "still_speed_sides_per_s",
         ):
-            _positive(key, getattr(self, key))
+            check_positive("tracking", key, getattr(self, key))
         if self.box_side_m is not None:
-            _positive("box_side_m", self.box_side_m)
+            check_positive("tracking", "box_side_m", self.box_side_m)
         for key in ("count_quantile", "candidate_hit_frac"):
             v = getattr(self, key)
             if not (isinstance(v, (int, float)) and 0.0 < v <= 1.0):
-                raise ConfigError(f"tracker.{key} must be in (0, 1], got {v!r}")
+                raise ConfigError(f"tracking.{key} must be in (0, 1], got {v!r}")
         if self.max_gate_sides < self.gate_cap_sides:
             raise ConfigError(
-                f"tracker.max_gate_sides must be >= gate_cap_sides ({self.gate_cap_sides}), got {self.max_gate_sides}"
+                f"tracking.max_gate_sides must be >= gate_cap_sides ({self.gate_cap_sides}), got {self.max_gate_sides}"
             )
         if self.extra_confirm_s < self.candidate_confirm_s:
             raise ConfigError(
-                f"tracker.extra_confirm_s must be >= candidate_confirm_s ({self.candidate_confirm_s}), "
+                f"tracking.extra_confirm_s must be >= candidate_confirm_s ({self.candidate_confirm_s}), "
                 f"got {self.extra_confirm_s}"
             )
 

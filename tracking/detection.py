@@ -28,6 +28,7 @@ import numpy as np
 
 from pipeline.errors import ConfigError
 from pipeline.records import ArenaCalibration, Detection
+from pipeline.validation import check_range
 
 
 @dataclass(frozen=True, slots=True)
@@ -51,8 +52,8 @@ class ColorClass:
                 raise ConfigError(
                     f"detection.colors[{self.name}].hue_ranges_deg = ({lo}, {hi}) must lie in [0, 360] degrees"
                 )
-        _check_range(f"colors[{self.name}].min_saturation", self.min_saturation, 0.0, 1.0)
-        _check_range(f"colors[{self.name}].min_value", self.min_value, 0.0, 1.0)
+        check_range("detection", f"colors[{self.name}].min_saturation", self.min_saturation, 0.0, 1.0)
+        check_range("detection", f"colors[{self.name}].min_value", self.min_value, 0.0, 1.0)
 
     def cv_bounds(self) -> list[tuple[np.ndarray, np.ndarray]]:
         """inRange (lower, upper) bounds for 8-bit OpenCV HSV (H 0-179, S and V 0-255)."""
@@ -81,11 +82,6 @@ def default_colors() -> tuple[ColorClass, ...]:
 # detection.downscale -> OpenCV interpolation for an exact power-of-two reduction. Nearest-exact
 # takes source pixel floor((u + 0.5) f) = f u + f // 2 of block u; area averages the f x f block.
 DOWNSCALE_METHODS: dict[str, int] = {"sample": cv2.INTER_NEAREST_EXACT, "area": cv2.INTER_AREA}
-
-
-def _check_range(key: str, value: float, lo: float, hi: float) -> None:
-    if not (lo <= value <= hi):
-        raise ConfigError(f"detection.{key} = {value!r} is outside the allowed range [{lo}, {hi}]")
 
 
 @dataclass(frozen=True, slots=True)
@@ -117,18 +113,18 @@ class DetectionParams:
         names = [c.name for c in self.colors]
         if len(set(names)) != len(names):
             raise ConfigError(f"detection.colors has duplicate names {names}")
-        _check_range("box_side_min_d", self.box_side_min_d, 0.005, 0.5)
-        _check_range("box_side_max_d", self.box_side_max_d, self.box_side_min_d, 0.5)
-        _check_range("work_box_side_px", self.work_box_side_px, 4.0, 1000.0)
-        _check_range("open_side", self.open_side, 0.0, 0.6)
-        _check_range("close_side", self.close_side, 0.0, 0.6)
-        _check_range("min_visible_area", self.min_visible_area, 0.01, 1.0)
-        _check_range("disk_margin_d", self.disk_margin_d, -0.2, 0.2)
-        _check_range("square_min_fill", self.square_min_fill, 0.3, 1.0)
-        _check_range("square_max_aspect", self.square_max_aspect, 1.0, 3.0)
-        _check_range("learn_min_samples", self.learn_min_samples, 1, 1000)
-        _check_range("learn_max_frames", self.learn_max_frames, 0, 10**6)
-        _check_range("kmeans_iters", self.kmeans_iters, 1, 1000)
+        check_range("detection", "box_side_min_d", self.box_side_min_d, 0.005, 0.5)
+        check_range("detection", "box_side_max_d", self.box_side_max_d, self.box_side_min_d, 0.5)
+        check_range("detection", "work_box_side_px", self.work_box_side_px, 4.0, 1000.0)
+        check_range("detection", "open_side", self.open_side, 0.0, 0.6)
+        check_range("detection", "close_side", self.close_side, 0.0, 0.6)
+        check_range("detection", "min_visible_area", self.min_visible_area, 0.01, 1.0)
+        check_range("detection", "disk_margin_d", self.disk_margin_d, -0.2, 0.2)
+        check_range("detection", "square_min_fill", self.square_min_fill, 0.3, 1.0)
+        check_range("detection", "square_max_aspect", self.square_max_aspect, 1.0, 3.0)
+        check_range("detection", "learn_min_samples", self.learn_min_samples, 1, 1000)
+        check_range("detection", "learn_max_frames", self.learn_max_frames, 0, 10**6)
+        check_range("detection", "kmeans_iters", self.kmeans_iters, 1, 1000)
         if self.downscale not in DOWNSCALE_METHODS:
             raise ConfigError(f"detection.downscale = {self.downscale!r} must be one of {list(DOWNSCALE_METHODS)}")
 
