@@ -645,8 +645,19 @@ class LinearChainCRF:
                 raise ConfigError(f"feature configuration mismatch at key {key!r}: not in the pipeline's config")
             if stored[key] != want[key]:
                 raise ConfigError(
-                    f"feature configuration mismatch at key {key!r}: model {stored[key]!r} != pipeline {want[key]!r}"
+                    f"feature configuration mismatch at key {key!r}: model {_brief(stored[key])} != pipeline "
+                    f"{_brief(want[key])} (use the --config the model was trained with, or retrain: boxintent train)"
                 )
+
+
+def _brief(value: object, limit: int = 60) -> str:
+    """A config value short enough for a one-line error (long lists are summarised)."""
+    text = repr(value)
+    if len(text) <= limit:
+        return text
+    if isinstance(value, list):
+        return f"[{len(value)} items: {repr(value[0])[:20]}, ..., {repr(value[-1])[:20]}]"
+    return text[: limit - 3] + "..."
 
 
 class _Objective:
