@@ -676,22 +676,15 @@ def _pm(mean, std, digits: int = 3) -> str:
 
 
 def _grid_table(rows: Sequence[dict], method: str, key: str, std_key: str | None, windows, sets, digits=3) -> str:
-    head = "| set | " + " | ".join(f"w={w:g}" for w in windows) + " |"
-    sep = "|---|" + "---|" * len(windows)
-    lines = [head, sep]
-    for fs in sets:
-        cells = []
-        for w in windows:
-            r = find_row(rows, fs, w, method)
-            if r is None:
-                cells.append("=" if "D" not in FEATURE_SETS[fs] else "n/a")
-            else:
-                cells.append(_pm(r[key], r[std_key] if std_key else None, digits))
-        lines.append(f"| {fs} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+    return _table(rows, method, windows, sets, lambda r: _pm(r[key], r[std_key] if std_key else None, digits))
 
 
 def _never_table(rows: Sequence[dict], method: str, windows, sets) -> str:
+    return _table(rows, method, windows, sets, lambda r: f"{r['never_correct']}/{r['segments']}")
+
+
+def _table(rows: Sequence[dict], method: str, windows, sets, cell) -> str:
+    """Feature sets x windows markdown table; `cell(row)` formats one result."""
     head = "| set | " + " | ".join(f"w={w:g}" for w in windows) + " |"
     lines = [head, "|---|" + "---|" * len(windows)]
     for fs in sets:
@@ -701,7 +694,7 @@ def _never_table(rows: Sequence[dict], method: str, windows, sets) -> str:
             if r is None:
                 cells.append("=" if "D" not in FEATURE_SETS[fs] else "n/a")
             else:
-                cells.append(f"{r['never_correct']}/{r['segments']}")
+                cells.append(cell(r))
         lines.append(f"| {fs} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 

@@ -133,6 +133,25 @@ def line_fraction(xs: Sequence[float], ys: Sequence[float], eps_r: float) -> flo
 GROUP_SEPARATION = 1.5
 
 
+class _DisjointSets:
+    """Union-find over 0..n-1 with path halving; `join(i, j)` puts i's set under j's root."""
+
+    __slots__ = ("parent",)
+
+    def __init__(self, n: int) -> None:
+        self.parent = list(range(n))
+
+    def root(self, i: int) -> int:
+        parent = self.parent
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    def join(self, i: int, j: int) -> None:
+        self.parent[self.root(i)] = self.root(j)
+
+
 def group_fraction(
     xs: Sequence[float],
     ys: Sequence[float],
@@ -152,13 +171,8 @@ def group_fraction(
         return 0.0
     if near is None:
         near = _nearest_d2(xs, ys, cs)
-    parent = list(range(n))
-
-    def root(i: int) -> int:
-        while parent[i] != i:
-            parent[i] = parent[parent[i]]
-            i = parent[i]
-        return i
+    sets = _DisjointSets(n)
+    root = sets.root
 
     e2 = eps_r * eps_r
     by_colour: dict[int, list[int]] = {}
@@ -172,7 +186,7 @@ def group_fraction(
             for j in members[a + 1 :]:
                 dx, dy = xi - xs[j], yi - ys[j]
                 if dx * dx + dy * dy <= e2:
-                    parent[root(i)] = root(j)
+                    sets.join(i, j)
     sizes: dict[int, int] = {}
     roots = [root(i) for i in range(n)]
     for r in roots:
@@ -217,13 +231,8 @@ def complete_goals(frac: Sequence[float]) -> list[float]:
 def _colours_connected(xs: Sequence[float], ys: Sequence[float], cs: Sequence[int], eps_r: float) -> bool:
     """True when every colour's boxes form one cluster of same-colour neighbours <= eps_r apart."""
     n = len(xs)
-    parent = list(range(n))
-
-    def root(i: int) -> int:
-        while parent[i] != i:
-            parent[i] = parent[parent[i]]
-            i = parent[i]
-        return i
+    sets = _DisjointSets(n)
+    root = sets.root
 
     e2 = eps_r * eps_r
     for i in range(n):
@@ -231,7 +240,7 @@ def _colours_connected(xs: Sequence[float], ys: Sequence[float], cs: Sequence[in
             if cs[i] == cs[j]:
                 dx, dy = xs[i] - xs[j], ys[i] - ys[j]
                 if dx * dx + dy * dy <= e2:
-                    parent[root(i)] = root(j)
+                    sets.join(i, j)
     first: dict[int, int] = {}
     for i in range(n):
         r = root(i)
