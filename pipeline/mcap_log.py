@@ -22,10 +22,12 @@ reads such a file up to its last complete chunk and `repair_log` rewrites it wit
 from __future__ import annotations
 
 import dataclasses
+import heapq
 import importlib.util
 import json
 import math
 import os
+import statistics
 import struct
 import warnings
 from collections.abc import Iterable, Iterator, Mapping
@@ -41,18 +43,22 @@ from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
 from foxglove_schemas_protobuf.LinePrimitive_pb2 import LinePrimitive
 from foxglove_schemas_protobuf.Log_pb2 import Log
-from foxglove_schemas_protobuf.Point2_pb2 import Point2
 from foxglove_schemas_protobuf.PointsAnnotation_pb2 import PointsAnnotation
+from foxglove_schemas_protobuf.Quaternion_pb2 import Quaternion
 from foxglove_schemas_protobuf.SceneEntityDeletion_pb2 import SceneEntityDeletion
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+from foxglove_schemas_protobuf.TextAnnotation_pb2 import TextAnnotation
+from foxglove_schemas_protobuf.TextPrimitive_pb2 import TextPrimitive
 from google.protobuf.descriptor import Descriptor, FileDescriptor
 from google.protobuf.descriptor_pb2 import FileDescriptorSet
 from google.protobuf.message import Message as ProtoMessage
+from google.protobuf.timestamp_pb2 import Timestamp
 from mcap.decoder import DecoderFactory
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
-from mcap.records import Channel, Message, Schema
+from mcap.records import Channel, ChunkIndex, Message, Schema
 from mcap.stream_reader import StreamReader
+from mcap.summary import Summary
 from mcap.writer import CompressionType, Writer
 
 from pipeline.errors import ConfigError, InputError
@@ -284,6 +290,176 @@ def _color(name: str, alpha: float = 1.0) -> Color:
     return Color(r=r, g=g, b=b, a=alpha)
 
 
+# --- Foxglove views in protobuf wire format ---------------------------------------------------
+#
+# The per-frame views (image annotations, 3D scene) hold a dozen small messages per frame;
+# building them with the generated classes costs more than everything else the log writes.
+# The parts that never change (colours, primitive settings) are serialised once by the
+# generated classes; the per-frame numbers are written as wire-format fields next to them.
+# Concatenated serialisations parse as one message with all their fields (protobuf's merge
+# rule), so field order inside a message does not matter to readers.
+
+_POINT2 = struct.Struct("<BdBd")  # Point2: x = 1, y = 2 (doubles, wire type 1)
+_VECTOR3 = struct.Struct("<BdBdBd")  # Vector3 / Point3: x = 1, y = 2, z = 3
+# PointsAnnotation.points (field 3) of a square's four corners, then of one centre point.
+_CORNERS = struct.Struct("<" + "BBBdBd" * 4)
+_CENTRE = struct.Struct("<BBBdBd")
+_POINT_FIELD = (0x1A, _POINT2.size, 0x09)
+_WIRE_LEN = 2
+
+
+def _varint(value: int) -> bytes:
+    """Protobuf base-128 varint of a non-negative int."""
+    if value < 0x80:
+        return bytes((value,))
+    out = bytearray()
+    while value >= 0x80:
+        out.append((value & 0x7F) | 0x80)
+        value >>= 7
+    out.append(value)
+    return bytes(out)
+
+
+def _head(number: int, length: int) -> bytes:
+    """Tag and length of a length-delimited field (sub-message or string) `number`."""
+    tag = number << 3 | _WIRE_LEN
+    if tag < 0x80 and length < 0x80:
+        return bytes((tag, length))
+    return _varint(tag) + _varint(length)
+
+
+def _field(number: int, payload: bytes) -> bytes:
+    """A length-delimited field `number` holding `payload`."""
+    return _head(number, len(payload)) + payload
+
+
+def _point2(x: float, y: float) -> bytes:
+    return _POINT2.pack(0x09, x, 0x11, y)
+
+
+def _xyz(x: float, y: float, z: float) -> bytes:
+    return _VECTOR3.pack(0x09, x, 0x11, y, 0x19, z)
+
+
+class _ViewWire:
+    """Serialised Foxglove view messages; constant parts cached per colour, per frame parts per frame.
+
+    Each method returns the bytes of one field of its parent message (`ImageAnnotations.points`,
+    `ImageAnnotations.texts`, `SceneUpdate.entities`), equal on parsing to the message the
+    generated classes build from the same values.
+    """
+
+    def __init__(self) -> None:
+        self._const: dict[tuple, Any] = {}
+        # Parts that depend on the frame's time (and drawn box side); cleared when either changes.
+        self._frame_key: tuple[int, float] | None = None
+        self._frame: dict[tuple, bytes] = {}
+
+    def _for_frame(self, t_ns: int, side: float = 0.0) -> dict[tuple, bytes]:
+        if self._frame_key != (t_ns, side):
+            self._frame_key = (t_ns, side)
+            self._frame = {}
+        return self._frame
+
+    def _stamp_field(self, parts: dict[tuple, bytes], t_ns: int) -> bytes:
+        """Field 1 (timestamp) holding `t_ns` as a Timestamp."""
+        data = parts.get(("stamp",))
+        if data is None:
+            ts = Timestamp()
+            ts.FromNanoseconds(t_ns)
+            data = parts[("stamp",)] = _field(1, ts.SerializeToString())
+        return data
+
+    def _constant(self, key: tuple, build) -> bytes:
+        data = self._const.get(key)
+        if data is None:
+            data = self._const[key] = build()
+        return data
+
+    def detection_points(self, t_ns: int, color: str, x: float, y: float, half_side: float) -> bytes:
+        """Two `ImageAnnotations.points` fields: the square outline of a blob and its centre (px)."""
+        parts = self._for_frame(t_ns)
+        heads = parts.get(("points", color))
+        if heads is None:
+            stamp = self._stamp_field(parts, t_ns)
+            square = stamp + self._constant(
+                ("square", color), lambda: _points_const(PointsAnnotation.LINE_LOOP, 2.0, color)
+            )
+            centre = stamp + self._constant(
+                ("centre", color), lambda: _points_const(PointsAnnotation.POINTS, 4.0, color)
+            )
+            heads = parts[("points", color)] = (
+                _head(2, len(square) + _CORNERS.size) + square,
+                _head(2, len(centre) + _CENTRE.size) + centre,
+            )
+        x0, x1, y0, y1 = x - half_side, x + half_side, y - half_side, y + half_side
+        f = _POINT_FIELD
+        corners = _CORNERS.pack(*f, x0, 0x11, y0, *f, x1, 0x11, y0, *f, x1, 0x11, y1, *f, x0, 0x11, y1)
+        return heads[0] + corners + heads[1] + _CENTRE.pack(*f, x, 0x11, y)
+
+    def track_text(self, t_ns: int, color: str, text: str, x: float, y: float) -> bytes:
+        """One `ImageAnnotations.texts` field: a track id drawn at pixel (x, y)."""
+        parts = self._for_frame(t_ns)
+        head = parts.get(("text", color))
+        if head is None:
+            head = parts[("text", color)] = self._stamp_field(parts, t_ns) + self._constant(
+                ("text", color), lambda: _text_annotation_const(color)
+            ) + _head(2, _POINT2.size)
+        body = head + _point2(x, y) + _field(3, text.encode())
+        return _head(3, len(body)) + body
+
+    def track_entity(
+        self, t_ns: int, entity_id: str, color: str, visible: bool, label: str, x: float, y: float, side: float
+    ) -> bytes:
+        """One `SceneUpdate.entities` field: a tracked box as a cube of side `side` (m) with its id above.
+
+        The SceneEntity holds timestamp (1), frame_id (2), id (3), one CubePrimitive (8: pose,
+        size, colour) and one TextPrimitive (13: pose, settings, text).
+        """
+        parts = self._for_frame(t_ns, side)
+        cube = parts.get(("cube", color, visible))
+        if cube is None:
+            upright = self._constant(("upright",), lambda: _field(2, Quaternion(w=1.0).SerializeToString()))
+            rgba = _field(3, _color(color, 1.0 if visible else 0.35).SerializeToString())
+            tail = upright + _field(2, _xyz(side, side, side)) + rgba  # pose.orientation, size, color
+            pose_len = len(_head(1, _VECTOR3.size)) + _VECTOR3.size + len(upright)
+            cube_len = len(_head(1, pose_len)) + pose_len + len(tail) - len(upright)
+            cube = parts[("cube", color, visible)] = (
+                _head(8, cube_len) + _head(1, pose_len) + _head(1, _VECTOR3.size),
+                tail,
+            )
+        text = parts.get(("label",))
+        if text is None:
+            upright = self._constant(("upright",), lambda: _field(2, Quaternion(w=1.0).SerializeToString()))
+            settings = self._constant(("label",), _scene_text_const)
+            pose_len = len(_head(1, _VECTOR3.size)) + _VECTOR3.size + len(upright)
+            text = parts[("label",)] = (_head(1, pose_len) + _head(1, _VECTOR3.size), upright + settings)
+        head = parts.get(("entity",))
+        if head is None:
+            head = parts[("entity",)] = self._stamp_field(parts, t_ns) + _field(2, b"world")
+        names = self._constant(
+            ("names", entity_id, label), lambda: (_field(3, entity_id.encode()), _field(6, label.encode()))
+        )
+        label_msg = text[0] + _xyz(x, y, side) + text[1] + names[1]
+        body = head + names[0] + cube[0] + _xyz(x, y, side / 2) + cube[1] + _field(13, label_msg)
+        return _head(2, len(body)) + body
+
+
+def _points_const(kind: int, thickness: float, color: str) -> bytes:
+    return PointsAnnotation(type=kind, thickness=thickness, outline_color=_color(color)).SerializeToString()
+
+
+def _text_annotation_const(color: str) -> bytes:
+    msg = TextAnnotation(font_size=14.0, text_color=_color(color))
+    msg.background_color.a = 0.6
+    return msg.SerializeToString()
+
+
+def _scene_text_const() -> bytes:
+    msg = TextPrimitive(billboard=True, font_size=14.0, scale_invariant=True, color=_color("", 1.0))
+    return msg.SerializeToString()
+
+
 # --- writer ---------------------------------------------------------------------------------------
 
 
@@ -331,7 +507,9 @@ class McapLogger:
         )
         self._chunk_t_ns: int | None = None
         self._chunk_frames = 0
-        self._ann: ImageAnnotations | None = None
+        # Serialised ImageAnnotations fields of the frame at `_ann_t_ns`, written when time moves on.
+        self._ann: list[bytes] | None = None
+        self._wire = _ViewWire()
         self._ann_t_ns = 0
         self._ann_frame = 0
         self._box_side_m: float | None = None
@@ -401,10 +579,10 @@ class McapLogger:
     def _json(self, topic: str, t_ns: int, obj: Any, frame: int = 0) -> None:
         self._add(topic, t_ns, self._encoder.encode(obj).encode(), frame)
 
-    def _annotations(self, t_ns: int, frame: int) -> ImageAnnotations:
+    def _annotations(self, t_ns: int, frame: int) -> list[bytes]:
         if self._ann is None or self._ann_t_ns != t_ns:
             self._emit_annotations()
-            self._ann = ImageAnnotations()
+            self._ann = []
             self._ann_t_ns = t_ns
             self._ann_frame = frame
         return self._ann
@@ -412,7 +590,7 @@ class McapLogger:
     def _emit_annotations(self) -> None:
         ann, self._ann = self._ann, None
         if ann is not None:
-            self._add(TOPIC_ANNOTATIONS, self._ann_t_ns, ann.SerializeToString(), self._ann_frame)
+            self._add(TOPIC_ANNOTATIONS, self._ann_t_ns, b"".join(ann), self._ann_frame)
 
     # records
 
@@ -472,26 +650,13 @@ class McapLogger:
             return
         ann = self._annotations(t_ns, frame)
         sides: list[float] = []
+        wire = self._wire
         for d in dets:
-            x, y = float(d.xy_px[0]), float(d.xy_px[1])
             h = 0.5 * math.sqrt(max(float(d.area_px), 0.0))
             sides.append(2.0 * h)
-            outline = _color(d.color)
-            pa = ann.points.add(type=PointsAnnotation.LINE_LOOP, thickness=2.0, outline_color=outline)
-            pa.timestamp.FromNanoseconds(t_ns)
-            pa.points.extend(
-                [
-                    Point2(x=x - h, y=y - h),
-                    Point2(x=x + h, y=y - h),
-                    Point2(x=x + h, y=y + h),
-                    Point2(x=x - h, y=y + h),
-                ]
-            )
-            centre = ann.points.add(type=PointsAnnotation.POINTS, thickness=4.0, outline_color=outline)
-            centre.timestamp.FromNanoseconds(t_ns)
-            centre.points.add(x=x, y=y)
+            ann.append(wire.detection_points(t_ns, d.color, float(d.xy_px[0]), float(d.xy_px[1]), h))
         if sides and self._arena is not None:
-            self._box_side_m = float(np.median(sides)) * self._arena.m_per_px
+            self._box_side_m = statistics.median(sides) * self._arena.m_per_px
 
     def log_tracks(self, t_ns: int, frame: int, tracks: Iterable[Track]) -> None:
         """All track states after one frame's update."""
@@ -518,40 +683,35 @@ class McapLogger:
         if not self.views or not trs:
             return
         arena = self._arena
+        wire = self._wire
         if arena is not None:
             ann = self._annotations(t_ns, frame)
-            xy_px = arena.world_to_px(np.array([t.xy_m for t in trs], dtype=float))
-            for t, (px, py) in zip(trs, xy_px, strict=True):
-                text = ann.texts.add(text=str(t.track_id), font_size=14.0, text_color=_color(t.color))
-                text.timestamp.FromNanoseconds(t_ns)
-                text.position.x, text.position.y = float(px) + 6.0, float(py) - 6.0
-                text.background_color.a = 0.6
+            # ArenaCalibration.world_to_px, per track on plain floats
+            scale = 1.0 / arena.m_per_px
+            for t in trs:
+                px = arena.cx_px + float(t.xy_m[0]) * scale
+                py = arena.cy_px - float(t.xy_m[1]) * scale
+                ann.append(wire.track_text(t_ns, t.color, str(t.track_id), px + 6.0, py - 6.0))
         side = self._box_side_m or _DEFAULT_BOX_SIDE_R * (arena.radius_m if arena is not None else 1.0)
-        update = SceneUpdate()
+        parts = []
         ids = set()
         for t in trs:
             eid = f"track/{t.track_id}"
             ids.add(eid)
-            entity = update.entities.add(frame_id="world", id=eid, frame_locked=False)
-            entity.timestamp.FromNanoseconds(t_ns)
-            cube = entity.cubes.add(color=_color(t.color, 1.0 if t.visible else 0.35))
-            cube.pose.position.x, cube.pose.position.y, cube.pose.position.z = t.xy_m[0], t.xy_m[1], side / 2
-            cube.pose.orientation.w = 1.0
-            cube.size.x = cube.size.y = cube.size.z = side
-            label = entity.texts.add(
-                text=str(t.track_id),
-                billboard=True,
-                font_size=14.0,
-                scale_invariant=True,
-                color=_color("", 1.0),
+            parts.append(
+                wire.track_entity(
+                    t_ns, eid, t.color, bool(t.visible), str(t.track_id), float(t.xy_m[0]), float(t.xy_m[1]), side
+                )
             )
-            label.pose.position.x, label.pose.position.y, label.pose.position.z = t.xy_m[0], t.xy_m[1], side
-            label.pose.orientation.w = 1.0
-        for gone in sorted(self._world_ids - ids):
-            deletion = update.deletions.add(type=SceneEntityDeletion.MATCHING_ID, id=gone)
-            deletion.timestamp.FromNanoseconds(t_ns)
+        gone = sorted(self._world_ids - ids)
+        if gone:
+            deletions = SceneUpdate()
+            for eid in gone:
+                deletion = deletions.deletions.add(type=SceneEntityDeletion.MATCHING_ID, id=eid)
+                deletion.timestamp.FromNanoseconds(t_ns)
+            parts.insert(0, deletions.SerializeToString())
         self._world_ids = ids
-        self._add(TOPIC_WORLD, t_ns, update.SerializeToString(), frame)
+        self._add(TOPIC_WORLD, t_ns, b"".join(parts), frame)
 
     def log_pushes(self, t_ns: int, pushes: Iterable[PushEvent]) -> None:
         """Pushes that finished at `t_ns`; an empty list writes nothing."""
@@ -750,21 +910,26 @@ def _open_checked(path: str | Path) -> Path:
     return p
 
 
-def _is_complete(path: Path) -> bool:
-    """True when the file ends in a footer and magic, i.e. it was finished and has a readable summary."""
+def _complete_summary(path: Path) -> tuple[bool, Summary | None]:
+    """(complete, summary): complete when the file ends in a footer and magic and its summary
+    section reads, i.e. the writer finished it; summary None when a finished file has none."""
     with open(path, "rb") as f:
         try:
             f.seek(-len(MCAP_MAGIC), os.SEEK_END)
         except OSError:
-            return False
+            return False, None
         if f.read() != MCAP_MAGIC:
-            return False
+            return False, None
         f.seek(0)
         try:
-            make_reader(f).get_summary()
+            return True, make_reader(f).get_summary()
         except (*_truncation_errors(), OSError):  # OSError: shorter than a footer
-            return False
-    return True
+            return False, None
+
+
+def _is_complete(path: Path) -> bool:
+    """True when the file ends in a footer and magic, i.e. it was finished and has a readable summary."""
+    return _complete_summary(path)[0]
 
 
 def _check_config(path: Path, config: Mapping[str, Any] | None) -> None:
@@ -802,12 +967,14 @@ def _header_scan(path: Path) -> tuple[set[str], dict[str, Any] | None, bool]:
     return set(channels.values()), config, scan.truncated
 
 
-def _read_config_indexed(path: Path) -> dict[str, Any] | None:
-    with open(path, "rb") as f:
-        for _, _, _, obj in make_reader(f, decoder_factories=[_Decoders()]).iter_decoded_messages(
-            topics=[TOPIC_CONFIG], log_time_order=False
-        ):
-            return obj
+def _read_config_indexed(path: Path, summary: Summary | None = None) -> dict[str, Any] | None:
+    if summary is None:
+        with open(path, "rb") as f:
+            summary = make_reader(f).get_summary()
+    if summary is None:
+        return None
+    for _, _, _, obj in _indexed_messages(path, summary, {TOPIC_CONFIG}, None, None):
+        return obj
     return None
 
 
@@ -829,48 +996,166 @@ def read_log(
     p = _open_checked(path)
     wanted = None if topics is None else set(topics)
     require = tuple(require)
-    if _is_complete(p):
+    complete, summary = _complete_summary(p)
+    if complete:
         try:
-            with open(p, "rb") as f:
-                summary = make_reader(f).get_summary()
             present = {c.topic for c in summary.channels.values()} if summary else set()
-            config = _read_config_indexed(p)
+            config = _read_config_indexed(p, summary) if summary else None
         except _corruption_errors() as exc:
             raise InputError(
                 f"{p}: corrupted log ({type(exc).__name__}); `boxintent mcap-repair` may recover it"
             ) from None
         _check_channels(p, present, require, truncated=False)
         _check_config(p, config)
-        return _iter_indexed(p, wanted, start_ns, end_ns)
+        assert summary is not None  # _check_channels found the /config channel in it
+        return _iter_indexed(p, summary, wanted, start_ns, end_ns)
     present, config, _ = _header_scan(p)
     _check_channels(p, present, require, truncated=True)
     _check_config(p, config)
     return _iter_truncated(p, wanted, start_ns, end_ns)
 
 
-def _iter_indexed(p: Path, wanted: set[str] | None, start_ns: int | None, end_ns: int | None) -> Iterator[LogMessage]:
+def _iter_indexed(
+    p: Path, summary: Summary, wanted: set[str] | None, start_ns: int | None, end_ns: int | None
+) -> Iterator[LogMessage]:
     count = 0
+    messages = _indexed_messages(p, summary, wanted, start_ns, end_ns)
+    while True:
+        # A log with an intact footer can still hold damaged chunks or messages: every decoder's
+        # own error (compression, protobuf, JSON, a missing field) is the user's corrupt file.
+        try:
+            item = next(messages, None)
+            if item is None:
+                return
+            topic, log_time, sequence, obj = item
+            frame, value = _to_record(topic, log_time, sequence, obj)
+        except _corruption_errors() as exc:
+            raise InputError(
+                f"{p}: corrupted log after {count} messages ({type(exc).__name__}); "
+                "`boxintent mcap-repair` may recover the intact part"
+            ) from None
+        count += 1
+        yield LogMessage(topic, log_time, frame, value)
+
+
+# Record layouts of the MCAP format (little-endian): every record is opcode u8, length u64,
+# body; a Chunk body starts with start/end time u64, uncompressed size u64, CRC u32 and the
+# compression name (u32 length + UTF-8), then its records (u64 length + bytes); a Message
+# body is channel id u16, sequence u32, log time u64, publish time u64, then the data.
+_OP_MESSAGE = 0x05
+_OP_CHUNK = 0x06
+_RECORD_HEAD = struct.Struct("<BQ")
+_CHUNK_HEAD = struct.Struct("<QQQII")
+_MESSAGE_HEAD = struct.Struct("<HIQQ")
+_U64 = struct.Struct("<Q")
+
+
+def _indexed_messages(
+    p: Path, summary: Summary, wanted: set[str] | None, start_ns: int | None, end_ns: int | None
+) -> Iterator[tuple[str, int, int, Any]]:
+    """(topic, log time, sequence, decoded message) of a finished log, in log-time order.
+
+    The order of the mcap library's indexed reader (ties by chunk, then position in the
+    chunk), reading only the chunks that hold a wanted channel and decoding only the wanted
+    messages; the chunk records are parsed here as the per-message cost of the library's
+    record objects dominates reading a run back.
+    """
+    if not summary.chunk_indexes:
+        yield from _library_messages(p, wanted, start_ns, end_ns)
+        return
+    decoders = _Decoders()
+    channels: dict[int, tuple[str, Any]] = {}
+    for cid, ch in summary.channels.items():
+        if wanted is None or ch.topic in wanted:
+            schema = summary.schemas.get(ch.schema_id) if ch.schema_id else None
+            channels[cid] = (ch.topic, decoders.decoder_for(ch.message_encoding, schema))
+    chunks = [
+        ci
+        for ci in summary.chunk_indexes
+        if not (start_ns is not None and ci.message_end_time < start_ns)
+        and not (end_ns is not None and ci.message_start_time >= end_ns)
+        and (not ci.message_index_offsets or any(cid in channels for cid in ci.message_index_offsets))
+    ]
+    # One heap of chunks (keyed by their first message time) and of the messages of the chunks
+    # opened so far: a chunk is opened before any message later than its start is handed out.
+    heap: list[tuple[int, int, int, Any]] = [
+        (ci.message_start_time, ci.chunk_start_offset, -1, i) for i, ci in enumerate(chunks)
+    ]
+    heapq.heapify(heap)
+    with open(p, "rb") as f:
+        while heap:
+            log_time, offset, position, item = heapq.heappop(heap)
+            if position < 0:
+                for message in _chunk_messages(f, chunks[item], channels, start_ns, end_ns):
+                    heapq.heappush(heap, (message[0], offset, message[1], message))
+                continue
+            _, _, cid, sequence, data = item
+            topic, decode = channels[cid]
+            yield topic, log_time, sequence, decode(data) if decode is not None else data
+
+
+def _chunk_messages(
+    f: IO[bytes], ci: ChunkIndex, channels: Mapping[int, Any], start_ns: int | None, end_ns: int | None
+) -> list[tuple[int, int, int, int, bytes]]:
+    """(log time, position, channel id, sequence, data) of the chunk's messages on `channels`."""
+    f.seek(ci.chunk_start_offset)
+    raw = f.read(ci.chunk_length)
+    op, _ = _RECORD_HEAD.unpack_from(raw, 0)
+    if op != _OP_CHUNK:
+        raise McapError(f"expected a chunk at offset {ci.chunk_start_offset}, found opcode {op}")
+    _, _, size, _, name_len = _CHUNK_HEAD.unpack_from(raw, _RECORD_HEAD.size)
+    o = _RECORD_HEAD.size + _CHUNK_HEAD.size
+    compression = raw[o : o + name_len].decode()
+    o += name_len
+    (data_len,) = _U64.unpack_from(raw, o)
+    data = raw[o + _U64.size : o + _U64.size + data_len]
+    if len(data) != data_len:
+        raise EOFError(f"chunk at offset {ci.chunk_start_offset} is cut short")
+    buf = _decompress(compression, data, size)
+    out = []
+    o, n = 0, len(buf)
+    while o < n:
+        op, length = _RECORD_HEAD.unpack_from(buf, o)
+        body = o + _RECORD_HEAD.size
+        end = body + length
+        if end > n:
+            raise EOFError(f"record in the chunk at offset {ci.chunk_start_offset} is cut short")
+        if op == _OP_MESSAGE:
+            cid, sequence, log_time, _ = _MESSAGE_HEAD.unpack_from(buf, body)
+            if (
+                cid in channels
+                and (start_ns is None or log_time >= start_ns)
+                and (end_ns is None or log_time < end_ns)
+            ):
+                out.append((log_time, o, cid, sequence, buf[body + _MESSAGE_HEAD.size : end]))
+        o = end
+    return out
+
+
+def _decompress(compression: str, data: bytes, size: int) -> bytes:
+    if compression == "zstd":
+        import zstandard
+
+        return zstandard.decompress(data, max_output_size=size)
+    if compression == "lz4":
+        import lz4.frame
+
+        return lz4.frame.decompress(data)
+    if compression == "":
+        return data
+    raise McapError(f"unsupported chunk compression {compression!r}")
+
+
+def _library_messages(
+    p: Path, wanted: set[str] | None, start_ns: int | None, end_ns: int | None
+) -> Iterator[tuple[str, int, int, Any]]:
+    """`_indexed_messages` through the mcap library, for finished files without chunk indexes."""
     with open(p, "rb") as f:
         reader = make_reader(f, decoder_factories=[_Decoders()])
-        messages = reader.iter_decoded_messages(
+        for _, channel, message, obj in reader.iter_decoded_messages(
             topics=None if wanted is None else sorted(wanted), starting_at=start_ns, ending_before=end_ns
-        )
-        while True:
-            # A log with an intact footer can still hold damaged chunks or messages: every decoder's
-            # own error (compression, protobuf, JSON, a missing field) is the user's corrupt file.
-            try:
-                item = next(messages, None)
-                if item is None:
-                    return
-                _, channel, message, obj = item
-                frame, value = _to_record(channel.topic, message.log_time, message.sequence, obj)
-            except _corruption_errors() as exc:
-                raise InputError(
-                    f"{p}: corrupted log after {count} messages ({type(exc).__name__}); "
-                    "`boxintent mcap-repair` may recover the intact part"
-                ) from None
-            count += 1
-            yield LogMessage(channel.topic, message.log_time, frame, value)
+        ):
+            yield channel.topic, message.log_time, message.sequence, obj
 
 
 def _iter_truncated(p: Path, wanted: set[str] | None, start_ns: int | None, end_ns: int | None) -> Iterator[LogMessage]:
@@ -966,7 +1251,7 @@ def log_info(path: str | Path) -> dict[str, Any]:
                 }
             if stats is not None and stats.message_count:
                 total, start, end = stats.message_count, stats.message_start_time, stats.message_end_time
-        config = _read_config_indexed(p) if TOPIC_CONFIG in channels else None
+        config = _read_config_indexed(p, summary) if TOPIC_CONFIG in channels else None
     else:
         schemas: dict[int, Schema] = {}
         by_id: dict[int, str] = {}

@@ -403,3 +403,114 @@ def test_cut_before_the_first_chunk_reads_empty(scene, tmp_path: Path, n_bytes: 
     assert repair_log(cut, tmp_path / "early_fixed.mcap") == 0
     with open(tmp_path / "early_fixed.mcap", "rb") as f:
         assert sum(1 for _ in make_reader(f).iter_messages()) == 0
+
+
+def _reference_views(expect: dict[str, list], arena: ArenaCalibration) -> tuple[list, list]:
+    """The /camera/annotations and /world (after the arena) messages of `write_scene`, built with
+    the generated classes field by field: the oracle for the logger's direct encoding."""
+    from foxglove_schemas_protobuf.Color_pb2 import Color
+    from foxglove_schemas_protobuf.PointsAnnotation_pb2 import PointsAnnotation
+
+    rgba = {"red": (0.9, 0.1, 0.1), "green": (0.1, 0.75, 0.2), "blue": (0.15, 0.3, 0.95)}
+
+    def color(name: str, a: float = 1.0) -> Color:
+        r, g, b = rgba.get(name, (0.6, 0.6, 0.6))
+        return Color(r=r, g=g, b=b, a=a)
+
+    from foxglove_schemas_protobuf.SceneEntityDeletion_pb2 import SceneEntityDeletion
+
+    anns, worlds = [], []
+    shown: set[str] = set()
+    for (t, _, dets), (_, _, tracks) in zip(expect[TOPIC_DETECTIONS], expect[TOPIC_TRACKS], strict=True):
+        ann = ImageAnnotations()
+        sides = []
+        for d in dets:
+            x, y = d.xy_px
+            h = 0.5 * np.sqrt(d.area_px)
+            sides.append(2 * h)
+            square = ann.points.add(type=PointsAnnotation.LINE_LOOP, thickness=2.0, outline_color=color(d.color))
+            square.timestamp.FromNanoseconds(t)
+            for px, py in ((x - h, y - h), (x + h, y - h), (x + h, y + h), (x - h, y + h)):
+                square.points.add(x=px, y=py)
+            centre = ann.points.add(type=PointsAnnotation.POINTS, thickness=4.0, outline_color=color(d.color))
+            centre.timestamp.FromNanoseconds(t)
+            centre.points.add(x=x, y=y)
+        side = float(np.median(sides)) * arena.m_per_px
+        for tr in tracks:
+            (px, py), = arena.world_to_px(np.array([tr.xy_m]))
+            text = ann.texts.add(text=str(tr.track_id), font_size=14.0, text_color=color(tr.color))
+            text.timestamp.FromNanoseconds(t)
+            text.position.x, text.position.y = px + 6.0, py - 6.0
+            text.background_color.a = 0.6
+        anns.append(ann)
+        update = SceneUpdate()
+        ids = {f"track/{tr.track_id}" for tr in tracks}
+        for gone in sorted(shown - ids):
+            update.deletions.add(type=SceneEntityDeletion.MATCHING_ID, id=gone).timestamp.FromNanoseconds(t)
+        shown = ids
+        for tr in tracks:
+            entity = update.entities.add(frame_id="world", id=f"track/{tr.track_id}")
+            entity.timestamp.FromNanoseconds(t)
+            cube = entity.cubes.add(color=color(tr.color, 1.0 if tr.visible else 0.35))
+            cube.pose.position.x, cube.pose.position.y, cube.pose.position.z = *tr.xy_m, side / 2
+            cube.pose.orientation.w = 1.0
+            cube.size.x = cube.size.y = cube.size.z = side
+            label = entity.texts.add(text=str(tr.track_id), billboard=True, font_size=14.0, scale_invariant=True,
+                                     color=color(""))
+            label.pose.position.x, label.pose.position.y, label.pose.position.z = *tr.xy_m, side
+            label.pose.orientation.w = 1.0
+        worlds.append(update)
+    return anns, worlds
+
+
+def test_views_equal_the_messages_the_generated_classes_build(scene) -> None:
+    path, expect = scene
+    with open(path, "rb") as f:
+        raw: dict[str, list] = {}
+        for _, c, m in make_reader(f).iter_messages():
+            raw.setdefault(c.topic, []).append(m.data)
+    anns, worlds = _reference_views(expect, ARENA)
+    got_anns = [ImageAnnotations.FromString(d) for d in raw[TOPIC_ANNOTATIONS]]
+    got_worlds = [SceneUpdate.FromString(d) for d in raw[TOPIC_WORLD][1:]]  # [0]: the arena
+    assert len(got_anns) == len(anns) and len(got_worlds) == len(worlds)
+    for got, want in zip(got_anns + got_worlds, anns + worlds, strict=True):
+        assert got == want, (got, want)
+
+
+def test_track_leaving_is_deleted_from_the_scene(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    tr = [Track(0, 0, i, "red", (0.1 * i, 0.0), (0.0, 0.0), True, 0.01) for i in range(3)]
+    with McapLogger(path, arena=ARENA) as log:
+        log.log_config({}, model=None)
+        log.log_tracks(0, 0, tr)
+        log.log_tracks(10**8, 1, tr[:1])
+    with open(path, "rb") as f:
+        worlds = [SceneUpdate.FromString(m.data) for _, c, m in make_reader(f).iter_messages(topics=[TOPIC_WORLD])]
+    last = worlds[-1]
+    assert sorted(d.id for d in last.deletions) == ["track/1", "track/2"]
+    assert [e.id for e in last.entities] == ["track/0"]
+    assert last.deletions[0].timestamp.ToNanoseconds() == 10**8
+
+
+@pytest.mark.parametrize("max_chunk_frames", [1, 3])
+def test_read_order_and_filters_match_the_mcap_reader(tmp_path: Path, max_chunk_frames: int) -> None:
+    # Features are logged at observation times earlier than the frame being written, so chunks
+    # overlap in time: the log-time order must merge them as the mcap library does.
+    path = tmp_path / "run.mcap"
+    write_scene(path, n_frames=30, max_chunk_frames=max_chunk_frames)
+    with McapLogger(tmp_path / "late.mcap", max_chunk_frames=max_chunk_frames) as log:
+        log.log_config({}, model=None)
+        for f in range(30):
+            t = s_to_ns(f / FPS)
+            log.log_tracks(t, f, [])
+            if f % 4 == 3:
+                log.log_features(t - s_to_ns(1.5 / FPS), Observation(0, np.arange(2.0)), ("a", "b"))
+    for log_path in (path, tmp_path / "late.mcap"):
+        for topics, start, end in ((None, None, None), ([TOPIC_TRACKS, TOPIC_FEATURES], None, None),
+                                   ([TOPIC_DETECTIONS], s_to_ns(0.5), s_to_ns(1.5)), (None, s_to_ns(0.4), None)):
+            with open(log_path, "rb") as f:
+                want = [(c.topic, m.log_time, m.sequence) for _, c, m in make_reader(f).iter_messages(
+                    topics=topics, starting_at=start, ending_before=end)]
+            got = [(m.topic, m.t_ns) for m in read_log(log_path, topics=topics, start_ns=start, end_ns=end)]
+            assert got == [w[:2] for w in want]
+            assert want or (log_path.name == "late.mcap" and topics == [TOPIC_DETECTIONS])
