@@ -1,6 +1,7 @@
 """CSV outputs of `process` and `replay`: tracks, pushes, intent timeline.
 
-Rows are flushed as they are produced so that a killed run leaves complete lines behind.
+Each call's rows are written and flushed together (one system call per frame rather than one
+per line), so that a killed run leaves complete lines behind.
 Numbers are written with fixed decimals so that the same input gives byte-identical files.
 """
 
@@ -28,18 +29,19 @@ class _CsvSink:
         self.path = Path(path)
         self.rows = 0
         try:
-            self._fh: io.TextIOBase | None = self.path.open("w", newline="", buffering=1)
+            self._fh: io.TextIOBase | None = self.path.open("w", newline="")
             self._writer = csv.writer(self._fh, lineterminator="\n")
             self._writer.writerow(self.header)
+            self._fh.flush()
         except OSError as exc:
             raise InputError(f"{self.path}: cannot write ({exc.strerror or exc})") from None
 
     def _write(self, rows: Iterable[tuple]) -> None:
         assert self._fh is not None, "sink already closed"
         try:
-            for row in rows:
-                self._writer.writerow(row)
-                self.rows += 1
+            rows = list(rows)
+            self._writer.writerows(rows)
+            self.rows += len(rows)
             self._fh.flush()
         except OSError as exc:
             raise InputError(f"{self.path}: cannot write ({exc.strerror or exc})") from None

@@ -122,13 +122,15 @@ class LogMessage:
     /detections list[Detection]; /tracks list[Track]; /pushes list[PushEvent];
     /pushes/active list[ActivePush]; /features FeatureVector; /intent IntentEstimate;
     Foxglove view topics their protobuf message; unknown JSON topics the decoded JSON.
-    `frame` is the video frame index for per-frame topics, else None.
+    `frame` is the video frame index for per-frame topics, else None. `data` holds the
+    message's bytes as stored, so that a record passed on unchanged need not be encoded again.
     """
 
     topic: str
     t_ns: int
     frame: int | None
     value: Any
+    data: bytes = b""
 
 
 # --- schemas --------------------------------------------------------------------------------------
@@ -632,20 +634,29 @@ class McapLogger:
         msg.timestamp.FromNanoseconds(t_ns)
         self._add(TOPIC_IMAGE, t_ns, msg.SerializeToString(), frame)
 
-    def log_detections(self, t_ns: int, frame: int, detections: Iterable[Detection]) -> None:
-        """All detections of one frame (their own `frame`/`t_ns` are replaced by the arguments on read)."""
+    def log_detections(
+        self, t_ns: int, frame: int, detections: Iterable[Detection], *, encoded: bytes | None = None
+    ) -> None:
+        """All detections of one frame (their own `frame`/`t_ns` are replaced by the arguments on read).
+
+        `encoded`: the /detections message of these detections as another log stored it (`LogMessage.data`),
+        written as it is instead of encoding them again.
+        """
         dets = list(detections)
-        self._json(
-            TOPIC_DETECTIONS,
-            t_ns,
-            {
-                "frame": frame,
-                "detections": [
-                    {"color": d.color, "xy_px": d.xy_px, "xy_m": d.xy_m, "area_px": d.area_px} for d in dets
-                ],
-            },
-            frame,
-        )
+        if encoded:
+            self._add(TOPIC_DETECTIONS, t_ns, encoded, frame)
+        else:
+            self._json(
+                TOPIC_DETECTIONS,
+                t_ns,
+                {
+                    "frame": frame,
+                    "detections": [
+                        {"color": d.color, "xy_px": d.xy_px, "xy_m": d.xy_m, "area_px": d.area_px} for d in dets
+                    ],
+                },
+                frame,
+            )
         if not self.views:
             return
         ann = self._annotations(t_ns, frame)
@@ -973,7 +984,7 @@ def _read_config_indexed(path: Path, summary: Summary | None = None) -> dict[str
             summary = make_reader(f).get_summary()
     if summary is None:
         return None
-    for _, _, _, obj in _indexed_messages(path, summary, {TOPIC_CONFIG}, None, None):
+    for _, _, _, obj, _ in _indexed_messages(path, summary, {TOPIC_CONFIG}, None, None):
         return obj
     return None
 
@@ -1027,7 +1038,7 @@ def _iter_indexed(
             item = next(messages, None)
             if item is None:
                 return
-            topic, log_time, sequence, obj = item
+            topic, log_time, sequence, obj, data = item
             frame, value = _to_record(topic, log_time, sequence, obj)
         except _corruption_errors() as exc:
             raise InputError(
@@ -1035,7 +1046,7 @@ def _iter_indexed(
                 "`boxintent mcap-repair` may recover the intact part"
             ) from None
         count += 1
-        yield LogMessage(topic, log_time, frame, value)
+        yield LogMessage(topic, log_time, frame, value, data)
 
 
 # Record layouts of the MCAP format (little-endian): every record is opcode u8, length u64,
@@ -1052,8 +1063,8 @@ _U64 = struct.Struct("<Q")
 
 def _indexed_messages(
     p: Path, summary: Summary, wanted: set[str] | None, start_ns: int | None, end_ns: int | None
-) -> Iterator[tuple[str, int, int, Any]]:
-    """(topic, log time, sequence, decoded message) of a finished log, in log-time order.
+) -> Iterator[tuple[str, int, int, Any, bytes]]:
+    """(topic, log time, sequence, decoded message, message bytes) of a finished log, in log-time order.
 
     The order of the mcap library's indexed reader (ties by chunk, then position in the
     chunk), reading only the chunks that hold a wanted channel and decoding only the wanted
@@ -1091,7 +1102,7 @@ def _indexed_messages(
                 continue
             _, _, cid, sequence, data = item
             topic, decode = channels[cid]
-            yield topic, log_time, sequence, decode(data) if decode is not None else data
+            yield topic, log_time, sequence, decode(data) if decode is not None else data, data
 
 
 def _chunk_messages(
@@ -1148,14 +1159,14 @@ def _decompress(compression: str, data: bytes, size: int) -> bytes:
 
 def _library_messages(
     p: Path, wanted: set[str] | None, start_ns: int | None, end_ns: int | None
-) -> Iterator[tuple[str, int, int, Any]]:
+) -> Iterator[tuple[str, int, int, Any, bytes]]:
     """`_indexed_messages` through the mcap library, for finished files without chunk indexes."""
     with open(p, "rb") as f:
         reader = make_reader(f, decoder_factories=[_Decoders()])
         for _, channel, message, obj in reader.iter_decoded_messages(
             topics=None if wanted is None else sorted(wanted), starting_at=start_ns, ending_before=end_ns
         ):
-            yield channel.topic, message.log_time, message.sequence, obj
+            yield channel.topic, message.log_time, message.sequence, obj, message.data
 
 
 def _iter_truncated(p: Path, wanted: set[str] | None, start_ns: int | None, end_ns: int | None) -> Iterator[LogMessage]:
@@ -1180,7 +1191,7 @@ def _iter_truncated(p: Path, wanted: set[str] | None, start_ns: int | None, end_
                 continue
             obj = decode(record.data) if decode is not None else record.data
             frame, value = _to_record(channel.topic, t, record.sequence, obj)
-            yield LogMessage(channel.topic, t, frame, value)
+            yield LogMessage(channel.topic, t, frame, value, record.data)
     if scan.truncated:
         warnings.warn(
             TruncatedLogWarning(f"{p}: log is truncated (no footer); read up to its last complete chunk"),

@@ -95,7 +95,7 @@ def replay_log(
         try:
             for msg in messages:
                 if start == "detections":
-                    sinks.write_detections(msg.frame, msg.t_ns, msg.value)
+                    sinks.write_detections(msg.frame, msg.t_ns, msg.value, encoded=msg.data)
                     steps = stages.on_detections(msg.value, frame=msg.frame, t_ns=msg.t_ns)
                 elif start == "tracks":
                     steps = [stages.on_tracks(msg.value, frame=msg.frame, t_ns=msg.t_ns)]

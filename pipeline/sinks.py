@@ -73,12 +73,21 @@ class RunSinks:
             jpeg = buf.tobytes() if ok else None
         self.write_detections(vf.index, vf.t_ns, detections, jpeg)
 
-    def write_detections(self, frame: int, t_ns: int, detections: list[Detection], jpeg: bytes | None = None) -> None:
+    def write_detections(
+        self,
+        frame: int,
+        t_ns: int,
+        detections: list[Detection],
+        jpeg: bytes | None = None,
+        *,
+        encoded: bytes | None = None,
+    ) -> None:
+        """`encoded`: the detections' /detections message as read from a log, copied rather than re-encoded."""
         if self.mcap is not None:
             with self._writing():
                 if jpeg is not None:
                     self.mcap.log_image(t_ns, jpeg, frame)
-                self.mcap.log_detections(t_ns, frame, detections)
+                self.mcap.log_detections(t_ns, frame, detections, encoded=encoded)
         if self.rerun is not None:
             self.rerun.set_time(frame, t_ns)
             if jpeg is not None:

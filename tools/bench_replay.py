@@ -1,9 +1,10 @@
 """Replay speed: `replay --from detections` vs re-processing the video, on the same rendered scene.
 
-    python -m tools.bench_replay [--seconds 60] [--size 640x480]
+    python -m tools.bench_replay [--seconds 60] [--size 640x480,1280x720]
 
 Both runs write the same outputs (CSV + MCAP, no images logged); the figure is the ratio of
-their wall times (target: replay at least 20x faster).
+their wall times (target: replay at least 20x faster), one line per frame size. The replay's
+own per-frame cost is printed too: it does not depend on the frame size, the video's does.
 """
 
 from __future__ import annotations
@@ -58,17 +59,19 @@ def _trim(truth, n: int):
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=60.0)
-    ap.add_argument("--size", default="640x480")
+    ap.add_argument("--size", default="640x480,1280x720", help="WxH, or several separated by commas")
     ap.add_argument("--fps", type=float, default=15.0)
     ap.add_argument("--seed", type=int, default=11)
     args = ap.parse_args(argv)
-    w, h = (int(v) for v in args.size.split("x"))
-    r = bench(seconds=args.seconds, size=(w, h), fps=args.fps, seed=args.seed)
-    print(
-        f"replay-from-detections vs process ({r['frames']} frames {w}x{h}): process {r['process_s']:.2f} s, "
-        f"replay {r['replay_s']:.2f} s -> {r['speedup']:.1f}x faster (target >= 20x); "
-        f"outputs identical: {r['identical']}"
-    )
+    for size in args.size.split(","):
+        w, h = (int(v) for v in size.strip().split("x"))
+        r = bench(seconds=args.seconds, size=(w, h), fps=args.fps, seed=args.seed)
+        print(
+            f"replay-from-detections vs process ({r['frames']} frames {w}x{h}): process {r['process_s']:.2f} s, "
+            f"replay {r['replay_s']:.2f} s ({1e3 * r['replay_s'] / max(r['frames'], 1):.2f} ms/frame) -> "
+            f"{r['speedup']:.1f}x faster (target >= 20x); outputs identical: {r['identical']}",
+            flush=True,
+        )
     return 0
 
 

@@ -7,6 +7,8 @@ rather than being matched to a detection outside its gate.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
@@ -163,12 +165,13 @@ def _unused(n: int, used: np.ndarray) -> np.ndarray:
     return free.nonzero()[0]
 
 
-def assign_per_color(cost: np.ndarray, row_colors: list[str], col_colors: list[str]
+def assign_per_color(cost: np.ndarray, row_colors: Sequence[str], col_colors: Sequence[str]
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Like `assign`, but a track may only take a detection of its own colour.
 
-    (N,K) cost, N row colours, K column colours -> (M,2) matches (indices into the full
-    matrix, grouped by colour in sorted colour order), unmatched rows, unmatched cols.
+    (N,K) cost, N row colours, K column colours (lists or string arrays) -> (M,2) matches
+    (indices into the full matrix, grouped by colour in sorted colour order), unmatched rows,
+    unmatched cols.
     """
     cost = np.asarray(cost, dtype=float)
     n, k = cost.shape
@@ -177,10 +180,10 @@ def assign_per_color(cost: np.ndarray, row_colors: list[str], col_colors: list[s
         if _conflict_free(allowed):
             return _all_pairs(allowed)
     rows_of: dict[str, list[int]] = {}
-    for i, color in enumerate(row_colors):
+    for i, color in enumerate(np.asarray(row_colors).tolist()):
         rows_of.setdefault(color, []).append(i)
     cols_of: dict[str, list[int]] = {}
-    for j, color in enumerate(col_colors):
+    for j, color in enumerate(np.asarray(col_colors).tolist()):
         cols_of.setdefault(color, []).append(j)
     matches = []
     # Only colours with both tracks and detections can match anything.

@@ -496,8 +496,9 @@ class BoxTracker:
         shift = side * np.minimum(np.abs(1.0 - ratio), 1.0) / 2.0
         meas_std = np.sqrt(p.kalman.pos_meas_std_m**2 + shift**2)  # (N,K)
         cost, d2, dist = track_detection_costs(pred, cov, meas_std, z)
-        track_colors = [tr.color for tr in self._tracks]
-        det_colors = [d.color for d in dets]
+        # One array of each side's colours, shared by the cluster test and the assignment.
+        track_colors = np.array([tr.color for tr in self._tracks])
+        det_colors = np.array([d.color for d in dets])
         # A blob larger than one box has the rest of its area (a neighbour merged with it)
         # attached somewhere: its reach grows by the excess, up to one more box side.
         reach = p.blob_reach_sides * side * np.clip(ratio, 1.0, 2.0)  # (N,K)
@@ -515,7 +516,7 @@ class BoxTracker:
         unseen = np.array([tr.unseen_s(t_ns) for tr in self._tracks])
         cap = np.minimum(p.max_gate_sides * side, p.gate_cap_sides * side + p.coast_gate_speed_mps * unseen)
         gated = gate(cost, d2, dist, d2_max=p.gate_d2, max_dist_m=cap, min_dist_m=0.5 * side)
-        matches, _, un_cols = assign_per_color(gated, [tr.color for tr in self._tracks], [d.color for d in dets])
+        matches, _, un_cols = assign_per_color(gated, track_colors, det_colors)
         if len(matches):
             rows, cols = matches[:, 0], matches[:, 1]
             x_post, _ = update_filters([self._tracks[i].filter for i in rows], z[cols], meas_std[rows, cols])
