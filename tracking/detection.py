@@ -393,49 +393,61 @@ def _kmeans(pts: np.ndarray, k: int, *, iters: int) -> tuple[np.ndarray, np.ndar
     deterministic seedings and keeps the lowest within-cluster sum of squares:
     farthest-point sampling (good for blocks and L shapes), quantiles along the principal axis
     (rows), and a rows x cols grid in the blob's minimum-area rectangle (rectangular blocks).
+
+    The iterations run in OpenCV's k-means from the seeds' nearest-centre labels (one attempt,
+    so no random centres; an emptied cluster takes the farthest point of the largest), on a
+    regular subsample of about `_KMEANS_POINTS_PER_CLUSTER` points per cluster (pixels of a blob
+    lie on a grid, so every few rows and columns keep its shape); the iterations on every point
+    then start from the best subsample solution and take a few steps only.
     """
     k = min(k, pts.shape[0])
-    best: tuple[float, np.ndarray, np.ndarray] | None = None
-    for seeds in (_farthest_seeds(pts, k), _axis_seeds(pts, k), _grid_seeds(pts, k)):
+    x, y = pts[:, 0], pts[:, 1]
+    stride = max(1, int(np.sqrt(pts.shape[0] / (k * _KMEANS_POINTS_PER_CLUSTER))))
+    sub = pts[((x.astype(np.int64) % stride) == 0) & ((y.astype(np.int64) % stride) == 0)] if stride > 1 else pts
+    if sub.shape[0] < 2 * k:
+        sub = pts
+    sub32 = sub.astype(np.float32)
+    # Converged when no centre moves by more than a hundredth of a (work) pixel.
+    criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_MAX_ITER, iters, 0.01)
+    best: tuple[float, np.ndarray] | None = None
+    for seeds in (_farthest_seeds(sub, k), _axis_seeds(sub, k), _grid_seeds(sub, k)):
         if seeds is None:
             continue
-        sse, c, counts = _lloyd(pts, seeds, iters)
-        if best is None or sse < best[0] - 1e-9:
-            best = (sse, c, counts)
+        labels = _nearest(sub, seeds).astype(np.int32).reshape(-1, 1)
+        sse, _, centres = cv2.kmeans(sub32, k, labels, criteria, 1, cv2.KMEANS_USE_INITIAL_LABELS)
+        if best is None or sse < best[0] * (1.0 - 1e-6):
+            best = (float(sse), centres.astype(np.float64))
     if best is None:  # unreachable: farthest-point seeds always exist
         raise ValueError("k-means needs at least one seeding")
-    return best[1], best[2]
+    if sub is pts:
+        return best[1], np.bincount(_nearest(pts, best[1]), minlength=k)
+    # The subsample's optimum is within a fraction of its stride of the full one's: a few
+    # iterations on every point from there.
+    labels = _nearest(pts, best[1]).astype(np.int32).reshape(-1, 1)
+    _, labels, centres = cv2.kmeans(pts.astype(np.float32), k, labels, criteria, 1, cv2.KMEANS_USE_INITIAL_LABELS)
+    return centres.astype(np.float64), np.bincount(labels.ravel(), minlength=k)
 
 
-def _lloyd(pts: np.ndarray, seeds: np.ndarray, iters: int) -> tuple[float, np.ndarray, np.ndarray]:
-    """Lloyd's iterations from (k,2) seeds -> (sum of squared distances, centres, counts)."""
-    c = np.array(seeds, dtype=float)
-    k = c.shape[0]
-    labels = np.full(pts.shape[0], -1)
-    for _ in range(iters):
-        dist = ((pts[:, None, :] - c[None, :, :]) ** 2).sum(axis=2)  # (P, k)
-        new_labels = np.argmin(dist, axis=1)
-        if np.array_equal(new_labels, labels):
-            break
-        labels = new_labels
-        counts = np.bincount(labels, minlength=k)
-        sums = np.column_stack(
-            (np.bincount(labels, pts[:, 0], minlength=k), np.bincount(labels, pts[:, 1], minlength=k))
-        )
-        nonempty = counts > 0
-        c[nonempty] = sums[nonempty] / counts[nonempty, None]
-    dist = ((pts[:, None, :] - c[None, :, :]) ** 2).sum(axis=2)
-    labels = np.argmin(dist, axis=1)
-    return float(dist[np.arange(pts.shape[0]), labels].sum()), c, np.bincount(labels, minlength=k)
+# Points per cluster kept for the seeded k-means runs: enough to keep a square's shape, few
+# enough that three runs cost less than one on every pixel of a large blob.
+_KMEANS_POINTS_PER_CLUSTER = 100
+
+
+def _nearest(pts: np.ndarray, centres: np.ndarray) -> np.ndarray:
+    """(P,) index of the nearest of (k,2) centres for each of (P,2) points."""
+    # Coordinates apart: broadcasting over a trailing axis of length 2 is several times slower.
+    d2 = (pts[:, 0, None] - centres[:, 0]) ** 2 + (pts[:, 1, None] - centres[:, 1]) ** 2  # (P, k)
+    return d2.argmin(axis=1)
 
 
 def _farthest_seeds(pts: np.ndarray, k: int) -> np.ndarray:
     """Farthest-point sampling from the point farthest from the centroid -> (k,2)."""
-    idx = [int(np.argmax(((pts - pts.mean(axis=0)) ** 2).sum(axis=1)))]
-    d2 = ((pts - pts[idx[0]]) ** 2).sum(axis=1)
+    x, y = pts[:, 0], pts[:, 1]
+    idx = [int(np.argmax((x - x.mean()) ** 2 + (y - y.mean()) ** 2))]
+    d2 = (x - x[idx[0]]) ** 2 + (y - y[idx[0]]) ** 2
     for _ in range(1, k):
         idx.append(int(np.argmax(d2)))
-        d2 = np.minimum(d2, ((pts - pts[idx[-1]]) ** 2).sum(axis=1))
+        d2 = np.minimum(d2, (x - x[idx[-1]]) ** 2 + (y - y[idx[-1]]) ** 2)
     return pts[idx]
 
 
@@ -444,10 +456,13 @@ def _axis_seeds(pts: np.ndarray, k: int) -> np.ndarray | None:
     if k < 2:
         return None
     mean = pts.mean(axis=0)
-    _, vecs = np.linalg.eigh(np.cov((pts - mean).T))
-    t = (pts - mean) @ vecs[:, -1]
-    q = np.quantile(t, (np.arange(k) + 0.5) / k)
-    return mean + q[:, None] * vecs[:, -1][None, :]
+    dx, dy = pts[:, 0] - mean[0], pts[:, 1] - mean[1]
+    # Principal axis of the 2x2 covariance: angle = atan2(2 sxy, sxx - syy) / 2.
+    a = 0.5 * np.arctan2(2.0 * float(dx @ dy), float(dx @ dx) - float(dy @ dy))
+    axis = np.array([np.cos(a), np.sin(a)])
+    t = np.sort(dx * axis[0] + dy * axis[1])
+    q = t[np.minimum(((np.arange(k) + 0.5) / k * t.shape[0]).astype(np.int64), t.shape[0] - 1)]
+    return mean + q[:, None] * axis[None, :]
 
 
 def _grid_seeds(pts: np.ndarray, k: int) -> np.ndarray | None:

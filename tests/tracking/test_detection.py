@@ -396,3 +396,29 @@ def test_both_downscale_methods_find_every_box_without_offset(size, downscale):
 def test_unknown_downscale_method_is_a_config_error():
     with pytest.raises(ConfigError, match="downscale"):
         DetectionParams(downscale="bicubic")
+
+
+@pytest.mark.parametrize("layout", sorted(LAYOUTS))
+@pytest.mark.parametrize("side", [9.0, 24.0, 40.0])
+def test_kmeans_puts_one_centre_on_each_rasterised_square(layout, side):
+    """Large blobs are clustered on a subsample first: the centres still land on the squares and
+    the member counts split the pixels evenly, and the same blob always gives the same answer."""
+    from scipy.optimize import linear_sum_assignment
+
+    from tracking.detection import _kmeans
+
+    a = math.radians(20.0)
+    rot = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+    centres = (np.array(LAYOUTS[layout], dtype=float) * side) @ rot.T + 3 * side
+    canvas = np.zeros((int(8 * side), int(8 * side)), np.uint8)
+    for x, y in centres:
+        cv2.fillConvexPoly(canvas, square(x, y, side, 20.0), 1, cv2.LINE_8, SHIFT)
+    ys, xs = np.nonzero(canvas)
+    pts = np.column_stack((xs, ys)).astype(float)
+    got, counts = _kmeans(pts, len(centres), iters=20)
+    cost = np.linalg.norm(got[:, None, :] - centres[None, :, :], axis=2)
+    rows, cols = linear_sum_assignment(cost)
+    assert cost[rows, cols].max() < 0.1 * side
+    assert counts.sum() == len(pts) and counts.min() > 0.8 * len(pts) / len(centres)
+    again, _ = _kmeans(pts, len(centres), iters=20)
+    np.testing.assert_array_equal(got, again)
