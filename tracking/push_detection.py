@@ -403,7 +403,8 @@ class RestWindow:
         self._rest_span, self._rest_xy = None, med_xy
         if not arrival:
             return Rest(math.nan, med_xy)
-        return Rest(self._t[_arrival_index(d, k, self.radius_m)], med_xy)
+        t = np.fromiter(self._t, dtype=float, count=n)  # (n,)
+        return Rest(float(t[_arrival_index(d, k, self.radius_m, t, self.min_rest_s)]), med_xy)
 
     def _quantile_within(self, d: np.ndarray) -> bool:
         """quantile(d, 1 - outlier_frac) <= radius_m, d (n,); counts decide unless a neighbour is at the radius."""
@@ -435,24 +436,61 @@ class RestWindow:
         d = np.linalg.norm(xy - med, axis=1)  # (n,)
         if float(np.quantile(d[k0:], 1.0 - self.outlier_frac)) > self.radius_m:
             return None
-        return Rest(float(t[_arrival_index(d, k0, self.radius_m)]), (float(med[0]), float(med[1])))
+        arrival = _arrival_index(d, k0, self.radius_m, t, self.min_rest_s)
+        return Rest(float(t[arrival]), (float(med[0]), float(med[1])))
 
 
-def _arrival_index(d: np.ndarray, k0: int, radius_m: float) -> int:
-    """Index of the arrival at rest: d (n,) distances to the rest position, k0 the rest window's start."""
+def _arrival_index(d: np.ndarray, k0: int, radius_m: float, t_s: np.ndarray, max_excursion_s: float) -> int:
+    """Index of the arrival at rest: d (n,) distances to the rest position, k0 the rest window's
+    start, t_s (n,) the samples' times (s)."""
     # Arrival: just after the last position, before the rest window, that lay outside the radius.
     # The tolerated outliers may include the tail of the arrival at the window's start: skip
     # that run too, so the end is not dated early by up to outlier_frac * min_rest_s.
-    far = np.flatnonzero(d[:k0] > radius_m)
-    k_arrive = int(far[-1]) + 1 if len(far) else 0
+    k_arrive = _settled_index(t_s[:k0], d[:k0] > radius_m, max_excursion_s)
     return k_arrive + int(np.argmax(d[k_arrive:] <= radius_m))
 
 
-def raw_arrival_s(t_s: np.ndarray, xy_m: np.ndarray, rest_xy_m: tuple[float, float], radius_m: float) -> float | None:
+def _settled_index(t_s: np.ndarray, far: np.ndarray, max_excursion_s: float) -> int:
+    """First index after which the positions stay near, brief excursions excepted.
+
+    t_s (n,) times, far (n,) bool: the position lies outside the rest radius. A far run that
+    starts and ends near the rest position within `max_excursion_s` (from the last near sample
+    before it to the first near one after it) is not a departure: a person walking past a box
+    that has just stopped shifts the centroid of its visible part for a second or so, and a box
+    cannot be pushed away and back onto the same spot that fast. The run of near samples before
+    such an excursion belongs to the rest.
+    """
+    n = far.shape[0]
+    far_idx = np.flatnonzero(far)
+    if len(far_idx) == 0:
+        return 0
+    k = int(far_idx[-1]) + 1  # first sample after the last far one
+    while k < n:
+        start = k - 1
+        while start > 0 and far[start - 1]:
+            start -= 1
+        if start == 0 or t_s[k] - t_s[start - 1] > max_excursion_s:
+            break
+        before = np.flatnonzero(far[:start])
+        k = int(before[-1]) + 1 if len(before) else 0
+        if k == 0:
+            break
+    return k
+
+
+def raw_arrival_s(
+    t_s: np.ndarray,
+    xy_m: np.ndarray,
+    rest_xy_m: tuple[float, float],
+    radius_m: float,
+    *,
+    max_excursion_s: float = 0.0,
+) -> float | None:
     """Time of the first raw position after which the box stays within `radius_m` of `rest_xy_m`.
 
     t_s (n,), xy_m (n,2) visible positions, oldest first. A median of three neighbours stands
-    for each position, so one stray detection does not postpone the arrival. None if the
+    for each position, so one stray detection does not postpone the arrival, and departures
+    that come back within `max_excursion_s` do not either (`_settled_index`). None if the
     newest position is not near the rest position.
     """
     n = t_s.shape[0]
@@ -464,8 +502,7 @@ def raw_arrival_s(t_s: np.ndarray, xy_m: np.ndarray, rest_xy_m: tuple[float, flo
     far = np.linalg.norm(xy_m - np.asarray(rest_xy_m), axis=1) > radius_m
     if far[-1]:
         return None
-    k = int(np.flatnonzero(far)[-1]) + 1 if far.any() else 0
-    return float(t_s[k])
+    return float(t_s[_settled_index(t_s, far, max_excursion_s)])
 
 
 def _ns(t_s: float) -> int:
@@ -577,7 +614,8 @@ class PushHysteresis:
         # hidden spell their window is one-sided and lags, where the raw positions still date it.
         raw_t = np.fromiter((r[0] for r in self._raw), dtype=float, count=len(self._raw))
         raw_xy = np.array([r[1] for r in self._raw], dtype=float).reshape(-1, 2)
-        t_raw = raw_arrival_s(raw_t, raw_xy, rest.xy_m, self.params.rest_radius_m)
+        t_raw = raw_arrival_s(raw_t, raw_xy, rest.xy_m, self.params.rest_radius_m,
+                              max_excursion_s=self.params.min_rest_s)
         t_end = rest.t_since_s if t_raw is None else min(rest.t_since_s, t_raw)
         self.moving = False
         self._start = None

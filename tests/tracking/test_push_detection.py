@@ -341,8 +341,7 @@ class PlainPushes:
         d = np.linalg.norm(xy - med, axis=1)
         if np.quantile(d[k0:], 1.0 - self.p.rest_outlier_frac) > self.p.rest_radius_m:
             return None
-        outside = np.flatnonzero(d[:k0] > self.p.rest_radius_m)
-        k = int(outside[-1]) + 1 if len(outside) else 0
+        k = settled(t[:k0], d[:k0] > self.p.rest_radius_m, self.p.min_rest_s)
         k += int(np.argmax(d[k:] <= self.p.rest_radius_m))
         return float(t[k]), (float(med[0]), float(med[1]))
 
@@ -356,11 +355,31 @@ class PlainPushes:
                                      raw_xy[-1:]))
         far = np.linalg.norm(raw_xy - np.array(xy), axis=1) > self.p.rest_radius_m
         if len(far) and not far[-1]:
-            t_since = min(t_since, float(raw_t[int(np.flatnonzero(far)[-1]) + 1 if far.any() else 0]))
+            t_since = min(t_since, float(raw_t[settled(raw_t, far, self.p.min_rest_s)]))
         b.update(moving=False, start=None, anchor=xy, near_t=None)
         if np.hypot(xy[0] - xy0[0], xy[1] - xy0[1]) < self.p.min_push_dist_m:
             return None
         return PushEvent(b["id"], b["color"], s_to_ns(t0), s_to_ns(max(t_since, t0)), xy0, xy)
+
+
+def settled(t: np.ndarray, far: np.ndarray, max_excursion_s: float) -> int:
+    """Start of the trailing near run, extended back over each far run that has near runs on both
+    sides and lasts at most max_excursion_s (last near sample before to first near one after);
+    len(far) when far runs to the end."""
+    runs = []  # [is_far, first, last]
+    for k, f in enumerate(far.tolist()):
+        if runs and runs[-1][0] == f:
+            runs[-1][2] = k
+        else:
+            runs.append([f, k, k])
+    if not runs:
+        return 0
+    if runs[-1][0]:
+        return len(far)
+    i = len(runs) - 1
+    while i >= 2 and t[runs[i][1]] - t[runs[i - 2][2]] <= max_excursion_s:
+        i -= 2
+    return runs[i][1]
 
 
 def drop_older(samples: list[tuple], cut_s: float) -> list[tuple]:
@@ -480,3 +499,28 @@ def test_window_speed_keeps_the_last_velocity_when_its_window_changes_without_an
     assert ws.velocity() == pytest.approx((0.3, 0.0))
     ws.clear()
     assert ws.velocity() == pytest.approx((0.3, 0.0))
+
+
+@pytest.mark.parametrize("excursion_s, shift_m", [(0.6, 0.07), (1.2, 0.05)])
+def test_disturbed_positions_after_a_stop_do_not_postpone_the_end(excursion_s, shift_m):
+    """A box pushed 0.5 m stops; a second later the person walks past and the centroid of its
+    visible part is pulled `shift_m` aside for `excursion_s`, then settles back on the spot. The
+    push ends when the box stopped, not after the disturbance."""
+    fps = 15.0
+    t = np.arange(int(16 * fps)) / fps
+    x = np.clip((t - 2.0) * 0.25, 0.0, 0.5)  # moves 2.0-4.0 s
+    xy = np.stack((x, np.zeros_like(x)), axis=1)
+    off = (t >= 5.0) & (t < 5.0 + excursion_s)
+    xy[off, 1] += shift_m
+    pushes = detect_pushes_from_positions(t, [1], ["red"], xy[:, None, :])
+    assert len(pushes) == 1
+    assert pushes[0].t_end_ns / NS_PER_S == pytest.approx(4.0, abs=0.5)
+
+
+def test_a_box_that_moves_away_and_stays_is_a_second_push():
+    fps = 15.0
+    t = np.arange(int(20 * fps)) / fps
+    x = np.clip((t - 2.0) * 0.25, 0.0, 0.5) + np.clip((t - 8.0) * 0.1, 0.0, 0.1)  # 2-4 s, then 8-9 s
+    xy = np.stack((x, np.zeros_like(x)), axis=1)
+    pushes = detect_pushes_from_positions(t, [1], ["red"], xy[:, None, :])
+    assert [round(p.t_end_ns / NS_PER_S) for p in pushes] == [4, 9]
