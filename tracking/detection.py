@@ -430,7 +430,7 @@ def _kmeans(pts: np.ndarray, k: int, *, iters: int) -> tuple[np.ndarray, np.ndar
 
 # Points per cluster kept for the seeded k-means runs: enough to keep a square's shape, few
 # enough that three runs cost less than one on every pixel of a large blob.
-_KMEANS_POINTS_PER_CLUSTER = 100
+_KMEANS_POINTS_PER_CLUSTER = 250
 
 
 def _nearest(pts: np.ndarray, centres: np.ndarray) -> np.ndarray:
