@@ -2,11 +2,12 @@
 
 A box is *at rest* while its smoothed positions over the last `min_rest_s` seconds of visible
 time stay within `rest_radius_m` of their median (a fraction `rest_outlier_frac` of stray positions
-is tolerated). From rest it starts *moving* once its smoothed position leaves the rest
-position by more than `move_dist_m`; it has been *pushed* once it is at rest again. The push
-starts where the box rested and when its smoothed position was last near there, and ends
-where it came to rest and when it first arrived there (the first of the positions that stay
-near the new rest position). A push shorter than `min_push_dist_m` (start to end) is
+is tolerated) and have not drifted: the medians of the window's first and last thirds lie within
+`rest_radius_m` of each other. From rest it starts *moving* once its smoothed position leaves the
+rest position by more than `move_dist_m`; it has been *pushed* once it is at rest again. The push
+starts where the box rested and when its smoothed position was last near there, and ends where
+it came to rest and when it first arrived there (the first of the positions that stay near the
+new rest position). A push shorter than `min_push_dist_m` (start to end) is
 jitter and yields no event.
 
 Why positions rather than a speed threshold. Pushes that turn a box are slowed to a few
@@ -18,6 +19,21 @@ at rest spreads by its detection noise only (a few mm to ~1 cm), a box pushed ev
 mid-push pause plus the time a starting or stopping box spends within `rest_radius_m` of
 its stop, so a pause does not split a push; the end time is taken from the positions, so
 this wait delays when a push is reported but not the end time reported.
+
+Why a drift test beside the spread. A box creeping at speed v across the whole window spreads
+by only v min_rest_s / 2 either side of the median, so the spread alone takes a push slowed to
+2 cm/s, or a slow push around a short pause, for a rest: the push ends mid-way, is dropped as
+shorter than `min_push_dist_m`, and the rest position moves on with the box. Such pushes come
+from turning large boxes: a turn is rate-limited, and the box side, not the arena, sets how far
+the centre moves meanwhile. The medians of a steady creep's first and last thirds lie 2/3 of its
+length apart, so it passes for rest only below 1.5 `rest_radius_m` / `min_rest_s` (1.5 cm/s with
+the defaults), where the box moves less than the rest radius per window. A still box's thirds
+agree to its smoothed noise (a few mm), and each third keeps a majority of inliers when the
+tolerated stray positions gather in it (`rest_outlier_frac` < 1/6). Limits: a window that holds
+a pause with slow motion on both sides has ends dominated by the pause, so slow pushes with long
+pauses can still split, and motion within `rest_radius_m` of the stop (the end of a slow push)
+is rest by definition. The test only finds fewer rests, so pauses split pushes less and jitter
+starts none.
 
 Smoothed position and velocity come from the least-squares line through the visible
 positions of the last `speed_window_s` seconds (`WindowSpeed`): the line passes through the
@@ -219,15 +235,19 @@ class RestWindow:
     does not count as rest time.
 
     The test (`rest`) takes the median of the window's n positions and the `1 - outlier_frac`
-    quantile of their distances d to it. `check` gives the same verdict and mostly skips both,
-    using a = n - 1 - floor((1 - outlier_frac)(n - 1)), the number of distances above the
-    quantile's lower neighbour:
+    quantile of their distances d to it, and the drift between the medians of its first and last
+    p = max(1, floor(n / 3)) positions (`window_drift_m`). `check` gives the same verdict and
+    mostly skips all three, using a = n - 1 - floor((1 - outlier_frac)(n - 1)), the number of
+    distances above the quantile's lower neighbour:
 
     - At rest for sure. All but m positions lie within core = radius_m / (1 + sqrt 2) of a
       reference point c (the last median computed). When those inliers are the majority, the
       coordinate-wise median lies in the square of half-side core about c, so every inlier lies
       within core + sqrt(2) core = radius_m of it; with m < a (or m = 0) both neighbours of the
-      quantile are inliers.
+      quantile are inliers. When the first and last p positions are all inliers, the medians of
+      those thirds lie within core of c too (in the plane the coordinate-wise median lies in the
+      convex hull of its points, and so in any disc that holds them), so the drift is at most
+      2 core < radius_m.
     - Moved for sure. At rest, at most a distances exceed radius_m, so one of the oldest a + 1
       and one of the newest a + 1 positions lie within radius_m of the median: within
       2 radius_m of each other. If the oldest are all farther than that from the newest, the
@@ -318,11 +338,12 @@ class RestWindow:
         if self._ref is not None:
             while self._far and self._far[0] < k0:
                 self._far.popleft()
-            m, n = len(self._far), end - k0
-            if m == 0 or (m < self._beyond_quantile(n) and 2 * m < n):
+            far, n = self._far, end - k0
+            m, p = len(far), _third(n)
+            if m == 0 or (m < self._beyond_quantile(n) and 2 * m < n and far[0] >= k0 + p and far[-1] < end - p):
+                # The newest position is an inlier: within core of c, so within radius_m of the median.
                 self._rest_span, self._rest_xy = (k0, end), None
-                newest_far = m > 0 and self._far[-1] == end - 1
-                return RestCheck.AT_REST if newest_far else RestCheck.AT_REST_NEAR
+                return RestCheck.AT_REST_NEAR
         if self._surely_moved(k0):
             return RestCheck.MOVED
         return RestCheck.MOVED if self._exact_rest(k0, arrival=False) is None else RestCheck.AT_REST
@@ -395,7 +416,7 @@ class RestWindow:
         )  # (n,2)
         med = np.median(xy[k:], axis=0)
         d = np.linalg.norm(xy - med, axis=1)  # (n,)
-        if not self._quantile_within(d[k:]):
+        if not self._quantile_within(d[k:]) or window_drift_m(xy[k:]) > self.radius_m:
             return None
         med_xy = (float(med[0]), float(med[1]))
         self._ref = med_xy
@@ -436,8 +457,24 @@ class RestWindow:
         d = np.linalg.norm(xy - med, axis=1)  # (n,)
         if float(np.quantile(d[k0:], 1.0 - self.outlier_frac)) > self.radius_m:
             return None
+        if window_drift_m(xy[k0:]) > self.radius_m:
+            return None
         arrival = _arrival_index(d, k0, self.radius_m, t, self.min_rest_s)
         return Rest(float(t[arrival]), (float(med[0]), float(med[1])))
+
+
+def _third(n: int) -> int:
+    """Positions in each end part of a rest window of n positions (the drift test)."""
+    return max(1, n // 3)
+
+
+def window_drift_m(xy_m: np.ndarray) -> float:
+    """Net displacement (m) across a window of positions: the distance between the coordinate-wise
+    medians of its first and last max(1, n // 3) positions; xy_m (n,2), oldest first, n >= 1."""
+    p = _third(xy_m.shape[0])
+    first = np.median(xy_m[:p], axis=0)
+    last = np.median(xy_m[-p:], axis=0)
+    return float(math.hypot(float(last[0] - first[0]), float(last[1] - first[1])))
 
 
 def _arrival_index(d: np.ndarray, k0: int, radius_m: float, t_s: np.ndarray, max_excursion_s: float) -> int:

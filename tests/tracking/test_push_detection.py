@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import pytest
 
@@ -99,6 +101,36 @@ def test_slow_push_is_found(v_mps):
     # The end is dated to the arrival within rest_radius_m of the stop: earlier by up to that
     # distance at the push speed.
     assert ends[0] - params.rest_radius_m / v_mps - 0.2 <= ev.t_end_ns / NS_PER_S <= ends[0] + 0.3
+
+
+@pytest.mark.parametrize("length_m", [0.07, 0.2])
+def test_slow_push_around_a_short_pause_is_one_push(length_m):
+    # A push slowed to 3 cm/s by a turn, pausing 0.8 s midway: the rest window across the pause
+    # spreads within rest_radius_m of its median, but its ends lie farther apart.
+    params = PushParams()
+    v_mps = 0.03
+    t, xy, ends = accel_profile([(0.5 * length_m, 0.8), (0.5 * length_m, 4.0)], v_mps=v_mps)
+    (ev,) = events_for(t, xy, params=params)
+    assert np.hypot(*np.subtract(ev.end_xy_m, ev.start_xy_m)) == pytest.approx(length_m, abs=0.01)
+    assert ends[-1] - params.rest_radius_m / v_mps - 0.2 <= ev.t_end_ns / NS_PER_S <= ends[-1] + 0.3
+
+
+@pytest.mark.parametrize("v_mps, at_rest", [(0.0, True), (0.01, True), (0.018, False), (0.03, False)])
+def test_a_steady_creep_is_at_rest_only_while_its_window_moves_less_than_the_radius(v_mps, at_rest):
+    # Window ends (medians of its thirds) lie 2/3 v min_rest_s apart; the spread alone
+    # (0.45 v min_rest_s) passes up to 2.2 cm/s.
+    w = RestWindow(2.5, 0.025, 0.1, horizon_s=6.0)
+    samples = []
+    for k in range(90):
+        t = k / 15.0
+        sample = (v_mps * t, 0.0)
+        w.add(t, sample, after_gap=False)
+        samples.append((t, sample, False))
+    ref = plain_rest_test(samples, 2.5, 0.025, 0.1)
+    assert ref.spread_ok == (v_mps < 0.022)
+    assert ref.drift_ok == at_rest
+    assert (w.check() is not RestCheck.MOVED) == at_rest
+    assert (w.rest() is not None) == at_rest == (w.rest(2.5) is not None)
 
 
 def test_push_ending_just_before_the_last_frame_is_reported():
@@ -326,21 +358,13 @@ class PlainPushes:
 
     def _rest(self, b: dict, min_rest_s: float):
         """(t_since_s, median xy) when the smoothed positions of the last min_rest_s visible
-        seconds stay within the rest radius of their median (up to the outlier fraction)."""
-        if len(b["rest"]) < 3:
+        seconds stay within the rest radius of their median (up to the outlier fraction) and
+        their first and last thirds have not drifted apart by more than it."""
+        test = plain_rest_test(b["rest"], min_rest_s, self.p.rest_radius_m, self.p.rest_outlier_frac)
+        if test is None or not (test.spread_ok and test.drift_ok):
             return None
-        t = np.array([r[0] for r in b["rest"]])
-        xy = np.array([r[1] for r in b["rest"]])
-        dt = np.where([r[2] for r in b["rest"]][1:], 0.0, np.diff(t))
-        visible_after = np.append(np.cumsum(dt[::-1])[::-1], 0.0)
-        k0s = np.flatnonzero(visible_after >= min_rest_s - 1e-9)
-        if len(k0s) == 0:
-            return None
-        k0 = int(k0s[-1])
-        med = np.median(xy[k0:], axis=0)
-        d = np.linalg.norm(xy - med, axis=1)
-        if np.quantile(d[k0:], 1.0 - self.p.rest_outlier_frac) > self.p.rest_radius_m:
-            return None
+        t, k0, med = test.t, test.k0, test.med
+        d = np.linalg.norm(test.xy - med, axis=1)
         k = settled(t[:k0], d[:k0] > self.p.rest_radius_m, self.p.min_rest_s)
         k += int(np.argmax(d[k:] <= self.p.rest_radius_m))
         return float(t[k]), (float(med[0]), float(med[1]))
@@ -360,6 +384,37 @@ class PlainPushes:
         if np.hypot(xy[0] - xy0[0], xy[1] - xy0[1]) < self.p.min_push_dist_m:
             return None
         return PushEvent(b["id"], b["color"], s_to_ns(t0), s_to_ns(max(t_since, t0)), xy0, xy)
+
+
+@dataclass
+class PlainRestTest:
+    t: np.ndarray  # (n,) times of all kept samples
+    xy: np.ndarray  # (n,2)
+    k0: int  # the rest window's first sample
+    med: np.ndarray  # (2,) median of the window
+    spread_ok: bool  # quantile of distances to the median within the radius
+    drift_ok: bool  # medians of the window's first and last thirds within the radius of each other
+
+
+def plain_rest_test(samples: list[tuple], min_rest_s: float, radius_m: float, outlier_frac: float):
+    """The rest test over (t_s, (x, y), after_gap) samples, oldest first; None before the window
+    spans min_rest_s of visible time or holds 3 samples."""
+    if len(samples) < 3:
+        return None
+    t = np.array([r[0] for r in samples])
+    xy = np.array([r[1] for r in samples])
+    dt = np.where([r[2] for r in samples][1:], 0.0, np.diff(t))
+    visible_after = np.append(np.cumsum(dt[::-1])[::-1], 0.0)
+    k0s = np.flatnonzero(visible_after >= min_rest_s - 1e-9)
+    if len(k0s) == 0:
+        return None
+    k0 = int(k0s[-1])
+    window = xy[k0:]
+    med = np.median(window, axis=0)
+    spread_ok = bool(np.quantile(np.linalg.norm(window - med, axis=1), 1.0 - outlier_frac) <= radius_m)
+    third = max(1, len(window) // 3)
+    drift = np.linalg.norm(np.median(window[len(window) - third:], axis=0) - np.median(window[:third], axis=0))
+    return PlainRestTest(t, xy, k0, med, spread_ok, bool(drift <= radius_m))
 
 
 def settled(t: np.ndarray, far: np.ndarray, max_excursion_s: float) -> int:
@@ -457,16 +512,23 @@ def test_rest_window_check_and_rest_agree_with_the_plain_test(outlier_frac):
     rng = np.random.default_rng(int(outlier_frac * 10))
     windows = [RestWindow(2.5, 0.025, outlier_frac, horizon_s=6.0) for _ in range(3)]
     checked, rested, plain = windows
-    xy, t, verdicts = np.zeros(2), 0.0, set()
-    for k in range(1500):
-        phase = (k // 60) % 4  # still, drifting slowly, still, pushed
-        xy = xy + {0: 0.0, 1: 0.012, 2: 0.0, 3: 0.03}[phase] * np.array([1.0, 0.4])
+    xy, t, verdicts, samples, drift_decided = np.zeros(2), 0.0, set(), [], 0
+    for k in range(2400):
+        # still, moving, still, pushed, still, creeping (spread within the radius, drift beyond), still
+        # and creeping slower (both within), per 1/15 s
+        phase = (k // 60) % 8
+        step_m = {1: 0.012, 3: 0.03, 5: 0.0012, 7: 0.0006}.get(phase, 0.0)
+        xy = xy + step_m * np.array([1.0, 0.4])
         t += 1.0 / 15.0
         gap = rng.random() < 0.01
-        sample = tuple(xy + rng.normal(0.0, 0.004, 2) * (1 + 4 * (rng.random() < 0.05)))
+        sample = tuple(xy + rng.normal(0.0, 0.002, 2) * (1 + 4 * (rng.random() < 0.05)))
         for w in windows:
             w.add(t, sample, after_gap=gap)
+        samples = [s for s in samples if s[0] >= t - 6.0 - 1e-9] + [(t, sample, gap)]
+        ref = plain_rest_test(samples, 2.5, 0.025, outlier_frac)
+        drift_decided += ref is not None and ref.spread_ok and not ref.drift_ok
         want = plain.rest(2.5)
+        assert (want is not None) == (ref is not None and ref.spread_ok and ref.drift_ok)
         verdict = checked.check()
         verdicts.add(verdict)
         assert (verdict is not RestCheck.MOVED) == (want is not None)
@@ -476,6 +538,7 @@ def test_rest_window_check_and_rest_agree_with_the_plain_test(outlier_frac):
             assert checked.rest_xy_m() == pytest.approx(want.xy_m, abs=1e-12, rel=0)
             assert got.xy_m == pytest.approx(want.xy_m, abs=1e-12, rel=0) and got.t_since_s == want.t_since_s
     assert verdicts == set(RestCheck)
+    assert drift_decided > 20
 
 
 def test_still_box_is_found_at_rest_without_its_median():
