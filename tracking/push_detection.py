@@ -472,9 +472,8 @@ def window_drift_m(xy_m: np.ndarray) -> float:
     """Net displacement (m) across a window of positions: the distance between the coordinate-wise
     medians of its first and last max(1, n // 3) positions; xy_m (n,2), oldest first, n >= 1."""
     p = _third(xy_m.shape[0])
-    first = np.median(xy_m[:p], axis=0)
-    last = np.median(xy_m[-p:], axis=0)
-    return float(math.hypot(float(last[0] - first[0]), float(last[1] - first[1])))
+    (x0, y0), (x1, y1) = np.median(np.stack((xy_m[:p], xy_m[-p:])), axis=1).tolist()  # (2,p,2) -> (2,2)
+    return math.hypot(x1 - x0, y1 - y0)
 
 
 def _arrival_index(d: np.ndarray, k0: int, radius_m: float, t_s: np.ndarray, max_excursion_s: float) -> int:
