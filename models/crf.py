@@ -730,12 +730,12 @@ class OnlineDecoder:
             raise ConfigError(f"online method must be one of {ONLINE_METHODS}, got {method!r}")
         self.method = method
         self.classes = model.classes_
-        self._w = np.ascontiguousarray(model.W_)
-        self._b = model.b_.copy()
+        # Standardisation folded into the weights: W ((x - mean) / scale) + b = (W / scale) x + b - (W / scale) mean.
+        self._w = np.ascontiguousarray(model.W_ / model.scale_)
+        self._b = model.b_ - self._w @ model.mean_
         self._a = model.A_.copy()
         self._pi = model.pi_.copy()
         self._mean = model.mean_.copy()
-        self._inv_scale = 1.0 / model.scale_
         self._n_features = model.W_.shape[1]
         self._viterbi = method == "prefix-viterbi"
         with np.errstate(over="ignore"):
@@ -766,11 +766,9 @@ class OnlineDecoder:
             raise ValueError("step: observation contains NaN or infinite values")
         # Clipping x to mean +- Z_CLIP scale before standardising clips z to +-Z_CLIP and keeps
         # (x - mean) / scale from overflowing.
-        z = np.minimum(x, self._x_hi)
-        np.maximum(z, self._x_lo, out=z)
-        z -= self._mean
-        z *= self._inv_scale
-        u = (self._w @ z + self._b).tolist()
+        xc = np.minimum(x, self._x_hi)
+        np.maximum(xc, self._x_lo, out=xc)
+        u = (self._w @ xc + self._b).tolist()
         # M is a handful of labels: the recursions run on plain floats (numpy's per-call overhead
         # would dominate the M x M work).
         exp = math.exp

@@ -265,6 +265,9 @@ def aggregate(cells: Iterable[CellResult], n_folds: int) -> list[dict]:
         acc = [c.score.accuracy for c in group]
         fold_ttcc = [float(np.mean(c.score.ttcc_obs)) for c in group if c.score.segments]
         correct = [v for c in group for v in c.score.ttcc_correct_obs]
+        every = [v for c in group for v in c.score.ttcc_obs]
+        # The study measures TTCC "after a goal change": every segment but each sequence's first.
+        changes = [v for c in group for v in c.score.ttcc_obs[1:]]
         never = sum(c.score.n_never_correct for c in group)
         segments = sum(c.score.segments for c in group)
         rows.append(
@@ -279,6 +282,8 @@ def aggregate(cells: Iterable[CellResult], n_folds: int) -> list[dict]:
                 "ttcc_mean_obs": float(np.mean(fold_ttcc)) if fold_ttcc else None,
                 "ttcc_std_obs": _std(fold_ttcc) if fold_ttcc else None,
                 "ttcc_correct_mean_obs": float(np.mean(correct)) if correct else None,
+                "ttcc_median_obs": float(np.median(every)) if every else None,
+                "ttcc_change_mean_obs": float(np.mean(changes)) if changes else None,
                 "ttcc_per_fold_obs": fold_ttcc,
                 "never_correct": never,
                 "segments": segments,
@@ -730,8 +735,8 @@ def format_report(results: dict, figures: Sequence[str] = ()) -> str:
         lines += [
             f"Feature set **{best['feature_set']}**, delta window **w = {best['w_s']:g} s**.",
             "",
-            "| method | accuracy | TTCC (obs) | TTCC (s) | never correct |",
-            "|---|---|---|---|---|",
+            "| method | accuracy | TTCC (obs) | TTCC (s) | median TTCC | TTCC after a change | never correct |",
+            "|---|---|---|---|---|---|---|",
         ]
         for m in METHODS:
             r = best.get(m)
@@ -741,13 +746,19 @@ def format_report(results: dict, figures: Sequence[str] = ()) -> str:
             lines.append(
                 f"| {m} | {_pm(r['accuracy_mean'], r['accuracy_std'])} | "
                 f"{_pm(r['ttcc_mean_obs'], r['ttcc_std_obs'], 2)} | {_f(ttcc_s)} | "
+                f"{_f(r.get('ttcc_median_obs'), 3)} | {_f(r.get('ttcc_change_mean_obs'), 3)} | "
                 f"{r['never_correct']}/{r['segments']} |"
             )
         lines += [
             f"| human (study, Table I) | {human['accuracy']:.2f} ± {human['accuracy_std']:.3f} | "
-            f"{human['ttcc_obs']:.1f} ± {human['ttcc_std_obs']:.2f} | {human['ttcc_obs'] / 2.0:.2f} (at 2 Hz) | – |",
+            f"{human['ttcc_obs']:.1f} ± {human['ttcc_std_obs']:.2f} | {human['ttcc_obs'] / 2.0:.2f} (at 2 Hz) "
+            "| – | – | – |",
             f"| earliest evidence (first box motion) | – | {_pm(ev['mean_obs'], ev['std_obs'], 2)} | "
-            f"{_f(None if ev['mean_obs'] is None else ev['mean_obs'] / rate)} | – |",
+            f"{_f(None if ev['mean_obs'] is None else ev['mean_obs'] / rate)} | – | – | – |",
+            "",
+            "TTCC is the mean over all goal segments (each trial's first goal included: it starts from a random "
+            "layout, with no finished goal to rule out); the median and the mean over the segments that follow a "
+            "goal change (the study's wording) are shown beside it.",
             "",
         ]
     lines += [

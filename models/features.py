@@ -35,7 +35,7 @@ from models.goal_evidence import EVIDENCE_NAMES, GoalEvidence, Thresholds
 from pipeline.errors import ConfigError
 from pipeline.records import COLORS, NS_PER_S, ActivePush, Observation, PushEvent, SceneSnapshot
 
-FEATURES_VERSION = 2
+FEATURES_VERSION = 3
 
 COLOR_INDEX: Mapping[str, int] = MappingProxyType({c: i for i, c in enumerate(COLORS)})
 
@@ -761,7 +761,10 @@ class FeatureExtractor:
         """One observation from one snapshot: values (len(self.names),), finite for any input."""
         p = self.params
         scale = 1.0 / snapshot.arena_radius_m
-        xs, ys = (np.asarray(snapshot.xy_m, dtype=float).reshape(-1, 2) * scale).T.tolist()
+        xy = snapshot.xy_m
+        if not (isinstance(xy, np.ndarray) and xy.ndim == 2 and xy.shape[1] == 2 and xy.dtype == np.float64):
+            xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        xs, ys = (xy * scale).T.tolist()
         cs, groups, counts = self._colors(snapshot.colors)
         ids: Sequence[int] = snapshot.track_ids
         moving = -1

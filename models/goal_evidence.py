@@ -13,9 +13,12 @@ Three kinds of evidence, all causal (they use the snapshots up to now only):
   colour, and how far it is from the line through the other boxes placed since the last goal change.
 - What the boxes do now: the goals complete at the latest completion onset (a goal is finished when
   its last box arrives), whether a push started after it (the person is on another goal, so not
-  those), and where the boxes pushed since then are (at the wall, grouped by colour). Per-episode
-  consistency fractions and the completion flags themselves were dropped from the vector: on-line
-  (leave-one-scene-out) they delayed the switch to the next goal without adding accuracy.
+  those), and where the boxes pushed since then are (at the wall, grouped by colour, on one line
+  through them), as fractions and as capped counts: each box placed consistently with a goal adds
+  about the same evidence whatever the number of boxes. Per-episode consistency fractions of the
+  pushes, the completion flags themselves and the completion fractions of the whole configuration
+  were dropped from the vector: on-line (leave-one-trial-out over four simulated 9-trial sets) they
+  delayed the switch to the next goal or made the mean TTCC worse without adding accuracy.
 
 Completion tests, in arena radii (the thresholds are the study's, see `models.features`):
 to-wall: every box within eps_wall of the wall; to-line: every box within eps_line of the
@@ -37,7 +40,6 @@ GOALS: tuple[str, ...] = LABELS  # ("to-line", "to-wall", "to-groups")
 _LINE, _WALL, _GROUPS = 0, 1, 2
 
 EVIDENCE_NAMES: tuple[str, ...] = (
-    *(f"e_frac_{g}" for g in GOALS),  # completion fraction of the configuration at rest
     *(f"e_left_{g}" for g in GOALS),  # the last push that left a complete configuration left goal g
     "e_left_recency",  # 1 / (1 + pushes since that push); 0 before any
     *(f"e_push_left_{g}" for g in GOALS),  # the latest push started from a complete configuration of g
@@ -49,8 +51,6 @@ EVIDENCE_NAMES: tuple[str, ...] = (
     "e_push_by_unlike",  # now within eps_group of a box of another colour
     "e_push_on_line",  # now within eps_line of the line through the other episode boxes (>= 2 of them)
     "e_push_line_dist_r",  # distance to that line (0 when there is none)
-    "e_push_like_dist_r",  # now: distance to the nearest like-coloured box (capped at 1)
-    "e_push_unlike_dist_r",  # now: distance to the nearest box of another colour (capped at 1)
     # From the current positions (not push events), so a completion is seen when the last box arrives:
     *(f"e_done_{g}" for g in GOALS),  # the goals complete at the latest completion onset (an onset: some
     # goal became complete; which goals are complete now is kept inside, see `GoalEvidence.complete_now`)
@@ -60,8 +60,16 @@ EVIDENCE_NAMES: tuple[str, ...] = (
     "e_since_grouped",  # ... fraction beside a like box with no unlike box nearly as close
     "e_since_count",  # ... their number / all boxes
     "e_since_any",  # 1 when any box was pushed since that onset
+    "e_since_on_line",  # ... fraction on one line through them (0 for fewer than 3 boxes)
+    # The same as counts (capped): each box placed consistently with a goal adds about the same evidence,
+    # whatever the number of boxes in the arena.
+    "e_since_n",
+    "e_since_n_wall",
+    "e_since_n_grouped",
+    "e_since_n_on_line",
 )
-_N_SINCE = 11  # the current-position entries, last in the vector
+_N_SINCE = 16  # the current-position entries, last in the vector
+_COUNT_CAP = 8
 # Completion is re-tested only once some box has moved this far (arena radii) since the last test:
 # the tests' thresholds are 0.09 r and more, and resting boxes jitter by about a millimetre.
 _RETEST_MOVE_R = 0.005
@@ -87,19 +95,33 @@ def wall_dist(x: float, y: float) -> float:
     return max(1.0 - math.hypot(x, y), 0.0)
 
 
-def line_fit(xs: Sequence[float], ys: Sequence[float]) -> tuple[float, float, float, float]:
-    """Points (N >= 1) -> total-least-squares line (centroid x, y, unit normal x, y).
-
-    The line runs along the principal axis of the scatter, at theta = atan2(2 Sxy, Sxx - Syy) / 2.
-    """
+def _scatter(xs: Sequence[float], ys: Sequence[float]) -> tuple[float, float, float, float, float]:
+    """Points (N >= 1) -> (centroid x, y, Sxx, Syy, Sxy) of their scatter about the centroid."""
     n = len(xs)
     mx = sum(xs) / n
     my = sum(ys) / n
     dxs = [x - mx for x in xs]
     dys = [y - my for y in ys]
-    sxx, syy, sxy = sum(map(mul, dxs, dxs)), sum(map(mul, dys, dys)), sum(map(mul, dxs, dys))
+    return mx, my, sum(map(mul, dxs, dxs)), sum(map(mul, dys, dys)), sum(map(mul, dxs, dys))
+
+
+def line_fit(xs: Sequence[float], ys: Sequence[float]) -> tuple[float, float, float, float]:
+    """Points (N >= 1) -> total-least-squares line (centroid x, y, unit normal x, y).
+
+    The line runs along the principal axis of the scatter, at theta = atan2(2 Sxy, Sxx - Syy) / 2.
+    """
+    mx, my, sxx, syy, sxy = _scatter(xs, ys)
     theta = 0.5 * math.atan2(2.0 * sxy, sxx - syy)
     return mx, my, -math.sin(theta), math.cos(theta)
+
+
+def _may_be_on_line(xs: Sequence[float], ys: Sequence[float], eps_r: float) -> bool:
+    """False when no line has every point (N >= 1) within eps_r: the total-least-squares line has the
+    least mean squared distance of all lines, so a line holding every point within eps_r needs that
+    mean (the scatter's smaller eigenvalue / N) to be at most eps_r^2."""
+    _, _, sxx, syy, sxy = _scatter(xs, ys)
+    lam_min = 0.5 * (sxx + syy - math.hypot(sxx - syy, 2.0 * sxy))
+    return lam_min <= len(xs) * eps_r * eps_r * (1.0 + 1e-9)
 
 
 def line_fraction(xs: Sequence[float], ys: Sequence[float], eps_r: float) -> float:
@@ -267,7 +289,9 @@ def complete_flags(
         return [0.0, 0.0, 0.0]
     eps_w = th.eps_wall_r
     wall = 1.0 if all(wall_dist(x, y) <= eps_w for x, y in zip(xs, ys, strict=True)) else 0.0
-    line = 1.0 if n >= 3 and line_fraction(xs, ys, th.eps_line_r) >= 1.0 - 1e-9 else 0.0
+    eps_l = th.eps_line_r
+    on_line = n >= 3 and _may_be_on_line(xs, ys, eps_l) and line_fraction(xs, ys, eps_l) >= 1.0 - 1e-9
+    line = 1.0 if on_line else 0.0
     # group_fraction == 1: no box has an unlike box within GROUP_SEPARATION x its nearest like box,
     # every box of a colour with more boxes has a like box within eps_group, and each colour is one cluster.
     if near is None:
@@ -457,8 +481,6 @@ class GoalEvidence:
         self._episode_from = 0  # index into _records of the first push of the current episode
         self._left_goal: list[float] = [0.0, 0.0, 0.0]
         self._left_index = -1
-        self._rest_key: tuple | None = None
-        self._rest_values: list[float] = []
         self._now_xy: tuple[list[float], list[float]] | None = None
         self._now: list[float] = [0.0, 0.0, 0.0]
         self._done: list[float] = [0.0, 0.0, 0.0]
@@ -473,6 +495,8 @@ class GoalEvidence:
         self._pushes_version = 0
         self._since_key: tuple | None = None
         self._since_boxes: list[int] = []
+        self._since_line_key: tuple | None = None
+        self._since_line_value = 0.0
         self._episode_key: tuple | None = None
         self._episode: list[int] = []
         self._memo_key: tuple | None = None
@@ -527,18 +551,17 @@ class GoalEvidence:
 
         out = [0.0] * len(EVIDENCE_NAMES)
         self._memo_key, self._memo = memo_key, out
-        out[0:3] = self._rest(snapshot, xs, ys, cs)
-        out[3:6] = self._left_goal
+        out[0:3] = self._left_goal
         if self._left_index >= 0:
-            out[6] = 1.0 / (1.0 + len(self._records) - 1 - self._left_index)
+            out[3] = 1.0 / (1.0 + len(self._records) - 1 - self._left_index)
         out[-_N_SINCE:] = self._since(snapshot.t_ns, pushes, xs, ys, cs, index)
         if not pushes:
             self._start_key = self._line_key = None  # the boxes may move before the tail runs again
             return out
         tid, t0, start = pushes[-1]
         rec = self._records[self._keys[(tid, t0)]]
-        out[7:10] = rec.left
-        out[10] = 1.0 if active and (active[-1].track_id, active[-1].t_start_ns) == (tid, t0) else 0.0
+        out[4:7] = rec.left
+        out[7] = 1.0 if active and (active[-1].track_id, active[-1].t_start_ns) == (tid, t0) else 0.0
         k = index.get(tid, -1)
         if k < 0:
             self._start_key = self._line_key = None
@@ -547,17 +570,17 @@ class GoalEvidence:
         sx, sy = start[0] * scale, start[1] * scale
         th = self.th
         w_now = wall_dist(x, y)
-        out[11] = wall_dist(sx, sy) - w_now
+        out[8] = wall_dist(sx, sy) - w_now
         like_d2, unlike_d2 = self._near[k]
         like, unlike = _capped(like_d2), _capped(unlike_d2)
         start_key = (k, sx, sy)
         if start_key != self._start_key or not self._nb.others_still(k):
             self._start_key, self._like_start = start_key, _nearest(sx, sy, k, xs, ys, cs, c)[0]
         like_start = self._like_start
-        out[12] = like_start - like if like < _NO_BOX_DIST_R else 0.0
-        out[13] = 1.0 if w_now <= th.eps_wall_r else 0.0
-        out[14] = 1.0 if like <= th.eps_group_r else 0.0
-        out[15] = 1.0 if unlike <= th.eps_group_r else 0.0
+        out[9] = like_start - like if like < _NO_BOX_DIST_R else 0.0
+        out[10] = 1.0 if w_now <= th.eps_wall_r else 0.0
+        out[11] = 1.0 if like <= th.eps_group_r else 0.0
+        out[12] = 1.0 if unlike <= th.eps_group_r else 0.0
         boxes = self._episode_boxes(index)
         line_key = (k, self._episode_key)
         if line_key != self._line_key or not self._nb.others_still(k):
@@ -567,10 +590,8 @@ class GoalEvidence:
         if self._line is not None:
             mx, my, nx, ny = self._line
             d = abs((x - mx) * nx + (y - my) * ny)
-            out[16] = 1.0 if d <= th.eps_line_r else 0.0
-            out[17] = d
-        out[18] = min(like, 1.0)
-        out[19] = min(unlike, 1.0)
+            out[13] = 1.0 if d <= th.eps_line_r else 0.0
+            out[14] = d
         return out
 
     # -- internals -------------------------------------------------------------------------------
@@ -603,15 +624,44 @@ class GoalEvidence:
             self._started = 1.0
         out = [*self._done, self._started, *(d * self._started for d in self._done)]
         if not since:
-            return out + [0.0, 0.0, 0.0, 0.0]
+            return out + [0.0] * 9
         wall = grouped = 0
         near = self._near
-        for k in since:
-            wall += wall_dist(xs[k], ys[k]) <= th.eps_wall_r
-            like, unlike = _capped(near[k][0]), _capped(near[k][1])
-            grouped += like <= th.eps_group_r and unlike > GROUP_SEPARATION * like
+        # In squared distances: wall_dist <= eps_wall  <=>  |p| >= 1 - eps_wall. The capped distances
+        # of the grouping test matter only when GROUP_SEPARATION * eps_group reaches the cap.
+        r2_in = max(1.0 - th.eps_wall_r, 0.0) ** 2
+        if GROUP_SEPARATION * th.eps_group_r < _NO_BOX_DIST_R:
+            e2, s2 = th.eps_group_r * th.eps_group_r, GROUP_SEPARATION * GROUP_SEPARATION
+            for k in since:
+                x, y = xs[k], ys[k]
+                wall += x * x + y * y >= r2_in
+                like_d2, unlike_d2 = near[k]
+                grouped += like_d2 <= e2 and unlike_d2 > s2 * like_d2
+        else:
+            for k in since:
+                wall += wall_dist(xs[k], ys[k]) <= th.eps_wall_r
+                like, unlike = _capped(near[k][0]), _capped(near[k][1])
+                grouped += like <= th.eps_group_r and unlike > GROUP_SEPARATION * like
         m = len(since)
-        return out + [wall / m, grouped / m, m / max(len(xs), 1), 1.0]
+        on_line = self._since_on_line(since, xs, ys)
+        cap = _COUNT_CAP
+        counts = [min(m, cap), min(wall, cap), min(grouped, cap), min(round(on_line * m), cap)]
+        return out + [wall / m, grouped / m, m / max(len(xs), 1), 1.0, on_line, *counts]
+
+    def _since_on_line(self, since: list[int], xs, ys) -> float:
+        """Fraction of the boxes pushed since the onset that lie on one line through them (0 below 3).
+
+        Boxes pushed toward one line end on it whatever the others do, so the pushed boxes' own line
+        is to-line evidence long before most boxes are there (a line through all boxes is not).
+        """
+        if len(since) < 3:
+            return 0.0
+        moved = self._nb.moved_boxes
+        key = tuple(since)
+        if key != self._since_line_key or moved is None or any(k in key for k in moved):
+            on_line = line_fraction([xs[k] for k in since], [ys[k] for k in since], self.th.eps_line_r)
+            self._since_line_key, self._since_line_value = key, on_line
+        return self._since_line_value
 
     def _record_new(self, pushes, xs, ys, cs, index, scale) -> None:
         """Make records for pushes not seen before, oldest first, rebuilding their start configuration."""
@@ -656,13 +706,3 @@ class GoalEvidence:
                     seen.setdefault(k, None)
             self._episode_key, self._episode = key, list(seen)
         return self._episode
-
-    def _rest(self, snapshot, xs, ys, cs) -> list[float]:
-        """Completion fractions (3,), recomputed only when a push starts or ends or the track set
-        changes: between pushes nothing moves, and during a push the values of its start are kept
-        (the box in flight says where it goes through the e_push_* entries)."""
-        key = (len(snapshot.pushes), len(self._records), self._episode_from, snapshot.track_ids)
-        if key != self._rest_key:
-            self._rest_key = key
-            self._rest_values = completion(xs, ys, cs, self.th, self._near)
-        return self._rest_values
