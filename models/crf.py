@@ -31,6 +31,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable, Sequence
+from operator import mul
 from pathlib import Path
 
 import numpy as np
@@ -785,7 +786,7 @@ class OnlineDecoder:
             shift = self._shift
             la = []
             for ecol, col, uj in zip(self._ea_cols, self._a_cols, u, strict=True):
-                q = sum([p0 * e0 for p0, e0 in zip(prev_p, ecol, strict=True)])
+                q = sum(map(mul, prev_p, ecol))
                 if q > _TINY_SUM:
                     la.append(math.log(q) + shift + uj)
                     continue
