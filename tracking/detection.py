@@ -1,11 +1,18 @@
 """Colour-blob box detection: one `Detection` per visible box per frame.
 
-Per frame: crop the arena's bounding square, downscale it so that a box is still about a dozen
-pixels wide, convert to HSV once, and for each colour class threshold hue/saturation/value
-inside the floor disk, clean the mask with morphology sized from the expected box side, and
-label connected components. The person is rejected by colour (the shirt and head are
-unsaturated or dark, skin lies outside the box hue ranges) and by size (thin arms vanish in
-the opening; scraps smaller than a visible fraction of one box are dropped).
+Per frame: crop the arena's bounding square, downscale it so that a box is still about six
+pixels wide (the find scale), convert to HSV once, and for each colour class threshold
+hue/saturation/value inside the floor disk, clean the mask with morphology sized from the
+expected box side, and take outer contours. The person is rejected by colour (the shirt and
+head are unsaturated or dark, skin lies outside the box hue ranges) and by size (thin arms
+vanish in the opening; scraps smaller than a visible fraction of one box are dropped).
+
+Each blob is then measured on the work scale (a box about a dozen pixels wide, or the image
+itself for small boxes): the pixels of its class inside its own window, within a ring of a few
+find pixels around its contour (edge blocks mixed with the floor, corners the opening shaved).
+The frame-wide passes run on four times fewer pixels than on the work scale, and positions
+keep the work scale's precision; finding blobs on the coarse scale alone would double the
+position error. Small videos are not reduced at all.
 
 Touching same-colour boxes give one blob; it holds n = round(area / single-box area) boxes
 and is split by k-means on its pixel coordinates. Boxes are equal squares, so the k-means
@@ -92,7 +99,8 @@ class DetectionParams:
     colors: tuple[ColorClass, ...] = field(default_factory=default_colors)
     box_side_min_d: float = 0.05  # prior range of the box side ...
     box_side_max_d: float = 0.09  # ... relative to the floor diameter
-    work_box_side_px: float = 10.0  # halve the image while the smallest expected box side stays this wide
+    work_box_side_px: float = 10.0  # boxes are measured on the image halved while their smallest side stays this wide
+    find_box_side_px: float = 6.0  # blobs are found on the image halved further while that side stays this wide
     open_side: float = 0.2  # opening kernel (removes speckle and thin arms)
     close_side: float = 0.12  # closing kernel (fills compression holes, bridges a thin outline)
     min_visible_area: float = 0.3  # a blob smaller than this is not a box (or too occluded to place)
@@ -103,8 +111,8 @@ class DetectionParams:
     learn_max_frames: int = 50  # stop looking for them after this many frames (prior stays in use)
     kmeans_iters: int = 20
     # "area" averages each power-of-two block, "sample" takes its centre pixel: sampling reads
-    # half the frame's rows and is faster, averaging halves the pixel noise and places boxes
-    # more precisely.
+    # a fraction of the frame's rows and is faster, averaging halves the pixel noise and places
+    # boxes more precisely.
     downscale: str = "area"
 
     def __post_init__(self) -> None:
@@ -116,6 +124,7 @@ class DetectionParams:
         check_range("detection", "box_side_min_d", self.box_side_min_d, 0.005, 0.5)
         check_range("detection", "box_side_max_d", self.box_side_max_d, self.box_side_min_d, 0.5)
         check_range("detection", "work_box_side_px", self.work_box_side_px, 4.0, 1000.0)
+        check_range("detection", "find_box_side_px", self.find_box_side_px, 4.0, self.work_box_side_px)
         check_range("detection", "open_side", self.open_side, 0.0, 0.6)
         check_range("detection", "close_side", self.close_side, 0.0, 0.6)
         check_range("detection", "min_visible_area", self.min_visible_area, 0.01, 1.0)
@@ -131,20 +140,40 @@ class DetectionParams:
 
 @dataclass(frozen=True, slots=True)
 class _Blob:
-    color: str
-    xy_work: tuple[float, float]
-    area_work: float
+    """One connected colour region in work pixels (the measuring scale, crop coordinates).
 
+    Its pixel set is either the inside of `contour` ((K,1,2) int32), or the nonzero pixels of
+    `member` ((h,w) uint8) whose pixel (0, 0) is work pixel `origin`."""
 
-@dataclass(frozen=True, slots=True)
-class _Component:
     color: str
-    contour: np.ndarray  # (K,1,2) int32 work pixels
     xy_work: tuple[float, float]
     area_work: float  # pixel count
+    contour: np.ndarray | None = None
+    member: np.ndarray | None = None
+    origin: tuple[int, int] = (0, 0)
+
+    def pixels(self) -> np.ndarray:
+        """(P,2) float (x, y) work coordinates of the blob's pixels."""
+        if self.member is not None:
+            ys, xs = np.nonzero(self.member)
+            return np.column_stack((xs + self.origin[0], ys + self.origin[1])).astype(np.float64)
+        assert self.contour is not None
+        bx, by, bw, bh = cv2.boundingRect(self.contour)
+        canvas = np.zeros((bh, bw), np.uint8)
+        cv2.drawContours(canvas, [self.contour], -1, 1, thickness=-1, offset=(-bx, -by))
+        ys, xs = np.nonzero(canvas)
+        return np.column_stack((xs + bx, ys + by)).astype(np.float64)
+
+    def outline(self) -> np.ndarray | None:
+        """(K,1,2) int32 outer contour of the blob in work pixels (the largest, for a member mask)."""
+        if self.contour is not None:
+            return self.contour
+        assert self.member is not None
+        contours, _ = cv2.findContours(self.member, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        return max(contours, key=cv2.contourArea) if contours else None
 
 
-def _component(color: str, contour: np.ndarray) -> _Component:
+def _contour_blob(color: str, contour: np.ndarray) -> _Blob:
     """Area and centroid of one outer contour, counted in pixels.
 
     The polygon through boundary pixel centres misses half a pixel along the perimeter:
@@ -157,20 +186,16 @@ def _component(color: str, contour: np.ndarray) -> _Component:
     else:
         pts = contour.reshape(-1, 2)
         xy = (float(pts[:, 0].mean()), float(pts[:, 1].mean()))
-    return _Component(color, contour, (float(xy[0]), float(xy[1])), float(area))
-
-
-def _pixels(contour: np.ndarray) -> np.ndarray:
-    """(P,2) float (x, y) coordinates of the pixels inside an outer contour."""
-    bx, by, bw, bh = cv2.boundingRect(contour)
-    canvas = np.zeros((bh, bw), np.uint8)
-    cv2.drawContours(canvas, [contour], -1, 1, thickness=-1, offset=(-bx, -by))
-    ys, xs = np.nonzero(canvas)
-    return np.column_stack((xs + bx, ys + by)).astype(np.float64)
+    return _Blob(color, (float(xy[0]), float(xy[1])), float(area), contour=contour)
 
 
 class BoxDetector:
     """Finds boxes in BGR frames of one fixed camera view.
+
+    Blobs are found on the crop reduced by a power of two f (`find_box_side_px`) and measured
+    on the crop reduced by g <= f (`work_box_side_px`): each blob found is measured again from
+    the work pixels of its own window only, so the frame-wide passes run on f^2 / g^2 times
+    fewer pixels while the positions keep the precision of the finer scale.
 
     Learned attributes (work pixels converted to original image pixels):
     `single_box_area_px_` the area of one unoccluded box (None while only the prior is known).
@@ -197,11 +222,20 @@ class BoxDetector:
         self._learn_samples: list[float] = []
         self._frames_seen = 0
         self._geometry_for: tuple[int, int] | None = None
+        # Structuring elements by size: ellipses under key k, squares under -k.
+        self._kernels: dict[int, np.ndarray] = {}
 
     # --- geometry, fixed per image size ---------------------------------------------------------
 
+    def _halvings(self, min_side_px: float) -> int:
+        """Halvings of the image that keep the smallest expected box side >= `min_side_px`."""
+        n = 0
+        while self._side_range_px[0] / 2 ** (n + 1) >= min_side_px:
+            n += 1
+        return n
+
     def _setup(self, shape: tuple[int, int]) -> None:
-        """Crop window, work scale and floor-disk mask for (H, W) frames."""
+        """Crop window, the two scales and the floor-disk mask for (H, W) frames."""
         h, w = shape
         a, p = self.arena, self.params
         reach = a.r_px * (1.0 + 2.0 * p.disk_margin_d) + 1.0
@@ -211,27 +245,28 @@ class BoxDetector:
             raise ConfigError(
                 f"arena circle ({a.cx_px:.0f}, {a.cy_px:.0f}, r={a.r_px:.0f}) lies outside {w}x{h} frames"
             )
-        # A power-of-two reduction (block sampling, or exact 2x2 INTER_AREA steps) is several times
-        # faster than an arbitrary-ratio resize and keeps the pixel-centre mapping exact.
-        halvings = 0
-        while self._side_range_px[0] / 2 ** (halvings + 1) >= p.work_box_side_px:
-            halvings += 1
-        f = 2**halvings
+        # Power-of-two reductions (block sampling, or exact 2x2 INTER_AREA steps) are several times
+        # faster than arbitrary-ratio resizes and keep the pixel-centre mapping exact; the crop
+        # is a whole number of find blocks, each a whole number of work blocks.
+        g = 2 ** self._halvings(p.work_box_side_px)
+        f = max(g, 2 ** self._halvings(p.find_box_side_px))
         x0, x1 = _fit_multiple(x0, x1, f, w)
         y0, y1 = _fit_multiple(y0, y1, f, h)
         self._crop = (x0, x1, y0, y1)
-        self._halvings = halvings
+        self._work_block, self._find_block = g, f
+        self._sx = self._sy = 1.0 / g
+        # Work pixel u stands for image pixel x0 + g u + offset: the block's centre (g - 1) / 2
+        # when averaged, its sampled pixel g // 2 otherwise.
+        self._offset_px = g // 2 if p.downscale == "sample" else (g - 1) / 2.0
         ww, wh = (x1 - x0) // f, (y1 - y0) // f
-        self._sx = self._sy = 1.0 / f
-        # Work pixel u stands for image pixel x0 + f u + offset: the block's centre (f - 1) / 2
-        # when averaged, its sampled pixel f // 2 otherwise.
-        self._offset_px = f // 2 if p.downscale == "sample" else (f - 1) / 2.0
-        u = f * np.arange(ww) + self._offset_px + x0
-        v = f * np.arange(wh) + self._offset_px + y0
+        find_offset = f // 2 if p.downscale == "sample" else (f - 1) / 2.0
+        u = f * np.arange(ww) + find_offset + x0
+        v = f * np.arange(wh) + find_offset + y0
         rr = a.r_px * (1.0 + 2.0 * p.disk_margin_d)
         disk = (u[None, :] - a.cx_px) ** 2 + (v[:, None] - a.cy_px) ** 2 <= rr * rr
         self._disk = disk.astype(np.uint8) * 255
         self._luts = _class_luts(p.colors)
+        self._bounds = [c.cv_bounds() for c in p.colors]
         self._geometry_for = shape
 
     @property
@@ -239,18 +274,51 @@ class BoxDetector:
         """(sx, sy) work pixels per image pixel (valid after the first frame)."""
         return self._sx, self._sy
 
-    def _work_area(self, area_px: float) -> float:
-        return area_px * self._sx * self._sy
+    @property
+    def find_scale(self) -> float:
+        """Find pixels per image pixel, <= the work scale (valid after the first frame)."""
+        return 1.0 / self._find_block
 
-    def _prior_area_px(self) -> float:
-        return self._prior_area
-
-    def _kernel(self, frac: float, side_work: float) -> np.ndarray | None:
+    def _kernel(self, frac: float, side: float) -> np.ndarray | None:
         # Odd sizes only: an even kernel's anchor is off-centre and would shift every blob.
-        k = 2 * int(round(frac * side_work / 2.0)) + 1
+        k = 2 * int(round(frac * side / 2.0)) + 1
         if k < 3:
             return None
-        return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+        if k not in self._kernels:
+            self._kernels[k] = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+        return self._kernels[k]
+
+    def _square(self, k: int) -> np.ndarray:
+        if -k not in self._kernels:
+            self._kernels[-k] = np.ones((k, k), np.uint8)
+        return self._kernels[-k]
+
+    def _reduce(self, image: np.ndarray, f: int, *, exact: bool) -> np.ndarray:
+        """(H,W,3) image with H and W multiples of f -> (H/f, W/f, 3).
+
+        `exact` keeps the `downscale` method's meaning at every f; otherwise an averaged
+        reduction beyond 2x averages only the block's central 2x2 (a bilinear sample at the
+        block centre), which reads half the rows and is enough to find blobs."""
+        if f == 1:
+            return image
+        size = (image.shape[1] // f, image.shape[0] // f)
+        if self.params.downscale == "sample":
+            return cv2.resize(image, size, interpolation=cv2.INTER_NEAREST_EXACT)
+        if not exact or f == 2:
+            # Bilinear at source (u + 0.5) f - 0.5 = f u + (f - 1) / 2 weighs pixels f u + f/2 - 1
+            # and f u + f/2 by one half each: the exact block mean for f = 2.
+            return cv2.resize(image, size, interpolation=cv2.INTER_LINEAR)
+        while f > 1:
+            image = cv2.resize(image, (image.shape[1] // 2, image.shape[0] // 2), interpolation=cv2.INTER_AREA)
+            f //= 2
+        return image
+
+    def _label(self, hsv: np.ndarray) -> np.ndarray:
+        """(H,W,3) uint8 OpenCV HSV -> (H,W) uint8 whose bit i says the pixel is of class i."""
+        h, s, v = cv2.split(hsv)
+        lut_h, lut_s, lut_v = self._luts
+        label = cv2.bitwise_and(cv2.LUT(h, lut_h), cv2.LUT(s, lut_s))
+        return cv2.bitwise_and(label, cv2.LUT(v, lut_v))
 
     # --- per frame -----------------------------------------------------------------------------
 
@@ -262,69 +330,74 @@ class BoxDetector:
             self._setup(frame_bgr.shape[:2])
         p = self.params
         x0, x1, y0, y1 = self._crop
+        g, f = self._work_block, self._find_block
         crop = frame_bgr[y0:y1, x0:x1]
-        work = crop
-        if self._halvings and p.downscale == "sample":
-            f = 2**self._halvings
-            work = cv2.resize(crop, (crop.shape[1] // f, crop.shape[0] // f), interpolation=cv2.INTER_NEAREST_EXACT)
-        else:
-            for _ in range(self._halvings):
-                work = cv2.resize(work, (work.shape[1] // 2, work.shape[0] // 2), interpolation=cv2.INTER_AREA)
-        hsv = cv2.cvtColor(work, cv2.COLOR_BGR2HSV)
+        hsv = cv2.cvtColor(self._reduce(crop, f, exact=f == g), cv2.COLOR_BGR2HSV)
 
-        side_known_px = (
-            np.sqrt(self.single_box_area_px_) if self.single_box_area_px_ else np.sqrt(self._prior_area_px())
-        )
-        side_work = side_known_px * np.sqrt(self._sx * self._sy)
-        k_open = self._kernel(p.open_side, side_work)
-        k_close = self._kernel(p.close_side, side_work)
+        a1_px = self.single_box_area_px_ or self._prior_area
+        side_find = np.sqrt(a1_px) / f
+        k_open = self._kernel(p.open_side, side_find)
+        k_close = self._kernel(p.close_side, side_find)
 
         # Every colour class in one pass: bit i of `label` says pixel passes class i's hue range
         # and its saturation and value gates (the union of its inRange boxes), inside the disk.
-        h, s, v = cv2.split(hsv)
-        lut_h, lut_s, lut_v = self._luts
-        label = cv2.bitwise_and(cv2.LUT(h, lut_h), cv2.LUT(s, lut_s))
-        label = cv2.bitwise_and(label, cv2.LUT(v, lut_v))
-        label = cv2.bitwise_and(label, self._disk)
+        label = cv2.bitwise_and(self._label(hsv), self._disk)
         if k_open is not None:
             # One opening of the union of all classes: speckle and thin arms go the same way as
             # per class, at a third of the cost (classes hardly ever share a thin structure).
             any_class = cv2.compare(label, 0, cv2.CMP_GT)
             label = cv2.bitwise_and(label, cv2.morphologyEx(any_class, cv2.MORPH_OPEN, k_open))
+        # A box's edge pixels may lie in find pixels that fell below the colour gates (mixed with
+        # the floor) or that the opening shaved off: a blob's window and the pixels it claims
+        # reach this many find pixels past its outline.
+        grow = 1 + (0 if k_open is None else k_open.shape[0] // 2)
+        # Edge blocks of a reduced blob count partly, hence the margin before it is measured.
+        min_find_area = p.min_visible_area * a1_px / (f * f) * (1.0 if f == g else 0.5)
 
-        components: list[_Component] = []
-        for bit, c in enumerate(p.colors):
-            name = c.name
+        blobs: list[_Blob] = []
+        found: list[tuple[int, np.ndarray, tuple[int, int, int, int]]] = []  # (class, contour, bbox)
+        for ci, c in enumerate(p.colors):
             # 0 / (1 << bit): morphology and contours only look at nonzero, so no 0/255 compare.
-            mask = cv2.bitwise_and(label, 1 << bit)
+            mask = cv2.bitwise_and(label, 1 << ci)
             if k_close is not None:
                 mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, k_close)
             # Outer contours are several times cheaper than labelling every pixel; polygon moments
             # give area and centroid, and the few merged blobs are rasterised again for k-means.
             contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-            for c in contours:
-                components.append(_component(name, c))
+            for contour in contours:
+                if f == g:
+                    blob = _contour_blob(c.name, contour)
+                    if blob.area_work >= min_find_area:
+                        blobs.append(blob)
+                    continue
+                # The bounding box holds the blob: a cheap upper bound on its area.
+                bbox = cv2.boundingRect(contour)
+                if bbox[2] * bbox[3] >= min_find_area:
+                    found.append((ci, contour, bbox))
+        if found:
+            blobs.extend(self._measure(crop, found, grow))
 
         self._frames_seen += 1
         if self.single_box_area_px_ is None and self._frames_seen <= p.learn_max_frames:
-            self._learn(components)
+            self._learn(blobs)
 
-        a1_work = self._work_area(self.single_box_area_px_ or self._prior_area_px())
-        blobs: list[_Blob] = []
-        for comp in components:
-            if comp.area_work < p.min_visible_area * a1_work:
+        a1_work = self.single_box_area_px_ or self._prior_area
+        a1_work *= self._sx * self._sy
+        boxes: list[tuple[str, float, float, float]] = []  # (colour, x, y, pixel count) work pixels
+        for b in blobs:
+            if b.area_work < p.min_visible_area * a1_work:
                 continue
-            n = max(1, int(np.floor(comp.area_work / a1_work + 0.5)))
+            n = max(1, int(np.floor(b.area_work / a1_work + 0.5)))
             if n == 1:
-                blobs.append(_Blob(comp.color, comp.xy_work, comp.area_work))
+                boxes.append((b.color, *b.xy_work, b.area_work))
                 continue
-            centres, counts = _kmeans(_pixels(comp.contour), n, iters=p.kmeans_iters)
-            for c, cnt in zip(centres, counts, strict=True):
-                blobs.append(_Blob(comp.color, (float(c[0]), float(c[1])), float(cnt)))
+            centres, counts = _kmeans(b.pixels(), n, iters=p.kmeans_iters)
+            for cxy, cnt in zip(centres, counts, strict=True):
+                boxes.append((b.color, float(cxy[0]), float(cxy[1]), float(cnt)))
 
-        if not blobs:
+        if not boxes:
             return []
-        xy_work = np.array([b.xy_work for b in blobs])
+        xy_work = np.array([(bx, by) for _, bx, by, _ in boxes], dtype=np.float64)
         xy_px = np.column_stack(
             (xy_work[:, 0] / self._sx + self._offset_px + x0, xy_work[:, 1] / self._sy + self._offset_px + y0)
         )
@@ -334,31 +407,126 @@ class BoxDetector:
             Detection(
                 frame=frame,
                 t_ns=t_ns,
-                color=b.color,
+                color=color,
                 xy_px=(float(xy_px[k, 0]), float(xy_px[k, 1])),
                 xy_m=(float(xy_m[k, 0]), float(xy_m[k, 1])),
-                area_px=b.area_work * inv_area,
+                area_px=area * inv_area,
             )
-            for k, b in enumerate(blobs)
+            for k, (color, _, _, area) in enumerate(boxes)
         ]
 
-    def _learn(self, components: list[_Component]) -> None:
+    def _measure(
+        self, crop: np.ndarray, found: list[tuple[int, np.ndarray, tuple[int, int, int, int]]], grow: int
+    ) -> list[_Blob]:
+        """Blobs found as (class index, contour, bounding box) in find pixels, measured on work
+        pixels: those of the blob's class within `grow` find pixels of its contour.
+
+        Per blob only its window is reduced and its claimed region drawn; the windows sit side
+        by side in one mosaic (few long rows: narrow images cost per row) so that the colour
+        tests and the moments run once for all blobs, per-call overheads being larger than the
+        pixel work on windows this small.
+        """
+        g, f = self._work_block, self._find_block
+        r = f // g
+        ch, cw = crop.shape[0] // f, crop.shape[1] // f
+        # Windows (u0, v0, width, height, mosaic column) in find pixels, unclipped so that a
+        # blob's ring never leaves its slot.
+        wins = []
+        s = 0
+        for _, _, (bx, by, bw, bh) in found:
+            wins.append((bx - grow, by - grow, bw + 2 * grow, bh + 2 * grow, s))
+            s += bw + 2 * grow
+        height = max(w[3] for w in wins)
+        own = np.zeros((height, s), np.uint8)
+        work = np.zeros((height * r, s * r, 3), np.uint8)
+        method = DOWNSCALE_METHODS[self.params.downscale]
+        for (ci, contour, _), (u0, v0, ww, wh, s) in zip(found, wins, strict=True):
+            # The filled contour valued with the class bit, so that one AND with the label keeps
+            # the pixels of the blob's own class.
+            cv2.drawContours(own[:wh, s : s + ww], [contour], -1, 1 << ci, thickness=-1, offset=(-u0, -v0))
+            a0, b0, a1, b1 = max(u0, 0), max(v0, 0), min(u0 + ww, cw), min(v0 + wh, ch)
+            src = crop[f * b0 : f * b1, f * a0 : f * a1]
+            dst = work[r * (b0 - v0) : r * (b1 - v0), r * (s + a0 - u0) : r * (s + a1 - u0)]
+            if g == 1:
+                dst[...] = src
+            else:
+                cv2.resize(src, (r * (a1 - a0), r * (b1 - b0)), dst=dst, interpolation=method)
+        # Each slot holds one class bit value and the window reaches `grow` past the contour's
+        # box, so the dilation claims the ring around each blob without crossing slots.
+        own = cv2.dilate(own, self._square(2 * grow + 1))
+        for k, j in _near_pairs(found, 2 * grow):
+            # Another blob of the class within reach of the ring (boxes a few find pixels apart,
+            # not bridged by the closing) takes back the part of the ring nearer to it than to
+            # this blob, its inside included: a box's fringe and shaved corners stay its own.
+            u0, v0, ww, wh, s = wins[k]
+            # Distances on the window padded by the ring's reach, so that the other blob counts
+            # even where its inside lies outside this window.
+            pad = (-u0 + grow, -v0 + grow)
+            here, there = (np.full((wh + 2 * grow, ww + 2 * grow), 255, np.uint8) for _ in range(2))
+            cv2.drawContours(here, [found[k][1]], -1, 0, thickness=-1, offset=pad)
+            cv2.drawContours(there, [found[j][1]], -1, 0, thickness=-1, offset=pad)
+            # Chessboard distances: the metric of the square dilation that drew the ring.
+            d_here = cv2.distanceTransform(here, cv2.DIST_C, 3)[grow:-grow, grow:-grow]
+            d_there = cv2.distanceTransform(there, cv2.DIST_C, 3)[grow:-grow, grow:-grow]
+            own[:wh, s : s + ww][d_there < d_here] = 0
+        label = self._label(cv2.cvtColor(work, cv2.COLOR_BGR2HSV))
+        own = cv2.resize(own, (work.shape[1], work.shape[0]), interpolation=cv2.INTER_NEAREST)
+        member = cv2.bitwise_and(label, own)
+        # Per mosaic column: pixel count and sum of y; per slot: count, sum of x, sum of y.
+        inside = cv2.compare(member, 0, cv2.CMP_NE)  # 0 / 255
+        ys = np.arange(inside.shape[0], dtype=np.float32)
+        cols = (np.vstack((np.ones_like(ys), ys)) @ inside).astype(np.float64)  # (2, mosaic width) x 255
+        starts = [r * w[4] for w in wins]
+        x = np.arange(inside.shape[1], dtype=np.float64) - np.repeat(starts, [r * w[2] for w in wins])
+        sums = np.add.reduceat(np.vstack((cols, cols[0] * x)), starts, axis=1) / 255.0
+        names = [c.name for c in self.params.colors]
+        out = []
+        for (ci, _, _), (u0, v0, ww, wh, s), n, sy, sx in zip(found, wins, *sums.tolist(), strict=True):
+            if n < 1.0:
+                continue
+            origin = (r * u0, r * v0)
+            slot = member[: r * wh, r * s : r * (s + ww)]
+            out.append(_Blob(names[ci], (sx / n + origin[0], sy / n + origin[1]), n, member=slot, origin=origin))
+        return out
+
+    def _learn(self, blobs: list[_Blob]) -> None:
         """Collect areas of blobs that look like one whole square; fix the median once enough."""
         p = self.params
         lo_side, hi_side = self._side_range_px
         scale_a = self._sx * self._sy
         # Slightly wider than the side prior: outlines and blur shave a box's visible area.
         lo_a, hi_a = 0.6 * lo_side * lo_side * scale_a, 1.15 * hi_side * hi_side * scale_a
-        for comp in components:
-            if not lo_a <= comp.area_work <= hi_a:
+        for b in blobs:
+            if not lo_a <= b.area_work <= hi_a:
                 continue
-            (_, _), (rw, rh), _ = cv2.minAreaRect(comp.contour)
+            outline = b.outline()
+            if outline is None:
+                continue
+            (_, _), (rw, rh), _ = cv2.minAreaRect(outline)
             # A rectangle through boundary pixel centres is one pixel short per side.
             rw, rh = rw + 1.0, rh + 1.0
-            if comp.area_work / (rw * rh) >= p.square_min_fill and max(rw, rh) / min(rw, rh) <= p.square_max_aspect:
-                self._learn_samples.append(comp.area_work / scale_a)
+            if b.area_work / (rw * rh) >= p.square_min_fill and max(rw, rh) / min(rw, rh) <= p.square_max_aspect:
+                self._learn_samples.append(b.area_work / scale_a)
         if len(self._learn_samples) >= p.learn_min_samples:
             self.single_box_area_px_ = float(np.median(self._learn_samples))
+
+
+def _near_pairs(found: list[tuple[int, np.ndarray, tuple[int, int, int, int]]], reach: int) -> list[tuple[int, int]]:
+    """Ordered pairs (k, j) of same-class blobs whose bounding boxes (x, y, w, h) come within
+    `reach` pixels of each other (k != j)."""
+    out = []
+    for k, (ck, _, (xk, yk, wk, hk)) in enumerate(found):
+        for j, (cj, _, (xj, yj, wj, hj)) in enumerate(found):
+            if (
+                j != k
+                and cj == ck
+                and xj < xk + wk + reach
+                and xj + wj > xk - reach
+                and yj < yk + hk + reach
+                and yj + hj > yk - reach
+            ):
+                out.append((k, j))
+    return out
 
 
 def _class_luts(colors: tuple[ColorClass, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

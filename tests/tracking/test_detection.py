@@ -422,3 +422,72 @@ def test_kmeans_puts_one_centre_on_each_rasterised_square(layout, side):
     assert counts.sum() == len(pts) and counts.min() > 0.8 * len(pts) / len(centres)
     again, _ = _kmeans(pts, len(centres), iters=20)
     np.testing.assert_array_equal(got, again)
+
+
+# --- blobs found on a coarser scale ----------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "min_side_px, blocks",
+    # (smallest expected box side in image pixels, (work block, find block)) with the default
+    # 10 px work and 6 px find sides: small boxes are not reduced at all.
+    [(7.0, (1, 1)), (13.0, (1, 2)), (21.0, (2, 2)), (25.0, (2, 4)), (50.0, (4, 8))],
+)
+def test_reductions_follow_the_expected_box_side(min_side_px, blocks):
+    r = min_side_px / (2 * DetectionParams().box_side_min_d)
+    size = (int(2.6 * r) + 8, int(2.2 * r) + 8)
+    det = BoxDetector(DetectionParams(), arena_from_override(size[0] / 2, size[1] / 2, r, radius_m=1.5))
+    det.detect(np.zeros((size[1], size[0], 3), np.uint8), frame=0, t_ns=0)
+    assert (round(1 / det.work_scale[0]), round(1 / det.find_scale)) == blocks
+
+
+@pytest.mark.parametrize("downscale", ["sample", "area"])
+def test_blobs_found_coarser_are_measured_like_on_the_work_scale(downscale):
+    """A frame whose boxes are found 4x reduced and measured 2x reduced gives the same boxes,
+    areas and (within a tenth of a work pixel, noise apart) positions as finding them 2x reduced."""
+    size, arena = (1280, 720), (660.0, 360.0, 300.0)
+    side = 0.07 * 600
+    boxes = spread_boxes(arena, side, 3, seed=2)
+    boxes += [("red", 660.0 + dx, 360.0, side, 0.0) for dx in (-0.5 * side, 0.5 * side)]  # a touching pair
+    frame = draw(size, arena, boxes, noise_std=8.0, jpeg_quality=40)
+    two = BoxDetector(DetectionParams(downscale=downscale), arena_from_override(*arena, radius_m=1.5))
+    one = BoxDetector(
+        DetectionParams(downscale=downscale, find_box_side_px=10.0), arena_from_override(*arena, radius_m=1.5)
+    )
+    got_two, got_one = (d.detect(frame, frame=0, t_ns=0) for d in (two, one))
+    assert (1 / two.find_scale, 1 / two.work_scale[0]) == (4, 2) and 1 / one.find_scale == 2
+    for dets in (got_two, got_one):
+        assert_all_found_once(dets, boxes, side)
+    for a, b in zip(match(got_two, boxes, side), match(got_one, boxes, side), strict=True):
+        da, db = got_two[a], got_one[b]
+        assert math.dist(da.xy_px, db.xy_px) < 0.2 * 2
+        assert da.area_px == pytest.approx(db.area_px, rel=0.1)
+
+
+def test_boxes_a_few_pixels_apart_keep_their_own_pixels():
+    """Same-colour boxes separated by gaps narrower than the ring a coarse blob claims around
+    itself (a wide opening widens the ring) are placed where each is placed alone: neither
+    claims the other's pixels."""
+    size, arena = (1280, 720), (640.0, 360.0, 300.0)
+    side = 0.07 * 600
+    left, right = [], []
+    for k, (gap, dx) in enumerate([(g, dx) for g in (10.0, 12.0, 14.0) for dx in (0.0, 1.5)]):
+        y = 150.0 + 80.0 * k
+        left.append(("blue", 560.0 + dx, y, side, 0.0))
+        right.append(("blue", 560.0 + dx + side + gap, y, side, 0.0))
+
+    def found(boxes):
+        det = BoxDetector(DetectionParams(open_side=0.5), arena_from_override(*arena, radius_m=1.5))
+        dets = det.detect(draw(size, arena, boxes, noise_std=2.0, jpeg_quality=None), frame=0, t_ns=0)
+        assert 1 / det.find_scale > 1 / det.work_scale[0]
+        assert_all_found_once(dets, boxes, side)
+        return [dets[j].xy_px for j in match(dets, boxes, side)]
+
+    together = found(left + right)
+    alone = found(left) + found(right)
+    assert np.abs(np.subtract(together, alone)).max() < 0.1
+
+
+def test_find_side_above_the_work_side_is_a_config_error():
+    with pytest.raises(ConfigError, match="find_box_side_px"):
+        DetectionParams(work_box_side_px=8.0, find_box_side_px=9.0)
