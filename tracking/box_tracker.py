@@ -28,6 +28,13 @@ Rules, in the order they are applied each frame:
    one (a box pushed into or past the others) only once its positional std passes that
    level, so its gate stays open to re-acquire the box from the first detection that is
    not ambiguous.
+   A held track is still reported visible (`Track.visible`, what push detection reads) while
+   its box is in view inside the merged blob: the cluster's detections add up to at least
+   `blob_in_view_area_frac` of the usual areas of the tracks it covers (no box's worth of it is
+   hidden by the person) and the track's filtered speed is below `still_speed_sides_per_s`.
+   Its position stays the held one, so a box pushed into a group of its colour comes to rest
+   where its coast ends after merging, instead of staying hidden for as long as the group
+   stays merged. The track itself keeps counting as unseen (gates keep growing).
 3. A colour with fewer tracks than its count gets a track from an unmatched detection
    that lies at least `min_birth_sep_sides` box sides away from its other tracks.
 4. Other unmatched detections far from every same-colour track feed tentative
@@ -97,6 +104,7 @@ class TrackerParams:
     blob_reach_sides: float = 1.0
     split_std_sides: float = 0.5
     still_speed_sides_per_s: float = 0.5
+    blob_in_view_area_frac: float = 0.75
 
     def __post_init__(self) -> None:
         if not isinstance(self.kalman, KalmanSettings):
@@ -126,7 +134,7 @@ class TrackerParams:
             check_positive("tracking", key, getattr(self, key))
         if self.box_side_m is not None:
             check_positive("tracking", "box_side_m", self.box_side_m)
-        for key in ("count_quantile", "candidate_hit_frac"):
+        for key in ("count_quantile", "candidate_hit_frac", "blob_in_view_area_frac"):
             v = getattr(self, key)
             if not (isinstance(v, (int, float)) and 0.0 < v <= 1.0):
                 raise ConfigError(f"tracking.{key} must be in (0, 1], got {v!r}")
@@ -204,6 +212,8 @@ class BoxTrack:
         self.filter = filt
         self.last_seen_ns = t_ns
         self.visible = True
+        # Held inside a merged blob that shows every box it covers: in view, though unmeasured.
+        self.in_blob = False
         self.areas = AreaHistory(area_px)
         # Speed after the last real detection (m/s): whether an unseen box was being pushed.
         self.seen_speed_mps = 0.0
@@ -238,7 +248,7 @@ class BoxTrack:
             color=self.color,
             xy_m=(x[0], x[1]),
             v_mps=(x[2], x[3]),
-            visible=self.visible,
+            visible=self.visible or self.in_blob,
             pos_std_m=self.filter.pos_std_m,
         )
 
@@ -338,6 +348,31 @@ def cluster_cover(
     member = inverse[None, :] == np.arange(len(ids))[:, None]  # (C,K)
     covers = (near.astype(np.int32) @ member.T.astype(np.int32)) > 0  # (N,C)
     return (covers.sum(axis=0) > sizes)[inverse], covers[:, inverse]
+
+
+def clusters_in_view(
+    covered: np.ndarray, usual_area_px: np.ndarray, det_xy_m: np.ndarray, det_colors: np.ndarray,
+    det_area_px: np.ndarray, ambiguous: np.ndarray, *, link_m: float, min_area_frac: float,
+) -> np.ndarray:
+    """(N,K) covered (`cluster_cover`), (N,) tracks' usual areas, (K,2) detections, K colours,
+    (K,) areas px, (K,) ambiguous -> (N,) bool: the track covers an ambiguous cluster whose
+    detections add up to at least `min_area_frac` of the usual areas of the tracks it covers.
+
+    Merged boxes lose the fringe along their shared edges, so a complete group measures a
+    little less than the sum of its boxes; a box's worth hidden (the person over the group)
+    takes a larger share off, the more so the fewer boxes the group holds.
+    """
+    out = np.zeros(covered.shape[0], dtype=bool)
+    amb = np.flatnonzero(ambiguous)
+    if len(amb) == 0:
+        return out
+    labels = detection_clusters(det_xy_m[amb], det_colors[amb].tolist(), link_m=link_m)
+    for lab in np.unique(labels).tolist():
+        members = amb[labels == lab]
+        tracks = covered[:, members].any(axis=1)
+        if tracks.any() and det_area_px[members].sum() >= min_area_frac * usual_area_px[tracks].sum():
+            out |= tracks
+    return out
 
 
 def ambiguous_detections(
@@ -453,6 +488,7 @@ class BoxTracker:
         X, P = predict_filters(filters, dt_s, coasting, self._model)
         for tr in self._tracks:
             tr.visible = False
+            tr.in_blob = False
         for c in self._candidates:
             c.frames += 1
             c.seen = False
@@ -473,7 +509,7 @@ class BoxTracker:
         pos_std = np.sqrt(0.5 * (P[:, 0, 0] + P[:, 1, 1])).tolist()
         return [
             Track(frame=frame, t_ns=t_ns, track_id=tr.track_id, color=tr.color, xy_m=(x[0], x[1]),
-                  v_mps=(x[2], x[3]), visible=tr.visible, pos_std_m=std)
+                  v_mps=(x[2], x[3]), visible=tr.visible or tr.in_blob, pos_std_m=std)
             for tr, x, std in zip(tracks, X.tolist(), pos_std, strict=True)
         ]
 
@@ -506,6 +542,7 @@ class BoxTracker:
             dist, track_colors, z, det_colors, link_m=p.blob_link_sides * side, reach_m=reach,
         )
         held = np.zeros(len(self._tracks), dtype=bool)
+        in_view = held
         if ambiguous.any():
             # Centres of a blob that covers more boxes than it was split into sit between
             # boxes: taking one would drag a track toward its neighbour (and, with the
@@ -513,6 +550,10 @@ class BoxTracker:
             # farther off). The covered tracks wait for the blob to be resolved.
             cost[:, ambiguous] = np.inf
             held = covered[:, ambiguous].any(axis=1)
+            in_view = clusters_in_view(
+                covered, usual, z, det_colors, area, ambiguous,
+                link_m=p.blob_link_sides * side, min_area_frac=p.blob_in_view_area_frac,
+            )
         unseen = np.array([tr.unseen_s(t_ns) for tr in self._tracks])
         cap = np.minimum(p.max_gate_sides * side, p.gate_cap_sides * side + p.coast_gate_speed_mps * unseen)
         gated = gate(cost, d2, dist, d2_max=p.gate_d2, max_dist_m=cap, min_dist_m=0.5 * side)
@@ -525,6 +566,7 @@ class BoxTracker:
                 self._tracks[i].seen(area_px=area[k], t_ns=t_ns)
                 self._tracks[i].seen_speed_mps = v
             held[rows] = False
+        covered_held = held.copy()
         split_std = p.split_std_sides * side
         # A held box coasts (velocity damped as a hidden box's) and gets a zero-innovation
         # pseudo-measurement of a split centre's std. For a still box that is every frame: it
@@ -539,6 +581,12 @@ class BoxTracker:
         if held.any():
             idx = np.flatnonzero(held)
             update_filters([self._tracks[i].filter for i in idx], pred[idx], np.full(len(idx), split_std))
+        # Held boxes in view; a moving one (velocity not yet damped out) is not reported at a
+        # position it is still coasting through.
+        for i in np.flatnonzero(in_view & covered_held).tolist():
+            tr = self._tracks[i]
+            vx, vy = tr.filter.kf.x[2:4].tolist()
+            tr.in_blob = math.hypot(vx, vy) <= p.still_speed_sides_per_s * side
         return [k for k in un_cols.tolist() if not ambiguous[k]]
 
     def _far_from_tracks(self, xy: np.ndarray, color: str, min_sep_m: float) -> bool:

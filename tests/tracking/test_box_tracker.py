@@ -455,3 +455,50 @@ def test_box_pushed_past_a_still_neighbour_is_followed_through_their_merged_blob
     assert err[:, 0].max() < 0.25 * SIDE_M
     assert err[~merged, 1].max() < 0.5 * SIDE_M
     assert err[-int(FPS):, 1].max() < 0.1 * SIDE_M
+
+
+@pytest.mark.parametrize(
+    "areas, want",
+    [
+        # three boxes of usual area 100 merged into two parts that add up to 0.8 of them
+        ([120.0, 120.0], [True, True, True, False]),
+        # the same blob with about a box's worth hidden
+        ([80.0, 70.0], [False, False, False, False]),
+    ],
+)
+def test_clusters_in_view_compares_the_cluster_area_with_the_boxes_it_covers(areas, want):
+    det_xy = np.array([[0.075, 0.0], [0.225, 0.0], [1.0, 0.0]])
+    covered = np.array([[1, 1, 0], [1, 1, 0], [1, 1, 0], [0, 0, 1]], dtype=bool)  # (N,K)
+    got = box_tracker.clusters_in_view(
+        covered, np.full(4, 100.0), det_xy, np.array(["red"] * 3), np.array([*areas, 100.0]),
+        np.array([True, True, False]), link_m=0.2, min_area_frac=0.75,
+    )
+    assert got.tolist() == want
+
+
+@pytest.mark.parametrize("part_area, in_view", [(1.3, True), (0.7, False)])
+def test_still_boxes_in_a_merged_blob_are_visible_only_while_the_blob_shows_them_all(part_area, in_view):
+    """Three touching still boxes seen for 3 s as two centres between them: tracks hold their
+    positions, and are reported visible when the two parts add up to nearly three boxes
+    (merged, in view), hidden when a box's worth of the blob is missing (occluded)."""
+    fps = 15.0
+    t = np.arange(0, 10.0, 1 / fps)
+    rest = np.array([[0.0, 0.0], [SIDE_M, 0.0], [2 * SIDE_M, 0.0]])
+    xy = np.broadcast_to(rest, (len(t), 3, 2)).copy()
+    dets = detections(t, ["blue"] * 3, xy, noise_m=0.005, seed=3)
+    merged = (t >= 4.0) & (t < 7.0)
+    for f in np.flatnonzero(merged):
+        parts = [(0.5 * SIDE_M, 0.0), (1.5 * SIDE_M, 0.0)]
+        dets[f] = [
+            Detection(frame=int(f), t_ns=s_to_ns(t[f]), color="blue", xy_px=tuple(CAL.world_to_px(p)[0]),
+                      xy_m=p, area_px=part_area * FULL_AREA_PX)
+            for p in parts
+        ]
+    tracker = BoxTracker(TrackerParams(counts_per_color={"blue": 3}, box_side_m=SIDE_M))
+    out = [tracker.update(d, frame=f, t_ns=s_to_ns(t[f])) for f, d in enumerate(dets)]
+    for f in np.flatnonzero(merged):
+        assert len(out[f]) == 3
+        for tr in out[f]:
+            assert tr.visible == in_view, (f, tr)
+            assert np.linalg.norm(rest - np.array(tr.xy_m), axis=1).min() < 0.25 * SIDE_M
+    assert all(tr.visible for tr in out[-1])
