@@ -250,12 +250,10 @@ def complete_goals(frac: Sequence[float]) -> list[float]:
     return [1.0 if f >= 1.0 - 1e-9 else 0.0 for f in frac]
 
 
-def _colours_connected(xs: Sequence[float], ys: Sequence[float], cs: Sequence[int], eps_r: float) -> bool:
-    """True when every colour's boxes form one cluster of same-colour neighbours <= eps_r apart."""
+def _same_colour_sets(xs: Sequence[float], ys: Sequence[float], cs: Sequence[int], eps_r: float) -> _DisjointSets:
+    """Points (N,) -> their clusters of same-colour neighbours at most eps_r apart."""
     n = len(xs)
     sets = _DisjointSets(n)
-    root = sets.root
-
     e2 = eps_r * eps_r
     for i in range(n):
         for j in range(i + 1, n):
@@ -263,12 +261,30 @@ def _colours_connected(xs: Sequence[float], ys: Sequence[float], cs: Sequence[in
                 dx, dy = xs[i] - xs[j], ys[i] - ys[j]
                 if dx * dx + dy * dy <= e2:
                     sets.join(i, j)
+    return sets
+
+
+def _colours_connected(xs: Sequence[float], ys: Sequence[float], cs: Sequence[int], eps_r: float) -> bool:
+    """True when every colour's boxes form one cluster of same-colour neighbours <= eps_r apart."""
+    root = _same_colour_sets(xs, ys, cs, eps_r).root
     first: dict[int, int] = {}
-    for i in range(n):
+    for i in range(len(xs)):
         r = root(i)
         if first.setdefault(cs[i], r) != r:
             return False
     return True
+
+
+def _merged_places(
+    xs: Sequence[float], ys: Sequence[float], cs: Sequence[int], eps_r: float
+) -> tuple[list[float], list[float]]:
+    """Points (N,) -> centroids of their same-colour clusters (neighbours <= eps_r apart), in first-member order."""
+    root = _same_colour_sets(xs, ys, cs, eps_r).root
+    members: dict[int, list[int]] = {}
+    for i in range(len(xs)):
+        members.setdefault(root(i), []).append(i)
+    groups = sorted(members.values())
+    return [sum(xs[i] for i in g) / len(g) for g in groups], [sum(ys[i] for i in g) / len(g) for g in groups]
 
 
 def complete_flags(
@@ -496,7 +512,7 @@ class GoalEvidence:
         self._since_key: tuple | None = None
         self._since_boxes: list[int] = []
         self._since_line_key: tuple | None = None
-        self._since_line_value = 0.0
+        self._since_line_value: tuple[float, int] = (0.0, 0)
         self._episode_key: tuple | None = None
         self._episode: list[int] = []
         self._memo_key: tuple | None = None
@@ -554,7 +570,8 @@ class GoalEvidence:
         out[0:3] = self._left_goal
         if self._left_index >= 0:
             out[3] = 1.0 / (1.0 + len(self._records) - 1 - self._left_index)
-        out[-_N_SINCE:] = self._since(snapshot.t_ns, pushes, xs, ys, cs, index)
+        moving = [k for a in active if (k := index.get(a.track_id)) is not None]
+        out[-_N_SINCE:] = self._since(snapshot.t_ns, pushes, xs, ys, cs, index, moving)
         if not pushes:
             self._start_key = self._line_key = None  # the boxes may move before the tail runs again
             return out
@@ -596,7 +613,7 @@ class GoalEvidence:
 
     # -- internals -------------------------------------------------------------------------------
 
-    def _since(self, t_ns: int, pushes, xs, ys, cs, index: dict[int, int]) -> list[float]:
+    def _since(self, t_ns: int, pushes, xs, ys, cs, index: dict[int, int], moving: list[int]) -> list[float]:
         """The current-position entries: completion now, the latest completion onset, and the boxes
         pushed since (a goal is finished when its last box arrives; the next push starts another)."""
         th = self.th
@@ -643,24 +660,31 @@ class GoalEvidence:
                 like, unlike = _capped(near[k][0]), _capped(near[k][1])
                 grouped += like <= th.eps_group_r and unlike > GROUP_SEPARATION * like
         m = len(since)
-        on_line = self._since_on_line(since, xs, ys)
+        on_line, n_on_line = self._since_on_line([k for k in since if k not in moving], xs, ys, cs)
         cap = _COUNT_CAP
-        counts = [min(m, cap), min(wall, cap), min(grouped, cap), min(round(on_line * m), cap)]
+        counts = [min(m, cap), min(wall, cap), min(grouped, cap), min(n_on_line, cap)]
         return out + [wall / m, grouped / m, m / max(len(xs), 1), 1.0, on_line, *counts]
 
-    def _since_on_line(self, since: list[int], xs, ys) -> float:
-        """Fraction of the boxes pushed since the onset that lie on one line through them (0 below 3).
+    def _since_on_line(self, since: list[int], xs, ys, cs) -> tuple[float, int]:
+        """(fraction of the places the boxes pushed since the onset went to that lie on one line
+        through them, their number on it); 0 below 3 places. `since` are the boxes at rest (the box
+        in flight has its own line entries), so the places change only when a push starts or ends.
 
         Boxes pushed toward one line end on it whatever the others do, so the pushed boxes' own line
-        is to-line evidence long before most boxes are there (a line through all boxes is not).
+        is to-line evidence long before most boxes are there (a line through all boxes is not). A
+        place is one pushed box, or the centroid of pushed boxes of one colour within eps_group of
+        each other: a pair of grouped boxes and any third point are always nearly collinear.
         """
         if len(since) < 3:
-            return 0.0
+            return 0.0, 0
         moved = self._nb.moved_boxes
         key = tuple(since)
         if key != self._since_line_key or moved is None or any(k in key for k in moved):
-            on_line = line_fraction([xs[k] for k in since], [ys[k] for k in since], self.th.eps_line_r)
-            self._since_line_key, self._since_line_value = key, on_line
+            px, py = _merged_places(
+                [xs[k] for k in since], [ys[k] for k in since], [cs[k] for k in since], self.th.eps_group_r
+            )
+            on_line = line_fraction(px, py, self.th.eps_line_r) if len(px) >= 3 else 0.0
+            self._since_line_key, self._since_line_value = key, (on_line, round(on_line * len(px)))
         return self._since_line_value
 
     def _record_new(self, pushes, xs, ys, cs, index, scale) -> None:

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pipeline.config import PipelineConfig
-from pipeline.observation import ObservationClock, make_snapshot
+from pipeline.observation import ObservationClock, established_pushes, make_snapshot
 from pipeline.records import LABELS, ActivePush, Detection, IntentEstimate, Observation, PushEvent, Track
 
 
@@ -100,7 +100,7 @@ class DownstreamStages:
                 t_ns,
                 self._tracks,
                 list(self.push_detector.pushes),
-                self.push_detector.active(),
+                established_pushes(self.push_detector.active(), self.push_detector.params.min_push_dist_m),
                 arena_radius_m=self.arena_radius_m,
             )
             observation = self.features.step(snapshot)

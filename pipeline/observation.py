@@ -64,3 +64,14 @@ def make_snapshot(
         active=tuple(active),
         arena_radius_m=arena_radius_m,
     )
+
+
+def established_pushes(active: list[ActivePush], min_dist_m: float) -> list[ActivePush]:
+    """The pushes in progress whose box is at least `min_dist_m` from where the push started.
+
+    A finished push shorter than the push detector's `min_push_dist_m` is jitter; the features
+    see a push in progress only once it is long enough to count, so a box jostled by the
+    person walking past is not taken for the latest push while it wobbles.
+    """
+    d2 = min_dist_m * min_dist_m
+    return [a for a in active if (a.xy_m[0] - a.start_xy_m[0]) ** 2 + (a.xy_m[1] - a.start_xy_m[1]) ** 2 >= d2]

@@ -33,7 +33,7 @@ def scene_snapshots(*, seed: int, goals: int, params) -> list:
     """SceneSnapshots at the observation rate for one simulated scene (ground-truth tracks)."""
     from models.dataset import truth_tracks
     from pipeline.config import PipelineConfig
-    from pipeline.observation import ObservationClock, make_snapshot
+    from pipeline.observation import ObservationClock, established_pushes, make_snapshot
     from recordings.simulator import simulate_scene
     from tracking.push_detection import PushDetector
 
@@ -47,7 +47,11 @@ def scene_snapshots(*, seed: int, goals: int, params) -> list:
         for t_obs in clock.due_before(t_ns):
             snapshots.append(
                 make_snapshot(
-                    t_obs, current, list(detector.pushes), detector.active(), arena_radius_m=truth.arena_radius_m
+                    t_obs,
+                    current,
+                    list(detector.pushes),
+                    established_pushes(detector.active(), detector.params.min_push_dist_m),
+                    arena_radius_m=truth.arena_radius_m,
                 )
             )
         detector.update(tracks)

@@ -195,9 +195,9 @@ def test_boxes_pushed_since_onset_count_as_grouped_only_beside_their_own_colour(
     assert ev.complete_now[GOALS.index("to-wall")] == 1.0 and out["e_started"] == 0.0 and out["e_since_any"] == 0.0
 
 
-def _after_wall_onset(targets: np.ndarray):
+def _after_wall_onset(targets: np.ndarray, colors: list[str] | None = None):
     """Nine boxes finish the wall layout, then boxes 0, 1, 2 are pushed one after another to `targets` (3,2)."""
-    colors = ["red", "green", "blue"] * 3
+    colors = colors if colors is not None else ["red", "green", "blue"] * 3
     wall = _wall(9)
     ev = GoalEvidence(TH)
     _step(ev, _snap(0.0, wall, colors))  # onset: the wall layout is finished
@@ -223,6 +223,14 @@ def test_boxes_pushed_since_onset_off_a_line_do_not_count_as_on_line():
     out = _after_wall_onset(tri)
     assert out["e_since_on_line"] < 1.0 and out["e_since_n_on_line"] < 3.0
     assert out["e_since_n"] == 3.0
+
+
+def test_a_grouped_pair_and_a_third_box_are_one_line_of_two_places_not_three_boxes():
+    # Red boxes 0 and 1 side by side (a group) and blue box 2 far off: any three such points are nearly
+    # collinear, but they are only two places.
+    colors = ["red", "red", "blue", "green", "green", "blue", "red", "green", "blue"]
+    out = _after_wall_onset(np.array([[0.3, 0.1], [0.3 + 1.05 * SIDE_R, 0.1], [-0.4, -0.35]]), colors)
+    assert out["e_since_n"] == 3.0 and out["e_since_on_line"] == 0.0 and out["e_since_n_on_line"] == 0.0
 
 
 def test_fewer_than_three_boxes_pushed_since_onset_give_no_line_evidence():

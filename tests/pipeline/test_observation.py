@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 
 from pipeline.errors import ConfigError
-from pipeline.observation import ObservationClock, make_snapshot
-from pipeline.records import NS_PER_S, Track
+from pipeline.observation import ObservationClock, established_pushes, make_snapshot
+from pipeline.records import NS_PER_S, ActivePush, Track
 
 
 @pytest.mark.parametrize("fps", [10.0, 15.0, 24.0, 29.97, 30.0])
@@ -37,3 +37,10 @@ def test_snapshot_shapes_with_and_without_tracks():
     snap = make_snapshot(10, tracks, [], [], arena_radius_m=1.5)
     assert snap.track_ids == (0, 1, 2, 3)
     np.testing.assert_allclose(snap.xy_m[:, 0], [0.0, 0.1, 0.2, 0.3])
+
+
+@pytest.mark.parametrize(("moved_m", "kept"), [(0.0, False), (0.049, False), (0.05, True), (0.3, True)])
+def test_pushes_in_progress_reach_the_features_once_they_are_long_enough(moved_m, kept):
+    start = (0.4, -0.2)
+    push = ActivePush(3, "red", NS_PER_S, start, (start[0] + 0.6 * moved_m, start[1] - 0.8 * moved_m), (0.1, 0.0))
+    assert (established_pushes([push], 0.05) == [push]) is kept
