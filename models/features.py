@@ -35,7 +35,7 @@ from models.goal_evidence import EVIDENCE_NAMES, GoalEvidence, Thresholds
 from pipeline.errors import ConfigError
 from pipeline.records import COLORS, NS_PER_S, ActivePush, Observation, PushEvent, SceneSnapshot
 
-FEATURES_VERSION = 3
+FEATURES_VERSION = 2
 
 COLOR_INDEX: Mapping[str, int] = MappingProxyType({c: i for i, c in enumerate(COLORS)})
 

@@ -13,12 +13,9 @@ Three kinds of evidence, all causal (they use the snapshots up to now only):
   colour, and how far it is from the line through the other boxes placed since the last goal change.
 - What the boxes do now: the goals complete at the latest completion onset (a goal is finished when
   its last box arrives), whether a push started after it (the person is on another goal, so not
-  those), and where the boxes pushed since then are (at the wall, grouped by colour, on one line
-  through them), as fractions and as capped counts: each box placed consistently with a goal adds
-  about the same evidence whatever the number of boxes. Per-episode consistency fractions of the
-  pushes, the completion flags themselves and the completion fractions of the whole configuration
-  were dropped from the vector: on-line (leave-one-trial-out over four simulated 9-trial sets) they
-  delayed the switch to the next goal or made the mean TTCC worse without adding accuracy.
+  those), and where the boxes pushed since then are (at the wall, grouped by colour). Per-episode
+  consistency fractions and the completion flags themselves were dropped from the vector: on-line
+  (leave-one-scene-out) they delayed the switch to the next goal without adding accuracy.
 
 Completion tests, in arena radii (the thresholds are the study's, see `models.features`):
 to-wall: every box within eps_wall of the wall; to-line: every box within eps_line of the
@@ -40,6 +37,7 @@ GOALS: tuple[str, ...] = LABELS  # ("to-line", "to-wall", "to-groups")
 _LINE, _WALL, _GROUPS = 0, 1, 2
 
 EVIDENCE_NAMES: tuple[str, ...] = (
+    *(f"e_frac_{g}" for g in GOALS),  # completion fraction of the configuration at rest
     *(f"e_left_{g}" for g in GOALS),  # the last push that left a complete configuration left goal g
     "e_left_recency",  # 1 / (1 + pushes since that push); 0 before any
     *(f"e_push_left_{g}" for g in GOALS),  # the latest push started from a complete configuration of g
@@ -51,6 +49,8 @@ EVIDENCE_NAMES: tuple[str, ...] = (
     "e_push_by_unlike",  # now within eps_group of a box of another colour
     "e_push_on_line",  # now within eps_line of the line through the other episode boxes (>= 2 of them)
     "e_push_line_dist_r",  # distance to that line (0 when there is none)
+    "e_push_like_dist_r",  # now: distance to the nearest like-coloured box (capped at 1)
+    "e_push_unlike_dist_r",  # now: distance to the nearest box of another colour (capped at 1)
     # From the current positions (not push events), so a completion is seen when the last box arrives:
     *(f"e_done_{g}" for g in GOALS),  # the goals complete at the latest completion onset (an onset: some
     # goal became complete; which goals are complete now is kept inside, see `GoalEvidence.complete_now`)
@@ -60,16 +60,8 @@ EVIDENCE_NAMES: tuple[str, ...] = (
     "e_since_grouped",  # ... fraction beside a like box with no unlike box nearly as close
     "e_since_count",  # ... their number / all boxes
     "e_since_any",  # 1 when any box was pushed since that onset
-    "e_since_on_line",  # ... fraction on one line through them (0 for fewer than 3 boxes)
-    # The same as counts (capped): each box placed consistently with a goal adds about the same evidence,
-    # whatever the number of boxes in the arena.
-    "e_since_n",
-    "e_since_n_wall",
-    "e_since_n_grouped",
-    "e_since_n_on_line",
 )
-_N_SINCE = 16  # the current-position entries, last in the vector
-_COUNT_CAP = 8
+_N_SINCE = 11  # the current-position entries, last in the vector
 # Completion is re-tested only once some box has moved this far (arena radii) since the last test:
 # the tests' thresholds are 0.09 r and more, and resting boxes jitter by about a millimetre.
 _RETEST_MOVE_R = 0.005
@@ -250,10 +242,12 @@ def complete_goals(frac: Sequence[float]) -> list[float]:
     return [1.0 if f >= 1.0 - 1e-9 else 0.0 for f in frac]
 
 
-def _same_colour_sets(xs: Sequence[float], ys: Sequence[float], cs: Sequence[int], eps_r: float) -> _DisjointSets:
-    """Points (N,) -> their clusters of same-colour neighbours at most eps_r apart."""
+def _colours_connected(xs: Sequence[float], ys: Sequence[float], cs: Sequence[int], eps_r: float) -> bool:
+    """True when every colour's boxes form one cluster of same-colour neighbours <= eps_r apart."""
     n = len(xs)
     sets = _DisjointSets(n)
+    root = sets.root
+
     e2 = eps_r * eps_r
     for i in range(n):
         for j in range(i + 1, n):
@@ -261,30 +255,12 @@ def _same_colour_sets(xs: Sequence[float], ys: Sequence[float], cs: Sequence[int
                 dx, dy = xs[i] - xs[j], ys[i] - ys[j]
                 if dx * dx + dy * dy <= e2:
                     sets.join(i, j)
-    return sets
-
-
-def _colours_connected(xs: Sequence[float], ys: Sequence[float], cs: Sequence[int], eps_r: float) -> bool:
-    """True when every colour's boxes form one cluster of same-colour neighbours <= eps_r apart."""
-    root = _same_colour_sets(xs, ys, cs, eps_r).root
     first: dict[int, int] = {}
-    for i in range(len(xs)):
+    for i in range(n):
         r = root(i)
         if first.setdefault(cs[i], r) != r:
             return False
     return True
-
-
-def _merged_places(
-    xs: Sequence[float], ys: Sequence[float], cs: Sequence[int], eps_r: float
-) -> tuple[list[float], list[float]]:
-    """Points (N,) -> centroids of their same-colour clusters (neighbours <= eps_r apart), in first-member order."""
-    root = _same_colour_sets(xs, ys, cs, eps_r).root
-    members: dict[int, list[int]] = {}
-    for i in range(len(xs)):
-        members.setdefault(root(i), []).append(i)
-    groups = sorted(members.values())
-    return [sum(xs[i] for i in g) / len(g) for g in groups], [sum(ys[i] for i in g) / len(g) for g in groups]
 
 
 def complete_flags(
@@ -497,6 +473,8 @@ class GoalEvidence:
         self._episode_from = 0  # index into _records of the first push of the current episode
         self._left_goal: list[float] = [0.0, 0.0, 0.0]
         self._left_index = -1
+        self._rest_key: tuple | None = None
+        self._rest_values: list[float] = []
         self._now_xy: tuple[list[float], list[float]] | None = None
         self._now: list[float] = [0.0, 0.0, 0.0]
         self._done: list[float] = [0.0, 0.0, 0.0]
@@ -511,8 +489,6 @@ class GoalEvidence:
         self._pushes_version = 0
         self._since_key: tuple | None = None
         self._since_boxes: list[int] = []
-        self._since_line_key: tuple | None = None
-        self._since_line_value: tuple[float, int] = (0.0, 0)
         self._episode_key: tuple | None = None
         self._episode: list[int] = []
         self._memo_key: tuple | None = None
@@ -567,18 +543,18 @@ class GoalEvidence:
 
         out = [0.0] * len(EVIDENCE_NAMES)
         self._memo_key, self._memo = memo_key, out
-        out[0:3] = self._left_goal
+        out[0:3] = self._rest(snapshot, xs, ys, cs)
+        out[3:6] = self._left_goal
         if self._left_index >= 0:
-            out[3] = 1.0 / (1.0 + len(self._records) - 1 - self._left_index)
-        moving = [k for a in active if (k := index.get(a.track_id)) is not None]
-        out[-_N_SINCE:] = self._since(snapshot.t_ns, pushes, xs, ys, cs, index, moving)
+            out[6] = 1.0 / (1.0 + len(self._records) - 1 - self._left_index)
+        out[-_N_SINCE:] = self._since(snapshot.t_ns, pushes, xs, ys, cs, index)
         if not pushes:
             self._start_key = self._line_key = None  # the boxes may move before the tail runs again
             return out
         tid, t0, start = pushes[-1]
         rec = self._records[self._keys[(tid, t0)]]
-        out[4:7] = rec.left
-        out[7] = 1.0 if active and (active[-1].track_id, active[-1].t_start_ns) == (tid, t0) else 0.0
+        out[7:10] = rec.left
+        out[10] = 1.0 if active and (active[-1].track_id, active[-1].t_start_ns) == (tid, t0) else 0.0
         k = index.get(tid, -1)
         if k < 0:
             self._start_key = self._line_key = None
@@ -587,17 +563,17 @@ class GoalEvidence:
         sx, sy = start[0] * scale, start[1] * scale
         th = self.th
         w_now = wall_dist(x, y)
-        out[8] = wall_dist(sx, sy) - w_now
+        out[11] = wall_dist(sx, sy) - w_now
         like_d2, unlike_d2 = self._near[k]
         like, unlike = _capped(like_d2), _capped(unlike_d2)
         start_key = (k, sx, sy)
         if start_key != self._start_key or not self._nb.others_still(k):
             self._start_key, self._like_start = start_key, _nearest(sx, sy, k, xs, ys, cs, c)[0]
         like_start = self._like_start
-        out[9] = like_start - like if like < _NO_BOX_DIST_R else 0.0
-        out[10] = 1.0 if w_now <= th.eps_wall_r else 0.0
-        out[11] = 1.0 if like <= th.eps_group_r else 0.0
-        out[12] = 1.0 if unlike <= th.eps_group_r else 0.0
+        out[12] = like_start - like if like < _NO_BOX_DIST_R else 0.0
+        out[13] = 1.0 if w_now <= th.eps_wall_r else 0.0
+        out[14] = 1.0 if like <= th.eps_group_r else 0.0
+        out[15] = 1.0 if unlike <= th.eps_group_r else 0.0
         boxes = self._episode_boxes(index)
         line_key = (k, self._episode_key)
         if line_key != self._line_key or not self._nb.others_still(k):
@@ -607,13 +583,15 @@ class GoalEvidence:
         if self._line is not None:
             mx, my, nx, ny = self._line
             d = abs((x - mx) * nx + (y - my) * ny)
-            out[13] = 1.0 if d <= th.eps_line_r else 0.0
-            out[14] = d
+            out[16] = 1.0 if d <= th.eps_line_r else 0.0
+            out[17] = d
+        out[18] = min(like, 1.0)
+        out[19] = min(unlike, 1.0)
         return out
 
     # -- internals -------------------------------------------------------------------------------
 
-    def _since(self, t_ns: int, pushes, xs, ys, cs, index: dict[int, int], moving: list[int]) -> list[float]:
+    def _since(self, t_ns: int, pushes, xs, ys, cs, index: dict[int, int]) -> list[float]:
         """The current-position entries: completion now, the latest completion onset, and the boxes
         pushed since (a goal is finished when its last box arrives; the next push starts another)."""
         th = self.th
@@ -641,7 +619,7 @@ class GoalEvidence:
             self._started = 1.0
         out = [*self._done, self._started, *(d * self._started for d in self._done)]
         if not since:
-            return out + [0.0] * 9
+            return out + [0.0, 0.0, 0.0, 0.0]
         wall = grouped = 0
         near = self._near
         # In squared distances: wall_dist <= eps_wall  <=>  |p| >= 1 - eps_wall. The capped distances
@@ -660,32 +638,7 @@ class GoalEvidence:
                 like, unlike = _capped(near[k][0]), _capped(near[k][1])
                 grouped += like <= th.eps_group_r and unlike > GROUP_SEPARATION * like
         m = len(since)
-        on_line, n_on_line = self._since_on_line([k for k in since if k not in moving], xs, ys, cs)
-        cap = _COUNT_CAP
-        counts = [min(m, cap), min(wall, cap), min(grouped, cap), min(n_on_line, cap)]
-        return out + [wall / m, grouped / m, m / max(len(xs), 1), 1.0, on_line, *counts]
-
-    def _since_on_line(self, since: list[int], xs, ys, cs) -> tuple[float, int]:
-        """(fraction of the places the boxes pushed since the onset went to that lie on one line
-        through them, their number on it); 0 below 3 places. `since` are the boxes at rest (the box
-        in flight has its own line entries), so the places change only when a push starts or ends.
-
-        Boxes pushed toward one line end on it whatever the others do, so the pushed boxes' own line
-        is to-line evidence long before most boxes are there (a line through all boxes is not). A
-        place is one pushed box, or the centroid of pushed boxes of one colour within eps_group of
-        each other: a pair of grouped boxes and any third point are always nearly collinear.
-        """
-        if len(since) < 3:
-            return 0.0, 0
-        moved = self._nb.moved_boxes
-        key = tuple(since)
-        if key != self._since_line_key or moved is None or any(k in key for k in moved):
-            px, py = _merged_places(
-                [xs[k] for k in since], [ys[k] for k in since], [cs[k] for k in since], self.th.eps_group_r
-            )
-            on_line = line_fraction(px, py, self.th.eps_line_r) if len(px) >= 3 else 0.0
-            self._since_line_key, self._since_line_value = key, (on_line, round(on_line * len(px)))
-        return self._since_line_value
+        return out + [wall / m, grouped / m, m / max(len(xs), 1), 1.0]
 
     def _record_new(self, pushes, xs, ys, cs, index, scale) -> None:
         """Make records for pushes not seen before, oldest first, rebuilding their start configuration."""
@@ -730,3 +683,13 @@ class GoalEvidence:
                     seen.setdefault(k, None)
             self._episode_key, self._episode = key, list(seen)
         return self._episode
+
+    def _rest(self, snapshot, xs, ys, cs) -> list[float]:
+        """Completion fractions (3,), recomputed only when a push starts or ends or the track set
+        changes: between pushes nothing moves, and during a push the values of its start are kept
+        (the box in flight says where it goes through the e_push_* entries)."""
+        key = (len(snapshot.pushes), len(self._records), self._episode_from, snapshot.track_ids)
+        if key != self._rest_key:
+            self._rest_key = key
+            self._rest_values = completion(xs, ys, cs, self.th, self._near)
+        return self._rest_values

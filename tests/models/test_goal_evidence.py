@@ -110,7 +110,7 @@ def test_pushing_a_box_off_the_wall_records_leaving_to_wall_and_it_persists():
     xy = _wall(9)
     ev = GoalEvidence(TH)
     before = _step(ev, _snap(0.0, xy, colors))
-    assert ev.complete_now[GOALS.index("to-wall")] == 1.0 and before["e_left_to-wall"] == 0.0
+    assert before["e_frac_to-wall"] == 1.0 and before["e_left_to-wall"] == 0.0
     moved = xy.copy()
     moved[0] = 0.4 * xy[0]  # box 0 pushed well inside
     push = ActivePush(0, "red", int(0.5 * NS_PER_S), tuple(xy[0]), tuple(moved[0]), (-0.2, 0.0))
@@ -193,49 +193,6 @@ def test_boxes_pushed_since_onset_count_as_grouped_only_beside_their_own_colour(
     back = PushEvent(0, "red", int(2.5 * NS_PER_S), int(3.5 * NS_PER_S), tuple(by_green[0]), tuple(wall[0]))
     out = _step(ev, _snap(4.0, wall, colors, pushes=[push, back]))
     assert ev.complete_now[GOALS.index("to-wall")] == 1.0 and out["e_started"] == 0.0 and out["e_since_any"] == 0.0
-
-
-def _after_wall_onset(targets: np.ndarray, colors: list[str] | None = None):
-    """Nine boxes finish the wall layout, then boxes 0, 1, 2 are pushed one after another to `targets` (3,2)."""
-    colors = colors if colors is not None else ["red", "green", "blue"] * 3
-    wall = _wall(9)
-    ev = GoalEvidence(TH)
-    _step(ev, _snap(0.0, wall, colors))  # onset: the wall layout is finished
-    xy, pushes, out = wall.copy(), [], {}
-    for k, target in enumerate(targets):
-        t0 = 1.0 + 2.0 * k
-        t_ns = (int(t0 * NS_PER_S), int((t0 + 1.0) * NS_PER_S))
-        pushes.append(PushEvent(k, colors[k], *t_ns, tuple(xy[k]), tuple(target)))
-        xy[k] = target
-        out = _step(ev, _snap(t0 + 1.5, xy, colors, pushes=pushes))
-    return out
-
-
-def test_boxes_pushed_since_onset_onto_one_line_count_as_on_line():
-    out = _after_wall_onset(_line(3, spacing=3 * SIDE_R, offset=0.0))
-    assert out["e_since_on_line"] == 1.0 and out["e_since_n_on_line"] == 3.0
-    assert out["e_since_n"] == 3.0 and out["e_since_n_wall"] == 0.0 and out["e_since_count"] == 3 / 9
-
-
-def test_boxes_pushed_since_onset_off_a_line_do_not_count_as_on_line():
-    # A triangle of side 0.5 r: at most two of its corners are within eps_line of any line.
-    tri = 0.5 / math.sqrt(3) * np.array([[math.cos(a), math.sin(a)] for a in (0.3, 0.3 + 2.1, 0.3 + 4.2)])
-    out = _after_wall_onset(tri)
-    assert out["e_since_on_line"] < 1.0 and out["e_since_n_on_line"] < 3.0
-    assert out["e_since_n"] == 3.0
-
-
-def test_a_grouped_pair_and_a_third_box_are_one_line_of_two_places_not_three_boxes():
-    # Red boxes 0 and 1 side by side (a group) and blue box 2 far off: any three such points are nearly
-    # collinear, but they are only two places.
-    colors = ["red", "red", "blue", "green", "green", "blue", "red", "green", "blue"]
-    out = _after_wall_onset(np.array([[0.3, 0.1], [0.3 + 1.05 * SIDE_R, 0.1], [-0.4, -0.35]]), colors)
-    assert out["e_since_n"] == 3.0 and out["e_since_on_line"] == 0.0 and out["e_since_n_on_line"] == 0.0
-
-
-def test_fewer_than_three_boxes_pushed_since_onset_give_no_line_evidence():
-    out = _after_wall_onset(_line(2, spacing=3 * SIDE_R, offset=0.0))
-    assert out["e_since_on_line"] == 0.0 and out["e_since_n_on_line"] == 0.0 and out["e_since_n"] == 2.0
 
 
 def _layouts(rng: np.random.Generator):
