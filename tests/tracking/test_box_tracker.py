@@ -388,9 +388,9 @@ def test_ambiguous_detections_when_a_cluster_covers_more_tracks_than_parts(track
     assert got.tolist() == want
 
 
-def test_still_boxes_keep_ids_when_their_merged_blob_is_split_between_them():
-    """Three touching still boxes; for 3 s the middle one is half hidden and the blob is split in
-    two centres between boxes. No track may move toward a neighbour or swap."""
+def _three_still_boxes_seen_as_two_parts(part_area: float):
+    """Three touching still blue boxes; for 3 s (4-7 s) the blob is split in two centres between
+    them, each part `part_area` single-box areas. -> (rest (3,2), per-frame tracks, merged (T,) bool)."""
     fps = 15.0
     t = np.arange(0, 10.0, 1 / fps)
     rest = np.array([[0.0, 0.0], [SIDE_M, 0.0], [2 * SIDE_M, 0.0]])
@@ -401,11 +401,17 @@ def test_still_boxes_keep_ids_when_their_merged_blob_is_split_between_them():
         parts = [(0.5 * SIDE_M, 0.0), (1.5 * SIDE_M, 0.0)]
         dets[f] = [
             Detection(frame=int(f), t_ns=s_to_ns(t[f]), color="blue", xy_px=tuple(CAL.world_to_px(p)[0]),
-                      xy_m=p, area_px=1.1 * FULL_AREA_PX)
+                      xy_m=p, area_px=part_area * FULL_AREA_PX)
             for p in parts
         ]
     tracker = BoxTracker(TrackerParams(counts_per_color={"blue": 3}, box_side_m=SIDE_M))
-    out = [tracker.update(d, frame=f, t_ns=s_to_ns(t[f])) for f, d in enumerate(dets)]
+    return rest, [tracker.update(d, frame=f, t_ns=s_to_ns(t[f])) for f, d in enumerate(dets)], merged
+
+
+def test_still_boxes_keep_ids_when_their_merged_blob_is_split_between_them():
+    """Three touching still boxes; for 3 s the middle one is half hidden and the blob is split in
+    two centres between boxes. No track may move toward a neighbour or swap."""
+    rest, out, _ = _three_still_boxes_seen_as_two_parts(1.1)
     owner = {}
     for f, tracks in enumerate(out):
         for tr in tracks:
@@ -481,21 +487,7 @@ def test_still_boxes_in_a_merged_blob_are_visible_only_while_the_blob_shows_them
     """Three touching still boxes seen for 3 s as two centres between them: tracks hold their
     positions, and are reported visible when the two parts add up to nearly three boxes
     (merged, in view), hidden when a box's worth of the blob is missing (occluded)."""
-    fps = 15.0
-    t = np.arange(0, 10.0, 1 / fps)
-    rest = np.array([[0.0, 0.0], [SIDE_M, 0.0], [2 * SIDE_M, 0.0]])
-    xy = np.broadcast_to(rest, (len(t), 3, 2)).copy()
-    dets = detections(t, ["blue"] * 3, xy, noise_m=0.005, seed=3)
-    merged = (t >= 4.0) & (t < 7.0)
-    for f in np.flatnonzero(merged):
-        parts = [(0.5 * SIDE_M, 0.0), (1.5 * SIDE_M, 0.0)]
-        dets[f] = [
-            Detection(frame=int(f), t_ns=s_to_ns(t[f]), color="blue", xy_px=tuple(CAL.world_to_px(p)[0]),
-                      xy_m=p, area_px=part_area * FULL_AREA_PX)
-            for p in parts
-        ]
-    tracker = BoxTracker(TrackerParams(counts_per_color={"blue": 3}, box_side_m=SIDE_M))
-    out = [tracker.update(d, frame=f, t_ns=s_to_ns(t[f])) for f, d in enumerate(dets)]
+    rest, out, merged = _three_still_boxes_seen_as_two_parts(part_area)
     for f in np.flatnonzero(merged):
         assert len(out[f]) == 3
         for tr in out[f]:
