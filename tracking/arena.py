@@ -34,7 +34,7 @@ class ArenaParams:
     min_radius_h: float = 0.2  # smallest floor radius considered, fraction of the frame height
     max_radius_h: float = 0.65  # largest floor radius considered
     max_candidates: int = 8  # Hough circles refined per pass
-    n_rays: int = 360
+    n_rays: int = 360  # radial rays cast from a candidate centre to find the floor edge
     ray_start_r: float = 0.6  # rays sample radii from ray_start_r * r ...
     ray_end_r: float = 1.35  # ... to ray_end_r * r of the candidate
     floor_end_r: float = 0.85  # the ray's floor colour is its median from ray_start_r to here

@@ -85,26 +85,26 @@ class TrackerParams:
     gate_d2: squared-Mahalanobis gate (chi-square, 2 dof).
     """
 
-    kalman: KalmanSettings = field(default_factory=KalmanSettings)
-    counts_per_color: dict[str, int] | None = None
-    init_s: float = 2.0
-    count_quantile: float = 0.8
-    box_side_m: float | None = None
-    default_box_side_m: float = 0.15
-    gate_d2: float = CHI2_2DOF_999
-    gate_cap_sides: float = 1.5
-    coast_gate_speed_mps: float = 0.3
-    max_gate_sides: float = 4.0
-    min_birth_sep_sides: float = 1.0
-    candidate_confirm_s: float = 1.0
-    extra_confirm_s: float = 5.0
-    candidate_hit_frac: float = 0.7
-    candidate_max_gap_s: float = 0.5
-    blob_link_sides: float = 1.25
-    blob_reach_sides: float = 1.0
-    split_std_sides: float = 0.5
-    still_speed_sides_per_s: float = 0.5
-    blob_in_view_area_frac: float = 0.75
+    kalman: KalmanSettings = field(default_factory=KalmanSettings)  # noise settings of each box's filter
+    counts_per_color: dict[str, int] | None = None  # boxes per colour, e.g. { red = 3, green = 2 }; unset: learned
+    init_s: float = 2.0  # seconds of detections the box counts are learned from
+    count_quantile: float = 0.8  # learned count: this quantile of the per-frame detection counts
+    box_side_m: float | None = None  # box side; unset: estimated from the detections
+    default_box_side_m: float = 0.15  # box side when it cannot be estimated
+    gate_d2: float = CHI2_2DOF_999  # squared-Mahalanobis association gate (chi-square, 2 dof, 99.9 %)
+    gate_cap_sides: float = 1.5  # metric gate cap for a track just seen, in box sides
+    coast_gate_speed_mps: float = 0.3  # the cap grows by this speed times the time the track is unseen
+    max_gate_sides: float = 4.0  # ... up to this many box sides
+    min_birth_sep_sides: float = 1.0  # a new track needs this distance to its colour's other tracks
+    candidate_confirm_s: float = 1.0  # a far detection seen this long re-acquires a lost same-colour track
+    extra_confirm_s: float = 5.0  # ... or, with none to re-acquire, after this long becomes a new box
+    candidate_hit_frac: float = 0.7  # fraction of frames a candidate must be seen in
+    candidate_max_gap_s: float = 0.5  # a candidate unseen longer than this is dropped
+    blob_link_sides: float = 1.25  # same-colour detections closer than this form one cluster
+    blob_reach_sides: float = 1.0  # tracks within this of a cluster are covered by it
+    split_std_sides: float = 0.5  # measurement std of the zero-innovation update of held tracks
+    still_speed_sides_per_s: float = 0.5  # held tracks slower than this stay put every frame
+    blob_in_view_area_frac: float = 0.75  # a held track counts as seen while its cluster shows this much area
 
     def __post_init__(self) -> None:
         if not isinstance(self.kalman, KalmanSettings):

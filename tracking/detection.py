@@ -109,11 +109,11 @@ class DetectionParams:
     square_max_aspect: float = 1.35  # long / short side of that rectangle
     learn_min_samples: int = 3  # square-looking blobs needed before the learned area is used
     learn_max_frames: int = 50  # stop looking for them after this many frames (prior stays in use)
-    kmeans_iters: int = 20
+    kmeans_iters: int = 20  # k-means iterations when a merged blob is split into boxes
     # "area" averages each power-of-two block, "sample" takes its centre pixel: sampling reads
     # a fraction of the frame's rows and is faster, averaging halves the pixel noise and places
     # boxes more precisely.
-    downscale: str = "area"
+    downscale: str = "area"  # how frames are reduced: "area" (block mean) or "sample" (centre pixel)
 
     def __post_init__(self) -> None:
         if not 1 <= len(self.colors) <= 8:
