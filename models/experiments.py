@@ -24,7 +24,6 @@ import math
 import sys
 import time
 from collections.abc import Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -35,6 +34,7 @@ from models.dataset import TrialFeatures, trial_features_from_sequence, trial_fe
 from models.features import FEATURE_SETS, FeatureParams
 from pipeline.config import PipelineConfig
 from pipeline.errors import ConfigError, InputError
+from pipeline.parallel import ordered_map
 from pipeline.records import NS_PER_S
 
 DEFAULT_WINDOWS_S: tuple[float, ...] = (0, 0.5, 1, 2, 3, 4, 6, 8, 11, 15)
@@ -221,32 +221,6 @@ def _trial_features_star(args: tuple) -> TrialFeatures:
     return trial_features_from_truth(truth, config, name=name)
 
 
-def _pool_map(fn, items: list, jobs: int, *, desc: str, progress: bool) -> list:
-    """Ordered map, in a process pool when jobs > 1; a tqdm bar on stderr when asked."""
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(items), desc=desc, file=sys.stderr, dynamic_ncols=True)
-    results = []
-    try:
-        if jobs <= 1 or len(items) <= 1:
-            for item in items:
-                results.append(fn(item))
-                if bar is not None:
-                    bar.update(1)
-        else:
-            with ProcessPoolExecutor(max_workers=jobs) as pool:
-                for r in pool.map(fn, items):
-                    results.append(r)
-                    if bar is not None:
-                        bar.update(1)
-    finally:
-        if bar is not None:
-            bar.close()
-    return results
-
-
 # --- aggregation -----------------------------------------------------------------------------------
 
 
@@ -358,12 +332,12 @@ def simulate_trial_features(
     if not isinstance(trials, int) or trials < 1:
         raise ConfigError(f"evaluate: trials must be an integer >= 1, got {trials!r}")
     items = [(trial_seed(seed, i), goals, config, f"trial{i}") for i in range(trials)]
-    return _pool_map(_simulated_trial_features, items, jobs, desc="trials", progress=progress)
+    return ordered_map(_simulated_trial_features, items, jobs, desc="trials", progress=progress)
 
 
 def features_of_truths(truths: Sequence, config: PipelineConfig, *, jobs: int = 1, progress: bool = False):
     items = [(t, config, f"trial{k}") for k, t in enumerate(truths)]
-    return _pool_map(_trial_features_star, items, jobs, desc="features", progress=progress)
+    return ordered_map(_trial_features_star, items, jobs, desc="features", progress=progress)
 
 
 def run_study(
@@ -416,7 +390,7 @@ def run_study(
     ]
     # Longest first (more features, more windows) keeps both workers busy to the end.
     order = sorted(range(len(tasks)), key=lambda i: -_task_cost(tasks[i], trial_feats))
-    fold_out = _pool_map(
+    fold_out = ordered_map(
         _run_fold_star, [(tasks[i], trial_feats) for i in order], jobs, desc="folds", progress=progress
     )
     cells = [c for group in fold_out for c in group]

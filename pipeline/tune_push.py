@@ -17,7 +17,6 @@ import csv
 import dataclasses
 import functools
 import math
-import sys
 from dataclasses import dataclass, fields
 from pathlib import Path
 
@@ -26,6 +25,7 @@ import numpy as np
 from pipeline.config import PipelineConfig, config_from_dict, section_to_toml
 from pipeline.errors import ConfigError, InputError
 from pipeline.outputs import prepare_out_dir
+from pipeline.parallel import ordered_map
 from pipeline.records import NS_PER_S, PushEvent, Track
 
 TUNE_FILES = ("tune_push.csv", "push.toml", "tune_push.png")
@@ -271,32 +271,16 @@ def tune_push(
 
 def _score_all(scenes: list[TuneScene], candidates: list, *, jobs: int, progress: bool) -> list[Candidate]:
     """Push F1 of every candidate; candidates are independent, so they spread over `jobs` processes."""
-    from concurrent.futures import ProcessPoolExecutor
-
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(candidates), desc="tune-push", unit="set", file=sys.stderr)
-    try:
-        if jobs <= 1:
-            results = []
-            for p in candidates:
-                results.append(f1_of(scenes, p))
-                if bar is not None:
-                    bar.update(1)
-        else:
-            # The scenes travel with each chunk of candidates: a few MB, against seconds of work per chunk.
-            with ProcessPoolExecutor(max_workers=jobs) as pool:
-                results = []
-                chunk = max(1, len(candidates) // (4 * jobs))
-                for r in pool.map(functools.partial(f1_of, scenes), candidates, chunksize=chunk):
-                    results.append(r)
-                    if bar is not None:
-                        bar.update(1)
-    finally:
-        if bar is not None:
-            bar.close()
+    # The scenes travel with each chunk of candidates: a few MB, against seconds of work per chunk.
+    results = ordered_map(
+        functools.partial(f1_of, scenes),
+        candidates,
+        jobs,
+        desc="tune-push",
+        progress=progress,
+        unit="set",
+        chunksize=max(1, len(candidates) // (4 * jobs)),
+    )
     return [Candidate(p, *r) for p, r in zip(candidates, results, strict=True)]
 
 

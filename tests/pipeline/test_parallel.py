@@ -1,0 +1,26 @@
+import pytest
+
+from pipeline.parallel import ordered_map
+
+
+def _square(x: int) -> int:
+    return x * x
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+@pytest.mark.parametrize("chunksize", [1, 3])
+def test_results_keep_the_items_order_serial_or_in_processes(jobs, chunksize):
+    items = list(range(11, 0, -1))
+    got = ordered_map(_square, items, jobs, desc="t", progress=False, chunksize=chunksize)
+    assert got == [x * x for x in items]
+
+
+def test_progress_bar_counts_every_item(capsys):
+    assert ordered_map(_square, [1, 2, 3], 1, desc="squares", progress=True, unit="n") == [1, 4, 9]
+    err = capsys.readouterr().err
+    assert "squares" in err and "3/3" in err
+
+
+def test_an_error_in_a_worker_reaches_the_caller():
+    with pytest.raises(ZeroDivisionError):
+        ordered_map(lambda x: 1 // x, [1, 0], 1, desc="t", progress=False)
