@@ -66,7 +66,7 @@ from tracking.association import (
     gate,
     track_detection_costs,
 )
-from tracking.kalman import BoxFilter, CvModel, KalmanSettings, predict_filters, stack_states, update_filters
+from tracking.kalman import BoxFilter, CvModel, FilterBank, KalmanSettings
 
 # Bounded per-track area history; the usual area is a high quantile of it so that spells of
 # partial occlusion do not shrink it.
@@ -401,6 +401,8 @@ class BoxTracker:
         self._last_t_ns: int | None = None
         self._birth_from_frame: dict[str, int] = {}
         self._model = CvModel(self.params.kalman)
+        # Stacked states of the tracks (rows 0..N-1, in `_tracks` order) and then the candidates.
+        self._bank = FilterBank(self._model)
 
     # -- public -------------------------------------------------------------------------------
 
@@ -481,11 +483,15 @@ class BoxTracker:
         side = self.box_side_m
         dt_s = 0.0 if self._last_t_ns is None else max(0.0, (t_ns - self._last_t_ns) / NS_PER_S)
         self._last_t_ns = t_ns
-        # Every track and candidate predicted in one pass; equivalent to calling each one's predict.
+        # Every track and candidate predicted in one pass over the bank's stacked states;
+        # equivalent to calling each one's predict.
         n = len(self._tracks)
-        filters = [tr.filter for tr in self._tracks] + [c.filter for c in self._candidates]
-        coasting = [not tr.visible for tr in self._tracks] + [not c.seen for c in self._candidates]
-        X, P = predict_filters(filters, dt_s, coasting, self._model)
+        bank = self._bank
+        bank.bind([tr.filter for tr in self._tracks] + [c.filter for c in self._candidates])
+        coasting = np.array(
+            [not tr.visible for tr in self._tracks] + [not c.seen for c in self._candidates], dtype=bool
+        )
+        X, P = bank.predict(dt_s, coasting)
         for tr in self._tracks:
             tr.visible = False
             tr.in_blob = False
@@ -493,7 +499,8 @@ class BoxTracker:
             c.frames += 1
             c.seen = False
 
-        unmatched = self._match_tracks(dets, t_ns, side, X[:n, :2], P[:n, :2, :2])
+        # Copies: the bank's arrays change in place with the updates below.
+        unmatched = self._match_tracks(dets, t_ns, side, X[:n, :2].copy(), P[:n, :2, :2].copy())
         unmatched = self._birth(dets, unmatched, frame, t_ns, side)
         self._feed_candidates(dets, unmatched, t_ns, side)
         self._promote_candidates(t_ns)
@@ -501,15 +508,22 @@ class BoxTracker:
         return self._records(frame, t_ns)
 
     def _records(self, frame: int, t_ns: int) -> list[Track]:
-        """Every track's `BoxTrack.record`, sorted by id, from one stacked read of the filters."""
-        tracks = sorted(self._tracks, key=lambda t: t.track_id)
+        """Every track's `BoxTrack.record`, sorted by id, from the bank's stacked states."""
+        tracks = self._tracks
         if not tracks:
             return []
-        X, P = stack_states([tr.filter for tr in tracks])
+        # Births and re-acquisitions replace filters: the bank takes them up (a no-op otherwise).
+        self._bank.bind([tr.filter for tr in tracks] + [c.filter for c in self._candidates])
+        n = len(tracks)
+        X, P = self._bank.X[:n], self._bank.P[:n]
+        ids = [tr.track_id for tr in tracks]
+        if ids != sorted(ids):
+            order = sorted(range(n), key=ids.__getitem__)
+            tracks = [tracks[i] for i in order]
+            X, P = X[order], P[order]
         pos_std = np.sqrt(0.5 * (P[:, 0, 0] + P[:, 1, 1])).tolist()
         return [
-            Track(frame=frame, t_ns=t_ns, track_id=tr.track_id, color=tr.color, xy_m=(x[0], x[1]),
-                  v_mps=(x[2], x[3]), visible=tr.visible or tr.in_blob, pos_std_m=std)
+            Track(frame, t_ns, tr.track_id, tr.color, (x[0], x[1]), (x[2], x[3]), tr.visible or tr.in_blob, std)
             for tr, x, std in zip(tracks, X.tolist(), pos_std, strict=True)
         ]
 
@@ -560,7 +574,7 @@ class BoxTracker:
         matches, _, un_cols = assign_per_color(gated, track_colors, det_colors)
         if len(matches):
             rows, cols = matches[:, 0], matches[:, 1]
-            x_post, _ = update_filters([self._tracks[i].filter for i in rows], z[cols], meas_std[rows, cols])
+            x_post, _ = self._bank.update(rows, z[cols], meas_std[rows, cols])
             speed_post = np.hypot(x_post[:, 2], x_post[:, 3]).tolist()
             for (i, k), v in zip(matches.tolist(), speed_post, strict=True):
                 self._tracks[i].seen(area_px=area[k], t_ns=t_ns)
@@ -580,7 +594,7 @@ class BoxTracker:
         held &= still | (np.maximum(cov[:, 0, 0], cov[:, 1, 1]) > split_std**2)
         if held.any():
             idx = np.flatnonzero(held)
-            update_filters([self._tracks[i].filter for i in idx], pred[idx], np.full(len(idx), split_std))
+            self._bank.update(idx, pred[idx], np.full(len(idx), split_std))
         # Held boxes in view; a moving one (velocity not yet damped out) is not reported at a
         # position it is still coasting through.
         for i in np.flatnonzero(in_view & covered_held).tolist():

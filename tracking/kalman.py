@@ -204,81 +204,178 @@ def stack_states(filters: Sequence[BoxFilter]) -> tuple[np.ndarray, np.ndarray]:
 def predict_filters(
     filters: Sequence[BoxFilter], dt_s: float, coasting: Sequence[bool], model: CvModel
 ) -> tuple[np.ndarray, np.ndarray]:
-    """`BoxFilter.predict(dt_s, coasting=c)` for every filter in one numpy pass.
+    """`BoxFilter.predict(dt_s, coasting=c)` for every filter in one numpy pass (`FilterBank.predict`).
 
     All filters must use `model.settings`. Writes x, P, x_prior, P_prior back to each filter
-    and returns the predicted ((N,4) states, (N,4,4) covariances); with `dt_s <= 0` nothing
-    moves and the current states are returned.
+    and returns copies of the predicted ((N,4) states, (N,4,4) covariances); with `dt_s <= 0`
+    nothing moves and the current states are returned.
     """
-    X, P = stack_states(filters)
-    if dt_s <= 0.0 or not filters:
-        return X, P
-    F_seen, F_coast, Q = model.matrices(dt_s)
-    F = np.where(np.asarray(coasting, dtype=bool)[:, None, None], F_coast, F_seen)  # (N,4,4)
-    # x- = F x ; P- = F P F^T + Q
-    X = (F @ X[:, :, None])[:, :, 0]
-    P = (F @ P) @ F.transpose(0, 2, 1) + Q
-    x_prior = X.copy()
-    P_prior = P.copy()
-    # Cap the positional variance as `BoxFilter._cap_position_covariance`: P <- S P S with
-    # S = diag(k, k, 1, 1), k = sqrt(cap / max(P_xx, P_yy)).
-    var_max = np.maximum(P[:, 0, 0], P[:, 1, 1])
-    cap = model.settings.max_pos_std_m**2
-    over = var_max > cap
-    if over.any():
-        s = np.ones((len(filters), 4))
-        s[over, :2] = np.sqrt(cap / var_max[over])[:, None]
-        P = (P * s[:, :, None]) * s[:, None, :]
-    for f, x_i, P_i, x_prior_i, P_prior_i in zip(filters, X, P, x_prior, P_prior, strict=True):
-        kf = f.kf
-        kf.x, kf.P, kf.x_prior, kf.P_prior = x_i, P_i, x_prior_i, P_prior_i
-    return X, P
+    if not filters:
+        return stack_states(filters)
+    bank = FilterBank(model)
+    bank.bind(filters)
+    X, P = bank.predict(dt_s, np.asarray(coasting, dtype=bool))
+    return X.copy(), P.copy()
 
 
 def update_filters(
     filters: Sequence[BoxFilter], z_xy_m: np.ndarray, meas_std_m: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """`BoxFilter.update(z_xy_m[i], meas_std_m=meas_std_m[i])` for every filter in one numpy pass.
+    """`BoxFilter.update(z_xy_m[i], meas_std_m=meas_std_m[i])` for every filter in one numpy pass
+    (`FilterBank.update`).
 
     (M,2) measured centroids in metres, (M,) measurement stds in metres. Writes the posterior
     (and filterpy's y, S, SI, K, z) back to each filter; returns ((M,4) x+, (M,4,4) P+).
-    The 2x2 innovation covariance is inverted in closed form.
     """
-    X, P = stack_states(filters)
     if not filters:
+        return stack_states(filters)
+    bank = FilterBank(filters[0].model)
+    bank.bind(filters)
+    return bank.update(np.arange(len(filters)), z_xy_m, meas_std_m)
+
+
+class FilterBank:
+    """The states of a set of `BoxFilter`s stacked in arrays that the filters share.
+
+    After `bind(filters)` each filter's `kf.x`, `kf.P`, `kf.x_prior` and `kf.P_prior` are row
+    views of the bank's (N,4) and (N,4,4) arrays, and `predict` / `update` apply the equations
+    of `predict_filters` / `update_filters` to the stack in place: every filter sees its new
+    state without a per-filter copy. A filter's first batched update also makes its `x_post`,
+    `P_post`, `y`, `S`, `SI`, `K` and `z` row views. A filter whose `x` or `P` was rebound since
+    (by filterpy's own `predict` / `update`, or by assignment) is read back at the next `bind`,
+    so per-box and batched steps can be mixed freely.
+    """
+
+    def __init__(self, model: CvModel) -> None:
+        self.model = model
+        self._filters: list[BoxFilter] = []
+        self._bind_arrays(0)
+
+    def _bind_arrays(self, n: int) -> None:
+        self.X = np.zeros((n, 4))
+        self.P = np.zeros((n, 4, 4))
+        self.X_prior = np.zeros((n, 4))
+        self.P_prior = np.zeros((n, 4, 4))
+        self.X_post = np.zeros((n, 4))
+        self.P_post = np.zeros((n, 4, 4))
+        self.Y = np.zeros((n, 2))
+        self.S = np.zeros((n, 2, 2))
+        self.SI = np.zeros((n, 2, 2))
+        self.K = np.zeros((n, 4, 2))
+        self.Z = np.zeros((n, 2))
+        # Row views made once per bind: list(array) hands out one view per row.
+        self._x_rows, self._P_rows = list(self.X), list(self.P)
+        self._rows = np.arange(n)
+        self._post_rows = list(zip(self.X_post, self.P_post, self.Y, self.S, self.SI, self.K, self.Z, strict=True))
+
+    def __len__(self) -> int:
+        return len(self._filters)
+
+    @property
+    def filters(self) -> list[BoxFilter]:
+        return list(self._filters)
+
+    def bind(self, filters: Sequence[BoxFilter]) -> None:
+        """Make `filters` (in this order) the bank's rows; nothing to do when they already are."""
+        filters = list(filters)
+        if filters == self._filters and all(
+            f.kf.x is x and f.kf.P is P for f, x, P in zip(filters, self._x_rows, self._P_rows, strict=True)
+        ):
+            return
+        for f in filters:
+            if f.model.settings != self.model.settings:
+                raise ValueError("FilterBank: every filter must use the bank model's settings")
+        n = len(filters)
+        self._filters = filters
+        self._bind_arrays(n)
+        for i, f in enumerate(filters):
+            kf = f.kf
+            self.X[i] = np.asarray(kf.x, dtype=float).reshape(4)
+            self.P[i] = kf.P
+            self.X_prior[i] = np.asarray(kf.x_prior, dtype=float).reshape(4)
+            self.P_prior[i] = kf.P_prior
+            kf.x, kf.P, kf.x_prior, kf.P_prior = self._x_rows[i], self._P_rows[i], self.X_prior[i], self.P_prior[i]
+
+    def predict(self, dt_s: float, coasting: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """`BoxFilter.predict(dt_s, coasting=c)` for every row; (N,) bool `coasting`.
+
+        Returns the bank's own (N,4) states and (N,4,4) covariances (live arrays: later updates
+        change them). With `dt_s <= 0` nothing moves.
+        """
+        if dt_s <= 0.0 or not self._filters:
+            return self.X, self.P
+        F_seen, F_coast, Q = self.model.matrices(dt_s)
+        coasting = np.asarray(coasting, dtype=bool)
+        # (N,4,4) per row, or the one (4,4) shared by all when no row coasts (the common frame)
+        F = np.where(coasting[:, None, None], F_coast, F_seen) if coasting.any() else F_seen
+        # x- = F x ; P- = F P F^T + Q
+        X = (F @ self.X[:, :, None])[:, :, 0]
+        P = (F @ self.P) @ np.swapaxes(F, -1, -2) + Q
+        self.X_prior[...] = X
+        self.P_prior[...] = P
+        # The positional cap of `BoxFilter._cap_position_covariance`: P <- S P S, S = diag(k, k, 1, 1).
+        var_max = np.maximum(P[:, 0, 0], P[:, 1, 1])
+        cap = self.model.settings.max_pos_std_m**2
+        over = var_max > cap
+        if over.any():
+            s = np.ones((len(self._filters), 4))
+            s[over, :2] = np.sqrt(cap / var_max[over])[:, None]
+            P = (P * s[:, :, None]) * s[:, None, :]
+        self.X[...] = X
+        self.P[...] = P
+        return self.X, self.P
+
+    def update(self, rows: np.ndarray, z_xy_m: np.ndarray, meas_std_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """`BoxFilter.update(z_xy_m[j], meas_std_m=meas_std_m[j])` for the filters at (M,) `rows`.
+
+        (M,2) centroids in metres, (M,) measurement stds in metres; returns ((M,4) x+, (M,4,4) P+).
+        """
+        rows = np.asarray(rows, dtype=int).reshape(-1)
+        if len(rows) == 0:
+            return np.zeros((0, 4)), np.zeros((0, 4, 4))
+        # Every row in order (the common frame): slices instead of gathers and scatters.
+        sel = slice(None) if len(rows) == len(self._filters) and np.array_equal(rows, self._rows) else rows
+        X, P = self.X[sel], self.P[sel]
+        z = np.asarray(z_xy_m, dtype=float).reshape(-1, 2)
+        r = np.asarray(meas_std_m, dtype=float).reshape(-1) ** 2  # R = r I
+        # y = z - H x-
+        y = z - X[:, :2]
+        # S = H P- H^T + R ; P- H^T is P-'s first two columns
+        PHT = P[:, :, :2]
+        S = PHT[:, :2, :].copy()
+        S[:, 0, 0] += r
+        S[:, 1, 1] += r
+        # S^-1 = [[s11, -s01], [-s10, s00]] / det S
+        det = S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] * S[:, 1, 0]
+        SI = np.empty_like(S)
+        SI[:, 0, 0] = S[:, 1, 1]
+        SI[:, 1, 1] = S[:, 0, 0]
+        SI[:, 0, 1] = -S[:, 0, 1]
+        SI[:, 1, 0] = -S[:, 1, 0]
+        SI /= det[:, None, None]
+        # K = P- H^T S^-1 ; x+ = x- + K y
+        K = PHT @ SI
+        X = X + (K @ y[:, :, None])[:, :, 0]
+        # Joseph form, as filterpy: P+ = (I - K H) P- (I - K H)^T + K R K^T
+        I_KH = np.zeros(P.shape)
+        I_KH[:, :, :2] -= K
+        I_KH += np.eye(4)
+        P = (I_KH @ P) @ I_KH.transpose(0, 2, 1) + (K * r[:, None, None]) @ K.transpose(0, 2, 1)
+        self.X[sel] = X
+        self.P[sel] = P
+        self.X_post[sel] = X
+        self.P_post[sel] = P
+        self.Y[sel] = y
+        self.S[sel] = S
+        self.SI[sel] = SI
+        self.K[sel] = K
+        self.Z[sel] = z
+        for i in rows.tolist():
+            kf = self._filters[i].kf
+            views = self._post_rows[i]
+            if kf.x_post is not views[0]:
+                kf.x_post, kf.P_post, kf.y, kf.S, kf.SI, kf.K, kf.z = views
+            # filterpy computes these lazily from y and S; clear the cached values as its update does.
+            kf._log_likelihood = kf._likelihood = kf._mahalanobis = None
         return X, P
-    z = np.asarray(z_xy_m, dtype=float).reshape(-1, 2)
-    r = np.asarray(meas_std_m, dtype=float).reshape(-1) ** 2  # R = r I
-    # y = z - H x-
-    y = z - X[:, :2]
-    # S = H P- H^T + R ; P- H^T is P-'s first two columns
-    PHT = P[:, :, :2]
-    S = PHT[:, :2, :].copy()
-    S[:, 0, 0] += r
-    S[:, 1, 1] += r
-    # S^-1 = [[s11, -s01], [-s10, s00]] / det S
-    det = S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] * S[:, 1, 0]
-    SI = np.empty_like(S)
-    SI[:, 0, 0] = S[:, 1, 1]
-    SI[:, 1, 1] = S[:, 0, 0]
-    SI[:, 0, 1] = -S[:, 0, 1]
-    SI[:, 1, 0] = -S[:, 1, 0]
-    SI /= det[:, None, None]
-    # K = P- H^T S^-1 ; x+ = x- + K y
-    K = PHT @ SI
-    X = X + (K @ y[:, :, None])[:, :, 0]
-    # Joseph form, as filterpy: P+ = (I - K H) P- (I - K H)^T + K R K^T
-    I_KH = np.zeros(P.shape)
-    I_KH[:, :, :2] -= K
-    I_KH += np.eye(4)
-    KT = K.transpose(0, 2, 1)
-    P = (I_KH @ P) @ I_KH.transpose(0, 2, 1) + (K * r[:, None, None]) @ KT
-    # Iterating the stacked arrays hands out the per-filter row views in one pass each.
-    rows = zip(filters, X, P, X.copy(), P.copy(), y, S, SI, K, z, strict=True)
-    for f, x_i, P_i, x_post_i, P_post_i, y_i, S_i, SI_i, K_i, z_i in rows:
-        kf = f.kf
-        kf.x, kf.P, kf.x_post, kf.P_post = x_i, P_i, x_post_i, P_post_i
-        kf.y, kf.S, kf.SI, kf.K, kf.z = y_i, S_i, SI_i, K_i, z_i
-        # filterpy computes these lazily from y and S; clear the cached values as its update does.
-        kf._log_likelihood = kf._likelihood = kf._mahalanobis = None
-    return X, P
+

@@ -326,16 +326,33 @@ def test_area_history_quantile_is_numpys_over_the_window(maxlen, quantile):
         assert h.usual_px == np.quantile(window, quantile)
 
 
-def _per_box_predict(filters, dt_s, coasting, model):
-    for f, c in zip(filters, coasting, strict=True):
-        f.predict(dt_s, coasting=bool(c))
-    return stack_states(filters)
+class _PerBoxBank:
+    """The `FilterBank` interface on per-box filterpy steps: the reference for the batched maths."""
 
+    def __init__(self, model) -> None:
+        self.filters = []
 
-def _per_box_update(filters, z, std):
-    for f, zi, si in zip(filters, z, std, strict=True):
-        f.update(zi, meas_std_m=float(si))
-    return stack_states(filters)
+    def bind(self, filters) -> None:
+        self.filters = list(filters)
+
+    @property
+    def X(self):
+        return stack_states(self.filters)[0]
+
+    @property
+    def P(self):
+        return stack_states(self.filters)[1]
+
+    def predict(self, dt_s, coasting):
+        for f, c in zip(self.filters, coasting, strict=True):
+            f.predict(dt_s, coasting=bool(c))
+        return stack_states(self.filters)
+
+    def update(self, rows, z, std):
+        picked = [self.filters[i] for i in np.asarray(rows).tolist()]
+        for f, zi, si in zip(picked, z, std, strict=True):
+            f.update(zi, meas_std_m=float(si))
+        return stack_states(picked)
 
 
 def test_batched_filter_steps_give_the_tracks_of_per_box_filterpy_steps(monkeypatch):
@@ -348,8 +365,7 @@ def test_batched_filter_steps_give_the_tracks_of_per_box_filterpy_steps(monkeypa
     vis[60:90, 0] = 0.0  # a long occlusion: coasting, the cap, a candidate
     dets = detections(t_s, colors, xy, visible_frac=vis, seed=11)
     batched = run(BoxTracker(), t_s, dets)
-    monkeypatch.setattr(box_tracker, "predict_filters", _per_box_predict)
-    monkeypatch.setattr(box_tracker, "update_filters", _per_box_update)
+    monkeypatch.setattr(box_tracker, "FilterBank", _PerBoxBank)
     single = run(BoxTracker(), t_s, dets)
     assert len(batched) == len(single) and any(batched)
     for a, b in zip(batched, single, strict=True):

@@ -9,6 +9,7 @@ from pipeline.errors import ConfigError
 from tracking.kalman import (
     BoxFilter,
     CvModel,
+    FilterBank,
     KalmanSettings,
     cv_process_noise,
     cv_transition,
@@ -164,3 +165,50 @@ def test_model_caches_read_only_matrices_per_step_and_stays_bounded():
     for k in range(500):
         model.matrices(0.01 + k * 1e-4)
     assert len(model._steps) <= 64
+
+
+def test_filter_bank_steps_match_per_box_filterpy_steps_while_rows_change():
+    """The bank's in-place steps equal filterpy's own, also when filters join, leave or are
+    stepped by filterpy directly between batched steps (their rebound arrays are read back)."""
+    s = KalmanSettings(max_pos_std_m=0.08)
+    model = CvModel(s)
+    single = _random_walk_filters(6, s, model, 5)
+    batched = _random_walk_filters(6, s, model, 5)
+    bank = FilterBank(model)
+    rng = np.random.default_rng(7)
+    members = [0, 1, 2, 3]
+    for step in range(120):
+        if step % 25 == 24:  # rows change: one filter leaves, another joins
+            members = sorted(set(members) ^ {int(rng.integers(6))}) or [0]
+        dt = float(rng.choice([1 / 15, rng.uniform(0.01, 0.3)]))
+        coasting = rng.uniform(size=len(members)) < 0.3
+        for i, c in zip(members, coasting, strict=True):
+            single[i].predict(dt, coasting=bool(c))
+        bank.bind([batched[i] for i in members])
+        X, _ = bank.predict(dt, coasting)
+        assert all(batched[i].kf.x is not None and np.shares_memory(batched[i].kf.x, X) for i in members)
+        rows = np.flatnonzero(~coasting if step % 3 else np.ones(len(members), dtype=bool))
+        z = rng.uniform(-1, 1, (len(rows), 2))
+        std = rng.uniform(0.01, 0.2, len(rows))
+        for j, r in enumerate(rows.tolist()):
+            single[members[r]].update(z[j], meas_std_m=std[j])
+        if step % 7 == 3 and len(rows):  # a per-box filterpy step on a bound filter
+            r = int(rows[0])
+            bank.update(rows[1:], z[1:], std[1:])
+            batched[members[r]].update(z[0], meas_std_m=std[0])
+        else:
+            bank.update(rows, z, std)
+        for a, b in zip(single, batched, strict=True):
+            for name in ("x", "P", "x_prior", "P_prior"):
+                np.testing.assert_allclose(getattr(b.kf, name), getattr(a.kf, name), rtol=0, atol=1e-12)
+        for r in rows.tolist():
+            a, b = single[members[r]].kf, batched[members[r]].kf
+            for name in ("x_post", "P_post", "y", "S", "SI", "K"):
+                np.testing.assert_allclose(np.ravel(getattr(b, name)), np.ravel(getattr(a, name)), atol=1e-12)
+            assert b.log_likelihood == pytest.approx(a.log_likelihood, rel=1e-9)
+
+
+def test_filter_bank_refuses_filters_of_other_settings():
+    bank = FilterBank(CvModel(KalmanSettings()))
+    with pytest.raises(ValueError, match="settings"):
+        bank.bind([BoxFilter((0.0, 0.0), KalmanSettings(pos_meas_std_m=0.05))])
