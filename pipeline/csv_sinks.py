@@ -46,6 +46,16 @@ class _CsvSink:
         except OSError as exc:
             raise InputError(f"{self.path}: cannot write ({exc.strerror or exc})") from None
 
+    def _write_text(self, lines: list[str]) -> None:
+        """Rows already spelled as csv.writer would, each ending in a line break."""
+        assert self._fh is not None, "sink already closed"
+        try:
+            self._fh.write("".join(lines))
+            self.rows += len(lines)
+            self._fh.flush()
+        except OSError as exc:
+            raise InputError(f"{self.path}: cannot write ({exc.strerror or exc})") from None
+
     def close(self) -> None:
         fh, self._fh = self._fh, None
         if fh is not None:
@@ -61,10 +71,41 @@ class _CsvSink:
         self.close()
 
 
+# One tracks.csv row: the text csv.writer makes of the same fields when none needs quoting.
+_TRACK_ROW = "%d,%.6f,%d,%s,%.5f,%.5f,%.5f,%.5f,%d\n"
+
+
+def _needs_no_quoting(value: object) -> bool:
+    """True when csv.writer writes the str `value` as it is (no delimiter, quote or line break)."""
+    if type(value) is not str:
+        return False
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerow([value])
+    return buf.getvalue() == value + "\n"
+
+
 class TracksCsv(_CsvSink):
     header = TRACKS_HEADER
 
+    def __init__(self, path: Path) -> None:
+        super().__init__(path)
+        self._plain: dict[object, bool] = {}
+
     def write(self, tracks: Iterable[Track]) -> None:
+        tracks = list(tracks)
+        plain = self._plain
+        for t in tracks:
+            if plain.get(t.color) is None:
+                plain[t.color] = _needs_no_quoting(t.color)
+        if all(plain[t.color] for t in tracks):
+            self._write_text(
+                [
+                    _TRACK_ROW
+                    % (t.frame, ns_to_s(t.t_ns), t.track_id, t.color, *t.xy_m, *t.v_mps, int(t.visible))
+                    for t in tracks
+                ]
+            )
+            return
         self._write(
             (
                 t.frame,

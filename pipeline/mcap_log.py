@@ -462,6 +462,32 @@ def _scene_text_const() -> bytes:
     return msg.SerializeToString()
 
 
+# --- per-frame JSON records -------------------------------------------------------------------------
+#
+# The per-frame records are encoded with one %-format per record instead of building dicts for
+# the JSON encoder: the bytes are those `json.JSONEncoder(separators=(",", ":"))` writes for the
+# same dict (a finite float's JSON text is its repr). A record the format cannot spell exactly
+# (a non-finite number, a non-int id) goes through the encoder instead.
+
+_DETECTION_JSON = '{"color":%s,"xy_px":[%r,%r],"xy_m":[%r,%r],"area_px":%r}'
+_TRACK_JSON = '{"track_id":%d,"color":%s,"xy_m":[%r,%r],"v_mps":[%r,%r],"visible":%s,"pos_std_m":%r}'
+
+
+def _records_json(key: str, frame: int, records: list, template: str, fields, legacy) -> bytes:
+    """`{"frame": frame, key: [record, ...]}` as JSON bytes, each record `template % fields(record)`."""
+    try:
+        if type(frame) is not int:
+            raise TypeError
+        body = ",".join([template % fields(r) for r in records])
+    except (TypeError, ValueError):
+        return legacy(frame, records)
+    # repr spells non-finite floats nan / inf (JSON's NaN / Infinity); a colour name holding
+    # these letters only costs the slow path.
+    if "nan" in body or "inf" in body:
+        return legacy(frame, records)
+    return f'{{"frame":{frame},"{key}":[{body}]}}'.encode()
+
+
 # --- writer ---------------------------------------------------------------------------------------
 
 
@@ -471,8 +497,9 @@ class McapLogger:
     Lifecycle: `start()`, any number of `log_*` calls with non-decreasing video times, `finish()`;
     or use it as a context manager. Times `t_ns` are video time in integer nanoseconds.
 
-    `views` adds the Foxglove image annotations and 3D scene (costs time per frame; the JSON
-    channels alone are enough to replay the run).
+    `views` adds the Foxglove image annotations and 3D scene; they are drawn for the frames
+    whose index is a multiple of `views_every_frames` (1: every frame). They are derived views
+    for viewers: the JSON channels, written for every frame, alone are enough to replay the run.
     """
 
     def __init__(
@@ -483,6 +510,7 @@ class McapLogger:
         compression: str | None = None,
         max_chunk_frames: int = 4,
         views: bool = True,
+        views_every_frames: int = 1,
         arena: ArenaCalibration | None = None,
     ) -> None:
         compression = _default_compression() if compression is None else compression
@@ -495,11 +523,14 @@ class McapLogger:
             raise ConfigError(f"mcap chunk_size must be in [1024, 67108864] bytes, got {chunk_size}")
         if max_chunk_frames < 1:
             raise ConfigError(f"mcap max_chunk_frames must be >= 1, got {max_chunk_frames}")
+        if isinstance(views_every_frames, bool) or not isinstance(views_every_frames, int) or views_every_frames < 1:
+            raise ConfigError(f"mcap views_every_frames must be an int >= 1, got {views_every_frames!r}")
         self.path = Path(path)
         self.chunk_size = chunk_size
         self.compression = compression
         self.max_chunk_frames = max_chunk_frames
         self.views = views
+        self.views_every_frames = views_every_frames
         self._arena = arena
         self._file: IO[bytes] | None = None
         self._writer: Writer | None = None
@@ -516,6 +547,8 @@ class McapLogger:
         self._ann_frame = 0
         self._box_side_m: float | None = None
         self._world_ids: set[str] = set()
+        # JSON spelling of each colour name seen (a str key of the record encoders' format strings).
+        self._quoted: dict[str, str] = {}
         self.message_count = 0
 
     # lifecycle
@@ -594,6 +627,37 @@ class McapLogger:
         if ann is not None:
             self._add(TOPIC_ANNOTATIONS, self._ann_t_ns, b"".join(ann), self._ann_frame)
 
+    # per-frame record encoding: one format string per record (see `_records_json`)
+
+    def _quote(self, name: str) -> str:
+        quoted = self._quoted.get(name)
+        if quoted is None:
+            quoted = self._quoted[name] = self._encoder.encode(name)
+        return quoted
+
+    def _detection_fields(self, d: Detection) -> tuple:
+        (x, y), (xm, ym) = d.xy_px, d.xy_m
+        return (self._quote(d.color), float(x), float(y), float(xm), float(ym), float(d.area_px))
+
+    def _track_fields(self, t: Track) -> tuple:
+        (x, y), (vx, vy) = t.xy_m, t.v_mps
+        if type(t.track_id) is not int and not isinstance(t.track_id, np.integer):
+            raise TypeError("track_id")  # %d would truncate it
+        visible = "true" if t.visible else "false"
+        return (t.track_id, self._quote(t.color), float(x), float(y), float(vx), float(vy), visible, float(t.pos_std_m))
+
+    def _legacy_detections(self, frame: int, dets: list[Detection]) -> bytes:
+        items = [{"color": d.color, "xy_px": d.xy_px, "xy_m": d.xy_m, "area_px": d.area_px} for d in dets]
+        return self._encoder.encode({"frame": frame, "detections": items}).encode()
+
+    def _legacy_tracks(self, frame: int, trs: list[Track]) -> bytes:
+        items = [
+            {"track_id": t.track_id, "color": t.color, "xy_m": t.xy_m, "v_mps": t.v_mps, "visible": t.visible,
+             "pos_std_m": t.pos_std_m}
+            for t in trs
+        ]
+        return self._encoder.encode({"frame": frame, "tracks": items}).encode()
+
     # records
 
     def log_config(self, config: Mapping[str, Any], *, model: Any = None, t_ns: int = 0) -> None:
@@ -646,18 +710,11 @@ class McapLogger:
         if encoded:
             self._add(TOPIC_DETECTIONS, t_ns, encoded, frame)
         else:
-            self._json(
-                TOPIC_DETECTIONS,
-                t_ns,
-                {
-                    "frame": frame,
-                    "detections": [
-                        {"color": d.color, "xy_px": d.xy_px, "xy_m": d.xy_m, "area_px": d.area_px} for d in dets
-                    ],
-                },
-                frame,
+            data = _records_json(
+                "detections", frame, dets, _DETECTION_JSON, self._detection_fields, self._legacy_detections
             )
-        if not self.views:
+            self._add(TOPIC_DETECTIONS, t_ns, data, frame)
+        if not self.views or frame % self.views_every_frames:
             return
         ann = self._annotations(t_ns, frame)
         sides: list[float] = []
@@ -672,26 +729,9 @@ class McapLogger:
     def log_tracks(self, t_ns: int, frame: int, tracks: Iterable[Track]) -> None:
         """All track states after one frame's update."""
         trs = list(tracks)
-        self._json(
-            TOPIC_TRACKS,
-            t_ns,
-            {
-                "frame": frame,
-                "tracks": [
-                    {
-                        "track_id": t.track_id,
-                        "color": t.color,
-                        "xy_m": t.xy_m,
-                        "v_mps": t.v_mps,
-                        "visible": t.visible,
-                        "pos_std_m": t.pos_std_m,
-                    }
-                    for t in trs
-                ],
-            },
-            frame,
-        )
-        if not self.views or not trs:
+        data = _records_json("tracks", frame, trs, _TRACK_JSON, self._track_fields, self._legacy_tracks)
+        self._add(TOPIC_TRACKS, t_ns, data, frame)
+        if not self.views or not trs or frame % self.views_every_frames:
             return
         arena = self._arena
         wire = self._wire

@@ -88,6 +88,8 @@ def replay_log(
         model_info=model_identity(model, model_path),
         arena=arena,
         feature_names=list(stages.features.names),
+        # The source run's drawing rate, so that the replayed log holds the same views.
+        views_every_frames=_logged_views_every(run),
     )
     summary = RunSummary(arena=arena, fps=float(run.get("fps", 0.0)))
     last_t_ns = None
@@ -125,6 +127,12 @@ def replay_log(
     else:
         print(f"replayed {summary.frames} frames from {start}", file=sys.stderr)
     return summary
+
+
+def _logged_views_every(run: dict) -> int | None:
+    """The `views_every_frames` a log's run info records; None (the default rate) if it has none."""
+    value = run.get("views_every_frames")
+    return value if isinstance(value, int) and not isinstance(value, bool) and value >= 1 else None
 
 
 def _refuse_overwriting_source(log_path: Path, out_dir: Path, *, write_mcap: bool) -> None:

@@ -1,4 +1,10 @@
-"""Fan-out of a run's records to its outputs: CSV files always, the MCAP log and rerun on request."""
+"""Fan-out of a run's records to its outputs: CSV files always, the MCAP log and rerun on request.
+
+The MCAP log's Foxglove views (image annotations, 3D scene) are visualisation derived from the
+JSON channels: they are drawn every `views_every_frames` frames, by default once per observation
+(`views_every_for`), the rate at which `process` logs camera images by default. Every record a
+replay or a downstream stage reads is logged for every frame.
+"""
 
 from __future__ import annotations
 
@@ -17,6 +23,13 @@ from pipeline.video import VideoFrame
 JPEG_QUALITY = 80
 
 
+def views_every_for(fps: float, rate_hz: float) -> int:
+    """Frames between drawn views at one per observation: round(fps / rate_hz), at least 1."""
+    if not (fps > 0 and rate_hz > 0):
+        return 1
+    return max(1, int(round(fps / rate_hz)))
+
+
 class RunSinks:
     def __init__(
         self,
@@ -31,9 +44,16 @@ class RunSinks:
         model_info: dict,
         arena: ArenaCalibration,
         feature_names: list[str],
+        views_every_frames: int | None = None,
     ) -> None:
         """`config` is the full effective configuration (PipelineConfig.to_dict()); `run_info` says
-        what produced the run (command, input, arena size); both go to the log's /config message."""
+        what produced the run (command, input, arena size, fps); both go to the log's /config message,
+        `run_info` with the `views_every_frames` used (None: `views_every_for` the run's fps and
+        the observation rate `config["features"]["rate_hz"]`)."""
+        if views_every_frames is None:
+            rate_hz = float(config.get("features", {}).get("rate_hz", 0.0) or 0.0)
+            views_every_frames = views_every_for(float(run_info.get("fps", 0.0) or 0.0), rate_hz)
+        self.views_every_frames = views_every_frames
         self.out_dir = Path(out_dir)
         self.log_images_every = log_images_every
         self.feature_names = feature_names
@@ -45,10 +65,11 @@ class RunSinks:
         if write_mcap:
             from pipeline.mcap_log import McapLogger
 
-            self.mcap = McapLogger(self.out_dir / "run.mcap")
+            self.mcap = McapLogger(self.out_dir / "run.mcap", views_every_frames=views_every_frames)
             with self._writing():
                 self.mcap.start()
-                self.mcap.log_config({"pipeline": config, "run": run_info}, model=model_info)
+                run = {**run_info, "views_every_frames": views_every_frames}
+                self.mcap.log_config({"pipeline": config, "run": run}, model=model_info)
                 self.mcap.log_arena(0, arena)
         if rerun_spawn or rrd_path is not None:
             from pipeline.rerun_sink import RerunSink
