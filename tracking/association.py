@@ -135,8 +135,9 @@ def assign(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     allowed = np.isfinite(cost)
     if not allowed.any():
         return np.zeros((0, 2), dtype=int), np.arange(n), np.arange(k)
-    if _conflict_free(allowed):
-        return _all_pairs(allowed)
+    done = _pairs_if_conflict_free(allowed)
+    if done is not None:
+        return done
     finite = cost[allowed]
     shifted = np.where(allowed, cost - finite.min(), 0.0)
     big = (shifted.max() + 1.0) * (min(n, k) + 1)
@@ -146,16 +147,23 @@ def assign(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return matches, _unused(n, matches[:, 0]), _unused(k, matches[:, 1])
 
 
-def _conflict_free(allowed: np.ndarray) -> bool:
-    """True when no row and no column of the (N,K) mask has two allowed pairs."""
-    return bool(allowed.sum(axis=0).max() <= 1 and allowed.sum(axis=1).max() <= 1)
+def _pairs_if_conflict_free(allowed: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """(M,2) pairs, unmatched rows, unmatched cols of an (N,K) mask with at most one allowed pair
+    per row and per column (then taking every allowed pair is the one assignment of maximum
+    size, so no solver is needed); None when some row or column has two.
 
-
-def _all_pairs(allowed: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    # With at most one allowed pair per row and column, taking every allowed pair is the one
-    # assignment of maximum size, so no solver is needed.
+    The allowed pairs come out row-sorted, so no row repeats when consecutive rows differ; no
+    column repeats when marking the columns used leaves exactly K - M free.
+    """
     rows, cols = allowed.nonzero()
-    return np.stack((rows, cols), axis=1).astype(int), _unused(allowed.shape[0], rows), _unused(allowed.shape[1], cols)
+    if len(rows) > 1 and not (rows[1:] != rows[:-1]).all():
+        return None
+    free_cols = np.ones(allowed.shape[1], dtype=bool)
+    free_cols[cols] = False
+    un_cols = free_cols.nonzero()[0]
+    if len(un_cols) != allowed.shape[1] - len(cols):
+        return None
+    return np.stack((rows, cols), axis=1), _unused(allowed.shape[0], rows), un_cols
 
 
 def _unused(n: int, used: np.ndarray) -> np.ndarray:
@@ -177,8 +185,9 @@ def assign_per_color(cost: np.ndarray, row_colors: Sequence[str], col_colors: Se
     n, k = cost.shape
     if n and k:
         allowed = np.isfinite(cost) & (np.asarray(row_colors)[:, None] == np.asarray(col_colors)[None, :])
-        if _conflict_free(allowed):
-            return _all_pairs(allowed)
+        done = _pairs_if_conflict_free(allowed)
+        if done is not None:
+            return done
     rows_of: dict[str, list[int]] = {}
     for i, color in enumerate(np.asarray(row_colors).tolist()):
         rows_of.setdefault(color, []).append(i)

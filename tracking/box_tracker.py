@@ -403,6 +403,7 @@ class BoxTracker:
         self._model = CvModel(self.params.kalman)
         # Stacked states of the tracks (rows 0..N-1, in `_tracks` order) and then the candidates.
         self._bank = FilterBank(self._model)
+        self._codes: dict[str, int] = {}
 
     # -- public -------------------------------------------------------------------------------
 
@@ -527,6 +528,14 @@ class BoxTracker:
             for tr, x, std in zip(tracks, X.tolist(), pos_std, strict=True)
         ]
 
+    def _color_codes(self, colors: list[str]) -> np.ndarray:
+        """Colour names -> (n,) small ints, one per name for the tracker's lifetime (cheap to compare)."""
+        codes = self._codes
+        for c in colors:
+            if c not in codes:
+                codes[c] = len(codes)
+        return np.array([codes[c] for c in colors], dtype=np.int64)
+
     def _match_tracks(
         self, dets: list[Detection], t_ns: int, side: float, pred: np.ndarray, cov: np.ndarray
     ) -> list[int]:
@@ -535,29 +544,30 @@ class BoxTracker:
         pred (N,2) and cov (N,2,2) are the tracks' predicted positions and covariances.
         """
         p = self.params
-        if not self._tracks or not dets:
+        tracks = self._tracks
+        if not tracks or not dets:
             return list(range(len(dets)))
-        z = np.array([d.xy_m for d in dets], dtype=float)  # (K,2)
-        area = np.array([d.area_px for d in dets], dtype=float)  # (K,)
-        usual = np.array([tr.areas.usual_px for tr in self._tracks])  # (N,)
+        zk = np.array([(d.xy_m[0], d.xy_m[1], d.area_px) for d in dets], dtype=float)  # (K,3)
+        z = zk[:, :2]  # (K,2)
+        area = zk[:, 2]  # (K,)
+        usual = np.array([tr.areas.usual_px for tr in tracks])  # (N,)
         ratio = area[None, :] / np.maximum(usual[:, None], 1e-9)  # (N,K)
         # Centroid shift of a box whose visible area is a fraction `ratio` of the whole (or a
         # blob merged with a neighbour): about side * |1 - ratio| / 2.
         shift = side * np.minimum(np.abs(1.0 - ratio), 1.0) / 2.0
         meas_std = np.sqrt(p.kalman.pos_meas_std_m**2 + shift**2)  # (N,K)
         cost, d2, dist = track_detection_costs(pred, cov, meas_std, z)
-        # One array of each side's colours, shared by the cluster test and the assignment.
-        track_colors = np.array([tr.color for tr in self._tracks])
-        det_colors = np.array([d.color for d in dets])
+        # One array of each side's colour codes, shared by the cluster test and the assignment.
+        track_colors = self._color_codes([tr.color for tr in tracks])
+        det_colors = self._color_codes([d.color for d in dets])
         # A blob larger than one box has the rest of its area (a neighbour merged with it)
         # attached somewhere: its reach grows by the excess, up to one more box side.
         reach = p.blob_reach_sides * side * np.clip(ratio, 1.0, 2.0)  # (N,K)
         ambiguous, covered = cluster_cover(
             dist, track_colors, z, det_colors, link_m=p.blob_link_sides * side, reach_m=reach,
         )
-        held = np.zeros(len(self._tracks), dtype=bool)
-        in_view = held
-        if ambiguous.any():
+        any_ambiguous = bool(ambiguous.any())
+        if any_ambiguous:
             # Centres of a blob that covers more boxes than it was split into sit between
             # boxes: taking one would drag a track toward its neighbour (and, with the
             # assignment maximising the number of matches, push its neighbour onto a centre
@@ -568,7 +578,7 @@ class BoxTracker:
                 covered, usual, z, det_colors, area, ambiguous,
                 link_m=p.blob_link_sides * side, min_area_frac=p.blob_in_view_area_frac,
             )
-        unseen = np.array([tr.unseen_s(t_ns) for tr in self._tracks])
+        unseen = (t_ns - np.array([tr.last_seen_ns for tr in tracks], dtype=np.int64)) / NS_PER_S
         cap = np.minimum(p.max_gate_sides * side, p.gate_cap_sides * side + p.coast_gate_speed_mps * unseen)
         gated = gate(cost, d2, dist, d2_max=p.gate_d2, max_dist_m=cap, min_dist_m=0.5 * side)
         matches, _, un_cols = assign_per_color(gated, track_colors, det_colors)
@@ -576,10 +586,15 @@ class BoxTracker:
             rows, cols = matches[:, 0], matches[:, 1]
             x_post, _ = self._bank.update(rows, z[cols], meas_std[rows, cols])
             speed_post = np.hypot(x_post[:, 2], x_post[:, 3]).tolist()
-            for (i, k), v in zip(matches.tolist(), speed_post, strict=True):
-                self._tracks[i].seen(area_px=area[k], t_ns=t_ns)
-                self._tracks[i].seen_speed_mps = v
-            held[rows] = False
+            for i, k, v in zip(rows.tolist(), cols.tolist(), speed_post, strict=True):
+                tr = tracks[i]
+                tr.seen(area_px=area[k], t_ns=t_ns)
+                tr.seen_speed_mps = v
+            if any_ambiguous:
+                held[rows] = False
+        if not any_ambiguous:
+            # No blob holds a track (the common frame): nothing below applies.
+            return un_cols.tolist()
         covered_held = held.copy()
         split_std = p.split_std_sides * side
         # A held box coasts (velocity damped as a hidden box's) and gets a zero-innovation
@@ -590,7 +605,7 @@ class BoxTracker:
         # it would shrink the variance and close the gate on the box pushed on.
         # Judged by the speed when last seen: a hidden box's velocity decays by model, not
         # because the box stopped.
-        still = np.array([tr.seen_speed_mps for tr in self._tracks]) <= p.still_speed_sides_per_s * side
+        still = np.array([tr.seen_speed_mps for tr in tracks]) <= p.still_speed_sides_per_s * side
         held &= still | (np.maximum(cov[:, 0, 0], cov[:, 1, 1]) > split_std**2)
         if held.any():
             idx = np.flatnonzero(held)
@@ -598,7 +613,7 @@ class BoxTracker:
         # Held boxes in view; a moving one (velocity not yet damped out) is not reported at a
         # position it is still coasting through.
         for i in np.flatnonzero(in_view & covered_held).tolist():
-            tr = self._tracks[i]
+            tr = tracks[i]
             vx, vy = tr.filter.kf.x[2:4].tolist()
             tr.in_blob = math.hypot(vx, vy) <= p.still_speed_sides_per_s * side
         return [k for k in un_cols.tolist() if not ambiguous[k]]

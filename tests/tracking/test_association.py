@@ -6,6 +6,7 @@ import itertools
 
 import numpy as np
 import pytest
+from scipy.optimize import linear_sum_assignment
 
 from tracking.association import (
     CHI2_2DOF_999,
@@ -199,3 +200,21 @@ def test_per_colour_assignment_equals_assignment_of_each_colour_alone():
             assert set(map(tuple, matches.tolist())) == expect
             assert un_r.tolist() == sorted(set(range(6)) - {a for a, _ in expect})
             assert un_c.tolist() == sorted(set(range(7)) - {b for _, b in expect})
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_conflict_free_shortcut_agrees_with_the_solver(seed):
+    """Sparse random gates: whether or not some row or column has two allowed pairs, the result
+    has the solver's size and cost, and each track and detection is used at most once."""
+    rng = np.random.default_rng(seed)
+    for _ in range(40):
+        n, k = rng.integers(1, 7, size=2)
+        cost = np.where(rng.uniform(size=(n, k)) < 0.25, rng.uniform(0, 5, (n, k)), np.inf)
+        matches, un_rows, un_cols = assign(cost)
+        finite = np.isfinite(cost)
+        ref_rows, ref_cols = linear_sum_assignment(np.where(finite, cost - 1e6, 0.0))
+        keep = finite[ref_rows, ref_cols]
+        assert len(matches) == int(keep.sum())
+        assert cost[matches[:, 0], matches[:, 1]].sum() == pytest.approx(cost[ref_rows[keep], ref_cols[keep]].sum())
+        assert sorted(matches[:, 0].tolist() + un_rows.tolist()) == list(range(n))
+        assert sorted(matches[:, 1].tolist() + un_cols.tolist()) == list(range(k))
