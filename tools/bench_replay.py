@@ -1,10 +1,15 @@
 """Replay speed: `replay --from detections` vs re-processing the video, on the same rendered scene.
 
-    python -m tools.bench_replay [--seconds 60] [--size 640x480,1280x720]
+    python -m tools.bench_replay [--seconds 60] [--size 640x480,1280x720] [--repeat 1]
 
-Both runs write the same outputs (CSV + MCAP, no images logged); the figure is the ratio of
-their wall times (target: replay at least 20x faster), one line per frame size. The replay's
-own per-frame cost is printed too: it does not depend on the frame size, the video's does.
+`process` runs twice per frame size: without camera images in its log, and with them at its
+default rate (one JPEG per observation: what a user re-running the video pays). Each log is
+replayed from its detections; a line per run gives the ratio of the wall times (target: replay
+at least 20x faster) and whether the replay's outputs equal the run's: the CSV files byte for
+byte and the MCAP record channels message for message. The replay's own per-frame cost is
+printed too: it does not depend on the frame size, the video's does. With `--repeat N` each
+time is the fastest of N runs (the machine may be busy); a short run of both is made first, so
+that imports and first-call set-up are charged to neither.
 """
 
 from __future__ import annotations
@@ -14,30 +19,60 @@ import tempfile
 import time
 from pathlib import Path
 
+RECORD_TOPICS = ("/tracks", "/pushes", "/pushes/active", "/features", "/intent", "/detections")
+CSV_FILES = ("tracks.csv", "pushes.csv", "timeline.csv")
 
-def bench(*, seconds: float, size: tuple[int, int], fps: float, seed: int) -> dict:
+
+def bench(*, seconds: float, size: tuple[int, int], fps: float, seed: int, repeat: int = 1) -> list[dict]:
+    """One result per `process` variant (no images, default images) on one rendered scene."""
     from pipeline.process import process_video
     from pipeline.replay import replay_log
     from recordings.render import write_video
     from recordings.simulator import simulate_scene
 
+    results = []
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         truth = simulate_scene(seed=seed, goals=max(1, int(seconds // 60) + 1), rate_hz=fps)
         n = min(truth.n_frames, int(seconds * fps))
         video = tmp / "scene.mp4"
         write_video(_trim(truth, n), video, size=size, fps=fps, seed=seed, progress=False)
+        # Imports and first-call set-up are paid before timing, so neither run is charged with them.
+        process_video(video, out_dir=tmp / "warm", progress=False, max_frames=min(n, 45))
+        replay_log(tmp / "warm" / "run.mcap", start="detections", out_dir=tmp / "warm_replay", quiet=True)
+        for images, log_images_every in (("no images", 0), ("images", None)):
+            run_dir, replay_dir = tmp / f"run_{log_images_every}", tmp / f"replay_{log_images_every}"
+            t_full = _best(repeat, lambda d=run_dir, e=log_images_every: process_video(
+                video, out_dir=d, log_images_every=e, progress=False, force=True))
+            t_replay = _best(repeat, lambda d=run_dir, r=replay_dir: replay_log(
+                d / "run.mcap", start="detections", out_dir=r, quiet=True, force=True))
+            results.append({
+                "images": images, "frames": n, "process_s": t_full, "replay_s": t_replay,
+                "speedup": t_full / t_replay, "identical": _same_outputs(run_dir, replay_dir),
+            })
+    return results
+
+
+def _best(repeat: int, job) -> float:
+    times = []
+    for _ in range(max(1, repeat)):
         t0 = time.perf_counter()
-        process_video(video, out_dir=tmp / "full", log_images_every=0, progress=False)
-        t_full = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        replay_log(tmp / "full" / "run.mcap", start="detections", out_dir=tmp / "replay", quiet=True)
-        t_replay = time.perf_counter() - t0
-        same = all(
-            (tmp / "full" / f).read_bytes() == (tmp / "replay" / f).read_bytes()
-            for f in ("tracks.csv", "pushes.csv", "timeline.csv")
-        )
-    return {"frames": n, "process_s": t_full, "replay_s": t_replay, "speedup": t_full / t_replay, "identical": same}
+        job()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def _same_outputs(a: Path, b: Path) -> bool:
+    from pipeline.mcap_log import read_log
+
+    if any((a / f).read_bytes() != (b / f).read_bytes() for f in CSV_FILES):
+        return False
+    for topic in RECORD_TOPICS:
+        src = [(m.t_ns, m.frame, m.data) for m in read_log(a / "run.mcap", topics=[topic])]
+        dst = [(m.t_ns, m.frame, m.data) for m in read_log(b / "run.mcap", topics=[topic])]
+        if src != dst:
+            return False
+    return True
 
 
 def _trim(truth, n: int):
@@ -62,16 +97,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--size", default="640x480,1280x720", help="WxH, or several separated by commas")
     ap.add_argument("--fps", type=float, default=15.0)
     ap.add_argument("--seed", type=int, default=11)
+    ap.add_argument("--repeat", type=int, default=1, help="time each run N times, keep the fastest")
     args = ap.parse_args(argv)
     for size in args.size.split(","):
         w, h = (int(v) for v in size.strip().split("x"))
-        r = bench(seconds=args.seconds, size=(w, h), fps=args.fps, seed=args.seed)
-        print(
-            f"replay-from-detections vs process ({r['frames']} frames {w}x{h}): process {r['process_s']:.2f} s, "
-            f"replay {r['replay_s']:.2f} s ({1e3 * r['replay_s'] / max(r['frames'], 1):.2f} ms/frame) -> "
-            f"{r['speedup']:.1f}x faster (target >= 20x); outputs identical: {r['identical']}",
-            flush=True,
-        )
+        for r in bench(seconds=args.seconds, size=(w, h), fps=args.fps, seed=args.seed, repeat=args.repeat):
+            print(
+                f"replay-from-detections vs process ({r['frames']} frames {w}x{h}, {r['images']}): "
+                f"process {r['process_s']:.2f} s, replay {r['replay_s']:.2f} s "
+                f"({1e3 * r['replay_s'] / max(r['frames'], 1):.2f} ms/frame) -> {r['speedup']:.1f}x faster "
+                f"(target >= 20x); outputs identical: {r['identical']}",
+                flush=True,
+            )
     return 0
 
 
