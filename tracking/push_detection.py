@@ -43,7 +43,9 @@ Occlusion. Hidden samples (track.visible False) are ignored: they neither start 
 push, and rest time counts visible time only, so a box hidden by the person never comes to
 rest while hidden. A box that reappears more than `move_dist_m` from where it was last
 seen, while at rest, was pushed while hidden: the push starts at its last visible time and
-position.
+position. At the end of the stream no later positions can confirm a rest, so there a box's
+last half speed window of raw positions may end its push, brief dropouts bridged
+(`PushHysteresis.finish`).
 
 Units. Thresholds are absolute (m, s): people push boxes at similar speeds whatever the
 arena size, and the defaults sit between detection noise (at most ~1 cm for arenas of
@@ -627,12 +629,44 @@ class PushHysteresis:
         return None
 
     def finish(self) -> PushEvent | None:
-        """End of stream: a moving box that has been still for at least half a speed window ends
-        its push now (the stream stopped before the full rest time could pass)."""
+        """End of stream: a moving box that has been still for at least min(min_rest_s, half a
+        speed window) ends its push now (the stream stopped before the full rest time could pass).
+        The smoothed positions decide first; failing them, the raw ones of the tail (`_tail_rest`)."""
         if not self.moving:
             return None
-        rest = self._window.rest(min(self.params.min_rest_s, 0.5 * self.params.speed_window_s))
+        p = self.params
+        need_s = min(p.min_rest_s, 0.5 * p.speed_window_s)
+        rest = self._window.rest(need_s)
+        if rest is None:
+            rest = self._tail_rest(need_s)
         return self._finish(rest) if rest is not None else None
+
+    def _tail_rest(self, need_s: float) -> Rest | None:
+        """The rest test on the raw visible positions of the stream's last `need_s` seconds.
+
+        The smoothed positions fall short at the end of a stream in two ways. Each is dated at
+        its window's mean time, so they stop half a speed window before the last frame and their
+        last `need_s` seconds span ~1.5 speed windows of raw positions; and a hidden frame voids
+        the step across it, so a box that flickers (a person standing beside it, a box a few
+        pixels wide) gathers no rest time at all. Here dropouts shorter than `need_s` are bridged: the
+        per-frame rule counts visible time only so that later positions confirm a rest, and
+        none will come; positions on both sides of a dropout shorter than `need_s` agree to
+        within `rest_radius_m` only if the box stayed. At least three positions are needed, so
+        the median outvotes one stray detection.
+        """
+        raw = self._raw
+        if not raw:
+            return None
+        t_last = raw[-1][0]
+        if sum(1 for t_s, _ in raw if t_s >= t_last - need_s - 1e-9) < 3:
+            return None
+        p = self.params
+        window = RestWindow(p.min_rest_s, p.rest_radius_m, p.rest_outlier_frac, horizon_s=math.inf)
+        t_prev = raw[0][0]
+        for t_s, xy_m in raw:
+            window.add(t_s, xy_m, after_gap=t_s - t_prev > need_s)
+            t_prev = t_s
+        return window.rest(need_s)
 
     def _anchor_xy(self) -> tuple[float, float] | None:
         if self._anchor_in_window:

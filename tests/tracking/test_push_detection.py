@@ -144,6 +144,35 @@ def test_push_ending_just_before_the_last_frame_is_reported():
     assert det.pushes == [ev] and det.finish() == []
 
 
+def flickering_stop_near_the_end(*, tail_s: float, tail_speed_mps: float, seed: int):
+    """(T,) times, (T,1,2) positions and (T,1) visibility at 10 fps: rest, a 0.9 m push, then
+    `tail_s` seconds at `tail_speed_mps` before the stream ends, with the noise of a box a few
+    pixels wide; from the stop on every other frame is hidden (a person standing beside it)."""
+    fps = 10.0
+    t, xy = profile([(3.0, 0.0), (3.0, 0.3), (tail_s, tail_speed_mps)], fps=fps)
+    xy = xy + np.random.default_rng(seed).normal(0.0, 0.005, xy.shape)
+    vis = np.ones((t.shape[0], 1), dtype=bool)
+    after_stop = np.flatnonzero(t >= 6.0)
+    vis[after_stop[1::2], 0] = False
+    return t, xy, vis
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_push_stopping_shortly_before_the_end_is_reported_though_the_box_flickers(seed):
+    t, xy, vis = flickering_stop_near_the_end(tail_s=1.7, tail_speed_mps=0.0, seed=seed)
+    (ev,) = events_for(t, xy, vis)
+    assert ev.t_start_ns / NS_PER_S == pytest.approx(3.0, abs=0.4)
+    assert ev.t_end_ns / NS_PER_S == pytest.approx(6.0, abs=0.6)
+    assert np.hypot(*(np.array(ev.end_xy_m) - xy[-1, 0])) < 0.03
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_box_still_moving_at_the_end_gives_no_push_though_it_flickers(seed):
+    # 0.1 m/s: 5 cm over the last half second, beyond the rest radius.
+    t, xy, vis = flickering_stop_near_the_end(tail_s=1.7, tail_speed_mps=0.1, seed=seed)
+    assert events_for(t, xy, vis) == []
+
+
 @pytest.mark.parametrize("min_push_dist_m, n_events", [(0.2, 1), (0.4, 0)])
 def test_displacement_below_min_push_dist_is_not_a_push(min_push_dist_m, n_events):
     t, xy = profile([(2.0, 0.0), (1.0, 0.3), (3.0, 0.0)])  # 0.3 m moved
@@ -296,7 +325,10 @@ class PlainPushes:
         events = []
         for b in self.boxes.values():
             if b["moving"]:
-                rest = self._rest(b, min(self.p.min_rest_s, 0.5 * self.p.speed_window_s))
+                need_s = min(self.p.min_rest_s, 0.5 * self.p.speed_window_s)
+                rest = self._rest(b, need_s)
+                if rest is None:
+                    rest = self._tail_rest(b, need_s)
                 if rest is not None and (e := self._end(b, rest)) is not None:
                     events.append(e)
         events.sort(key=lambda e: (e.t_end_ns, e.track_id))
@@ -368,6 +400,15 @@ class PlainPushes:
         k = settled(t[:k0], d[:k0] > self.p.rest_radius_m, self.p.min_rest_s)
         k += int(np.argmax(d[k:] <= self.p.rest_radius_m))
         return float(t[k]), (float(med[0]), float(med[1]))
+
+    def _tail_rest(self, b: dict, need_s: float):
+        """The rest test on the raw positions, hidden spells up to need_s bridged; needs 3
+        positions within need_s of the newest."""
+        raw = b["raw"]
+        if not raw or sum(r[0] >= raw[-1][0] - need_s - 1e-9 for r in raw) < 3:
+            return None
+        samples = [(t, xy, k > 0 and t - raw[k - 1][0] > need_s) for k, (t, xy) in enumerate(raw)]
+        return self._rest({"rest": samples}, need_s)
 
     def _end(self, b: dict, rest):
         t0, xy0 = b["start"]
