@@ -693,10 +693,22 @@ class McapLogger:
         self._add(TOPIC_WORLD, t_ns, update.SerializeToString())
 
     def log_image(self, t_ns: int, jpeg_bytes: bytes, frame: int) -> None:
-        """One video frame as JPEG bytes (never raw pixels)."""
+        """One video frame as JPEG bytes (never raw pixels), in a chunk of its own.
+
+        A reader of the record channels (a replay) then skips the images' chunks unread instead
+        of decompressing every JPEG along with the records around it.
+        """
         msg = CompressedImage(frame_id="camera", data=bytes(jpeg_bytes), format="jpeg")
         msg.timestamp.FromNanoseconds(t_ns)
+        if self._writer is None:
+            raise RuntimeError("McapLogger: call start() before logging")
+        if self._ann is not None and t_ns != self._ann_t_ns:
+            self._emit_annotations()
+        self._writer.flush()
         self._add(TOPIC_IMAGE, t_ns, msg.SerializeToString(), frame)
+        self._writer.flush()
+        # The rest of this frame starts the next chunk.
+        self._chunk_frames = 1
 
     def log_detections(
         self, t_ns: int, frame: int, detections: Iterable[Detection], *, encoded: bytes | None = None
@@ -800,6 +812,11 @@ class McapLogger:
 
     def log_active(self, t_ns: int, active: Iterable[ActivePush]) -> None:
         """Pushes in progress at `t_ns` (written every call, an empty list meaning none)."""
+        active = list(active)
+        if not active:
+            # Most frames: the encoder's bytes for {"active": []}, spelled once.
+            self._add(TOPIC_ACTIVE, t_ns, b'{"active":[]}')
+            return
         self._json(
             TOPIC_ACTIVE,
             t_ns,

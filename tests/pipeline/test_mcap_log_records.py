@@ -102,3 +102,27 @@ def test_views_are_drawn_every_n_frames_while_records_are_logged_every_frame(tmp
 def test_views_every_frames_is_validated(tmp_path, bad):
     with pytest.raises(ConfigError, match="views_every_frames"):
         McapLogger(tmp_path / "run.mcap", views_every_frames=bad)
+
+
+def test_images_get_chunks_of_their_own(tmp_path):
+    """A reader of the record channels never has to decompress a JPEG: no chunk mixes an image
+    with other messages, and every record still reads back in order."""
+    from mcap.reader import make_reader
+
+    path = tmp_path / "run.mcap"
+    with McapLogger(path, arena=ARENA, max_chunk_frames=3) as log:
+        for f in range(12):
+            t = f * 66_666_667
+            if f % 4 == 0:
+                log.log_image(t, bytes(range(256)) * 40, f)
+            log.log_detections(t, f, [Detection(f, t, "red", (300.0, 200.0), (0.1, 0.3), 144.0)])
+            log.log_tracks(t, f, [Track(f, t, 0, "red", (0.1, 0.3), (0.0, 0.0), True, 0.01)])
+            log.log_active(t, [])
+    with open(path, "rb") as fh:
+        summary = make_reader(fh).get_summary()
+    image_cid = next(c.id for c in summary.channels.values() if c.topic == "/camera/image")
+    with_images = [ci for ci in summary.chunk_indexes if image_cid in ci.message_index_offsets]
+    assert len(with_images) == 3
+    assert all(list(ci.message_index_offsets) == [image_cid] for ci in with_images)
+    assert [m.frame for m in read_log(path, topics=[TOPIC_TRACKS])] == list(range(12))
+    assert [m.frame for m in read_log(path, topics=["/camera/image"])] == [0, 4, 8]
