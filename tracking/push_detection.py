@@ -63,6 +63,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import Enum
 from itertools import islice
@@ -109,6 +110,48 @@ class SpeedSample:
         return math.hypot(*self.v_mps)
 
 
+def pairwise_sum(values: Sequence[float]) -> float:
+    """Sum of the (n,) values in numpy's order (pairwise over blocks of 128, eight running sums
+    within a block), so equal to `np.sum` bit for bit: the few-sample windows of the per-frame
+    step are summed in plain floats without changing the results of the array computation."""
+    return _pairwise(values, 0, len(values))
+
+
+def _pairwise(a: Sequence[float], lo: int, n: int) -> float:
+    if n < 8:
+        total = -0.0
+        for i in range(lo, lo + n):
+            total += a[i]
+        return total
+    if n <= 128:
+        r0, r1, r2, r3, r4, r5, r6, r7 = (a[i] for i in range(lo, lo + 8))
+        i, stop = lo + 8, lo + n - n % 8
+        while i < stop:
+            r0 += a[i]
+            r1 += a[i + 1]
+            r2 += a[i + 2]
+            r3 += a[i + 3]
+            r4 += a[i + 4]
+            r5 += a[i + 5]
+            r6 += a[i + 6]
+            r7 += a[i + 7]
+            i += 8
+        total = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+        for j in range(i, lo + n):
+            total += a[j]
+        return total
+    half = n // 2
+    half -= half % 8
+    return _pairwise(a, lo, half) + _pairwise(a, lo + half, n - half)
+
+
+def median(values: list[float]) -> float:
+    """numpy's median of the (n,) values, n >= 1: the middle one, or the mean of the two middle ones."""
+    v = sorted(values)
+    mid = len(v) // 2
+    return v[mid] if len(v) % 2 else (v[mid - 1] + v[mid]) / 2.0
+
+
 class TimeMeans:
     """Means of windows of times, shared by the boxes of one detector.
 
@@ -129,7 +172,7 @@ class TimeMeans:
         if mean is None:
             if len(self._by_window) >= self._max_windows:
                 self._by_window.clear()
-            mean = self._by_window[key] = float(np.fromiter(key, dtype=float, count=len(key)).mean())
+            mean = self._by_window[key] = pairwise_sum(key) / len(key)
         return mean
 
 
@@ -205,13 +248,18 @@ class WindowSpeed:
         if not self._slope_due:
             return
         self._slope_due = False
-        n = len(self._t)
-        t = np.fromiter(self._t, dtype=float, count=n)  # (n,)
-        xy = np.column_stack((np.fromiter(self._x, dtype=float, count=n), np.fromiter(self._y, dtype=float, count=n)))
-        tc = t - self.t_s
-        # slope = sum(tc * (xy - mean)) / sum(tc^2)   (ordinary least squares)
-        v = (tc[:, None] * (xy - np.array((self.x_m, self.y_m)))).sum(axis=0) / float((tc**2).sum())
-        self._v = (float(v[0]), float(v[1]))
+        t_mean, x_mean, y_mean = self.t_s, self.x_m, self.y_m
+        # slope = sum(tc * (xy - mean)) / sum(tc^2)   (ordinary least squares); the numerators
+        # summed in order and the denominator pairwise, as numpy sums the (n,2) and (n,) arrays.
+        sx = sy = 0.0
+        tc2 = []
+        for t, x, y in zip(self._t, self._x, self._y, strict=True):
+            tc = t - t_mean
+            sx += tc * (x - x_mean)
+            sy += tc * (y - y_mean)
+            tc2.append(tc * tc)
+        den = pairwise_sum(tc2)
+        self._v = (sx / den, sy / den)
 
 
 @dataclass(frozen=True, slots=True)
@@ -355,10 +403,8 @@ class RestWindow:
         if self._rest_xy is None:
             assert self._rest_span is not None, "no window found at rest yet"
             start, end = (k - self._first for k in self._rest_span)
-            x = np.fromiter(islice(self._x, start, end), dtype=float, count=end - start)
-            y = np.fromiter(islice(self._y, start, end), dtype=float, count=end - start)
-            med = np.median(np.column_stack((x, y)), axis=0)
-            self._rest_span, self._rest_xy = None, (float(med[0]), float(med[1]))
+            self._rest_span = None
+            self._rest_xy = (median(list(islice(self._x, start, end))), median(list(islice(self._y, start, end))))
         return self._rest_xy
 
     # -- internals -----------------------------------------------------------------------------
@@ -411,33 +457,35 @@ class RestWindow:
 
         Without `arrival`, t_since_s is left NaN. Re-centres the at-rest bound on the median.
         """
-        n = len(self._t)
+        # Plain floats: the window holds tens of positions, too few for numpy's call overhead to pay.
         k = k0 - self._first
-        xy = np.column_stack(
-            (np.fromiter(self._x, dtype=float, count=n), np.fromiter(self._y, dtype=float, count=n))
-        )  # (n,2)
-        med = np.median(xy[k:], axis=0)
-        d = np.linalg.norm(xy - med, axis=1)  # (n,)
-        if not self._quantile_within(d[k:]) or window_drift_m(xy[k:]) > self.radius_m:
+        xs, ys = list(self._x), list(self._y)  # (n,) each
+        wx, wy = xs[k:], ys[k:]
+        mx, my = median(wx), median(wy)
+        d_win = [math.sqrt((x - mx) * (x - mx) + (y - my) * (y - my)) for x, y in zip(wx, wy, strict=True)]
+        if not self._quantile_within(d_win) or _drift_m(wx, wy) > self.radius_m:
             return None
-        med_xy = (float(med[0]), float(med[1]))
+        med_xy = (mx, my)
+        core_m = self._core_m
         self._ref = med_xy
-        self._far = deque((np.flatnonzero(d[k:] > self._core_m) + k0).tolist())
+        self._far = deque(k0 + i for i, d in enumerate(d_win) if d > core_m)
         self._rest_span, self._rest_xy = None, med_xy
         if not arrival:
             return Rest(math.nan, med_xy)
-        t = np.fromiter(self._t, dtype=float, count=n)  # (n,)
-        return Rest(float(t[_arrival_index(d, k, self.radius_m, t, self.min_rest_s)]), med_xy)
+        d = [math.sqrt((x - mx) * (x - mx) + (y - my) * (y - my)) for x, y in zip(xs[:k], ys[:k], strict=True)]
+        t = list(self._t)
+        return Rest(t[_arrival_index(d + d_win, k, self.radius_m, t, self.min_rest_s)], med_xy)
 
-    def _quantile_within(self, d: np.ndarray) -> bool:
+    def _quantile_within(self, d: list[float]) -> bool:
         """quantile(d, 1 - outlier_frac) <= radius_m, d (n,); counts decide unless a neighbour is at the radius."""
-        n = d.shape[0]
+        n = len(d)
         lo = math.floor((n - 1) * (1.0 - self.outlier_frac))
-        if int(np.count_nonzero(d <= self.radius_m * (1.0 - 1e-9))) >= min(lo + 2, n):
+        inner_m, outer_m = self.radius_m * (1.0 - 1e-9), self.radius_m * (1.0 + 1e-9)
+        if sum(1 for v in d if v <= inner_m) >= min(lo + 2, n):
             return True
-        if int(np.count_nonzero(d <= self.radius_m * (1.0 + 1e-9))) <= lo:
+        if sum(1 for v in d if v <= outer_m) <= lo:
             return False
-        return float(np.quantile(d, 1.0 - self.outlier_frac)) <= self.radius_m
+        return float(np.quantile(np.asarray(d), 1.0 - self.outlier_frac)) <= self.radius_m
 
     def _plain_rest(self, min_rest_s: float) -> Rest | None:
         """The rest test computed directly over the whole window."""
@@ -473,22 +521,26 @@ def _third(n: int) -> int:
 def window_drift_m(xy_m: np.ndarray) -> float:
     """Net displacement (m) across a window of positions: the distance between the coordinate-wise
     medians of its first and last max(1, n // 3) positions; xy_m (n,2), oldest first, n >= 1."""
-    p = _third(xy_m.shape[0])
-    (x0, y0), (x1, y1) = np.median(np.stack((xy_m[:p], xy_m[-p:])), axis=1).tolist()  # (2,p,2) -> (2,2)
-    return math.hypot(x1 - x0, y1 - y0)
+    return _drift_m(xy_m[:, 0].tolist(), xy_m[:, 1].tolist())
 
 
-def _arrival_index(d: np.ndarray, k0: int, radius_m: float, t_s: np.ndarray, max_excursion_s: float) -> int:
+def _drift_m(x_m: list[float], y_m: list[float]) -> float:
+    """`window_drift_m` of the positions with coordinates x_m (n,), y_m (n,)."""
+    p = _third(len(x_m))
+    return math.hypot(median(x_m[-p:]) - median(x_m[:p]), median(y_m[-p:]) - median(y_m[:p]))
+
+
+def _arrival_index(d: Sequence[float], k0: int, radius_m: float, t_s: Sequence[float], max_excursion_s: float) -> int:
     """Index of the arrival at rest: d (n,) distances to the rest position, k0 the rest window's
     start, t_s (n,) the samples' times (s)."""
     # Arrival: just after the last position, before the rest window, that lay outside the radius.
     # The tolerated outliers may include the tail of the arrival at the window's start: skip
     # that run too, so the end is not dated early by up to outlier_frac * min_rest_s.
-    k_arrive = _settled_index(t_s[:k0], d[:k0] > radius_m, max_excursion_s)
-    return k_arrive + int(np.argmax(d[k_arrive:] <= radius_m))
+    k_arrive = _settled_index(t_s[:k0], [v > radius_m for v in d[:k0]], max_excursion_s)
+    return next((k for k in range(k_arrive, len(d)) if d[k] <= radius_m), k_arrive)
 
 
-def _settled_index(t_s: np.ndarray, far: np.ndarray, max_excursion_s: float) -> int:
+def _settled_index(t_s: Sequence[float], far: Sequence[bool], max_excursion_s: float) -> int:
     """First index after which the positions stay near, brief excursions excepted.
 
     t_s (n,) times, far (n,) bool: the position lies outside the rest radius. A far run that
@@ -498,21 +550,23 @@ def _settled_index(t_s: np.ndarray, far: np.ndarray, max_excursion_s: float) -> 
     cannot be pushed away and back onto the same spot that fast. The run of near samples before
     such an excursion belongs to the rest.
     """
-    n = far.shape[0]
-    far_idx = np.flatnonzero(far)
-    if len(far_idx) == 0:
-        return 0
-    k = int(far_idx[-1]) + 1  # first sample after the last far one
-    while k < n:
-        start = k - 1
+    n = len(far)
+    k = _after_last_far(far, n)
+    while 0 < k < n:
+        start = k - 1  # first sample of the far run that ends at k
         while start > 0 and far[start - 1]:
             start -= 1
         if start == 0 or t_s[k] - t_s[start - 1] > max_excursion_s:
             break
-        before = np.flatnonzero(far[:start])
-        k = int(before[-1]) + 1 if len(before) else 0
-        if k == 0:
-            break
+        k = _after_last_far(far, start)
+    return k
+
+
+def _after_last_far(far: Sequence[bool], stop: int) -> int:
+    """Index just after the last True of far[:stop], 0 if none."""
+    k = stop
+    while k > 0 and not far[k - 1]:
+        k -= 1
     return k
 
 
@@ -540,7 +594,7 @@ def raw_arrival_s(
     far = np.linalg.norm(xy_m - np.asarray(rest_xy_m), axis=1) > radius_m
     if far[-1]:
         return None
-    return float(t_s[_settled_index(t_s, far, max_excursion_s)])
+    return float(t_s[_settled_index(t_s.tolist(), far.tolist(), max_excursion_s)])
 
 
 def _ns(t_s: float) -> int:
