@@ -63,7 +63,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from enum import Enum
 from itertools import islice
@@ -209,19 +209,25 @@ class WindowSpeed:
 
     def push(self, t_s: float, x_m: float, y_m: float) -> bool:
         """Add a visible position; True when a new estimate (`t_s`, `x_m`, `y_m`, `velocity()`) is ready."""
-        t = self._t
+        t, x, y = self._t, self._x, self._y
         cut_s = t_s - self.window_s - 1e-9
-        if self._slope_due and not self._estimates_after(t_s, cut_s):
-            self._take_slope()  # the window changes without a new estimate: the old one's slope stays readable
         t.append(t_s)
-        self._x.append(x_m)
-        self._y.append(y_m)
-        while t and t[0] < cut_s:
-            t.popleft()
-            self._x.popleft()
-            self._y.popleft()
+        x.append(x_m)
+        y.append(y_m)
+        gone: list[tuple[float, float, float]] = []  # evicted (t, x, y), kept while the last slope is due
+        while t[0] < cut_s:
+            sample = (t.popleft(), x.popleft(), y.popleft())
+            if self._slope_due:
+                gone.append(sample)
         n = len(t)
         if n < 2 or t[-1] - t[0] < 0.5 * self.window_s:
+            if self._slope_due:
+                # The window changed without a new estimate: the last one's slope stays readable,
+                # taken over its own samples (those evicted now and all but the newest).
+                kept = range(n - 1)
+                self._set_slope([*(g[0] for g in gone), *(t[i] for i in kept)],
+                                [*(g[1] for g in gone), *(x[i] for i in kept)],
+                                [*(g[2] for g in gone), *(y[i] for i in kept)])
             return False
         self.t_s = self._means.mean(t)
         # Sequential sums: bit for bit numpy's mean over axis 0 of the (n,2) positions.
@@ -235,25 +241,19 @@ class WindowSpeed:
         self._take_slope()
         return self._v
 
-    def _estimates_after(self, t_s: float, cut_s: float) -> bool:
-        """Whether adding a sample at `t_s` (evicting those before `cut_s`) gives an estimate."""
-        t = self._t
-        i = 0
-        while i < len(t) and t[i] < cut_s:
-            i += 1
-        oldest_s = t[i] if i < len(t) else t_s
-        return len(t) - i + 1 >= 2 and not t_s - oldest_s < 0.5 * self.window_s
-
     def _take_slope(self) -> None:
-        if not self._slope_due:
-            return
+        if self._slope_due:
+            self._set_slope(self._t, self._x, self._y)
+
+    def _set_slope(self, t_s: Iterable[float], x_m: Iterable[float], y_m: Iterable[float]) -> None:
+        """The last estimate's velocity from its window's samples: (n,) times, x and y each."""
         self._slope_due = False
         t_mean, x_mean, y_mean = self.t_s, self.x_m, self.y_m
         # slope = sum(tc * (xy - mean)) / sum(tc^2)   (ordinary least squares); the numerators
         # summed in order and the denominator pairwise, as numpy sums the (n,2) and (n,) arrays.
         sx = sy = 0.0
         tc2 = []
-        for t, x, y in zip(self._t, self._x, self._y, strict=True):
+        for t, x, y in zip(t_s, x_m, y_m, strict=True):
             tc = t - t_mean
             sx += tc * (x - x_mean)
             sy += tc * (y - y_mean)
@@ -312,7 +312,6 @@ class RestWindow:
         self._t: deque[float] = deque()
         self._x: deque[float] = deque()
         self._y: deque[float] = deque()
-        self._after_gap: deque[bool] = deque()  # True: a hidden spell lies between this and the previous
         self._dt: deque[float] = deque()  # visible time since the previous sample (0 across a hidden spell)
         self._first = 0  # absolute index of the oldest kept sample
         self._backward = -1  # absolute index of the newest sample dated before its predecessor
@@ -339,7 +338,6 @@ class RestWindow:
         self._t.append(t_s)
         self._x.append(x)
         self._y.append(y)
-        self._after_gap.append(after_gap)
         self._dt.append(dt)
         if self._ref is not None:
             dx, dy = x - self._ref[0], y - self._ref[1]
@@ -355,7 +353,6 @@ class RestWindow:
             self._t.popleft()
             self._x.popleft()
             self._y.popleft()
-            self._after_gap.popleft()
             self._dt.popleft()
             self._first += 1
 
@@ -493,8 +490,7 @@ class RestWindow:
         if n < 3:
             return None
         t = np.fromiter(self._t, dtype=float, count=n)  # (n,)
-        dt = np.diff(t)
-        dt[np.fromiter(self._after_gap, dtype=bool, count=n)[1:]] = 0.0
+        dt = np.fromiter(islice(self._dt, 1, None), dtype=float, count=n - 1)  # t[k+1] - t[k], 0 across a gap
         visible_s = np.concatenate((np.cumsum(dt[::-1])[::-1], [0.0]))  # (n,) visible time from sample k to now
         first = np.flatnonzero(visible_s >= min_rest_s - 1e-9)
         if len(first) == 0:
