@@ -321,6 +321,7 @@ class RestWindow:
         self._visible_after_k0_s = 0.0  # visible time from sample k0 to the newest
         # The at-rest bound: samples farther than core from the reference point.
         self._core_m = radius_m / (1.0 + math.sqrt(2.0)) * (1.0 - 1e-9)
+        self._core2_m2 = self._core_m * self._core_m
         self._ref: tuple[float, float] | None = None
         self._far: deque[int] = deque()  # absolute indices
         # The window last found at rest, [start, end) absolute; its median once computed.
@@ -329,31 +330,33 @@ class RestWindow:
 
     def add(self, t_s: float, xy_m: tuple[float, float], *, after_gap: bool) -> None:
         x, y = xy_m
-        index = self._first + len(self._t)
-        dt = 0.0 if after_gap or not self._t else t_s - self._t[-1]
+        t, dts = self._t, self._dt
+        index = self._first + len(t)
+        dt = 0.0 if after_gap or not t else t_s - t[-1]
         if dt < 0.0:
             self._backward = index
             self._k0 = None
         self._visible_after_k0_s += dt
-        self._t.append(t_s)
+        t.append(t_s)
         self._x.append(x)
         self._y.append(y)
-        self._dt.append(dt)
-        if self._ref is not None:
-            dx, dy = x - self._ref[0], y - self._ref[1]
-            if dx * dx + dy * dy > self._core_m * self._core_m:
+        dts.append(dt)
+        ref = self._ref
+        if ref is not None:
+            dx, dy = x - ref[0], y - ref[1]
+            if dx * dx + dy * dy > self._core2_m2:
                 self._far.append(index)
         cut_s = t_s - self.horizon_s - 1e-9
-        while self._t[0] < cut_s:
+        while t[0] < cut_s:
             if self._rest_span is not None and self._rest_span[0] == self._first:
                 self.rest_xy_m()  # its first sample is about to go
             if self._k0 == self._first:
                 self._k0 += 1
-                self._visible_after_k0_s -= self._dt[1]
-            self._t.popleft()
+                self._visible_after_k0_s -= dts[1]
+            t.popleft()
             self._x.popleft()
             self._y.popleft()
-            self._dt.popleft()
+            dts.popleft()
             self._first += 1
 
     def rest(self, min_rest_s: float | None = None) -> Rest | None:
@@ -386,8 +389,9 @@ class RestWindow:
             while self._far and self._far[0] < k0:
                 self._far.popleft()
             far, n = self._far, end - k0
-            m, p = len(far), _third(n)
-            if m == 0 or (m < self._beyond_quantile(n) and 2 * m < n and far[0] >= k0 + p and far[-1] < end - p):
+            m = len(far)
+            if m == 0 or (m < self._beyond_quantile(n) and 2 * m < n and far[0] >= k0 + _third(n)
+                          and far[-1] < end - _third(n)):
                 # The newest position is an inlier: within core of c, so within radius_m of the median.
                 self._rest_span, self._rest_xy = (k0, end), None
                 return RestCheck.AT_REST_NEAR
@@ -647,9 +651,11 @@ class PushHysteresis:
                 if t_s - t_prev > p.speed_window_s:
                     self._speed.clear()
         self._last_visible = (t_s, xy_m)
-        self._raw.append((t_s, xy_m))
-        while self._raw[0][0] < t_s - self._window.horizon_s - 1e-9:
-            self._raw.popleft()
+        raw = self._raw
+        raw.append(self._last_visible)
+        cut_s = t_s - self._window.horizon_s - 1e-9
+        while raw[0][0] < cut_s:
+            raw.popleft()
         speed = self._speed
         if not speed.push(t_s, xy_m[0], xy_m[1]):
             return None
