@@ -56,7 +56,9 @@ simulated trials, so the per-frame step avoids the median and quantile of the re
 whenever a bound decides it (`RestWindow.check`), keeps running windows instead of
 rebuilding arrays, and takes the velocity slope only when it is read. The shortcuts give
 the verdicts, positions and times of the plain computation (`RestWindow.rest` with an
-explicit `min_rest_s` is that computation).
+explicit `min_rest_s` is that computation). Windows of tens of samples are summed, sorted and
+measured in plain floats, in numpy's summation order (`pairwise_sum`, `median`): at that size
+numpy's call overhead dominates, and the floats come out the same.
 """
 
 from __future__ import annotations
