@@ -7,7 +7,9 @@ default rate (one JPEG per observation: what a user re-running the video pays). 
 replayed from its detections; a line per run gives the ratio of the wall times (target: replay
 at least 20x faster) and whether the replay's outputs equal the run's: the CSV files byte for
 byte and the MCAP record channels message for message. The replay's own per-frame cost is
-printed too: it does not depend on the frame size, the video's does. With `--repeat N` each
+printed too: it does not depend on the frame size, the video's does. The ratio of CPU times is
+printed beside the wall-clock one: it is not skewed by other programs sharing the machine
+(process decodes with several threads, so it can exceed the wall-clock ratio). With `--repeat N` each
 time is the fastest of N runs (the machine may be busy); a short run of both is made first, so
 that imports and first-call set-up are charged to neither.
 """
@@ -42,24 +44,27 @@ def bench(*, seconds: float, size: tuple[int, int], fps: float, seed: int, repea
         replay_log(tmp / "warm" / "run.mcap", start="detections", out_dir=tmp / "warm_replay", quiet=True)
         for images, log_images_every in (("no images", 0), ("images", None)):
             run_dir, replay_dir = tmp / f"run_{log_images_every}", tmp / f"replay_{log_images_every}"
-            t_full = _best(repeat, lambda d=run_dir, e=log_images_every: process_video(
+            t_full, cpu_full = _best(repeat, lambda d=run_dir, e=log_images_every: process_video(
                 video, out_dir=d, log_images_every=e, progress=False, force=True))
-            t_replay = _best(repeat, lambda d=run_dir, r=replay_dir: replay_log(
+            t_replay, cpu_replay = _best(repeat, lambda d=run_dir, r=replay_dir: replay_log(
                 d / "run.mcap", start="detections", out_dir=r, quiet=True, force=True))
             results.append({
                 "images": images, "frames": n, "process_s": t_full, "replay_s": t_replay,
-                "speedup": t_full / t_replay, "identical": _same_outputs(run_dir, replay_dir),
+                "speedup": t_full / t_replay, "cpu_speedup": cpu_full / cpu_replay,
+                "identical": _same_outputs(run_dir, replay_dir),
             })
     return results
 
 
-def _best(repeat: int, job) -> float:
-    times = []
+def _best(repeat: int, job) -> tuple[float, float]:
+    """Fastest wall time and fastest CPU time (this process, all threads) of `repeat` runs, seconds."""
+    wall, cpu = [], []
     for _ in range(max(1, repeat)):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         job()
-        times.append(time.perf_counter() - t0)
-    return min(times)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return min(wall), min(cpu)
 
 
 def _same_outputs(a: Path, b: Path) -> bool:
@@ -106,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
                 f"replay-from-detections vs process ({r['frames']} frames {w}x{h}, {r['images']}): "
                 f"process {r['process_s']:.2f} s, replay {r['replay_s']:.2f} s "
                 f"({1e3 * r['replay_s'] / max(r['frames'], 1):.2f} ms/frame) -> {r['speedup']:.1f}x faster "
-                f"(target >= 20x); outputs identical: {r['identical']}",
+                f"(target >= 20x; CPU time {r['cpu_speedup']:.1f}x); outputs identical: {r['identical']}",
                 flush=True,
             )
     return 0
