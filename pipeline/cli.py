@@ -98,6 +98,7 @@ def cmd_process(args: argparse.Namespace) -> int:
         force=args.force,
         write_mcap=not args.no_mcap,
         log_images_every=args.log_images,
+        log_views_every=args.log_views,
         rerun_spawn=args.rerun,
         rrd_path=args.rrd,
         truth_path=args.truth,
@@ -249,6 +250,14 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="N",
         help="log every Nth frame's image to the MCAP log (default: one per observation; 0: none)",
+    )
+    p.add_argument(
+        "--log-views",
+        type=int,
+        default=None,
+        metavar="N",
+        help="draw the Foxglove views (image annotations, world scene) every Nth frame "
+        "(default: on the logged images; one per observation without images)",
     )
     p.add_argument("--no-mcap", action="store_true", help="do not write run.mcap")
     p.add_argument("--rerun", action="store_true", help="stream live to a spawned rerun viewer")

@@ -25,7 +25,7 @@ from pipeline.model_io import load_model, model_identity
 from pipeline.outputs import prepare_out_dir
 from pipeline.records import NS_PER_S, ArenaCalibration, IntentEstimate
 from pipeline.report import format_segments, label_segments, plot_timeline
-from pipeline.sinks import RunSinks
+from pipeline.sinks import RunSinks, views_every_for
 from pipeline.video import VideoFrameSizeChanged, probe_video, read_frames
 
 CALIBRATION_S = 2.0
@@ -101,6 +101,7 @@ def process_video(
     force: bool = False,
     write_mcap: bool = True,
     log_images_every: int | None = None,
+    log_views_every: int | None = None,
     rerun_spawn: bool = False,
     rrd_path: Path | None = None,
     truth_path: Path | None = None,
@@ -114,6 +115,10 @@ def process_video(
         raise BoxIntentError(f"--arena-radius-m must be in [0.3, 20] metres, got {arena_radius_m}")
     if max_frames is not None and max_frames < 1:
         raise BoxIntentError(f"--max-frames must be >= 1, got {max_frames}")
+    if log_images_every is not None and log_images_every < 0:
+        raise BoxIntentError(f"--log-images must be >= 0, got {log_images_every}")
+    if log_views_every is not None and log_views_every < 1:
+        raise BoxIntentError(f"--log-views must be >= 1, got {log_views_every}")
     if rerun_spawn and rrd_path is not None:
         raise BoxIntentError("--rerun and --rrd exclude each other: stream live or save a recording")
     if rerun_spawn:
@@ -131,12 +136,16 @@ def process_video(
     detector = BoxDetector(config.detection, arena)
     stages = DownstreamStages(config, arena_radius_m=arena_radius_m, model=model)
     if log_images_every is None:
-        log_images_every = max(1, int(round(info.fps / config.features.rate_hz)))
+        log_images_every = views_every_for(info.fps, config.features.rate_hz)
+    if log_views_every is None:
+        # Annotations are drawn on the logged images; with images off, once per observation.
+        log_views_every = log_images_every or views_every_for(info.fps, config.features.rate_hz)
     summary = RunSummary(fps=info.fps, arena=arena)
     sinks = RunSinks(
         out_dir,
         write_mcap=write_mcap,
         log_images_every=log_images_every,
+        views_every_frames=log_views_every,
         rerun_spawn=rerun_spawn,
         rrd_path=rrd_path,
         run_info={"command": "process", "video": str(video), "arena_radius_m": arena_radius_m, "fps": info.fps},

@@ -183,3 +183,40 @@ def test_replay_with_a_changed_config_changes_the_outputs(processed_short_scene,
                      "--config", str(cfg))
     assert result.returncode == 0, result.stderr
     assert (out / "pushes.csv").read_bytes() != (processed_short_scene / "pushes.csv").read_bytes()
+
+
+# --- log rates ------------------------------------------------------------------------------------
+
+
+def _frames_on(run: Path, topic: str) -> list[int]:
+    from pipeline.mcap_log import read_log
+
+    return sorted({m.frame for m in read_log(run / "run.mcap", topics=[topic])})
+
+
+@pytest.mark.parametrize(
+    ("flags", "images_every", "views_every"),
+    [(("--log-images", "4"), 4, 4), (("--log-images", "0", "--log-views", "5"), None, 5)],
+)
+def test_views_are_drawn_on_the_logged_images_or_at_their_own_rate(
+    flags, images_every, views_every, short_scene, tmp_path
+):
+    from pipeline.mcap_log import TOPIC_ANNOTATIONS, TOPIC_IMAGE, TOPIC_TRACKS
+
+    out = tmp_path / "run"
+    result = run_cli("process", str(short_scene / "scene.mp4"), "--out", str(out), "--quiet", "--max-frames", "40",
+                     *flags)
+    assert result.returncode == 0, result.stderr
+    tracked = _frames_on(out, TOPIC_TRACKS)
+    assert tracked == list(range(40))  # records are logged every frame whatever the view rate
+    views = _frames_on(out, TOPIC_ANNOTATIONS)
+    assert views == [f for f in range(40) if f % views_every == 0]
+    images = _frames_on(out, TOPIC_IMAGE)
+    assert images == ([] if images_every is None else views)
+
+
+def test_bad_log_rates_are_one_line_errors(short_scene, tmp_path):
+    for flags in (("--log-views", "0"), ("--log-images", "-2")):
+        result = run_cli("process", str(short_scene / "scene.mp4"), "--out", str(tmp_path / flags[0][2:]), *flags)
+        assert result.returncode != 0
+        assert "Traceback" not in result.stderr and flags[0] in result.stderr
