@@ -1,14 +1,23 @@
 """Perception quality across recording conditions: render a suite of synthetic scenes, run
 calibration + detection + tracking + push detection on each video and score it.
 
-    python -m tools.eval_perception CACHE_DIR [--only NAME ...] [--jobs 2] [--scenes 1]
-                                    [--out-csv FILE] [--out-md FILE] [--save-failures]
+    python -m tools.eval_perception CACHE_DIR [--suite default|envelope] [--only NAME ...] [--jobs 2]
+                                    [--scenes 1] [--out-csv FILE] [--out-md FILE] [--save-failures]
 
 Scenes are rendered once into `CACHE_DIR/<condition>_<i>/` (truth.json + scene.mp4) and reused
 while their description (`condition.json`) is unchanged. Per condition the table gives MOTA,
 IDF1, identity switches, the mean position error as a fraction of the arena radius and push
 precision / recall / F1 (`tracking.evaluation.score_tracks`), then the mean and the worst row.
 Seeds start at 9100 so that no scene repeats one used by the tests.
+
+The `envelope` suite (seeds from 9600, so it shares no scene with the default suite) walks the
+edges of the recordings the project must handle, one at a time: beige floor, a wall lighter
+than the floor, boxes without outline, strong floor texture, dark and bright exposure with box
+saturation and value at their lowest, hues at exactly +-10 degrees of nominal, bare and sleeved
+arms, the largest person, 10 fps at 1920x1080 and 30 fps at 320x240, MJPG `.avi` input, the
+lighting gradient at +-25 % with a strong vignette, a surround close to the wall's shade (dark
+and bright), a thin wall; then two scenes that combine the worst of these. The table also gives
+the calibration error (centre offset plus radius error of the found floor circle, % of radius).
 """
 
 from __future__ import annotations
@@ -25,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 SEED_BASE = 9100
+ENVELOPE_SEED_BASE = 9600
 
 
 @dataclass(frozen=True)
@@ -38,6 +48,10 @@ class Condition:
     radius_m: float = 1.5
     goals: int = 2
     render: dict = field(default_factory=dict)  # RenderParams field -> value
+    video_suffix: str = ".mp4"  # ".mp4" (mp4v) or ".avi" (MJPG)
+    # Every box's hue at exactly +- RenderParams.hue_jitter_deg from nominal (sign per box)
+    # instead of uniform within it.
+    hue_at_edge: bool = False
 
 
 HARSH = {"light_gradient": 0.25, "vignette": 0.25, "noise_std": 8.0, "hue_jitter_deg": 10.0, "jpeg_quality": 40}
@@ -71,6 +85,69 @@ def default_conditions() -> list[Condition]:
     ]
 
 
+# Envelope colours (b, g, r): a beige floor, a wall lighter than a grey floor, surrounds close
+# to a dark and to a light wall's shade.
+BEIGE_FLOOR = (168, 196, 214)
+LIGHT_WALL = (222, 226, 230)
+EDGE = {"light_gradient": 0.25, "vignette": 0.3, "noise_std": 6.0, "jpeg_quality": 50}
+
+
+def envelope_conditions() -> list[Condition]:
+    """One envelope edge per condition, then two combined worst cases (see the module notes)."""
+    dark = {"floor_bgr": (112, 116, 120), "wall_bgr": (52, 54, 56), "outside_bgr": (24, 25, 26),
+            "val_range": (0.4, 0.45), "sat_range": (0.5, 0.55)}
+    bright = {"floor_bgr": (214, 220, 226), "wall_bgr": (130, 134, 138), "outside_bgr": (70, 72, 74),
+              "val_range": (0.95, 1.0), "sat_range": (0.5, 0.55)}
+    return [
+        Condition("beige_floor", render={"floor_bgr": BEIGE_FLOOR, "wall_bgr": (100, 118, 130)}),
+        Condition("wall_lighter", render={"wall_bgr": LIGHT_WALL, "outside_bgr": (60, 60, 60)}),
+        Condition("no_outline", render={"outline_px": 0}),
+        Condition("strong_texture", render={"floor_texture_std": 10.0}),
+        Condition("dark_exposure", render=dark),
+        Condition("bright_exposure", render=bright),
+        Condition("hue_edge", counts=(4, 4, 4), hue_at_edge=True, render={"hue_jitter_deg": 10.0}),
+        Condition("arms_skin", render={"arms": "skin"}),
+        Condition("arms_sleeve", render={"arms": "sleeve"}),
+        Condition("big_person", render={"person_scale": 0.5, "person_depth_ratio": 0.8}),
+        Condition("full_1920x1080@10", size=(1920, 1080), fps=10.0),
+        Condition("small_320x240@30", size=(320, 240), fps=30.0),
+        Condition("avi_mjpg", video_suffix=".avi"),
+        Condition("light_edge", render={"light_gradient": 0.25, "vignette": 0.3}),
+        Condition("outside_dark_near_wall", render={"wall_bgr": (70, 72, 74), "outside_bgr": (58, 60, 62)}),
+        Condition("outside_bright_near_wall", render={"wall_bgr": LIGHT_WALL, "outside_bgr": (236, 238, 240)}),
+        Condition("thin_wall", render={"wall_thickness_frac_r": 0.015}),
+        # Small boxes in pixels, uneven counts, off-centre, every appearance edge at once.
+        Condition(
+            "worst_small",
+            size=(320, 240),
+            fps=30.0,
+            counts=(5, 2, 4),
+            radius_m=2.0,
+            hue_at_edge=True,
+            render={**EDGE, "arena_radius_frac_h": 0.32, "arena_center_offset_frac": (0.3, -0.1),
+                    "floor_bgr": BEIGE_FLOOR, "wall_bgr": LIGHT_WALL, "outside_bgr": (236, 238, 240),
+                    "outline_px": 0, "floor_texture_std": 8.0, "hue_jitter_deg": 10.0,
+                    "val_range": (0.4, 0.5), "sat_range": (0.5, 0.6), "person_scale": 0.45, "arms": "sleeve"},
+        ),
+        # Large frames at a low rate through MJPG, dark exposure, a dark surround near the wall.
+        Condition(
+            "worst_large",
+            size=(1920, 1080),
+            fps=10.0,
+            counts=(2, 5, 3),
+            radius_m=0.8,
+            video_suffix=".avi",
+            hue_at_edge=True,
+            render={**EDGE, "arena_radius_frac_h": 0.48, "arena_center_offset_frac": (-0.2, 0.0),
+                    **dark, "wall_bgr": (70, 72, 74), "outside_bgr": (60, 62, 64), "floor_texture_std": 8.0,
+                    "hue_jitter_deg": 10.0, "person_scale": 0.5, "arms": "skin"},
+        ),
+    ]
+
+
+SUITES = {"default": (default_conditions, SEED_BASE), "envelope": (envelope_conditions, ENVELOPE_SEED_BASE)}
+
+
 def _render_params(cond: Condition):
     from recordings.render import RenderParams
 
@@ -79,27 +156,71 @@ def _render_params(cond: Condition):
 
 def _describe(cond: Condition, seed: int) -> dict:
     d = asdict(cond)
+    # Fields at their defaults are left out, so adding one does not invalidate cached scenes.
+    for name, default in (("video_suffix", ".mp4"), ("hue_at_edge", False)):
+        if d[name] == default:
+            del d[name]
     d["seed"] = seed
     return json.loads(json.dumps(d))
 
 
+def _edge_hue_renderer(truth, *, size: tuple[int, int], params, seed: int):
+    """A `SceneRenderer` whose boxes sit at exactly +- `params.hue_jitter_deg` from their nominal
+    hue (the sign drawn per box from `seed`), saturation and value drawn as usual."""
+    from recordings.render import BOX_HUE_DEG, SceneRenderer, _hsv_to_bgr, _scaled
+
+    class EdgeHueRenderer(SceneRenderer):
+        def _make_box_colours(self, rng):
+            fills = []
+            for box in self.truth.boxes:
+                sign = 1.0 if rng.random() < 0.5 else -1.0
+                hue = BOX_HUE_DEG[box.color] + sign * self.params.hue_jitter_deg
+                fills.append(_hsv_to_bgr(hue, rng.uniform(*self.params.sat_range), rng.uniform(*self.params.val_range)))
+            return tuple(fills), tuple(_scaled(c, 0.35) for c in fills)
+
+    return EdgeHueRenderer(truth, size=size, params=params, seed=seed)
+
+
+def _write_scene_video(truth, path: Path, cond: Condition, seed: int):
+    """Render `truth` into `path` as `cond` says -> the `VideoInfo` to store in the truth."""
+    import cv2
+
+    from recordings.render import VIDEO_CODECS, write_video
+    from recordings.truth import VideoInfo
+
+    params = _render_params(cond)
+    if not cond.hue_at_edge:
+        return write_video(truth, path, size=cond.size, fps=cond.fps, params=params, seed=seed, progress=False)
+    renderer = _edge_hue_renderer(truth, size=cond.size, params=params, seed=seed)
+    codec = VIDEO_CODECS[path.suffix.lower()]
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*codec), float(cond.fps), cond.size)
+    try:
+        for k in range(truth.n_frames):
+            writer.write(renderer.render(k))
+    finally:
+        writer.release()
+    return VideoInfo(file=path.name, width=cond.size[0], height=cond.size[1], fps=float(cond.fps),
+                     arena_px=renderer.arena_px)
+
+
 def ensure_scene(scene_dir: Path, cond: Condition, seed: int) -> Path:
     """Render `cond` with `seed` into `scene_dir` unless an identical scene is already there."""
-    from recordings.render import write_video
     from recordings.simulator import simulate_scene
     from recordings.truth import save_truth
 
     scene_dir = Path(scene_dir)
     desc_path = scene_dir / "condition.json"
     desc = _describe(cond, seed)
-    if desc_path.is_file() and (scene_dir / "truth.json").is_file() and (scene_dir / "scene.mp4").is_file():
+    video = scene_dir / f"scene{cond.video_suffix}"
+    if desc_path.is_file() and (scene_dir / "truth.json").is_file() and video.is_file():
         if json.loads(desc_path.read_text()) == desc:
             return scene_dir
     scene_dir.mkdir(parents=True, exist_ok=True)
+    for old in scene_dir.glob("scene.*"):
+        old.unlink()
     truth = simulate_scene(seed=seed, goals=cond.goals, rate_hz=cond.fps, boxes_per_color=cond.counts,
                            arena_radius_m=cond.radius_m)
-    truth.video = write_video(truth, scene_dir / "scene.mp4", size=cond.size, fps=cond.fps,
-                              params=_render_params(cond), seed=seed, progress=False)
+    truth.video = _write_scene_video(truth, video, cond, seed)
     save_truth(truth, scene_dir / "truth.json")
     desc_path.write_text(json.dumps(desc, indent=1) + "\n")
     return scene_dir
@@ -114,6 +235,7 @@ class Row:
     idf1: float
     id_switches: int
     err_r: float
+    cal_err_r: float  # |found centre - true centre| + |found radius - true radius|, / true radius
     push_p: float
     push_r: float
     push_f1: float
@@ -129,13 +251,26 @@ def _run_one(args: tuple[Condition, int, str, bool]) -> Row:
 
     start = time.perf_counter()
     ensure_scene(Path(scene_dir), cond, seed)
-    truth, tracks, pushes = perceive_scene(Path(scene_dir), config=PipelineConfig.defaults())
+    config = PipelineConfig.defaults()
+    truth, tracks, pushes = perceive_scene(Path(scene_dir), config=config)
     s = score_tracks(truth, tracks, pushes, scene=scene_dir)
     if save_failures:
         write_diagnostics(Path(scene_dir), truth, tracks, pushes)
     return Row(cond.name, Path(scene_dir).name, s.frames, s.mota, s.idf1, s.id_switches, s.mean_pos_err_r,
-               s.push_precision, s.push_recall, s.push_f1, s.true_pushes, s.detected_pushes,
-               time.perf_counter() - start)
+               _calibration_error_r(Path(scene_dir), truth, config), s.push_precision, s.push_recall, s.push_f1,
+               s.true_pushes, s.detected_pushes, time.perf_counter() - start)
+
+
+def _calibration_error_r(scene_dir: Path, truth, config) -> float:
+    """Calibration error of the scene's video as the pipeline finds it, in true floor radii."""
+    from pipeline.process import calibrate
+    from pipeline.video import probe_video
+    from tracking.evaluation import scene_video
+
+    info = probe_video(scene_video(scene_dir))
+    arena = calibrate(info, arena_px=None, arena_radius_m=truth.arena_radius_m, config=config)
+    cx, cy, r = truth.video.arena_px
+    return (float(np.hypot(arena.cx_px - cx, arena.cy_px - cy)) + abs(arena.r_px - r)) / r
 
 
 def write_diagnostics(scene_dir: Path, truth, tracks, pushes) -> None:
@@ -178,26 +313,27 @@ def write_diagnostics(scene_dir: Path, truth, tracks, pushes) -> None:
     (scene_dir / "diagnostics.json").write_text(json.dumps(doc, indent=1) + "\n")
 
 
-HEADER = ("condition", "MOTA", "IDF1", "IDsw", "err %r", "push P", "push R", "push F1", "pushes t/d")
+HEADER = ("condition", "MOTA", "IDF1", "IDsw", "err %r", "cal %r", "push P", "push R", "push F1", "pushes t/d")
 
 
-def _cells(name: str, mota: float, idf1: float, idsw: float, err: float, p: float, r: float, f1: float,
-           pushes: str) -> tuple[str, ...]:
+def _cells(name: str, mota: float, idf1: float, idsw: float, err: float, cal: float, p: float, r: float,
+           f1: float, pushes: str) -> tuple[str, ...]:
     idsw_s = f"{idsw:.0f}" if float(idsw).is_integer() else f"{idsw:.2f}"
-    return (name, f"{mota:.3f}", f"{idf1:.3f}", idsw_s, f"{100 * err:.2f}", f"{p:.3f}", f"{r:.3f}", f"{f1:.3f}",
-            pushes)
+    return (name, f"{mota:.3f}", f"{idf1:.3f}", idsw_s, f"{100 * err:.2f}", f"{100 * cal:.2f}", f"{p:.3f}",
+            f"{r:.3f}", f"{f1:.3f}", pushes)
 
 
 def summary_rows(rows: list[Row]) -> list[tuple[str, ...]]:
     """Per-scene cells, then the mean and the worst value of each column."""
     out = [_cells(f"{r.condition}/{r.scene.rsplit('_', 1)[-1]}", r.mota, r.idf1, r.id_switches, r.err_r,
-                  r.push_p, r.push_r, r.push_f1, f"{r.true_pushes}/{r.detected_pushes}") for r in rows]
+                  r.cal_err_r, r.push_p, r.push_r, r.push_f1, f"{r.true_pushes}/{r.detected_pushes}") for r in rows]
     if rows:
         col = {k: np.array([getattr(r, k) for r in rows], dtype=float)
-               for k in ("mota", "idf1", "id_switches", "err_r", "push_p", "push_r", "push_f1")}
+               for k in ("mota", "idf1", "id_switches", "err_r", "cal_err_r", "push_p", "push_r", "push_f1")}
         out.append(_cells("mean", *(float(col[k].mean()) for k in col), ""))
         out.append(_cells("worst", col["mota"].min(), col["idf1"].min(), col["id_switches"].max(),
-                          col["err_r"].max(), col["push_p"].min(), col["push_r"].min(), col["push_f1"].min(), ""))
+                          col["err_r"].max(), col["cal_err_r"].max(), col["push_p"].min(), col["push_r"].min(),
+                          col["push_f1"].min(), ""))
     return out
 
 
@@ -216,14 +352,16 @@ def format_markdown(rows: list[Row]) -> str:
 
 
 def run_suite(cache_dir: Path, *, conditions: list[Condition], scenes: int = 1, jobs: int = 2,
-              save_failures: bool = False) -> list[Row]:
-    """Render (if needed) and score every condition's scenes; rows in condition order."""
+              save_failures: bool = False, seed_base: int = SEED_BASE) -> list[Row]:
+    """Render (if needed) and score every condition's scenes; rows in condition order.
+
+    Scene i of the c-th condition has seed `seed_base + 10 c + i`."""
     cache_dir = Path(cache_dir)
     cache_dir.mkdir(parents=True, exist_ok=True)
     work = []
     for ci, cond in enumerate(conditions):
         for i in range(scenes):
-            seed = SEED_BASE + 10 * ci + i
+            seed = seed_base + 10 * ci + i
             work.append((cond, seed, str(cache_dir / f"{cond.name}_{i}"), save_failures))
     # Largest videos first so the pool is not left waiting on one at the end.
     order = sorted(range(len(work)), key=lambda j: -work[j][0].size[0] * work[j][0].size[1] * work[j][0].fps)
@@ -241,6 +379,8 @@ def run_suite(cache_dir: Path, *, conditions: list[Condition], scenes: int = 1, 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("cache_dir", type=Path, help="folder for the rendered scenes (reused between runs)")
+    ap.add_argument("--suite", choices=sorted(SUITES), default="default",
+                    help="condition list: the project's usual conditions, or the recording envelope's edges")
     ap.add_argument("--only", nargs="*", default=None, help="condition names to run (default: all)")
     ap.add_argument("--scenes", type=int, default=1, help="scenes (seeds) per condition")
     ap.add_argument("--jobs", type=int, default=2)
@@ -249,7 +389,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--save-failures", action="store_true",
                     help="write diagnostics.json (missed / spurious pushes, id changes) in each scene folder")
     args = ap.parse_args(argv)
-    conditions = default_conditions()
+    make_conditions, seed_base = SUITES[args.suite]
+    conditions = make_conditions()
     if args.only:
         known = {c.name for c in conditions}
         unknown = sorted(set(args.only) - known)
@@ -259,7 +400,7 @@ def main(argv: list[str] | None = None) -> int:
         conditions = [c for c in conditions if c.name in args.only]
     start = time.perf_counter()
     rows = run_suite(args.cache_dir, conditions=conditions, scenes=args.scenes, jobs=args.jobs,
-                     save_failures=args.save_failures)
+                     save_failures=args.save_failures, seed_base=seed_base)
     print(format_table(rows))
     print(f"{len(rows)} scenes, {sum(r.frames for r in rows)} frames, {time.perf_counter() - start:.0f} s wall")
     out_csv = args.out_csv or args.cache_dir / "perception.csv"
