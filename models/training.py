@@ -1,7 +1,10 @@
 """Training the intent CRF (`boxintent train`): simulated position-level trials -> a saved model.
 
-The training scenes vary what the model must not depend on: arena radius (0.8-2.0 m) and the
-number of boxes of each colour (2-5, drawn per colour). Every trial is used twice, once with the
+The training scenes vary what the model must not depend on: arena radius (0.8-2.0 m), the
+number of boxes of each colour (2-5, drawn per colour) and the person (`draw_person`): how fast
+they walk and push, how often and how long they pause, how whimsically they pick the next box and
+how much their pushes curve, one person per trial over a plausible human range around the
+simulator's default person. Every trial is used twice, once with the
 exact positions and once with Gaussian position noise of a few tenths of a percent to one percent
 of the arena radius, roughly what detection and tracking add, so the push detector and the
 features see perception-like jitter during training too. Training seeds are kept apart from
@@ -22,6 +25,7 @@ from models.dataset import Sequence, sequence_from_truth
 from models.features import FeatureExtractor, FeatureParams
 from pipeline.config import PipelineConfig
 from pipeline.errors import BoxIntentError, ConfigError
+from recordings.simulator import SimParams
 
 DEFAULT_TRAIN_SEED = 1000
 DEFAULT_L2 = 1.0
@@ -33,22 +37,84 @@ NOISE_STD_RANGE_R = (0.003, 0.01)
 # A scene the simulator cannot plan is redrawn with the next sub-seed, at most this many times.
 MAX_SCENE_ATTEMPTS = 5
 
+# The simulated person, drawn per trial (`draw_person`) around the simulator's default person
+# (pushes at 0.2-0.5 m/s, walks at 0.6-1.2 m/s, pauses mid-push in a quarter of the pushes for
+# 0.3-1.5 s, 0.2-1.2 s between boxes). People differ from it by factors, not offsets, so each
+# behaviour is the default scaled by a factor drawn log-uniformly in a range that is symmetric
+# in log scale where nothing argues otherwise: push speed 1/2.5-2.5x (0.08-0.2 m/s for the
+# slowest, 0.5-1.25 m/s for the fastest), its acceleration with it, walk speed 1/2-1.5x, pause and
+# between-box times 1/3-3x. A push's speed and acceleration share one factor (a slow pusher also
+# starts slowly), with the acceleration's own spread on top.
+PUSH_SPEED_FACTOR_RANGE = (1 / 2.5, 2.5)
+PUSH_ACCEL_SPREAD_RANGE = (1 / 1.5, 1.5)  # on top of the push speed factor
+WALK_SPEED_FACTOR_RANGE = (1 / 2.0, 1.5)  # a brisk walk at 1.8 m/s at most
+PAUSE_FACTOR_RANGE = (1 / 3.0, 3.0)  # mid-push pause durations
+BETWEEN_BOXES_FACTOR_RANGE = (1 / 3.0, 3.0)  # pause before walking to the next box
+PAUSE_PROB_RANGE = (0.0, 0.6)  # chance that a push pauses midway (default 0.25)
+CHOICE_NOISE_RANGE = (0.1, 1.5)  # log-normal whim when picking the next box (default 0.35)
+CURVE_PROB_RANGE = (0.1, 0.8)  # chance that a clear push still curves (default 0.4)
+CURVE_DEV_FACTOR_RANGE = (1 / 2.5, 2.5)  # its largest bulge (default 6% of the push length)
+# The person is drawn from a stream of its own, so the scenes' seeds, radii and counts do not
+# depend on whether the person varies.
+_PERSON_STREAM = 1
+
 
 @dataclasses.dataclass(frozen=True, slots=True)
 class SceneSpec:
-    """One training scene: simulator seed, arena radius (m) and box counts (R, G, B)."""
+    """One training scene: simulator seed, arena radius (m), box counts (R, G, B), the augmented
+    copy's noise (arena radii) and the simulated person."""
 
     seed: int
     arena_radius_m: float
     boxes_per_color: tuple[int, int, int]
     noise_std_r: float
+    person: SimParams = SimParams()
 
 
-def scene_specs(*, trials: int, seed: int) -> list[SceneSpec]:
-    """`trials` scene descriptions drawn from `seed`; same seed, same list."""
+def _log_uniform(rng: np.random.Generator, bounds: tuple[float, float]) -> float:
+    """A factor drawn uniformly in log scale between `bounds` (lo, hi), 0 < lo <= hi."""
+    return float(np.exp(rng.uniform(np.log(bounds[0]), np.log(bounds[1]))))
+
+
+def _scaled(pair: tuple[float, float], factor: float, top: float) -> tuple[float, float]:
+    """A (min, max) range times `factor`, capped at `top` (the simulator's limit for it)."""
+    return min(pair[0] * factor, top), min(pair[1] * factor, top)
+
+
+def draw_person(rng: np.random.Generator) -> SimParams:
+    """One simulated person: the default person's behaviour scaled by factors drawn from the ranges
+    above (world parameters such as box sizes and the pause between goals stay the defaults)."""
+    base = SimParams()
+    push = _log_uniform(rng, PUSH_SPEED_FACTOR_RANGE)
+    accel = push * _log_uniform(rng, PUSH_ACCEL_SPREAD_RANGE)
+    walk = _log_uniform(rng, WALK_SPEED_FACTOR_RANGE)
+    pause = _log_uniform(rng, PAUSE_FACTOR_RANGE)
+    between = _log_uniform(rng, BETWEEN_BOXES_FACTOR_RANGE)
+    return dataclasses.replace(
+        base,
+        push_speed_mps=_scaled(base.push_speed_mps, push, 2.0),
+        push_accel_mps2=base.push_accel_mps2 * accel,
+        walk_speed_mps=_scaled(base.walk_speed_mps, walk, 3.0),
+        walk_accel_mps2=base.walk_accel_mps2 * walk,
+        pause_s=_scaled(base.pause_s, pause, 30.0),
+        between_boxes_pause_s=_scaled(base.between_boxes_pause_s, between, 30.0),
+        pause_prob=float(rng.uniform(*PAUSE_PROB_RANGE)),
+        choice_noise=float(rng.uniform(*CHOICE_NOISE_RANGE)),
+        curve_prob=float(rng.uniform(*CURVE_PROB_RANGE)),
+        curve_dev_frac=min(base.curve_dev_frac * _log_uniform(rng, CURVE_DEV_FACTOR_RANGE), 0.3),
+    )
+
+
+def scene_specs(*, trials: int, seed: int, vary_person: bool = True) -> list[SceneSpec]:
+    """`trials` scene descriptions drawn from `seed`; same seed, same list.
+
+    With `vary_person` each scene has its own person (`draw_person`), else the simulator's default
+    person; the other fields do not depend on it.
+    """
     if not isinstance(trials, int) or trials < 1:
         raise ConfigError(f"train: trials must be an integer >= 1, got {trials!r}")
     rng = np.random.default_rng(seed)
+    person_rng = np.random.default_rng((int(seed), _PERSON_STREAM))
     lo, hi = BOXES_PER_COLOR_RANGE
     specs = []
     for i in range(trials):
@@ -59,6 +125,7 @@ def scene_specs(*, trials: int, seed: int) -> list[SceneSpec]:
                 arena_radius_m=float(rng.uniform(*ARENA_RADIUS_RANGE_M)),
                 boxes_per_color=(int(counts[0]), int(counts[1]), int(counts[2])),
                 noise_std_r=float(rng.uniform(*NOISE_STD_RANGE_R)),
+                person=draw_person(person_rng) if vary_person else SimParams(),
             )
         )
     return specs
@@ -76,6 +143,7 @@ def simulate_spec(spec: SceneSpec, *, goals: int):
                 goals=goals,
                 boxes_per_color=spec.boxes_per_color,
                 arena_radius_m=spec.arena_radius_m,
+                params=spec.person,
             )
         except RuntimeError as exc:  # the simulator's PlanningError: that layout cannot be completed
             last = exc
@@ -103,17 +171,20 @@ def training_sequences(
     seed: int,
     config: PipelineConfig,
     augment: bool = True,
+    vary_person: bool = True,
     progress: bool = False,
     jobs: int = 1,
 ) -> list[Sequence]:
     """Simulated trials -> sequences with `config`'s features: each clean, plus a noisy copy if `augment`.
+
+    `vary_person`: each trial's person drawn by `draw_person` (else the simulator's default person).
 
     jobs > 1 simulates and builds the scenes in that many worker processes; the result (and its
     order) is the same as with one.
     """
     if not isinstance(jobs, int) or not 1 <= jobs <= 64:
         raise ConfigError(f"train: jobs must be an integer in [1, 64], got {jobs!r}")
-    specs = scene_specs(trials=trials, seed=seed)
+    specs = scene_specs(trials=trials, seed=seed, vary_person=vary_person)
     items = [(spec, goals, config, augment) for spec in specs]
     bar = None
     if progress:
@@ -178,6 +249,7 @@ def train_default(
     l2: float = DEFAULT_L2,
     max_iter: int = DEFAULT_MAX_ITER,
     augment: bool = True,
+    vary_person: bool = True,
     force: bool = False,
     progress: bool = True,
     jobs: int = 2,
@@ -198,7 +270,14 @@ def train_default(
         params = dataclasses.replace(params, **overrides)
         config = config.replace(features=params)
     sequences = training_sequences(
-        trials=trials, goals=goals, seed=seed, config=config, augment=augment, progress=progress, jobs=jobs
+        trials=trials,
+        goals=goals,
+        seed=seed,
+        config=config,
+        augment=augment,
+        vary_person=vary_person,
+        progress=progress,
+        jobs=jobs,
     )
     model = train_model(sequences, l2=l2, max_iter=max_iter, feature_config=FeatureExtractor(params).config())
     out_path.parent.mkdir(parents=True, exist_ok=True)

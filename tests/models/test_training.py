@@ -14,7 +14,12 @@ from models.training import (
     ARENA_RADIUS_RANGE_M,
     BOXES_PER_COLOR_RANGE,
     NOISE_STD_RANGE_R,
+    PAUSE_PROB_RANGE,
+    PUSH_SPEED_FACTOR_RANGE,
+    SceneSpec,
+    draw_person,
     scene_specs,
+    simulate_spec,
     train_default,
     train_model,
 )
@@ -33,6 +38,56 @@ def test_scene_specs_vary_arena_and_box_counts_within_ranges():
     assert any(len(set(s.boxes_per_color)) > 1 for s in specs)
     assert all(NOISE_STD_RANGE_R[0] <= s.noise_std_r <= NOISE_STD_RANGE_R[1] for s in specs)
     assert scene_specs(trials=40, seed=1000) == specs
+
+
+def test_drawn_people_stay_in_their_ranges_and_straddle_the_default_person():
+    from recordings.simulator import SimParams
+
+    base = SimParams()
+    rng = np.random.default_rng(11)
+    people = [draw_person(rng) for _ in range(200)]  # each one built, so each passed SimParams' checks
+    lo, hi = PUSH_SPEED_FACTOR_RANGE
+    factors = np.array([p.push_speed_mps[0] / base.push_speed_mps[0] for p in people])
+    assert np.all((factors >= lo * (1 - 1e-9)) & (factors <= hi * (1 + 1e-9)))
+    # Log-uniform around the default: about as many slower pushers as faster ones, reaching far both ways.
+    assert 0.35 < np.mean(factors < 1.0) < 0.65
+    assert factors.min() < 0.6 and factors.max() > 1.7
+    # One person's pushes keep the default's spread of speeds (one factor scales both ends).
+    ratios = [p.push_speed_mps[1] / p.push_speed_mps[0] for p in people]
+    np.testing.assert_allclose(ratios, base.push_speed_mps[1] / base.push_speed_mps[0])
+    probs = [p.pause_prob for p in people]
+    assert PAUSE_PROB_RANGE[0] <= min(probs) and max(probs) <= PAUSE_PROB_RANGE[1]
+    assert min(p.between_boxes_pause_s[1] for p in people) < base.between_boxes_pause_s[1]
+    assert max(p.between_boxes_pause_s[1] for p in people) > base.between_boxes_pause_s[1]
+    # What is not about the person stays the simulator's world.
+    assert {p.box_side_diam for p in people} == {base.box_side_diam}
+
+
+def test_scene_specs_give_each_trial_its_own_person_without_changing_the_scenes():
+    from recordings.simulator import SimParams
+
+    varied = scene_specs(trials=6, seed=1000)
+    plain = scene_specs(trials=6, seed=1000, vary_person=False)
+    assert all(s.person == SimParams() for s in plain)
+    assert len({s.person for s in varied}) == 6
+    strip = [dataclasses.replace(s, person=SimParams()) for s in varied]
+    assert strip == plain  # seeds, radii, counts and noise do not depend on the person
+    assert scene_specs(trials=6, seed=1000) == varied
+
+
+def test_simulated_trial_follows_the_spec_person():
+    from recordings.simulator import SimParams
+
+    def mean_push_speed(params: SimParams) -> float:
+        spec = SceneSpec(seed=4321, arena_radius_m=1.2, boxes_per_color=(2, 2, 2), noise_std_r=0.005, person=params)
+        truth = simulate_spec(spec, goals=1)
+        dist = [np.hypot(p.end_xy_m[0] - p.start_xy_m[0], p.end_xy_m[1] - p.start_xy_m[1]) for p in truth.pushes]
+        return float(np.sum(dist) / np.sum([p.t_end_s - p.t_start_s for p in truth.pushes]))
+
+    slow = mean_push_speed(SimParams(push_speed_mps=(0.08, 0.1), push_accel_mps2=0.3, pause_prob=0.0))
+    fast = mean_push_speed(SimParams(push_speed_mps=(0.6, 0.8), push_accel_mps2=2.0, pause_prob=0.0))
+    # Chord over duration never exceeds the top speed; turns and short pushes slow the fast one down.
+    assert slow <= 0.1 and fast > 2.0 * slow
 
 
 def test_training_seeds_are_apart_from_evaluation_seeds():
