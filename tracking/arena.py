@@ -39,6 +39,8 @@ class ArenaParams:
     ray_end_r: float = 1.35  # ... to ray_end_r * r of the candidate
     floor_end_r: float = 0.85  # the ray's floor colour is its median from ray_start_r to here
     plateau_r: float = 0.02  # after a first crossing, the wall level is the max over this radial span
+    wall_run_r: float = 0.25  # the floor edge is a crossing after which the ray stays off the floor this long
+    wall_gap_px: float = 3.0  # ... dips to the floor's shade shorter than this (a blurred step) not counted
     min_step_lab: float = 6.0  # smallest floor->wall colour step (CIELAB units) counted as an edge
     inlier_tol_r: float = 0.015  # an edge point is an inlier within this distance of the circle
     min_inlier_frac: float = 0.55  # fraction of rays that must agree with the fitted circle
@@ -56,6 +58,8 @@ class ArenaParams:
         check_range("arena", "ray_end_r", self.ray_end_r, 1.05, 3.0)
         check_range("arena", "floor_end_r", self.floor_end_r, self.ray_start_r + 0.05, 0.95)
         check_range("arena", "plateau_r", self.plateau_r, 0.0, 0.2)
+        check_range("arena", "wall_run_r", self.wall_run_r, 0.0, self.ray_end_r - 1.0)
+        check_range("arena", "wall_gap_px", self.wall_gap_px, 0.0, 100.0)
         check_range("arena", "min_step_lab", self.min_step_lab, 0.5, 100.0)
         check_range("arena", "inlier_tol_r", self.inlier_tol_r, 0.001, 0.2)
         check_range("arena", "min_inlier_frac", self.min_inlier_frac, 0.1, 1.0)
@@ -193,9 +197,14 @@ def _refine(lab: np.ndarray, cand: tuple[float, float, float], p: ArenaParams) -
 def _ray_edges(lab: np.ndarray, cx: float, cy: float, r: float, p: ArenaParams) -> np.ndarray:
     """(K,2) edge points (x, y), at most one per ray: the first floor->wall colour step.
 
-    On each ray the colour distance D(rho) to the floor colour is sampled; the edge is the first
-    radius where D reaches half of the level found just past the first clear rise (the 50% point
-    of a blurred step is the step's position).
+    On each ray the colour distance D(rho) to the floor colour is sampled; the edge is where D
+    reaches half of the level found just past the first clear rise (the 50% point of a blurred
+    step is the step's position). The rise counted is the first after which the ray stays off
+    the floor for `wall_run_r` radii (wall, then surround or the frame's border): a box the ray
+    crosses is floor again behind it, and taking its near side, or a ray that starts inside a
+    box, would lose the ray; dips shorter than `wall_gap_px` (the blurred wall -> surround step
+    through the floor's shade) do not end the run. A ray with no such rise (a surround of the floor's colour behind a
+    thin wall) takes its first rise.
     """
     step_px = 0.5
     rho = np.arange(p.ray_start_r * r, p.ray_end_r * r, step_px, dtype=np.float32)
@@ -213,19 +222,33 @@ def _ray_edges(lab: np.ndarray, cx: float, cy: float, r: float, p: ArenaParams) 
     t_low = max(p.min_step_lab, 3.0 * noise)
     above = np.nan_to_num(dist, nan=0.0) > t_low
     has = above.any(axis=1)
-    first = np.argmax(above, axis=1)
     m = rho.shape[0]
+    idx_cols = np.arange(m)[None, :]
+    # Off the floor: above the threshold, or outside the image (the arena is fully in view).
+    off = above | np.isnan(dist)
+    rise = above & np.concatenate((np.zeros((off.shape[0], 1), bool), ~off[:, :-1]), axis=1)
+    # A wall lighter than the floor before a darker surround (or the reverse) passes through the
+    # floor's shade in the blur between them: such short dips do not end the run.
+    gap = int(round(p.wall_gap_px / step_px))
+    off_run = off
+    if gap >= 1:
+        kernel = np.ones((1, gap + 2), np.uint8)
+        off_run = cv2.morphologyEx(off.astype(np.uint8), cv2.MORPH_CLOSE, kernel).astype(bool) | off
+    lasting = rise & (_run_lengths(off_run) >= max(1, int(round(p.wall_run_r * r / step_px))))
+    first = np.where(lasting.any(axis=1), np.argmax(lasting, axis=1), np.argmax(above, axis=1))
+    on_floor_before = ~off & (idx_cols < first[:, None])
     span = max(1, int(round(p.plateau_r * r / step_px)))
     cols = np.clip(first[:, None] + np.arange(span + 1)[None, :], 0, m - 1)
     plateau = np.nanmax(np.take_along_axis(dist, cols, axis=1), axis=1)
-    before = np.where(np.arange(m)[None, :] < first[:, None], dist, np.nan)
+    before = np.where(on_floor_before, dist, np.nan)
     before[:, 0] = np.where(np.isnan(before[:, 0]), 0.0, before[:, 0])
     base = np.nanmedian(before, axis=1)
     half = 0.5 * (base + plateau)
-    # Walk back from the first crossing to where D last stood below half: sub-sample interpolation.
+    # Walk back from the crossing to where D last stood below half: sub-sample interpolation.
     above_half = np.nan_to_num(dist, nan=0.0) >= half[:, None]
-    idx_cols = np.arange(m)[None, :]
-    search = above_half & (idx_cols <= cols[:, -1:])
+    below_before = ~above_half & ~np.isnan(dist) & (idx_cols < first[:, None])
+    foot = np.where(below_before.any(axis=1), m - 1 - np.argmax(below_before[:, ::-1], axis=1), 0)
+    search = above_half & (idx_cols <= cols[:, -1:]) & (idx_cols > foot[:, None])
     j = np.argmax(search, axis=1)
     ok = has & search.any(axis=1) & (j > 0) & np.isfinite(plateau)
     rows = np.nonzero(ok)[0]
@@ -237,6 +260,15 @@ def _ray_edges(lab: np.ndarray, cx: float, cy: float, r: float, p: ArenaParams) 
     good = np.isfinite(rho_edge)
     rows, rho_edge = rows[good], rho_edge[good]
     return np.column_stack((cx + np.cos(ang[rows]) * rho_edge, cy + np.sin(ang[rows]) * rho_edge))
+
+
+def _run_lengths(flags: np.ndarray) -> np.ndarray:
+    """(K,M) bool -> (K,M) int: how many consecutive True values start at each position, along rows."""
+    rev = flags[:, ::-1].astype(np.int32)
+    count = np.cumsum(rev, axis=1)
+    # Subtract the count reached at the latest False so far (scanning from the row's end).
+    reset = np.maximum.accumulate(np.where(rev == 0, count, 0), axis=1)
+    return (count - reset)[:, ::-1]
 
 
 def _fit_circle(pts: np.ndarray) -> np.ndarray | None:
