@@ -352,14 +352,18 @@ def format_markdown(rows: list[Row]) -> str:
 
 
 def run_suite(cache_dir: Path, *, conditions: list[Condition], scenes: int = 1, jobs: int = 2,
-              save_failures: bool = False, seed_base: int = SEED_BASE) -> list[Row]:
+              save_failures: bool = False, seed_base: int = SEED_BASE,
+              positions: list[int] | None = None) -> list[Row]:
     """Render (if needed) and score every condition's scenes; rows in condition order.
 
-    Scene i of the c-th condition has seed `seed_base + 10 c + i`."""
+    Scene i of a condition at `positions[c]` in its suite (default: its index in `conditions`)
+    has seed `seed_base + 10 positions[c] + i`, so a subset run sees the same scenes as a full one."""
     cache_dir = Path(cache_dir)
     cache_dir.mkdir(parents=True, exist_ok=True)
+    if positions is None:
+        positions = list(range(len(conditions)))
     work = []
-    for ci, cond in enumerate(conditions):
+    for ci, cond in zip(positions, conditions, strict=True):
         for i in range(scenes):
             seed = seed_base + 10 * ci + i
             work.append((cond, seed, str(cache_dir / f"{cond.name}_{i}"), save_failures))
@@ -397,10 +401,11 @@ def main(argv: list[str] | None = None) -> int:
         if unknown:
             print(f"eval_perception: unknown condition(s) {unknown}; known: {sorted(known)}", file=sys.stderr)
             return 2
-        conditions = [c for c in conditions if c.name in args.only]
+    positions = [i for i, c in enumerate(conditions) if not args.only or c.name in args.only]
+    conditions = [conditions[i] for i in positions]
     start = time.perf_counter()
     rows = run_suite(args.cache_dir, conditions=conditions, scenes=args.scenes, jobs=args.jobs,
-                     save_failures=args.save_failures, seed_base=seed_base)
+                     save_failures=args.save_failures, seed_base=seed_base, positions=positions)
     print(format_table(rows))
     print(f"{len(rows)} scenes, {sum(r.frames for r in rows)} frames, {time.perf_counter() - start:.0f} s wall")
     out_csv = args.out_csv or args.cache_dir / "perception.csv"
