@@ -1,14 +1,19 @@
 """Training the intent CRF (`boxintent train`): simulated position-level trials -> a saved model.
 
-The training scenes vary what the model must not depend on: arena radius (0.8-2.0 m), the
-number of boxes of each colour (2-5, drawn per colour) and the person (`draw_person`): how fast
-they walk and push, how often and how long they pause, how whimsically they pick the next box and
-how much their pushes curve, one person per trial over a plausible human range around the
-simulator's default person. Every trial is used twice, once with the
-exact positions and once with Gaussian position noise of a few tenths of a percent to one percent
-of the arena radius, roughly what detection and tracking add, so the push detector and the
-features see perception-like jitter during training too. Training seeds are kept apart from
-evaluation seeds (`boxintent evaluate` uses seed 0, i.e. scene seeds 0..trials-1).
+The training scenes vary what the model must not depend on: arena radius (0.8-2.0 m) and the
+number of boxes of each colour (2-5, drawn per colour). They can also vary the person
+(`vary_person`, `draw_person`): how fast they walk and push, how often and how long they pause,
+how whimsically they pick the next box and how much their pushes curve, one person per trial
+around the simulator's default person. That is off by default: with the 9 training trials of
+`boxintent train` it made the model less dependent on which trials were drawn but no better on
+average over pushing styles, and the draw of the shipped seed did worse on the default style and
+on the sample video (see `draw_person`).
+
+Every trial is used twice, once with the exact positions and once with Gaussian position noise of
+a few tenths of a percent to one percent of the arena radius, roughly what detection and tracking
+add, so the push detector and the features see perception-like jitter during training too.
+Training seeds are kept apart from evaluation seeds (`boxintent evaluate` uses seed 0, i.e. scene
+seeds 0..trials-1).
 """
 
 from __future__ import annotations
@@ -28,7 +33,11 @@ from pipeline.errors import BoxIntentError, ConfigError
 from recordings.simulator import SimParams
 
 DEFAULT_TRAIN_SEED = 1000
-DEFAULT_L2 = 1.0
+# L2 weight of the CRF fit. With 9 training trials, 1.0 let the model follow the draw of trials:
+# 3.0 raised on-line accuracy on every one of eight pushing styles for each of three training seeds
+# (+0.007 to +0.015 averaged over the styles) at unchanged TTCC; 10 gained a little more accuracy
+# but switched ~3 observations later.
+DEFAULT_L2 = 3.0
 DEFAULT_MAX_ITER = 1000  # L-BFGS stopped at 200 on the full training set before converging
 ARENA_RADIUS_RANGE_M = (0.8, 2.0)
 BOXES_PER_COLOR_RANGE = (2, 5)
@@ -83,7 +92,14 @@ def _scaled(pair: tuple[float, float], factor: float, top: float) -> tuple[float
 
 def draw_person(rng: np.random.Generator) -> SimParams:
     """One simulated person: the default person's behaviour scaled by factors drawn from the ranges
-    above (world parameters such as box sizes and the pause between goals stay the defaults)."""
+    above (world parameters such as box sizes and the pause between goals stay the defaults).
+
+    Measured on 16 held-out scenes x 6 goals for each of eight pushing styles (default, slow, fast,
+    pausy, whimsical, long walks, short pauses, many mid-push pauses), on-line accuracy averaged
+    over the styles, three training seeds of 9 trials: 0.839 (0.834-0.843) with a drawn person per
+    trial against 0.835 (0.811-0.858) with the default person, mean TTCC 42.0 against 44.5
+    observations; with 27 trials +0.008 +- 0.006 accuracy and -2.5 +- 1.6 observations TTCC.
+    """
     base = SimParams()
     push = _log_uniform(rng, PUSH_SPEED_FACTOR_RANGE)
     accel = push * _log_uniform(rng, PUSH_ACCEL_SPREAD_RANGE)
@@ -105,7 +121,7 @@ def draw_person(rng: np.random.Generator) -> SimParams:
     )
 
 
-def scene_specs(*, trials: int, seed: int, vary_person: bool = True) -> list[SceneSpec]:
+def scene_specs(*, trials: int, seed: int, vary_person: bool = False) -> list[SceneSpec]:
     """`trials` scene descriptions drawn from `seed`; same seed, same list.
 
     With `vary_person` each scene has its own person (`draw_person`), else the simulator's default
@@ -171,7 +187,7 @@ def training_sequences(
     seed: int,
     config: PipelineConfig,
     augment: bool = True,
-    vary_person: bool = True,
+    vary_person: bool = False,
     progress: bool = False,
     jobs: int = 1,
 ) -> list[Sequence]:
@@ -249,7 +265,7 @@ def train_default(
     l2: float = DEFAULT_L2,
     max_iter: int = DEFAULT_MAX_ITER,
     augment: bool = True,
-    vary_person: bool = True,
+    vary_person: bool = False,
     force: bool = False,
     progress: bool = True,
     jobs: int = 2,

@@ -66,13 +66,13 @@ def test_drawn_people_stay_in_their_ranges_and_straddle_the_default_person():
 def test_scene_specs_give_each_trial_its_own_person_without_changing_the_scenes():
     from recordings.simulator import SimParams
 
-    varied = scene_specs(trials=6, seed=1000)
-    plain = scene_specs(trials=6, seed=1000, vary_person=False)
+    varied = scene_specs(trials=6, seed=1000, vary_person=True)
+    plain = scene_specs(trials=6, seed=1000)
     assert all(s.person == SimParams() for s in plain)
     assert len({s.person for s in varied}) == 6
     strip = [dataclasses.replace(s, person=SimParams()) for s in varied]
     assert strip == plain  # seeds, radii, counts and noise do not depend on the person
-    assert scene_specs(trials=6, seed=1000) == varied
+    assert scene_specs(trials=6, seed=1000, vary_person=True) == varied
 
 
 def test_simulated_trial_follows_the_spec_person():
