@@ -15,14 +15,6 @@ Rules, in the order they are applied each frame:
    A detection whose area differs from the box's usual area (partly occluded, or merged
    with a neighbour) updates with measurement noise inflated by the centroid shift that
    such an area change implies, side * |1 - area ratio| / 2.
-   A partial view (below `partial_area_frac` of the usual area) of a still box whose centroid
-   lies within the largest shift that hiding the rest of the square can cause
-   (`occlusion_shift_sides`, plus `partial_margin_sides`) of where the box stood says nothing
-   about the box having moved: the track stays there at rest (position kept, velocity zero)
-   and is seen. The visible part's centroid is biased toward it by up to half a side, the same way
-   frame after frame while the person stands over the box, so as a measurement it would drag
-   a box at rest by centimetres and the push that brought it there would not end until the
-   person left. A box that does move under partial cover leaves the bound within a few cm.
    Same-colour detections closer than `blob_link_sides` box sides form a cluster (the
    parts of one merged blob and the boxes touching it). A cluster with fewer members than
    same-colour tracks within `blob_reach_sides` of it (the tracks it covers; the reach
@@ -113,8 +105,6 @@ class TrackerParams:
     split_std_sides: float = 0.5  # measurement std of the zero-innovation update of held tracks
     still_speed_sides_per_s: float = 0.5  # held tracks slower than this stay put every frame
     blob_in_view_area_frac: float = 0.75  # a held track counts as seen while its cluster shows this much area
-    partial_area_frac: float = 0.8  # a detection below this fraction of the usual area is a partial view
-    partial_margin_sides: float = 0.1  # slack on the occlusion shift bound of a partial view, in box sides
 
     def __post_init__(self) -> None:
         if not isinstance(self.kalman, KalmanSettings):
@@ -140,12 +130,11 @@ class TrackerParams:
             "blob_reach_sides",
             "split_std_sides",
             "still_speed_sides_per_s",
-            "partial_margin_sides",
         ):
             check_positive("tracking", key, getattr(self, key))
         if self.box_side_m is not None:
             check_positive("tracking", "box_side_m", self.box_side_m)
-        for key in ("count_quantile", "candidate_hit_frac", "blob_in_view_area_frac", "partial_area_frac"):
+        for key in ("count_quantile", "candidate_hit_frac", "blob_in_view_area_frac"):
             v = getattr(self, key)
             if not (isinstance(v, (int, float)) and 0.0 < v <= 1.0):
                 raise ConfigError(f"tracking.{key} must be in (0, 1], got {v!r}")
@@ -158,22 +147,6 @@ class TrackerParams:
                 f"tracking.extra_confirm_s must be >= candidate_confirm_s ({self.candidate_confirm_s}), "
                 f"got {self.extra_confirm_s}"
             )
-
-
-def occlusion_shift_sides(visible_frac: np.ndarray) -> np.ndarray:
-    """(M,) visible fractions of a square's area -> (M,) largest distance, in sides, between the
-    centroid of a visible part of that area and the square's centre.
-
-    The part farthest off-centre is the one beyond a straight cut, across the square (a strip,
-    shift (1 - a) / 2) or across a corner (a triangle of legs sqrt(2 a) when a <= 1/2; for
-    a > 1/2 the hidden corner of area q = 1 - a at sqrt(2) (1/2 - sqrt(2 q) / 3) from the
-    centre moves the rest's centroid by q / a of that); the larger of the two."""
-    a = np.clip(np.asarray(visible_frac, dtype=float), 1e-6, 1.0)
-    q = 1.0 - a
-    strip = 0.5 * q
-    corner_in = math.sqrt(2.0) * (0.5 - np.sqrt(2.0 * a) / 3.0)
-    corner_out = q / a * math.sqrt(2.0) * (0.5 - np.sqrt(2.0 * q) / 3.0)
-    return np.maximum(strip, np.where(a <= 0.5, corner_in, corner_out))
 
 
 class IdCounter:
@@ -431,8 +404,6 @@ class BoxTracker:
         # Stacked states of the tracks (rows 0..N-1, in `_tracks` order) and then the candidates.
         self._bank = FilterBank(self._model)
         self._codes: dict[str, int] = {}
-        # (N,2) track positions after the last frame, in `_tracks` order (None before the first).
-        self._last_xy: np.ndarray | None = None
 
     # -- public -------------------------------------------------------------------------------
 
@@ -546,7 +517,6 @@ class BoxTracker:
         self._bank.bind([tr.filter for tr in tracks] + [c.filter for c in self._candidates])
         n = len(tracks)
         X, P = self._bank.X[:n], self._bank.P[:n]
-        self._last_xy = X[:, :2].copy()
         ids = [tr.track_id for tr in tracks]
         if ids != sorted(ids):
             order = sorted(range(n), key=ids.__getitem__)
@@ -614,28 +584,12 @@ class BoxTracker:
         matches, _, un_cols = assign_per_color(gated, track_colors, det_colors)
         if len(matches):
             rows, cols = matches[:, 0], matches[:, 1]
-            z_rows = z[cols]
-            # Where each matched track stood after the previous frame (its prediction when unknown).
-            last = self._last_xy
-            last_rows = last[rows] if last is not None and len(last) == len(tracks) else pred[rows]
-            explained = self._occlusion_explained(rows, ratio[rows, cols], z_rows, last_rows, side)
-            if explained.any():
-                z_rows = np.where(explained[:, None], pred[rows], z_rows)
-            x_post, _ = self._bank.update(rows, z_rows, meas_std[rows, cols])
-            if explained.any():
-                # The box is at rest where it was: position kept, velocity zero (in the bank's
-                # rows, which the filters share).
-                held_rows = rows[explained]
-                self._bank.X[held_rows, :2] = last_rows[explained]
-                self._bank.X[held_rows, 2:] = 0.0
-                x_post = x_post.copy()
-                x_post[explained, 2:] = 0.0
+            x_post, _ = self._bank.update(rows, z[cols], meas_std[rows, cols])
             speed_post = np.hypot(x_post[:, 2], x_post[:, 3]).tolist()
-            for i, k, v, e in zip(rows.tolist(), cols.tolist(), speed_post, explained.tolist(), strict=True):
+            for i, k, v in zip(rows.tolist(), cols.tolist(), speed_post, strict=True):
                 tr = tracks[i]
                 tr.seen(area_px=area[k], t_ns=t_ns)
-                if not e:
-                    tr.seen_speed_mps = v
+                tr.seen_speed_mps = v
             if any_ambiguous:
                 held[rows] = False
         if not any_ambiguous:
@@ -663,21 +617,6 @@ class BoxTracker:
             vx, vy = tr.filter.kf.x[2:4].tolist()
             tr.in_blob = math.hypot(vx, vy) <= p.still_speed_sides_per_s * side
         return [k for k in un_cols.tolist() if not ambiguous[k]]
-
-    def _occlusion_explained(
-        self, rows: np.ndarray, ratio: np.ndarray, z: np.ndarray, last: np.ndarray, side: float
-    ) -> np.ndarray:
-        """(M,) matched track indices, (M,) area ratios to their usual areas, (M,2) detections and
-        (M,2) positions after the previous frame -> (M,) bool: a partial view of a still box,
-        its offset from where the box stood within the shift the hidden part explains."""
-        p = self.params
-        partial = ratio < p.partial_area_frac
-        if not partial.any():
-            return partial
-        still = np.array([self._tracks[i].seen_speed_mps for i in rows.tolist()]) <= p.still_speed_sides_per_s * side
-        offset = np.hypot(z[:, 0] - last[:, 0], z[:, 1] - last[:, 1])
-        bound = side * (occlusion_shift_sides(ratio) + p.partial_margin_sides)
-        return partial & still & (offset <= bound)
 
     def _far_from_tracks(self, xy: np.ndarray, color: str, min_sep_m: float) -> bool:
         x, y = float(xy[0]), float(xy[1])
