@@ -113,14 +113,13 @@ def detect(params, tracks_by_frame: list[list[Track]]) -> list[PushEvent]:
 
 def push_scores(scene: TuneScene, pushes: list[PushEvent]) -> tuple[int, int, int]:
     """(true positives, detected, true) for one scene."""
-    from tracking.evaluation import score_pushes
+    from tracking.evaluation import match_pushes
 
     if scene.truth is not None:
-        p, r, _ = score_pushes(
+        m = match_pushes(
             scene.truth, pushes, scene.track_to_box, side_m=float(np.mean([b.side_m for b in scene.truth.boxes]))
         )
-        n_true = len(scene.truth.pushes)
-        return int(round(r * n_true)), len(pushes), n_true
+        return m.matched, m.detected, m.true
     used: set[int] = set()
     tp = 0
     tol = HAND_LABEL_POS_TOL_R * scene.arena_radius_m

@@ -239,8 +239,9 @@ class Row:
     push_p: float
     push_r: float
     push_f1: float
-    true_pushes: int
+    true_pushes: int  # scored: at least tracking.evaluation.MIN_SCORED_PUSH_M long
     detected_pushes: int
+    short_true_pushes: int  # shorter true pushes, not scored (jitter by the push detector's definition)
     seconds: float
 
 
@@ -258,7 +259,7 @@ def _run_one(args: tuple[Condition, int, str, bool]) -> Row:
         write_diagnostics(Path(scene_dir), truth, tracks, pushes)
     return Row(cond.name, Path(scene_dir).name, s.frames, s.mota, s.idf1, s.id_switches, s.mean_pos_err_r,
                _calibration_error_r(Path(scene_dir), truth, config), s.push_precision, s.push_recall, s.push_f1,
-               s.true_pushes, s.detected_pushes, time.perf_counter() - start)
+               s.true_pushes, s.detected_pushes, s.short_true_pushes, time.perf_counter() - start)
 
 
 def _calibration_error_r(scene_dir: Path, truth, config) -> float:
@@ -323,10 +324,15 @@ def _cells(name: str, mota: float, idf1: float, idsw: float, err: float, cal: fl
             f"{r:.3f}", f"{f1:.3f}", pushes)
 
 
+def _push_counts(r: Row) -> str:
+    short = f" +{r.short_true_pushes} short" if r.short_true_pushes else ""
+    return f"{r.true_pushes}/{r.detected_pushes}{short}"
+
+
 def summary_rows(rows: list[Row]) -> list[tuple[str, ...]]:
     """Per-scene cells, then the mean and the worst value of each column."""
     out = [_cells(f"{r.condition}/{r.scene.rsplit('_', 1)[-1]}", r.mota, r.idf1, r.id_switches, r.err_r,
-                  r.cal_err_r, r.push_p, r.push_r, r.push_f1, f"{r.true_pushes}/{r.detected_pushes}") for r in rows]
+                  r.cal_err_r, r.push_p, r.push_r, r.push_f1, _push_counts(r)) for r in rows]
     if rows:
         col = {k: np.array([getattr(r, k) for r in rows], dtype=float)
                for k in ("mota", "idf1", "id_switches", "err_r", "cal_err_r", "push_p", "push_r", "push_f1")}

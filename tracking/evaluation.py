@@ -4,6 +4,12 @@ Box tracking: CLEAR-MOT (MOTA), IDF1 and identity switches from py-motmetrics, a
 position error of matched tracks in metres. Push events: precision, recall and F1, where a
 detected push matches a true push of the same box (the box its track followed most) when
 its end time is within `push_match_s` and its end position within one box side.
+
+True pushes that move their box less than `MIN_SCORED_PUSH_M` are "don't care": the push
+detector's specification calls such displacements jitter (`PushParams.min_push_dist_m`, whose
+default this is), so they are neither required for recall nor, when a detection matches one,
+counted against precision. The threshold is fixed, not the detector's current setting, so that
+raising `min_push_dist_m` cannot excuse misses. Their number is reported beside the scores.
 """
 
 from __future__ import annotations
@@ -18,8 +24,10 @@ import numpy as np
 from pipeline.errors import InputError
 from pipeline.records import NS_PER_S, PushEvent, Track
 from recordings.truth import SceneTruth, load_truth
+from tracking.push_detection import PushParams
 
 PUSH_MATCH_S = 1.5
+MIN_SCORED_PUSH_M = PushParams().min_push_dist_m
 
 
 @dataclass(frozen=True, slots=True)
@@ -34,8 +42,26 @@ class TrackingScores:
     push_precision: float
     push_recall: float
     push_f1: float
-    true_pushes: int
-    detected_pushes: int
+    true_pushes: int  # scored (at least MIN_SCORED_PUSH_M long)
+    detected_pushes: int  # not matched to a short true push
+    short_true_pushes: int  # don't care
+
+
+@dataclass(frozen=True, slots=True)
+class PushMatch:
+    """Counts of one scene's push matching (see the module notes on short true pushes)."""
+
+    matched: int  # detected pushes matched to scored true pushes
+    detected: int  # detected pushes, less those matched to short true pushes
+    true: int  # scored true pushes
+    short_true: int  # true pushes shorter than MIN_SCORED_PUSH_M
+
+    def scores(self) -> tuple[float, float, float]:
+        """(precision, recall, F1)."""
+        precision = self.matched / self.detected if self.detected else (1.0 if not self.true else 0.0)
+        recall = self.matched / self.true if self.true else 1.0
+        f1 = 2 * precision * recall / (precision + recall) if precision + recall > 0 else 0.0
+        return precision, recall, f1
 
 
 def score_tracks(
@@ -65,7 +91,8 @@ def score_tracks(
         pairs[(int(hid), int(oid))] += 1
     mh = mm.metrics.create()
     summary = mh.compute(acc, metrics=["mota", "idf1", "num_switches"], name="scene")
-    precision, recall, f1 = score_pushes(truth, pushes, majority_box(pairs), side_m=side_m)
+    match = match_pushes(truth, pushes, majority_box(pairs), side_m=side_m)
+    precision, recall, f1 = match.scores()
     mean_err = float(np.mean(errors)) if errors else float("nan")
     return TrackingScores(
         scene=scene,
@@ -78,8 +105,9 @@ def score_tracks(
         push_precision=precision,
         push_recall=recall,
         push_f1=f1,
-        true_pushes=len(truth.pushes),
-        detected_pushes=len(pushes),
+        true_pushes=match.true,
+        detected_pushes=match.detected,
+        short_true_pushes=match.short_true,
     )
 
 
@@ -107,7 +135,15 @@ def track_to_box_map(truth: SceneTruth, tracks_by_frame: list[list[Track]]) -> d
 def score_pushes(
     truth: SceneTruth, pushes: list[PushEvent], track_to_box: dict[int, int], *, side_m: float
 ) -> tuple[float, float, float]:
-    """Greedy one-to-one matching by end-time difference; returns (precision, recall, F1)."""
+    """(precision, recall, F1) of `match_pushes`."""
+    return match_pushes(truth, pushes, track_to_box, side_m=side_m).scores()
+
+
+def match_pushes(
+    truth: SceneTruth, pushes: list[PushEvent], track_to_box: dict[int, int], *, side_m: float
+) -> PushMatch:
+    """Greedy one-to-one matching by end-time difference, against every true push; matches with
+    short true pushes are then set aside (don't care)."""
     candidates = []
     for i, p in enumerate(pushes):
         box = track_to_box.get(p.track_id)
@@ -118,17 +154,24 @@ def score_pushes(
             dxy = float(np.hypot(p.end_xy_m[0] - q.end_xy_m[0], p.end_xy_m[1] - q.end_xy_m[1]))
             if dt <= PUSH_MATCH_S and dxy <= side_m:
                 candidates.append((dt, i, j))
+    short = {j for j, q in enumerate(truth.pushes) if _push_length_m(q) < MIN_SCORED_PUSH_M}
     used_p: set[int] = set()
     used_q: set[int] = set()
+    matched = to_short = 0
     for _, i, j in sorted(candidates):
         if i not in used_p and j not in used_q:
             used_p.add(i)
             used_q.add(j)
-    tp = len(used_p)
-    precision = tp / len(pushes) if pushes else (1.0 if not truth.pushes else 0.0)
-    recall = tp / len(truth.pushes) if truth.pushes else 1.0
-    f1 = 2 * precision * recall / (precision + recall) if precision + recall > 0 else 0.0
-    return precision, recall, f1
+            if j in short:
+                to_short += 1
+            else:
+                matched += 1
+    return PushMatch(matched=matched, detected=len(pushes) - to_short, true=len(truth.pushes) - len(short),
+                     short_true=len(short))
+
+
+def _push_length_m(q) -> float:
+    return float(np.hypot(q.end_xy_m[0] - q.start_xy_m[0], q.end_xy_m[1] - q.start_xy_m[1]))
 
 
 def scene_video(scene_dir: Path) -> Path:

@@ -75,3 +75,23 @@ def test_perfect_tracks_score_one_and_a_swap_is_an_id_switch():
     s = score_tracks(truth, _tracks(swapped, [3, 4]), [])
     assert s.id_switches == 2
     assert s.idf1 == pytest.approx(0.5)
+
+
+def test_true_pushes_shorter_than_the_jitter_floor_are_dont_care():
+    from tracking.evaluation import MIN_SCORED_PUSH_M, match_pushes
+
+    nudge = TruePush(1, 4.0, 6.0, (0.0, 0.5), (0.5 * MIN_SCORED_PUSH_M, 0.5))
+    truth = truth_with(STILL, [TRUE[0], nudge])
+    found = push(10, 3.0, (0.5, 0.0))
+    # missing the nudge costs no recall; finding it costs no precision
+    for detected in ([found], [found, push(11, 6.0, nudge.end_xy_m)]):
+        m = match_pushes(truth, detected, {10: 0, 11: 1}, side_m=SIDE)
+        assert (m.matched, m.detected, m.true, m.short_true) == (1, 1, 1, 1)
+        assert m.scores() == pytest.approx((1.0, 1.0, 1.0))
+    # a spurious push on the nudged box that matches nothing still counts against precision
+    m = match_pushes(truth, [found, push(11, 12.0, (0.9, 0.9))], {10: 0, 11: 1}, side_m=SIDE)
+    assert m.scores()[0] == pytest.approx(0.5)
+    # a push just at the floor is scored
+    long_enough = TruePush(1, 4.0, 6.0, (0.0, 0.5), (MIN_SCORED_PUSH_M * 1.01, 0.5))
+    m = match_pushes(truth_with(STILL, [TRUE[0], long_enough]), [found], {10: 0, 11: 1}, side_m=SIDE)
+    assert (m.true, m.short_true) == (2, 0) and m.scores()[1] == pytest.approx(0.5)
