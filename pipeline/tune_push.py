@@ -61,20 +61,28 @@ class Candidate:
 
 
 def read_hand_labels(path: Path) -> list[HandPush]:
+    """Hand-labelled push ends: header `t_end_s` (seconds of video time) and optional `x_end_m,y_end_m`
+    (world metres; both or neither per row)."""
     try:
-        with Path(path).open(newline="") as fh:
+        # utf-8-sig: spreadsheets often start their CSV exports with a byte-order mark.
+        with Path(path).open(newline="", encoding="utf-8-sig") as fh:
             reader = csv.DictReader(fh)
             if not reader.fieldnames or "t_end_s" not in reader.fieldnames:
                 raise InputError(f"{path}: hand-labelled push CSV needs a header with t_end_s")
             out = []
             for line, row in enumerate(reader, start=2):
+                has_x, has_y = (row.get(k) not in (None, "") for k in ("x_end_m", "y_end_m"))
+                if has_x != has_y:
+                    raise InputError(f"{path}: line {line}: give both x_end_m and y_end_m or neither")
+                not_numbers = InputError(f"{path}: line {line}: t_end_s/x_end_m/y_end_m must be finite numbers")
                 try:
-                    xy = None
-                    if row.get("x_end_m") not in (None, "") and row.get("y_end_m") not in (None, ""):
-                        xy = (float(row["x_end_m"]), float(row["y_end_m"]))
-                    out.append(HandPush(float(row["t_end_s"]), xy))
+                    t_end_s = float(row["t_end_s"])
+                    xy = (float(row["x_end_m"]), float(row["y_end_m"])) if has_x else None
                 except (TypeError, ValueError):
-                    raise InputError(f"{path}: line {line}: t_end_s/x_end_m/y_end_m must be numbers") from None
+                    raise not_numbers from None
+                if not all(math.isfinite(v) for v in (t_end_s, *(xy or ()))):
+                    raise not_numbers
+                out.append(HandPush(t_end_s, xy))
             return out
     except OSError as exc:
         raise InputError(f"{path}: cannot read ({exc.strerror})") from None
