@@ -98,6 +98,9 @@ def load_scene(log_path: Path, truth_path: Path) -> tuple[TuneScene, dict]:
 
     config, run, arena = logged_run(log_path)
     tracks_by_frame = [msg.value for msg in read_log(log_path, topics=[TOPIC_TRACKS], require=[TOPIC_TRACKS])]
+    if not any(tracks_by_frame):
+        # Every candidate would score the same F1 of nothing found: the search would be meaningless.
+        raise InputError(f"{log_path}: log has no tracks (no box was detected in any frame); nothing to tune")
     truth = hand = None
     mapping: dict[int, int] = {}
     if Path(truth_path).suffix.lower() == ".json":
@@ -116,7 +119,8 @@ def detect(params, tracks_by_frame: list[list[Track]]) -> list[PushEvent]:
     out: list[PushEvent] = []
     for tracks in tracks_by_frame:
         out += detector.update(tracks)
-    return out
+    # End of stream, as `process` does: a box that stopped shortly before the last frame ends its push.
+    return out + detector.finish()
 
 
 def push_scores(scene: TuneScene, pushes: list[PushEvent]) -> tuple[int, int, int]:
