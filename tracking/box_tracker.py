@@ -15,6 +15,23 @@ Rules, in the order they are applied each frame:
    A detection whose area differs from the box's usual area (partly occluded, or merged
    with a neighbour) updates with measurement noise inflated by the centroid shift that
    such an area change implies, side * |1 - area ratio| / 2.
+   A box at rest under partial cover is held where it stood. Its visible part's centroid is
+   off the box's centre by up to half a side, the same way while the person stands still
+   and drifting as the person moves, so as a measurement it would drag a box at rest by
+   centimetres and the push that brought it there would not end until the person left.
+   A partial view is a detection below `partial_area_frac` of the usual area; its bound is
+   the largest shift that hiding the rest of the square can cause (`occlusion_shift_sides`,
+   plus `partial_margin_sides`). A box is at rest once its filtered speed has stayed below
+   `hold_speed_sides_per_s` for `hold_still_s`. A hold starts on a partial view: where the
+   box was last seen whole, if it was at rest then and the view lies within the bound of
+   it (whatever biased views and coasting did to the track since, the box is there), else
+   at the track's position if the box is at rest now (it came to rest under cover). While
+   held, every partial view within the bound of the hold is replaced by the hold position
+   and the velocity is zeroed. The hold ends on a full view (its centroid is
+   unbiased, so a box that did not move does not jump), or once the partial views have lain
+   beyond the bound for `hold_release_s`, or at once when one lies `hold_break_sides` beyond
+   it, or when the track goes unseen: a box pushed under cover leaves the bound within a few
+   cm, a transient outlier (an arm's shadow) does not release it.
    Same-colour detections closer than `blob_link_sides` box sides form a cluster (the
    parts of one merged blob and the boxes touching it). A cluster with fewer members than
    same-colour tracks within `blob_reach_sides` of it (the tracks it covers; the reach
@@ -105,6 +122,12 @@ class TrackerParams:
     split_std_sides: float = 0.5  # measurement std of the zero-innovation update of held tracks
     still_speed_sides_per_s: float = 0.5  # held tracks slower than this stay put every frame
     blob_in_view_area_frac: float = 0.75  # a held track counts as seen while its cluster shows this much area
+    partial_area_frac: float = 0.8  # a detection below this fraction of the usual area is a partial view
+    partial_margin_sides: float = 0.1  # slack on the occlusion shift bound of a partial view, in box sides
+    hold_speed_sides_per_s: float = 0.1  # a box slower than this (filtered) ...
+    hold_still_s: float = 0.5  # ... for this long is at rest: a partial view then holds it
+    hold_release_s: float = 0.2  # a hold ends after partial views beyond the bound for this long
+    hold_break_sides: float = 0.2  # ... or at once when one lies this far beyond it, in box sides
 
     def __post_init__(self) -> None:
         if not isinstance(self.kalman, KalmanSettings):
@@ -130,11 +153,16 @@ class TrackerParams:
             "blob_reach_sides",
             "split_std_sides",
             "still_speed_sides_per_s",
+            "partial_margin_sides",
+            "hold_speed_sides_per_s",
+            "hold_still_s",
+            "hold_release_s",
+            "hold_break_sides",
         ):
             check_positive("tracking", key, getattr(self, key))
         if self.box_side_m is not None:
             check_positive("tracking", "box_side_m", self.box_side_m)
-        for key in ("count_quantile", "candidate_hit_frac", "blob_in_view_area_frac"):
+        for key in ("count_quantile", "candidate_hit_frac", "blob_in_view_area_frac", "partial_area_frac"):
             v = getattr(self, key)
             if not (isinstance(v, (int, float)) and 0.0 < v <= 1.0):
                 raise ConfigError(f"tracking.{key} must be in (0, 1], got {v!r}")
@@ -147,6 +175,24 @@ class TrackerParams:
                 f"tracking.extra_confirm_s must be >= candidate_confirm_s ({self.candidate_confirm_s}), "
                 f"got {self.extra_confirm_s}"
             )
+
+
+def occlusion_shift_sides(visible_frac: np.ndarray) -> np.ndarray:
+    """(M,) visible fractions of a square's area -> (M,) largest distance, in sides, between the
+    centroid of a visible part of that area and the square's centre.
+
+    The visible part farthest off-centre lies beyond a straight cut: across the square (a
+    strip, shift (1 - a) / 2) or across a corner. A corner triangle of area a <= 1/2 has legs
+    sqrt(2 a) and its centroid at sqrt(2) (1/2 - sqrt(2 a) / 3) from the centre; for a > 1/2
+    the hidden corner (area q = 1 - a, centroid at sqrt(2) (1/2 - sqrt(2 q) / 3)) moves the
+    rest's centroid by q / a of that distance. The bound is the larger of the two.
+    """
+    a = np.clip(np.asarray(visible_frac, dtype=float), 1e-6, 1.0)
+    q = 1.0 - a
+    strip = 0.5 * q
+    corner_small = math.sqrt(2.0) * (0.5 - np.sqrt(2.0 * a) / 3.0)
+    corner_large = q / a * math.sqrt(2.0) * (0.5 - np.sqrt(2.0 * q) / 3.0)
+    return np.maximum(strip, np.where(a <= 0.5, corner_small, corner_large))
 
 
 class IdCounter:
@@ -217,6 +263,14 @@ class BoxTrack:
         self.areas = AreaHistory(area_px)
         # Speed after the last real detection (m/s): whether an unseen box was being pushed.
         self.seen_speed_mps = 0.0
+        # Since when (ns) the filtered speed has stayed below the hold speed; None while faster.
+        self.slow_since_ns: int | None = None
+        # Rest position (2,) m of a hold under partial cover, and since when (ns) the partial
+        # views have lain beyond the occlusion bound (None while within it).
+        self.hold_xy: np.ndarray | None = None
+        self.hold_out_since_ns: int | None = None
+        # Position (2,) m at the last full view if the box was at rest then, else None.
+        self.full_rest_xy: np.ndarray | None = None
 
     def predict(self, dt_s: float) -> None:
         self.filter.predict(dt_s, coasting=not self.visible)
@@ -502,6 +556,10 @@ class BoxTracker:
 
         # Copies: the bank's arrays change in place with the updates below.
         unmatched = self._match_tracks(dets, t_ns, side, X[:n, :2].copy(), P[:n, :2, :2].copy())
+        for tr in self._tracks:
+            if not tr.visible:
+                # Unseen, the box may be pushed away: a hold starts afresh when it is seen.
+                tr.hold_xy = None
         unmatched = self._birth(dets, unmatched, frame, t_ns, side)
         self._feed_candidates(dets, unmatched, t_ns, side)
         self._promote_candidates(t_ns)
@@ -584,12 +642,28 @@ class BoxTracker:
         matches, _, un_cols = assign_per_color(gated, track_colors, det_colors)
         if len(matches):
             rows, cols = matches[:, 0], matches[:, 1]
-            x_post, _ = self._bank.update(rows, z[cols], meas_std[rows, cols])
+            held_xy = self._occlusion_holds(rows, ratio[rows, cols], z[cols], pred[rows], t_ns, side)
+            hold_rows = ~np.isnan(held_xy[:, 0])
+            z_rows = np.where(hold_rows[:, None], held_xy, z[cols])
+            x_post, _ = self._bank.update(rows, z_rows, meas_std[rows, cols])
+            if hold_rows.any():
+                # At rest where it stood: position kept, velocity zero (the bank's rows are
+                # the filters' states).
+                idx = rows[hold_rows]
+                self._bank.X[idx, :2] = held_xy[hold_rows]
+                self._bank.X[idx, 2:] = 0.0
+                x_post = x_post.copy()
+                x_post[hold_rows, 2:] = 0.0
             speed_post = np.hypot(x_post[:, 2], x_post[:, 3]).tolist()
+            slow_mps = p.hold_speed_sides_per_s * side
             for i, k, v in zip(rows.tolist(), cols.tolist(), speed_post, strict=True):
                 tr = tracks[i]
                 tr.seen(area_px=area[k], t_ns=t_ns)
                 tr.seen_speed_mps = v
+                if v > slow_mps:
+                    tr.slow_since_ns = None
+                elif tr.slow_since_ns is None:
+                    tr.slow_since_ns = t_ns
             if any_ambiguous:
                 held[rows] = False
         if not any_ambiguous:
@@ -617,6 +691,50 @@ class BoxTracker:
             vx, vy = tr.filter.kf.x[2:4].tolist()
             tr.in_blob = math.hypot(vx, vy) <= p.still_speed_sides_per_s * side
         return [k for k in un_cols.tolist() if not ambiguous[k]]
+
+    def _occlusion_holds(
+        self, rows: np.ndarray, ratio: np.ndarray, z: np.ndarray, pred: np.ndarray, t_ns: int, side: float
+    ) -> np.ndarray:
+        """(M,) matched track indices, (M,) area ratios to their usual areas, (M,2) detections and
+        (M,2) predictions -> (M,2) position each track is held at this frame (NaN: not held).
+
+        Starts, keeps and ends the tracks' holds (module docstring, rule 2).
+        """
+        p = self.params
+        out = np.full((len(rows), 2), np.nan)
+        partial = ratio < p.partial_area_frac
+        bound = side * (occlusion_shift_sides(ratio) + p.partial_margin_sides)  # (M,)
+        release_ns = p.hold_release_s * NS_PER_S
+        for m, i in enumerate(rows.tolist()):
+            tr = self._tracks[i]
+            at_rest = tr.slow_since_ns is not None and t_ns - tr.slow_since_ns >= p.hold_still_s * NS_PER_S
+            if not partial[m]:
+                tr.hold_xy = None
+                tr.full_rest_xy = z[m].copy() if at_rest else None
+                continue
+            if tr.hold_xy is None:
+                full = tr.full_rest_xy
+                if full is not None and math.hypot(*(z[m] - full).tolist()) <= bound[m]:
+                    # Still where it rested when last seen whole: whatever partial views and
+                    # coasting did to the track since, the box is there.
+                    tr.hold_xy = full.copy()
+                elif at_rest:
+                    tr.hold_xy = pred[m].copy()
+                else:
+                    continue
+                tr.hold_out_since_ns = None
+            offset = math.hypot(*(z[m] - tr.hold_xy).tolist())
+            if offset <= bound[m]:
+                tr.hold_out_since_ns = None
+            elif tr.hold_out_since_ns is None and offset <= bound[m] + p.hold_break_sides * side:
+                tr.hold_out_since_ns = t_ns
+            elif offset > bound[m] + p.hold_break_sides * side or t_ns - tr.hold_out_since_ns >= release_ns:
+                tr.hold_xy = None
+                tr.slow_since_ns = None
+                tr.full_rest_xy = None
+                continue
+            out[m] = tr.hold_xy
+        return out
 
     def _far_from_tracks(self, xy: np.ndarray, color: str, min_sep_m: float) -> bool:
         x, y = float(xy[0]), float(xy[1])
@@ -692,6 +810,8 @@ class BoxTracker:
                 xy = c.filter.xy_m
                 nearest = min(lost, key=lambda tr: float(np.linalg.norm(tr.filter.xy_m - xy)))
                 nearest.filter = c.filter
+                nearest.hold_xy = None
+                nearest.slow_since_ns = None
                 nearest.areas.append(c.area_px)
                 nearest.last_seen_ns = c.t_last_ns
                 nearest.visible = c.seen
