@@ -21,9 +21,9 @@ import cv2
 import numpy as np
 import pytest
 from mcap.reader import make_reader
-from mcap.writer import Writer
 
 from tests.conftest import assert_user_error, run_cli, snapshot_files
+from tests.log_rewrite import rewrite_log
 
 FPS = 10.0
 SIZE = (320, 240)
@@ -416,32 +416,6 @@ def test_bad_truth_file(tmp_path, clips):
 # --- MCAP logs ------------------------------------------------------------------------------------
 
 
-def _rewrite_log(src: Path, dst: Path, *, drop: set[str] = frozenset(), config_edit=None) -> None:
-    """Copy a log record by record, leaving out channels in `drop` and editing the /config message."""
-    with open(src, "rb") as fin, open(dst, "wb") as fout:
-        reader = make_reader(fin)
-        writer = Writer(fout)
-        writer.start(profile="", library="test rewrite")
-        summary = reader.get_summary()
-        schema_ids = {sid: writer.register_schema(s.name, s.encoding, s.data) for sid, s in summary.schemas.items()}
-        channel_ids = {
-            cid: writer.register_channel(c.topic, c.message_encoding, schema_ids.get(c.schema_id, 0), c.metadata)
-            for cid, c in summary.channels.items()
-            if c.topic not in drop
-        }
-        for _, channel, message in reader.iter_messages(log_time_order=False):
-            if channel.topic in drop:
-                continue
-            data = message.data
-            if channel.topic == "/config" and config_edit is not None:
-                body = json.loads(data)
-                config_edit(body)
-                data = json.dumps(body).encode()
-            writer.add_message(channel_ids[channel.id], log_time=message.log_time, data=data,
-                               publish_time=message.publish_time, sequence=message.sequence)
-        writer.finish()
-
-
 def _other_version(body: dict) -> None:
     body["log_format_version"] = 99
 
@@ -462,7 +436,7 @@ def test_replay_of_a_video_file(tmp_path, clips):
 
 def test_replay_log_without_detections_channel(tmp_path, clip_run):
     log = tmp_path / "nodet.mcap"
-    _rewrite_log(clip_run / "run.mcap", log, drop={"/detections"})
+    rewrite_log(clip_run / "run.mcap", log, drop={"/detections"})
     out = tmp_path / "o"
     result = run_cli("replay", str(log), "--from", "detections", "--out", str(out))
     assert_user_error(result, "replay", "/detections")
@@ -474,14 +448,14 @@ def test_replay_log_without_detections_channel(tmp_path, clip_run):
 
 def test_replay_log_of_another_format_version(tmp_path, clip_run):
     log = tmp_path / "v99.mcap"
-    _rewrite_log(clip_run / "run.mcap", log, config_edit=_other_version)
+    rewrite_log(clip_run / "run.mcap", log, edit={"/config": _other_version})
     result = run_cli("replay", str(log), "--out", str(tmp_path / "o"))
     assert_user_error(result, "replay", "log_format_version", "99")
 
 
 def test_replay_log_whose_config_this_version_does_not_know(tmp_path, clip_run):
     log = tmp_path / "newer.mcap"
-    _rewrite_log(clip_run / "run.mcap", log, config_edit=_newer_config_key)
+    rewrite_log(clip_run / "run.mcap", log, edit={"/config": _newer_config_key})
     result = run_cli("replay", str(log), "--out", str(tmp_path / "o"))
     assert_user_error(result, "replay", "key_from_a_newer_version", "--config")
 

@@ -12,15 +12,12 @@ from __future__ import annotations
 import csv
 import dataclasses
 import io
-import json
 import math
 import struct
 from pathlib import Path
 
 import numpy as np
 import pytest
-from mcap.reader import make_reader
-from mcap.writer import Writer
 
 from pipeline.config import PipelineConfig, load_config
 from pipeline.errors import ConfigError, InputError
@@ -41,6 +38,7 @@ from pipeline.tune_push import (
 )
 from recordings.truth import BoxSpec, SceneTruth, TruePush, load_truth
 from tests.conftest import assert_user_error, run_cli, snapshot_files
+from tests.log_rewrite import rewrite_log
 from tracking.evaluation import MIN_SCORED_PUSH_M, match_pushes, track_to_box_map
 from tracking.push_detection import PushParams
 
@@ -491,34 +489,8 @@ def test_sample_candidates_only_returns_valid_parameter_sets():
 # --- input errors through the CLI -----------------------------------------------------------------
 
 
-def _rewrite_log(src: Path, dst: Path, *, drop: frozenset[str] = frozenset(), empty_tracks: bool = False) -> Path:
-    """Copy a log leaving out the channels in `drop`, or with every /tracks message emptied."""
-    with open(src, "rb") as fin, open(dst, "wb") as fout:
-        reader = make_reader(fin)
-        summary = reader.get_summary()
-        writer = Writer(fout)
-        writer.start(profile="", library="test rewrite")
-        schemas = {sid: writer.register_schema(s.name, s.encoding, s.data) for sid, s in summary.schemas.items()}
-        channels = {
-            cid: writer.register_channel(c.topic, c.message_encoding, schemas.get(c.schema_id, 0), c.metadata)
-            for cid, c in summary.channels.items()
-            if c.topic not in drop
-        }
-        for _, channel, message in reader.iter_messages(log_time_order=False):
-            if channel.topic in drop:
-                continue
-            data = message.data
-            if empty_tracks and channel.topic == "/tracks":
-                data = json.dumps({**json.loads(data), "tracks": []}).encode()
-            writer.add_message(
-                channels[channel.id],
-                log_time=message.log_time,
-                data=data,
-                publish_time=message.publish_time,
-                sequence=message.sequence,
-            )
-        writer.finish()
-    return dst
+def _no_tracks(body: dict) -> None:
+    body["tracks"] = []
 
 
 def test_one_truth_per_log(scene_files, tmp_path):
@@ -556,9 +528,9 @@ def test_bad_inputs_are_one_line_errors(which, words, scene_files, tmp_path):
     elif which == "log-as-truth":
         truth = log
     elif which == "no-tracks-channel":
-        log = _rewrite_log(log, tmp_path / "notracks.mcap", drop=frozenset({"/tracks"}))
+        log = rewrite_log(log, tmp_path / "notracks.mcap", drop={"/tracks"})
     else:
-        log = _rewrite_log(log, tmp_path / "empty.mcap", empty_tracks=True)
+        log = rewrite_log(log, tmp_path / "empty.mcap", edit={"/tracks": _no_tracks})
     out = tmp_path / "o"
     result = _tune(log, truth, out, "--trials", "2", "--jobs", "1", "--quiet")
     assert_user_error(result, "tune-push", *words)
