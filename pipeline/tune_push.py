@@ -235,12 +235,13 @@ def tune_push(
         raise InputError(f"got {len(logs)} logs but {len(truth_paths)} --truth files; give one truth per log")
     if trials < 1:
         raise InputError("--trials must be >= 1")
-    out_dir = prepare_out_dir(out_dir, force=force, files=TUNE_FILES)
     scenes = []
     logged_config = None
     for log, truth in zip(logs, truth_paths, strict=True):
         scene, logged_config = load_scene(Path(log), Path(truth))
         scenes.append(scene)
+    # After the inputs load, so that a bad log or truth leaves no empty output folder behind.
+    out_dir = prepare_out_dir(out_dir, force=force, files=TUNE_FILES)
     config = config if config is not None else config_from_dict(logged_config)
     rng = np.random.default_rng(seed)
     candidates = sample_candidates(config.push, trials, rng)

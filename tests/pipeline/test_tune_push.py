@@ -534,7 +534,7 @@ def test_bad_inputs_are_one_line_errors(which, words, scene_files, tmp_path):
     out = tmp_path / "o"
     result = _tune(log, truth, out, "--trials", "2", "--jobs", "1", "--quiet")
     assert_user_error(result, "tune-push", *words)
-    assert snapshot_files(out) == {}
+    assert not out.exists()  # not even an empty folder
 
 
 def test_trials_must_be_positive(scene_files, tmp_path):
