@@ -273,7 +273,7 @@ def tune_push(
         ranked = sorted(scored, key=lambda c: (-c.f1, scored.index(c)))
     best = ranked[0]
     _write_outputs(out_dir, ranked, default, best)
-    print(_format_table(ranked[: max(top_k, 10)], default))
+    print(_format_table(ranked, default, shown=max(top_k, 10)))
     print(
         f"best push F1 {best.f1:.3f} vs defaults {default.f1:.3f} ({best.f1 - default.f1:+.3f}); "
         f"best section written to {out_dir / 'push.toml'}"
@@ -296,11 +296,19 @@ def _score_all(scenes: list[TuneScene], candidates: list, *, jobs: int, progress
     return [Candidate(p, *r) for p, r in zip(candidates, results, strict=True)]
 
 
-def _format_table(rows: list[Candidate], default: Candidate) -> str:
+def _format_table(ranked: list[Candidate], default: Candidate, *, shown: int) -> str:
+    """The first `shown` of `ranked`, and the defaults' row after them wherever it ranks, so the
+    table always holds the reference the best is compared with."""
     names = tunable_fields(default.params)
     head = f"{'rank':>4} {'F1':>6} {'P':>6} {'R':>6} {'acc':>6} {'TTCC':>6}  " + " ".join(f"{n:>14}" for n in names)
     lines = [head]
-    for i, c in enumerate(rows, start=1):
+    rows = list(enumerate(ranked[:shown], start=1))
+    default_rank = next(i for i, c in enumerate(ranked, start=1) if c is default)
+    if default_rank > shown:
+        rows.append((default_rank, default))
+    for i, c in rows:
+        if i > shown:
+            lines.append(f"{'...':>4}")
         tag = " (defaults)" if c is default else ""
         lines.append(
             f"{i:4d} {c.f1:6.3f} {c.precision:6.3f} {c.recall:6.3f} {c.accuracy:6.3f} {c.mean_ttcc_obs:6.1f}  "

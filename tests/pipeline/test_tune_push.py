@@ -540,3 +540,21 @@ def test_bad_inputs_are_one_line_errors(which, words, scene_files, tmp_path):
 def test_trials_must_be_positive(scene_files, tmp_path):
     result = _tune(*scene_files, tmp_path / "o", "--trials", "0", "--quiet")
     assert_user_error(result, "tune-push", "--trials")
+
+
+@pytest.mark.parametrize("default_at", [2, 14])
+def test_the_table_always_shows_the_defaults_row(default_at):
+    from pipeline.tune_push import Candidate, _format_table
+
+    base = PushParams()
+    ranked = [Candidate(dataclasses.replace(base, min_rest_s=1.0 + 0.1 * i), 1.0 - 0.01 * i, 1.0, 1.0)
+              for i in range(20)]
+    ranked[default_at - 1] = default = Candidate(base, ranked[default_at - 1].f1, 1.0, 1.0)
+    lines = _format_table(ranked, default, shown=10).splitlines()[1:]
+    ranks = [line.split()[0] for line in lines]
+    tagged = [line.split()[0] for line in lines if line.endswith("(defaults)")]
+    assert tagged == [str(default_at)]
+    if default_at <= 10:
+        assert ranks == [str(i) for i in range(1, 11)]
+    else:  # the top ten, a gap, then the defaults at their own rank
+        assert ranks == [str(i) for i in range(1, 11)] + ["...", str(default_at)]
