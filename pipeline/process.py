@@ -135,11 +135,12 @@ def process_video(
     arena = calibrate(info, arena_px=arena_px, arena_radius_m=arena_radius_m, config=config)
     detector = BoxDetector(config.detection, arena)
     stages = DownstreamStages(config, arena_radius_m=arena_radius_m, model=model)
+    per_observation = views_every_for(info.fps, config.features.rate_hz)
     if log_images_every is None:
-        log_images_every = views_every_for(info.fps, config.features.rate_hz)
+        log_images_every = per_observation
     if log_views_every is None:
         # Annotations are drawn on the logged images; with images off, once per observation.
-        log_views_every = log_images_every or views_every_for(info.fps, config.features.rate_hz)
+        log_views_every = log_images_every or per_observation
     summary = RunSummary(fps=info.fps, arena=arena)
     sinks = RunSinks(
         out_dir,

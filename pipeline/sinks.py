@@ -1,9 +1,9 @@
 """Fan-out of a run's records to its outputs: CSV files always, the MCAP log and rerun on request.
 
 The MCAP log's Foxglove views (image annotations, 3D scene) are visualisation derived from the
-JSON channels: they are drawn every `views_every_frames` frames, by default once per observation
-(`views_every_for`), the rate at which `process` logs camera images by default. Every record a
-replay or a downstream stage reads is logged for every frame.
+JSON channels: they are drawn every `views_every_frames` frames (`process` passes its image rate,
+so annotations sit on the logged images; left unset, once per observation, `views_every_for`).
+Every record a replay or a downstream stage reads is logged for every frame.
 """
 
 from __future__ import annotations
