@@ -41,7 +41,9 @@ mean position at the mean time, so each estimate is attributed to that time.
 
 Occlusion. Hidden samples (track.visible False) are ignored: they neither start nor end a
 push, and rest time counts visible time only, so a box hidden by the person never comes to
-rest while hidden. A box that reappears more than `move_dist_m` from where it was last
+rest while hidden. Positions are kept for a span of visible time too: a person who stops a box
+and then walks over it hides it for seconds, and the positions from before, which date the
+arrival, must outlast that. A box that reappears more than `move_dist_m` from where it was last
 seen, while at rest, was pushed while hidden: the push starts at its last visible time and
 position. At the end of the stream no later positions can confirm a rest, so there a box's
 last half speed window of raw positions may end its push, brief dropouts bridged
@@ -283,8 +285,9 @@ class RestCheck(Enum):
 class RestWindow:
     """Recent visible positions of one box and the at-rest test over `min_rest_s` of visible time.
 
-    Positions are kept for `horizon_s` seconds of wall time; the gap across a hidden spell
-    does not count as rest time.
+    Positions are kept for `horizon_s` seconds of visible time: the gap across a hidden spell
+    counts neither as rest time nor toward the horizon, so a box that stopped, was then walked
+    over, and shows again keeps the positions that date its arrival.
 
     The test (`rest`) takes the median of the window's n positions and the `1 - outlier_frac`
     quantile of their distances d to it, and the drift between the medians of its first and last
@@ -315,6 +318,10 @@ class RestWindow:
         self._x: deque[float] = deque()
         self._y: deque[float] = deque()
         self._dt: deque[float] = deque()  # visible time since the previous sample (0 across a hidden spell)
+        # Visible clock of each sample: its time less the hidden spells before it. Wall time exactly
+        # while nothing was hidden, so an unbroken stream keeps the wall-time cut to the last bit.
+        self._clock: deque[float] = deque()
+        self._hidden_s = 0.0
         self._first = 0  # absolute index of the oldest kept sample
         self._backward = -1  # absolute index of the newest sample dated before its predecessor
         # The rest window's start: the newest sample k0 with min_rest_s of visible time after it,
@@ -335,6 +342,9 @@ class RestWindow:
         t, dts = self._t, self._dt
         index = self._first + len(t)
         dt = 0.0 if after_gap or not t else t_s - t[-1]
+        if after_gap and t:
+            self._hidden_s += max(t_s - t[-1], 0.0)
+        clock = t_s - self._hidden_s
         if dt < 0.0:
             self._backward = index
             self._k0 = None
@@ -343,13 +353,14 @@ class RestWindow:
         self._x.append(x)
         self._y.append(y)
         dts.append(dt)
+        self._clock.append(clock)
         ref = self._ref
         if ref is not None:
             dx, dy = x - ref[0], y - ref[1]
             if dx * dx + dy * dy > self._core2_m2:
                 self._far.append(index)
-        cut_s = t_s - self.horizon_s - 1e-9
-        while t[0] < cut_s:
+        cut_s = clock - self.horizon_s - 1e-9
+        while self._clock[0] < cut_s:
             if self._rest_span is not None and self._rest_span[0] == self._first:
                 self.rest_xy_m()  # its first sample is about to go
             if self._k0 == self._first:
@@ -359,6 +370,7 @@ class RestWindow:
             self._x.popleft()
             self._y.popleft()
             dts.popleft()
+            self._clock.popleft()
             self._first += 1
 
     def rest(self, min_rest_s: float | None = None) -> Rest | None:
@@ -620,6 +632,8 @@ class PushHysteresis:
         self._start: tuple[float, tuple[float, float]] | None = None
         self._last_visible: tuple[float, tuple[float, float]] | None = None
         self._raw: deque[tuple[float, tuple[float, float]]] = deque()  # visible (t_s, xy_m)
+        self._raw_clock: deque[float] = deque()  # their times less the hidden spells before them
+        self._raw_hidden_s = 0.0
         self._hidden = False
         self._gap_pending = False
         self.xy_m: tuple[float, float] = (0.0, 0.0)
@@ -646,6 +660,7 @@ class PushHysteresis:
             self._hidden = False
             if self._last_visible is not None:
                 t_prev, xy_prev = self._last_visible
+                self._raw_hidden_s += max(t_s - t_prev, 0.0)
                 jump = math.hypot(xy_m[0] - xy_prev[0], xy_m[1] - xy_prev[1])
                 if jump > p.move_dist_m and not self.moving:
                     anchor = self._anchor_xy()
@@ -653,11 +668,14 @@ class PushHysteresis:
                 if t_s - t_prev > p.speed_window_s:
                     self._speed.clear()
         self._last_visible = (t_s, xy_m)
-        raw = self._raw
+        raw, raw_clock = self._raw, self._raw_clock
         raw.append(self._last_visible)
-        cut_s = t_s - self._window.horizon_s - 1e-9
-        while raw[0][0] < cut_s:
+        clock = t_s - self._raw_hidden_s
+        raw_clock.append(clock)
+        cut_s = clock - self._window.horizon_s - 1e-9  # visible time, as the rest window's
+        while raw_clock[0] < cut_s:
             raw.popleft()
+            raw_clock.popleft()
         speed = self._speed
         if not speed.push(t_s, xy_m[0], xy_m[1]):
             return None

@@ -232,6 +232,18 @@ def test_occlusion_during_rest_does_not_end_the_push_while_hidden():
     assert ev.t_end_ns / NS_PER_S == pytest.approx(4.0, abs=0.3)
 
 
+@pytest.mark.parametrize("hidden_s", [3.0, 6.0, 12.0])
+def test_a_box_walked_over_right_after_it_stopped_ends_its_push_when_it_arrived(hidden_s):
+    # The person stops the box, stands by it for a second, then walks over it: the hidden spell
+    # must not push the positions that date the arrival out of the rest window.
+    t, xy = profile([(2.0, 0.0), (2.0, 0.3), (1.0, 0.0), (hidden_s, 0.0), (4.0, 0.0)])
+    vis = np.ones((t.shape[0], 1), dtype=bool)
+    vis[(t >= 5.0) & (t < 5.0 + hidden_s), 0] = False
+    (ev,) = events_for(t, xy, vis)
+    assert ev.t_end_ns / NS_PER_S == pytest.approx(4.0, abs=0.3)
+    assert np.hypot(*ev.end_xy_m) == pytest.approx(0.6, abs=0.02)
+
+
 def test_box_pushed_while_hidden_gives_a_push_from_its_last_visible_place():
     t, xy = profile([(3.0, 0.0), (2.0, 0.25), (4.0, 0.0)])
     vis = np.ones((t.shape[0], 1), dtype=bool)
@@ -347,7 +359,8 @@ class PlainPushes:
         p = self.p
         b = self.boxes.setdefault(tr.track_id, dict(
             id=tr.track_id, color=tr.color, moving=False, speed=[], rest=[], raw=[], anchor=None, near_t=None,
-            start=None, last=None, hidden=False, gap=False, xy=(0.0, 0.0), v=(0.0, 0.0)))
+            start=None, last=None, hidden=False, gap=False, xy=(0.0, 0.0), v=(0.0, 0.0),
+            raw_clock=[], raw_hidden=0.0, rest_clock=[], rest_hidden=0.0))
         t = tr.t_ns / NS_PER_S
         b["xy"] = tr.xy_m
         if not tr.visible:
@@ -357,12 +370,15 @@ class PlainPushes:
             b["hidden"], b["gap"] = False, True
             if b["last"] is not None:
                 t_prev, xy_prev = b["last"]
+                b["raw_hidden"] += max(t - t_prev, 0.0)
                 if np.hypot(*np.subtract(tr.xy_m, xy_prev)) > p.move_dist_m and not b["moving"]:
                     b["moving"], b["start"] = True, (t_prev, b["anchor"] if b["anchor"] is not None else xy_prev)
                 if t - t_prev > p.speed_window_s:
                     b["speed"] = []
         b["last"] = (t, tr.xy_m)
-        b["raw"] = drop_older(b["raw"] + [(t, tr.xy_m)], t - self.horizon_s - 1e-9)
+        # The horizons count visible time: hidden spells are taken out of each sample's clock.
+        b["raw"], b["raw_clock"] = drop_by_clock(b["raw"] + [(t, tr.xy_m)], b["raw_clock"] + [t - b["raw_hidden"]],
+                                                 self.horizon_s)
         b["speed"] = drop_older(b["speed"] + [(t, tr.xy_m)], t - p.speed_window_s - 1e-9)
         ts = np.array([s[0] for s in b["speed"]])
         if len(ts) < 2 or ts[-1] - ts[0] < 0.5 * p.speed_window_s:
@@ -372,7 +388,10 @@ class PlainPushes:
         v = ((ts - tm)[:, None] * (xys - xym)).sum(axis=0) / float(((ts - tm) ** 2).sum())
         b["v"] = (float(v[0]), float(v[1]))
         sample = (float(xym[0]), float(xym[1]))
-        b["rest"] = drop_older(b["rest"] + [(tm, sample, b["gap"])], tm - self.horizon_s - 1e-9)
+        if b["gap"] and b["rest"]:
+            b["rest_hidden"] += max(tm - b["rest"][-1][0], 0.0)
+        b["rest"], b["rest_clock"] = drop_by_clock(b["rest"] + [(tm, sample, b["gap"])],
+                                                   b["rest_clock"] + [tm - b["rest_hidden"]], self.horizon_s)
         b["gap"] = False
         rest = self._rest(b, p.min_rest_s)
         if b["moving"]:
@@ -476,6 +495,14 @@ def settled(t: np.ndarray, far: np.ndarray, max_excursion_s: float) -> int:
     while i >= 2 and t[runs[i][1]] - t[runs[i - 2][2]] <= max_excursion_s:
         i -= 2
     return runs[i][1]
+
+
+def drop_by_clock(samples: list[tuple], clocks: list[float], horizon_s: float) -> tuple[list[tuple], list[float]]:
+    """Drop samples from the oldest while their visible clock lies more than horizon_s before the newest's."""
+    k = 0
+    while clocks[k] < clocks[-1] - horizon_s - 1e-9:
+        k += 1
+    return samples[k:], clocks[k:]
 
 
 def drop_older(samples: list[tuple], cut_s: float) -> list[tuple]:
