@@ -557,7 +557,7 @@ def sequences_from_videos(
         info = probe_video(scene / truth.video.file)
         arena = calibrate(info, arena_px=None, arena_radius_m=truth.arena_radius_m, config=run_config)
         detector = BoxDetector(run_config.detection, arena)
-        stages = DownstreamStages(run_config, arena_radius_m=truth.arena_radius_m)
+        stages = DownstreamStages(run_config, arena_radius_m=truth.arena_radius_m, m_per_px=arena.m_per_px)
         observations = []
         last_t_ns = 0
         for vf in read_frames(info):

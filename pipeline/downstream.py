@@ -30,9 +30,11 @@ class StepOutput:
 
 
 class DownstreamStages:
-    """Stages after detection. `model` may be None to compute features only (training data)."""
+    """Stages after detection. `model` may be None to compute features only (training data);
+    `m_per_px` is the camera view's scale (None for positions not measured in an image)."""
 
-    def __init__(self, config: PipelineConfig, *, arena_radius_m: float, model=None) -> None:
+    def __init__(self, config: PipelineConfig, *, arena_radius_m: float, model=None,
+                 m_per_px: float | None = None) -> None:
         from models.features import FeatureExtractor
         from tracking.box_tracker import BoxTracker
         from tracking.push_detection import PushDetector
@@ -40,7 +42,7 @@ class DownstreamStages:
         self.config = config
         self.arena_radius_m = arena_radius_m
         self.tracker = BoxTracker(config.tracking)
-        self.push_detector = PushDetector(config.push)
+        self.push_detector = PushDetector(config.push.at_scale(m_per_px))
         self.features = FeatureExtractor(config.features)
         self.clock = ObservationClock(config.features.rate_hz)
         self.decoder = model.online(config.intent.online_method) if model is not None else None

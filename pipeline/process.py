@@ -134,7 +134,7 @@ def process_video(
     out_dir = prepare_out_dir(out_dir, force=force)
     arena = calibrate(info, arena_px=arena_px, arena_radius_m=arena_radius_m, config=config)
     detector = BoxDetector(config.detection, arena)
-    stages = DownstreamStages(config, arena_radius_m=arena_radius_m, model=model)
+    stages = DownstreamStages(config, arena_radius_m=arena_radius_m, model=model, m_per_px=arena.m_per_px)
     per_observation = views_every_for(info.fps, config.features.rate_hz)
     if log_images_every is None:
         log_images_every = per_observation

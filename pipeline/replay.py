@@ -76,7 +76,7 @@ def replay_log(
     messages = read_log(log_path, topics=topics, require=[topic])
     out_dir = prepare_out_dir(out_dir, force=force)
     radius_m = float(run.get("arena_radius_m", arena.radius_m))
-    stages = DownstreamStages(config, arena_radius_m=radius_m, model=model)
+    stages = DownstreamStages(config, arena_radius_m=radius_m, model=model, m_per_px=arena.m_per_px)
     sinks = RunSinks(
         out_dir,
         write_mcap=write_mcap,

@@ -48,6 +48,7 @@ class TuneScene:
     hand_pushes: list[HandPush] | None
     track_to_box: dict[int, int]
     arena_radius_m: float
+    m_per_px: float | None = None  # the camera view's scale, from the log's calibration
 
 
 @dataclass(frozen=True, slots=True)
@@ -109,13 +110,13 @@ def load_scene(log_path: Path, truth_path: Path) -> tuple[TuneScene, dict]:
     else:
         hand = read_hand_labels(truth_path)
     radius = float(run.get("arena_radius_m", arena.radius_m))
-    return TuneScene(str(log_path), tracks_by_frame, truth, hand, mapping, radius), config
+    return TuneScene(str(log_path), tracks_by_frame, truth, hand, mapping, radius, arena.m_per_px), config
 
 
-def detect(params, tracks_by_frame: list[list[Track]]) -> list[PushEvent]:
+def detect(params, tracks_by_frame: list[list[Track]], m_per_px: float | None = None) -> list[PushEvent]:
     from tracking.push_detection import PushDetector
 
-    detector = PushDetector(params)
+    detector = PushDetector(params.at_scale(m_per_px))
     out: list[PushEvent] = []
     for tracks in tracks_by_frame:
         out += detector.update(tracks)
@@ -155,7 +156,7 @@ def push_scores(scene: TuneScene, pushes: list[PushEvent]) -> tuple[int, int, in
 def f1_of(scenes: list[TuneScene], params) -> tuple[float, float, float]:
     tp = det = true = 0
     for scene in scenes:
-        a, b, c = push_scores(scene, detect(params, scene.tracks_by_frame))
+        a, b, c = push_scores(scene, detect(params, scene.tracks_by_frame, scene.m_per_px))
         tp, det, true = tp + a, det + b, true + c
     precision = tp / det if det else (1.0 if not true else 0.0)
     recall = tp / true if true else 1.0
@@ -196,7 +197,7 @@ def downstream_scores(scenes: list[TuneScene], config: PipelineConfig, model) ->
     for scene in scenes:
         if scene.truth is None:
             continue
-        stages = DownstreamStages(config, arena_radius_m=scene.arena_radius_m, model=model)
+        stages = DownstreamStages(config, arena_radius_m=scene.arena_radius_m, model=model, m_per_px=scene.m_per_px)
         estimates = []
         last = 0
         for tracks in scene.tracks_by_frame:

@@ -192,7 +192,7 @@ def perceive_scene(scene_dir: Path, *, config, progress: bool = False) -> tuple[
     info = probe_video(scene_video(scene_dir))
     arena = calibrate(info, arena_px=None, arena_radius_m=truth.arena_radius_m, config=config)
     detector = BoxDetector(config.detection, arena)
-    stages = DownstreamStages(config, arena_radius_m=truth.arena_radius_m)
+    stages = DownstreamStages(config, arena_radius_m=truth.arena_radius_m, m_per_px=arena.m_per_px)
     tracks_by_frame: list[list[Track]] = []
     pushes: list[PushEvent] = []
     frames = read_frames(info)

@@ -50,8 +50,9 @@ last half speed window of raw positions may end its push, brief dropouts bridged
 (`PushHysteresis.finish`).
 
 Units. Thresholds are absolute (m, s): people push boxes at similar speeds whatever the
-arena size, and the defaults sit between detection noise (at most ~1 cm for arenas of
-0.8-2.0 m radius seen at 320x240 or more) and push displacements.
+arena size, and the defaults sit between detection noise (a few mm to ~1 cm where a pixel
+spans 1.5 cm or less) and push displacements. In coarser views a pixel of centroid jitter
+exceeds the rest radius, so the radius has a floor in pixels (`PushParams.at_scale`).
 
 Cost. The detector runs every frame on every box, live, in replays and over hours of
 simulated trials, so the per-frame step avoids the median and quantile of the rest test
@@ -68,7 +69,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import Enum
 from itertools import islice
 
@@ -86,12 +87,16 @@ class PushParams:
     rest_outlier_frac: float = 0.1
     min_push_dist_m: float = 0.05
     speed_window_s: float = 1.0
+    rest_radius_px: float = 2.0  # floor of rest_radius_m in image pixels (move_dist_m keeps its ratio); 0: none
 
     def __post_init__(self) -> None:
         for key in ("move_dist_m", "rest_radius_m", "min_rest_s", "min_push_dist_m", "speed_window_s"):
             value = getattr(self, key)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ConfigError(f"push.{key} must be a finite number > 0, got {value!r}")
+        px = self.rest_radius_px
+        if not (isinstance(px, (int, float)) and math.isfinite(px) and px >= 0):
+            raise ConfigError(f"push.rest_radius_px must be a finite number >= 0, got {px!r}")
         f = self.rest_outlier_frac
         if not (isinstance(f, (int, float)) and 0.0 <= f < 0.5):
             raise ConfigError(f"push.rest_outlier_frac must be in [0, 0.5), got {f!r}")
@@ -99,6 +104,20 @@ class PushParams:
             raise ConfigError(
                 f"push.rest_radius_m must be < move_dist_m ({self.move_dist_m}), got {self.rest_radius_m}"
             )
+
+    def at_scale(self, m_per_px: float | None) -> PushParams:
+        """These parameters for a camera view of `m_per_px` metres per pixel (None: positions not
+        from an image): the rest radius raised to `rest_radius_px` pixels, the move distance with it.
+
+        In a coarse view (a 2 m arena at 320x240 spans ~70 px of radius, ~3 cm a pixel) a still box's
+        centroid steps by a pixel as boundary pixels flip with noise and compression, and by more when
+        the split of a blob of touching same-coloured boxes changes between frames (1.5 px measured);
+        a rest radius below that never sees such a box at rest while anything moves nearby.
+        """
+        if not m_per_px or m_per_px <= 0 or self.rest_radius_px * m_per_px <= self.rest_radius_m:
+            return self
+        rest_m = self.rest_radius_px * m_per_px
+        return replace(self, rest_radius_m=rest_m, move_dist_m=self.move_dist_m * rest_m / self.rest_radius_m)
 
 
 @dataclass(frozen=True, slots=True)

@@ -655,3 +655,46 @@ def test_a_box_that_moves_away_and_stays_is_a_second_push():
     xy = np.stack((x, np.zeros_like(x)), axis=1)
     pushes = detect_pushes_from_positions(t, [1], ["red"], xy[:, None, :])
     assert [round(p.t_end_ns / NS_PER_S) for p in pushes] == [4, 9]
+
+
+# --- the rest radius in coarse camera views ------------------------------------------------------
+
+
+def test_rest_radius_has_a_floor_in_pixels_and_the_move_distance_keeps_its_ratio():
+    p = PushParams()
+    assert p.at_scale(None) is p and p.at_scale(0.005) is p  # 2 px = 1 cm: below the metric radius
+    coarse = p.at_scale(0.028)  # a 2 m arena seen 72 px wide in radius
+    assert coarse.rest_radius_m == pytest.approx(2.0 * 0.028)
+    assert coarse.move_dist_m / coarse.rest_radius_m == pytest.approx(p.move_dist_m / p.rest_radius_m)
+    assert PushParams(rest_radius_px=0.0).at_scale(0.028).rest_radius_m == p.rest_radius_m
+    with pytest.raises(ConfigError, match="rest_radius_px"):
+        PushParams(rest_radius_px=-1.0)
+
+
+def test_a_box_whose_centroid_steps_between_pixels_ends_its_push_when_it_arrives_in_a_coarse_view():
+    # 2.8 cm a pixel: the split of a blob of touching boxes puts the centroid 1.5 px one way or the
+    # other for a second at a time while the box stands still, on top of half a pixel of noise.
+    m_per_px = 0.028
+    ends, metric_ends = [], []
+    for seed in range(6):
+        t, xy = profile([(2.0, 0.0), (2.0, 0.3), (12.0, 0.0)])
+        rng = np.random.default_rng(seed)
+        flips = np.repeat(rng.integers(0, 2, size=t.shape[0] // 15 + 1), 15)[: t.shape[0]]
+        xy[:, 0, 0] += np.where((flips == 1) & (t >= 4.0), 1.5 * m_per_px, 0.0)
+        xy += rng.normal(0.0, 0.5 * m_per_px, xy.shape)
+        (ev,) = events_for(t, xy, params=PushParams().at_scale(m_per_px))
+        ends.append(ev.t_end_ns / NS_PER_S)
+        (ev,) = events_for(t, xy, params=PushParams())
+        metric_ends.append(ev.t_end_ns / NS_PER_S)
+    assert np.abs(np.array(ends) - 4.0).max() <= 0.4
+    assert np.mean(metric_ends) - np.mean(ends) > 0.4  # the metric radius alone waits the steps out
+
+
+def test_downstream_stages_detect_pushes_at_the_camera_views_scale():
+    from pipeline.config import PipelineConfig
+    from pipeline.downstream import DownstreamStages
+
+    config = PipelineConfig.defaults()
+    coarse = DownstreamStages(config, arena_radius_m=2.0, m_per_px=0.028)
+    assert coarse.push_detector.params == config.push.at_scale(0.028)
+    assert DownstreamStages(config, arena_radius_m=2.0).push_detector.params == config.push
