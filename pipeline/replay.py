@@ -25,8 +25,16 @@ from pipeline.sinks import RunSinks
 STARTS = ("detections", "tracks", "features")
 
 
+# Keys added after logs were first written, with the value that reproduces how such a log was made
+# (a missing key would otherwise load as today's default and change the replayed outputs).
+KEYS_LOGGED_SINCE: dict[str, dict[str, object]] = {
+    "push": {"rest_radius_px": 0.0},  # the pixel floor of the rest radius
+}
+
+
 def logged_run(log_path: Path) -> tuple[dict, dict, object]:
-    """(pipeline config dict, run info, arena calibration) recorded in a log."""
+    """(pipeline config dict, run info, arena calibration) recorded in a log; keys the log predates
+    are filled with the values it was made with (`KEYS_LOGGED_SINCE`)."""
     from pipeline.mcap_log import TOPIC_ARENA, TOPIC_CONFIG, read_log
 
     config = run = arena = None
@@ -40,6 +48,9 @@ def logged_run(log_path: Path) -> tuple[dict, dict, object]:
             break
     if not isinstance(config, dict) or arena is None:
         raise InputError(f"{log_path}: log has no pipeline configuration or arena calibration; not a `process` log?")
+    for section, keys in KEYS_LOGGED_SINCE.items():
+        if isinstance(config.get(section), dict):
+            config[section] = {**keys, **config[section]}
     return config, run or {}, arena
 
 

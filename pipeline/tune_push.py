@@ -164,10 +164,17 @@ def f1_of(scenes: list[TuneScene], params) -> tuple[float, float, float]:
     return f1, precision, recall
 
 
+# Not searched: the pixel floor of the rest radius is a property of the camera view, not of how people
+# push; in views finer than 1.25 cm a pixel it has no effect, so a searched value would only drift.
+NOT_SEARCHED = ("rest_radius_px",)
+
+
 def tunable_fields(params) -> list[str]:
     """Positive float thresholds of the push parameters (the search space)."""
     return [
-        f.name for f in fields(params) if isinstance(getattr(params, f.name), float) and getattr(params, f.name) > 0
+        f.name
+        for f in fields(params)
+        if f.name not in NOT_SEARCHED and isinstance(getattr(params, f.name), float) and getattr(params, f.name) > 0
     ]
 
 

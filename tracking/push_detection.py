@@ -51,7 +51,7 @@ last half speed window of raw positions may end its push, brief dropouts bridged
 
 Units. Thresholds are absolute (m, s): people push boxes at similar speeds whatever the
 arena size, and the defaults sit between detection noise (a few mm to ~1 cm where a pixel
-spans 1.5 cm or less) and push displacements. In coarser views a pixel of centroid jitter
+spans 1.25 cm or less) and push displacements. In coarser views a pixel of centroid jitter
 exceeds the rest radius, so the radius has a floor in pixels (`PushParams.at_scale`).
 
 Cost. The detector runs every frame on every box, live, in replays and over hours of
@@ -78,6 +78,10 @@ import numpy as np
 from pipeline.errors import ConfigError
 from pipeline.records import NS_PER_S, ActivePush, PushEvent, Track
 
+# Move distance over rest radius where the rest radius is raised to its pixel floor: the defaults'
+# ratio (4 cm over 2.5 cm); a box must leave its rest disc by well over the disc's own size.
+MOVE_OVER_REST = 1.6
+
 
 @dataclass(frozen=True, slots=True)
 class PushParams:
@@ -87,7 +91,7 @@ class PushParams:
     rest_outlier_frac: float = 0.1
     min_push_dist_m: float = 0.05
     speed_window_s: float = 1.0
-    rest_radius_px: float = 2.0  # floor of rest_radius_m in image pixels (move_dist_m keeps its ratio); 0: none
+    rest_radius_px: float = 2.0  # floor of rest_radius_m in image pixels (move_dist_m follows it); 0: none
 
     def __post_init__(self) -> None:
         for key in ("move_dist_m", "rest_radius_m", "min_rest_s", "min_push_dist_m", "speed_window_s"):
@@ -113,11 +117,15 @@ class PushParams:
         centroid steps by a pixel as boundary pixels flip with noise and compression, and by more when
         the split of a blob of touching same-coloured boxes changes between frames (1.5 px measured);
         a rest radius below that never sees such a box at rest while anything moves nearby.
+        The move distance is kept at least `MOVE_OVER_REST` raised radii: a fixed ratio, so a smaller
+        metric `rest_radius_m` never makes a coarse view's move distance larger. `min_push_dist_m` is
+        not raised: in such a view a push shorter than the move distance (9 cm at 2.8 cm a pixel)
+        is not seen to start.
         """
         if not m_per_px or m_per_px <= 0 or self.rest_radius_px * m_per_px <= self.rest_radius_m:
             return self
         rest_m = self.rest_radius_px * m_per_px
-        return replace(self, rest_radius_m=rest_m, move_dist_m=self.move_dist_m * rest_m / self.rest_radius_m)
+        return replace(self, rest_radius_m=rest_m, move_dist_m=max(self.move_dist_m, MOVE_OVER_REST * rest_m))
 
 
 @dataclass(frozen=True, slots=True)

@@ -43,3 +43,41 @@ def test_replay_from_detections_relogs_every_stage_as_the_run_did(processed_shor
         assert len(dst[topic]) == len(src[topic])
         for a, b in zip(dst[topic], src[topic], strict=True):
             assert a.t_ns == b.t_ns and cls.FromString(a.data) == cls.FromString(b.data)
+
+
+def test_a_log_made_before_the_pixel_floor_replays_as_it_was_made(processed_short_scene, tmp_path):
+    # Its [push] section has no rest_radius_px: the replay must not switch the floor on behind its back.
+    from pipeline.replay import logged_run
+    from tests.log_rewrite import rewrite_log
+
+    def drop_key(value):
+        value["config"]["pipeline"]["push"].pop("rest_radius_px")
+
+    old = rewrite_log(processed_short_scene / "run.mcap", tmp_path / "old.mcap", edit={"/config": drop_key})
+    assert logged_run(old)[0]["push"]["rest_radius_px"] == 0.0
+    assert logged_run(processed_short_scene / "run.mcap")[0]["push"]["rest_radius_px"] == 2.0
+    out = tmp_path / "replay"
+    replay_log(old, start="tracks", out_dir=out, quiet=True)
+    replayed = next(iter(read_log(out / "run.mcap", topics=["/config"]))).value
+    assert replayed["config"]["pipeline"]["push"]["rest_radius_px"] == 0.0
+
+
+def test_a_coarse_view_replays_with_the_same_pixel_floor(tmp_path):
+    # 320x240 with a 2 m arena: ~2 cm a pixel, so the rest radius is raised to its pixel floor; the
+    # replay takes the view's scale from the logged calibration and must find the very same pushes.
+    from pipeline.process import process_video
+    from recordings.synth import synth_scene
+    from tracking.push_detection import PushParams
+
+    scene = tmp_path / "scene"
+    synth_scene(scene, seed=5, goals=1, size=(320, 240), fps=10.0, boxes_per_color="2", arena_radius_m=2.0,
+                progress=False)
+    run = tmp_path / "run"
+    process_video(scene / "scene.mp4", out_dir=run, arena_radius_m=2.0, progress=False, log_images_every=0)
+    arena = next(iter(read_log(run / "run.mcap", topics=["/arena"]))).value
+    assert PushParams().at_scale(arena.m_per_px) != PushParams()  # the floor is on in this view
+    for start in ("detections", "tracks"):
+        out = tmp_path / start
+        replay_log(run / "run.mcap", start=start, out_dir=out, quiet=True)
+        for name in ("pushes.csv", "tracks.csv", "timeline.csv"):
+            assert (out / name).read_bytes() == (run / name).read_bytes(), (start, name)

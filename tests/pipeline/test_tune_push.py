@@ -70,6 +70,10 @@ def _table(stdout: str) -> tuple[list[str], list[list[str]]]:
     return lines[start].split(), rows
 
 
+def _searched(params: PushParams) -> dict[str, float]:
+    return {name: getattr(params, name) for name in tunable_fields(params)}
+
+
 def _params(row: dict[str, str]) -> dict[str, float]:
     return {name: float(row[name]) for name in tunable_fields(PushParams())}
 
@@ -139,7 +143,7 @@ def test_csv_ranks_every_candidate_and_the_best_is_no_worse_than_the_defaults(tu
     assert f1 == sorted(f1, reverse=True)
     default = _default_row(rows)
     # The log was processed with the default configuration: candidate 0 is exactly that.
-    assert _params(default) == pytest.approx(dataclasses.asdict(PushParams()))
+    assert _params(default) == pytest.approx(_searched(PushParams()))
     assert f1[0] >= float(default["f1"])
     for r in rows:
         p, rc, f = float(r["precision"]), float(r["recall"]), float(r["f1"])
@@ -194,7 +198,8 @@ def test_push_toml_is_a_push_section_that_config_accepts_and_reproduces(tuned, s
     assert [line for line in text.splitlines() if line.startswith("[")] == ["[push]"]
     config = load_config(out / "push.toml")
     best = _csv(out / "tune_push.csv")[0]
-    assert dataclasses.asdict(config.push) == pytest.approx(_params(best), rel=1e-5)
+    assert _searched(config.push) == pytest.approx(_params(best), rel=1e-5)
+    assert config.push.rest_radius_px == PushParams().rest_radius_px  # a property of the view: not searched
     assert dataclasses.replace(config, push=PushParams()) == PipelineConfig.defaults()
     # Passed back with --config, the best section becomes the defaults' row and scores as it did.
     again = _tune(*scene_files, tmp_path / "again", "--config", str(out / "push.toml"), "--trials", "1", "--quiet")
@@ -452,6 +457,7 @@ def test_tunable_fields_are_the_positive_float_thresholds():
     names = tunable_fields(PushParams())
     assert names and set(names) <= {f.name for f in dataclasses.fields(PushParams)}
     assert all(isinstance(getattr(PushParams(), n), float) and getattr(PushParams(), n) > 0 for n in names)
+    assert "rest_radius_px" not in names  # the view's pixel floor, not a pushing habit
 
 
 @pytest.mark.parametrize("seed", [0, 7])

@@ -581,6 +581,7 @@ def test_rest_window_check_and_rest_agree_with_the_plain_test(outlier_frac):
     windows = [RestWindow(2.5, 0.025, outlier_frac, horizon_s=6.0) for _ in range(3)]
     checked, rested, plain = windows
     xy, t, verdicts, samples, drift_decided = np.zeros(2), 0.0, set(), [], 0
+    clocks, hidden_s = [], 0.0
     for k in range(2400):
         # still, moving, still, pushed, still, creeping (spread within the radius, drift beyond), still
         # and creeping slower (both within), per 1/15 s
@@ -589,10 +590,14 @@ def test_rest_window_check_and_rest_agree_with_the_plain_test(outlier_frac):
         xy = xy + step_m * np.array([1.0, 0.4])
         t += 1.0 / 15.0
         gap = rng.random() < 0.01
+        if gap and rng.random() < 0.5:
+            t += rng.uniform(0.5, 4.0)  # a hidden spell of seconds: it does not count toward the horizon
         sample = tuple(xy + rng.normal(0.0, 0.002, 2) * (1 + 4 * (rng.random() < 0.05)))
         for w in windows:
             w.add(t, sample, after_gap=gap)
-        samples = [s for s in samples if s[0] >= t - 6.0 - 1e-9] + [(t, sample, gap)]
+        if gap and samples:
+            hidden_s += t - samples[-1][0]
+        samples, clocks = drop_by_clock(samples + [(t, sample, gap)], clocks + [t - hidden_s], 6.0)
         ref = plain_rest_test(samples, 2.5, 0.025, outlier_frac)
         drift_decided += ref is not None and ref.spread_ok and not ref.drift_ok
         want = plain.rest(2.5)
@@ -666,6 +671,10 @@ def test_rest_radius_has_a_floor_in_pixels_and_the_move_distance_keeps_its_ratio
     coarse = p.at_scale(0.028)  # a 2 m arena seen 72 px wide in radius
     assert coarse.rest_radius_m == pytest.approx(2.0 * 0.028)
     assert coarse.move_dist_m / coarse.rest_radius_m == pytest.approx(p.move_dist_m / p.rest_radius_m)
+    # A smaller metric rest radius must not make the coarse view's move distance larger.
+    tighter = PushParams(rest_radius_m=0.015).at_scale(0.028)
+    assert tighter.rest_radius_m == coarse.rest_radius_m and tighter.move_dist_m <= coarse.move_dist_m
+    assert PushParams(move_dist_m=0.12).at_scale(0.028).move_dist_m == 0.12
     assert PushParams(rest_radius_px=0.0).at_scale(0.028).rest_radius_m == p.rest_radius_m
     with pytest.raises(ConfigError, match="rest_radius_px"):
         PushParams(rest_radius_px=-1.0)
