@@ -57,8 +57,9 @@ Rules, in the order they are applied each frame:
 4. Other unmatched detections far from every same-colour track feed tentative
    candidates. A candidate seen in at least `candidate_hit_frac` of the frames for
    `candidate_confirm_s` re-acquires the nearest same-colour track that has not been
-   seen since the candidate appeared (a box that reappears outside its gate keeps its
-   id). A candidate that persists for `extra_confirm_s` with no such track becomes a new
+   seen since the candidate appeared and could have reached it, moving at
+   `reacquire_speed_mps` meanwhile (a box that reappears outside its gate keeps its id; an
+   extra box that shows while another is hidden does not take that one's). A candidate that persists for `extra_confirm_s` with no such track becomes a new
    track and the colour's count grows by one: the only way the number of tracks changes
    after initialisation.
 """
@@ -115,6 +116,7 @@ class TrackerParams:
     min_birth_sep_sides: float = 1.0  # a new track needs this distance to its colour's other tracks
     candidate_confirm_s: float = 1.0  # a far detection seen this long re-acquires a lost same-colour track
     extra_confirm_s: float = 5.0  # ... or, with none to re-acquire, after this long becomes a new box
+    reacquire_speed_mps: float = 1.0  # a lost track re-acquires only a candidate it could have reached at this speed
     candidate_hit_frac: float = 0.7  # fraction of frames a candidate must be seen in
     candidate_max_gap_s: float = 0.5  # a candidate unseen longer than this is dropped
     blob_link_sides: float = 1.25  # same-colour detections closer than this form one cluster
@@ -148,6 +150,7 @@ class TrackerParams:
             "min_birth_sep_sides",
             "candidate_confirm_s",
             "extra_confirm_s",
+            "reacquire_speed_mps",
             "candidate_max_gap_s",
             "blob_link_sides",
             "blob_reach_sides",
@@ -803,11 +806,23 @@ class BoxTracker:
             if not steady or age < p.candidate_confirm_s:
                 keep.append(c)
                 continue
+            # A lost box can only be this candidate if it could have got there: boxes are not pushed
+            # faster than reacquire_speed_mps (an extra box that showed while another was hidden is not it).
+            xy = c.filter.xy_m
+
+            def reach_m(tr: BoxTrack, c: _Candidate = c) -> float:
+                unseen_s = (c.t_first_ns - tr.last_seen_ns) / NS_PER_S
+                return p.reacquire_speed_mps * unseen_s + p.gate_cap_sides * self.box_side_m
+
             lost = [
-                tr for tr in self._tracks if tr.color == c.color and not tr.visible and tr.last_seen_ns < c.t_first_ns
+                tr
+                for tr in self._tracks
+                if tr.color == c.color
+                and not tr.visible
+                and tr.last_seen_ns < c.t_first_ns
+                and float(np.linalg.norm(tr.filter.xy_m - xy)) <= reach_m(tr)
             ]
             if lost:
-                xy = c.filter.xy_m
                 nearest = min(lost, key=lambda tr: float(np.linalg.norm(tr.filter.xy_m - xy)))
                 nearest.filter = c.filter
                 nearest.hold_xy = None

@@ -510,3 +510,28 @@ def test_still_boxes_in_a_merged_blob_are_visible_only_while_the_blob_shows_them
             assert tr.visible == in_view, (f, tr)
             assert np.linalg.norm(rest - np.array(tr.xy_m), axis=1).min() < 0.25 * SIDE_M
     assert all(tr.visible for tr in out[-1])
+
+
+def test_an_extra_box_that_shows_while_another_is_hidden_does_not_take_its_id():
+    # Green box 1 is hidden by the person from 5 s to 11 s; from 5.1 s an extra green box (out of view
+    # during initialisation) shows 1.1 m away. The hidden box could not have got there in 0.1 s, so
+    # the extra box becomes a new track and the hidden one keeps its id where it stood.
+    colors = ["red", "green", "green"]
+    T = int(16 * FPS)
+    t_s = np.arange(T) / FPS
+    xy = np.zeros((T, 3, 2))
+    xy[:, 0] = (-0.5, 0.0)
+    xy[:, 1] = (0.5, 0.2)
+    xy[:, 2] = (-0.3, -0.6)
+    vis = np.ones((T, 3))
+    vis[t_s < 5.1, 2] = 0.0
+    vis[(t_s >= 5.0) & (t_s < 11.0), 1] = 0.0
+    params = TrackerParams(init_s=2.0, extra_confirm_s=3.0)
+    tracker = BoxTracker(params)
+    out = run(tracker, t_s, detections(t_s, colors, xy, visible_frac=vis, seed=4))
+    before = id_mapping(out[int(4 * FPS)], colors[:2], xy[int(4 * FPS), :2])
+    last = {t.track_id: t for t in out[-1]}
+    assert tracker.counts_per_color == {"red": 1, "green": 2}
+    assert np.hypot(*np.subtract(last[before[1]].xy_m, xy[-1, 1])) < 0.05  # box 1 kept its id
+    (added,) = set(last) - set(before.values())
+    assert np.hypot(*np.subtract(last[added].xy_m, xy[-1, 2])) < 0.05
