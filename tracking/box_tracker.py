@@ -59,9 +59,10 @@ Rules, in the order they are applied each frame:
    `candidate_confirm_s` re-acquires the nearest same-colour track that has not been
    seen since the candidate appeared and could have reached it, moving at
    `reacquire_speed_mps` meanwhile (a box that reappears outside its gate keeps its id; an
-   extra box that shows while another is hidden does not take that one's). A candidate that persists for `extra_confirm_s` with no such track becomes a new
-   track and the colour's count grows by one: the only way the number of tracks changes
-   after initialisation.
+   extra box that shows while another is hidden does not take that one's). A candidate
+   that persists for `extra_confirm_s` with no such track becomes a new track and the
+   colour's count grows by one: the only way the number of tracks changes after
+   initialisation.
 """
 
 from __future__ import annotations
@@ -796,6 +797,13 @@ class BoxTracker:
             )
         self._candidates = [c for c in self._candidates if (t_ns - c.t_last_ns) / NS_PER_S <= p.candidate_max_gap_s]
 
+    def _could_reach(self, tr: BoxTrack, c: _Candidate) -> bool:
+        """Whether lost track `tr` could be candidate `c`: boxes are not pushed faster than
+        `reacquire_speed_mps`, so an extra box that showed while another was hidden is not that one."""
+        unseen_s = (c.t_first_ns - tr.last_seen_ns) / NS_PER_S
+        reach_m = self.params.reacquire_speed_mps * unseen_s + self.params.gate_cap_sides * self.box_side_m
+        return float(np.linalg.norm(tr.filter.xy_m - c.filter.xy_m)) <= reach_m
+
     def _promote_candidates(self, t_ns: int) -> None:
         p = self.params
         assert self._counts is not None
@@ -806,21 +814,12 @@ class BoxTracker:
             if not steady or age < p.candidate_confirm_s:
                 keep.append(c)
                 continue
-            # A lost box can only be this candidate if it could have got there: boxes are not pushed
-            # faster than reacquire_speed_mps (an extra box that showed while another was hidden is not it).
             xy = c.filter.xy_m
-
-            def reach_m(tr: BoxTrack, c: _Candidate = c) -> float:
-                unseen_s = (c.t_first_ns - tr.last_seen_ns) / NS_PER_S
-                return p.reacquire_speed_mps * unseen_s + p.gate_cap_sides * self.box_side_m
-
             lost = [
                 tr
                 for tr in self._tracks
-                if tr.color == c.color
-                and not tr.visible
-                and tr.last_seen_ns < c.t_first_ns
-                and float(np.linalg.norm(tr.filter.xy_m - xy)) <= reach_m(tr)
+                if tr.color == c.color and not tr.visible and tr.last_seen_ns < c.t_first_ns
+                and self._could_reach(tr, c)
             ]
             if lost:
                 nearest = min(lost, key=lambda tr: float(np.linalg.norm(tr.filter.xy_m - xy)))
