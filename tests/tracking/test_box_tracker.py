@@ -268,15 +268,16 @@ def test_given_counts_emit_from_the_first_frame():
     assert tracker.counts_per_color == {"red": 1, "blue": 2}
 
 
+def still_boxes(duration_s: float, positions: list[tuple[float, float]]):
+    """(T,) times, (T,N,2) positions of N boxes standing still, (T,N) visible fractions (all 1)."""
+    t_s = np.arange(int(duration_s * FPS)) / FPS
+    xy = np.broadcast_to(np.array(positions, dtype=float), (len(t_s), len(positions), 2)).copy()
+    return t_s, xy, np.ones((len(t_s), len(positions)))
+
+
 def test_a_persistent_extra_box_is_added_after_extra_confirm_s():
     colors = ["red", "green", "green"]
-    T = int(14 * FPS)
-    t_s = np.arange(T) / FPS
-    xy = np.zeros((T, 3, 2))
-    xy[:, 0] = (-0.5, 0.0)
-    xy[:, 1] = (0.5, 0.2)
-    xy[:, 2] = (0.2, -0.6)
-    vis = np.ones((T, 3))
+    t_s, xy, vis = still_boxes(14.0, [(-0.5, 0.0), (0.5, 0.2), (0.2, -0.6)])
     vis[t_s < 4.0, 2] = 0.0  # a green box out of view during initialisation
     params = TrackerParams(init_s=2.0, extra_confirm_s=3.0)
     tracker = BoxTracker(params)
@@ -517,13 +518,7 @@ def test_an_extra_box_that_shows_while_another_is_hidden_does_not_take_its_id():
     # during initialisation) shows 1.1 m away. The hidden box could not have got there in 0.1 s, so
     # the extra box becomes a new track and the hidden one keeps its id where it stood.
     colors = ["red", "green", "green"]
-    T = int(16 * FPS)
-    t_s = np.arange(T) / FPS
-    xy = np.zeros((T, 3, 2))
-    xy[:, 0] = (-0.5, 0.0)
-    xy[:, 1] = (0.5, 0.2)
-    xy[:, 2] = (-0.3, -0.6)
-    vis = np.ones((T, 3))
+    t_s, xy, vis = still_boxes(16.0, [(-0.5, 0.0), (0.5, 0.2), (-0.3, -0.6)])
     vis[t_s < 5.1, 2] = 0.0
     vis[(t_s >= 5.0) & (t_s < 11.0), 1] = 0.0
     params = TrackerParams(init_s=2.0, extra_confirm_s=3.0)
