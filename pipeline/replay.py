@@ -29,6 +29,7 @@ STARTS = ("detections", "tracks", "features")
 # (a missing key would otherwise load as today's default and change the replayed outputs).
 KEYS_LOGGED_SINCE: dict[str, dict[str, object]] = {
     "push": {"rest_radius_px": 0.0},  # the pixel floor of the rest radius
+    "tracking": {"hidden_rest_weight": 0.0},  # the likelihood of a hidden still box standing where it was
 }
 
 

@@ -7,6 +7,7 @@ rather than being matched to a detection outside its gate.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -97,6 +98,28 @@ def track_detection_costs(
     # d^2 = y^T S^-1 y with S^-1 = [[d, -b], [-c, a]] / det S
     d2 = (y0 * (d * y0 - b * y1) + y1 * (a * y1 - c * y0)) / det
     return d2 + np.log(det), d2, np.sqrt(y0 * y0 + y1 * y1)
+
+
+def rest_bonus_cost(
+    cost: np.ndarray, rest_xy: np.ndarray, rest_std_m: np.ndarray, det_xy: np.ndarray, rest_weight: float
+) -> np.ndarray:
+    """(M,K) costs (`track_detection_costs`) of tracks hidden while still, (M,2) where they were
+    last seen, (M,K) std of a detection of a box still there, (K,2) detections -> (M,K) costs.
+
+    The motion model grows a hidden track's covariance as for a box that may be pushed at any
+    moment, so after a few seconds a track hidden longer loses, through the log-determinant, a
+    detection a few cm from where its box stood to a track hidden for less time whose box stood
+    far away. Yet a box hidden while still has most likely not moved (the person stood by it or
+    over it). The likelihood of a detection is the motion model's plus `rest_weight` times that of
+    a box still where it was last seen; the cost is twice its negative log. Far from that spot the
+    cost is the motion model's: a hidden still box is not held back against other tracks there,
+    since a track whose box was moving when hidden may as well have stopped.
+    """
+    r = np.asarray(rest_std_m, dtype=float) ** 2
+    dx = det_xy[None, :, 0] - rest_xy[:, None, 0]
+    dy = det_xy[None, :, 1] - rest_xy[:, None, 1]
+    rest = (dx * dx + dy * dy) / r + 2.0 * np.log(r) - 2.0 * math.log(rest_weight)
+    return -2.0 * np.logaddexp(-0.5 * rest, -0.5 * np.asarray(cost, dtype=float))
 
 
 def gate(

@@ -15,6 +15,11 @@ Rules, in the order they are applied each frame:
    A detection whose area differs from the box's usual area (partly occluded, or merged
    with a neighbour) updates with measurement noise inflated by the centroid shift that
    such an area change implies, side * |1 - area ratio| / 2.
+   A track unseen in the previous frame whose box was still when last seen (slower than
+   `still_speed_sides_per_s`) adds to the motion model's likelihood `hidden_rest_weight` times
+   that of a box still standing there (`association.rest_bonus_cost`): coasting widens the
+   prediction as for a box that may be pushed at any time, so of two boxes the person stood
+   over, the one hidden longer would otherwise lose its own reappearing view to the other.
    A box at rest under partial cover is held where it stood. Its visible part's centroid is
    off the box's centre by up to half a side, the same way while the person stands still
    and drifting as the person moves, so as a measurement it would drag a box at rest by
@@ -25,7 +30,10 @@ Rules, in the order they are applied each frame:
    `hold_speed_sides_per_s` for `hold_still_s`. A hold starts on a partial view: where the
    box was last seen whole, if it was at rest then and the view lies within the bound of
    it (whatever biased views and coasting did to the track since, the box is there), else
-   at the track's position if the box is at rest now (it came to rest under cover). While
+   at the track's position if the box is at rest now (it came to rest under cover). Views
+   above the partial threshold keep that rest position unless one lies `hold_break_sides`
+   from it: as an arm arrives, the view shrinks by degrees and its centroid drifts, which
+   raises the filtered speed before the cover begins. While
    held, every partial view within the bound of the hold is replaced by the hold position
    and the velocity is zeroed. The hold ends on a full view (its centroid is
    unbiased, so a box that did not move does not jump), or once the partial views have lain
@@ -83,6 +91,7 @@ from tracking.association import (
     assign_per_color,
     euclidean_distance,
     gate,
+    rest_bonus_cost,
     track_detection_costs,
 )
 from tracking.kalman import BoxFilter, CvModel, FilterBank, KalmanSettings
@@ -131,6 +140,7 @@ class TrackerParams:
     hold_still_s: float = 0.5  # ... for this long is at rest: a partial view then holds it
     hold_release_s: float = 0.2  # a hold ends after partial views beyond the bound for this long
     hold_break_sides: float = 0.2  # ... or at once when one lies this far beyond it, in box sides
+    hidden_rest_weight: float = 0.5  # a box hidden while still: weight of "still there" beside the motion model
 
     def __post_init__(self) -> None:
         if not isinstance(self.kalman, KalmanSettings):
@@ -170,6 +180,9 @@ class TrackerParams:
             v = getattr(self, key)
             if not (isinstance(v, (int, float)) and 0.0 < v <= 1.0):
                 raise ConfigError(f"tracking.{key} must be in (0, 1], got {v!r}")
+        v = self.hidden_rest_weight
+        if not (isinstance(v, (int, float)) and not isinstance(v, bool) and 0.0 <= v < math.inf):
+            raise ConfigError(f"tracking.hidden_rest_weight must be a number >= 0, got {v!r}")
         if self.max_gate_sides < self.gate_cap_sides:
             raise ConfigError(
                 f"tracking.max_gate_sides must be >= gate_cap_sides ({self.gate_cap_sides}), got {self.max_gate_sides}"
@@ -267,6 +280,8 @@ class BoxTrack:
         self.areas = AreaHistory(area_px)
         # Speed after the last real detection (m/s): whether an unseen box was being pushed.
         self.seen_speed_mps = 0.0
+        # Filtered position (2,) m when last seen: where a box hidden while still most likely stands.
+        self.seen_xy: np.ndarray | None = None
         # Since when (ns) the filtered speed has stayed below the hold speed; None while faster.
         self.slow_since_ns: int | None = None
         # Rest position (2,) m of a hold under partial cover, and since when (ns) the partial
@@ -551,6 +566,7 @@ class BoxTracker:
             [not tr.visible for tr in self._tracks] + [not c.seen for c in self._candidates], dtype=bool
         )
         X, P = bank.predict(dt_s, coasting)
+        self._coasting = coasting[:n]
         for tr in self._tracks:
             tr.visible = False
             tr.in_blob = False
@@ -619,6 +635,11 @@ class BoxTracker:
         shift = side * np.minimum(np.abs(1.0 - ratio), 1.0) / 2.0
         meas_std = np.sqrt(p.kalman.pos_meas_std_m**2 + shift**2)  # (N,K)
         cost, d2, dist = track_detection_costs(pred, cov, meas_std, z)
+        if p.hidden_rest_weight > 0.0:
+            rest = self._hidden_at_rest(side)
+            if rest.any():
+                rest_xy = np.array([tracks[i].seen_xy for i in np.flatnonzero(rest).tolist()])
+                cost[rest] = rest_bonus_cost(cost[rest], rest_xy, meas_std[rest], z, p.hidden_rest_weight)
         # One array of each side's colour codes, shared by the cluster test and the assignment.
         track_colors = self._color_codes([tr.color for tr in tracks])
         det_colors = self._color_codes([d.color for d in dets])
@@ -660,9 +681,10 @@ class BoxTracker:
                 x_post[hold_rows, 2:] = 0.0
             speed_post = np.hypot(x_post[:, 2], x_post[:, 3]).tolist()
             slow_mps = p.hold_speed_sides_per_s * side
-            for i, k, v in zip(rows.tolist(), cols.tolist(), speed_post, strict=True):
+            for j, (i, k, v) in enumerate(zip(rows.tolist(), cols.tolist(), speed_post, strict=True)):
                 tr = tracks[i]
                 tr.seen(area_px=area[k], t_ns=t_ns)
+                tr.seen_xy = x_post[j, :2].copy()
                 tr.seen_speed_mps = v
                 if v > slow_mps:
                     tr.slow_since_ns = None
@@ -696,6 +718,18 @@ class BoxTracker:
             tr.in_blob = math.hypot(vx, vy) <= p.still_speed_sides_per_s * side
         return [k for k in un_cols.tolist() if not ambiguous[k]]
 
+    def _hidden_at_rest(self, side: float) -> np.ndarray:
+        """(N,) tracks unseen in the previous frame whose box was still when last seen (slower than
+        `still_speed_sides_per_s`, as for the held tracks of a merged blob)."""
+        still_mps = self.params.still_speed_sides_per_s * side
+        return np.array(
+            [
+                bool(coasting) and tr.seen_xy is not None and tr.seen_speed_mps <= still_mps
+                for tr, coasting in zip(self._tracks, self._coasting.tolist(), strict=True)
+            ],
+            dtype=bool,
+        )
+
     def _occlusion_holds(
         self, rows: np.ndarray, ratio: np.ndarray, z: np.ndarray, pred: np.ndarray, t_ns: int, side: float
     ) -> np.ndarray:
@@ -714,7 +748,12 @@ class BoxTracker:
             at_rest = tr.slow_since_ns is not None and t_ns - tr.slow_since_ns >= p.hold_still_s * NS_PER_S
             if not partial[m]:
                 tr.hold_xy = None
-                tr.full_rest_xy = z[m].copy() if at_rest else None
+                if at_rest:
+                    tr.full_rest_xy = z[m].copy()
+                elif tr.full_rest_xy is not None and math.hypot(*(z[m] - tr.full_rest_xy).tolist()) > (
+                    p.hold_break_sides * side
+                ):
+                    tr.full_rest_xy = None  # it left where it rested
                 continue
             if tr.hold_xy is None:
                 full = tr.full_rest_xy

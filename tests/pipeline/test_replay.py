@@ -62,6 +62,19 @@ def test_a_log_made_before_the_pixel_floor_replays_as_it_was_made(processed_shor
     assert replayed["config"]["pipeline"]["push"]["rest_radius_px"] == 0.0
 
 
+def test_a_log_made_before_the_hidden_rest_likelihood_replays_as_it_was_made(processed_short_scene, tmp_path):
+    from pipeline.config import config_from_dict
+    from pipeline.replay import logged_run
+    from tests.log_rewrite import rewrite_log
+
+    def drop_key(value):
+        value["config"]["pipeline"]["tracking"].pop("hidden_rest_weight")
+
+    old = rewrite_log(processed_short_scene / "run.mcap", tmp_path / "old.mcap", edit={"/config": drop_key})
+    assert config_from_dict(logged_run(old)[0]).tracking.hidden_rest_weight == 0.0
+    assert config_from_dict(logged_run(processed_short_scene / "run.mcap")[0]).tracking.hidden_rest_weight == 0.5
+
+
 def test_a_coarse_view_replays_with_the_same_pixel_floor(tmp_path):
     # 320x240 with a 2 m arena: ~2 cm a pixel, so the rest radius is raised to its pixel floor; the
     # replay takes the view's scale from the logged calibration and must find the very same pushes.

@@ -307,6 +307,8 @@ def test_id_counter_counts_from_zero():
         ({"gate_cap_sides": 5.0, "max_gate_sides": 4.0}, "max_gate_sides"),
         ({"candidate_confirm_s": 4.0, "extra_confirm_s": 2.0}, "extra_confirm_s"),
         ({"candidate_hit_frac": 0.0}, "candidate_hit_frac"),
+        ({"hidden_rest_weight": -0.5}, "hidden_rest_weight"),
+        ({"hidden_rest_weight": True}, "hidden_rest_weight"),
     ],
 )
 def test_params_are_validated(kwargs, key):
@@ -530,3 +532,80 @@ def test_an_extra_box_that_shows_while_another_is_hidden_does_not_take_its_id():
     assert np.hypot(*np.subtract(last[before[1]].xy_m, xy[-1, 1])) < 0.05  # box 1 kept its id
     (added,) = set(last) - set(before.values())
     assert np.hypot(*np.subtract(last[added].xy_m, xy[-1, 2])) < 0.05
+
+
+def _two_hidden_still_boxes(params: TrackerParams) -> tuple[int, float]:
+    # Two green boxes at rest 1.2 sides apart; the person covers box 0 from 4.0 s and box 1 from
+    # 6.3 s, then steps off box 0 first: from 8.6 s a third of it shows, its centroid 4 cm off its
+    # centre across the line between the boxes, and box 1 shows again at 8.7 s.
+    colors = ["red", "green", "green"]
+    t_s, xy, vis = still_boxes(12.0, [(-0.6, 0.3), (0.30, -0.40), (0.30 + 1.2 * SIDE_M, -0.40)])
+    hidden0 = (t_s >= 4.0) & (t_s < 8.6)
+    vis[hidden0, 1] = 0.0
+    vis[(t_s >= 6.3) & (t_s < 8.7), 2] = 0.0
+    partial0 = (t_s >= 8.6) & (t_s < 10.0)
+    vis[partial0, 1] = 0.35
+    shift = np.zeros_like(xy)
+    shift[partial0, 1] = (0.0, 0.04)
+    tracker = BoxTracker(params)
+    out = run(tracker, t_s, detections(t_s, colors, xy, visible_frac=vis, shift_m=shift, noise_m=0.005, seed=3))
+    return identity_errors(out, colors, xy, visible=vis)
+
+
+def test_a_box_seen_again_after_a_long_cover_is_not_taken_by_a_neighbour_hidden_for_less_time():
+    # Both tracks coast with covariances grown as for boxes that may be pushed while hidden; box 0's,
+    # hidden longer, is the wider, and by the likelihood of the motion model alone box 1's track
+    # takes box 0's detection 18 cm from where box 1 stands (`hidden_rest_weight` = 0: ids swap).
+    errors, max_err = _two_hidden_still_boxes(TrackerParams(init_s=2.0))
+    assert errors == 0
+    assert max_err < 0.08
+
+
+def test_rest_bonus_cost_prefers_the_track_whose_box_stood_by_the_detection():
+    from tracking.association import rest_bonus_cost, track_detection_costs
+
+    # The two coasting tracks of a rendered scene where the motion model alone swapped identities:
+    # stds 28 and 20 cm after 4.7 and 2.3 s hidden, the detection 5.4 and 21.8 cm away.
+    pred = np.array([[0.0, 0.0], [0.211, 0.0]])
+    cov = np.stack([np.eye(2) * 0.28**2, np.eye(2) * 0.203**2])
+    det = np.array([[0.0, 0.054]])
+    meas = np.full((2, 1), 0.04)
+    cost, _, _ = track_detection_costs(pred, cov, meas, det)
+    assert cost[1, 0] < cost[0, 0]  # the motion model alone: the narrower, farther track wins
+    bonus = rest_bonus_cost(cost, pred, meas, det, rest_weight=0.5)
+    assert bonus[0, 0] < bonus[1, 0]
+    assert np.all(bonus <= cost)
+    # Far from where the box stood, the cost is the motion model's.
+    far = np.array([[2.0, 0.0]])
+    cost_far, _, _ = track_detection_costs(pred, cov, meas, far)
+    np.testing.assert_allclose(rest_bonus_cost(cost_far, pred, meas, far, rest_weight=0.5), cost_far, rtol=1e-12)
+
+
+def _box_covered_by_degrees(tracker_module) -> float:
+    # A box at rest that the person, pushing its neighbour, covers by degrees: views at 97, 93 and
+    # 87 % of its area whose centroids drift 1.5 cm (the arm arriving: above the partial-view
+    # threshold, yet they raise the filtered speed past the rest speed), then half of it, the
+    # centroid 5 cm off, for 3 s. Returns the largest error of its track while covered.
+    colors = ["red", "green"]
+    t_s, xy, vis = still_boxes(12.0, [(-0.5, 0.2), (0.3, -0.3)])
+    shift = np.zeros_like(xy)
+    ramp = (t_s >= 5.0) & (t_s < 5.4)
+    frac = np.linspace(0.97, 0.87, int(ramp.sum()))
+    vis[ramp, 1] = frac
+    shift[ramp, 1, 0] = np.linspace(0.0, 0.015, int(ramp.sum()))
+    cover = (t_s >= 5.4) & (t_s < 8.4)
+    vis[cover, 1] = 0.5
+    shift[cover, 1, 0] = np.minimum(0.015 + (t_s[cover] - 5.4) * 0.1, 0.05)
+    tracker = tracker_module.BoxTracker(tracker_module.TrackerParams(init_s=2.0))
+    out = run(tracker, t_s, detections(t_s, colors, xy, visible_frac=vis, shift_m=shift, noise_m=0.002, seed=5))
+    track_id = id_mapping(out[int(4 * FPS)], colors, xy[int(4 * FPS)])[1]
+    err = [np.hypot(*np.subtract(next(t for t in out[f] if t.track_id == track_id).xy_m, xy[f, 1]))
+           for f in np.flatnonzero(cover)]
+    return float(max(err))
+
+
+def test_a_box_at_rest_covered_by_degrees_is_held_where_it_stood():
+    # The near-whole views before the cover do not show that the box left where it rested (they lie
+    # within `hold_break_sides` of it), so the half views that follow are held there; the track
+    # following them would drift 5 cm, which push detection reads as a push.
+    assert _box_covered_by_degrees(box_tracker) < 0.015
