@@ -49,7 +49,8 @@ Rules, in the order they are applied each frame:
    matches, a track taking one would also push its neighbour onto a centre farther off).
    The covered tracks coast as hidden boxes do, with a zero-innovation update of std
    `split_std_sides` box sides: every frame for a still track (slower than
-   `still_speed_sides_per_s` when last seen), which stays put and confident; for a moving
+   `still_speed_sides_per_s` when last seen, and not held under partial cover then: the
+   person is at that box), which stays put and confident; for a moving
    one (a box pushed into or past the others) only once its positional std passes that
    level, so its gate stays open to re-acquire the box from the first detection that is
    not ambiguous.
@@ -282,6 +283,8 @@ class BoxTrack:
         self.seen_speed_mps = 0.0
         # Filtered position (2,) m when last seen: where a box hidden while still most likely stands.
         self.seen_xy: np.ndarray | None = None
+        # Whether its last view was held (partly covered at rest): the person is at the box.
+        self.held_when_seen = False
         # Since when (ns) the filtered speed has stayed below the hold speed; None while faster.
         self.slow_since_ns: int | None = None
         # Rest position (2,) m of a hold under partial cover, and since when (ns) the partial
@@ -685,6 +688,7 @@ class BoxTracker:
                 tr = tracks[i]
                 tr.seen(area_px=area[k], t_ns=t_ns)
                 tr.seen_xy = x_post[j, :2].copy()
+                tr.held_when_seen = bool(hold_rows[j])
                 tr.seen_speed_mps = v
                 if v > slow_mps:
                     tr.slow_since_ns = None
@@ -704,8 +708,11 @@ class BoxTracker:
         # variance passes that level, so it does not grow unbounded; repeated every frame
         # it would shrink the variance and close the gate on the box pushed on.
         # Judged by the speed when last seen: a hidden box's velocity decays by model, not
-        # because the box stopped.
-        still = np.array([tr.seen_speed_mps for tr in tracks]) <= p.still_speed_sides_per_s * side
+        # because the box stopped. A box last seen held under partial cover counts as moving:
+        # the person is at it, and a push that starts while its view is merged into the blob
+        # would leave a confident track behind with a gate too narrow to follow it out.
+        still_mps = p.still_speed_sides_per_s * side
+        still = np.array([tr.seen_speed_mps <= still_mps and not tr.held_when_seen for tr in tracks], dtype=bool)
         held &= still | (np.maximum(cov[:, 0, 0], cov[:, 1, 1]) > split_std**2)
         if held.any():
             idx = np.flatnonzero(held)

@@ -609,3 +609,58 @@ def test_a_box_at_rest_covered_by_degrees_is_held_where_it_stood():
     # within `hold_break_sides` of it), so the half views that follow are held there; the track
     # following them would drift 5 cm, which push detection reads as a push.
     assert _box_covered_by_degrees(box_tracker) < 0.015
+
+
+def _box_pushed_out_of_a_merged_blob(tracker_module) -> np.ndarray:
+    # Green box A at rest beside green box B; the person's arm covers A by degrees (held: a box at
+    # rest under partial cover), then A's half view merges with B's into one blob split into one
+    # part (both tracks wait, covered), and inside it the person starts pushing A away from B at
+    # 0.2 m/s. A shows alone from 6.4 s, B from 7.4 s. Returns the error of A's track (T,).
+    t_s = np.arange(int(9.0 * FPS)) / FPS
+    a0, b = np.array([0.3, -0.2]), np.array([0.3 + 1.05 * SIDE_M, -0.2])
+    a = np.repeat(a0[None], len(t_s), axis=0)
+    a[:, 1] -= 0.2 * np.clip(t_s - 5.4, 0.0, None)
+    red = np.array([-0.6, 0.4])
+    out_dets = []
+    for f, t in enumerate(t_s):
+
+        def det(xy, frac, color="green", frame=f, t_ns=s_to_ns(t)):  # noqa: B008 (bound per frame)
+            px = CAL.world_to_px(np.asarray(xy))[0]
+            return Detection(frame, t_ns, color, (float(px[0]), float(px[1])), (float(xy[0]), float(xy[1])),
+                             float(FULL_AREA_PX * frac))
+
+        dets = [det(red, 1.0, "red")]
+        if t < 4.0:
+            dets += [det(a[f], 1.0), det(b, 1.0)]
+        elif t < 4.4:  # the arm arrives: near-whole views, the centroid drifting off the arm
+            k = (t - 4.0) / 0.4
+            dets += [det(a[f] + (0.0, -0.015 * k), 0.97 - 0.1 * k), det(b, 1.0)]
+        elif t < 5.0:  # half of A in view
+            dets += [det(a[f] + (0.0, -0.03), 0.5), det(b, 1.0)]
+        elif t < 6.4:  # A's half view and half-covered B seen as one blob
+            dets += [det(0.5 * (a[f] + b), 1.1)]
+        elif t < 7.4:
+            dets += [det(a[f], 1.0)]
+        else:
+            dets += [det(a[f], 1.0), det(b, 1.0)]
+        out_dets.append(dets)
+    tracker = tracker_module.BoxTracker(tracker_module.TrackerParams(init_s=2.0, box_side_m=SIDE_M))
+    out = run(tracker, t_s, out_dets)
+    first = int(3 * FPS)
+    track_a = min((t for t in out[first] if t.color == "green"), key=lambda t: np.hypot(*np.subtract(t.xy_m, a0)))
+    err = np.full(len(t_s), np.nan)  # no tracks before the counts are learned
+    for f, tracks in enumerate(out):
+        for tr in tracks:
+            if tr.track_id == track_a.track_id:
+                err[f] = np.hypot(*np.subtract(tr.xy_m, a[f]))
+    return err
+
+
+def test_a_held_box_pushed_out_of_a_merged_blob_is_followed():
+    # Held under the arm, the box is at rest, but the person is at it: inside the merged blob its
+    # track is not kept confident as a still box's is, so its gate opens to follow the push.
+    err = _box_pushed_out_of_a_merged_blob(box_tracker)
+    t_s = np.arange(len(err)) / FPS
+    # From its second frame in view (a confident still track's gate misses it for ~0.4 s, until
+    # the far detection re-acquires it as a candidate).
+    assert err[t_s >= 6.45].max() < 0.5 * SIDE_M
