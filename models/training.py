@@ -1,13 +1,16 @@
 """Training the intent CRF (`boxintent train`): simulated position-level trials -> a saved model.
 
-The training scenes vary what the model must not depend on: arena radius (0.8-2.0 m) and the
-number of boxes of each colour (2-5, drawn per colour). They can also vary the person
-(`vary_person`, `draw_person`): how fast they walk and push, how often and how long they pause,
-how whimsically they pick the next box and how much their pushes curve, one person per trial
-around the simulator's default person. That is off by default: with the 9 training trials of
-`boxintent train` it made the model less dependent on which trials were drawn but no better on
-average over pushing styles, and the draw of the shipped seed did worse on the default style and
-on the sample video (see `draw_person`).
+The training scenes vary what the model must not depend on: arena radius (0.8-2.0 m), the
+number of boxes of each colour (2-5, drawn per colour) and the person (`vary_person`,
+`draw_person`): how fast they walk and push, how often and how long they pause, how
+whimsically they pick the next box and how much their pushes curve, one person per trial
+around the simulator's default person. The shipped model is trained on `DEFAULT_TRIALS` = 27
+such trials. Measured on 16 held-out scenes x 6 goals for each of eight pushing styles, against
+the earlier recipe (9 trials, all with the simulator's default person): mean TTCC 40.6 -> 28.9
+observations, lower in every style (slow pushes 58.5 -> 31.9, frequent pauses 59.5 -> 31.7),
+on-line accuracy 0.851 -> 0.846 (-0.005 +- 0.006); three training seeds gave 28.9-31.8 TTCC and
+0.840-0.855 accuracy, where the earlier recipe ranged over 0.823-0.865 and 40-53. A varied
+person did not help with 9 trials: there were too few of them to cover the ranges.
 
 Every trial is used twice, once with the exact positions and once with Gaussian position noise of
 a few tenths of a percent to one percent of the arena radius, roughly what detection and tracking
@@ -33,6 +36,7 @@ from pipeline.errors import BoxIntentError, ConfigError
 from recordings.simulator import SimParams
 
 DEFAULT_TRAIN_SEED = 1000
+DEFAULT_TRIALS = 27
 # L2 weight of the CRF fit. With 9 training trials, 1.0 let the model follow the draw of trials:
 # 3.0 raised on-line accuracy on every one of eight pushing styles for each of three training seeds
 # (+0.007 to +0.015 averaged over the styles) at unchanged TTCC; 10 gained a little more accuracy
@@ -94,11 +98,9 @@ def draw_person(rng: np.random.Generator) -> SimParams:
     """One simulated person: the default person's behaviour scaled by factors drawn from the ranges
     above (world parameters such as box sizes and the pause between goals stay the defaults).
 
-    Measured on 16 held-out scenes x 6 goals for each of eight pushing styles (default, slow, fast,
-    pausy, whimsical, long walks, short pauses, many mid-push pauses), on-line accuracy averaged
-    over the styles, three training seeds of 9 trials: 0.839 (0.834-0.843) with a drawn person per
-    trial against 0.835 (0.811-0.858) with the default person, mean TTCC 42.0 against 44.5
-    observations; with 27 trials +0.008 +- 0.006 accuracy and -2.5 +- 1.6 observations TTCC.
+    With 27 trials this is what the shipped model is trained on (the module docstring has the
+    measurements); with 9 it made the model less dependent on which trials were drawn but no
+    better on average over pushing styles.
     """
     base = SimParams()
     push = _log_uniform(rng, PUSH_SPEED_FACTOR_RANGE)
@@ -256,7 +258,7 @@ def train_model(
 def train_default(
     out_path: Path,
     *,
-    trials: int = 9,
+    trials: int = DEFAULT_TRIALS,
     goals: int = 9,
     seed: int = DEFAULT_TRAIN_SEED,
     feature_set: str | None = None,
@@ -265,7 +267,7 @@ def train_default(
     l2: float = DEFAULT_L2,
     max_iter: int = DEFAULT_MAX_ITER,
     augment: bool = True,
-    vary_person: bool = False,
+    vary_person: bool = True,
     force: bool = False,
     progress: bool = True,
     jobs: int = 2,

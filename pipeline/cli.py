@@ -123,10 +123,16 @@ def cmd_eval_tracking(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from models.training import train_default
+    from models.training import DEFAULT_TRIALS, train_default
 
     train_default(
-        args.out, trials=args.trials, goals=args.goals, seed=args.seed, config=_config(args), force=args.force
+        args.out,
+        trials=DEFAULT_TRIALS if args.trials is None else args.trials,
+        goals=args.goals,
+        seed=args.seed,
+        config=_config(args),
+        vary_person=not args.default_person,
+        force=args.force,
     )
     return 0
 
@@ -313,7 +319,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("train", help="rebuild the intent model from simulated position-level trials")
     p.add_argument("--out", type=Path, default=Path("models/default_model.npz"))
-    p.add_argument("--trials", type=int, default=9)
+    p.add_argument("--trials", type=int, default=None, help="simulated trials (default 27)")
+    p.add_argument(
+        "--default-person",
+        action="store_true",
+        help="every trial with the simulator's default person (default: one person drawn per trial)",
+    )
     p.add_argument("--goals", type=int, default=9)
     p.add_argument("--seed", type=int, default=1000)
     p.add_argument("--config", type=Path, default=None, help="TOML configuration ([features], [push] used)")

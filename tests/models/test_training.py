@@ -161,3 +161,18 @@ def test_training_sequences_in_worker_processes_equal_the_serial_ones():
         np.testing.assert_array_equal(a.y, b.y)
     with pytest.raises(ConfigError, match="jobs"):
         training_sequences(**kwargs, jobs=0)
+
+
+@pytest.mark.parametrize(
+    "argv, trials, vary_person",
+    [([], "default", True), (["--trials", "3", "--default-person"], 3, False)],
+)
+def test_train_command_passes_the_recipe(monkeypatch, tmp_path, argv, trials, vary_person):
+    import models.training
+    from pipeline.cli import main
+
+    seen = {}
+    monkeypatch.setattr(models.training, "train_default", lambda out, **kw: seen.update(kw, out=out))
+    assert main(["train", "--out", str(tmp_path / "m.npz"), *argv]) == 0
+    assert seen["trials"] == (models.training.DEFAULT_TRIALS if trials == "default" else trials)
+    assert seen["vary_person"] is vary_person
