@@ -480,6 +480,8 @@ class BoxTracker:
         # Stacked states of the tracks (rows 0..N-1, in `_tracks` order) and then the candidates.
         self._bank = FilterBank(self._model)
         self._codes: dict[str, int] = {}
+        # (N,) tracks unseen in the previous frame, set by each step's prediction.
+        self._coasting = np.zeros(0, dtype=bool)
 
     # -- public -------------------------------------------------------------------------------
 
@@ -638,7 +640,7 @@ class BoxTracker:
         shift = side * np.minimum(np.abs(1.0 - ratio), 1.0) / 2.0
         meas_std = np.sqrt(p.kalman.pos_meas_std_m**2 + shift**2)  # (N,K)
         cost, d2, dist = track_detection_costs(pred, cov, meas_std, z)
-        if p.hidden_rest_weight > 0.0:
+        if p.hidden_rest_weight > 0.0 and self._coasting.any():
             rest = self._hidden_at_rest(side)
             if rest.any():
                 rest_xy = np.array([tracks[i].seen_xy for i in np.flatnonzero(rest).tolist()])
