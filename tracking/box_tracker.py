@@ -281,8 +281,8 @@ class BoxTrack:
         self.areas = AreaHistory(area_px)
         # Speed after the last real detection (m/s): whether an unseen box was being pushed.
         self.seen_speed_mps = 0.0
-        # Filtered position (2,) m when last seen: where a box hidden while still most likely stands.
-        self.seen_xy: np.ndarray | None = None
+        # Filtered position [x, y] m when last seen: where a box hidden while still most likely stands.
+        self.seen_xy: list[float] | None = None
         # Whether its last view was held (partly covered at rest): the person is at the box.
         self.held_when_seen = False
         # Since when (ns) the filtered speed has stayed below the hold speed; None while faster.
@@ -685,11 +685,12 @@ class BoxTracker:
                 x_post = x_post.copy()
                 x_post[hold_rows, 2:] = 0.0
             speed_post = np.hypot(x_post[:, 2], x_post[:, 3]).tolist()
+            xy_post = x_post[:, :2].tolist()
             slow_mps = p.hold_speed_sides_per_s * side
             for j, (i, k, v) in enumerate(zip(rows.tolist(), cols.tolist(), speed_post, strict=True)):
                 tr = tracks[i]
                 tr.seen(area_px=area[k], t_ns=t_ns)
-                tr.seen_xy = x_post[j, :2].copy()
+                tr.seen_xy = xy_post[j]
                 tr.held_when_seen = bool(hold_rows[j])
                 tr.seen_speed_mps = v
                 if v > slow_mps:
