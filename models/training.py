@@ -10,7 +10,7 @@ the earlier recipe (9 trials, all with the simulator's default person): mean TTC
 observations, lower in every style (slow pushes 58.5 -> 31.9, frequent pauses 59.5 -> 31.7),
 on-line accuracy 0.851 -> 0.846 (-0.005 +- 0.006); three training seeds gave 28.9-31.8 TTCC and
 0.840-0.855 accuracy, where the earlier recipe ranged over 0.823-0.865 and 40-53. A varied
-person did not help with 9 trials: there were too few of them to cover the ranges.
+person did not help on average with 9 trials (likely too few to cover the ranges).
 
 Every trial is used twice, once with the exact positions and once with Gaussian position noise of
 a few tenths of a percent to one percent of the arena radius, roughly what detection and tracking
