@@ -40,7 +40,8 @@ DEFAULT_TRIALS = 27
 # L2 weight of the CRF fit. With 9 training trials, 1.0 let the model follow the draw of trials:
 # 3.0 raised on-line accuracy on every one of eight pushing styles for each of three training seeds
 # (+0.007 to +0.015 averaged over the styles) at unchanged TTCC; 10 gained a little more accuracy
-# but switched ~3 observations later.
+# but switched ~3 observations later. With the 27 trials of drawn people of the shipped recipe,
+# 1.0 was again worse (style mean accuracy 0.833 against 0.846, TTCC 29.6 against 28.9).
 DEFAULT_L2 = 3.0
 DEFAULT_MAX_ITER = 1000  # L-BFGS stopped at 200 on the full training set before converging
 ARENA_RADIUS_RANGE_M = (0.8, 2.0)

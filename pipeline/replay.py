@@ -4,8 +4,11 @@
     --from tracks       push detection, features, CRF
     --from features     CRF only (tracks and pushes are copied from the log)
 
-With the log's own configuration the outputs equal the original run's exactly: the same
-records go through the same deterministic stages in the same order.
+With the log's own configuration and the same version of the stages, the outputs equal the
+original run's exactly: the same records go through the same deterministic stages in the same
+order. A log written by an earlier version replays with the keys it predates set as it was made
+(`KEYS_LOGGED_SINCE`), but a changed rule without a key of its own (such as how the tracker
+holds a partly covered box) gives today's tracks.
 """
 
 from __future__ import annotations

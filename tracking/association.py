@@ -113,8 +113,11 @@ def rest_bonus_cost(
     over it). The likelihood of a detection is the motion model's plus `rest_weight` times that of
     a box still where it was last seen; the cost is twice its negative log. Far from that spot the
     cost is the motion model's: a hidden still box is not held back against other tracks there,
-    since a track whose box was moving when hidden may as well have stopped.
+    since a track whose box was moving when hidden may as well have stopped. `rest_weight` 0
+    returns `cost` unchanged; `rest_std_m` must be > 0.
     """
+    if rest_weight <= 0.0 or np.size(cost) == 0:
+        return np.asarray(cost, dtype=float)
     r = np.asarray(rest_std_m, dtype=float) ** 2
     dx = det_xy[None, :, 0] - rest_xy[:, None, 0]
     dy = det_xy[None, :, 1] - rest_xy[:, None, 1]

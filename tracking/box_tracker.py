@@ -685,7 +685,8 @@ class BoxTracker:
                 x_post = x_post.copy()
                 x_post[hold_rows, 2:] = 0.0
             speed_post = np.hypot(x_post[:, 2], x_post[:, 3]).tolist()
-            xy_post = x_post[:, :2].tolist()
+            # A held box is where it is held: that is also where it stays if it is hidden next.
+            xy_post = np.where(hold_rows[:, None], held_xy, x_post[:, :2]).tolist()
             slow_mps = p.hold_speed_sides_per_s * side
             for j, (i, k, v) in enumerate(zip(rows.tolist(), cols.tolist(), speed_post, strict=True)):
                 tr = tracks[i]
@@ -730,7 +731,8 @@ class BoxTracker:
 
     def _hidden_at_rest(self, side: float) -> np.ndarray:
         """(N,) tracks unseen in the previous frame whose box was still when last seen (slower than
-        `still_speed_sides_per_s`, as for the held tracks of a merged blob)."""
+        `still_speed_sides_per_s`). A box last seen held counts: where it is most likely found again
+        is where it was held, and the bonus only adds likelihood there."""
         still_mps = self.params.still_speed_sides_per_s * side
         return np.array(
             [
@@ -875,6 +877,10 @@ class BoxTracker:
                 nearest.filter = c.filter
                 nearest.hold_xy = None
                 nearest.slow_since_ns = None
+                # Where it was at rest, or held, no longer says anything about it.
+                nearest.full_rest_xy = None
+                nearest.seen_xy = c.filter.xy_m.tolist()
+                nearest.held_when_seen = False
                 nearest.areas.append(c.area_px)
                 nearest.last_seen_ns = c.t_last_ns
                 nearest.visible = c.seen

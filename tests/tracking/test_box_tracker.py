@@ -559,6 +559,8 @@ def test_a_box_seen_again_after_a_long_cover_is_not_taken_by_a_neighbour_hidden_
     errors, max_err = _two_hidden_still_boxes(TrackerParams(init_s=2.0))
     assert errors == 0
     assert max_err < 0.08
+    errors, _ = _two_hidden_still_boxes(TrackerParams(init_s=2.0, hidden_rest_weight=0.0))
+    assert errors > 0  # the scene is a real test: without the term the ids swap
 
 
 def test_rest_bonus_cost_prefers_the_track_whose_box_stood_by_the_detection():
@@ -572,13 +574,18 @@ def test_rest_bonus_cost_prefers_the_track_whose_box_stood_by_the_detection():
     meas = np.full((2, 1), 0.04)
     cost, _, _ = track_detection_costs(pred, cov, meas, det)
     assert cost[1, 0] < cost[0, 0]  # the motion model alone: the narrower, farther track wins
-    bonus = rest_bonus_cost(cost, pred, meas, det, rest_weight=0.5)
+    # Where the boxes stood when last seen (the predictions have drifted a little since).
+    rest_xy = pred + np.array([[0.01, -0.01], [-0.01, 0.0]])
+    bonus = rest_bonus_cost(cost, rest_xy, meas, det, rest_weight=0.5)
     assert bonus[0, 0] < bonus[1, 0]
-    assert np.all(bonus <= cost)
+    # The same detection seen as track 1's box standing still: then track 1 wins.
+    swapped = rest_bonus_cost(cost, rest_xy[::-1], meas, det, rest_weight=0.5)
+    assert swapped[1, 0] < swapped[0, 0]
+    np.testing.assert_array_equal(rest_bonus_cost(cost, rest_xy, meas, det, rest_weight=0.0), cost)
     # Far from where the box stood, the cost is the motion model's.
     far = np.array([[2.0, 0.0]])
     cost_far, _, _ = track_detection_costs(pred, cov, meas, far)
-    np.testing.assert_allclose(rest_bonus_cost(cost_far, pred, meas, far, rest_weight=0.5), cost_far, rtol=1e-12)
+    np.testing.assert_allclose(rest_bonus_cost(cost_far, rest_xy, meas, far, rest_weight=0.5), cost_far, rtol=1e-12)
 
 
 def _box_covered_by_degrees(tracker_module) -> float:
