@@ -687,12 +687,13 @@ class BoxTracker:
             speed_post = np.hypot(x_post[:, 2], x_post[:, 3]).tolist()
             # A held box is where it is held: that is also where it stays if it is hidden next.
             xy_post = np.where(hold_rows[:, None], held_xy, x_post[:, :2]).tolist()
+            held_now = hold_rows.tolist()
             slow_mps = p.hold_speed_sides_per_s * side
             for j, (i, k, v) in enumerate(zip(rows.tolist(), cols.tolist(), speed_post, strict=True)):
                 tr = tracks[i]
                 tr.seen(area_px=area[k], t_ns=t_ns)
                 tr.seen_xy = xy_post[j]
-                tr.held_when_seen = bool(hold_rows[j])
+                tr.held_when_seen = held_now[j]
                 tr.seen_speed_mps = v
                 if v > slow_mps:
                     tr.slow_since_ns = None
