@@ -344,6 +344,9 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="also evaluate through perception on these rendered scene folders",
     )
+    p.add_argument(
+        "--config", type=Path, default=None, help="TOML configuration ([features], [push]; all stages with --videos)"
+    )
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("config", help="print the configuration as TOML with comments")

@@ -399,6 +399,16 @@ def test_bad_config_for_process_keeps_earlier_results(kind, tmp_path, clips, ear
     assert snapshot_files(earlier_results) == before
 
 
+def test_bad_config_for_evaluate_names_the_key(tmp_path):
+    body, words = BAD_CONFIGS["wrong_type"]
+    cfg = tmp_path / "c.toml"
+    _write_config(cfg, body)
+    out = tmp_path / "report"
+    result = run_cli("evaluate", "--out", str(out), "--trials", "2", "--goals", "2", "--config", str(cfg))
+    assert_user_error(result, "evaluate", *words)
+    assert not out.exists()
+
+
 def test_missing_config_file(tmp_path):
     result = run_cli("config", "--config", str(tmp_path / "nope.toml"))
     assert_user_error(result, "config", "nope.toml", "not found")
