@@ -72,10 +72,15 @@ def first_move_indices(truth: SceneTruth, t_s: np.ndarray) -> np.ndarray:
     return np.array([int(np.searchsorted(t_s, g.t_first_move_s - 1e-9)) for g in truth.goal_segments], dtype=int)
 
 
+def truth_box_side_m(truth: SceneTruth) -> float | None:
+    """The scene's mean box side (what the detector measures as one box), None without boxes."""
+    return float(np.mean([b.side_m for b in truth.boxes])) if truth.boxes else None
+
+
 def sequence_from_truth(
     truth: SceneTruth, config: PipelineConfig, *, noise_std_r: float = 0.0, seed: int = 0, name: str = ""
 ) -> Sequence:
-    stages = DownstreamStages(config, arena_radius_m=truth.arena_radius_m)
+    stages = DownstreamStages(config, arena_radius_m=truth.arena_radius_m, box_side_m=truth_box_side_m(truth))
     observations = []
     last_t_ns = 0
     for tracks in truth_tracks(truth, noise_std_r=noise_std_r, seed=seed):

@@ -540,7 +540,7 @@ def sequences_from_videos(
     from models.dataset import ALL_BLOCKS_SET, first_move_indices, labels_at, segment_start_indices
     from models.dataset import Sequence as DataSequence
     from pipeline.downstream import DownstreamStages
-    from pipeline.process import calibrate
+    from pipeline.process import calibrate, measure_box_side_m
     from pipeline.video import probe_video, read_frames
     from recordings.truth import load_truth
     from tracking.detection import BoxDetector
@@ -557,7 +557,12 @@ def sequences_from_videos(
         info = probe_video(scene / truth.video.file)
         arena = calibrate(info, arena_px=None, arena_radius_m=truth.arena_radius_m, config=run_config)
         detector = BoxDetector(run_config.detection, arena)
-        stages = DownstreamStages(run_config, arena_radius_m=truth.arena_radius_m, m_per_px=arena.m_per_px)
+        stages = DownstreamStages(
+            run_config,
+            arena_radius_m=truth.arena_radius_m,
+            m_per_px=arena.m_per_px,
+            box_side_m=measure_box_side_m(info, arena, run_config),
+        )
         observations = []
         last_t_ns = 0
         for vf in read_frames(info):

@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from itertools import chain
 from operator import mul
 from types import MappingProxyType
@@ -97,11 +97,21 @@ PROGRESS_NAMES: tuple[str, ...] = (
 # Box sides are 5-9% of the arena diameter, i.e. 0.10-0.18 arena radii. Touching boxes have
 # centres one side apart (0.10-0.18 r), or up to ~1.4 sides when touching corner to corner
 # (0.14-0.25 r).
-# eps_group_r 0.30: the largest boxes touching diagonally (0.25 r) plus ~0.05 r of placing slack.
+# eps_group_sides 1.3: boxes pushed face to face have centres 1.0-1.1 sides apart; 1.3 sides admits
+#   them with a quarter side of placing slack and leaves out boxes merely in the same part of the
+#   arena. Used whenever the box side is known (measured in the video, or the simulator's): a
+#   threshold in arena radii cannot fit both small and large boxes. On simulated trials (LOOCV over
+#   four datasets not used for any reported figure) it raised on-line accuracy 0.847 -> 0.873 and
+#   cut TTCC 38.8 -> 34.2 observations against 0.30 r, and also helped on trials of only the
+#   largest boxes (0.77 -> 0.79, 38.7 -> 30.7) and only the smallest (44.5 -> 35.6). 1.5 and 1.7
+#   sides, the other values tried, gave 0.857 / 35.3 and 0.848 / 37.9.
+# eps_group_r 0.30: the fallback when the box side is unknown: the largest boxes touching
+#   diagonally (0.25 r) plus ~0.05 r of placing slack.
 # eps_wall_r 0.15: a box resting on the wall has its centre half a side (0.05-0.09 r) in, up to
 #   0.7 side (0.13 r) when turned 45 degrees, plus a little slack.
 # eps_line_r 0.09: half the largest side, so the line still passes through every box it admits.
 DEFAULT_EPS_GROUP_R = 0.30
+DEFAULT_EPS_GROUP_SIDES = 1.3
 DEFAULT_EPS_WALL_R = 0.15
 DEFAULT_EPS_LINE_R = 0.09
 
@@ -122,7 +132,8 @@ class FeatureParams:
     feature_set: str = "S+D+E"
     rate_hz: float = 2.0  # observation rate
     delta_w_s: float = 8.0  # delta window; 0 disables the D block
-    eps_group_r: float = DEFAULT_EPS_GROUP_R
+    eps_group_r: float = DEFAULT_EPS_GROUP_R  # used when the box side is unknown
+    eps_group_sides: float = DEFAULT_EPS_GROUP_SIDES  # eps_group in box sides when it is known; 0: always eps_group_r
     eps_wall_r: float = DEFAULT_EPS_WALL_R
     eps_line_r: float = DEFAULT_EPS_LINE_R
     max_boxes_per_color: int = 5  # f4 cluster sizes k = 2..this, fixed vector length
@@ -139,6 +150,10 @@ class FeatureParams:
             value = getattr(self, key)
             if not 0.0 < value <= 2.0:
                 raise ConfigError(f"features.{key} must be in (0, 2] arena radii, got {value}")
+        if not (self.eps_group_sides == 0.0 or 1.0 <= self.eps_group_sides <= 10.0):
+            raise ConfigError(
+                f"features.eps_group_sides must be 0 (off) or in [1, 10] box sides, got {self.eps_group_sides}"
+            )
         for key in ("max_boxes_per_color", "last_pushes"):
             if isinstance(getattr(self, key), bool) or not isinstance(getattr(self, key), int):
                 raise ConfigError(f"features.{key} must be an integer, got {getattr(self, key)!r}")
@@ -148,6 +163,14 @@ class FeatureParams:
             raise ConfigError(f"features.last_pushes must be in [3, 16], got {self.last_pushes}")
         if self.delta_w_s == 0.0 and FEATURE_SETS[self.feature_set] == ("D",):
             raise ConfigError("features.delta_w_s must be > 0 for feature_set 'D' (0 disables the D block)")
+
+    def for_box_side(self, box_side_m: float | None, arena_radius_m: float) -> FeatureParams:
+        """These parameters with eps_group_r set from the box side (`eps_group_sides` of it, in arena
+        radii, capped to the valid range); unchanged when the side is unknown or the option is off."""
+        if box_side_m is None or not box_side_m > 0 or self.eps_group_sides == 0.0:
+            return self
+        eps_r = min(max(self.eps_group_sides * box_side_m / arena_radius_m, 1e-3), 2.0)
+        return replace(self, eps_group_r=eps_r)
 
     @property
     def blocks(self) -> tuple[str, ...]:

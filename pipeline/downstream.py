@@ -31,10 +31,11 @@ class StepOutput:
 
 class DownstreamStages:
     """Stages after detection. `model` may be None to compute features only (training data);
-    `m_per_px` is the camera view's scale (None for positions not measured in an image)."""
+    `m_per_px` is the camera view's scale (None for positions not measured in an image);
+    `box_side_m` the boxes' side, which sets the grouping threshold (None: the one in arena radii)."""
 
     def __init__(self, config: PipelineConfig, *, arena_radius_m: float, model=None,
-                 m_per_px: float | None = None) -> None:
+                 m_per_px: float | None = None, box_side_m: float | None = None) -> None:
         from models.features import FeatureExtractor
         from tracking.box_tracker import BoxTracker
         from tracking.push_detection import PushDetector
@@ -43,7 +44,8 @@ class DownstreamStages:
         self.arena_radius_m = arena_radius_m
         self.tracker = BoxTracker(config.tracking)
         self.push_detector = PushDetector(config.push.at_scale(m_per_px))
-        self.features = FeatureExtractor(config.features)
+        self.box_side_m = box_side_m
+        self.features = FeatureExtractor(config.features.for_box_side(box_side_m, arena_radius_m))
         self.clock = ObservationClock(config.features.rate_hz)
         self.decoder = model.online(config.intent.online_method) if model is not None else None
         self._model_classes = None if model is None else [int(c) for c in model.classes_]

@@ -8,6 +8,7 @@ or cut-short run still finishes every output for the part it processed.
 
 from __future__ import annotations
 
+import math
 import signal
 import sys
 import warnings
@@ -89,6 +90,20 @@ def calibrate(video_info, *, arena_px, arena_radius_m: float, config: PipelineCo
     return calibrate_arena(frames, radius_m=arena_radius_m, params=config.arena)
 
 
+def measure_box_side_m(video_info, arena: ArenaCalibration, config: PipelineConfig) -> float | None:
+    """The boxes' side in metres, as the detector learns it over the video's first frames (None if it
+    does not within `learn_max_frames`). A detector of its own, so the run's detector is untouched;
+    it learns from the same frames in the same order, hence the same value."""
+    from tracking.detection import BoxDetector
+
+    probe = BoxDetector(config.detection, arena)
+    for vf in read_frames(video_info, max_frames=max(1, config.detection.learn_max_frames)):
+        probe.detect(vf.image_bgr, frame=vf.index, t_ns=vf.t_ns)
+        if probe.single_box_area_px_ is not None:
+            return math.sqrt(probe.single_box_area_px_) * arena.m_per_px
+    return None
+
+
 def process_video(
     video: Path,
     *,
@@ -134,7 +149,10 @@ def process_video(
     out_dir = prepare_out_dir(out_dir, force=force)
     arena = calibrate(info, arena_px=arena_px, arena_radius_m=arena_radius_m, config=config)
     detector = BoxDetector(config.detection, arena)
-    stages = DownstreamStages(config, arena_radius_m=arena_radius_m, model=model, m_per_px=arena.m_per_px)
+    box_side_m = measure_box_side_m(info, arena, config)
+    stages = DownstreamStages(
+        config, arena_radius_m=arena_radius_m, model=model, m_per_px=arena.m_per_px, box_side_m=box_side_m
+    )
     per_observation = views_every_for(info.fps, config.features.rate_hz)
     if log_images_every is None:
         log_images_every = per_observation
@@ -149,7 +167,13 @@ def process_video(
         views_every_frames=log_views_every,
         rerun_spawn=rerun_spawn,
         rrd_path=rrd_path,
-        run_info={"command": "process", "video": str(video), "arena_radius_m": arena_radius_m, "fps": info.fps},
+        run_info={
+            "command": "process",
+            "video": str(video),
+            "arena_radius_m": arena_radius_m,
+            "fps": info.fps,
+            "box_side_m": box_side_m,
+        },
         config=config.to_dict(),
         model_info=model_identity(model, model_path),
         arena=arena,

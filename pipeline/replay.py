@@ -58,6 +58,13 @@ def logged_run(log_path: Path) -> tuple[dict, dict, object]:
     return config, run or {}, arena
 
 
+def logged_box_side_m(run: dict) -> float | None:
+    """The box side a run measured (its run info), None in logs made before it was recorded, which
+    then replay with the grouping threshold in arena radii, as they were made."""
+    value = run.get("box_side_m")
+    return float(value) if isinstance(value, int | float) and not isinstance(value, bool) and value > 0 else None
+
+
 def replay_log(
     log_path: Path,
     *,
@@ -91,7 +98,9 @@ def replay_log(
     messages = read_log(log_path, topics=topics, require=[topic])
     out_dir = prepare_out_dir(out_dir, force=force)
     radius_m = float(run.get("arena_radius_m", arena.radius_m))
-    stages = DownstreamStages(config, arena_radius_m=radius_m, model=model, m_per_px=arena.m_per_px)
+    stages = DownstreamStages(
+        config, arena_radius_m=radius_m, model=model, m_per_px=arena.m_per_px, box_side_m=logged_box_side_m(run)
+    )
     sinks = RunSinks(
         out_dir,
         write_mcap=write_mcap,

@@ -49,6 +49,7 @@ class TuneScene:
     track_to_box: dict[int, int]
     arena_radius_m: float
     m_per_px: float | None = None  # the camera view's scale, from the log's calibration
+    box_side_m: float | None = None  # the boxes' side measured by the logged run (None in older logs)
 
 
 @dataclass(frozen=True, slots=True)
@@ -93,7 +94,7 @@ def read_hand_labels(path: Path) -> list[HandPush]:
 
 def load_scene(log_path: Path, truth_path: Path) -> tuple[TuneScene, dict]:
     from pipeline.mcap_log import TOPIC_TRACKS, read_log
-    from pipeline.replay import logged_run
+    from pipeline.replay import logged_box_side_m, logged_run
     from recordings.truth import load_truth
     from tracking.evaluation import track_to_box_map
 
@@ -110,7 +111,8 @@ def load_scene(log_path: Path, truth_path: Path) -> tuple[TuneScene, dict]:
     else:
         hand = read_hand_labels(truth_path)
     radius = float(run.get("arena_radius_m", arena.radius_m))
-    return TuneScene(str(log_path), tracks_by_frame, truth, hand, mapping, radius, arena.m_per_px), config
+    side = logged_box_side_m(run)
+    return TuneScene(str(log_path), tracks_by_frame, truth, hand, mapping, radius, arena.m_per_px, side), config
 
 
 def detect(params, tracks_by_frame: list[list[Track]], m_per_px: float | None = None) -> list[PushEvent]:
@@ -204,7 +206,13 @@ def downstream_scores(scenes: list[TuneScene], config: PipelineConfig, model) ->
     for scene in scenes:
         if scene.truth is None:
             continue
-        stages = DownstreamStages(config, arena_radius_m=scene.arena_radius_m, model=model, m_per_px=scene.m_per_px)
+        stages = DownstreamStages(
+            config,
+            arena_radius_m=scene.arena_radius_m,
+            model=model,
+            m_per_px=scene.m_per_px,
+            box_side_m=scene.box_side_m,
+        )
         estimates = []
         last = 0
         for tracks in scene.tracks_by_frame:

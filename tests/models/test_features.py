@@ -700,3 +700,38 @@ def test_line_of_the_other_boxes_from_nearly_round_to_thin(stretch):
     else:
         for name in ("p_cos_line", "p_line_dist_r", "p_gain_line_r"):
             assert got[name] == pytest.approx(want[name], abs=1e-9), name
+
+
+def test_grouping_threshold_follows_the_box_side():
+    p = FeatureParams()
+    assert p.for_box_side(0.15, 1.5).eps_group_r == pytest.approx(p.eps_group_sides * 0.1)
+    # Same boxes in an arena twice as large: the same threshold in metres, half in arena radii.
+    assert p.for_box_side(0.15, 3.0).eps_group_r == pytest.approx(p.eps_group_sides * 0.05)
+    assert p.for_box_side(None, 1.5) is p
+    off = FeatureParams(eps_group_sides=0.0)
+    assert off.for_box_side(0.15, 1.5).eps_group_r == off.eps_group_r
+    with pytest.raises(ConfigError, match="eps_group_sides"):
+        FeatureParams(eps_group_sides=0.5)
+
+
+def test_downstream_features_use_the_box_side():
+    from pipeline.config import PipelineConfig
+    from pipeline.downstream import DownstreamStages
+
+    config = PipelineConfig.defaults()
+    sized = DownstreamStages(config, arena_radius_m=1.5, box_side_m=0.12)
+    assert sized.features.params.eps_group_r == pytest.approx(config.features.eps_group_sides * 0.08)
+    assert DownstreamStages(config, arena_radius_m=1.5).features.params.eps_group_r == config.features.eps_group_r
+    # Two boxes of one colour 0.2 r apart: beside each other for boxes of 0.17 r, not for 0.1 r boxes.
+    from pipeline.records import SceneSnapshot
+
+    snap = SceneSnapshot(
+        t_ns=0, track_ids=(0, 1, 2), colors=("red", "red", "blue"),
+        xy_m=np.array([[0.0, 0.0], [0.3, 0.0], [-0.9, 0.6]]), v_mps=np.zeros((3, 2)),
+        pushes=(), active=(), arena_radius_m=1.5,
+    )
+    config = config.replace(features=FeatureParams(feature_set="S+D+I"))
+    col = DownstreamStages(config, arena_radius_m=1.5).features.names.index("f4_group_red_k2")
+    big = DownstreamStages(config, arena_radius_m=1.5, box_side_m=0.25).features.step(snap).values[col]
+    small = DownstreamStages(config, arena_radius_m=1.5, box_side_m=0.15).features.step(snap).values[col]
+    assert (big, small) == (1.0, 0.0)

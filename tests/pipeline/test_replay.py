@@ -94,3 +94,30 @@ def test_a_coarse_view_replays_with_the_same_pixel_floor(tmp_path):
         replay_log(run / "run.mcap", start=start, out_dir=out, quiet=True)
         for name in ("pushes.csv", "tracks.csv", "timeline.csv"):
             assert (out / name).read_bytes() == (run / name).read_bytes(), (start, name)
+
+
+def test_the_run_logs_the_measured_box_side_and_replays_with_it(processed_short_scene, short_scene, tmp_path):
+    from models.dataset import truth_box_side_m
+    from pipeline.replay import logged_box_side_m, logged_run
+    from recordings.truth import load_truth
+    from tests.log_rewrite import rewrite_log
+
+    side = logged_box_side_m(logged_run(processed_short_scene / "run.mcap")[1])
+    true_side = truth_box_side_m(load_truth(short_scene / "truth.json"))
+    # The learned side is the coloured square's, a little inside the drawn box (outline, blur).
+    assert side is not None and 0.8 * true_side <= side <= 1.1 * true_side
+
+    def forget_side(value):
+        value["config"]["run"].pop("box_side_m")
+
+    old = rewrite_log(processed_short_scene / "run.mcap", tmp_path / "old.mcap", edit={"/config": forget_side})
+    assert logged_box_side_m(logged_run(old)[1]) is None
+    new_out, old_out = tmp_path / "new", tmp_path / "old"
+    replay_log(processed_short_scene / "run.mcap", start="tracks", out_dir=new_out, quiet=True)
+    replay_log(old, start="tracks", out_dir=old_out, quiet=True)
+    def features(log):
+        return [m.value.observation.values.tolist() for m in read_log(log, topics=["/features"])]
+
+    assert features(new_out / "run.mcap") == features(processed_short_scene / "run.mcap")
+    # Without the side the grouping threshold is the one in arena radii: other features.
+    assert features(old_out / "run.mcap") != features(new_out / "run.mcap")
