@@ -92,8 +92,10 @@ def calibrate(video_info, *, arena_px, arena_radius_m: float, config: PipelineCo
 
 def measure_box_side_m(video_info, arena: ArenaCalibration, config: PipelineConfig) -> float | None:
     """The boxes' side in metres, as the detector learns it over the video's first frames (None if it
-    does not within `learn_max_frames`). A detector of its own, so the run's detector is untouched;
-    it learns from the same frames in the same order, hence the same value."""
+    does not within `learn_max_frames`; usually the first frame is enough). Like the arena circle, a
+    calibration of the scene made before the run, so every observation uses the same grouping
+    threshold. A detector of its own, so the run's detector is untouched; it learns from the same
+    frames in the same order, hence the same value."""
     from tracking.detection import BoxDetector
 
     probe = BoxDetector(config.detection, arena)
