@@ -167,7 +167,7 @@ class FeatureParams:
     def for_box_side(self, box_side_m: float | None, arena_radius_m: float) -> FeatureParams:
         """These parameters with eps_group_r set from the box side (`eps_group_sides` of it, in arena
         radii, capped to the valid range); unchanged when the side is unknown or the option is off."""
-        if box_side_m is None or not box_side_m > 0 or self.eps_group_sides == 0.0:
+        if box_side_m is None or not (math.isfinite(box_side_m) and box_side_m > 0) or self.eps_group_sides == 0.0:
             return self
         eps_r = min(max(self.eps_group_sides * box_side_m / arena_radius_m, 1e-3), 2.0)
         return replace(self, eps_group_r=eps_r)

@@ -13,8 +13,10 @@ holds a partly covered box) gives today's tracks.
 
 from __future__ import annotations
 
+import math
 import os
 import sys
+import warnings
 from pathlib import Path
 
 from pipeline.config import PipelineConfig, config_from_dict
@@ -62,7 +64,9 @@ def logged_box_side_m(run: dict) -> float | None:
     """The box side a run measured (its run info), None in logs made before it was recorded, which
     then replay with the grouping threshold in arena radii, as they were made."""
     value = run.get("box_side_m")
-    return float(value) if isinstance(value, int | float) and not isinstance(value, bool) and value > 0 else None
+    if isinstance(value, bool) or not isinstance(value, int | float) or not (math.isfinite(value) and value > 0):
+        return None
+    return float(value)
 
 
 def replay_log(
@@ -98,8 +102,15 @@ def replay_log(
     messages = read_log(log_path, topics=topics, require=[topic])
     out_dir = prepare_out_dir(out_dir, force=force)
     radius_m = float(run.get("arena_radius_m", arena.radius_m))
+    box_side_m = logged_box_side_m(run)
+    if box_side_m is None and start != "features" and config.features.eps_group_sides > 0:
+        warnings.warn(
+            f"{log_path}: the log records no box side (made before it was measured, or not learned); the "
+            f"grouping threshold is features.eps_group_r = {config.features.eps_group_r} arena radii, as it was made",
+            stacklevel=2,
+        )
     stages = DownstreamStages(
-        config, arena_radius_m=radius_m, model=model, m_per_px=arena.m_per_px, box_side_m=logged_box_side_m(run)
+        config, arena_radius_m=radius_m, model=model, m_per_px=arena.m_per_px, box_side_m=box_side_m
     )
     sinks = RunSinks(
         out_dir,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
 from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 
@@ -105,7 +106,7 @@ def test_the_run_logs_the_measured_box_side_and_replays_with_it(processed_short_
     side = logged_box_side_m(logged_run(processed_short_scene / "run.mcap")[1])
     true_side = truth_box_side_m(load_truth(short_scene / "truth.json"))
     # The learned side is the coloured square's, a little inside the drawn box (outline, blur).
-    assert side is not None and 0.8 * true_side <= side <= 1.1 * true_side
+    assert side is not None and 0.9 * true_side <= side <= 1.05 * true_side
 
     def forget_side(value):
         value["config"]["run"].pop("box_side_m")
@@ -114,10 +115,26 @@ def test_the_run_logs_the_measured_box_side_and_replays_with_it(processed_short_
     assert logged_box_side_m(logged_run(old)[1]) is None
     new_out, old_out = tmp_path / "new", tmp_path / "old"
     replay_log(processed_short_scene / "run.mcap", start="tracks", out_dir=new_out, quiet=True)
-    replay_log(old, start="tracks", out_dir=old_out, quiet=True)
+    with pytest.warns(UserWarning, match="no box side"):
+        replay_log(old, start="tracks", out_dir=old_out, quiet=True)
     def features(log):
         return [m.value.observation.values.tolist() for m in read_log(log, topics=["/features"])]
 
     assert features(new_out / "run.mcap") == features(processed_short_scene / "run.mcap")
     # Without the side the grouping threshold is the one in arena radii: other features.
     assert features(old_out / "run.mcap") != features(new_out / "run.mcap")
+
+
+def test_a_box_side_in_the_config_is_used_as_given(short_scene):
+    import dataclasses
+
+    from pipeline.config import PipelineConfig
+    from pipeline.process import calibrate, measure_box_side_m
+    from pipeline.video import probe_video
+
+    config = PipelineConfig.defaults()
+    info = probe_video(short_scene / "scene.mp4")
+    arena = calibrate(info, arena_px=None, arena_radius_m=1.5, config=config)
+    given = config.replace(tracking=dataclasses.replace(config.tracking, box_side_m=0.2))
+    assert measure_box_side_m(info, arena, given) == 0.2
+    assert measure_box_side_m(info, arena, config) != 0.2
