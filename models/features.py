@@ -126,9 +126,10 @@ _NO_BOX_DIST_R = 2.0  # an arena diameter: farther than any two boxes can be
 class FeatureParams:
     """How the intent features are computed (distances in arena radii)."""
 
-    # S+D+E at w = 8 s: lowest on-line TTCC in the study's sweep (LOOCV 9x9: 29.1 observations, accuracy
-    # 0.879, against 32.3 / 0.871 for S+E) and better on the tracked sample video too (TTCC 10.7 vs 14.0).
-    # Short windows (w = 0.5 s) won on simulated positions but follow the tracker's jitter on video.
+    # S+D+E at w = 8 s, chosen when the sweep (LOOCV 9x9) put it first: 29.1 observations at accuracy 0.879,
+    # against 32.3 / 0.871 for S+E. With the grouping threshold in box sides it reads 24.5 / 0.890 and the
+    # sweep's lowest is w = 15 s (24.1 / 0.880), within the spread; S+E 24.9 / 0.876. Short windows
+    # (w = 0.5 s) won on simulated positions but follow the tracker's jitter on video.
     feature_set: str = "S+D+E"
     rate_hz: float = 2.0  # observation rate
     delta_w_s: float = 8.0  # delta window; 0 disables the D block
