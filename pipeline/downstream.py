@@ -44,7 +44,6 @@ class DownstreamStages:
         self.arena_radius_m = arena_radius_m
         self.tracker = BoxTracker(config.tracking)
         self.push_detector = PushDetector(config.push.at_scale(m_per_px))
-        self.box_side_m = box_side_m
         self.features = FeatureExtractor(config.features.for_box_side(box_side_m, arena_radius_m))
         self.clock = ObservationClock(config.features.rate_hz)
         self.decoder = model.online(config.intent.online_method) if model is not None else None
