@@ -10,6 +10,7 @@ is what rejects uniform images, noise and round clutter.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import cv2
@@ -195,6 +196,14 @@ def _refine(lab: np.ndarray, cand: tuple[float, float, float], p: ArenaParams) -
 
 
 def _ray_edges(lab: np.ndarray, cx: float, cy: float, r: float, p: ArenaParams) -> np.ndarray:
+    # A candidate near the frame's edge has rays that lie outside the image over their inner part:
+    # their statistics are NaN and the ray gives no point, which is the intended outcome.
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", "All-NaN slice encountered", RuntimeWarning)
+        return _ray_edges_of(lab, cx, cy, r, p)
+
+
+def _ray_edges_of(lab: np.ndarray, cx: float, cy: float, r: float, p: ArenaParams) -> np.ndarray:
     """(K,2) edge points (x, y), at most one per ray: the first floor->wall colour step.
 
     On each ray the colour distance D(rho) to the floor colour is sampled; the edge is where D

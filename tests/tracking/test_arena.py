@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import warnings
 
 import cv2
 import numpy as np
@@ -168,3 +169,16 @@ def test_override_and_params_validation():
         ArenaParams(min_inlier_frac=0.0)
     with pytest.raises(ConfigError, match="max_radius_h"):
         dataclasses.replace(ArenaParams(), max_radius_h=0.1)
+
+
+def test_candidate_with_rays_wholly_outside_the_frame_warns_nothing():
+    # A Hough candidate near the frame's edge casts rays whose inner part lies outside the image:
+    # those rays give no edge point, and numpy's all-NaN warnings must not reach the user.
+    from tracking.arena import _ray_edges
+
+    frame = draw_arena((800, 600), (400.0, 300.0, 250.0))
+    lab = cv2.cvtColor(frame.astype(np.float32) / 255.0, cv2.COLOR_BGR2LAB)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        pts = _ray_edges(lab, 692.0, 212.0, 378.0, ArenaParams())
+    assert pts.ndim == 2 and pts.shape[1] == 2
