@@ -34,10 +34,20 @@ from models.dataset import TrialFeatures, trial_features_from_sequence, trial_fe
 from models.features import FEATURE_SETS, FeatureParams
 from pipeline.config import PipelineConfig
 from pipeline.errors import ConfigError, InputError
+from pipeline.outputs import prepare_out_dir
 from pipeline.parallel import ordered_map
 from pipeline.records import NS_PER_S
 
 DEFAULT_WINDOWS_S: tuple[float, ...] = (0, 0.5, 1, 2, 3, 4, 6, 8, 11, 15)
+# What a study writes: a folder holding any of these is another study's report.
+STUDY_FILES = (
+    "report.md",
+    "results.json",
+    "fig3_accuracy_vs_w.png",
+    "fig4_tree_accuracy_vs_w.png",
+    "fig5_ttcc_vs_w.png",
+    "fig6_timing.png",
+)
 STUDY_FEATURE_SETS: tuple[str, ...] = ("S", "D", "S+D", "S+D+I", "D+I")
 OUR_FEATURE_SETS: tuple[str, ...] = ("S+E", "S+D+E", "S+D+I+P+E")
 DEFAULT_FEATURE_SETS: tuple[str, ...] = STUDY_FEATURE_SETS + OUR_FEATURE_SETS
@@ -358,6 +368,7 @@ def run_study(
     video_sequences: list[TrialFeatures] | None = None,
     video_dirs: Sequence[Path] | None = None,
     plots: bool = True,
+    force: bool = False,
 ) -> StudyResult:
     """LOOCV over trials for every feature set x window; writes report.md, results.json and figures.
 
@@ -365,6 +376,7 @@ def run_study(
     `seed`). `video_sequences` (or `video_dirs`, rendered scene folders run through perception with
     `sequences_from_videos`): after the sweep, the best setting is trained on all position-level
     trials and scored on-line on these, beside the same scenes' position-level features.
+    A folder that already holds a report is refused unless `force`.
     """
     t0 = time.perf_counter()
     cpu0 = _cpu_s()
@@ -372,8 +384,7 @@ def run_study(
     windows = tuple(float(w) for w in windows_s)
     n_trials = len(truths) if truths is not None else trials
     _check_args(feature_sets, windows, jobs, n_trials)
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = prepare_out_dir(Path(out_dir), force=force, files=STUDY_FILES)
 
     if truths is None:
         trial_feats = simulate_trial_features(

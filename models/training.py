@@ -279,9 +279,10 @@ def train_default(
     unless told otherwise), with `feature_set` / `delta_w_s` overriding theirs when given. The model
     stores that feature configuration, and the pipeline refuses a model whose configuration differs.
     """
-    out_path = Path(out_path)
-    if out_path.exists() and not force:
-        raise BoxIntentError(f"{out_path} exists; pass --force to overwrite it")
+    from pipeline.outputs import prepare_out_file
+
+    # Checked before the minutes of simulation and training, not when saving.
+    out_path = prepare_out_file(Path(out_path), force=force, flag="--out")
     config = config if config is not None else PipelineConfig.defaults()
     params: FeatureParams = config.features
     overrides = {k: v for k, v in (("feature_set", feature_set), ("delta_w_s", delta_w_s)) if v is not None}
@@ -299,7 +300,6 @@ def train_default(
         jobs=jobs,
     )
     model = train_model(sequences, l2=l2, max_iter=max_iter, feature_config=FeatureExtractor(params).config())
-    out_path.parent.mkdir(parents=True, exist_ok=True)
     model.save(out_path)
     if progress:
         n_obs = sum(s.X.shape[0] for s in sequences)

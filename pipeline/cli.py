@@ -6,6 +6,7 @@ Heavy modules are imported inside each command so that `boxintent --help` stays 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import warnings
 from importlib.metadata import PackageNotFoundError, version
@@ -30,6 +31,27 @@ def _arena_px(text: str) -> tuple[int, int, int]:
     if r <= 0:
         raise argparse.ArgumentTypeError(f"--arena-px radius must be > 0, got {r}")
     return cx, cy, r
+
+
+def _int_at_least(low: int, high: int | None = None):
+    """An argparse type: an integer in [low, high] (no upper bound when high is None)."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < low or (high is not None and value > high):
+            bound = f"in [{low}, {high}]" if high is not None else f">= {low}"
+            raise argparse.ArgumentTypeError(f"must be {bound}, got {value}")
+        return value
+
+    return parse
+
+
+_seed = _int_at_least(0, 2**32 - 1)
+_jobs = _int_at_least(1, 64)
+_count = _int_at_least(1)
 
 
 def _package_version() -> str:
@@ -118,15 +140,18 @@ def cmd_config(args: argparse.Namespace) -> int:
 def cmd_eval_tracking(args: argparse.Namespace) -> int:
     from tracking.evaluation import eval_tracking
 
-    eval_tracking(args.scene_dirs, config=_config(args), out_csv=args.out_csv, progress=not args.quiet)
+    eval_tracking(
+        args.scene_dirs, config=_config(args), out_csv=args.out_csv, force=args.force, progress=not args.quiet
+    )
     return 0
 
 
 def cmd_train(args: argparse.Namespace) -> int:
     from models.training import DEFAULT_TRIALS, train_default
+    from pipeline.model_io import DEFAULT_MODEL_PATH
 
     train_default(
-        args.out,
+        DEFAULT_MODEL_PATH if args.out is None else args.out,
         trials=DEFAULT_TRIALS if args.trials is None else args.trials,
         goals=args.goals,
         seed=args.seed,
@@ -148,6 +173,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         jobs=args.jobs,
         config=_config(args),
         video_dirs=args.videos,
+        force=args.force,
     )
     return 0
 
@@ -169,13 +195,16 @@ def cmd_replay(args: argparse.Namespace) -> int:
 def cmd_view(args: argparse.Namespace) -> int:
     from pipeline.rerun_sink import replay_log_to_rerun
 
-    replay_log_to_rerun(args.log, rrd_path=args.rrd, spawn=args.rrd is None)
+    replay_log_to_rerun(args.log, rrd_path=args.rrd, spawn=args.rrd is None, force=args.force)
     return 0
 
 
 def cmd_mcap_repair(args: argparse.Namespace) -> int:
     from pipeline.mcap_log import repair_log
+    from pipeline.outputs import prepare_out_file
 
+    # The log itself may be the destination (repaired in place), with --force as for any existing file.
+    prepare_out_file(args.dst, force=args.force, flag="dst")
     n = repair_log(args.src, args.dst)
     print(f"wrote {args.dst}: {n} messages", file=sys.stderr)
     return 0
@@ -184,6 +213,8 @@ def cmd_mcap_repair(args: argparse.Namespace) -> int:
 def cmd_tune_push(args: argparse.Namespace) -> int:
     from pipeline.tune_push import tune_push
 
+    if not args.logs:
+        raise BoxIntentError("no logs given: put the RUN.mcap files before --truth (--truth takes every path after it)")
     tune_push(
         args.logs,
         truth_paths=args.truth,
@@ -199,8 +230,8 @@ def cmd_tune_push(args: argparse.Namespace) -> int:
 
 
 def _add_scene_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--seed", type=int, default=0, help="random seed (same seed, same scene)")
-    p.add_argument("--goals", type=int, default=9, help="goals per scene (default 9, as in the study)")
+    p.add_argument("--seed", type=_seed, default=0, help="random seed >= 0 (same seed, same scene)")
+    p.add_argument("--goals", type=_count, default=9, help="goals per scene (default 9, as in the study)")
     p.add_argument("--size", type=_size, default=(640, 480), help="video size WxH (default 640x480)")
     p.add_argument("--fps", type=float, default=15.0, help="video frame rate (default 15)")
     p.add_argument(
@@ -230,7 +261,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("synth-dataset", help="simulate a set of trials (the study used 9 trials of 9 goals)")
     p.add_argument("out_dir", type=Path)
-    p.add_argument("--trials", type=int, default=9)
+    p.add_argument("--trials", type=_count, default=9, help="scenes to simulate (default 9)")
     _add_scene_args(p)
     p.set_defaults(func=cmd_synth_dataset)
 
@@ -267,33 +298,43 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--no-mcap", action="store_true", help="do not write run.mcap")
     p.add_argument("--rerun", action="store_true", help="stream live to a spawned rerun viewer")
-    p.add_argument("--rrd", type=Path, default=None, help="save a rerun recording to this .rrd file")
-    p.add_argument("--max-frames", type=int, default=None, help="stop after this many frames")
-    p.add_argument("--force", action="store_true", help="overwrite results of an earlier run in --out")
+    p.add_argument(
+        "--rrd", type=Path, default=None, help="save a rerun recording to this .rrd file (--force to overwrite one)"
+    )
+    p.add_argument("--max-frames", type=_count, default=None, help="stop after this many frames")
+    p.add_argument("--force", action="store_true", help="overwrite results of an earlier run in --out (and --rrd)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_process)
 
     p = sub.add_parser("replay", help="re-run downstream stages from an MCAP log, without the video")
-    p.add_argument("log", type=Path)
-    p.add_argument("--from", dest="start", choices=("detections", "tracks", "features"), default="detections")
-    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("log", type=Path, help="run.mcap from `boxintent process`")
+    p.add_argument(
+        "--from",
+        dest="start",
+        choices=("detections", "tracks", "features"),
+        default="detections",
+        help="first stage re-run: tracking (detections, the default), push detection (tracks) or the model (features)",
+    )
+    p.add_argument("--out", type=Path, required=True, help="output directory (the same files as `process` writes)")
     p.add_argument("--config", type=Path, default=None, help="TOML configuration (default: the one in the log)")
-    p.add_argument("--model", type=Path, default=None)
-    p.add_argument("--force", action="store_true")
+    p.add_argument("--model", type=Path, default=None, help="intent model (default: the shipped one)")
+    p.add_argument("--force", action="store_true", help="overwrite results of an earlier run in --out")
     p.set_defaults(func=cmd_replay)
 
     p = sub.add_parser("view", help="replay an MCAP log into rerun (live viewer, or --rrd FILE)")
-    p.add_argument("log", type=Path)
-    p.add_argument("--rrd", type=Path, default=None)
+    p.add_argument("log", type=Path, help="run.mcap from `boxintent process` or `replay`")
+    p.add_argument("--rrd", type=Path, default=None, help="save the recording to this .rrd file instead of a viewer")
+    p.add_argument("--force", action="store_true", help="overwrite an existing --rrd file")
     p.set_defaults(func=cmd_view)
 
     p = sub.add_parser("mcap-repair", help="rewrite a truncated MCAP log into a valid indexed file")
-    p.add_argument("src", type=Path)
-    p.add_argument("dst", type=Path)
+    p.add_argument("src", type=Path, help="the truncated log")
+    p.add_argument("dst", type=Path, help="where to write the repaired log (may be src itself, with --force)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing dst")
     p.set_defaults(func=cmd_mcap_repair)
 
     p = sub.add_parser("tune-push", help="search push-detection thresholds by replaying logs against ground truth")
-    p.add_argument("logs", type=Path, nargs="+", help="run.mcap files from `boxintent process`")
+    p.add_argument("logs", type=Path, nargs="*", help="run.mcap files from `boxintent process` (before --truth)")
     p.add_argument(
         "--truth",
         type=Path,
@@ -301,42 +342,48 @@ def build_parser() -> argparse.ArgumentParser:
         required=True,
         help="one per log: truth.json from `boxintent synth` or a CSV of push end times",
     )
-    p.add_argument("--out", type=Path, required=True)
-    p.add_argument("--config", type=Path, default=None)
-    p.add_argument("--trials", type=int, default=60, help="parameter sets to try (default 60)")
-    p.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--force", action="store_true")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--out", type=Path, required=True, help="folder for tune_push.csv, push.toml, tune_push.png")
+    p.add_argument(
+        "--config", type=Path, default=None, help="TOML configuration to search around (default: the first log's)"
+    )
+    p.add_argument("--trials", type=_count, default=60, help="parameter sets to try (default 60)")
+    p.add_argument("--jobs", type=_jobs, default=2, help="worker processes, 1-64 (default 2)")
+    p.add_argument("--seed", type=_seed, default=0, help="random seed >= 0 of the search (default 0)")
+    p.add_argument("--force", action="store_true", help="overwrite an earlier search's files in --out")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_tune_push)
 
     p = sub.add_parser("eval-tracking", help="score perception on rendered scenes (MOTA, IDF1, push F1)")
     p.add_argument("scene_dirs", type=Path, nargs="+", help="folders from `boxintent synth` (scene video + truth.json)")
-    p.add_argument("--config", type=Path, default=None)
+    p.add_argument("--config", type=Path, default=None, help="TOML configuration (default: the defaults)")
     p.add_argument("--out-csv", type=Path, default=None, help="also write the per-scene table as CSV")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--force", action="store_true", help="overwrite an existing --out-csv file")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_eval_tracking)
 
     p = sub.add_parser("train", help="rebuild the intent model from simulated position-level trials")
-    p.add_argument("--out", type=Path, default=Path("models/default_model.npz"))
-    p.add_argument("--trials", type=int, default=None, help="simulated trials (default 27)")
+    p.add_argument(
+        "--out", type=Path, default=None, help="model file (default: the shipped model, which `process` uses)"
+    )
+    p.add_argument("--trials", type=_count, default=None, help="simulated trials (default 27)")
     p.add_argument(
         "--default-person",
         action="store_true",
         help="every trial with the simulator's default person (default: one person drawn per trial)",
     )
-    p.add_argument("--goals", type=int, default=9)
-    p.add_argument("--seed", type=int, default=1000)
+    p.add_argument("--goals", type=_count, default=9, help="goals per trial (default 9)")
+    p.add_argument("--seed", type=_seed, default=1000, help="random seed >= 0 of the trials (default 1000)")
     p.add_argument("--config", type=Path, default=None, help="TOML configuration ([features], [push] used)")
-    p.add_argument("--force", action="store_true")
+    p.add_argument("--force", action="store_true", help="overwrite an existing model file")
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("evaluate", help="the study's experiments: LOOCV over trials, feature sets x windows")
     p.add_argument("--out", type=Path, required=True, help="report folder (report.md, PNG figures, results.json)")
-    p.add_argument("--trials", type=int, default=9)
-    p.add_argument("--goals", type=int, default=9)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("--trials", type=_count, default=9, help="simulated trials, one fold each (default 9)")
+    p.add_argument("--goals", type=_count, default=9, help="goals per trial (default 9)")
+    p.add_argument("--seed", type=_seed, default=0, help="random seed >= 0 of the trials (default 0)")
+    p.add_argument("--jobs", type=_jobs, default=2, help="worker processes, 1-64 (default 2)")
+    p.add_argument("--force", action="store_true", help="overwrite an earlier report in --out")
     p.add_argument(
         "--videos",
         type=Path,
@@ -350,11 +397,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("config", help="print the configuration as TOML with comments")
-    p.add_argument("--defaults", action="store_true", help="print the defaults (the starting point for a file)")
-    p.add_argument("--config", type=Path, default=None, help="print this file's effective configuration")
+    which = p.add_mutually_exclusive_group()
+    which.add_argument(
+        "--defaults", action="store_true", help="print the defaults, the start of a file (also printed with no flag)"
+    )
+    which.add_argument("--config", type=Path, default=None, help="print this file's effective configuration")
     p.set_defaults(func=cmd_config)
 
     return parser
+
+
+def _without_prefix(message: str, command: str) -> str:
+    """Library errors name their function ("evaluate: jobs ..."); the CLI line already names the command."""
+    for name in {command, command.replace("-", "_")}:
+        if message.startswith(f"{name}: "):
+            return message[len(name) + 2 :]
+    return message
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -368,13 +426,23 @@ def main(argv: list[str] | None = None) -> int:
         # A user reads warnings about their input, not the source line that raised them.
         print(f"boxintent {args.command}: warning: {message}", file=sys.stderr)
 
+    # FFmpeg's own log lines ("moov atom not found", ...) would precede the one-line error that
+    # says the same thing about the user's file; a user who sets the variable keeps their level.
+    os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
+    prefix = f"boxintent {args.command}: error: "
     try:
         with warnings.catch_warnings():
             warnings.showwarning = show_warning
             return int(args.func(args) or 0)
     except BoxIntentError as exc:
-        print(f"boxintent {args.command}: error: {exc}", file=sys.stderr)
+        print(prefix + _without_prefix(str(exc), args.command), file=sys.stderr)
         return exc.exit_code
+    except OSError as exc:
+        # The file system refused (permissions, a full disk, a folder where a file should be):
+        # the user's environment, not a bug, so one line naming the path.
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"{prefix}{where}{exc.strerror or exc}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print(f"boxintent {args.command}: interrupted", file=sys.stderr)
         return 130

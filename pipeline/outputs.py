@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import tempfile
 from pathlib import Path
 
 from pipeline.errors import BoxIntentError, InputError
@@ -31,3 +32,33 @@ def prepare_out_dir(out_dir: Path, *, force: bool, files: tuple[str, ...] = RESU
             f"{out_dir} already holds results ({', '.join(existing)}); pass --force to overwrite them"
         )
     return out_dir
+
+
+def prepare_out_file(path: Path, *, force: bool, inputs: tuple[Path, ...] = (), flag: str = "") -> Path:
+    """Check, before any work, that the output file `path` can be written.
+
+    Its folder is created if needed and must accept a new file; an existing file is kept unless
+    `force`, a folder at `path` is refused, and so is any of `inputs` (a typo that would overwrite the
+    video or log being read). `flag` names the option in messages (e.g. "--rrd").
+    """
+    path = Path(path)
+    name = f"{flag} {path}" if flag else str(path)
+    if path.is_dir():
+        raise InputError(f"{name}: is a directory, not a file")
+    for src in inputs:
+        if src is not None and Path(src).exists() and path.exists() and os.path.samefile(src, path):
+            raise InputError(f"{name}: would overwrite the input {src}")
+    if path.exists() and not force:
+        raise BoxIntentError(f"{name}: exists; pass --force to overwrite it")
+    parent = path.parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"{name}: cannot create its folder {parent} ({exc.strerror})") from None
+    try:
+        # The check that counts: can a file be created here (permissions, read-only mounts)?
+        with tempfile.NamedTemporaryFile(dir=parent, prefix=".boxintent-probe-"):
+            pass
+    except OSError as exc:
+        raise InputError(f"{name}: cannot write in {parent} ({exc.strerror})") from None
+    return path

@@ -19,6 +19,7 @@ draw y downward, so the world view is logged with y negated: up in the view is +
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import shutil
@@ -33,7 +34,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from pipeline.errors import BoxIntentError, ConfigError
+from pipeline.errors import BoxIntentError, ConfigError, InputError
 from pipeline.records import (
     LABELS,
     ActivePush,
@@ -362,7 +363,9 @@ class RerunSink:
         self.close()
 
 
-def replay_log_to_rerun(mcap_path: str | Path, *, rrd_path: str | Path | None = None, spawn: bool = False) -> int:
+def replay_log_to_rerun(
+    mcap_path: str | Path, *, rrd_path: str | Path | None = None, spawn: bool = False, force: bool = False
+) -> int:
     """Replay a boxintent MCAP log into rerun with the `RerunSink` mapping; returns messages replayed.
 
     rerun's own MCAP loader shows the images and text logs but not the annotations or the
@@ -379,7 +382,15 @@ def replay_log_to_rerun(mcap_path: str | Path, *, rrd_path: str | Path | None = 
         read_log,
     )
 
-    messages = read_log(mcap_path)  # raises InputError before a viewer or file is opened
+    messages = iter(read_log(mcap_path))  # raises InputError before a viewer or file is opened
+    first = next(messages, None)
+    if first is None:
+        raise InputError(f"{mcap_path}: the log holds no messages to view")
+    messages = itertools.chain([first], messages)
+    if rrd_path is not None:
+        from pipeline.outputs import prepare_out_file
+
+        prepare_out_file(Path(rrd_path), force=force, inputs=(Path(mcap_path),), flag="--rrd")
     sink = RerunSink(spawn=spawn, rrd_path=rrd_path)
     count = 0
     frame = 0
@@ -413,4 +424,6 @@ def replay_log_to_rerun(mcap_path: str | Path, *, rrd_path: str | Path | None = 
         sink.log_intents(intents, frames=intent_frames)
     finally:
         sink.close()
+    if count == 0:
+        raise InputError(f"{mcap_path}: the log holds no frames or records to view (cut before the first frame?)")
     return count

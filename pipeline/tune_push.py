@@ -84,6 +84,8 @@ def read_hand_labels(path: Path) -> list[HandPush]:
                     raise not_numbers from None
                 if not all(math.isfinite(v) for v in (t_end_s, *(xy or ()))):
                     raise not_numbers
+                if t_end_s < 0:
+                    raise InputError(f"{path}: line {line}: t_end_s must be >= 0 seconds of video time, got {t_end_s}")
                 out.append(HandPush(t_end_s, xy))
             return out
     except OSError as exc:
@@ -251,11 +253,16 @@ def tune_push(
         raise InputError(f"got {len(logs)} logs but {len(truth_paths)} --truth files; give one truth per log")
     if trials < 1:
         raise InputError("--trials must be >= 1")
+    if not 1 <= jobs <= 64:
+        raise ConfigError(f"--jobs must be in [1, 64], got {jobs}")
     scenes = []
     logged_config = None
     for log, truth in zip(logs, truth_paths, strict=True):
         scene, logged_config = load_scene(Path(log), Path(truth))
         scenes.append(scene)
+    if not any(s.hand_pushes if s.truth is None else s.truth.pushes for s in scenes):
+        # A scene without pushes still scores false detections, but with none anywhere every F1 is 0.
+        raise InputError("no truth file holds a push: push F1 cannot rank the parameter sets")
     # After the inputs load, so that a bad log or truth leaves no empty output folder behind.
     out_dir = prepare_out_dir(out_dir, force=force, files=TUNE_FILES)
     config = config if config is not None else config_from_dict(logged_config)

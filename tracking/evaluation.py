@@ -219,21 +219,44 @@ def _collect(steps, tracks_by_frame: list[list[Track]], pushes: list[PushEvent])
 
 
 def eval_tracking(
-    scene_dirs: list[Path], *, config, out_csv: Path | None = None, progress: bool = True
+    scene_dirs: list[Path], *, config, out_csv: Path | None = None, force: bool = False, progress: bool = True
 ) -> list[TrackingScores]:
-    rows = []
-    for scene_dir in scene_dirs:
-        truth, tracks, pushes = perceive_scene(scene_dir, config=config, progress=progress)
-        rows.append(score_tracks(truth, tracks, pushes, scene=str(scene_dir)))
-    print(format_scores(rows))
-    if out_csv is not None:
-        import csv
+    """Score each scene; the table (and `out_csv`) keeps the scenes scored before a failure or Ctrl-C."""
+    from pipeline.outputs import prepare_out_file
+    from pipeline.video import probe_video
 
-        with Path(out_csv).open("w", newline="") as fh:
-            writer = csv.DictWriter(fh, fieldnames=list(asdict(rows[0]).keys()))
-            writer.writeheader()
-            writer.writerows(asdict(r) for r in rows)
+    # Every input and the output are checked before the first (long) scene runs.
+    truths = [Path(d) / "truth.json" for d in scene_dirs]
+    for scene_dir, truth_path in zip(scene_dirs, truths, strict=True):
+        if not Path(scene_dir).is_dir():
+            raise InputError(f"{scene_dir}: no such scene folder")
+        if not truth_path.is_file():
+            raise InputError(f"{scene_dir}: no truth.json (make a scene with `boxintent synth`)")
+        probe_video(scene_video(scene_dir))
+    if out_csv is not None:
+        prepare_out_file(out_csv, force=force, inputs=tuple(truths), flag="--out-csv")
+    rows: list[TrackingScores] = []
+    try:
+        for scene_dir in scene_dirs:
+            truth, tracks, pushes = perceive_scene(scene_dir, config=config, progress=progress)
+            rows.append(score_tracks(truth, tracks, pushes, scene=str(scene_dir)))
+    finally:
+        if rows:
+            if len(rows) < len(scene_dirs):
+                print(f"scored {len(rows)} of {len(scene_dirs)} scenes before stopping:", file=sys.stderr)
+            print(format_scores(rows))
+            if out_csv is not None:
+                _write_scores_csv(rows, Path(out_csv))
     return rows
+
+
+def _write_scores_csv(rows: list[TrackingScores], path: Path) -> None:
+    import csv
+
+    with path.open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(asdict(rows[0]).keys()))
+        writer.writeheader()
+        writer.writerows(asdict(r) for r in rows)
 
 
 def format_scores(rows: list[TrackingScores]) -> str:

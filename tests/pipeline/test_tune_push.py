@@ -316,8 +316,9 @@ def test_read_hand_labels_format(tmp_path):
         ("t_end_s\nnan\n", ["line 2", "finite"]),
         ("t_end_s\n,\n", ["line 2", "numbers"]),
         ("t_end_s,x_end_m,y_end_m\n4.2,1.0,\n", ["line 2", "x_end_m", "y_end_m"]),
+        ("t_end_s\n3.0\n-1.5\n", ["line 3", ">= 0"]),
     ],
-    ids=["no-header", "empty-file", "non-numeric", "header-only", "nan", "empty-time", "half-position"],
+    ids=["no-header", "empty-file", "non-numeric", "header-only", "nan", "empty-time", "half-position", "negative"],
 )
 def test_malformed_hand_labels(text, words, tmp_path):
     path = tmp_path / "labels.csv"
@@ -335,8 +336,13 @@ def test_malformed_hand_labels(text, words, tmp_path):
 
 @pytest.mark.parametrize(
     ("text", "words"),
-    [("time\n1.0\n", ["labels.csv", "t_end_s"]), ("t_end_s,x_end_m,y_end_m\n4.2,abc,1\n", ["labels.csv", "line 2"])],
-    ids=["no-header", "non-numeric"],
+    [
+        ("time\n1.0\n", ["labels.csv", "t_end_s"]),
+        ("t_end_s,x_end_m,y_end_m\n4.2,abc,1\n", ["labels.csv", "line 2"]),
+        # The only scene has no labelled push: every parameter set would score F1 0.
+        ("t_end_s\n", ["no truth file holds a push"]),
+    ],
+    ids=["no-header", "non-numeric", "no-push-anywhere"],
 )
 def test_malformed_hand_labels_through_the_cli(text, words, scene_files, tmp_path):
     labels = tmp_path / "labels.csv"
