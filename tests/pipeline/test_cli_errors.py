@@ -506,3 +506,121 @@ def test_mcap_repair_of_a_non_mcap_file(tmp_path, clips):
     result = run_cli("mcap-repair", str(clips["scene"]), str(tmp_path / "fixed.mcap"))
     assert_user_error(result, "mcap-repair", "not an MCAP file")
     assert not (tmp_path / "fixed.mcap").exists()
+
+
+# --- output files named by a flag: checked before the work, never an input, kept without --force ---------
+
+
+def test_process_rrd_naming_the_video_is_refused_and_the_video_kept(tmp_path, clips):
+    video = tmp_path / "scene.avi"
+    video.write_bytes(clips["scene"].read_bytes())
+    before = video.read_bytes()
+    result = run_cli("process", str(video), "--out", str(tmp_path / "o"), "--rrd", str(video), "--quiet")
+    assert_user_error(result, "process", "--rrd", "overwrite the input")
+    assert video.read_bytes() == before
+    assert not (tmp_path / "o").exists()
+
+
+def test_view_rrd_naming_the_log_is_refused_and_the_log_kept(tmp_path, clip_run):
+    log = tmp_path / "run.mcap"
+    log.write_bytes((clip_run / "run.mcap").read_bytes())
+    result = run_cli("view", str(log), "--rrd", str(log))
+    assert_user_error(result, "view", "overwrite the input")
+    assert log.read_bytes() == (clip_run / "run.mcap").read_bytes()
+
+
+def test_existing_output_files_are_kept_without_force(tmp_path, clip_run):
+    kept = tmp_path / "kept.bin"
+    kept.write_bytes(b"earlier work")
+    log = str(clip_run / "run.mcap")
+    for command, args in [
+        ("view", (log, "--rrd", str(kept))),
+        ("mcap-repair", (log, str(kept))),
+        ("train", ("--out", str(kept), "--trials", "2", "--goals", "1")),
+    ]:
+        result = run_cli(command, *args)
+        assert_user_error(result, command, "exists", "--force")
+        assert kept.read_bytes() == b"earlier work", command
+
+
+def test_output_file_that_is_a_folder_fails_before_the_work(tmp_path, clip_run):
+    folder = tmp_path / "taken"
+    folder.mkdir()
+    result = run_cli("train", "--out", str(folder), "--trials", "2", "--goals", "1", "--force")
+    assert_user_error(result, "train", str(folder), "directory")
+    assert "train:" not in result.stderr.replace("boxintent train:", "")  # failed before simulating
+    result = run_cli("mcap-repair", str(clip_run / "run.mcap"), str(folder))
+    assert_user_error(result, "mcap-repair", "directory")
+
+
+def test_mcap_repair_creates_the_destination_folder(tmp_path, clip_run):
+    dst = tmp_path / "new" / "sub" / "fixed.mcap"
+    result = run_cli("mcap-repair", str(clip_run / "run.mcap"), str(dst))
+    assert result.returncode == 0, result.stderr
+    with dst.open("rb") as fh:
+        assert sum(1 for _ in make_reader(fh).iter_messages()) > 0
+
+
+def test_view_of_a_log_cut_before_any_message(tmp_path, clip_run):
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes((clip_run / "run.mcap").read_bytes()[:40])
+    result = run_cli("view", str(cut), "--rrd", str(tmp_path / "x.rrd"))
+    assert_user_error(result, "view", "no messages")
+
+
+def test_evaluate_refuses_a_folder_holding_a_report(tmp_path):
+    out = tmp_path / "study"
+    out.mkdir()
+    (out / "report.md").write_text("an earlier study\n")
+    result = run_cli("evaluate", "--out", str(out), "--trials", "2", "--goals", "1", "--jobs", "1")
+    assert_user_error(result, "evaluate", "report.md", "--force")
+    assert (out / "report.md").read_text() == "an earlier study\n"
+
+
+def test_eval_tracking_checks_every_scene_before_the_first(tmp_path, clips):
+    good = tmp_path / "good"
+    good.mkdir()
+    (good / "scene.avi").write_bytes(clips["scene"].read_bytes())
+    (good / "truth.json").write_text("{}")
+    result = run_cli("eval-tracking", str(good), str(tmp_path / "missing"), "--quiet")
+    assert_user_error(result, "eval-tracking", "missing", "no such scene folder")
+    assert result.stdout == ""  # refused before scoring the first scene
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ("synth", "{tmp}/s", "--seed=-5", "--no-video"),
+        ("train", "--seed=-1", "--out", "{tmp}/m.npz"),
+        ("evaluate", "--out", "{tmp}/e", "--seed=-1"),
+        ("evaluate", "--out", "{tmp}/e", "--jobs", "0"),
+        ("tune-push", "{tmp}/run.mcap", "--truth", "{tmp}/t.json", "--out", "{tmp}/t", "--jobs", "0"),
+        ("synth-dataset", "{tmp}/d", "--trials", "0"),
+    ],
+    ids=["synth-seed", "train-seed", "evaluate-seed", "evaluate-jobs", "tune-jobs", "dataset-trials"],
+)
+def test_out_of_range_counts_and_seeds_are_usage_errors(args, tmp_path):
+    result = run_cli(*(a.format(tmp=tmp_path) for a in args))
+    assert_user_error(result, args[0], "must be")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_tune_push_truth_before_the_logs_says_where_they_go(tmp_path, clip_run):
+    log, truth = str(clip_run / "run.mcap"), str(tmp_path / "t.json")
+    result = run_cli("tune-push", "--truth", truth, log, "--out", str(tmp_path / "t"))
+    assert_user_error(result, "tune-push", "before --truth")
+
+
+def test_file_system_refusal_is_one_line_naming_the_path(tmp_path, monkeypatch, capsys):
+    # Permission bits do not stop root (see the module docstring), so the refusal is raised directly.
+    import pipeline.config
+    from pipeline.cli import main
+
+    def refuse(path):
+        raise PermissionError(13, "Permission denied", str(path))
+
+    monkeypatch.setattr(pipeline.config, "load_config", refuse)
+    code = main(["config", "--config", str(tmp_path / "locked.toml")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2
+    assert err == [f"boxintent config: error: {tmp_path / 'locked.toml'}: Permission denied"]
