@@ -582,6 +582,8 @@ class LinearChainCRF:
                 fields = {k: data[k] for k in data.files}
         except FileNotFoundError:
             raise InputError(f"CRF model file not found: {path}") from None
+        except (PermissionError, IsADirectoryError) as exc:
+            raise InputError(f"CRF model file {path}: cannot read ({exc.strerror})") from None
         except (OSError, ValueError, EOFError) as exc:
             # np.load falls back to unpickling anything that is neither a zip nor a .npy file, so for an
             # arbitrary file its message ("contains pickled data") would point the wrong way.

@@ -155,14 +155,21 @@ def process_video(
             raise BoxIntentError(problem)
     config = config if config is not None else load_config(config_path)
     info = probe_video(Path(video))
-    truth = _load_truth(truth_path)
+    truth = _load_truth(truth_path, info)
     model = load_model(model_path, config)
     if rrd_path is not None:
         prepare_out_file(rrd_path, force=force, inputs=(Path(video), truth_path, model_path, config_path), flag="--rrd")
+    created = not Path(out_dir).exists()
     out_dir = prepare_out_dir(out_dir, force=force)
-    arena = calibrate(info, arena_px=arena_px, arena_radius_m=arena_radius_m, config=config)
-    detector = BoxDetector(config.detection, arena)
-    box_side_m = measure_box_side_m(info, arena, config)
+    try:
+        arena = calibrate(info, arena_px=arena_px, arena_radius_m=arena_radius_m, config=config)
+        detector = BoxDetector(config.detection, arena)
+        box_side_m = measure_box_side_m(info, arena, config)
+    except BoxIntentError:
+        # Nothing was written: a folder made for this run would only be in the way of the next one.
+        if created and not any(out_dir.iterdir()):
+            out_dir.rmdir()
+        raise
     stages = DownstreamStages(
         config, arena_radius_m=arena_radius_m, model=model, m_per_px=arena.m_per_px, box_side_m=box_side_m
     )
@@ -249,12 +256,25 @@ def _progress(info, enabled: bool, max_frames: int | None):
     return tqdm(total=total, unit="frame", desc="process", file=sys.stderr, dynamic_ncols=True)
 
 
-def _load_truth(truth_path: Path | None):
+def _load_truth(truth_path: Path | None, info=None):
+    """The ground truth, with a warning when it cannot be this video's (another rate or length)."""
     if truth_path is None:
         return None
     from recordings.truth import load_truth
 
-    return load_truth(Path(truth_path))
+    truth = load_truth(Path(truth_path))
+    if info is not None:
+        video_s = info.frame_count / info.fps if info.frame_count else None
+        truth_s = truth.n_frames / truth.rate_hz if truth.rate_hz else None
+        other_rate = truth.rate_hz and abs(truth.rate_hz - info.fps) > 0.01 * info.fps
+        other_length = video_s and truth_s and abs(video_s - truth_s) > max(1.0, 0.02 * video_s)
+        if other_rate or other_length:
+            warnings.warn(
+                f"{truth_path} looks like another video's truth ({truth.rate_hz:g} Hz, {truth_s or 0:.1f} s; "
+                f"the video: {info.fps:g} fps, {video_s or 0:.1f} s): scores against it may mean nothing",
+                stacklevel=2,
+            )
+    return truth
 
 
 def report_run(summary: RunSummary, out_dir: Path, truth) -> None:
@@ -298,7 +318,8 @@ def _print_truth_scores(estimates: list[IntentEstimate], truth) -> None:
     if stats.get("mean_ttcc_obs") is not None:
         line += (
             f", mean TTCC {stats['mean_ttcc_obs']:.1f} observations ({stats['mean_ttcc_s']:.1f} s) over "
-            f"{stats['n_segments']} goals ({stats['n_never_correct']} never correct; "
+            f"{stats['n_segments']} goal{'' if stats['n_segments'] == 1 else 's'} "
+            f"({stats['n_never_correct']} never correct; "
             f"earliest-evidence bound {stats.get('mean_bound_obs') or 0:.1f} observations)"
         )
     print(line)

@@ -49,6 +49,12 @@ def probe_video(path: Path, *, fps_override: float | None = None) -> VideoInfo:
         raise InputError(f"{path}: is a directory, expected a video file")
     if path.stat().st_size == 0:
         raise InputError(f"{path}: file is empty (0 bytes)")
+    try:
+        # OpenCV reports an unreadable file as one it cannot decode: say which it is.
+        with path.open("rb") as fh:
+            fh.read(1)
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
     cap = cv2.VideoCapture(str(path))
     try:
         if not cap.isOpened():

@@ -95,7 +95,8 @@ def _write_scene(out_dir: Path, *, seed: int, goals: int, size: tuple[int, int],
 def _summary(truth: SceneTruth, files: list[Path]) -> str:
     duration = float(truth.t_s[-1]) if truth.n_frames else 0.0
     return (
-        f"{len(truth.goal_segments)} goals, {duration:.1f} s, {len(truth.pushes)} pushes, "
+        f"{len(truth.goal_segments)} goal{'' if len(truth.goal_segments) == 1 else 's'}, {duration:.1f} s, "
+        f"{len(truth.pushes)} push{'' if len(truth.pushes) == 1 else 'es'}, "
         f"{len(truth.boxes)} boxes -> {', '.join(str(f) for f in files)}"
     )
 

@@ -185,7 +185,7 @@ def test_video_without_an_arena_fails_calibration_suggesting_arena_px(tmp_path, 
     out = tmp_path / "out"
     result = run_cli("process", str(clips["no_arena"]), "--out", str(out), "--quiet")
     assert_user_error(result, "process", "arena", "--arena-px")
-    assert snapshot_files(out) == {}
+    assert not out.exists()  # the folder made for the run is removed again: nothing was written
     # The suggested override is enough to run it.
     result = run_cli("process", str(clips["no_arena"]), "--out", str(out), "--arena-px", "160,120,100", "--quiet")
     assert result.returncode == 0, result.stderr
@@ -624,3 +624,14 @@ def test_file_system_refusal_is_one_line_naming_the_path(tmp_path, monkeypatch, 
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2
     assert err == [f"boxintent config: error: {tmp_path / 'locked.toml'}: Permission denied"]
+
+
+def test_truth_of_another_video_is_warned_about(tmp_path, clips):
+    other = tmp_path / "other"
+    result = run_cli("synth", str(other), "--seed", "3", "--goals", "1", "--fps", "15", "--no-video")
+    assert result.returncode == 0, result.stderr
+    out = tmp_path / "out"
+    result = run_cli("process", str(clips["scene"]), "--out", str(out), "--truth", str(other / "truth.json"), "--quiet")
+    assert result.returncode == 0, result.stderr
+    assert "looks like another video's truth" in result.stderr
+    assert (out / "timeline.csv").exists()

@@ -49,6 +49,7 @@ def test_round_trip_through_toml():
         ({"bands": [{"name": "red", "hue_deg": [1.0, 2.0], "hue": 3}]}, r"unknown key push.bands\[0\].hue"),
         ({"counts": {"red": "x"}}, "push.counts.red must be an integer"),
         ({"move_speed_mps": float("inf")}, "must be finite"),
+        ({"bands": [{"name": "red"}]}, r"missing key push.bands\[0\].hue_deg"),
     ],
 )
 def test_bad_values_name_the_key(data, message):

@@ -280,7 +280,7 @@ def test_synth_scene_writes_truth_and_refuses_to_overwrite(tmp_path, capsys):
     truth = synth_scene(out, seed=2, goals=1, fps=10.0, boxes_per_color="2,3,2", video=False)
     loaded = load_truth(out / "truth.json")
     np.testing.assert_allclose(loaded.box_xy_m, truth.box_xy_m, atol=1e-5)
-    assert "1 goals" in capsys.readouterr().err
+    assert "1 goal," in capsys.readouterr().err
     with pytest.raises(BoxIntentError, match="overwrite"):
         synth_scene(out, seed=2, goals=1, fps=10.0, video=False)
     synth_scene(out, seed=3, goals=1, fps=10.0, video=False, force=True)
