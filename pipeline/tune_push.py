@@ -17,6 +17,7 @@ import csv
 import dataclasses
 import functools
 import math
+import sys
 from dataclasses import dataclass, fields
 from pathlib import Path
 
@@ -268,14 +269,16 @@ def tune_push(
     config = config if config is not None else config_from_dict(logged_config)
     rng = np.random.default_rng(seed)
     candidates = sample_candidates(config.push, trials, rng)
-    scored = _score_all(scenes, candidates, jobs=jobs, progress=progress)
+    scored, interrupted = _score_all(scenes, candidates, jobs=jobs, progress=progress)
+    if interrupted and not scored:
+        raise KeyboardInterrupt
     default = scored[0]
     ranked = sorted(scored, key=lambda c: (-c.f1, scored.index(c)))
     try:
         model = load_model(None, config)
     except (InputError, ConfigError):
         model = None
-    if model is not None and any(s.truth is not None for s in scenes):
+    if model is not None and not interrupted and any(s.truth is not None for s in scenes):
         head = {id(c) for c in ranked[:top_k]} | {id(default)}
         scored = [
             dataclasses.replace(
@@ -301,22 +304,38 @@ def tune_push(
         f"best push F1 {best.f1:.3f} vs defaults {default.f1:.3f} ({best.f1 - default.f1:+.3f}); "
         f"best section written to {out_dir / 'push.toml'}"
     )
+    if interrupted:
+        print(
+            f"tune-push: stopped after {len(scored)} of {len(candidates)} parameter sets; the table and "
+            "push.toml rank those (no downstream scores)",
+            file=sys.stderr,
+        )
+        raise KeyboardInterrupt
     return ranked
 
 
-def _score_all(scenes: list[TuneScene], candidates: list, *, jobs: int, progress: bool) -> list[Candidate]:
-    """Push F1 of every candidate; candidates are independent, so they spread over `jobs` processes."""
+def _score_all(
+    scenes: list[TuneScene], candidates: list, *, jobs: int, progress: bool
+) -> tuple[list[Candidate], bool]:
+    """Push F1 of every candidate (candidates are independent, so they spread over `jobs` processes)
+    and whether Ctrl-C stopped it; then only the leading candidates, the defaults first, are scored."""
     # The scenes travel with each chunk of candidates: a few MB, against seconds of work per chunk.
-    results = ordered_map(
-        functools.partial(f1_of, scenes),
-        candidates,
-        jobs,
-        desc="tune-push",
-        progress=progress,
-        unit="set",
-        chunksize=max(1, len(candidates) // (4 * jobs)),
-    )
-    return [Candidate(p, *r) for p, r in zip(candidates, results, strict=True)]
+    results: list = []
+    interrupted = False
+    try:
+        ordered_map(
+            functools.partial(f1_of, scenes),
+            candidates,
+            jobs,
+            desc="tune-push",
+            progress=progress,
+            unit="set",
+            chunksize=max(1, len(candidates) // (4 * jobs)),
+            done=results,
+        )
+    except KeyboardInterrupt:
+        interrupted = True
+    return [Candidate(p, *r) for p, r in zip(candidates, results, strict=False)], interrupted
 
 
 def _format_table(ranked: list[Candidate], default: Candidate, *, shown: int) -> str:

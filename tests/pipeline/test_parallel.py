@@ -24,3 +24,23 @@ def test_progress_bar_counts_every_item(capsys):
 def test_an_error_in_a_worker_reaches_the_caller():
     with pytest.raises(ZeroDivisionError):
         ordered_map(lambda x: 1 // x, [1, 0], 1, desc="t", progress=False)
+
+
+def _slow(x: int) -> int:
+    import time
+
+    time.sleep(0.5)
+    return x
+
+
+def test_stopping_early_ends_the_workers_without_running_the_rest():
+    import time
+
+    from pipeline.parallel import ordered_imap
+
+    # 40 items of 0.5 s on 2 workers: 10 s of work. Closing after the first result must not wait for it.
+    gen = ordered_imap(_slow, list(range(40)), 2)
+    assert next(gen) == 0
+    t0 = time.perf_counter()
+    gen.close()
+    assert time.perf_counter() - t0 < 5.0

@@ -570,3 +570,25 @@ def test_the_table_always_shows_the_defaults_row(default_at):
         assert ranks == [str(i) for i in range(1, 11)]
     else:  # the top ten, a gap, then the defaults at their own rank
         assert ranks == [str(i) for i in range(1, 11)] + ["...", str(default_at)]
+
+
+def test_ctrl_c_keeps_the_sets_scored_so_far(scene_files, tmp_path, monkeypatch, capsys):
+    import pipeline.tune_push as tp
+
+    real, calls = tp.f1_of, []
+
+    def stopped_at_the_fourth(scenes, params):
+        calls.append(params)
+        if len(calls) == 4:
+            raise KeyboardInterrupt
+        return real(scenes, params)
+
+    monkeypatch.setattr(tp, "f1_of", stopped_at_the_fourth)
+    out = tmp_path / "tune"
+    with pytest.raises(KeyboardInterrupt):
+        tp.tune_push([scene_files[0]], truth_paths=[scene_files[1]], config=None, out_dir=out,
+                     trials=10, jobs=1, progress=False)
+    rows = _csv(out / "tune_push.csv")
+    assert len(rows) == 3  # the defaults and the two sets after them, ranked
+    assert (out / "push.toml").exists()
+    assert "stopped after 3 of 10" in capsys.readouterr().err
