@@ -194,6 +194,8 @@ def load_config(path: Path | None) -> PipelineConfig:
     if path is None:
         return PipelineConfig.defaults()
     path = Path(path)
+    if path.is_dir():
+        raise ConfigError(f"{path}: is a directory, expected a TOML config file")
     if not path.is_file():
         raise ConfigError(f"{path}: config file not found")
     try:

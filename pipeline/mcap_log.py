@@ -969,10 +969,15 @@ class _Scan:
 
 def _open_checked(path: str | Path) -> Path:
     p = Path(path)
+    if p.is_dir():
+        raise InputError(f"{p}: is a directory, expected an MCAP log (e.g. {p / 'run.mcap'})")
     if not p.is_file():
         raise InputError(f"no such MCAP log: {p}")
-    with open(p, "rb") as f:
-        head = f.read(len(MCAP_MAGIC))
+    try:
+        with open(p, "rb") as f:
+            head = f.read(len(MCAP_MAGIC))
+    except OSError as exc:
+        raise InputError(f"{p}: cannot read ({exc.strerror})") from None
     if head != MCAP_MAGIC:
         raise InputError(f"not an MCAP file (bad magic bytes): {p}")
     return p

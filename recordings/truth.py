@@ -162,6 +162,8 @@ def save_truth(truth: SceneTruth, path: Path) -> None:
 def load_truth(path: Path) -> SceneTruth:
     """Read a `truth.json`; a malformed or foreign file raises InputError naming the problem."""
     path = Path(path)
+    if path.is_dir():
+        raise InputError(f"{path}: is a directory, expected a truth.json (e.g. {path / 'truth.json'})")
     if not path.is_file():
         raise InputError(f"{path}: ground truth file not found")
     try:

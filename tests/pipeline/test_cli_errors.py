@@ -635,3 +635,16 @@ def test_truth_of_another_video_is_warned_about(tmp_path, clips):
     assert result.returncode == 0, result.stderr
     assert "looks like another video's truth" in result.stderr
     assert (out / "timeline.csv").exists()
+
+
+@pytest.mark.parametrize(
+    "args",
+    [("replay", "{dir}", "--out", "{tmp}/r"), ("process", "{video}", "--out", "{tmp}/p", "--config", "{dir}"),
+     ("process", "{video}", "--out", "{tmp}/p", "--truth", "{dir}")],
+    ids=["log", "config", "truth"],
+)
+def test_a_folder_given_for_an_input_file_is_named_as_one(args, tmp_path, clips):
+    folder = tmp_path / "a_folder"
+    folder.mkdir()
+    result = run_cli(*(a.format(dir=folder, tmp=tmp_path, video=clips["scene"]) for a in args))
+    assert_user_error(result, args[0], str(folder), "is a directory")
