@@ -49,6 +49,16 @@ def _int_at_least(low: int, high: int | None = None):
     return parse
 
 
+def _fps(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of frames per second, got {text!r}") from None
+    if not 1.0 <= value <= 240.0:
+        raise argparse.ArgumentTypeError(f"must be in [1, 240] frames per second, got {text}")
+    return value
+
+
 _seed = _int_at_least(0, 2**32 - 1)
 _jobs = _int_at_least(1, 64)
 _count = _int_at_least(1)
@@ -233,7 +243,7 @@ def _add_scene_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=_seed, default=0, help="random seed >= 0 (same seed, same scene)")
     p.add_argument("--goals", type=_count, default=9, help="goals per scene (default 9, as in the study)")
     p.add_argument("--size", type=_size, default=(640, 480), help="video size WxH (default 640x480)")
-    p.add_argument("--fps", type=float, default=15.0, help="video frame rate (default 15)")
+    p.add_argument("--fps", type=_fps, default=15.0, help="video frame rate, 1-240 (default 15)")
     p.add_argument(
         "--boxes-per-color",
         type=str,

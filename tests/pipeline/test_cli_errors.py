@@ -596,8 +596,9 @@ def test_eval_tracking_checks_every_scene_before_the_first(tmp_path, clips):
         ("evaluate", "--out", "{tmp}/e", "--jobs", "0"),
         ("tune-push", "{tmp}/run.mcap", "--truth", "{tmp}/t.json", "--out", "{tmp}/t", "--jobs", "0"),
         ("synth-dataset", "{tmp}/d", "--trials", "0"),
+        ("synth", "{tmp}/s", "--fps", "0", "--no-video"),
     ],
-    ids=["synth-seed", "train-seed", "evaluate-seed", "evaluate-jobs", "tune-jobs", "dataset-trials"],
+    ids=["synth-seed", "train-seed", "evaluate-seed", "evaluate-jobs", "tune-jobs", "dataset-trials", "synth-fps"],
 )
 def test_out_of_range_counts_and_seeds_are_usage_errors(args, tmp_path):
     result = run_cli(*(a.format(tmp=tmp_path) for a in args))
