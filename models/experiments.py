@@ -316,13 +316,13 @@ class StudyResult:
 def _check_args(feature_sets: Sequence[str], windows_s: Sequence[float], jobs: int, n_trials: int) -> None:
     unknown = [fs for fs in feature_sets if fs not in FEATURE_SETS]
     if unknown:
-        raise ConfigError(f"evaluate: unknown feature set {unknown[0]!r} (allowed: {', '.join(FEATURE_SETS)})")
+        raise ConfigError(f"unknown feature set {unknown[0]!r} (allowed: {', '.join(FEATURE_SETS)})")
     if not windows_s or any(not 0.0 <= float(w) <= 600.0 for w in windows_s):
-        raise ConfigError(f"evaluate: windows_s must be non-empty, each in [0, 600] seconds, got {list(windows_s)}")
+        raise ConfigError(f"windows_s must be non-empty, each in [0, 600] seconds, got {list(windows_s)}")
     if not 1 <= jobs <= 64:
-        raise ConfigError(f"evaluate: jobs must be in [1, 64], got {jobs}")
+        raise ConfigError(f"jobs must be in [1, 64], got {jobs}")
     if n_trials < 2:
-        raise ConfigError(f"evaluate: leave-one-out needs at least 2 trials, got {n_trials}")
+        raise ConfigError(f"leave-one-out needs at least 2 trials, got {n_trials}")
 
 
 def _simulated_trial_features(args: tuple) -> TrialFeatures:
@@ -340,7 +340,7 @@ def simulate_trial_features(
     from recordings.simulator import trial_seed
 
     if not isinstance(trials, int) or trials < 1:
-        raise ConfigError(f"evaluate: trials must be an integer >= 1, got {trials!r}")
+        raise ConfigError(f"trials must be an integer >= 1, got {trials!r}")
     items = [(trial_seed(seed, i), goals, config, f"trial{i}") for i in range(trials)]
     return ordered_map(_simulated_trial_features, items, jobs, desc="trials", progress=progress)
 

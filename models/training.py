@@ -131,7 +131,7 @@ def scene_specs(*, trials: int, seed: int, vary_person: bool = False) -> list[Sc
     person; the other fields do not depend on it.
     """
     if not isinstance(trials, int) or trials < 1:
-        raise ConfigError(f"train: trials must be an integer >= 1, got {trials!r}")
+        raise ConfigError(f"trials must be an integer >= 1, got {trials!r}")
     rng = np.random.default_rng(seed)
     person_rng = np.random.default_rng((int(seed), _PERSON_STREAM))
     lo, hi = BOXES_PER_COLOR_RANGE
@@ -166,7 +166,7 @@ def simulate_spec(spec: SceneSpec, *, goals: int):
             )
         except RuntimeError as exc:  # the simulator's PlanningError: that layout cannot be completed
             last = exc
-    raise BoxIntentError(f"train: could not simulate a scene for {spec} ({last})")
+    raise BoxIntentError(f"could not simulate a scene for {spec} ({last})")
 
 
 def _spec_sequences(args: tuple[SceneSpec, int, PipelineConfig, bool]) -> list[Sequence]:
@@ -202,7 +202,7 @@ def training_sequences(
     order) is the same as with one.
     """
     if not isinstance(jobs, int) or not 1 <= jobs <= 64:
-        raise ConfigError(f"train: jobs must be an integer in [1, 64], got {jobs!r}")
+        raise ConfigError(f"jobs must be an integer in [1, 64], got {jobs!r}")
     specs = scene_specs(trials=trials, seed=seed, vary_person=vary_person)
     items = [(spec, goals, config, augment) for spec in specs]
     bar = None
@@ -243,10 +243,10 @@ def train_model(
     from models.crf import LinearChainCRF
 
     if not sequences:
-        raise ConfigError("train: no training sequences")
+        raise ConfigError("no training sequences")
     widths = {s.X.shape[1] for s in sequences}
     if len(widths) != 1:
-        raise ConfigError(f"train: sequences disagree on the number of features: {sorted(widths)}")
+        raise ConfigError(f"sequences disagree on the number of features: {sorted(widths)}")
     if feature_config is not None and len(feature_config.get("names", ())) not in (0, *widths):
         raise ConfigError(
             f"train: feature_config names {len(feature_config['names'])} features, sequences have {widths.pop()}"
@@ -272,8 +272,10 @@ def train_default(
     force: bool = False,
     progress: bool = True,
     jobs: int = 2,
+    inputs: tuple = (),
 ) -> Path:
     """Simulate, build sequences, train and save the model to `out_path`; returns the path.
+    `inputs`: files read for this run (e.g. the config file), which `out_path` must not be.
 
     The features are `config.features` (default `FeatureParams()`, which is what the pipeline uses
     unless told otherwise), with `feature_set` / `delta_w_s` overriding theirs when given. The model
@@ -282,7 +284,7 @@ def train_default(
     from pipeline.outputs import prepare_out_file
 
     # Checked before the minutes of simulation and training, not when saving.
-    out_path = prepare_out_file(Path(out_path), force=force, flag="--out")
+    out_path = prepare_out_file(Path(out_path), force=force, inputs=tuple(inputs), flag="--out")
     config = config if config is not None else PipelineConfig.defaults()
     params: FeatureParams = config.features
     overrides = {k: v for k, v in (("feature_set", feature_set), ("delta_w_s", delta_w_s)) if v is not None}

@@ -151,7 +151,12 @@ def cmd_eval_tracking(args: argparse.Namespace) -> int:
     from tracking.evaluation import eval_tracking
 
     eval_tracking(
-        args.scene_dirs, config=_config(args), out_csv=args.out_csv, force=args.force, progress=not args.quiet
+        args.scene_dirs,
+        config=_config(args),
+        out_csv=args.out_csv,
+        force=args.force,
+        inputs=(args.config,),
+        progress=not args.quiet,
     )
     return 0
 
@@ -162,6 +167,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     train_default(
         DEFAULT_MODEL_PATH if args.out is None else args.out,
+        inputs=(args.config,),
         trials=DEFAULT_TRIALS if args.trials is None else args.trials,
         goals=args.goals,
         seed=args.seed,
@@ -210,9 +216,10 @@ def cmd_view(args: argparse.Namespace) -> int:
 
 
 def cmd_mcap_repair(args: argparse.Namespace) -> int:
-    from pipeline.mcap_log import repair_log
+    from pipeline.mcap_log import checked_log_path, repair_log
     from pipeline.outputs import prepare_out_file
 
+    checked_log_path(args.src)
     # The log itself may be the destination (repaired in place), with --force as for any existing file.
     prepare_out_file(args.dst, force=args.force, flag="dst")
     n = repair_log(args.src, args.dst)
@@ -228,7 +235,7 @@ def cmd_tune_push(args: argparse.Namespace) -> int:
     tune_push(
         args.logs,
         truth_paths=args.truth,
-        config=_config(args),
+        config=_config(args) if args.config else None,
         out_dir=args.out,
         trials=args.trials,
         seed=args.seed,
@@ -417,14 +424,6 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _without_prefix(message: str, command: str) -> str:
-    """Library errors name their function ("evaluate: jobs ..."); the CLI line already names the command."""
-    for name in {command, command.replace("-", "_")}:
-        if message.startswith(f"{name}: "):
-            return message[len(name) + 2 :]
-    return message
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -445,7 +444,7 @@ def main(argv: list[str] | None = None) -> int:
             warnings.showwarning = show_warning
             return int(args.func(args) or 0)
     except BoxIntentError as exc:
-        print(prefix + _without_prefix(str(exc), args.command), file=sys.stderr)
+        print(f"{prefix}{exc}", file=sys.stderr)
         return exc.exit_code
     except OSError as exc:
         # The file system refused (permissions, a full disk, a folder where a file should be):

@@ -967,7 +967,7 @@ class _Scan:
                 yield record
 
 
-def _open_checked(path: str | Path) -> Path:
+def checked_log_path(path: str | Path) -> Path:
     p = Path(path)
     if p.is_dir():
         raise InputError(f"{p}: is a directory, expected an MCAP log (e.g. {p / 'run.mcap'})")
@@ -1066,7 +1066,7 @@ def read_log(
     without a footer (writer killed) is read in file order up to its last complete chunk, with a
     `TruncatedLogWarning`.
     """
-    p = _open_checked(path)
+    p = checked_log_path(path)
     wanted = None if topics is None else set(topics)
     require = tuple(require)
     complete, summary = _complete_summary(p)
@@ -1267,7 +1267,7 @@ def repair_log(src: str | Path, dst: str | Path) -> int:
     Every complete chunk of `src` is kept, with its schemas, channels and message times; `dst` may
     equal `src` (written to a temporary file, then renamed).
     """
-    p = _open_checked(src)
+    p = checked_log_path(src)
     out = Path(dst)
     tmp = out.with_name(out.name + ".repair-tmp")
     compression = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
@@ -1303,7 +1303,7 @@ def repair_log(src: str | Path, dst: str | Path) -> int:
 
 def log_info(path: str | Path) -> dict[str, Any]:
     """Summary of a log: channels with schema and message counts, time span, truncated flag, config."""
-    p = _open_checked(path)
+    p = checked_log_path(path)
     channels: dict[str, dict[str, Any]] = {}
     truncated = not _is_complete(p)
     start = end = None

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-import multiprocessing
 import signal
 import sys
 from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor
 
 
 def _ignore_sigint() -> None:
@@ -15,21 +15,43 @@ def _ignore_sigint() -> None:
 
 def ordered_imap(fn: Callable, items: Sequence, jobs: int, *, chunksize: int = 1) -> Iterator:
     """fn(item) for item in items, in order, yielded as they finish; in a pool of `jobs` processes when
-    jobs > 1 and there is more than one item. Stopping early (Ctrl-C, an error, or closing the
-    generator) terminates the workers at once instead of waiting for the work they hold."""
+    jobs > 1 and there is more than one item. A worker that dies raises BrokenProcessPool here.
+    Stopping early (Ctrl-C, an error, or closing the generator) ends the workers at once instead of
+    waiting for the chunks they hold."""
     if jobs <= 1 or len(items) <= 1:
         for item in items:
             yield fn(item)
         return
-    pool = multiprocessing.Pool(processes=jobs, initializer=_ignore_sigint)
+    pool = ProcessPoolExecutor(max_workers=jobs, initializer=_ignore_sigint)
+    finished = False
     try:
-        yield from pool.imap(fn, items, chunksize=chunksize)
-        pool.close()
-    except BaseException:
-        pool.terminate()
-        raise
+        # Submitted by hand rather than with `pool.map`, whose iterator cancels the pending futures
+        # when it stops early: Python 3.11's executor then fails them again and prints tracebacks.
+        step = max(1, int(chunksize))
+        futures = [pool.submit(_run_chunk, fn, items[i : i + step]) for i in range(0, len(items), step)]
+        for future in futures:
+            yield from future.result()
+        finished = True
     finally:
-        pool.join()
+        if finished:
+            pool.shutdown(wait=True)
+        else:
+            _stop_now(pool)
+
+
+def _run_chunk(fn: Callable, chunk: Sequence) -> list:
+    return [fn(item) for item in chunk]
+
+
+def _stop_now(pool: ProcessPoolExecutor) -> None:
+    # The executor has no public way to end running work: end its worker processes; it then marks
+    # itself broken, fails the pending work and its manager thread exits.
+    workers = list((getattr(pool, "_processes", None) or {}).values())
+    for process in workers:
+        process.terminate()
+    for process in workers:
+        process.join(timeout=5.0)
+    pool.shutdown(wait=False)
 
 
 def ordered_map(

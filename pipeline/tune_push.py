@@ -259,7 +259,8 @@ def tune_push(
     scenes = []
     logged_config = None
     for log, truth in zip(logs, truth_paths, strict=True):
-        scene, logged_config = load_scene(Path(log), Path(truth))
+        scene, scene_config = load_scene(Path(log), Path(truth))
+        logged_config = scene_config if logged_config is None else logged_config  # the first log's
         scenes.append(scene)
     if not any(s.hand_pushes if s.truth is None else s.truth.pushes for s in scenes):
         # A scene without pushes still scores false detections, but with none anywhere every F1 is 0.

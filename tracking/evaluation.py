@@ -219,22 +219,32 @@ def _collect(steps, tracks_by_frame: list[list[Track]], pushes: list[PushEvent])
 
 
 def eval_tracking(
-    scene_dirs: list[Path], *, config, out_csv: Path | None = None, force: bool = False, progress: bool = True
+    scene_dirs: list[Path],
+    *,
+    config,
+    out_csv: Path | None = None,
+    force: bool = False,
+    inputs: tuple = (),
+    progress: bool = True,
 ) -> list[TrackingScores]:
-    """Score each scene; the table (and `out_csv`) keeps the scenes scored before a failure or Ctrl-C."""
+    """Score each scene; the table (and `out_csv`) keeps the scenes scored before a failure or Ctrl-C.
+    `out_csv` may be none of the scenes' files nor of `inputs` (e.g. the config file)."""
     from pipeline.outputs import prepare_out_file
     from pipeline.video import probe_video
 
     # Every input and the output are checked before the first (long) scene runs.
-    truths = [Path(d) / "truth.json" for d in scene_dirs]
-    for scene_dir, truth_path in zip(scene_dirs, truths, strict=True):
+    read = list(inputs)
+    for scene_dir in scene_dirs:
+        truth_path = Path(scene_dir) / "truth.json"
         if not Path(scene_dir).is_dir():
             raise InputError(f"{scene_dir}: no such scene folder")
         if not truth_path.is_file():
             raise InputError(f"{scene_dir}: no truth.json (make a scene with `boxintent synth`)")
-        probe_video(scene_video(scene_dir))
+        video = scene_video(scene_dir)
+        probe_video(video)
+        read += [truth_path, video]
     if out_csv is not None:
-        prepare_out_file(out_csv, force=force, inputs=tuple(truths), flag="--out-csv")
+        prepare_out_file(out_csv, force=force, inputs=tuple(read), flag="--out-csv")
     rows: list[TrackingScores] = []
     try:
         for scene_dir in scene_dirs:

@@ -649,3 +649,35 @@ def test_a_folder_given_for_an_input_file_is_named_as_one(args, tmp_path, clips)
     folder.mkdir()
     result = run_cli(*(a.format(dir=folder, tmp=tmp_path, video=clips["scene"]) for a in args))
     assert_user_error(result, args[0], str(folder), "is a directory")
+
+
+def test_a_path_named_like_the_command_stays_in_the_message(tmp_path):
+    (tmp_path / "config").mkdir()
+    result = run_cli("config", "--config", "config", cwd=tmp_path)
+    assert_user_error(result, "config", "config: is a directory")
+
+
+def test_outputs_naming_other_inputs_or_the_runs_own_files_are_refused(tmp_path, clips):
+    scene = tmp_path / "scene"
+    scene.mkdir()
+    (scene / "scene.avi").write_bytes(clips["scene"].read_bytes())
+    (scene / "truth.json").write_text("{}")
+    cfg = tmp_path / "my.toml"
+    cfg.write_text("[push]\nmin_rest_s = 3.0\n")
+    before = {p: p.read_bytes() for p in (scene / "scene.avi", cfg)}
+    result = run_cli("eval-tracking", str(scene), "--out-csv", str(scene / "scene.avi"), "--force", "--quiet")
+    assert_user_error(result, "eval-tracking", "overwrite the input")
+    result = run_cli("train", "--out", str(cfg), "--config", str(cfg), "--force", "--trials", "2", "--goals", "1")
+    assert_user_error(result, "train", "overwrite the input")
+    out = tmp_path / "run"
+    result = run_cli("process", str(clips["scene"]), "--out", str(out), "--rrd", str(out / "run.mcap"), "--quiet")
+    assert_user_error(result, "process", "own outputs")
+    assert {p: p.read_bytes() for p in before} == before
+    assert not out.exists()
+
+
+def test_failed_calibration_with_an_rrd_inside_the_folder_leaves_no_folder(tmp_path, clips):
+    out = tmp_path / "out"
+    result = run_cli("process", str(clips["no_arena"]), "--out", str(out), "--rrd", str(out / "run.rrd"), "--quiet")
+    assert_user_error(result, "process", "arena")
+    assert not out.exists()

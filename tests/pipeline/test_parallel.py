@@ -44,3 +44,19 @@ def test_stopping_early_ends_the_workers_without_running_the_rest():
     t0 = time.perf_counter()
     gen.close()
     assert time.perf_counter() - t0 < 5.0
+
+
+def _dies_at_three(x: int) -> int:
+    import os
+    import signal
+
+    if x == 3:
+        os.kill(os.getpid(), signal.SIGKILL)
+    return x
+
+
+def test_a_worker_killed_mid_map_is_an_error_not_a_hang():
+    from concurrent.futures.process import BrokenProcessPool
+
+    with pytest.raises(BrokenProcessPool):
+        ordered_map(_dies_at_three, list(range(6)), 2, desc="t", progress=False)

@@ -592,3 +592,16 @@ def test_ctrl_c_keeps_the_sets_scored_so_far(scene_files, tmp_path, monkeypatch,
     assert len(rows) == 3  # the defaults and the two sets after them, ranked
     assert (out / "push.toml").exists()
     assert "stopped after 3 of 10" in capsys.readouterr().err
+
+
+def test_search_starts_from_the_logged_configuration(scene_files, tmp_path):
+    # Without --config the search is centred on the push section the run was made with.
+    cfg = tmp_path / "slow.toml"
+    cfg.write_text("[push]\nmin_rest_s = 3.5\n")
+    run = tmp_path / "run"
+    result = run_cli("replay", str(scene_files[0]), "--from", "tracks", "--config", str(cfg), "--out", str(run))
+    assert result.returncode == 0, result.stderr
+    out = tmp_path / "tune"
+    result = _tune(run / "run.mcap", scene_files[1], out, "--trials", "1", "--quiet")
+    assert result.returncode == 0, result.stderr
+    assert load_config(out / "push.toml").push.min_rest_s == 3.5
