@@ -35,7 +35,7 @@ from models.features import FEATURE_SETS, FeatureParams
 from pipeline.config import PipelineConfig
 from pipeline.errors import ConfigError, InputError
 from pipeline.outputs import prepare_out_dir
-from pipeline.parallel import ordered_map
+from pipeline.parallel import check_jobs, ordered_map
 from pipeline.records import NS_PER_S
 
 DEFAULT_WINDOWS_S: tuple[float, ...] = (0, 0.5, 1, 2, 3, 4, 6, 8, 11, 15)
@@ -319,8 +319,7 @@ def _check_args(feature_sets: Sequence[str], windows_s: Sequence[float], jobs: i
         raise ConfigError(f"unknown feature set {unknown[0]!r} (allowed: {', '.join(FEATURE_SETS)})")
     if not windows_s or any(not 0.0 <= float(w) <= 600.0 for w in windows_s):
         raise ConfigError(f"windows_s must be non-empty, each in [0, 600] seconds, got {list(windows_s)}")
-    if not 1 <= jobs <= 64:
-        raise ConfigError(f"jobs must be in [1, 64], got {jobs}")
+    check_jobs(jobs)
     if n_trials < 2:
         raise ConfigError(f"leave-one-out needs at least 2 trials, got {n_trials}")
 

@@ -24,7 +24,6 @@ from __future__ import annotations
 import dataclasses
 import sys
 from collections.abc import Sequence as SequenceOf
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +32,7 @@ from models.dataset import Sequence, sequence_from_truth
 from models.features import FeatureExtractor, FeatureParams
 from pipeline.config import PipelineConfig
 from pipeline.errors import BoxIntentError, ConfigError
+from pipeline.parallel import check_jobs, ordered_map
 from recordings.simulator import SimParams
 
 DEFAULT_TRAIN_SEED = 1000
@@ -201,34 +201,12 @@ def training_sequences(
     jobs > 1 simulates and builds the scenes in that many worker processes; the result (and its
     order) is the same as with one.
     """
-    if not isinstance(jobs, int) or not 1 <= jobs <= 64:
-        raise ConfigError(f"jobs must be an integer in [1, 64], got {jobs!r}")
+    check_jobs(jobs)
     specs = scene_specs(trials=trials, seed=seed, vary_person=vary_person)
     items = [(spec, goals, config, augment) for spec in specs]
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(specs), desc="train scenes", file=sys.stderr, dynamic_ncols=True)
     out: list[Sequence] = []
-    try:
-        if jobs == 1 or len(items) == 1:
-            results = map(_spec_sequences, items)
-            pool = None
-        else:
-            pool = ProcessPoolExecutor(max_workers=jobs)
-            results = pool.map(_spec_sequences, items)
-        try:
-            for seqs in results:
-                out += seqs
-                if bar is not None:
-                    bar.update(1)
-        finally:
-            if pool is not None:
-                pool.shutdown()
-    finally:
-        if bar is not None:
-            bar.close()
+    for seqs in ordered_map(_spec_sequences, items, jobs, desc="train scenes", progress=progress):
+        out += seqs
     return out
 
 

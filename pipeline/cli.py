@@ -60,7 +60,7 @@ def _fps(text: str) -> float:
 
 
 _seed = _int_at_least(0, 2**32 - 1)
-_jobs = _int_at_least(1, 64)
+_jobs = _int_at_least(1, 64)  # pipeline.parallel.MAX_JOBS
 _count = _int_at_least(1)
 
 

@@ -7,6 +7,16 @@ import sys
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 
+from pipeline.errors import ConfigError
+
+MAX_JOBS = 64
+
+
+def check_jobs(jobs: object, flag: str = "jobs") -> None:
+    """ConfigError unless `jobs` is a worker-process count in [1, MAX_JOBS]."""
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or not 1 <= jobs <= MAX_JOBS:
+        raise ConfigError(f"{flag} must be an integer in [1, {MAX_JOBS}], got {jobs!r}")
+
 
 def _ignore_sigint() -> None:
     # Ctrl-C reaches the whole process group: the parent stops the pool, the workers stay quiet.

@@ -26,7 +26,7 @@ import numpy as np
 from pipeline.config import PipelineConfig, config_from_dict, section_to_toml
 from pipeline.errors import ConfigError, InputError
 from pipeline.outputs import prepare_out_dir
-from pipeline.parallel import ordered_map
+from pipeline.parallel import check_jobs, ordered_map
 from pipeline.records import NS_PER_S, PushEvent, Track
 
 TUNE_FILES = ("tune_push.csv", "push.toml", "tune_push.png")
@@ -254,8 +254,7 @@ def tune_push(
         raise InputError(f"got {len(logs)} logs but {len(truth_paths)} --truth files; give one truth per log")
     if trials < 1:
         raise InputError("--trials must be >= 1")
-    if not 1 <= jobs <= 64:
-        raise ConfigError(f"--jobs must be in [1, 64], got {jobs}")
+    check_jobs(jobs, "--jobs")
     scenes = []
     logged_config = None
     for log, truth in zip(logs, truth_paths, strict=True):
