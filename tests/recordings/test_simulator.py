@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 
@@ -317,3 +318,105 @@ def test_synth_scene_with_video_fills_video_info(tmp_path):
     loaded = load_truth(tmp_path / "truth.json")
     assert loaded.video == truth.video
     assert (loaded.video.width, loaded.video.height) == (320, 240)
+
+
+# --- habits that differ between people -----------------------------------------------------------
+
+HABITS = SimParams(
+    line_spread=(0.0, 0.3),
+    group_centre_r=(0.0, 0.7),
+    group_bearing_jitter_rad=3.0,
+    group_extra_gap_side=(0.1, 0.2),
+    color_order_prob=1.0,
+    wall_pull_prob=1.0,
+)
+
+
+@pytest.fixture(scope="module")
+def habit_scenes() -> list[SceneTruth]:
+    # to-wall first, so that the goals after it start with every box against the wall.
+    return [
+        simulate_scene(seed=seed, goals=5, rate_hz=10.0, arena_radius_m=r, boxes_per_color=k, params=HABITS)
+        for seed, r, k in ((21, 1.5, 4), (22, 0.8, (2, 5, 3)), (23, 2.0, (3, 3, 2)))
+    ]
+
+
+def test_scenes_with_every_habit_stay_valid(habit_scenes):
+    # Goals reached and recognisable, labels, no overlap, pushes matching the motion: as for the default person.
+    test_every_goal_is_reached_and_recognisable_at_its_end(habit_scenes[0], habit_scenes[1:])
+    test_labels_change_only_to_a_different_goal(habit_scenes[0], habit_scenes[1:])
+    test_boxes_never_overlap_and_stay_inside_the_arena(habit_scenes[0], habit_scenes[1:])
+    test_pushes_match_box_motion(habit_scenes[0], habit_scenes[1:])
+
+
+def test_default_person_has_none_of_the_habits():
+    plain = simulate_scene(seed=21, goals=5, rate_hz=10.0, boxes_per_color=4)
+    assert plain.box_xy_m.shape != (0,)
+    assert not any(pulled(plain, p) for p in plain.pushes)
+
+
+def pulled(truth: SceneTruth, push) -> bool:
+    """The person stood ahead of the box, on the side it moved toward, and faced it."""
+    k = int(np.searchsorted(truth.t_s, 0.5 * (push.t_start_s + push.t_end_s)))
+    box = truth.box_xy_m[k, push.box_id]
+    motion = np.subtract(push.end_xy_m, push.start_xy_m)
+    ahead = float(np.dot(truth.person_xy_m[k] - box, motion)) > 0
+    h = truth.person_heading_rad[k]
+    facing = float(np.dot([np.cos(h), np.sin(h)], box - truth.person_xy_m[k])) > 0
+    return ahead and facing
+
+
+def test_boxes_against_the_wall_are_pulled_off_it_before_going_inward(habit_scenes):
+    pulls = 0
+    for truth in habit_scenes:
+        s = sides(truth)
+        for p in truth.pushes:
+            if not pulled(truth, p):
+                continue
+            pulls += 1
+            start, end = np.asarray(p.start_xy_m), np.asarray(p.end_xy_m)
+            # From the wall, straight toward the centre, by about one or two of its sides.
+            assert np.linalg.norm(start) > truth.arena_radius_m - 1.5 * s[p.box_id]
+            assert np.linalg.norm(end) < np.linalg.norm(start)
+            assert HABITS.wall_pull_side[0] * 0.99 <= np.linalg.norm(end - start) / s[p.box_id]
+            assert np.linalg.norm(end - start) / s[p.box_id] <= HABITS.wall_pull_side[1] * 1.01
+    assert pulls >= 3
+
+
+def test_colour_by_colour_groups_are_built_in_runs_of_one_colour():
+    def colour_changes(prob: float) -> float:
+        """Fraction of consecutive pushes of a to-groups goal (from a random layout) changing colour."""
+        person = dataclasses.replace(HABITS, color_order_prob=prob, wall_pull_prob=0.0)
+        changes = pairs = 0
+        for seed in range(30, 38):
+            truth = simulate_scene(seed=seed, goals=1, rate_hz=5.0, boxes_per_color=4, params=person)
+            if truth.goal_segments[0].label == "to-groups":
+                colors = [truth.colors[p.box_id] for p in truth.pushes]
+                changes += sum(a != b for a, b in zip(colors, colors[1:], strict=False))
+                pairs += len(colors) - 1
+        assert pairs >= 10
+        return changes / pairs
+
+    # In nearest-first order about half the pushes change colour; colour by colour, only a few
+    # (the last box of a colour, or a blocked one left for later).
+    assert colour_changes(1.0) < 0.5 * colour_changes(0.0)
+
+
+def test_line_spread_sets_how_far_apart_the_line_boxes_stand():
+    from recordings.world import Arena, line_targets
+
+    rng = np.random.default_rng(5)
+    arena = Arena(1.5)
+    side = np.full(8, 0.15)
+    xy = rng.uniform(-0.5, 0.5, (8, 2))
+    gap = 0.006
+
+    def spacing(spread):
+        tg = line_targets(np.random.default_rng(1), arena, xy, np.zeros(8), side, gap, spread=spread)
+        along = np.sort(np.linalg.norm(tg.xy_m - tg.xy_m.mean(axis=0), axis=1) * np.sign(
+            (tg.xy_m - tg.xy_m.mean(axis=0)) @ (tg.xy_m[0] - tg.xy_m.mean(axis=0) + 1e-12)))
+        return np.diff(along)
+
+    tight, whole = spacing((0.0, 0.0)), spacing((1.0, 1.0))
+    np.testing.assert_allclose(tight, side[0] + 2 * gap, rtol=1e-6)
+    assert whole.min() > 1.5 * tight.max()
