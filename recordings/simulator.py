@@ -79,7 +79,6 @@ class SimParams:
     group_centre_r: tuple[float, float] = (0.35, 0.65)  # distance of a colour group from the centre
     group_bearing_jitter_rad: float = 0.3  # groups' bearings: evenly spaced around the centre up to this
     group_extra_gap_side: tuple[float, float] = (0.0, 0.0)  # gaps inside a group wider than slot_gap_side
-    group_clump_prob: float = 0.0  # chance that a colour group is an irregular clump, not a compact grid
     color_order_prob: float = 0.0  # chance that a to-groups goal is built one colour after the other
     wall_pull_prob: float = 0.0  # chance that a box against the wall, to go inward, is first pulled off it
     wall_pull_side: tuple[float, float] = (0.8, 1.6)  # how far such a pull takes it, in its sides
@@ -123,7 +122,6 @@ class SimParams:
             "max_turn_rate_rad_s": (0.1, 10.0),
             "group_bearing_jitter_rad": (0.0, float(np.pi)),
             "color_order_prob": (0.0, 1.0),
-            "group_clump_prob": (0.0, 1.0),
             "wall_pull_prob": (0.0, 1.0),
         }
         for key, (lo, hi) in scalars.items():
@@ -455,8 +453,7 @@ class _SceneBuilder:
         self.activities: list[_Idle | _Walk | _Push] = []
         self.pushes: list[TruePush] = []
         self.segments: list[tuple[str, float, float]] = []  # label, t_start, t_first_move
-        self.group_style = GroupStyle(p.group_centre_r, p.group_bearing_jitter_rad, p.group_extra_gap_side,
-                                      p.group_clump_prob)
+        self.group_style = GroupStyle(p.group_centre_r, p.group_bearing_jitter_rad, p.group_extra_gap_side)
 
     # ---- activities ----
 
@@ -754,14 +751,6 @@ class _SceneBuilder:
                             return True
         return False
 
-    def _first_plannable(self, order: list[int], tg: Targets) -> tuple[int, tuple] | None:
-        """The first box in `order` with a clear push to its slot, with that push."""
-        for i in order:
-            plan = self.plan(i, tg.xy_m[i], float(tg.angle_rad[i]))
-            if plan is not None:
-                return i, plan
-        return None
-
     def _clear_way(self, order: list[int], tg: Targets, max_nudges: int = 4) -> tuple[int, tuple] | None:
         """Nudge blockers aside for the first box in `order` that this frees; then push that box next.
 
@@ -827,17 +816,17 @@ class _SceneBuilder:
             score = np.array([np.linalg.norm(self.xy[i] - self.person_xy) for i in todo])
             score *= np.exp(self.p.choice_noise * self.rng.standard_normal(len(todo)))
             order = [todo[k] for k in np.argsort(score, kind="stable")]
-            chosen = None
             if by_color:
-                # One colour after the other: finish the current colour's boxes before the next,
-                # moving a blocker aside rather than switching colour.
+                # One colour after the other: finish the current colour's boxes before the next.
                 if color is None or all(self.colors[i] != color for i in order):
                     color = self.colors[order[0]]
-                same = [i for i in order if self.colors[i] == color]
-                chosen = self._first_plannable(same, tg) or self._clear_way(same, tg)
-                order = [i for i in order if self.colors[i] != color]
-            if chosen is None:
-                chosen = self._first_plannable(order, tg)
+                order = [i for i in order if self.colors[i] == color] + [i for i in order if self.colors[i] != color]
+            chosen = None
+            for i in order:
+                plan = self.plan(i, tg.xy_m[i], float(tg.angle_rad[i]))
+                if plan is not None:
+                    chosen = (i, plan)
+                    break
             if not first and chosen is not None:
                 self.idle(self.rng.uniform(*self.p.between_boxes_pause_s))
             first = False

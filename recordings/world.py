@@ -291,13 +291,11 @@ def wall_targets(
 class GroupStyle:
     """How a person lays out colour groups: group centres at `centre_r` (a range, arena radii)
     from the arena centre, on bearings evenly spaced around it up to `bearing_jitter_rad` each,
-    gaps inside a group wider than the slot gap by `extra_gap_side` (a range, box sides), and
-    some groups irregular clumps rather than compact grids."""
+    and gaps inside a group wider than the slot gap by `extra_gap_side` (a range, box sides)."""
 
     centre_r: tuple[float, float] = (0.35, 0.65)
     bearing_jitter_rad: float = 0.3
     extra_gap_side: tuple[float, float] = (0.0, 0.0)
-    clump_prob: float = 0.0  # chance that a group is an irregular clump (`clump_offsets`), not a grid
 
 
 def grid_offsets(n: int, cell_m: float) -> np.ndarray:
@@ -310,22 +308,6 @@ def grid_offsets(n: int, cell_m: float) -> np.ndarray:
         for j in range(count):
             out.append(((j - 0.5 * (count - 1)) * cell_m, (r - 0.5 * (rows - 1)) * cell_m))
     return np.asarray(out, dtype=float)
-
-
-def clump_offsets(n: int, cell_m: float, rng: np.random.Generator) -> np.ndarray:
-    """An irregular clump of n cells, each sharing a face with an earlier one: -> (n,2) metres,
-    centred. Cells are added at random, nearer ones likelier, and one axis may be favoured,
-    so clumps range from squat blobs to L shapes and short rows."""
-    stretch = float(np.exp(rng.uniform(-0.7, 0.7)))  # > 1 favours growth along the first axis
-    cells = [(0, 0)]
-    while len(cells) < n:
-        taken = set(cells)
-        front = sorted({(i + di, j + dj) for i, j in cells for di, dj in ((1, 0), (-1, 0), (0, 1), (0, -1))} - taken)
-        d2 = np.array([(i / stretch) ** 2 + (j * stretch) ** 2 for i, j in front])
-        w = np.exp(-(d2 - d2.min()))
-        cells.append(front[int(rng.choice(len(front), p=w / w.sum()))])
-    xy = np.asarray(cells, dtype=float) * cell_m
-    return xy - xy.mean(axis=0)
 
 
 def group_targets(
@@ -368,8 +350,7 @@ def group_targets(
         cost = np.zeros((m, m))
         for ci, c in enumerate(present):
             cell = float(side_m[members[c]].max()) + gap_m + extra_gap_m
-            clump = style.clump_prob > 0 and rng.uniform() < style.clump_prob
-            grid = clump_offsets(len(members[c]), cell, rng) if clump else grid_offsets(len(members[c]), cell)
+            grid = grid_offsets(len(members[c]), cell)
             slots[c] = []
             for k in range(m):
                 ct, st = np.cos(thetas[k]), np.sin(thetas[k])

@@ -327,7 +327,6 @@ HABITS = SimParams(
     group_centre_r=(0.0, 0.7),
     group_bearing_jitter_rad=3.0,
     group_extra_gap_side=(0.1, 0.2),
-    group_clump_prob=0.5,
     color_order_prob=1.0,
     wall_pull_prob=1.0,
 )
@@ -384,24 +383,23 @@ def test_boxes_against_the_wall_are_pulled_off_it_before_going_inward(habit_scen
     assert pulls >= 3
 
 
-def test_colour_by_colour_groups_are_finished_one_colour_after_the_other():
-    def colour_changes(prob: float) -> list[int]:
-        """Per to-groups goal (from a random layout): colour changes in the order boxes reach their slots."""
+def test_colour_by_colour_groups_are_built_in_runs_of_one_colour():
+    def colour_changes(prob: float) -> float:
+        """Fraction of consecutive pushes of a to-groups goal (from a random layout) changing colour."""
         person = dataclasses.replace(HABITS, color_order_prob=prob, wall_pull_prob=0.0)
-        out = []
-        for seed in range(30, 42):
+        changes = pairs = 0
+        for seed in range(30, 38):
             truth = simulate_scene(seed=seed, goals=1, rate_hz=5.0, boxes_per_color=4, params=person)
             if truth.goal_segments[0].label == "to-groups":
-                arrival = {p.box_id: p.t_end_s for p in truth.pushes}  # a box's last push ends in its slot
-                colors = [truth.colors[b] for b in sorted(arrival, key=arrival.get)]
-                out.append(sum(a != b for a, b in zip(colors, colors[1:], strict=False)))
-        assert len(out) >= 3
-        return out
+                colors = [truth.colors[p.box_id] for p in truth.pushes]
+                changes += sum(a != b for a, b in zip(colors, colors[1:], strict=False))
+                pairs += len(colors) - 1
+        assert pairs >= 10
+        return changes / pairs
 
-    # Three colours finished one after the other change colour twice; nearest first, about every other box.
-    ordered, nearest = colour_changes(1.0), colour_changes(0.0)
-    assert np.median(ordered) == 2
-    assert np.mean(nearest) > 2 * np.mean(ordered)
+    # In nearest-first order about half the pushes change colour; colour by colour, only a few
+    # (the last box of a colour, or a blocked one left for later).
+    assert colour_changes(1.0) < 0.5 * colour_changes(0.0)
 
 
 def test_line_spread_sets_how_far_apart_the_line_boxes_stand():
@@ -422,28 +420,3 @@ def test_line_spread_sets_how_far_apart_the_line_boxes_stand():
     tight, whole = spacing((0.0, 0.0)), spacing((1.0, 1.0))
     np.testing.assert_allclose(tight, side[0] + 2 * gap, rtol=1e-6)
     assert whole.min() > 1.5 * tight.max()
-
-
-def test_clumps_are_face_connected_sets_of_distinct_cells():
-    from recordings.world import clump_offsets
-
-    rng = np.random.default_rng(3)
-    shapes = set()
-    for n in (2, 3, 4, 5):
-        for _ in range(20):
-            xy = clump_offsets(n, 0.2, rng)
-            assert xy.shape == (n, 2)
-            np.testing.assert_allclose(xy.mean(axis=0), 0.0, atol=1e-12)
-            d = np.linalg.norm(xy[:, None] - xy[None], axis=-1)
-            assert d[~np.eye(n, dtype=bool)].min() == pytest.approx(0.2)  # distinct cells, one cell apart
-            # Connected through shared faces (neighbours exactly one cell apart).
-            reached, frontier = {0}, [0]
-            while frontier:
-                i = frontier.pop()
-                for j in np.flatnonzero(np.isclose(d[i], 0.2)):
-                    if int(j) not in reached:
-                        reached.add(int(j))
-                        frontier.append(int(j))
-            assert len(reached) == n
-            shapes.add(tuple(sorted(map(tuple, np.round(xy / 0.2, 3)))))
-    assert len(shapes) > 8  # irregular: not one fixed shape per count
