@@ -29,7 +29,6 @@ from pipeline.records import COLORS, LABELS
 from recordings.truth import BoxSpec, GoalSegment, SceneTruth, TruePush
 from recordings.world import (
     Arena,
-    GroupStyle,
     Targets,
     angle_error,
     corner_radius,
@@ -74,14 +73,6 @@ class SimParams:
     in_place_tol_rad: float = 0.15
     choice_noise: float = 0.35  # log-normal whim on the distance when picking the next box
     max_turn_rate_rad_s: float = 2.5  # a push that turns its box hard slows down (even below push_speed_mps)
-    # Habits that differ between people (the defaults are one tidy person; `boxintent train` draws them):
-    line_spread: tuple[float, float] = (1.0, 1.0)  # line length: 0 boxes side by side .. 1 the whole chord
-    group_centre_r: tuple[float, float] = (0.35, 0.65)  # distance of a colour group from the centre
-    group_bearing_jitter_rad: float = 0.3  # groups' bearings: evenly spaced around the centre up to this
-    group_extra_gap_side: tuple[float, float] = (0.0, 0.0)  # gaps inside a group wider than slot_gap_side
-    color_order_prob: float = 0.0  # chance that a to-groups goal is built one colour after the other
-    wall_pull_prob: float = 0.0  # chance that a box against the wall, to go inward, is first pulled off it
-    wall_pull_side: tuple[float, float] = (0.8, 1.6)  # how far such a pull takes it, in its sides
 
     def __post_init__(self) -> None:
         intervals = {
@@ -92,10 +83,6 @@ class SimParams:
             "between_goals_pause_s": (0.0, 60.0),
             "start_pause_s": (0.0, 60.0),
             "box_side_diam": (0.02, 0.15),
-            "line_spread": (0.0, 1.0),
-            "group_centre_r": (0.0, 0.7),
-            "group_extra_gap_side": (0.0, 1.0),
-            "wall_pull_side": (0.3, 3.0),
         }
         for key, (lo, hi) in intervals.items():
             pair = getattr(self, key)
@@ -120,9 +107,6 @@ class SimParams:
             "in_place_tol_rad": (0.0, 0.7),
             "choice_noise": (0.0, 2.0),
             "max_turn_rate_rad_s": (0.1, 10.0),
-            "group_bearing_jitter_rad": (0.0, float(np.pi)),
-            "color_order_prob": (0.0, 1.0),
-            "wall_pull_prob": (0.0, 1.0),
         }
         for key, (lo, hi) in scalars.items():
             v = getattr(self, key)
@@ -388,7 +372,6 @@ class _Push:
     turn: _Turn
     offset_m: float  # person's centre behind the box centre
     radius_m: float  # person kept on the floor
-    pull: bool = False  # the person walks backward ahead of the box, facing it, and pulls it
 
     def box_pose(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         s = self.profile.s_at(t_s - self.t0_s)
@@ -398,9 +381,6 @@ class _Push:
     def person(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         s = self.profile.s_at(t_s - self.t0_s)
         xy, heading = self.path.at(s)
-        if self.pull:
-            p = xy + self.offset_m * np.column_stack([np.cos(heading), np.sin(heading)])
-            return _clip_to_disc(p, self.radius_m), heading + np.pi
         p = xy - self.offset_m * np.column_stack([np.cos(heading), np.sin(heading)])
         return _clip_to_disc(p, self.radius_m), heading
 
@@ -415,10 +395,6 @@ def _clip_to_disc(xy: np.ndarray, radius_m: float) -> np.ndarray:
 
 class PlanningError(RuntimeError):
     """The push planner found no way forward (a bug; scenes are built to be solvable)."""
-
-
-# A box is pulled more slowly than it is pushed (the person walks backward).
-PULL_SPEED_FACTOR = 0.6
 
 
 class _SceneBuilder:
@@ -453,7 +429,6 @@ class _SceneBuilder:
         self.activities: list[_Idle | _Walk | _Push] = []
         self.pushes: list[TruePush] = []
         self.segments: list[tuple[str, float, float]] = []  # label, t_start, t_first_move
-        self.group_style = GroupStyle(p.group_centre_r, p.group_bearing_jitter_rad, p.group_extra_gap_side)
 
     # ---- activities ----
 
@@ -493,28 +468,26 @@ class _SceneBuilder:
         self.person_xy = goal_xy.copy()
         self.person_heading = end_heading
 
-    def push(self, i: int, path: _Path, turn: _Turn, *, pull: bool = False) -> None:
-        """Walk behind box i, push it along `path`, record the push. With `pull` the person stands
-        ahead of the box instead, facing it, and walks backward pulling it (slower, no pause)."""
+    def push(self, i: int, path: _Path, turn: _Turn) -> None:
+        """Walk behind box i, push it along `path`, record the push."""
         offset = 0.5 * self.side[i] + self.p.hand_reach_m
         h0 = float(path.heading[0])
-        toward = np.array([np.cos(h0), np.sin(h0)])
-        stand = path.xy[0] + offset * toward if pull else path.xy[0] - offset * toward
-        stand = _clip_to_disc(stand[None], self.arena.radius_m)[0]
-        self.walk_to(stand, h0 + np.pi if pull else h0, i)
-        v = self.rng.uniform(*self.p.push_speed_mps) * (PULL_SPEED_FACTOR if pull else 1.0)
+        behind = path.xy[0] - offset * np.array([np.cos(h0), np.sin(h0)])
+        behind = _clip_to_disc(behind[None], self.arena.radius_m)[0]
+        self.walk_to(behind, h0, i)
+        v = self.rng.uniform(*self.p.push_speed_mps)
         length = path.length_m
         # Turning a box quickly takes effort: slow down so the turn rate stays bounded.
         dtheta_ds = np.abs(np.gradient(turn.angle(path.s), path.s)).max() if len(path.s) > 2 else 0.0
         if dtheta_ds > 0:
             v = min(v, self.p.max_turn_rate_rad_s / dtheta_ds)
-        if not pull and self.rng.uniform() < self.p.pause_prob:
+        if self.rng.uniform() < self.p.pause_prob:
             f = self.rng.uniform(0.25, 0.75)
             prof = _Profile.build([f * length, (1 - f) * length], [self.rng.uniform(*self.p.pause_s)], v,
                                   self.p.push_accel_mps2)
         else:
             prof = _Profile.build([length], [], v, self.p.push_accel_mps2)
-        act = _Push(self.t, prof.duration_s, i, path, prof, turn, offset, self.arena.radius_m, pull)
+        act = _Push(self.t, prof.duration_s, i, path, prof, turn, offset, self.arena.radius_m)
         self.activities.append(act)
         start = tuple(float(v) for v in path.xy[0])
         end = tuple(float(v) for v in path.xy[-1])
@@ -766,37 +739,12 @@ class _SceneBuilder:
                     return i, plan
         return None
 
-    def _pull_off_wall(self, i: int, path: _Path) -> bool:
-        """Maybe pull box i off the wall first: True when a pull was made.
-
-        A box pressed against the wall cannot be pushed inward from behind (the person would
-        stand in the wall), so some people first pull it a little way toward the centre.
-        """
-        if self.p.wall_pull_prob <= 0:
-            return False
-        r = float(np.linalg.norm(self.xy[i]))
-        outward = self.xy[i] / max(r, 1e-9)
-        h0 = float(path.heading[0])
-        inward_push = float(np.dot([np.cos(h0), np.sin(h0)], -outward)) > 0.3
-        at_wall = corner_radius(self.xy[i][None], self.ang[i : i + 1], self.side[i : i + 1])[0] > (
-            self.arena.radius_m - 0.5 * self.side[i])
-        if not (inward_push and at_wall) or self.rng.uniform() >= self.p.wall_pull_prob:
-            return False
-        dest = self.xy[i] - self.rng.uniform(*self.p.wall_pull_side) * self.side[i] * outward
-        plan = self.plan(i, dest, float(self.ang[i]), detours=False)
-        if plan is None:
-            return False
-        self.push(i, *plan, pull=True)
-        self.idle(self.rng.uniform(*self.p.between_boxes_pause_s))
-        return True
-
     # ---- goals ----
 
     def _draw_targets(self, label: str) -> Targets:
         n = len(self.side)
         for _ in range(20):
-            tg = goal_targets(label, self.rng, self.arena, self.xy, self.ang, self.side, self.colors, self.gap_m,
-                              line_spread=self.p.line_spread, group_style=self.group_style)
+            tg = goal_targets(label, self.rng, self.arena, self.xy, self.ang, self.side, self.colors, self.gap_m)
             if any(not self._in_place(i, tg) for i in range(n)):
                 break
         return tg
@@ -807,8 +755,6 @@ class _SceneBuilder:
         self.segments.append((label, self.t if self.segments else 0.0, float("nan")))
         first = True
         redraws = 0
-        by_color = label == "to-groups" and self.p.color_order_prob > 0 and self.rng.uniform() < self.p.color_order_prob
-        color = None
         for _ in range(12 * n + 20):
             todo = [i for i in range(n) if not self._in_place(i, tg)]
             if not todo:
@@ -816,11 +762,6 @@ class _SceneBuilder:
             score = np.array([np.linalg.norm(self.xy[i] - self.person_xy) for i in todo])
             score *= np.exp(self.p.choice_noise * self.rng.standard_normal(len(todo)))
             order = [todo[k] for k in np.argsort(score, kind="stable")]
-            if by_color:
-                # One colour after the other: finish the current colour's boxes before the next.
-                if color is None or all(self.colors[i] != color for i in order):
-                    color = self.colors[order[0]]
-                order = [i for i in order if self.colors[i] == color] + [i for i in order if self.colors[i] != color]
             chosen = None
             for i in order:
                 plan = self.plan(i, tg.xy_m[i], float(tg.angle_rad[i]))
@@ -839,8 +780,6 @@ class _SceneBuilder:
                         raise PlanningError(f"{label}: no box can be moved")
                     tg = self._draw_targets(label)
                     continue
-            if self._pull_off_wall(chosen[0], chosen[1][0]):
-                continue  # the box's way to its slot is planned again from where the pull left it
             self.push(chosen[0], *chosen[1])
         else:
             raise PlanningError(f"{label}: goal not reached within the push budget")

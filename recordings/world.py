@@ -208,14 +208,8 @@ def line_targets(
     gap_m: float,
     *,
     max_offset_r: float = 0.6,
-    spread: tuple[float, float] = (1.0, 1.0),
 ) -> Targets:
-    """Boxes evenly spaced along a random chord (random angle and offset), aligned with it.
-
-    `spread` is the range a line's length is drawn from: 0 puts the boxes side by side (a gap of
-    two `gap_m` between the largest), 1 spreads them over the whole chord; a shorter line sits
-    anywhere along its chord.
-    """
+    """Boxes evenly spaced along a random chord (random angle and offset), aligned with it."""
     n = len(side_m)
     s_max = float(side_m.max())
     margin = 0.5 * gap_m
@@ -231,12 +225,7 @@ def line_targets(
         raise LayoutError("boxes do not fit on the line; the box side limit is wrong")
     u = np.array([np.cos(theta), np.sin(theta)])
     normal = np.array([-u[1], u[0]])
-    centre = 0.0
-    if spread != (1.0, 1.0):
-        length_half = need_half + rng.uniform(*spread) * max(half - need_half, 0.0)
-        centre = rng.uniform(-1.0, 1.0) * (half - length_half)
-        half = length_half
-    t = centre + (np.linspace(-half, half, n) if n > 1 else np.zeros(1))
+    t = np.linspace(-half, half, n) if n > 1 else np.zeros(1)
     slots = offset * normal[None, :] + t[:, None] * u[None, :]
     idx = _assign(box_xy, slots)
     angle = equivalent_angle(box_angle, np.full(n, theta))
@@ -287,17 +276,6 @@ def wall_targets(
     return Targets("to-wall", xy, angle)
 
 
-@dataclass(frozen=True, slots=True)
-class GroupStyle:
-    """How a person lays out colour groups: group centres at `centre_r` (a range, arena radii)
-    from the arena centre, on bearings evenly spaced around it up to `bearing_jitter_rad` each,
-    and gaps inside a group wider than the slot gap by `extra_gap_side` (a range, box sides)."""
-
-    centre_r: tuple[float, float] = (0.35, 0.65)
-    bearing_jitter_rad: float = 0.3
-    extra_gap_side: tuple[float, float] = (0.0, 0.0)
-
-
 def grid_offsets(n: int, cell_m: float) -> np.ndarray:
     """Compact grid of n cells (rows of ceil(sqrt(n)), last row centred): -> (n,2) metres."""
     cols = int(np.ceil(np.sqrt(n)))
@@ -320,14 +298,8 @@ def group_targets(
     gap_m: float,
     *,
     max_tries: int = 500,
-    style: GroupStyle | None = None,
 ) -> Targets:
-    """One compact grid per colour (neighbours `gap_m` apart) at three well separated places.
-
-    `style` (default `GroupStyle()`) says how far the groups sit from the centre, how freely their
-    places are spread around it and how much wider than `gap_m` the gaps inside a group are.
-    """
-    style = style if style is not None else GroupStyle()
+    """One compact grid per colour (neighbours `gap_m` apart) at three well separated places."""
     n = len(side_m)
     colors_arr = np.asarray(colors)
     present = [c for c in COLORS if np.any(colors_arr == c)]
@@ -335,13 +307,12 @@ def group_targets(
     s_max = float(side_m.max())
     margin = 0.5 * gap_m
     for _ in range(max_tries):
-        extra_gap_m = rng.uniform(*style.extra_gap_side) * s_max if style.extra_gap_side[1] > 0 else 0.0
         phi0 = rng.uniform(0.0, 2 * np.pi)
         m = len(present)
         centres = []
         for k in range(m):
-            phi = phi0 + 2 * np.pi * k / m + rng.uniform(-style.bearing_jitter_rad, style.bearing_jitter_rad)
-            rho = rng.uniform(*style.centre_r) * arena.radius_m
+            phi = phi0 + 2 * np.pi * k / m + rng.uniform(-0.3, 0.3)
+            rho = rng.uniform(0.35, 0.65) * arena.radius_m
             centres.append((rho * np.cos(phi), rho * np.sin(phi)))
         centres = np.asarray(centres)
         thetas = rng.uniform(0.0, QUARTER_TURN, size=m)
@@ -349,7 +320,7 @@ def group_targets(
         slots: dict[str, list[np.ndarray]] = {}
         cost = np.zeros((m, m))
         for ci, c in enumerate(present):
-            cell = float(side_m[members[c]].max()) + gap_m + extra_gap_m
+            cell = float(side_m[members[c]].max()) + gap_m
             grid = grid_offsets(len(members[c]), cell)
             slots[c] = []
             for k in range(m):
@@ -396,16 +367,12 @@ def goal_targets(
     side_m: np.ndarray,
     colors: list[str],
     gap_m: float,
-    *,
-    line_spread: tuple[float, float] = (1.0, 1.0),
-    group_style: GroupStyle | None = None,
 ) -> Targets:
-    """Target poses for goal `label` (one of LABELS), boxes matched to slots by distance
-    (`line_spread`: see `line_targets`; `group_style`: see `group_targets`)."""
+    """Target poses for goal `label` (one of LABELS), boxes matched to slots by distance."""
     if label == "to-line":
-        return line_targets(rng, arena, box_xy, box_angle, side_m, gap_m, spread=line_spread)
+        return line_targets(rng, arena, box_xy, box_angle, side_m, gap_m)
     if label == "to-wall":
         return wall_targets(rng, arena, box_xy, box_angle, side_m, gap_m)
     if label == "to-groups":
-        return group_targets(rng, arena, box_xy, box_angle, side_m, colors, gap_m, style=group_style)
+        return group_targets(rng, arena, box_xy, box_angle, side_m, colors, gap_m)
     raise ValueError(f"unknown goal {label!r}; expected one of {LABELS}")
