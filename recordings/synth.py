@@ -7,6 +7,8 @@ simulated at the video's fps, so video frame k is truth index k.
 
 from __future__ import annotations
 
+import dataclasses
+import os
 import sys
 from pathlib import Path
 
@@ -71,12 +73,20 @@ def _refuse_overwrite(paths: list[Path], force: bool) -> None:
 
 def _render(truth: SceneTruth, video_path: Path, *, size: tuple[int, int], fps: float, seed: int,
             progress: bool) -> None:
+    """Render into a hidden partial file renamed into place when complete, so that a render stopped
+    midway (Ctrl-C, a full disk) leaves no truncated video to be taken for a scene."""
     try:
         from recordings.render import write_video
     except ImportError as exc:
         raise BoxIntentError(f"video rendering is unavailable ({exc}); use --no-video") from None
-    truth.video = write_video(truth, video_path, size=(int(size[0]), int(size[1])), fps=float(fps), params=None,
-                              seed=seed, progress=progress)
+    partial = video_path.with_name(f".{video_path.stem}.partial{video_path.suffix}")
+    try:
+        info = write_video(truth, partial, size=(int(size[0]), int(size[1])), fps=float(fps), params=None,
+                           seed=seed, progress=progress)
+        os.replace(partial, video_path)
+    finally:
+        partial.unlink(missing_ok=True)
+    truth.video = dataclasses.replace(info, file=video_path.name)
 
 
 def _write_scene(out_dir: Path, *, seed: int, goals: int, size: tuple[int, int], fps: float,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 
@@ -307,6 +308,24 @@ def test_synth_dataset_writes_one_directory_per_trial(tmp_path):
         synth_dataset(tmp_path, trials=2, seed=4, goals=1, fps=10.0, progress=False)
 
 
+def test_synth_scene_stopped_while_rendering_leaves_no_video_and_no_truth(tmp_path, monkeypatch):
+    render = pytest.importorskip("recordings.render")
+    real = render.write_video
+
+    def stopped_midway(truth, path, **kwargs):
+        small = dataclasses.replace(truth, **{k: getattr(truth, k)[:3] for k in (
+            "t_s", "box_xy_m", "box_angle_rad", "person_xy_m", "person_heading_rad", "person_target_box",
+            "pushing", "goal_index")})
+        real(small, path, **kwargs)  # a real, short file at the render's own path
+        assert path.exists()
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(render, "write_video", stopped_midway)
+    with pytest.raises(KeyboardInterrupt):
+        synth_scene(tmp_path, seed=1, goals=1, fps=10.0, size=(320, 240), boxes_per_color=2, progress=False)
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
 def test_synth_scene_with_video_fills_video_info(tmp_path):
     render = pytest.importorskip("recordings.render")
     if not hasattr(render, "write_video"):
@@ -314,6 +333,7 @@ def test_synth_scene_with_video_fills_video_info(tmp_path):
     truth = synth_scene(tmp_path, seed=1, goals=1, fps=10.0, size=(320, 240), boxes_per_color=2, progress=False)
     assert truth.video is not None
     assert (tmp_path / truth.video.file).exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["scene.mp4", "truth.json"]
     loaded = load_truth(tmp_path / "truth.json")
     assert loaded.video == truth.video
     assert (loaded.video.width, loaded.video.height) == (320, 240)
