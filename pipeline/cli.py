@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
 import warnings
 from importlib.metadata import PackageNotFoundError, version
@@ -424,9 +425,29 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# Options whose value may start with a minus sign (an arena centre left of or above the frame).
+_SIGNED_VALUE_OPTIONS = ("--arena-px",)
+_SIGNED_TRIPLE = re.compile(r"^-\d+,-?\d+,-?\d+$")
+
+
+def _attach_signed_values(argv: list[str]) -> list[str]:
+    """`--arena-px -10,120,200` -> `--arena-px=-10,120,200`: argparse reads a value starting with
+    '-' (and not a plain number) as an option and would say the option has no value."""
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        if argv[i] in _SIGNED_VALUE_OPTIONS and i + 1 < len(argv) and _SIGNED_TRIPLE.match(argv[i + 1]):
+            out.append(f"{argv[i]}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(argv[i])
+        i += 1
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(_attach_signed_values(list(sys.argv[1:] if argv is None else argv)))
     if not getattr(args, "func", None):
         parser.print_help()
         return 2

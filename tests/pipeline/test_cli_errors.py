@@ -681,3 +681,16 @@ def test_failed_calibration_with_an_rrd_inside_the_folder_leaves_no_folder(tmp_p
     result = run_cli("process", str(clips["no_arena"]), "--out", str(out), "--rrd", str(out / "run.rrd"), "--quiet")
     assert_user_error(result, "process", "arena")
     assert not out.exists()
+
+
+def test_arena_px_takes_a_centre_left_of_the_frame_without_the_equals_form():
+    from pipeline.cli import _attach_signed_values, build_parser
+
+    parser = build_parser()
+    args = parser.parse_args(_attach_signed_values(["process", "v.mp4", "--out", "o", "--arena-px", "-10,-5,200"]))
+    assert args.arena_px == (-10, -5, 200)
+    # Anything else after the flag is left for argparse to judge (here: the flag has no value).
+    assert _attach_signed_values(["--arena-px", "--quiet"]) == ["--arena-px", "--quiet"]
+    assert _attach_signed_values(["--seed", "-3"]) == ["--seed", "-3"]
+    with pytest.raises(SystemExit):
+        parser.parse_args(["process", "v.mp4", "--out", "o", "--arena-px", "-10,-5,200"])
