@@ -6,6 +6,7 @@ Heavy modules are imported inside each command so that `boxintent --help` stays 
 from __future__ import annotations
 
 import argparse
+import errno
 import os
 import re
 import sys
@@ -425,6 +426,20 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# Errors that only writing raises; an open file's write names no path, so the command's output is named.
+_WRITE_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
+_OUTPUT_ARGS = ("out_csv", "rrd", "dst", "out")
+
+
+def _output_path(args: argparse.Namespace) -> str | None:
+    """The output file or folder the command was given, the first of `_OUTPUT_ARGS` set."""
+    for name in _OUTPUT_ARGS:
+        value = getattr(args, name, None)
+        if value is not None:
+            return str(value)
+    return None
+
+
 # Options whose value may start with a minus sign (an arena centre left of or above the frame).
 _SIGNED_VALUE_OPTIONS = ("--arena-px",)
 _SIGNED_TRIPLE = re.compile(r"^-\d+,-?\d+,-?\d+$")
@@ -470,7 +485,8 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:
         # The file system refused (permissions, a full disk, a folder where a file should be):
         # the user's environment, not a bug, so one line naming the path.
-        where = f"{exc.filename}: " if exc.filename else ""
+        path = exc.filename or (_output_path(args) if exc.errno in _WRITE_ERRNOS else None)
+        where = f"{path}: " if path else ""
         print(f"{prefix}{where}{exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -694,3 +694,23 @@ def test_arena_px_takes_a_centre_left_of_the_frame_without_the_equals_form():
     assert _attach_signed_values(["--seed", "-3"]) == ["--seed", "-3"]
     with pytest.raises(SystemExit):
         parser.parse_args(["process", "v.mp4", "--out", "o", "--arena-px", "-10,-5,200"])
+
+
+def test_a_write_error_naming_no_file_names_the_commands_output(tmp_path, monkeypatch, capsys):
+    """A write to an open file (a disk filling up) raises ENOSPC with no file name: the error
+    names the output the command was writing instead of printing a bare 'No space left'."""
+    import errno
+
+    import pipeline.mcap_log
+    from pipeline.cli import main
+
+    def full_disk(src, dst):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(pipeline.mcap_log, "repair_log", full_disk)
+    src = tmp_path / "run.mcap"
+    src.write_bytes(b"\x89MCAP0\r\n")
+    dst = tmp_path / "fixed.mcap"
+    assert main(["mcap-repair", str(src), str(dst)]) == 2
+    line = capsys.readouterr().err.strip().splitlines()[-1]
+    assert line == f"boxintent mcap-repair: error: {dst}: {os.strerror(errno.ENOSPC)}"
