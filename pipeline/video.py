@@ -55,6 +55,9 @@ def probe_video(path: Path, *, fps_override: float | None = None) -> VideoInfo:
             fh.read(1)
     except OSError as exc:
         raise InputError(f"{path}: cannot read ({exc.strerror})") from None
+    if cv2.haveImageReader(str(path)):
+        # FFmpeg opens a PNG or JPEG as a one-frame "video": no motion, so no pushes or goals.
+        raise InputError(f"{path}: a still image, not a video")
     cap = cv2.VideoCapture(str(path))
     try:
         if not cap.isOpened():
