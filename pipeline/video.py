@@ -55,9 +55,6 @@ def probe_video(path: Path, *, fps_override: float | None = None) -> VideoInfo:
             fh.read(1)
     except OSError as exc:
         raise InputError(f"{path}: cannot read ({exc.strerror})") from None
-    if cv2.haveImageReader(str(path)):
-        # FFmpeg opens a PNG or JPEG as a one-frame "video": no motion, so no pushes or goals.
-        raise InputError(f"{path}: a still image, not a video")
     cap = cv2.VideoCapture(str(path))
     try:
         if not cap.isOpened():
@@ -65,6 +62,10 @@ def probe_video(path: Path, *, fps_override: float | None = None) -> VideoInfo:
         ok, image = cap.read()
         if not ok or image is None:
             raise InputError(f"{path}: no decodable video frame")
+        # FFmpeg opens a PNG or JPEG as a one-frame "video": no motion, so no pushes or goals. A raw
+        # MJPEG stream also starts like a JPEG, but has a second frame.
+        if cv2.haveImageReader(str(path)) and not cap.grab():
+            raise InputError(f"{path}: a still image, not a video")
         fps = fps_override if fps_override else float(cap.get(cv2.CAP_PROP_FPS) or 0.0)
         if not math.isfinite(fps) or fps <= 0 or fps > 1000:
             raise InputError(f"{path}: frame rate unknown ({fps}); pass --fps")

@@ -38,9 +38,11 @@ def test_reads_every_frame_with_index_times(tmp_path):
         (lambda p: p.mkdir(), "is a directory"),
         (lambda p: p.write_bytes(b""), "empty"),
         (lambda p: p.write_text("not a video at all\n" * 50), "decode"),
-        # A PNG, even named .mp4: FFmpeg would decode it as a one-frame video.
+        # A PNG or a JPEG, even named .mp4: FFmpeg would decode it as a one-frame video.
         (lambda p: cv2.imwrite(str(p.with_suffix(".png")), np.full((48, 64, 3), 90, np.uint8))
          and p.with_suffix(".png").rename(p), "still image"),
+        (lambda p: p.write_bytes(cv2.imencode(".jpg", np.full((48, 64, 3), 90, np.uint8))[1].tobytes()),
+         "still image"),
     ],
 )
 def test_bad_inputs_raise_one_line_errors(tmp_path, make, message):
