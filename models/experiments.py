@@ -368,6 +368,7 @@ def run_study(
     video_dirs: Sequence[Path] | None = None,
     plots: bool = True,
     force: bool = False,
+    config_path: Path | None = None,
 ) -> StudyResult:
     """LOOCV over trials for every feature set x window; writes report.md, results.json and figures.
 
@@ -375,7 +376,8 @@ def run_study(
     `seed`). `video_sequences` (or `video_dirs`, rendered scene folders run through perception with
     `sequences_from_videos`): after the sweep, the best setting is trained on all position-level
     trials and scored on-line on these, beside the same scenes' position-level features.
-    A folder that already holds a report is refused unless `force`.
+    A folder that already holds a report is refused unless `force`; `config_path` (the file `config`
+    came from) must not be one of the report's files.
     """
     t0 = time.perf_counter()
     cpu0 = _cpu_s()
@@ -383,7 +385,7 @@ def run_study(
     windows = tuple(float(w) for w in windows_s)
     n_trials = len(truths) if truths is not None else trials
     _check_args(feature_sets, windows, jobs, n_trials)
-    out_dir = prepare_out_dir(Path(out_dir), force=force, files=STUDY_FILES)
+    out_dir = prepare_out_dir(Path(out_dir), force=force, files=STUDY_FILES, inputs=(config_path,))
 
     if truths is None:
         trial_feats = simulate_trial_features(

@@ -127,6 +127,7 @@ def cmd_process(args: argparse.Namespace) -> int:
         out_dir=args.out,
         config=_config(args),
         model_path=args.model,
+        config_path=args.config,
         arena_px=args.arena_px,
         arena_radius_m=args.arena_radius_m,
         force=args.force,
@@ -192,6 +193,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         config=_config(args),
         video_dirs=args.videos,
         force=args.force,
+        config_path=args.config,
     )
     return 0
 
@@ -206,6 +208,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
         config=_config(args) if args.config else None,
         model_path=args.model,
         force=args.force,
+        config_path=args.config,
     )
     return 130 if summary.interrupted else 0
 
@@ -244,6 +247,7 @@ def cmd_tune_push(args: argparse.Namespace) -> int:
         jobs=args.jobs,
         force=args.force,
         progress=not args.quiet,
+        config_path=args.config,
     )
     return 0
 

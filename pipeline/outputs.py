@@ -11,15 +11,24 @@ from pipeline.errors import BoxIntentError, InputError
 RESULT_FILES = ("tracks.csv", "pushes.csv", "timeline.csv", "run.mcap", "timeline.png", "run.rrd")
 
 
-def prepare_out_dir(out_dir: Path, *, force: bool, files: tuple[str, ...] = RESULT_FILES) -> Path:
+def prepare_out_dir(
+    out_dir: Path, *, force: bool, files: tuple[str, ...] = RESULT_FILES, inputs: tuple[Path | None, ...] = ()
+) -> Path:
     """Create `out_dir` if needed and check it is writable.
 
     Without `force`, a folder that already holds any of `files` is refused; with `force`, those
-    files are overwritten when the new run writes them. Other files are never deleted.
+    files are overwritten when the new run writes them. Other files are never deleted. Any of
+    `inputs` (files the run reads; None entries are skipped) that is one of those files is refused,
+    `force` or not.
     """
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError(f"{out_dir}: exists and is not a directory")
+    for name in files:
+        target = out_dir / name
+        for src in inputs:
+            if src is not None and target.exists() and Path(src).exists() and os.path.samefile(src, target):
+                raise InputError(f"--out {out_dir}: its {name} would overwrite the input {src}; choose another folder")
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

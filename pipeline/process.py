@@ -163,7 +163,7 @@ def process_video(
         if any(Path(rrd_path).absolute() == p.absolute() for p in own):
             raise BoxIntentError(f"--rrd {rrd_path}: is one of the run's own outputs; name it e.g. run.rrd")
         prepare_out_file(rrd_path, force=force, inputs=(Path(video), truth_path, model_path, config_path), flag="--rrd")
-    out_dir = prepare_out_dir(out_dir, force=force)
+    out_dir = prepare_out_dir(out_dir, force=force, inputs=(Path(video), truth_path, model_path, config_path))
     try:
         arena = calibrate(info, arena_px=arena_px, arena_radius_m=arena_radius_m, config=config)
         detector = BoxDetector(config.detection, arena)

@@ -79,7 +79,9 @@ def replay_log(
     force: bool = False,
     write_mcap: bool = True,
     quiet: bool = False,
+    config_path: Path | None = None,
 ) -> RunSummary:
+    """`config_path`: the file `config` came from, which the outputs must not overwrite."""
     from pipeline.mcap_log import TOPIC_DETECTIONS, TOPIC_FEATURES, TOPIC_PUSHES, TOPIC_TRACKS, read_log
 
     if start not in STARTS:
@@ -100,7 +102,7 @@ def replay_log(
     topics = [topic] + ([TOPIC_TRACKS, TOPIC_PUSHES] if start == "features" else [])
     # read_log checks the channels at once: a log without the start's channel fails before any output.
     messages = read_log(log_path, topics=topics, require=[topic])
-    out_dir = prepare_out_dir(out_dir, force=force)
+    out_dir = prepare_out_dir(out_dir, force=force, inputs=(Path(log_path), model_path, config_path))
     radius_m = float(run.get("arena_radius_m", arena.radius_m))
     box_side_m = logged_box_side_m(run)
     if box_side_m is None and start != "features" and config.features.eps_group_sides > 0:

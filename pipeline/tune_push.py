@@ -246,8 +246,10 @@ def tune_push(
     jobs: int = 2,
     force: bool = False,
     progress: bool = True,
+    config_path: Path | None = None,
 ) -> list[Candidate]:
-    """Random search around the configured push parameters; the defaults are always candidate 0."""
+    """Random search around the configured push parameters; the defaults are always candidate 0.
+    `config_path`: the file `config` came from, which the outputs must not overwrite."""
     from pipeline.model_io import load_model
 
     if len(logs) != len(truth_paths):
@@ -265,7 +267,9 @@ def tune_push(
         # A scene without pushes still scores false detections, but with none anywhere every F1 is 0.
         raise InputError("no truth file holds a push: push F1 cannot rank the parameter sets")
     # After the inputs load, so that a bad log or truth leaves no empty output folder behind.
-    out_dir = prepare_out_dir(out_dir, force=force, files=TUNE_FILES)
+    out_dir = prepare_out_dir(
+        out_dir, force=force, files=TUNE_FILES, inputs=(*map(Path, logs), *map(Path, truth_paths), config_path)
+    )
     config = config if config is not None else config_from_dict(logged_config)
     rng = np.random.default_rng(seed)
     candidates = sample_candidates(config.push, trials, rng)

@@ -714,3 +714,23 @@ def test_a_write_error_naming_no_file_names_the_commands_output(tmp_path, monkey
     assert main(["mcap-repair", str(src), str(dst)]) == 2
     line = capsys.readouterr().err.strip().splitlines()[-1]
     assert line == f"boxintent mcap-repair: error: {dst}: {os.strerror(errno.ENOSPC)}"
+
+
+def test_no_output_overwrites_the_config_being_read(tmp_path, clips, clip_run):
+    config = tmp_path / "my.toml"
+    text = run_cli("config", "--defaults").stdout
+    config.write_text(text)
+    result = run_cli("process", str(clips["scene"]), "--out", str(tmp_path / "o"), "--rrd", str(config),
+                     "--config", str(config), "--quiet", "--force")
+    assert_user_error(result, "process", "--rrd", "overwrite the input")
+    out = tmp_path / "run"
+    out.mkdir()
+    as_output = out / "timeline.csv"
+    as_output.write_text(text)
+    for args in (
+        ["process", str(clips["scene"]), "--out", str(out), "--config", str(as_output), "--quiet", "--force"],
+        ["replay", str(clip_run / "run.mcap"), "--out", str(out), "--config", str(as_output), "--force"],
+    ):
+        result = run_cli(*args)
+        assert_user_error(result, args[0], "timeline.csv", "overwrite the input")
+    assert config.read_text() == text and as_output.read_text() == text

@@ -605,3 +605,16 @@ def test_search_starts_from_the_logged_configuration(scene_files, tmp_path):
     result = _tune(run / "run.mcap", scene_files[1], out, "--trials", "1", "--quiet")
     assert result.returncode == 0, result.stderr
     assert load_config(out / "push.toml").push.min_rest_s == 3.5
+
+
+def test_the_config_read_is_never_overwritten_by_the_push_toml_written(tuned, scene_files, tmp_path):
+    # The README's loop: pass push.toml back with --config; into the same folder it would be rewritten.
+    out, _ = tuned
+    again = tmp_path / "again"
+    again.mkdir()
+    config = again / "push.toml"
+    config.write_bytes((out / "push.toml").read_bytes())
+    before = snapshot_files(again)
+    result = _tune(*scene_files, again, "--config", str(config), "--trials", "1", "--quiet", "--force")
+    assert_user_error(result, "tune-push", "push.toml", "overwrite the input")
+    assert snapshot_files(again) == before
