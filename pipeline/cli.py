@@ -464,9 +464,20 @@ def _attach_signed_values(argv: list[str]) -> list[str]:
     return out
 
 
+def _command_parser(parser: argparse.ArgumentParser, command: str | None) -> argparse.ArgumentParser:
+    """The sub-parser of `command` (the top-level parser when there is none)."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction) and command in action.choices:
+            return action.choices[command]
+    return parser
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(_attach_signed_values(list(sys.argv[1:] if argv is None else argv)))
+    args, unknown = parser.parse_known_args(_attach_signed_values(list(sys.argv[1:] if argv is None else argv)))
+    if unknown:
+        # The command's own parser says it, with the command's usage line and name, as for any bad flag.
+        _command_parser(parser, getattr(args, "command", None)).error(f"unrecognized arguments: {' '.join(unknown)}")
     if not getattr(args, "func", None):
         parser.print_help()
         return 2

@@ -734,3 +734,12 @@ def test_no_output_overwrites_the_config_being_read(tmp_path, clips, clip_run):
         result = run_cli(*args)
         assert_user_error(result, args[0], "timeline.csv", "overwrite the input")
     assert config.read_text() == text and as_output.read_text() == text
+
+
+def test_an_unknown_flag_is_named_by_its_command(tmp_path, clips):
+    result = run_cli("process", str(clips["scene"]), "--out", str(tmp_path / "o"), "--bogus")
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert lines[0].startswith("usage: boxintent process")
+    assert lines[-1] == "boxintent process: error: unrecognized arguments: --bogus"
+    assert not (tmp_path / "o").exists()
