@@ -222,10 +222,18 @@ def _toml_value(value: Any) -> str:
     raise TypeError(f"cannot write {type(value).__name__} to TOML")
 
 
-def _doc_line(obj: Any) -> str:
-    doc = (type(obj).__doc__ or "").strip().splitlines()
+def _doc_lines(obj: Any) -> list[str]:
+    """The first paragraph of the class docstring, its lines as written (a sentence may span them)."""
+    lines = (type(obj).__doc__ or "").strip().splitlines()
     # dataclasses without a docstring get their signature as __doc__: not worth printing.
-    return doc[0] if doc and not doc[0].startswith(type(obj).__name__ + "(") else ""
+    if not lines or lines[0].startswith(type(obj).__name__ + "("):
+        return []
+    paragraph = []
+    for line in lines:
+        if not line.strip():
+            break
+        paragraph.append(line.strip())
+    return paragraph
 
 
 def field_comments(cls: type) -> dict[str, str]:
@@ -246,9 +254,7 @@ def section_to_toml(name: str, params: Any) -> str:
     """One `[name]` section; nested dataclass lists become `[[name.key]]` tables. None values are omitted
     (TOML has no null), which loads back as the field's default."""
     lines = []
-    doc = _doc_line(params)
-    if doc:
-        lines.append(f"# {doc}")
+    lines += [f"# {line}" for line in _doc_lines(params)]
     lines.append(f"[{name}]")
     tables: list[str] = []
     comments = field_comments(type(params))
@@ -277,6 +283,7 @@ def config_to_toml(config: PipelineConfig) -> str:
     header = (
         "# boxintent configuration: one section per pipeline stage.\n"
         "# Units are in the key names: _m metres, _px pixels, _s seconds, _mps metres per second,\n"
-        "# _r arena radii. Any key left out keeps its default.\n"
+        "# _deg degrees, _r arena radii, _sides box sides, _frac a fraction; a section may define more\n"
+        "# (its comment says). Any key left out keeps its default.\n"
     )
     return header + "\n" + "\n".join(section_to_toml(name, getattr(config, name)) for name in SECTIONS)

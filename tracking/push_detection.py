@@ -85,12 +85,15 @@ MOVE_OVER_REST = 1.6
 
 @dataclass(frozen=True, slots=True)
 class PushParams:
-    move_dist_m: float = 0.04
-    rest_radius_m: float = 0.025
-    min_rest_s: float = 2.5
-    rest_outlier_frac: float = 0.1
-    min_push_dist_m: float = 0.05
-    speed_window_s: float = 1.0
+    """Stop hysteresis of push detection: a box moves when it leaves its rest position by
+    move_dist_m, and its push ends when it then stays within rest_radius_m for min_rest_s."""
+
+    move_dist_m: float = 0.04  # a box at rest starts moving when it is this far from where it rested
+    rest_radius_m: float = 0.025  # ... and is at rest again while it stays within this of one place
+    min_rest_s: float = 2.5  # ... for this long (a shorter pause does not end the push)
+    rest_outlier_frac: float = 0.1  # positions of the rest window allowed outside rest_radius_m
+    min_push_dist_m: float = 0.05  # a move shorter than this, start to end, is jitter, not a push
+    speed_window_s: float = 1.0  # positions are smoothed over this window before the tests
     rest_radius_px: float = 2.0  # floor of rest_radius_m in image pixels (move_dist_m follows it); 0: none
 
     def __post_init__(self) -> None:
