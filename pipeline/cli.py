@@ -25,6 +25,17 @@ def _size(text: str) -> tuple[int, int]:
     return w, h
 
 
+def _boxes_per_color(text: str) -> tuple[int, int, int]:
+    from pipeline.errors import ConfigError
+    from recordings.synth import parse_boxes_per_color
+
+    try:
+        return parse_boxes_per_color(text)
+    except ConfigError as exc:
+        # argparse names the flag itself: "argument --boxes-per-color: ...".
+        raise argparse.ArgumentTypeError(re.sub(r"^boxes_per_color:? ?", "", str(exc))) from None
+
+
 def _arena_px(text: str) -> tuple[int, int, int]:
     try:
         cx, cy, r = (int(v) for v in text.split(","))
@@ -259,7 +270,7 @@ def _add_scene_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fps", type=_fps, default=15.0, help="video frame rate, 1-240 (default 15)")
     p.add_argument(
         "--boxes-per-color",
-        type=str,
+        type=_boxes_per_color,
         default="4",
         help="boxes of each colour: one number, or R,G,B counts such as 3,2,5 (default 4)",
     )

@@ -101,13 +101,15 @@ def measure_box_side_m(video_info, arena: ArenaCalibration, config: PipelineConf
     if config.tracking.box_side_m is not None:  # the user's own measurement
         return float(config.tracking.box_side_m)
     probe = BoxDetector(config.detection, arena)
+    seen = 0
     for vf in read_frames(video_info, max_frames=max(1, config.detection.learn_max_frames)):
         probe.detect(vf.image_bgr, frame=vf.index, t_ns=vf.t_ns)
+        seen += 1
         if probe.single_box_area_px_ is not None:
             return math.sqrt(probe.single_box_area_px_) * arena.m_per_px
     if config.features.eps_group_sides > 0:
         warnings.warn(
-            f"the box side was not learned in the first {config.detection.learn_max_frames} frames (no box "
+            f"the box side was not learned in the first {seen} frame{'s' if seen != 1 else ''} (no box "
             f"looked whole); the grouping threshold falls back to features.eps_group_r = "
             f"{config.features.eps_group_r} arena radii (set tracking.box_side_m to give the side)",
             stacklevel=2,

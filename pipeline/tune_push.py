@@ -303,7 +303,14 @@ def tune_push(
         ranked = sorted(scored, key=lambda c: (-c.f1, scored.index(c)))
     best = ranked[0]
     _write_outputs(out_dir, ranked, default, best)
-    print(_format_table(ranked, default, shown=max(top_k, 10)))
+    shown = max(top_k, 10)
+    print(_format_table(ranked, default, shown=shown))
+    if not all(math.isfinite(c.accuracy) for c in [*ranked[:shown], default]):
+        print(
+            "acc, TTCC: on-line accuracy and mean TTCC (observations) through the features and the CRF, for the "
+            f"best {top_k} and the defaults; '-' where not run (a lower rank, truths without goal labels such "
+            "as hand-labelled push ends, or no model)"
+        )
     print(
         f"best push F1 {best.f1:.3f} vs defaults {default.f1:.3f} ({best.f1 - default.f1:+.3f}); "
         f"best section written to {out_dir / 'push.toml'}"
@@ -356,8 +363,10 @@ def _format_table(ranked: list[Candidate], default: Candidate, *, shown: int) ->
         if i > shown:
             lines.append(f"{'...':>4}")
         tag = " (defaults)" if c is default else ""
+        acc = f"{c.accuracy:6.3f}" if math.isfinite(c.accuracy) else f"{'-':>6}"
+        ttcc = f"{c.mean_ttcc_obs:6.1f}" if math.isfinite(c.mean_ttcc_obs) else f"{'-':>6}"
         lines.append(
-            f"{i:4d} {c.f1:6.3f} {c.precision:6.3f} {c.recall:6.3f} {c.accuracy:6.3f} {c.mean_ttcc_obs:6.1f}  "
+            f"{i:4d} {c.f1:6.3f} {c.precision:6.3f} {c.recall:6.3f} {acc} {ttcc}  "
             + " ".join(f"{getattr(c.params, n):14.4g}" for n in names)
             + tag
         )

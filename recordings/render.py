@@ -508,8 +508,10 @@ def write_video(
     params: RenderParams | None = None,
     seed: int = 0,
     progress: bool = True,
+    label: str | None = None,
 ) -> VideoInfo:
-    """Render every truth frame into a video file, one video frame per truth frame.
+    """Render every truth frame into a video file, one video frame per truth frame (`label`: the
+    progress bar's name, default the file's).
 
     `.mp4` is written with the mp4v codec, `.avi` with MJPG. `fps` (10-30) is the file's frame
     rate; it is normally the truth's `rate_hz`. Returns the `VideoInfo` to store in the truth
@@ -527,7 +529,9 @@ def write_video(
     if not writer.isOpened():
         raise BoxIntentError(f"{path}: OpenCV cannot open a {codec} video writer here")
     try:
-        for k in tqdm(range(truth.n_frames), desc=path.name, unit="frame", file=sys.stderr, disable=not progress):
+        frames = tqdm(range(truth.n_frames), desc=label or path.name, unit="frame", file=sys.stderr,
+                      disable=not progress)
+        for k in frames:
             writer.write(renderer.render(k))
     finally:
         writer.release()

@@ -68,7 +68,8 @@ def _refuse_overwrite(paths: list[Path], force: bool) -> None:
         return
     existing = [str(p) for p in paths if p.exists()]
     if existing:
-        raise BoxIntentError(f"refusing to overwrite {', '.join(existing)} (use --force)")
+        verb = "exists" if len(existing) == 1 else "exist"
+        raise BoxIntentError(f"{', '.join(existing)}: {verb}; pass --force to overwrite")
 
 
 def _render(truth: SceneTruth, video_path: Path, *, size: tuple[int, int], fps: float, seed: int,
@@ -82,7 +83,7 @@ def _render(truth: SceneTruth, video_path: Path, *, size: tuple[int, int], fps: 
     partial = video_path.with_name(f".{video_path.stem}.partial{video_path.suffix}")
     try:
         info = write_video(truth, partial, size=(int(size[0]), int(size[1])), fps=float(fps), params=None,
-                           seed=seed, progress=progress)
+                           seed=seed, progress=progress, label=video_path.name)
         os.replace(partial, video_path)
     finally:
         partial.unlink(missing_ok=True)

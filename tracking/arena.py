@@ -94,7 +94,10 @@ def calibrate_arena(
         if fit is not None and (best is None or fit[0] > best[0]):
             best = fit
     if best is None:
-        raise InputError(f"no arena circle found in the first {len(frames)} frames; {_NO_ARENA_HINT}")
+        raise InputError(
+            f"no arena circle found in {len(frames)} frame{'s' if len(frames) != 1 else ''} of the video's start; "
+            f"{_NO_ARENA_HINT}"
+        )
     cx, cy, r = best[1]
     # Work pixel centres map back through (x + 0.5) / s - 0.5; the radius scales by the mean factor.
     return ArenaCalibration(
