@@ -545,6 +545,9 @@ class McapLogger:
         self._wire = _ViewWire()
         self._ann_t_ns = 0
         self._ann_frame = 0
+        # Detection squares of a drawn frame wait for that frame's tracks, so that one message holds
+        # both: while the tracker learns the box counts, tracks come seconds after their detections.
+        self._detection_views: dict[int, tuple[int, list[bytes]]] = {}
         self._box_side_m: float | None = None
         self._world_ids: set[str] = set()
         # JSON spelling of each colour name seen (a str key of the record encoders' format strings).
@@ -580,6 +583,9 @@ class McapLogger:
         """Write the pending annotations, the summary and the index, and close the file."""
         if self._writer is None:
             return
+        for frame, (t_ns, parts) in sorted(self._detection_views.items()):  # frames that got no tracks
+            self._annotations(t_ns, frame).extend(parts)
+        self._detection_views.clear()
         self._emit_annotations()
         self._writer.finish()
         assert self._file is not None
@@ -728,7 +734,8 @@ class McapLogger:
             self._add(TOPIC_DETECTIONS, t_ns, data, frame)
         if not self.views or frame % self.views_every_frames:
             return
-        ann = self._annotations(t_ns, frame)
+        ann: list[bytes] = []
+        self._detection_views[frame] = (t_ns, ann)
         sides: list[float] = []
         wire = self._wire
         for d in dets:
@@ -743,6 +750,9 @@ class McapLogger:
         trs = list(tracks)
         data = _records_json("tracks", frame, trs, _TRACK_JSON, self._track_fields, self._legacy_tracks)
         self._add(TOPIC_TRACKS, t_ns, data, frame)
+        waiting = self._detection_views.pop(frame, None)
+        if waiting is not None:
+            self._annotations(t_ns, frame).extend(waiting[1])
         if not self.views or not trs or frame % self.views_every_frames:
             return
         arena = self._arena

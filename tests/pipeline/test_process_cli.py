@@ -220,3 +220,22 @@ def test_bad_log_rates_are_one_line_errors(short_scene, tmp_path):
         result = run_cli("process", str(short_scene / "scene.mp4"), "--out", str(tmp_path / flags[0][2:]), *flags)
         assert result.returncode != 0
         assert "Traceback" not in result.stderr and flags[0] in result.stderr
+
+
+def test_each_drawn_frame_has_one_annotation_with_its_detections_and_track_ids(short_scene, tmp_path):
+    # The first seconds' frames are tracked only once the box counts are learned, seconds after their
+    # detections were logged: their squares and track ids must still share one message.
+    from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
+    from mcap.reader import make_reader
+
+    out = tmp_path / "run"
+    result = run_cli("process", str(short_scene / "scene.mp4"), "--out", str(out), "--quiet", "--max-frames", "40",
+                     "--log-images", "0", "--log-views", "1")
+    assert result.returncode == 0, result.stderr
+    times = []
+    with open(out / "run.mcap", "rb") as fh:
+        for _, _, message in make_reader(fh).iter_messages(topics=["/camera/annotations"]):
+            times.append(message.log_time)
+            ann = ImageAnnotations.FromString(message.data)
+            assert len(ann.points) > 0 and len(ann.texts) > 0, message.log_time
+    assert len(times) == 40 and len(set(times)) == 40
