@@ -581,7 +581,7 @@ class LinearChainCRF:
             with np.load(path, allow_pickle=False) as data:
                 fields = {k: data[k] for k in data.files}
         except FileNotFoundError:
-            raise InputError(f"CRF model file not found: {path}") from None
+            raise InputError(f"{path}: CRF model file not found") from None
         except (PermissionError, IsADirectoryError) as exc:
             raise InputError(f"CRF model file {path}: cannot read ({exc.strerror})") from None
         except (OSError, ValueError, EOFError) as exc:

@@ -83,6 +83,12 @@ def calibrate(video_info, *, arena_px, arena_radius_m: float, config: PipelineCo
                 f"--arena-px circle ({cx}, {cy}, r={r}) lies outside the video's "
                 f"{video_info.width}x{video_info.height} frames"
             )
+        if cx - r < -2 or cy - r < -2 or cx + r > video_info.width + 2 or cy + r > video_info.height + 2:
+            warnings.warn(
+                f"--arena-px circle ({cx}, {cy}, r={r}) reaches beyond the {video_info.width}x{video_info.height} "
+                "frames; the arena should be fully in view (boxes outside the frame cannot be seen)",
+                stacklevel=2,
+            )
         return arena_from_override(cx, cy, r, radius_m=arena_radius_m)
     n = max(1, min(CALIBRATION_MAX_FRAMES, int(CALIBRATION_S * video_info.fps)))
     step = max(1, int(CALIBRATION_S * video_info.fps) // n)
@@ -90,19 +96,24 @@ def calibrate(video_info, *, arena_px, arena_radius_m: float, config: PipelineCo
     return calibrate_arena(frames, radius_m=arena_radius_m, params=config.arena)
 
 
-def measure_box_side_m(video_info, arena: ArenaCalibration, config: PipelineConfig) -> float | None:
+def measure_box_side_m(
+    video_info, arena: ArenaCalibration, config: PipelineConfig, *, max_frames: int | None = None
+) -> float | None:
     """The boxes' side in metres, as the detector learns it over the video's first frames (None if it
     does not within `learn_max_frames`; usually the first frame is enough). Like the arena circle, a
     calibration of the scene made before the run, so every observation uses the same grouping
     threshold. A detector of its own, so the run's detector is untouched; it learns from the same
-    frames in the same order, hence the same value."""
+    frames in the same order, hence the same value. `max_frames`: the run's own limit, not read past."""
     from tracking.detection import BoxDetector
 
     if config.tracking.box_side_m is not None:  # the user's own measurement
         return float(config.tracking.box_side_m)
     probe = BoxDetector(config.detection, arena)
     seen = 0
-    for vf in read_frames(video_info, max_frames=max(1, config.detection.learn_max_frames)):
+    limit = max(1, config.detection.learn_max_frames)
+    if max_frames is not None:
+        limit = max(1, min(limit, max_frames))
+    for vf in read_frames(video_info, max_frames=limit):
         probe.detect(vf.image_bgr, frame=vf.index, t_ns=vf.t_ns)
         seen += 1
         if probe.single_box_area_px_ is not None:
@@ -169,7 +180,7 @@ def process_video(
     try:
         arena = calibrate(info, arena_px=arena_px, arena_radius_m=arena_radius_m, config=config)
         detector = BoxDetector(config.detection, arena)
-        box_side_m = measure_box_side_m(info, arena, config)
+        box_side_m = measure_box_side_m(info, arena, config, max_frames=max_frames)
     except BoxIntentError:
         # Nothing was written: a folder made for this run would only be in the way of the next one.
         if created and not any(out_dir.iterdir()):

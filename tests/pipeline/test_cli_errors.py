@@ -743,3 +743,18 @@ def test_an_unknown_flag_is_named_by_its_command(tmp_path, clips):
     assert lines[0].startswith("usage: boxintent process")
     assert lines[-1] == "boxintent process: error: unrecognized arguments: --bogus"
     assert not (tmp_path / "o").exists()
+
+
+def test_the_box_side_probe_reads_no_frame_past_max_frames_and_says_how_many_it_read(tmp_path, clips):
+    result = run_cli("process", str(clips["no_boxes"]), "--out", str(tmp_path / "a"), "--quiet", "--max-frames", "7")
+    assert result.returncode == 0, result.stderr
+    assert "not learned in the first 7 frames" in result.stderr
+    result = run_cli("process", str(clips["no_boxes"]), "--out", str(tmp_path / "b"), "--quiet")
+    assert "not learned in the first 40 frames" in result.stderr  # a 40-frame clip, under learn_max_frames
+
+
+def test_an_arena_px_circle_beyond_the_frame_is_warned_about(tmp_path, clips):
+    result = run_cli("process", str(clips["scene"]), "--out", str(tmp_path / "o"), "--quiet", "--max-frames", "5",
+                     "--arena-px", "160,120,5000")
+    assert result.returncode == 0, result.stderr
+    assert "reaches beyond" in result.stderr and "fully in view" in result.stderr
