@@ -443,7 +443,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 # Errors that only writing raises; an open file's write names no path, so the command's output is named.
 _WRITE_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
-_OUTPUT_ARGS = ("out_csv", "rrd", "dst", "out")
+_OUTPUT_ARGS = ("out_csv", "out", "out_dir", "dst", "rrd")
 
 
 def _output_path(args: argparse.Namespace) -> str | None:
@@ -457,7 +457,7 @@ def _output_path(args: argparse.Namespace) -> str | None:
 
 # Options whose value may start with a minus sign (an arena centre left of or above the frame).
 _SIGNED_VALUE_OPTIONS = ("--arena-px",)
-_SIGNED_TRIPLE = re.compile(r"^-\d+,-?\d+,-?\d+$")
+_SIGNED_TRIPLE = re.compile(r"^-[\d.]+,-?[\d.]+,-?[\d.]+$")  # not only integers: _arena_px says what is wrong
 
 
 def _attach_signed_values(argv: list[str]) -> list[str]:
@@ -466,7 +466,9 @@ def _attach_signed_values(argv: list[str]) -> list[str]:
     out: list[str] = []
     i = 0
     while i < len(argv):
-        if argv[i] in _SIGNED_VALUE_OPTIONS and i + 1 < len(argv) and _SIGNED_TRIPLE.match(argv[i + 1]):
+        # An abbreviated flag too, as argparse accepts (--arena-p; "--arena-" could be --arena-radius-m).
+        flag = next((o for o in _SIGNED_VALUE_OPTIONS if argv[i].startswith(o[:-1]) and o.startswith(argv[i])), None)
+        if flag is not None and i + 1 < len(argv) and _SIGNED_TRIPLE.match(argv[i + 1]):
             out.append(f"{argv[i]}={argv[i + 1]}")
             i += 2
             continue
@@ -485,10 +487,15 @@ def _command_parser(parser: argparse.ArgumentParser, command: str | None) -> arg
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args, unknown = parser.parse_known_args(_attach_signed_values(list(sys.argv[1:] if argv is None else argv)))
+    argv_list = _attach_signed_values(list(sys.argv[1:] if argv is None else argv))
+    args, unknown = parser.parse_known_args(argv_list)
     if unknown:
-        # The command's own parser says it, with the command's usage line and name, as for any bad flag.
-        _command_parser(parser, getattr(args, "command", None)).error(f"unrecognized arguments: {' '.join(unknown)}")
+        # The command's own parser says it, with the command's usage line and name, as for any bad flag
+        # (the top-level one when the unknown flag comes before the command).
+        command = getattr(args, "command", None)
+        before = command is not None and command in argv_list and argv_list.index(unknown[0]) < argv_list.index(command)
+        owner = parser if before else _command_parser(parser, command)
+        owner.error(f"unrecognized arguments: {' '.join(unknown)}")
     if not getattr(args, "func", None):
         parser.print_help()
         return 2

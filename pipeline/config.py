@@ -283,7 +283,8 @@ def config_to_toml(config: PipelineConfig) -> str:
     header = (
         "# boxintent configuration: one section per pipeline stage.\n"
         "# Units are in the key names: _m metres, _px pixels, _s seconds, _mps metres per second,\n"
-        "# _deg degrees, _r arena radii, _sides box sides, _frac a fraction; a section may define more\n"
-        "# (its comment says). Any key left out keeps its default.\n"
+        "# _deg degrees, _hz per second, _r arena radii, _sides box sides, _frac a fraction, _frames video\n"
+        "# frames; a section's comment says where it measures otherwise ([arena]: frame heights and the\n"
+        "# candidate circle's radius). Any key left out keeps its default.\n"
     )
     return header + "\n" + "\n".join(section_to_toml(name, getattr(config, name)) for name in SECTIONS)

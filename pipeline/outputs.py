@@ -12,19 +12,24 @@ RESULT_FILES = ("tracks.csv", "pushes.csv", "timeline.csv", "run.mcap", "timelin
 
 
 def prepare_out_dir(
-    out_dir: Path, *, force: bool, files: tuple[str, ...] = RESULT_FILES, inputs: tuple[Path | None, ...] = ()
+    out_dir: Path,
+    *,
+    force: bool,
+    files: tuple[str, ...] = RESULT_FILES,
+    inputs: tuple[Path | None, ...] = (),
+    writes: tuple[str, ...] | None = None,
 ) -> Path:
     """Create `out_dir` if needed and check it is writable.
 
     Without `force`, a folder that already holds any of `files` is refused; with `force`, those
     files are overwritten when the new run writes them. Other files are never deleted. Any of
-    `inputs` (files the run reads; None entries are skipped) that is one of those files is refused,
-    `force` or not.
+    `inputs` (files the run reads; None entries are skipped) that is one of the files this run
+    `writes` (default: all of `files`) is refused, `force` or not.
     """
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError(f"{out_dir}: exists and is not a directory")
-    for name in files:
+    for name in files if writes is None else writes:
         target = out_dir / name
         for src in inputs:
             if src is not None and target.exists() and Path(src).exists() and os.path.samefile(src, target):

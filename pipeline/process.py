@@ -176,7 +176,10 @@ def process_video(
         if any(Path(rrd_path).absolute() == p.absolute() for p in own):
             raise BoxIntentError(f"--rrd {rrd_path}: is one of the run's own outputs; name it e.g. run.rrd")
         prepare_out_file(rrd_path, force=force, inputs=(Path(video), truth_path, model_path, config_path), flag="--rrd")
-    out_dir = prepare_out_dir(out_dir, force=force, inputs=(Path(video), truth_path, model_path, config_path))
+    writes = tuple(n for n in RESULT_FILES if n != "run.rrd" and (write_mcap or n != "run.mcap"))  # --rrd: above
+    out_dir = prepare_out_dir(
+        out_dir, force=force, inputs=(Path(video), truth_path, model_path, config_path), writes=writes
+    )
     try:
         arena = calibrate(info, arena_px=arena_px, arena_radius_m=arena_radius_m, config=config)
         detector = BoxDetector(config.detection, arena)

@@ -309,7 +309,7 @@ def tune_push(
         print(
             "acc, TTCC: on-line accuracy and mean TTCC (observations) through the features and the CRF, for the "
             f"best {top_k} and the defaults; '-' where not run (a lower rank, truths without goal labels such "
-            "as hand-labelled push ends, or no model)"
+            "as hand-labelled push ends, no model, or a search stopped early)"
         )
     print(
         f"best push F1 {best.f1:.3f} vs defaults {default.f1:.3f} ({best.f1 - default.f1:+.3f}); "

@@ -537,4 +537,13 @@ def write_video(
         writer.release()
     if not path.is_file() or path.stat().st_size == 0:
         raise BoxIntentError(f"{path}: OpenCV wrote no video data")
+    # OpenCV's writer only logs a failed write (a full disk): read the file back to know it is whole.
+    check = cv2.VideoCapture(str(path))
+    try:
+        written = int(check.get(cv2.CAP_PROP_FRAME_COUNT)) if check.isOpened() else 0
+    finally:
+        check.release()
+    if written != truth.n_frames:
+        raise BoxIntentError(f"{path}: the video was not written whole ({written} of {truth.n_frames} frames "
+                             "readable back; is the disk full?)")
     return VideoInfo(file=path.name, width=w, height=h, fps=float(fps), arena_px=renderer.arena_px)

@@ -74,20 +74,26 @@ def _refuse_overwrite(paths: list[Path], force: bool) -> None:
 
 def _render(truth: SceneTruth, video_path: Path, *, size: tuple[int, int], fps: float, seed: int,
             progress: bool) -> None:
-    """Render into a hidden partial file renamed into place when complete, so that a render stopped
-    midway (Ctrl-C, a full disk) leaves no truncated video to be taken for a scene."""
+    """Render into a hidden partial file renamed into place when complete and read back whole, so
+    that a render stopped midway (Ctrl-C) or cut short (a full disk) leaves no truncated video to be
+    taken for a scene."""
     try:
         from recordings.render import write_video
     except ImportError as exc:
         raise BoxIntentError(f"video rendering is unavailable ({exc}); use --no-video") from None
-    partial = video_path.with_name(f".{video_path.stem}.partial{video_path.suffix}")
+    name = video_path.name
+    # Through a symbolic link to the file the link names, which a rename would replace.
+    target = video_path.resolve() if video_path.is_symlink() else video_path
+    partial = target.with_name(f".{target.stem}.partial{target.suffix}")
     try:
         info = write_video(truth, partial, size=(int(size[0]), int(size[1])), fps=float(fps), params=None,
-                           seed=seed, progress=progress, label=video_path.name)
-        os.replace(partial, video_path)
+                           seed=seed, progress=progress, label=name)
+        os.replace(partial, target)
+    except BoxIntentError as exc:
+        raise BoxIntentError(str(exc).replace(str(partial), str(video_path))) from None  # the user's name for it
     finally:
         partial.unlink(missing_ok=True)
-    truth.video = dataclasses.replace(info, file=video_path.name)
+    truth.video = dataclasses.replace(info, file=name)
 
 
 def _write_scene(out_dir: Path, *, seed: int, goals: int, size: tuple[int, int], fps: float,

@@ -758,3 +758,20 @@ def test_an_arena_px_circle_beyond_the_frame_is_warned_about(tmp_path, clips):
                      "--arena-px", "160,120,5000")
     assert result.returncode == 0, result.stderr
     assert "reaches beyond" in result.stderr and "fully in view" in result.stderr
+
+
+def test_an_unknown_flag_before_the_command_is_the_top_levels(tmp_path):
+    result = run_cli("--bogus", "process", "v.mp4", "--out", str(tmp_path / "o"))
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines()[-1] == "boxintent: error: unrecognized arguments: --bogus"
+
+
+def test_arena_px_abbreviated_or_not_an_integer_is_read_as_argparse_would(tmp_path):
+    from pipeline.cli import _attach_signed_values, build_parser
+
+    parser = build_parser()
+    args = parser.parse_args(_attach_signed_values(["process", "v.mp4", "--out", "o", "--arena-p", "-10,5,200"]))
+    assert args.arena_px == (-10, 5, 200)
+    result = run_cli("process", "v.mp4", "--out", str(tmp_path / "o"), "--arena-px", "-10,1,2.5")
+    assert result.returncode == 2
+    assert "CX,CY,R in integer pixels" in result.stderr.strip().splitlines()[-1]

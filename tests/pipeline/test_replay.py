@@ -138,3 +138,16 @@ def test_a_box_side_in_the_config_is_used_as_given(short_scene):
     given = config.replace(tracking=dataclasses.replace(config.tracking, box_side_m=0.2))
     assert measure_box_side_m(info, arena, given) == 0.2
     assert measure_box_side_m(info, arena, config) != 0.2
+
+
+def test_a_replay_without_a_log_may_write_into_the_logs_own_folder(tmp_path, processed_short_scene):
+    # Without an MCAP of its own the replay writes no run.mcap, so the log it reads is safe there.
+    import shutil
+
+    from pipeline.replay import replay_log
+
+    here = tmp_path / "run"
+    shutil.copytree(processed_short_scene, here)
+    before = (here / "run.mcap").read_bytes()
+    replay_log(here / "run.mcap", start="tracks", out_dir=here, force=True, write_mcap=False, quiet=True)
+    assert (here / "run.mcap").read_bytes() == before

@@ -337,3 +337,44 @@ def test_synth_scene_with_video_fills_video_info(tmp_path):
     loaded = load_truth(tmp_path / "truth.json")
     assert loaded.video == truth.video
     assert (loaded.video.width, loaded.video.height) == (320, 240)
+
+
+def _synth_with_file_size_limit(out_dir, limit_bytes: int, *args: str):
+    """`boxintent synth` whose writes fail past `limit_bytes` (EFBIG), as on a disk that fills up."""
+    import resource
+    import subprocess
+    import sys
+
+    def limit():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit_bytes, limit_bytes))
+
+    return subprocess.run([sys.executable, "-m", "pipeline.cli", "synth", str(out_dir), "--goals", "1", *args],
+                          capture_output=True, text=True, timeout=300, preexec_fn=limit)
+
+
+def test_synth_on_a_full_disk_leaves_no_cut_off_video_or_truth(tmp_path):
+    pytest.importorskip("recordings.render")
+    video = _synth_with_file_size_limit(tmp_path / "v", 200_000, "--size", "320x240")
+    assert video.returncode == 2, video.stderr
+    last = video.stderr.strip().splitlines()[-1]
+    assert "scene.mp4: the video was not written whole" in last and ".partial" not in last
+    truth = _synth_with_file_size_limit(tmp_path / "t", 50_000, "--no-video")
+    assert truth.returncode == 2, truth.stderr
+    assert truth.stderr.strip().splitlines()[-1].startswith(f"boxintent synth: error: {tmp_path / 't'}: ")
+    assert sorted(p.name for p in (tmp_path / "v").iterdir()) == []
+    assert sorted(p.name for p in (tmp_path / "t").iterdir()) == []
+
+
+def test_synth_force_writes_through_a_symlinked_video(tmp_path):
+    pytest.importorskip("recordings.render")
+    store = tmp_path / "store"
+    store.mkdir()
+    (store / "kept.mp4").write_bytes(b"old")
+    out = tmp_path / "scene"
+    out.mkdir()
+    (out / "scene.mp4").symlink_to(store / "kept.mp4")
+    truth = synth_scene(out, seed=1, goals=1, fps=10.0, size=(320, 240), boxes_per_color=2, progress=False,
+                        force=True)
+    assert (out / "scene.mp4").is_symlink()
+    assert (store / "kept.mp4").stat().st_size > 1000 and truth.video.file == "scene.mp4"
+    assert sorted(p.name for p in store.iterdir()) == ["kept.mp4"]
