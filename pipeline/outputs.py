@@ -11,6 +11,12 @@ from pipeline.errors import BoxIntentError, InputError
 RESULT_FILES = ("tracks.csv", "pushes.csv", "timeline.csv", "run.mcap", "timeline.png", "run.rrd")
 
 
+def run_writes(*, write_mcap: bool) -> tuple[str, ...]:
+    """The RESULT_FILES a `process` or `replay` run writes into its folder itself (run.rrd goes
+    where --rrd says and is checked there)."""
+    return tuple(n for n in RESULT_FILES if n != "run.rrd" and (write_mcap or n != "run.mcap"))
+
+
 def prepare_out_dir(
     out_dir: Path,
     *,

@@ -23,7 +23,7 @@ from pipeline.config import PipelineConfig, load_config
 from pipeline.downstream import DownstreamStages, StepOutput
 from pipeline.errors import BoxIntentError
 from pipeline.model_io import load_model, model_identity
-from pipeline.outputs import RESULT_FILES, prepare_out_dir, prepare_out_file
+from pipeline.outputs import RESULT_FILES, prepare_out_dir, prepare_out_file, run_writes
 from pipeline.records import NS_PER_S, ArenaCalibration, IntentEstimate
 from pipeline.report import format_segments, label_segments, plot_timeline
 from pipeline.sinks import RunSinks, views_every_for
@@ -176,9 +176,11 @@ def process_video(
         if any(Path(rrd_path).absolute() == p.absolute() for p in own):
             raise BoxIntentError(f"--rrd {rrd_path}: is one of the run's own outputs; name it e.g. run.rrd")
         prepare_out_file(rrd_path, force=force, inputs=(Path(video), truth_path, model_path, config_path), flag="--rrd")
-    writes = tuple(n for n in RESULT_FILES if n != "run.rrd" and (write_mcap or n != "run.mcap"))  # --rrd: above
     out_dir = prepare_out_dir(
-        out_dir, force=force, inputs=(Path(video), truth_path, model_path, config_path), writes=writes
+        out_dir,
+        force=force,
+        inputs=(Path(video), truth_path, model_path, config_path),
+        writes=run_writes(write_mcap=write_mcap),
     )
     try:
         arena = calibrate(info, arena_px=arena_px, arena_radius_m=arena_radius_m, config=config)

@@ -23,7 +23,7 @@ from pipeline.config import PipelineConfig, config_from_dict
 from pipeline.downstream import DownstreamStages, StepOutput
 from pipeline.errors import ConfigError, InputError
 from pipeline.model_io import load_model, model_identity
-from pipeline.outputs import RESULT_FILES, prepare_out_dir
+from pipeline.outputs import prepare_out_dir, run_writes
 from pipeline.process import RunSummary, deferred_sigint, report_run
 from pipeline.sinks import RunSinks
 
@@ -102,8 +102,10 @@ def replay_log(
     topics = [topic] + ([TOPIC_TRACKS, TOPIC_PUSHES] if start == "features" else [])
     # read_log checks the channels at once: a log without the start's channel fails before any output.
     messages = read_log(log_path, topics=topics, require=[topic])
-    writes = tuple(n for n in RESULT_FILES if n != "run.rrd" and (write_mcap or n != "run.mcap"))
-    out_dir = prepare_out_dir(out_dir, force=force, inputs=(Path(log_path), model_path, config_path), writes=writes)
+    # The log itself was checked above, before it was read.
+    out_dir = prepare_out_dir(
+        out_dir, force=force, inputs=(model_path, config_path), writes=run_writes(write_mcap=write_mcap)
+    )
     radius_m = float(run.get("arena_radius_m", arena.radius_m))
     box_side_m = logged_box_side_m(run)
     if box_side_m is None and start != "features" and config.features.eps_group_sides > 0:
