@@ -76,6 +76,7 @@ class RunSinks:
 
             self.rerun = RerunSink(spawn=rerun_spawn, rrd_path=rrd_path, arena=arena)
         self.arena = arena
+        self._last_frame = 0  # the latest frame written
 
     @contextmanager
     def _writing(self) -> Iterator[None]:
@@ -121,19 +122,25 @@ class RunSinks:
             self._write_step(step)
 
     def _write_step(self, step: StepOutput) -> None:
-        if self.rerun is not None and step.frame >= 0:
-            self.rerun.set_time(step.frame, step.t_ns)
-        # Observations were taken before this frame's update: they come first, as they are older.
+        # Observations were taken before this frame's update: they come first, as they are older, and
+        # belong to the frame before it (the latest one at or before their time), at their own time.
         for obs, est in _pair(step):
             if self.mcap is not None:
                 self.mcap.log_features(obs.t_ns, obs, self.feature_names)
                 if est is not None:
                     self.mcap.log_intent(est.t_ns, est)
             if self.rerun is not None and est is not None:
+                self.rerun.set_time(self._last_frame, est.t_ns)
                 self.rerun.log_intent(est)
+        if self.rerun is not None:
+            # The end of stream (frame -1) reports pushes that waited out their rest: at the last frame.
+            self.rerun.set_time(step.frame if step.frame >= 0 else self._last_frame, step.t_ns)
+            if step.frame < 0 and step.finished_pushes:
+                self.rerun.log_pushes(step.finished_pushes)
         if step.estimates:
             self.timeline.write(step.estimates)
         if step.frame >= 0:
+            self._last_frame = step.frame
             self.tracks.write(step.tracks)
             if self.mcap is not None:
                 self.mcap.log_tracks(step.t_ns, step.frame, step.tracks)

@@ -56,3 +56,37 @@ def test_tracks_csv_is_what_csv_writer_writes(tmp_path):
             sink.write([t for t in tracks if t.frame == f])
     assert path.read_text() == _csv_module_rows(tracks)
     assert sink.rows == len(tracks)
+
+
+def test_rerun_gets_the_end_of_stream_push_and_each_estimate_at_its_observations_frame(tmp_path):
+    from rerun.chunk import RrdReader
+
+    from pipeline.downstream import StepOutput
+    from pipeline.records import IntentEstimate, Observation, PushEvent
+
+    arena = ArenaCalibration(320.0, 240.0, 200.0, 1.5)
+    rrd = tmp_path / "run.rrd"
+    sinks = RunSinks(tmp_path, write_mcap=False, log_images_every=0, rerun_spawn=False, rrd_path=rrd,
+                     run_info={"fps": 10.0}, config={"features": {"rate_hz": 2.0}}, model_info={},
+                     arena=arena, feature_names=[])
+    ns = 100_000_000  # one frame at 10 fps
+    for f in range(12):
+        step = StepOutput(frame=f, t_ns=f * ns, tracks=[Track(f, f * ns, 0, "red", (0.1, 0.2), (0.0, 0.0), True, 0.01)])
+        if f in (1, 6, 11):  # observations at 0, 0.5 and 1.0 s come with the frame after them
+            t = (f - 1) * ns
+            step.observations = [Observation(t, np.zeros(1))]
+            step.estimates = [IntentEstimate(t, "to-line", (0.6, 0.2, 0.2))]
+        sinks.write_step(sinks_step := step)
+    assert sinks_step.frame == 11
+    push = PushEvent(0, "red", 2 * ns, 9 * ns, (0.0, 0.0), (0.1, 0.2))
+    sinks.write_step(StepOutput(frame=-1, t_ns=11 * ns, finished_pushes=[push]))
+    sinks.close()
+    intent_frames, events = [], 0
+    for chunk in RrdReader(rrd).stream():
+        batch = chunk.to_record_batch()
+        if chunk.entity_path == "/intent/p/to-line" and "frame" in chunk.timeline_names:  # not the static style
+            intent_frames += batch.column("frame").to_pylist()
+        if chunk.entity_path == "/events":
+            events += batch.num_rows
+    assert sorted(intent_frames) == [0, 5, 10]
+    assert events == 1
