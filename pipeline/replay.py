@@ -28,6 +28,13 @@ from pipeline.process import RunSummary, deferred_sigint, report_run
 from pipeline.sinks import RunSinks
 
 STARTS = ("detections", "tracks", "features")
+# The configuration sections each start re-runs; the others acted before the logged records were made.
+REPLAYED_SECTIONS = {
+    "detections": ("tracking", "push", "features", "intent"),
+    "tracks": ("push", "features", "intent"),
+    "features": ("intent",),
+}
+UPSTREAM_SECTIONS = ("arena", "detection", "tracking", "push", "features", "intent")
 
 
 # Keys added after logs were first written, with the value that reproduces how such a log was made
@@ -96,6 +103,8 @@ def replay_log(
                 f"{log_path}: the configuration recorded in the log does not load here ({exc}); "
                 "pass --config FILE"
             ) from None
+    else:
+        config = _upstream_as_logged(config, logged_config, start, log_path)
     model = load_model(model_path, config)
     _refuse_overwriting_source(Path(log_path), Path(out_dir), write_mcap=write_mcap)
     topic = {"detections": TOPIC_DETECTIONS, "tracks": TOPIC_TRACKS, "features": TOPIC_FEATURES}[start]
@@ -167,6 +176,28 @@ def replay_log(
     else:
         print(f"replayed {summary.frames} frames from {start}", file=sys.stderr)
     return summary
+
+
+def _upstream_as_logged(config: PipelineConfig, logged_config: dict, start: str, log_path: Path) -> PipelineConfig:
+    """`config` with the sections the replay does not re-run taken from the log, as they were made.
+
+    Otherwise the new log's /config would claim settings that made none of its records (a changed
+    [push] section replayed --from features). A differing section is named in a warning.
+    """
+    try:
+        logged = config_from_dict(logged_config)
+    except ConfigError:
+        return config  # a log of another version: nothing to compare with, the given file is used
+    kept = [name for name in UPSTREAM_SECTIONS if name not in REPLAYED_SECTIONS[start]]
+    differing = [name for name in kept if getattr(config, name) != getattr(logged, name)]
+    if differing:
+        sections = ", ".join(f"[{name}]" for name in differing)
+        warnings.warn(
+            f"replay --from {start} does not re-run {sections}: the log's settings are kept for "
+            f"{'it' if len(differing) == 1 else 'them'} (replay from an earlier stage to apply them)",
+            stacklevel=3,
+        )
+    return config.replace(**{name: getattr(logged, name) for name in kept})
 
 
 def _logged_views_every(run: dict) -> int | None:

@@ -151,3 +151,34 @@ def test_a_replay_without_a_log_may_write_into_the_logs_own_folder(tmp_path, pro
     before = (here / "run.mcap").read_bytes()
     replay_log(here / "run.mcap", start="tracks", out_dir=here, force=True, write_mcap=False, quiet=True)
     assert (here / "run.mcap").read_bytes() == before
+
+
+@pytest.mark.parametrize(
+    ("start", "section", "change", "warned"),
+    [
+        ("features", "push", {"min_rest_s": 1.0}, True),
+        ("tracks", "tracking", {"init_s": 5.0}, True),
+        ("tracks", "push", {"min_rest_s": 1.0}, False),
+        ("detections", "push", {"min_rest_s": 1.0}, False),
+    ],
+)
+def test_a_section_the_replay_does_not_rerun_keeps_the_logs_settings(
+    start, section, change, warned, processed_short_scene, tmp_path
+):
+    import dataclasses
+    import warnings
+
+    from pipeline.config import config_from_dict
+    from pipeline.mcap_log import TOPIC_CONFIG
+
+    logged = next(read_log(processed_short_scene / "run.mcap", topics=[TOPIC_CONFIG])).value["config"]
+    original = config_from_dict(logged["pipeline"])
+    changed = original.replace(**{section: dataclasses.replace(getattr(original, section), **change)})
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        replay_log(processed_short_scene / "run.mcap", start=start, out_dir=tmp_path / "r", config=changed, quiet=True)
+    said = [str(w.message) for w in caught if f"[{section}]" in str(w.message)]
+    assert bool(said) == warned, said
+    written = next(read_log(tmp_path / "r" / "run.mcap", topics=[TOPIC_CONFIG])).value["config"]["pipeline"]
+    used = original if warned else changed
+    assert written[section] == config_from_dict(written).to_dict()[section] == used.to_dict()[section]
