@@ -285,17 +285,26 @@ def _load_truth(truth_path: Path | None, info=None):
 
     truth = load_truth(Path(truth_path))
     if info is not None:
-        video_s = info.frame_count / info.fps if info.frame_count else None
-        truth_s = truth.n_frames / truth.rate_hz if truth.rate_hz else None
-        other_rate = truth.rate_hz and abs(truth.rate_hz - info.fps) > 0.01 * info.fps
-        other_length = video_s and truth_s and abs(video_s - truth_s) > max(1.0, 0.02 * video_s)
-        if other_rate or other_length:
-            warnings.warn(
-                f"{truth_path} looks like another video's truth ({truth.rate_hz:g} Hz, {truth_s or 0:.1f} s; "
-                f"the video: {info.fps:g} fps, {video_s or 0:.1f} s): scores against it may mean nothing",
-                stacklevel=2,
-            )
+        warn_if_another_videos_truth(truth, info, truth_path)
     return truth
+
+
+def warn_if_another_videos_truth(truth, info, truth_path: Path) -> None:
+    """A warning when `truth` cannot be the video `info` describes: another rate, length or frame size."""
+    video_s = info.frame_count / info.fps if info.frame_count else None
+    truth_s = truth.n_frames / truth.rate_hz if truth.rate_hz else None
+    other_rate = truth.rate_hz and abs(truth.rate_hz - info.fps) > 0.01 * info.fps
+    other_length = video_s and truth_s and abs(video_s - truth_s) > max(1.0, 0.02 * video_s)
+    rendered = truth.video
+    other_size = rendered is not None and (rendered.width, rendered.height) != (info.width, info.height)
+    if other_rate or other_length or other_size:
+        size = f", {rendered.width}x{rendered.height}" if rendered is not None else ""
+        warnings.warn(
+            f"{truth_path} looks like another video's truth ({truth.rate_hz:g} Hz, {truth_s or 0:.1f} s{size}; "
+            f"the video: {info.fps:g} fps, {video_s or 0:.1f} s, {info.width}x{info.height}): "
+            "scores against it may mean nothing",
+            stacklevel=3,
+        )
 
 
 def report_run(summary: RunSummary, out_dir: Path, truth) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from pipeline.config import PipelineConfig
 from pipeline.records import PushEvent, Track, s_to_ns
 from recordings.truth import BoxSpec, GoalSegment, SceneTruth, TruePush
 from tracking.evaluation import PUSH_MATCH_S, majority_box, score_pushes, score_tracks
@@ -95,3 +96,18 @@ def test_true_pushes_shorter_than_the_jitter_floor_are_dont_care():
     long_enough = TruePush(1, 4.0, 6.0, (0.0, 0.5), (MIN_SCORED_PUSH_M * 1.01, 0.5))
     m = match_pushes(truth_with(STILL, [TRUE[0], long_enough]), [found], {10: 0, 11: 1}, side_m=SIDE)
     assert (m.true, m.short_true) == (2, 0) and m.scores()[1] == pytest.approx(0.5)
+
+
+def test_a_truth_of_another_video_is_warned_about_before_it_is_scored(short_scene, tmp_path):
+    import shutil
+
+    from recordings.simulator import simulate_scene
+    from recordings.truth import save_truth
+    from tracking.evaluation import perceive_scene
+
+    scene = tmp_path / "mismatched"
+    scene.mkdir()
+    shutil.copy(short_scene / "scene.mp4", scene / "scene.mp4")
+    save_truth(simulate_scene(seed=77, goals=2, rate_hz=15.0), scene / "truth.json")  # a longer scene
+    with pytest.warns(UserWarning, match="another video's truth"):
+        perceive_scene(scene, config=PipelineConfig.defaults())
