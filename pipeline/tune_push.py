@@ -17,6 +17,7 @@ import csv
 import dataclasses
 import functools
 import math
+import re
 import sys
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -63,6 +64,9 @@ class Candidate:
     mean_ttcc_obs: float = math.nan
 
 
+HAND_LABEL_COLUMNS = ("t_end_s", "x_end_m", "y_end_m")
+
+
 def read_hand_labels(path: Path) -> list[HandPush]:
     """Hand-labelled push ends: header `t_end_s` (seconds of video time) and optional `x_end_m,y_end_m`
     (world metres; both or neither per row)."""
@@ -72,6 +76,13 @@ def read_hand_labels(path: Path) -> list[HandPush]:
             reader = csv.DictReader(fh)
             if not reader.fieldnames or "t_end_s" not in reader.fieldnames:
                 raise InputError(f"{path}: hand-labelled push CSV needs a header with t_end_s")
+            # Other columns (a note) are ignored, but a misspelt x_end_m would drop every position silently.
+            misspelt = [n for n in reader.fieldnames if n not in HAND_LABEL_COLUMNS and re.match(r"(?i)[xy](_|$)", n)]
+            if misspelt:
+                raise InputError(
+                    f"{path}: column{'s' if len(misspelt) > 1 else ''} {', '.join(misspelt)}: the positions' columns "
+                    "are x_end_m and y_end_m (world metres)"
+                )
             out = []
             for line, row in enumerate(reader, start=2):
                 has_x, has_y = (row.get(k) not in (None, "") for k in ("x_end_m", "y_end_m"))

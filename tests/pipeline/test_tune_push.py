@@ -317,8 +317,10 @@ def test_read_hand_labels_format(tmp_path):
         ("t_end_s\n,\n", ["line 2", "numbers"]),
         ("t_end_s,x_end_m,y_end_m\n4.2,1.0,\n", ["line 2", "x_end_m", "y_end_m"]),
         ("t_end_s\n3.0\n-1.5\n", ["line 3", ">= 0"]),
+        ("t_end_s,x_end,y_end\n3.0,0.1,0.2\n", ["x_end, y_end", "x_end_m and y_end_m"]),
     ],
-    ids=["no-header", "empty-file", "non-numeric", "header-only", "nan", "empty-time", "half-position", "negative"],
+    ids=["no-header", "empty-file", "non-numeric", "header-only", "nan", "empty-time", "half-position", "negative",
+         "misspelt-position"],
 )
 def test_malformed_hand_labels(text, words, tmp_path):
     path = tmp_path / "labels.csv"
