@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import dataclasses
 import sys
+import warnings
 from collections.abc import Sequence as SequenceOf
 from pathlib import Path
 
@@ -33,6 +34,7 @@ from models.features import FeatureExtractor, FeatureParams
 from pipeline.config import PipelineConfig
 from pipeline.errors import BoxIntentError, ConfigError
 from pipeline.parallel import check_jobs, ordered_map
+from pipeline.records import LABELS
 from recordings.simulator import SimParams
 
 DEFAULT_TRAIN_SEED = 1000
@@ -229,9 +231,17 @@ def train_model(
         raise ConfigError(
             f"train: feature_config names {len(feature_config['names'])} features, sequences have {widths.pop()}"
         )
-    return LinearChainCRF(l2=l2, max_iter=max_iter).fit(
+    model = LinearChainCRF(l2=l2, max_iter=max_iter).fit(
         [s.X for s in sequences], [s.y for s in sequences], feature_config=feature_config
     )
+    missing = [label for k, label in enumerate(LABELS) if k not in {int(c) for c in model.classes_}]
+    if missing:
+        warnings.warn(
+            f"the training trials hold no {' or '.join(missing)} goal: the model can never predict "
+            f"{'it' if len(missing) == 1 else 'them'} (train on more trials or goals)",
+            stacklevel=2,
+        )
+    return model
 
 
 def train_default(

@@ -176,3 +176,14 @@ def test_train_command_passes_the_recipe(monkeypatch, tmp_path, argv, trials, va
     assert main(["train", "--out", str(tmp_path / "m.npz"), *argv]) == 0
     assert seen["trials"] == (models.training.DEFAULT_TRIALS if trials == "default" else trials)
     assert seen["vary_person"] is vary_person
+
+
+def test_a_model_that_never_saw_a_goal_is_warned_about():
+    from models.dataset import Sequence
+
+    rng = np.random.default_rng(0)
+    seqs = [Sequence(X=rng.normal(size=(40, 3)), y=np.repeat([0, 1], 20), t_s=np.arange(40) * 0.5,
+                     first_move_index=np.array([0, 20])) for _ in range(2)]
+    with pytest.warns(UserWarning, match="no to-groups goal"):
+        model = train_model(seqs, max_iter=20)
+    assert sorted(int(c) for c in model.classes_) == [0, 1]
