@@ -822,8 +822,17 @@ def _summary_line(results: dict) -> str:
     if best is None:
         return "evaluate: no complete configuration"
     on = best["crf-online"]
-    return (
+    line = (
         f"evaluate: best on-line {best['feature_set']} w={best['w_s']:g}s: accuracy {on['accuracy_mean']:.3f}, "
         f"TTCC {_f(on['ttcc_mean_obs'])} obs, never correct {on['never_correct']}/{on['segments']}; "
         f"{results['runtime_s']['total']:.0f} s"
     )
+    video = results.get("video") or {}
+    through, same = video.get("perception"), video.get("position_same_scenes")
+    if through:
+        line += (
+            f"\nevaluate: through perception ({through['scenes']} video{'s' if through['scenes'] != 1 else ''}): "
+            f"on-line accuracy {through['accuracy_mean']:.3f}, TTCC {_f(through['ttcc_mean_obs'])} obs"
+            + (f"; same scenes on true positions {same['accuracy_mean']:.3f}" if same else "")
+        )
+    return line

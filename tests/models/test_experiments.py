@@ -282,3 +282,18 @@ def test_video_comparison_scores_the_same_scenes_both_ways(perceived, tiny_study
     for key in ("perception", "position_same_scenes"):
         assert out[key]["scenes"] == 1 and out[key]["segments"] == 2
         assert 0.0 <= out[key]["accuracy_mean"] <= 1.0
+
+
+def test_the_printed_summary_gives_the_through_video_result_when_there_is_one():
+    from models.experiments import _summary_line
+
+    online = {"accuracy_mean": 0.9, "ttcc_mean_obs": 12.0, "never_correct": 0, "segments": 9}
+    results = {"best": {"feature_set": "S+D+E", "w_s": 8.0, "crf-online": online}, "runtime_s": {"total": 3.0},
+               "video": None}
+    assert "through perception" not in _summary_line(results)
+    video = {"scenes": 2, "accuracy_mean": 0.812, "ttcc_mean_obs": 20.5, "never_correct": 0, "segments": 6}
+    results["video"] = {"feature_set": "S+D+E", "w_s": 8.0, "perception": video,
+                        "position_same_scenes": {**video, "accuracy_mean": 0.825}}
+    last = _summary_line(results).splitlines()[-1]
+    assert last == ("evaluate: through perception (2 videos): on-line accuracy 0.812, TTCC 20.5 obs; "
+                    "same scenes on true positions 0.825")
