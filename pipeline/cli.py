@@ -237,8 +237,10 @@ def cmd_mcap_repair(args: argparse.Namespace) -> int:
 
     checked_log_path(args.src)
     # The log itself may be the destination (repaired in place), with --force as for any existing file.
-    prepare_out_file(args.dst, force=args.force, flag="dst")
+    prepare_out_file(args.dst, force=args.force, flag="OUT")
     n = repair_log(args.src, args.dst)
+    if n == 0:
+        warnings.warn(f"{args.src} holds no message (the run was stopped before logging any)", stacklevel=1)
     print(f"wrote {args.dst}: {n} messages", file=sys.stderr)
     return 0
 
@@ -362,9 +364,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_view)
 
     p = sub.add_parser("mcap-repair", help="rewrite a truncated MCAP log into a valid indexed file")
-    p.add_argument("src", type=Path, help="the truncated log")
-    p.add_argument("dst", type=Path, help="where to write the repaired log (may be src itself, with --force)")
-    p.add_argument("--force", action="store_true", help="overwrite an existing dst")
+    p.add_argument("src", type=Path, metavar="IN", help="the truncated log")
+    p.add_argument(
+        "dst", type=Path, metavar="OUT", help="where to write the repaired log (may be IN itself, with --force)"
+    )
+    p.add_argument("--force", action="store_true", help="overwrite an existing OUT")
     p.set_defaults(func=cmd_mcap_repair)
 
     p = sub.add_parser("tune-push", help="search push-detection thresholds by replaying logs against ground truth")
