@@ -19,6 +19,7 @@ import functools
 import math
 import re
 import sys
+import warnings
 from dataclasses import dataclass, fields
 from pathlib import Path
 
@@ -124,9 +125,24 @@ def load_scene(log_path: Path, truth_path: Path) -> tuple[TuneScene, dict]:
         mapping = track_to_box_map(truth, tracks_by_frame)
     else:
         hand = read_hand_labels(truth_path)
+    _warn_if_truth_outlasts_log(truth_path, truth, hand, tracks_by_frame)
     radius = float(run.get("arena_radius_m", arena.radius_m))
     side = logged_box_side_m(run)
     return TuneScene(str(log_path), tracks_by_frame, truth, hand, mapping, radius, arena.m_per_px, side), config
+
+
+def _warn_if_truth_outlasts_log(truth_path: Path, truth, hand: list[HandPush] | None, tracks_by_frame) -> None:
+    """Pushes ending after the log's last frame can only count as missed: say so when there are some
+    (a log cut short, or the truth of a longer video)."""
+    last_s = max((t.t_ns for frame in tracks_by_frame for t in frame[:1]), default=0) / NS_PER_S
+    ends = [p.t_end_s for p in truth.pushes] if truth is not None else [h.t_end_s for h in hand or ()]
+    late = sum(1 for t in ends if t > last_s + PUSH_MATCH_S)
+    if late:
+        warnings.warn(
+            f"{truth_path}: {late} of {len(ends)} pushes end after the log's last frame ({last_s:.1f} s) and can only "
+            "count as missed (a log cut short, or another video's truth?)",
+            stacklevel=3,
+        )
 
 
 def detect(params, tracks_by_frame: list[list[Track]], m_per_px: float | None = None) -> list[PushEvent]:

@@ -620,3 +620,11 @@ def test_the_config_read_is_never_overwritten_by_the_push_toml_written(tuned, sc
     result = _tune(*scene_files, again, "--config", str(config), "--trials", "1", "--quiet", "--force")
     assert_user_error(result, "tune-push", "push.toml", "overwrite the input")
     assert snapshot_files(again) == before
+
+
+def test_pushes_after_the_logs_end_are_warned_about(scene_files, tmp_path):
+    log, _ = scene_files
+    labels = tmp_path / "late.csv"
+    labels.write_text("t_end_s\n3.0\n9999\n")
+    with pytest.warns(UserWarning, match="1 of 2 pushes end after the log's last frame"):
+        load_scene(log, labels)
