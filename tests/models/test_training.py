@@ -97,6 +97,7 @@ def test_training_seeds_are_apart_from_evaluation_seeds():
     assert not evaluation & {s.seed for s in scene_specs(trials=9, seed=1000)}
 
 
+@pytest.mark.filterwarnings("ignore:the training trials hold no")  # a tiny training set, on purpose
 def test_train_default_writes_a_model_matching_its_features(tmp_path):
     out = tmp_path / "model.npz"
     params = FeatureParams(feature_set="S+D+I", delta_w_s=1.0)
