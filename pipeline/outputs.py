@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import os
 import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from pipeline.errors import BoxIntentError, InputError
@@ -82,3 +84,19 @@ def prepare_out_file(path: Path, *, force: bool, inputs: tuple[Path, ...] = (), 
     except OSError as exc:
         raise InputError(f"{name}: cannot write in {parent} ({exc.strerror})") from None
     return path
+
+
+@contextmanager
+def written_whole(path: Path) -> Iterator[Path]:
+    """A hidden partial file beside `path` to write into, renamed onto `path` when the block ends
+    without an error and removed otherwise: a write stopped midway (Ctrl-C, a full disk) leaves no
+    cut-off file. Through a symbolic link at `path`, onto the file it names (a rename would replace
+    the link). The partial file keeps `path`'s suffix, which some writers go by."""
+    path = Path(path)
+    target = path.resolve() if path.is_symlink() else path
+    partial = target.with_name(f".{target.stem}.partial{target.suffix}")
+    try:
+        yield partial
+        os.replace(partial, target)
+    finally:
+        partial.unlink(missing_ok=True)

@@ -23,7 +23,7 @@ from pipeline.config import PipelineConfig, load_config
 from pipeline.downstream import DownstreamStages, StepOutput
 from pipeline.errors import BoxIntentError
 from pipeline.model_io import load_model, model_identity
-from pipeline.outputs import RESULT_FILES, prepare_out_dir, prepare_out_file, run_writes
+from pipeline.outputs import prepare_out_dir, prepare_out_file, run_writes
 from pipeline.records import NS_PER_S, ArenaCalibration, IntentEstimate
 from pipeline.report import format_segments, label_segments, plot_timeline
 from pipeline.sinks import RunSinks, views_every_for
@@ -172,7 +172,7 @@ def process_video(
     model = load_model(model_path, config)
     created = not Path(out_dir).exists()
     if rrd_path is not None:
-        own = [Path(out_dir) / name for name in RESULT_FILES if name != "run.rrd"]
+        own = [Path(out_dir) / name for name in run_writes(write_mcap=True)]
         if any(Path(rrd_path).absolute() == p.absolute() for p in own):
             raise BoxIntentError(f"--rrd {rrd_path}: is one of the run's own outputs; name it e.g. run.rrd")
         prepare_out_file(rrd_path, force=force, inputs=(Path(video), truth_path, model_path, config_path), flag="--rrd")

@@ -86,7 +86,7 @@ def read_hand_labels(path: Path) -> list[HandPush]:
                 )
             out = []
             for line, row in enumerate(reader, start=2):
-                has_x, has_y = (row.get(k) not in (None, "") for k in ("x_end_m", "y_end_m"))
+                has_x, has_y = (row.get(k) not in (None, "") for k in HAND_LABEL_COLUMNS[1:])
                 if has_x != has_y:
                     raise InputError(f"{path}: line {line}: give both x_end_m and y_end_m or neither")
                 not_numbers = InputError(f"{path}: line {line}: t_end_s/x_end_m/y_end_m must be finite numbers")

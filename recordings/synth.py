@@ -8,11 +8,11 @@ simulated at the video's fps, so video frame k is truth index k.
 from __future__ import annotations
 
 import dataclasses
-import os
 import sys
 from pathlib import Path
 
 from pipeline.errors import BoxIntentError, ConfigError
+from pipeline.outputs import written_whole
 from recordings.simulator import box_counts, check_scene_args, simulate_scene, trial_seed
 from recordings.truth import SceneTruth, save_truth
 
@@ -82,17 +82,12 @@ def _render(truth: SceneTruth, video_path: Path, *, size: tuple[int, int], fps: 
     except ImportError as exc:
         raise BoxIntentError(f"video rendering is unavailable ({exc}); use --no-video") from None
     name = video_path.name
-    # Through a symbolic link to the file the link names, which a rename would replace.
-    target = video_path.resolve() if video_path.is_symlink() else video_path
-    partial = target.with_name(f".{target.stem}.partial{target.suffix}")
-    try:
-        info = write_video(truth, partial, size=(int(size[0]), int(size[1])), fps=float(fps), params=None,
-                           seed=seed, progress=progress, label=name)
-        os.replace(partial, target)
-    except BoxIntentError as exc:
-        raise BoxIntentError(str(exc).replace(str(partial), str(video_path))) from None  # the user's name for it
-    finally:
-        partial.unlink(missing_ok=True)
+    with written_whole(video_path) as partial:
+        try:
+            info = write_video(truth, partial, size=(int(size[0]), int(size[1])), fps=float(fps), params=None,
+                               seed=seed, progress=progress, label=name)
+        except BoxIntentError as exc:
+            raise BoxIntentError(str(exc).replace(str(partial), str(video_path))) from None  # the user's name
     truth.video = dataclasses.replace(info, file=name)
 
 

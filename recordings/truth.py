@@ -24,13 +24,13 @@ small). Per-frame arrays are stored column-wise; positions are metres in the wor
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from pipeline.errors import InputError
+from pipeline.outputs import written_whole
 from pipeline.records import COLORS, LABELS
 
 FORMAT = "boxintent-truth"
@@ -158,14 +158,8 @@ def save_truth(truth: SceneTruth, path: Path) -> None:
     """Write `truth` as JSON; same truth, same bytes. Written beside `path` and renamed into place, so
     that a failed write (a full disk) leaves no cut-off truth behind."""
     text = json.dumps(truth.to_json_dict(), separators=(",", ":"), sort_keys=True)
-    path = Path(path)
-    path = path.resolve() if path.is_symlink() else path
-    partial = path.with_name(f".{path.name}.partial")
-    try:
+    with written_whole(Path(path)) as partial:
         partial.write_text(text + "\n")
-        os.replace(partial, path)
-    finally:
-        partial.unlink(missing_ok=True)
 
 
 def load_truth(path: Path) -> SceneTruth:
