@@ -13,6 +13,11 @@ from pipeline.errors import BoxIntentError, InputError
 RESULT_FILES = ("tracks.csv", "pushes.csv", "timeline.csv", "run.mcap", "timeline.png", "run.rrd")
 
 
+def _same_file(src: Path | None, target: Path) -> bool:
+    """True when both exist and are one file (links and different spellings included)."""
+    return src is not None and Path(src).exists() and target.exists() and os.path.samefile(src, target)
+
+
 def run_writes(*, write_mcap: bool) -> tuple[str, ...]:
     """The RESULT_FILES a `process` or `replay` run writes into its folder itself (run.rrd goes
     where --rrd says and is checked there)."""
@@ -40,7 +45,7 @@ def prepare_out_dir(
     for name in files if writes is None else writes:
         target = out_dir / name
         for src in inputs:
-            if src is not None and target.exists() and Path(src).exists() and os.path.samefile(src, target):
+            if _same_file(src, target):
                 raise InputError(f"--out {out_dir}: its {name} would overwrite the input {src}; choose another folder")
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -68,7 +73,7 @@ def prepare_out_file(path: Path, *, force: bool, inputs: tuple[Path, ...] = (), 
     if path.is_dir():
         raise InputError(f"{name}: is a directory, not a file")
     for src in inputs:
-        if src is not None and Path(src).exists() and path.exists() and os.path.samefile(src, path):
+        if _same_file(src, path):
             raise InputError(f"{name}: would overwrite the input {src}")
     if path.exists() and not force:
         raise BoxIntentError(f"{name}: exists; pass --force to overwrite it")
