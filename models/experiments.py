@@ -402,9 +402,18 @@ def run_study(
     ]
     # Longest first (more features, more windows) keeps both workers busy to the end.
     order = sorted(range(len(tasks)), key=lambda i: -_task_cost(tasks[i], trial_feats))
-    fold_out = ordered_map(
-        _run_fold_star, [(tasks[i], trial_feats) for i in order], jobs, desc="folds", progress=progress
-    )
+    # Ctrl-C keeps the folds already run: the report covers them and says how many there were.
+    fold_out: list = []
+    interrupted = False
+    try:
+        ordered_map(
+            _run_fold_star, [(tasks[i], trial_feats) for i in order], jobs, desc="folds", progress=progress,
+            done=fold_out,
+        )
+    except KeyboardInterrupt:
+        if not fold_out:
+            raise
+        interrupted = True
     cells = [c for group in fold_out for c in group]
     t_sweep = time.perf_counter() - t0 - t_features
 
@@ -437,6 +446,7 @@ def run_study(
         },
         "human_reference": dict(HUMAN_REFERENCE),
         "video": None,
+        "interrupted": {"fold_tasks_done": len(fold_out), "fold_tasks": len(tasks)} if interrupted else None,
         "runtime_s": {},
     }
     if best is not None:
@@ -450,24 +460,14 @@ def run_study(
         if b is not None:
             results["best_by_method"][m] = b
 
-    twins = None
-    if video_sequences is None and video_dirs:
-        from recordings.truth import load_truth
-
-        video_sequences = sequences_from_videos(video_dirs, config, progress=progress)
-        twins = [
-            trial_features_from_truth(load_truth(Path(d) / "truth.json"), config, name=Path(d).name) for d in video_dirs
-        ]
-    if video_sequences and best is not None:
-        results["video"] = video_comparison(
-            trial_feats,
-            video_sequences,
-            best["feature_set"],
-            best["w_s"],
-            l2=l2,
-            max_iter=max_iter,
-            position_twins=twins,
-        )
+    if not interrupted:
+        try:
+            results["video"] = _video_part(
+                trial_feats, best, video_sequences, video_dirs, config, l2=l2, max_iter=max_iter, progress=progress
+            )
+        except KeyboardInterrupt:
+            interrupted = True
+            results["interrupted"] = {"fold_tasks_done": len(fold_out), "fold_tasks": len(tasks), "video": False}
 
     results["runtime_s"] = {
         "features": round(t_features, 2),
@@ -486,7 +486,46 @@ def run_study(
     (out_dir / "report.md").write_text(format_report(results, figures))
     if progress:
         print(_summary_line(results), file=sys.stderr)
+    if interrupted:
+        print(f"evaluate: {_interrupted_text(results['interrupted'])}; written to {out_dir}", file=sys.stderr)
+        raise KeyboardInterrupt
     return StudyResult(out_dir=out_dir, results=results, trials=trial_feats, cells=cells)
+
+
+def _interrupted_text(stop: dict) -> str:
+    if stop.get("video") is False:
+        return "stopped during the through-video comparison, after the whole sweep; the report has no video part"
+    return (
+        f"stopped after {stop['fold_tasks_done']} of {stop['fold_tasks']} fold tasks (a fold of one feature set "
+        "at every w); each row averages the folds it has, and a best is chosen among complete rows only"
+    )
+
+
+def _video_part(
+    trial_feats: Sequence[TrialFeatures],
+    best: dict | None,
+    video_sequences: list[TrialFeatures] | None,
+    video_dirs: Sequence[Path] | None,
+    config: PipelineConfig,
+    *,
+    l2: float,
+    max_iter: int,
+    progress: bool,
+) -> dict | None:
+    """`run_study`'s through-video comparison at the best setting, None without videos or a best."""
+    twins = None
+    if video_sequences is None and video_dirs:
+        from recordings.truth import load_truth
+
+        video_sequences = sequences_from_videos(video_dirs, config, progress=progress)
+        twins = [
+            trial_features_from_truth(load_truth(Path(d) / "truth.json"), config, name=Path(d).name) for d in video_dirs
+        ]
+    if not video_sequences or best is None:
+        return None
+    return video_comparison(
+        trial_feats, video_sequences, best["feature_set"], best["w_s"], l2=l2, max_iter=max_iter, position_twins=twins
+    )
 
 
 def _cpu_s() -> float:
@@ -716,6 +755,8 @@ def format_report(results: dict, figures: Sequence[str] = ()) -> str:
         "without D does not depend on w and is run once, at the smallest w (`=`: same as there).",
         "",
     ]
+    if results.get("interrupted"):
+        lines += [f"**Interrupted**: {_interrupted_text(results['interrupted'])}.", ""]
     best = results["best"]
     ev = results["earliest_evidence"]
     human = results["human_reference"]

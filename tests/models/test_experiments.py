@@ -217,6 +217,42 @@ def test_study_rejects_bad_arguments(tmp_path, tiny_truths):
         run_study(tmp_path, truths=tiny_truths[:1], progress=False)
 
 
+
+def test_an_interrupted_study_reports_the_folds_it_ran(tiny_truths, tmp_path, monkeypatch):
+    real = experiments._run_fold_star
+    calls = []
+
+    def stop_at_the_fourth(args):
+        calls.append(args[0])
+        if len(calls) == 4:
+            raise KeyboardInterrupt
+        return real(args)
+
+    monkeypatch.setattr(experiments, "_run_fold_star", stop_at_the_fourth)
+    with pytest.raises(KeyboardInterrupt):
+        run_study(tmp_path, truths=tiny_truths, windows_s=(0, 2), feature_sets=("S+D", "D"), jobs=1,
+                  progress=False, max_iter=40)
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert results["interrupted"] == {"fold_tasks_done": 3, "fold_tasks": 6}
+    # The three tasks run are kept: the set whose three folds all ran is complete, the other is not.
+    done = calls[:3]
+    by_set = {fs: sum(t.feature_set == fs for t in done) for fs in ("S+D", "D")}
+    for row in results["rows"]:
+        assert row["folds"] == by_set[row["feature_set"]]
+        assert row["complete"] == (by_set[row["feature_set"]] == 3)
+    report = (tmp_path / "report.md").read_text()
+    assert "**Interrupted**: stopped after 3 of 6 fold tasks" in report
+
+
+def test_a_study_stopped_before_any_fold_writes_nothing(tiny_truths, tmp_path, monkeypatch):
+    def stop(args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(experiments, "_run_fold_star", stop)
+    with pytest.raises(KeyboardInterrupt):
+        run_study(tmp_path, truths=tiny_truths, windows_s=(2,), feature_sets=("S+D",), jobs=1, progress=False)
+    assert not (tmp_path / "results.json").exists() and not (tmp_path / "report.md").exists()
+
 # --- through perception -----------------------------------------------------------------------------------
 
 
