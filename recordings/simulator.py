@@ -125,13 +125,15 @@ def box_counts(boxes_per_color: int | tuple[int, int, int]) -> tuple[int, int, i
     """Normalise and check the per-colour box counts (R, G, B), each in 2..5."""
     if isinstance(boxes_per_color, bool):
         raise ConfigError(f"boxes_per_color must be an integer or three integers, got {boxes_per_color!r}")
+    lo, hi = BOXES_PER_COLOR_RANGE
     if isinstance(boxes_per_color, int | np.integer):
+        if not lo <= boxes_per_color <= hi:
+            raise ConfigError(f"boxes_per_color: the count of each colour must be in {lo}..{hi}, got {boxes_per_color}")
         counts = (int(boxes_per_color),) * 3
     else:
         counts = tuple(int(c) for c in boxes_per_color)
         if len(counts) != 3:
             raise ConfigError(f"boxes_per_color needs one count or three (R,G,B), got {boxes_per_color!r}")
-    lo, hi = BOXES_PER_COLOR_RANGE
     for color, c in zip(COLORS, counts, strict=True):
         if not lo <= c <= hi:
             raise ConfigError(f"boxes_per_color: {color} count must be in {lo}..{hi}, got {c}")

@@ -272,19 +272,27 @@ def _write_scores_csv(rows: list[TrackingScores], path: Path) -> None:
 
 
 def format_scores(rows: list[TrackingScores]) -> str:
+    """The scores as a table, a row per scene named as in the CSV (the folder as given), then the
+    mean over scenes and the total of frames."""
     head = (f"{'scene':<28} {'frames':>6} {'MOTA':>6} {'IDF1':>6} {'IDsw':>5} {'err_r':>6} {'pushP':>6} "
             f"{'pushR':>6} {'pushF1':>6}")
     lines = [head]
     for r in rows:
         lines.append(
-            f"{Path(r.scene).name[:28]:<28} {r.frames:6d} {r.mota:6.3f} {r.idf1:6.3f} {r.id_switches:5d} "
+            f"{_scene_label(r.scene):<28} {r.frames:6d} {r.mota:6.3f} {r.idf1:6.3f} {r.id_switches:5d} "
             f"{r.mean_pos_err_r:6.3f} {r.push_precision:6.3f} {r.push_recall:6.3f} {r.push_f1:6.3f}"
         )
     if len(rows) > 1:
         lines.append(
-            f"{'mean':<28} {sum(r.frames for r in rows):6d} {np.mean([r.mota for r in rows]):6.3f} "
+            f"{'mean':<28} {'':>6} {np.mean([r.mota for r in rows]):6.3f} "
             f"{np.mean([r.idf1 for r in rows]):6.3f} {np.mean([r.id_switches for r in rows]):5.2f} "
             f"{np.mean([r.mean_pos_err_r for r in rows]):6.3f} {np.mean([r.push_precision for r in rows]):6.3f} "
             f"{np.mean([r.push_recall for r in rows]):6.3f} {np.mean([r.push_f1 for r in rows]):6.3f}"
         )
+        lines.append(f"{len(rows)} scenes, {sum(r.frames for r in rows)} frames")
     return "\n".join(lines)
+
+
+def _scene_label(scene: str, width: int = 28) -> str:
+    """The scene as given, its end kept when it is too long (folders often differ only there)."""
+    return scene if len(scene) <= width else "…" + scene[-(width - 1):]

@@ -274,6 +274,11 @@ def test_parse_boxes_per_color():
     for bad in ("x", "3,2", "1", "3,2,6"):
         with pytest.raises(ConfigError):
             parse_boxes_per_color(bad)
+    # The message names what was wrong: one count for every colour, or the colour whose count is out.
+    with pytest.raises(ConfigError, match=r"count of each colour must be in 2\.\.5, got 99"):
+        parse_boxes_per_color("99")
+    with pytest.raises(ConfigError, match=r"green count must be in 2\.\.5, got 6"):
+        parse_boxes_per_color("3,6,2")
 
 
 def test_synth_scene_writes_truth_and_refuses_to_overwrite(tmp_path, capsys):

@@ -111,3 +111,22 @@ def test_a_truth_of_another_video_is_warned_about_before_it_is_scored(short_scen
     save_truth(simulate_scene(seed=77, goals=2, rate_hz=15.0), scene / "truth.json")  # a longer scene
     with pytest.warns(UserWarning, match="another video's truth"):
         perceive_scene(scene, config=PipelineConfig.defaults())
+
+
+def test_the_table_names_scenes_as_the_csv_does_and_totals_the_frames():
+    from dataclasses import replace
+
+    from tracking.evaluation import format_scores
+
+    gt = np.zeros((40, 2, 2))
+    gt[:, 1, 0] = 1.0
+    one = score_tracks(truth_with(gt, []), _tracks(gt, [3, 4]), [], scene="runs/a/scene")
+    rows = [one, replace(one, scene="runs/b/scene", frames=60)]
+    lines = format_scores(rows).splitlines()
+    # Two folders of the same name stay apart; the mean row averages, the frames are totalled.
+    assert lines[1].split()[:2] == ["runs/a/scene", "40"] and lines[2].split()[:2] == ["runs/b/scene", "60"]
+    assert lines[3].split()[0] == "mean" and lines[3].split()[1] == f"{one.mota:.3f}"
+    assert lines[4] == "2 scenes, 100 frames"
+    long = replace(one, scene="/some/long/path/to/the/recordings/scene_0042")
+    label = format_scores([long]).splitlines()[1].split()[0]
+    assert len(label) == 28 and label == "…" + long.scene[-27:]
