@@ -232,7 +232,7 @@ def cmd_view(args: argparse.Namespace) -> int:
 
 
 def cmd_mcap_repair(args: argparse.Namespace) -> int:
-    from pipeline.mcap_log import checked_log_path, repair_log
+    from pipeline.mcap_read import checked_log_path, repair_log
     from pipeline.outputs import prepare_out_file
 
     checked_log_path(args.src)

@@ -48,7 +48,8 @@ KEYS_LOGGED_SINCE: dict[str, dict[str, object]] = {
 def logged_run(log_path: Path) -> tuple[dict, dict, object]:
     """(pipeline config dict, run info, arena calibration) recorded in a log; keys the log predates
     are filled with the values it was made with (`KEYS_LOGGED_SINCE`)."""
-    from pipeline.mcap_log import TOPIC_ARENA, TOPIC_CONFIG, read_log
+    from pipeline.mcap_format import TOPIC_ARENA, TOPIC_CONFIG
+    from pipeline.mcap_read import read_log
 
     config = run = arena = None
     for msg in read_log(log_path, topics=[TOPIC_CONFIG, TOPIC_ARENA], require=[TOPIC_ARENA]):
@@ -89,7 +90,8 @@ def replay_log(
     config_path: Path | None = None,
 ) -> RunSummary:
     """`config_path`: the file `config` came from, which the outputs must not overwrite."""
-    from pipeline.mcap_log import TOPIC_DETECTIONS, TOPIC_FEATURES, TOPIC_PUSHES, TOPIC_TRACKS, read_log
+    from pipeline.mcap_format import TOPIC_DETECTIONS, TOPIC_FEATURES, TOPIC_PUSHES, TOPIC_TRACKS
+    from pipeline.mcap_read import read_log
 
     if start not in STARTS:
         raise InputError(f"--from must be one of {STARTS}, got {start!r}")
@@ -215,7 +217,7 @@ def _refuse_overwriting_source(log_path: Path, out_dir: Path, *, write_mcap: boo
 
 def _copy_step(stages: DownstreamStages, msg) -> StepOutput:
     """--from features: decode logged observations; pass logged tracks and pushes through."""
-    from pipeline.mcap_log import TOPIC_FEATURES, TOPIC_PUSHES
+    from pipeline.mcap_format import TOPIC_FEATURES, TOPIC_PUSHES
 
     if msg.topic == TOPIC_FEATURES:
         out = StepOutput(frame=-1, t_ns=msg.t_ns, observations=[msg.value.observation])

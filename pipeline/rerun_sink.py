@@ -371,7 +371,7 @@ def replay_log_to_rerun(
     rerun's own MCAP loader shows the images and text logs but not the annotations or the
     project's records, hence this replay. Intent estimates are sent column-wise at the end.
     """
-    from pipeline.mcap_log import (
+    from pipeline.mcap_format import (
         TOPIC_ACTIVE,
         TOPIC_ARENA,
         TOPIC_DETECTIONS,
@@ -379,8 +379,8 @@ def replay_log_to_rerun(
         TOPIC_INTENT,
         TOPIC_PUSHES,
         TOPIC_TRACKS,
-        read_log,
     )
+    from pipeline.mcap_read import read_log
 
     messages = iter(read_log(mcap_path))  # raises InputError before a viewer or file is opened
     first = next(messages, None)

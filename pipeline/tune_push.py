@@ -108,7 +108,8 @@ def read_hand_labels(path: Path) -> list[HandPush]:
 
 
 def load_scene(log_path: Path, truth_path: Path) -> tuple[TuneScene, dict]:
-    from pipeline.mcap_log import TOPIC_TRACKS, read_log
+    from pipeline.mcap_format import TOPIC_TRACKS
+    from pipeline.mcap_read import read_log
     from pipeline.replay import logged_box_side_m, logged_run
     from recordings.truth import load_truth
     from tracking.evaluation import track_to_box_map

@@ -68,7 +68,7 @@ def _best(repeat: int, job) -> tuple[float, float]:
 
 
 def _same_outputs(a: Path, b: Path) -> bool:
-    from pipeline.mcap_log import read_log
+    from pipeline.mcap_read import read_log
 
     if any((a / f).read_bytes() != (b / f).read_bytes() for f in CSV_FILES):
         return False

@@ -701,13 +701,13 @@ def test_a_write_error_naming_no_file_names_the_commands_output(tmp_path, monkey
     names the output the command was writing instead of printing a bare 'No space left'."""
     import errno
 
-    import pipeline.mcap_log
+    import pipeline.mcap_read
     from pipeline.cli import main
 
     def full_disk(src, dst):
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
 
-    monkeypatch.setattr(pipeline.mcap_log, "repair_log", full_disk)
+    monkeypatch.setattr(pipeline.mcap_read, "repair_log", full_disk)
     src = tmp_path / "run.mcap"
     src.write_bytes(b"\x89MCAP0\r\n")
     dst = tmp_path / "fixed.mcap"

@@ -25,7 +25,7 @@ import pytest
 from mcap.reader import make_reader
 
 from pipeline import cli
-from pipeline.mcap_log import TruncatedLogWarning, read_log
+from pipeline.mcap_read import TruncatedLogWarning, read_log
 from tests.conftest import REPO, assert_user_error, run_cli
 
 FPS = 10.0

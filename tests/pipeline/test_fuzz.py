@@ -215,7 +215,7 @@ def test_load_truth_mutated_fields(short_scene, scratch, key, value):
 
 
 def _read_everything(path: Path) -> int:
-    from pipeline.mcap_log import read_log
+    from pipeline.mcap_read import read_log
 
     return sum(1 for _ in read_log(path))
 

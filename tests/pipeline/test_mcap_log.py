@@ -22,7 +22,7 @@ from google.protobuf.descriptor_pb2 import FileDescriptorSet
 from mcap.reader import make_reader
 
 from pipeline.errors import ConfigError, InputError
-from pipeline.mcap_log import (
+from pipeline.mcap_format import (
     LOG_FORMAT_VERSION,
     TOPIC_ACTIVE,
     TOPIC_ANNOTATIONS,
@@ -36,7 +36,9 @@ from pipeline.mcap_log import (
     TOPIC_PUSHES,
     TOPIC_TRACKS,
     TOPIC_WORLD,
-    McapLogger,
+)
+from pipeline.mcap_log import McapLogger
+from pipeline.mcap_read import (
     TruncatedLogWarning,
     log_info,
     read_log,

@@ -10,14 +10,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from pipeline.errors import ConfigError
-from pipeline.mcap_log import (
+from pipeline.mcap_format import (
     TOPIC_ANNOTATIONS,
     TOPIC_DETECTIONS,
     TOPIC_TRACKS,
     TOPIC_WORLD,
-    McapLogger,
-    read_log,
 )
+from pipeline.mcap_log import McapLogger
+from pipeline.mcap_read import read_log
 from pipeline.records import ArenaCalibration, Detection, Track
 
 ARENA = ArenaCalibration(cx_px=320.0, cy_px=240.0, r_px=200.0, radius_m=1.5)

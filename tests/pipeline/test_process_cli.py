@@ -159,7 +159,8 @@ def test_replay_reproduces_the_run_byte_for_byte(name, replayed, processed_short
 def test_replay_writes_a_finished_log_naming_its_source(replayed, processed_short_scene):
     from mcap.reader import make_reader
 
-    from pipeline.mcap_log import TOPIC_CONFIG, read_log
+    from pipeline.mcap_format import TOPIC_CONFIG
+    from pipeline.mcap_read import read_log
 
     with open(replayed / "run.mcap", "rb") as fh:
         assert make_reader(fh).get_summary() is not None
@@ -189,7 +190,7 @@ def test_replay_with_a_changed_config_changes_the_outputs(processed_short_scene,
 
 
 def _frames_on(run: Path, topic: str) -> list[int]:
-    from pipeline.mcap_log import read_log
+    from pipeline.mcap_read import read_log
 
     return sorted({m.frame for m in read_log(run / "run.mcap", topics=[topic])})
 
@@ -201,7 +202,7 @@ def _frames_on(run: Path, topic: str) -> list[int]:
 def test_views_are_drawn_on_the_logged_images_or_at_their_own_rate(
     flags, images_every, views_every, short_scene, tmp_path
 ):
-    from pipeline.mcap_log import TOPIC_ANNOTATIONS, TOPIC_IMAGE, TOPIC_TRACKS
+    from pipeline.mcap_format import TOPIC_ANNOTATIONS, TOPIC_IMAGE, TOPIC_TRACKS
 
     out = tmp_path / "run"
     result = run_cli("process", str(short_scene / "scene.mp4"), "--out", str(out), "--quiet", "--max-frames", "40",

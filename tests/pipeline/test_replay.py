@@ -8,15 +8,15 @@ import pytest
 from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 
-from pipeline.mcap_log import (
+from pipeline.mcap_format import (
     TOPIC_ACTIVE,
     TOPIC_ANNOTATIONS,
     TOPIC_DETECTIONS,
     TOPIC_PUSHES,
     TOPIC_TRACKS,
     TOPIC_WORLD,
-    read_log,
 )
+from pipeline.mcap_read import read_log
 from pipeline.replay import replay_log
 
 
@@ -169,7 +169,7 @@ def test_a_section_the_replay_does_not_rerun_keeps_the_logs_settings(
     import warnings
 
     from pipeline.config import config_from_dict
-    from pipeline.mcap_log import TOPIC_CONFIG
+    from pipeline.mcap_format import TOPIC_CONFIG
 
     logged = next(read_log(processed_short_scene / "run.mcap", topics=[TOPIC_CONFIG])).value["config"]
     original = config_from_dict(logged["pipeline"])

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from pipeline.csv_sinks import TRACKS_HEADER, TracksCsv
-from pipeline.mcap_log import TOPIC_CONFIG, read_log
+from pipeline.mcap_format import TOPIC_CONFIG
+from pipeline.mcap_read import read_log
 from pipeline.records import ArenaCalibration, Track
 from pipeline.sinks import RunSinks, views_every_for
 
