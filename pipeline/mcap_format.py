@@ -79,7 +79,7 @@ def _obj(props: dict[str, Any], title: str) -> dict[str, Any]:
     return {"type": "object", "title": title, "properties": props, "required": list(props)}
 
 
-def _json_schemas() -> dict[str, tuple[str, dict[str, Any]]]:
+def json_schemas() -> dict[str, tuple[str, dict[str, Any]]]:
     """topic -> (schema name, JSON schema) of the project's record channels."""
     num, integer, string = {"type": "number"}, {"type": "integer"}, {"type": "string"}
     detection = _obj(
@@ -167,7 +167,8 @@ def _json_schemas() -> dict[str, tuple[str, dict[str, Any]]]:
     }
 
 
-def _proto_topics() -> dict[str, type[ProtoMessage]]:
+def proto_topics() -> dict[str, type[ProtoMessage]]:
+    """topic -> Foxglove protobuf message class of the view channels."""
     return {
         TOPIC_IMAGE: CompressedImage,
         TOPIC_ANNOTATIONS: ImageAnnotations,
@@ -193,21 +194,24 @@ def file_descriptor_set(descriptor: Descriptor) -> bytes:
     return fds.SerializeToString()
 
 
-def _default_compression() -> str:
+def default_compression() -> str:
+    """The chunk compression to write: zstd, else lz4, whichever module is installed, else none."""
     for name, module in (("zstd", "zstandard"), ("lz4", "lz4")):
         if importlib.util.find_spec(module) is not None:
             return name
     return "none"
 
 
-def _tool_version() -> str:
+def package_version() -> str:
+    """boxintent's installed version, recorded in each log ("unknown" when run from a plain checkout)."""
     try:
         return version("boxintent")
     except PackageNotFoundError:
         return "unknown"
 
 
-def _color(name: str, alpha: float = 1.0) -> Color:
+def proto_color(name: str, alpha: float = 1.0) -> Color:
+    """Foxglove Color of a box colour name (grey when unknown), alpha 0-1."""
     r, g, b, _ = _RGBA.get(name, _GREY)
     return Color(r=r, g=g, b=b, a=alpha)
 
@@ -263,7 +267,7 @@ def _xyz(x: float, y: float, z: float) -> bytes:
     return _VECTOR3.pack(0x09, x, 0x11, y, 0x19, z)
 
 
-class _ViewWire:
+class ViewWire:
     """Serialised Foxglove view messages; constant parts cached per colour, per frame parts per frame.
 
     Each method returns the bytes of one field of its parent message (`ImageAnnotations.points`,
@@ -342,7 +346,7 @@ class _ViewWire:
         cube = parts.get(("cube", color, visible))
         if cube is None:
             upright = self._constant(("upright",), lambda: _field(2, Quaternion(w=1.0).SerializeToString()))
-            rgba = _field(3, _color(color, 1.0 if visible else 0.35).SerializeToString())
+            rgba = _field(3, proto_color(color, 1.0 if visible else 0.35).SerializeToString())
             tail = upright + _field(2, _xyz(side, side, side)) + rgba  # pose.orientation, size, color
             pose_len = len(_head(1, _VECTOR3.size)) + _VECTOR3.size + len(upright)
             cube_len = len(_head(1, pose_len)) + pose_len + len(tail) - len(upright)
@@ -368,15 +372,15 @@ class _ViewWire:
 
 
 def _points_const(kind: int, thickness: float, color: str) -> bytes:
-    return PointsAnnotation(type=kind, thickness=thickness, outline_color=_color(color)).SerializeToString()
+    return PointsAnnotation(type=kind, thickness=thickness, outline_color=proto_color(color)).SerializeToString()
 
 
 def _text_annotation_const(color: str) -> bytes:
-    msg = TextAnnotation(font_size=14.0, text_color=_color(color))
+    msg = TextAnnotation(font_size=14.0, text_color=proto_color(color))
     msg.background_color.a = 0.6
     return msg.SerializeToString()
 
 
 def _scene_text_const() -> bytes:
-    msg = TextPrimitive(billboard=True, font_size=14.0, scale_invariant=True, color=_color("", 1.0))
+    msg = TextPrimitive(billboard=True, font_size=14.0, scale_invariant=True, color=proto_color("", 1.0))
     return msg.SerializeToString()

@@ -45,13 +45,13 @@ from pipeline.mcap_format import (
     TOPIC_PUSHES,
     TOPIC_TRACKS,
     TOPIC_WORLD,
-    _color,
-    _default_compression,
-    _json_schemas,
-    _proto_topics,
-    _tool_version,
-    _ViewWire,
+    ViewWire,
+    default_compression,
     file_descriptor_set,
+    json_schemas,
+    package_version,
+    proto_color,
+    proto_topics,
 )
 from pipeline.records import (
     LABELS,
@@ -137,7 +137,7 @@ class McapLogger:
         views_every_frames: int = 1,
         arena: ArenaCalibration | None = None,
     ) -> None:
-        compression = _default_compression() if compression is None else compression
+        compression = default_compression() if compression is None else compression
         if compression not in COMPRESSIONS:
             raise ConfigError(f"mcap compression must be one of {', '.join(COMPRESSIONS)}, got {compression!r}")
         module = {"zstd": "zstandard", "lz4": "lz4"}.get(compression)
@@ -166,7 +166,7 @@ class McapLogger:
         self._chunk_frames = 0
         # Serialised ImageAnnotations fields of the frame at `_ann_t_ns`, written when time moves on.
         self._ann: list[bytes] | None = None
-        self._wire = _ViewWire()
+        self._wire = ViewWire()
         self._ann_t_ns = 0
         self._ann_frame = 0
         # Detection squares of a drawn frame wait for that frame's tracks, so that one message holds
@@ -190,11 +190,11 @@ class McapLogger:
             raise InputError(f"cannot write MCAP log {self.path}: {exc.strerror}") from None
         kind = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
         self._writer = Writer(self._file, chunk_size=self.chunk_size, compression=kind[self.compression])
-        self._writer.start(profile="", library=f"boxintent {_tool_version()}")
-        for topic, (name, schema) in _json_schemas().items():
+        self._writer.start(profile="", library=f"boxintent {package_version()}")
+        for topic, (name, schema) in json_schemas().items():
             sid = self._writer.register_schema(name, "jsonschema", json.dumps(schema).encode())
             self._channels[topic] = self._writer.register_channel(topic, "json", sid)
-        for topic, cls in _proto_topics().items():
+        for topic, cls in proto_topics().items():
             sid = self._writer.register_schema(
                 cls.DESCRIPTOR.full_name, "protobuf", file_descriptor_set(cls.DESCRIPTOR)
             )
@@ -298,7 +298,7 @@ class McapLogger:
             {
                 "log_format_version": LOG_FORMAT_VERSION,
                 "tool": "boxintent",
-                "tool_version": _tool_version(),
+                "tool_version": package_version(),
                 "model": model,
                 "config": dict(config),
             },
@@ -316,7 +316,7 @@ class McapLogger:
         update = SceneUpdate()
         entity = update.entities.add(frame_id="world", id="arena")
         entity.timestamp.FromNanoseconds(t_ns)
-        line = entity.lines.add(type=LinePrimitive.LINE_LOOP, thickness=0.02, color=_color("", 1.0))
+        line = entity.lines.add(type=LinePrimitive.LINE_LOOP, thickness=0.02, color=proto_color("", 1.0))
         line.pose.orientation.w = 1.0
         for a in np.linspace(0.0, 2.0 * math.pi, _ARENA_SEGMENTS, endpoint=False):
             line.points.add(x=arena.radius_m * math.cos(a), y=arena.radius_m * math.sin(a), z=0.0)

@@ -43,9 +43,9 @@ from pipeline.mcap_format import (
     TOPIC_PUSHES,
     TOPIC_TRACKS,
     TOPIC_WORLD,
-    _default_compression,
-    _proto_topics,
-    _tool_version,
+    default_compression,
+    package_version,
+    proto_topics,
 )
 from pipeline.records import (
     ActivePush,
@@ -94,7 +94,7 @@ class _Decoders(DecoderFactory):
     """JSON messages -> Python objects; Foxglove protobuf messages -> their generated classes."""
 
     def __init__(self) -> None:
-        self._proto = {cls.DESCRIPTOR.full_name: cls for cls in _proto_topics().values()}
+        self._proto = {cls.DESCRIPTOR.full_name: cls for cls in proto_topics().values()}
 
     def decoder_for(self, message_encoding: str, schema: Schema | None) -> Any:
         if message_encoding == "json":
@@ -513,8 +513,8 @@ def repair_log(src: str | Path, dst: str | Path) -> int:
     compression = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
     count = 0
     with open(tmp, "wb") as f:
-        writer = Writer(f, compression=compression[_default_compression()])
-        writer.start(profile="", library=f"boxintent {_tool_version()} (repaired)")
+        writer = Writer(f, compression=compression[default_compression()])
+        writer.start(profile="", library=f"boxintent {package_version()} (repaired)")
         schema_ids: dict[int, int] = {}
         channel_ids: dict[int, int] = {}
         for record in _Scan(p).records():
