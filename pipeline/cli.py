@@ -339,7 +339,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--max-frames", type=_count, default=None, help="stop after this many frames")
     p.add_argument("--force", action="store_true", help="overwrite results of an earlier run in --out (and --rrd)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--quiet", action="store_true", help="no progress bar, no line on the arena and box size found")
     p.set_defaults(func=cmd_process)
 
     p = sub.add_parser("replay", help="re-run downstream stages from an MCAP log, without the video")

@@ -25,7 +25,7 @@ from pipeline.errors import BoxIntentError
 from pipeline.model_io import load_model, model_identity
 from pipeline.outputs import prepare_out_dir, prepare_out_file, run_writes
 from pipeline.records import NS_PER_S, ArenaCalibration, IntentEstimate
-from pipeline.report import format_segments, label_segments, plot_timeline
+from pipeline.report import format_box_counts, format_scene, format_segments, label_segments, plot_timeline
 from pipeline.sinks import RunSinks, views_every_for
 from pipeline.video import VideoFrameSizeChanged, probe_video, read_frames
 
@@ -43,6 +43,7 @@ class RunSummary:
     interrupted: bool = False
     stopped_early: str = ""
     arena: ArenaCalibration | None = None
+    box_counts: dict[str, int] | None = None  # boxes per colour the tracker followed (None: it did not run)
 
     def add(self, step: StepOutput) -> None:
         self.estimates += step.estimates
@@ -191,6 +192,8 @@ def process_video(
         if created and not any(out_dir.iterdir()):
             out_dir.rmdir()
         raise
+    if progress:
+        print(format_scene(arena, given=arena_px is not None, box_side_m=box_side_m), file=sys.stderr)
     stages = DownstreamStages(
         config, arena_radius_m=arena_radius_m, model=model, m_per_px=arena.m_per_px, box_side_m=box_side_m
     )
@@ -260,10 +263,18 @@ def process_video(
             "outputs hold no tracks or pushes. Check the [detection] colour classes and --arena-px",
             stacklevel=2,
         )
+    summary.box_counts = box_counts_in_order(stages.tracker.counts_per_color, config)
     report_run(summary, out_dir, truth)
     if summary.stopped_early:
         raise BoxIntentError(summary.stopped_early + f"; outputs cover frames 0..{summary.frames - 1}")
     return summary
+
+
+def box_counts_in_order(counts: dict[str, int] | None, config: PipelineConfig) -> dict[str, int]:
+    """The tracker's boxes per colour ({} before it learned any), in the config's colour order."""
+    counts = counts or {}
+    order = [c.name for c in config.detection.colors]
+    return {name: counts[name] for name in [*order, *sorted(set(counts) - set(order))] if name in counts}
 
 
 def _progress(info, enabled: bool, max_frames: int | None):
@@ -323,6 +334,8 @@ def report_run(summary: RunSummary, out_dir: Path, truth) -> None:
     if truth is not None:
         truth_t, truth_y = truth.t_s, truth.labels()
     plot_timeline(estimates, out_dir / "timeline.png", truth_t_s=truth_t, truth_labels=truth_y)
+    if summary.box_counts is not None:
+        print(format_box_counts(summary.box_counts, summary.pushes))
     print(format_segments(label_segments(estimates)))
     if truth is not None:
         _print_truth_scores(estimates, truth)

@@ -24,7 +24,7 @@ from pipeline.downstream import DownstreamStages, StepOutput
 from pipeline.errors import ConfigError, InputError
 from pipeline.model_io import load_model, model_identity
 from pipeline.outputs import prepare_out_dir, run_writes
-from pipeline.process import RunSummary, deferred_sigint, report_run
+from pipeline.process import RunSummary, box_counts_in_order, deferred_sigint, report_run
 from pipeline.sinks import RunSinks
 
 STARTS = ("detections", "tracks", "features")
@@ -173,6 +173,8 @@ def replay_log(
                         summary.add(step)
             finally:
                 sinks.close()
+    if start == "detections":
+        summary.box_counts = box_counts_in_order(stages.tracker.counts_per_color, config)
     if not quiet:
         report_run(summary, out_dir, truth=None)
     else:

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.records import LABELS, NS_PER_S, IntentEstimate
+from pipeline.records import LABELS, NS_PER_S, ArenaCalibration, IntentEstimate
 
 
 @dataclass(frozen=True, slots=True)
@@ -30,6 +30,29 @@ def label_segments(estimates: list[IntentEstimate]) -> list[LabelSegment]:
             out.append(LabelSegment(label, estimates[start].t_ns / NS_PER_S, end_ns / NS_PER_S, conf))
             start = i
     return out
+
+
+def format_scene(arena: ArenaCalibration, *, given: bool, box_side_m: float | None) -> str:
+    """One line on what the run measured of the scene before its first frame, for the user to check
+    against the recording: the arena circle (found, or given with --arena-px) and the box side."""
+    source = "given by --arena-px" if given else "found in the first frames"
+    line = (
+        f"arena: floor edge centred at ({arena.cx_px:.0f}, {arena.cy_px:.0f}) px, radius {arena.r_px:.0f} px "
+        f"= {arena.radius_m:g} m ({arena.m_per_px * 1000:.1f} mm a pixel; {source})"
+    )
+    if box_side_m is None:
+        return line + "; box side not measured"
+    return line + f"; box side {box_side_m:.3f} m ({box_side_m / arena.m_per_px:.0f} px)"
+
+
+def format_box_counts(counts: dict[str, int] | None, pushes: int) -> str:
+    """The boxes the tracker followed, per colour, and the pushes found."""
+    pushed = f"{pushes} push{'' if pushes == 1 else 'es'}"
+    if not counts:
+        return f"boxes: none tracked; {pushed}"
+    total = sum(counts.values())
+    per_color = ", ".join(f"{n} {color}" for color, n in counts.items())
+    return f"boxes: {total} tracked ({per_color}); {pushed}"
 
 
 def format_segments(segments: list[LabelSegment]) -> str:

@@ -105,9 +105,15 @@ def test_timeline_png_written(processed_short_scene):
     assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 1000
 
 
-def test_segment_table_printed(second_run):
+def test_boxes_and_segment_table_printed(second_run, short_scene):
     out, result = second_run
-    lines = [ln.split() for ln in result.stdout.strip().splitlines()]
+    first, *table = result.stdout.strip().splitlines()
+    # The boxes followed, per colour (the scene has two of each), and the pushes written.
+    _, pushes = _rows(out / "pushes.csv")
+    truth = json.loads((short_scene / "truth.json").read_text())
+    assert len(truth["boxes"]) == 6
+    assert first == f"boxes: 6 tracked (2 red, 2 green, 2 blue); {len(pushes)} push{'' if len(pushes) == 1 else 'es'}"
+    lines = [ln.split() for ln in table]
     assert lines[0][:3] == ["start_s", "end_s", "label"]
     segments = lines[1:]
     assert segments and all(s[2] in LABELS for s in segments)
@@ -240,3 +246,17 @@ def test_each_drawn_frame_has_one_annotation_with_its_detections_and_track_ids(s
             ann = ImageAnnotations.FromString(message.data)
             assert len(ann.points) > 0 and len(ann.texts) > 0, message.log_time
     assert len(times) == 40 and len(set(times)) == 40
+
+
+def test_the_scene_line_reports_the_rendered_arena(short_scene, tmp_path):
+    import re
+
+    result = run_cli("process", str(short_scene / "scene.mp4"), "--out", str(tmp_path / "run"), "--max-frames", "20")
+    assert result.returncode == 0, result.stderr
+    line = next(ln for ln in result.stderr.splitlines() if ln.startswith("arena: "))
+    cx, cy, r, mm = map(float, re.match(
+        r"arena: floor edge centred at \((\d+), (\d+)\) px, radius (\d+) px = 1\.5 m \(([\d.]+) mm a pixel; "
+        r"found in the first frames\); box side [\d.]+ m \(\d+ px\)$", line).groups())
+    true_cx, true_cy, true_r = json.loads((short_scene / "truth.json").read_text())["video"]["arena_px"]
+    assert abs(cx - true_cx) <= 1.0 and abs(cy - true_cy) <= 1.0 and abs(r - true_r) <= 1.0
+    assert abs(mm - 1500.0 / r) < 0.1
