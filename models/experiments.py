@@ -591,10 +591,9 @@ def sequences_from_videos(
     from models.dataset import ALL_BLOCKS_SET, first_move_indices, labels_at, segment_start_indices
     from models.dataset import Sequence as DataSequence
     from pipeline.downstream import DownstreamStages
-    from pipeline.process import calibrate, measure_box_side_m
+    from pipeline.process import calibrate, scene_detector
     from pipeline.video import probe_video, read_frames
     from recordings.truth import load_truth
-    from tracking.detection import BoxDetector
 
     config = config if config is not None else PipelineConfig.defaults()
     params = FeatureParams(**{**_params_dict(config.features), "feature_set": ALL_BLOCKS_SET})
@@ -607,12 +606,9 @@ def sequences_from_videos(
             raise InputError(f"{scene}: truth.json names no video")
         info = probe_video(scene / truth.video.file)
         arena = calibrate(info, arena_px=None, arena_radius_m=truth.arena_radius_m, config=run_config)
-        detector = BoxDetector(run_config.detection, arena)
+        detector, box_side_m = scene_detector(info, arena, run_config)
         stages = DownstreamStages(
-            run_config,
-            arena_radius_m=truth.arena_radius_m,
-            m_per_px=arena.m_per_px,
-            box_side_m=measure_box_side_m(info, arena, run_config),
+            run_config, arena_radius_m=truth.arena_radius_m, m_per_px=arena.m_per_px, box_side_m=box_side_m
         )
         observations = []
         last_t_ns = 0

@@ -14,7 +14,7 @@ import sys
 import warnings
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +28,7 @@ from pipeline.records import NS_PER_S, ArenaCalibration, IntentEstimate
 from pipeline.report import format_box_counts, format_scene, format_segments, label_segments, plot_timeline
 from pipeline.sinks import RunSinks, views_every_for
 from pipeline.video import VideoFrameSizeChanged, probe_video, read_frames
+from tracking.detection import BoxDetector
 
 CALIBRATION_S = 2.0
 CALIBRATION_MAX_FRAMES = 24
@@ -97,6 +98,11 @@ def calibrate(video_info, *, arena_px, arena_radius_m: float, config: PipelineCo
     return calibrate_arena(frames, radius_m=arena_radius_m, params=config.arena)
 
 
+# Box sides, as fractions of the floor diameter, that the second look for boxes of an unexpected
+# size covers: from a few pixels at 320x240 to boxes only a handful of which fit on a line.
+WIDE_BOX_SIDE_D = (0.02, 0.2)
+
+
 def measure_box_side_m(
     video_info, arena: ArenaCalibration, config: PipelineConfig, *, max_frames: int | None = None
 ) -> float | None:
@@ -104,29 +110,69 @@ def measure_box_side_m(
     does not within `learn_max_frames`; usually the first frame is enough). Like the arena circle, a
     calibration of the scene made before the run, so every observation uses the same grouping
     threshold. A detector of its own, so the run's detector is untouched; it learns from the same
-    frames in the same order, hence the same value. `max_frames`: the run's own limit, not read past."""
-    from tracking.detection import BoxDetector
+    frames in the same order, hence the same value. `max_frames`: the run's own limit, not read past.
 
+    Boxes outside the configured side range (`detection.box_side_min_d` .. `box_side_max_d`) are never
+    learned there: such a video gets a second look, below and then above that range within
+    `WIDE_BOX_SIDE_D`, and the run's detector is then sized from the side found (`scene_detector`)."""
     if config.tracking.box_side_m is not None:  # the user's own measurement
         return float(config.tracking.box_side_m)
-    probe = BoxDetector(config.detection, arena)
-    seen = 0
     limit = max(1, config.detection.learn_max_frames)
     if max_frames is not None:
         limit = max(1, min(limit, max_frames))
-    for vf in read_frames(video_info, max_frames=limit):
-        probe.detect(vf.image_bgr, frame=vf.index, t_ns=vf.t_ns)
-        seen += 1
-        if probe.single_box_area_px_ is not None:
-            return math.sqrt(probe.single_box_area_px_) * arena.m_per_px
-    if config.features.eps_group_sides > 0:
+    d = config.detection
+    side_m, seen = _learned_side_m(video_info, arena, d, limit)
+    # Below the prior, then above it: one range each, as a detector drops blobs smaller than a share
+    # of its prior's area before it learns, and a range spanning both would drop the smallest boxes.
+    for lo, hi in ((WIDE_BOX_SIDE_D[0], d.box_side_min_d), (d.box_side_max_d, WIDE_BOX_SIDE_D[1])):
+        if side_m is not None:
+            break
+        if lo >= hi:
+            continue
+        side_m, _ = _learned_side_m(video_info, arena, replace(d, box_side_min_d=lo, box_side_max_d=hi), limit)
+        if side_m is not None:
+            warnings.warn(
+                f"the boxes' side, {side_m:.3f} m, is {side_m / (2 * arena.radius_m):.1%} of the floor diameter, "
+                f"outside detection.box_side_min_d .. box_side_max_d ({d.box_side_min_d:g} .. {d.box_side_max_d:g}); "
+                "boxes are detected at the side measured (check --arena-radius-m, or set tracking.box_side_m)",
+                stacklevel=2,
+            )
+    if side_m is None and config.features.eps_group_sides > 0:
         warnings.warn(
             f"the box side was not learned in the first {seen} frame{'s' if seen != 1 else ''} (no box "
             f"looked whole); the grouping threshold falls back to features.eps_group_r = "
             f"{config.features.eps_group_r} arena radii (set tracking.box_side_m to give the side)",
             stacklevel=2,
         )
-    return None
+    return side_m
+
+
+def _learned_side_m(video_info, arena: ArenaCalibration, params, limit: int) -> tuple[float | None, int]:
+    """(side in metres a detector with `params` learns in the first `limit` frames or None, frames read)."""
+    probe = BoxDetector(params, arena)
+    seen = 0
+    for vf in read_frames(video_info, max_frames=limit):
+        probe.detect(vf.image_bgr, frame=vf.index, t_ns=vf.t_ns)
+        seen += 1
+        if probe.single_box_area_px_ is not None:
+            return math.sqrt(probe.single_box_area_px_) * arena.m_per_px, seen
+    return None, seen
+
+
+def scene_detector(
+    video_info, arena: ArenaCalibration, config: PipelineConfig, *, max_frames: int | None = None
+) -> tuple[BoxDetector, float | None]:
+    """The run's box detector and the box side (m, None when unknown) measured before the run.
+
+    The detector keeps the configured side prior whenever it could learn the side itself; a side
+    outside its learning window (boxes smaller or larger than the prior expects, measured by the
+    second look or given as `tracking.box_side_m`) sizes the detector instead: with the prior, such
+    boxes would be dropped as scraps or split into several."""
+    side_m = measure_box_side_m(video_info, arena, config, max_frames=max_frames)
+    detector = BoxDetector(config.detection, arena)
+    if side_m is not None and not detector.learns_side_px(side_m / arena.m_per_px):
+        detector = BoxDetector(config.detection, arena, box_side_m=side_m)
+    return detector, side_m
 
 
 def process_video(
@@ -149,8 +195,6 @@ def process_video(
     max_frames: int | None = None,
 ) -> RunSummary:
     """Process `video` into `out_dir` (tracks.csv, pushes.csv, timeline.csv, run.mcap, timeline.png)."""
-    from tracking.detection import BoxDetector
-
     if not 0.3 <= arena_radius_m <= 20.0:
         raise BoxIntentError(f"--arena-radius-m must be in [0.3, 20] metres, got {arena_radius_m}")
     if max_frames is not None and max_frames < 1:
@@ -185,8 +229,7 @@ def process_video(
     )
     try:
         arena = calibrate(info, arena_px=arena_px, arena_radius_m=arena_radius_m, config=config)
-        detector = BoxDetector(config.detection, arena)
-        box_side_m = measure_box_side_m(info, arena, config, max_frames=max_frames)
+        detector, box_side_m = scene_detector(info, arena, config, max_frames=max_frames)
     except BoxIntentError:
         # Nothing was written: a folder made for this run would only be in the way of the next one.
         if created and not any(out_dir.iterdir()):

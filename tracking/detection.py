@@ -37,6 +37,11 @@ from pipeline.errors import ConfigError
 from pipeline.records import ArenaCalibration, Detection
 from pipeline.validation import check_range
 
+# The learning window's areas, relative to the side prior's squares: slightly wider than the
+# prior, as outlines and blur shave a box's visible area.
+LEARN_AREA_LO = 0.6
+LEARN_AREA_HI = 1.15
+
 
 @dataclass(frozen=True, slots=True)
 class ColorClass:
@@ -98,7 +103,7 @@ class DetectionParams:
 
     colors: tuple[ColorClass, ...] = field(default_factory=default_colors)
     box_side_min_d: float = 0.05  # prior range of the box side ...
-    box_side_max_d: float = 0.09  # ... relative to the floor diameter
+    box_side_max_d: float = 0.09  # ... relative to the floor diameter (`process` measures boxes outside it)
     work_box_side_px: float = 10.0  # boxes are measured on the image halved while their smallest side stays this wide
     find_box_side_px: float = 6.0  # blobs are found on the image halved further while that side stays this wide
     open_side: float = 0.2  # opening kernel (removes speckle and thin arms)
@@ -489,13 +494,18 @@ class BoxDetector:
             out.append(_Blob(names[ci], (sx / n + origin[0], sy / n + origin[1]), n, member=slot, origin=origin))
         return out
 
+    def learns_side_px(self, side_px: float) -> bool:
+        """Whether a whole square box of this side (image pixels) lies inside the learning window, so
+        that this detector learns its area; one outside it is measured against the prior only."""
+        lo_side, hi_side = self._side_range_px
+        return LEARN_AREA_LO * lo_side * lo_side <= side_px * side_px <= LEARN_AREA_HI * hi_side * hi_side
+
     def _learn(self, blobs: list[_Blob]) -> None:
         """Collect areas of blobs that look like one whole square; fix the median once enough."""
         p = self.params
         lo_side, hi_side = self._side_range_px
         scale_a = self._sx * self._sy
-        # Slightly wider than the side prior: outlines and blur shave a box's visible area.
-        lo_a, hi_a = 0.6 * lo_side * lo_side * scale_a, 1.15 * hi_side * hi_side * scale_a
+        lo_a, hi_a = LEARN_AREA_LO * lo_side * lo_side * scale_a, LEARN_AREA_HI * hi_side * hi_side * scale_a
         for b in blobs:
             if not lo_a <= b.area_work <= hi_a:
                 continue

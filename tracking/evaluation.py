@@ -184,17 +184,18 @@ def scene_video(scene_dir: Path) -> Path:
 def perceive_scene(scene_dir: Path, *, config, progress: bool = False) -> tuple[SceneTruth, list[list[Track]], list]:
     """Run calibration, detection, tracking and push detection on a rendered scene's video."""
     from pipeline.downstream import DownstreamStages
-    from pipeline.process import calibrate, warn_if_another_videos_truth
+    from pipeline.process import calibrate, scene_detector, warn_if_another_videos_truth
     from pipeline.video import probe_video, read_frames
-    from tracking.detection import BoxDetector
 
     truth_path = Path(scene_dir) / "truth.json"
     truth = load_truth(truth_path)
     info = probe_video(scene_video(scene_dir))
     warn_if_another_videos_truth(truth, info, truth_path)
     arena = calibrate(info, arena_px=None, arena_radius_m=truth.arena_radius_m, config=config)
-    detector = BoxDetector(config.detection, arena)
-    stages = DownstreamStages(config, arena_radius_m=truth.arena_radius_m, m_per_px=arena.m_per_px)
+    detector, box_side_m = scene_detector(info, arena, config)
+    stages = DownstreamStages(
+        config, arena_radius_m=truth.arena_radius_m, m_per_px=arena.m_per_px, box_side_m=box_side_m
+    )
     tracks_by_frame: list[list[Track]] = []
     pushes: list[PushEvent] = []
     frames = read_frames(info)

@@ -491,3 +491,13 @@ def test_boxes_a_few_pixels_apart_keep_their_own_pixels():
 def test_find_side_above_the_work_side_is_a_config_error():
     with pytest.raises(ConfigError, match="find_box_side_px"):
         DetectionParams(work_box_side_px=8.0, find_box_side_px=9.0)
+
+
+def test_the_learning_window_is_the_side_prior_widened_for_blur():
+    arena = ArenaCalibration(cx_px=320.0, cy_px=240.0, r_px=200.0, radius_m=1.5)
+    detector = BoxDetector(DetectionParams(), arena)  # prior: 5-9 % of a 400 px diameter, 20-36 px
+    assert detector.learns_side_px(20.0) and detector.learns_side_px(36.0)
+    assert detector.learns_side_px(16.0) and not detector.learns_side_px(15.0)  # area 0.6 of 20 px squared
+    assert detector.learns_side_px(38.0) and not detector.learns_side_px(39.0)  # area 1.15 of 36 px squared
+    sized = BoxDetector(DetectionParams(), arena, box_side_m=0.45)  # 60 px
+    assert sized.learns_side_px(60.0) and not detector.learns_side_px(60.0)
