@@ -309,6 +309,16 @@ def test_study_reports_perception_beside_position_level(perceived, tiny_truths, 
     assert "Through perception" in (tmp_path / "report.md").read_text()
 
 
+
+def test_study_runs_scene_folders_through_perception(rendered_scene, tiny_truths, tmp_path):
+    scene, _ = rendered_scene
+    result = run_study(tmp_path, truths=tiny_truths, windows_s=(2,), feature_sets=("S+D",), jobs=1,
+                       progress=False, max_iter=40, video_dirs=[scene], plots=False)
+    video = result.results["video"]
+    # The folder's video through perception, beside the same scene's true positions.
+    assert video["perception"]["scenes"] == 1 and video["position_same_scenes"]["scenes"] == 1
+    assert video["perception"]["segments"] == video["position_same_scenes"]["segments"] == 2
+
 def test_video_comparison_scores_the_same_scenes_both_ways(perceived, tiny_study):
     video, position = perceived
     _, study = tiny_study
