@@ -415,6 +415,7 @@ def run_study(
             raise
         interrupted = True
     cells = [c for group in fold_out for c in group]
+    stop = {"fold_tasks_done": len(fold_out), "fold_tasks": len(tasks)}
     t_sweep = time.perf_counter() - t0 - t_features
 
     rows = aggregate(cells, len(trial_feats))
@@ -446,7 +447,7 @@ def run_study(
         },
         "human_reference": dict(HUMAN_REFERENCE),
         "video": None,
-        "interrupted": {"fold_tasks_done": len(fold_out), "fold_tasks": len(tasks)} if interrupted else None,
+        "interrupted": stop if interrupted else None,
         "runtime_s": {},
     }
     if best is not None:
@@ -467,7 +468,7 @@ def run_study(
             )
         except KeyboardInterrupt:
             interrupted = True
-            results["interrupted"] = {"fold_tasks_done": len(fold_out), "fold_tasks": len(tasks), "video": False}
+            results["interrupted"] = {**stop, "stopped_in": "video"}
 
     results["runtime_s"] = {
         "features": round(t_features, 2),
@@ -493,11 +494,12 @@ def run_study(
 
 
 def _interrupted_text(stop: dict) -> str:
-    if stop.get("video") is False:
+    if stop.get("stopped_in") == "video":
         return "stopped during the through-video comparison, after the whole sweep; the report has no video part"
     return (
         f"stopped after {stop['fold_tasks_done']} of {stop['fold_tasks']} fold tasks (a fold of one feature set "
-        "at every w); each row averages the folds it has, and a best is chosen among complete rows only"
+        "at every w); a row over fewer folds says how many, a best is chosen among complete rows only, and "
+        "there is no video part"
     )
 
 
@@ -720,12 +722,17 @@ def _table(rows: Sequence[dict], method: str, windows, sets, cell) -> str:
     lines = [head, "|---|" + "---|" * len(windows)]
     for fs in sets:
         cells = []
+        ran = any(r["feature_set"] == fs and r["method"] == method for r in rows)  # not, when interrupted
         for w in windows:
             r = find_row(rows, fs, w, method)
-            if r is None:
+            if not ran:
+                cells.append("not run")
+            elif r is None:
                 cells.append("=" if "D" not in FEATURE_SETS[fs] else "n/a")
             else:
-                cells.append(cell(r))
+                # A sweep stopped part-way leaves rows over fewer folds than the others.
+                folds = "" if r["complete"] else f" ({r['folds']} fold{'s' if r['folds'] != 1 else ''})"
+                cells.append(cell(r) + folds)
         lines.append(f"| {fs} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 

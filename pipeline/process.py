@@ -12,6 +12,7 @@ import math
 import signal
 import sys
 import warnings
+from collections import Counter
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
@@ -44,11 +45,25 @@ class RunSummary:
     interrupted: bool = False
     stopped_early: str = ""
     arena: ArenaCalibration | None = None
-    box_counts: dict[str, int] | None = None  # boxes per colour the tracker followed (None: it did not run)
+    colors: tuple[str, ...] = ()  # the configured colour classes, the order boxes are counted in
+    track_colors: dict[int, str] | None = field(default_factory=dict)  # id -> colour of every track
+    # reported (None: the run did not track, e.g. a replay from features)
 
     def add(self, step: StepOutput) -> None:
         self.estimates += step.estimates
         self.pushes += len(step.finished_pushes)
+        if self.track_colors is not None:
+            for track in step.tracks:
+                self.track_colors[track.track_id] = track.color
+
+    @property
+    def box_counts(self) -> dict[str, int] | None:
+        """Boxes followed per colour (distinct track ids), the configured colours first; None untracked."""
+        if self.track_colors is None:
+            return None
+        counts = Counter(self.track_colors.values())
+        order = [*self.colors, *sorted(set(counts) - set(self.colors))]
+        return {name: counts[name] for name in order if counts[name]}
 
 
 @contextmanager
@@ -101,6 +116,11 @@ def calibrate(video_info, *, arena_px, arena_radius_m: float, config: PipelineCo
 # Box sides, as fractions of the floor diameter, that the second look for boxes of an unexpected
 # size covers: from a few pixels at 320x240 to boxes only a handful of which fit on a line.
 WIDE_BOX_SIDE_D = (0.02, 0.2)
+# The most boxes of one colour a side may imply for it to explain a frame: above the 2-5 a scene holds,
+# far below what a side taken from a scrap implies (every box split into tens).
+MAX_BOXES_PER_COLOR = 8
+# Boxes of one side joined face to face make a square only as a 1x1, 2x2 or 3x3 block.
+_SQUARE_BLOCKS = (1, 4, 9)
 
 
 def measure_box_side_m(
@@ -109,70 +129,123 @@ def measure_box_side_m(
     """The boxes' side in metres, as the detector learns it over the video's first frames (None if it
     does not within `learn_max_frames`; usually the first frame is enough). Like the arena circle, a
     calibration of the scene made before the run, so every observation uses the same grouping
-    threshold. A detector of its own, so the run's detector is untouched; it learns from the same
-    frames in the same order, hence the same value. `max_frames`: the run's own limit, not read past.
+    threshold. A detector of its own, so the run's detector is untouched; with the configured prior
+    it learns from the same frames in the same order, hence the same value. `max_frames`: the run's
+    own limit, not read past. See `scene_detector` for boxes outside the configured side range."""
+    return _measured_side(video_info, arena, config, max_frames=max_frames)[0]
+
+
+def _measured_side(
+    video_info, arena: ArenaCalibration, config: PipelineConfig, *, max_frames: int | None,
+    grouping_warning: bool = True,
+) -> tuple[float | None, bool]:
+    """(box side in metres or None, whether it came from the second look: boxes the configured prior
+    cannot account for, which the run's detector must then be sized for).
 
     Boxes outside the configured side range (`detection.box_side_min_d` .. `box_side_max_d`) are never
-    learned there: such a video gets a second look, below and then above that range within
-    `WIDE_BOX_SIDE_D`, and the run's detector is then sized from the side found (`scene_detector`)."""
+    learned there. When nothing is learned, the video gets a second look, below and then above that
+    range within `WIDE_BOX_SIDE_D`; a side found there is taken if it explains the blobs of that look's
+    first frame and the prior does not (`_side_explains`). A prior that explains them is kept: a
+    frame of 2x2 blocks of boxes, or of boxes in pairs, holds no whole box to learn from, and the
+    prior splits it right."""
     if config.tracking.box_side_m is not None:  # the user's own measurement
-        return float(config.tracking.box_side_m)
+        side_m = float(config.tracking.box_side_m)
+        own = BoxDetector(config.detection, arena)
+        return side_m, not own.learns_side_px(side_m / arena.m_per_px)
     limit = max(1, config.detection.learn_max_frames)
     if max_frames is not None:
         limit = max(1, min(limit, max_frames))
     d = config.detection
-    side_m, seen = _learned_side_m(video_info, arena, d, limit)
-    # Below the prior, then above it: one range each, as a detector drops blobs smaller than a share
-    # of its prior's area before it learns, and a range spanning both would drop the smallest boxes.
-    for lo, hi in ((WIDE_BOX_SIDE_D[0], d.box_side_min_d), (d.box_side_max_d, WIDE_BOX_SIDE_D[1])):
-        if side_m is not None:
-            break
-        if lo >= hi:
-            continue
-        side_m, _ = _learned_side_m(video_info, arena, replace(d, box_side_min_d=lo, box_side_max_d=hi), limit)
-        if side_m is not None:
-            warnings.warn(
-                f"the boxes' side, {side_m:.3f} m, is {side_m / (2 * arena.radius_m):.1%} of the floor diameter, "
-                f"outside detection.box_side_min_d .. box_side_max_d ({d.box_side_min_d:g} .. {d.box_side_max_d:g}); "
-                "boxes are detected at the side measured (check --arena-radius-m, or set tracking.box_side_m)",
-                stacklevel=2,
-            )
-    if side_m is None and config.features.eps_group_sides > 0:
+    side_m, seen, _, prior_px = _learned_side_m(video_info, arena, d, limit)
+    second = False
+    min_area = d.min_visible_area
+    if side_m is None:
+        # Below the prior, then above it: one range each, as a detector drops blobs smaller than a share
+        # of its prior's area before it learns, and a range spanning both would drop the smallest boxes.
+        for lo, hi in ((WIDE_BOX_SIDE_D[0], d.box_side_min_d), (d.box_side_max_d, WIDE_BOX_SIDE_D[1])):
+            if lo >= hi:
+                continue
+            wide = replace(d, box_side_min_d=lo, box_side_max_d=hi)
+            # Judged on that look's own census: the blobs the prior drops as scraps are the small boxes.
+            found_m, _, census, _ = _learned_side_m(video_info, arena, wide, limit)
+            if (
+                found_m is not None
+                and _side_explains(census, found_m / arena.m_per_px, min_area)
+                and not _side_explains(census, prior_px, min_area)
+            ):
+                side_m, second = found_m, True
+                warnings.warn(
+                    f"{video_info.path}: the boxes' side, {side_m:.3f} m, is {side_m / (2 * arena.radius_m):.1%} "
+                    f"of the floor diameter, outside detection.box_side_min_d .. box_side_max_d "
+                    f"({d.box_side_min_d:g} .. {d.box_side_max_d:g}); boxes are detected at the side measured "
+                    "(if the boxes are not that size, check the arena circle, e.g. with --arena-px)",
+                    stacklevel=3,
+                )
+                break
+    if side_m is None and grouping_warning and config.features.eps_group_sides > 0:
         warnings.warn(
             f"the box side was not learned in the first {seen} frame{'s' if seen != 1 else ''} (no box "
             f"looked whole); the grouping threshold falls back to features.eps_group_r = "
             f"{config.features.eps_group_r} arena radii (set tracking.box_side_m to give the side)",
-            stacklevel=2,
+            stacklevel=3,
         )
-    return side_m
+    return side_m, second
 
 
-def _learned_side_m(video_info, arena: ArenaCalibration, params, limit: int) -> tuple[float | None, int]:
-    """(side in metres a detector with `params` learns in the first `limit` frames or None, frames read)."""
+def _learned_side_m(
+    video_info, arena: ArenaCalibration, params, limit: int
+) -> tuple[float | None, int, list[tuple[str, float, bool]], float]:
+    """What a detector with `params` learns in the first `limit` frames: (side in metres or None, frames
+    read, the blob census of the first frame holding a blob, the detector's prior side in pixels)."""
     probe = BoxDetector(params, arena)
     seen = 0
+    census: list[tuple[str, float, bool]] = []
     for vf in read_frames(video_info, max_frames=limit):
+        if not census:
+            census = probe.blob_census(vf.image_bgr)
         probe.detect(vf.image_bgr, frame=vf.index, t_ns=vf.t_ns)
         seen += 1
         if probe.single_box_area_px_ is not None:
-            return math.sqrt(probe.single_box_area_px_) * arena.m_per_px, seen
-    return None, seen
+            return math.sqrt(probe.single_box_area_px_) * arena.m_per_px, seen, census, probe.prior_side_px
+    return None, seen, census, probe.prior_side_px
+
+
+def _side_explains(census: list[tuple[str, float, bool]], side_px: float, min_visible_area: float) -> bool:
+    """Whether boxes of `side_px` account for a frame's blobs (colour, area px, looks square), as the
+    detector would count them (round(area / box area), blobs under `min_visible_area` of a box dropped):
+    every square blob holds a square block of boxes, no colour more than MAX_BOXES_PER_COLOR boxes, and
+    some colour at least two (a scene has 2-5 of each: a side that makes one box of each colour's
+    blob is the side of a block of boxes, as after to-groups)."""
+    box_area = side_px * side_px
+    counts: dict[str, int] = {}
+    for color, area, square in census:
+        ratio = area / box_area
+        if ratio < min_visible_area:
+            continue
+        n = max(1, int(ratio + 0.5))
+        if square and n not in _SQUARE_BLOCKS:
+            return False
+        counts[color] = counts.get(color, 0) + n
+    return bool(counts) and 2 <= max(counts.values()) <= MAX_BOXES_PER_COLOR
 
 
 def scene_detector(
-    video_info, arena: ArenaCalibration, config: PipelineConfig, *, max_frames: int | None = None
+    video_info, arena: ArenaCalibration, config: PipelineConfig, *, max_frames: int | None = None,
+    grouping_warning: bool = True,
 ) -> tuple[BoxDetector, float | None]:
     """The run's box detector and the box side (m, None when unknown) measured before the run.
 
-    The detector keeps the configured side prior whenever it could learn the side itself; a side
-    outside its learning window (boxes smaller or larger than the prior expects, measured by the
-    second look or given as `tracking.box_side_m`) sizes the detector instead: with the prior, such
-    boxes would be dropped as scraps or split into several."""
-    side_m = measure_box_side_m(video_info, arena, config, max_frames=max_frames)
-    detector = BoxDetector(config.detection, arena)
-    if side_m is not None and not detector.learns_side_px(side_m / arena.m_per_px):
-        detector = BoxDetector(config.detection, arena, box_side_m=side_m)
-    return detector, side_m
+    The detector keeps the configured side prior unless the side comes from the second look
+    (`_measured_side`) or is given as `tracking.box_side_m` outside the prior's learning window:
+    then it is sized from that side, as with the prior such boxes would be dropped as scraps or
+    split into several. `grouping_warning`: say when no side was found and the intent features'
+    grouping threshold falls back (off for runs without features)."""
+    side_m, sized = _measured_side(
+        video_info, arena, config, max_frames=max_frames, grouping_warning=grouping_warning
+    )
+    if sized:
+        return BoxDetector(config.detection, arena, box_side_m=side_m), side_m
+    return BoxDetector(config.detection, arena), side_m
 
 
 def process_video(
@@ -236,7 +309,9 @@ def process_video(
             out_dir.rmdir()
         raise
     if progress:
-        print(format_scene(arena, given=arena_px is not None, box_side_m=box_side_m), file=sys.stderr)
+        side_given = config.tracking.box_side_m is not None
+        print(format_scene(arena, given=arena_px is not None, box_side_m=box_side_m, side_given=side_given),
+              file=sys.stderr)
     stages = DownstreamStages(
         config, arena_radius_m=arena_radius_m, model=model, m_per_px=arena.m_per_px, box_side_m=box_side_m
     )
@@ -246,7 +321,7 @@ def process_video(
     if log_views_every is None:
         # Annotations are drawn on the logged images; with images off, once per observation.
         log_views_every = log_images_every or per_observation
-    summary = RunSummary(fps=info.fps, arena=arena)
+    summary = RunSummary(fps=info.fps, arena=arena, colors=tuple(c.name for c in config.detection.colors))
     sinks = RunSinks(
         out_dir,
         write_mcap=write_mcap,
@@ -306,18 +381,10 @@ def process_video(
             "outputs hold no tracks or pushes. Check the [detection] colour classes and --arena-px",
             stacklevel=2,
         )
-    summary.box_counts = box_counts_in_order(stages.tracker.counts_per_color, config)
     report_run(summary, out_dir, truth)
     if summary.stopped_early:
         raise BoxIntentError(summary.stopped_early + f"; outputs cover frames 0..{summary.frames - 1}")
     return summary
-
-
-def box_counts_in_order(counts: dict[str, int] | None, config: PipelineConfig) -> dict[str, int]:
-    """The tracker's boxes per colour ({} before it learned any), in the config's colour order."""
-    counts = counts or {}
-    order = [c.name for c in config.detection.colors]
-    return {name: counts[name] for name in [*order, *sorted(set(counts) - set(order))] if name in counts}
 
 
 def _progress(info, enabled: bool, max_frames: int | None):
@@ -370,6 +437,9 @@ def report_run(summary: RunSummary, out_dir: Path, truth) -> None:
             f"outputs in {out_dir} are complete up to there",
             file=sys.stderr,
         )
+    counts = summary.box_counts
+    if counts is not None:
+        print(format_box_counts(counts, summary.pushes))
     if not estimates:
         warnings.warn("no observations were made (video too short?)", stacklevel=2)
         return
@@ -377,8 +447,6 @@ def report_run(summary: RunSummary, out_dir: Path, truth) -> None:
     if truth is not None:
         truth_t, truth_y = truth.t_s, truth.labels()
     plot_timeline(estimates, out_dir / "timeline.png", truth_t_s=truth_t, truth_labels=truth_y)
-    if summary.box_counts is not None:
-        print(format_box_counts(summary.box_counts, summary.pushes))
     print(format_segments(label_segments(estimates)))
     if truth is not None:
         _print_truth_scores(estimates, truth)

@@ -24,7 +24,7 @@ from pipeline.downstream import DownstreamStages, StepOutput
 from pipeline.errors import ConfigError, InputError
 from pipeline.model_io import load_model, model_identity
 from pipeline.outputs import prepare_out_dir, run_writes
-from pipeline.process import RunSummary, box_counts_in_order, deferred_sigint, report_run
+from pipeline.process import RunSummary, deferred_sigint, report_run
 from pipeline.sinks import RunSinks
 
 STARTS = ("detections", "tracks", "features")
@@ -142,7 +142,13 @@ def replay_log(
         # The source run's drawing rate, so that the replayed log holds the same views.
         views_every_frames=_logged_views_every(run),
     )
-    summary = RunSummary(arena=arena, fps=float(run.get("fps", 0.0)))
+    summary = RunSummary(
+        arena=arena,
+        fps=float(run.get("fps", 0.0)),
+        colors=tuple(c.name for c in config.detection.colors),
+        # From features the tracks are not re-made: nothing to count.
+        track_colors=None if start == "features" else {},
+    )
     last_t_ns = None
     with deferred_sigint() as stop_requested:
         try:
@@ -173,8 +179,6 @@ def replay_log(
                         summary.add(step)
             finally:
                 sinks.close()
-    if start == "detections":
-        summary.box_counts = box_counts_in_order(stages.tracker.counts_per_color, config)
     if not quiet:
         report_run(summary, out_dir, truth=None)
     else:

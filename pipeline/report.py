@@ -32,9 +32,10 @@ def label_segments(estimates: list[IntentEstimate]) -> list[LabelSegment]:
     return out
 
 
-def format_scene(arena: ArenaCalibration, *, given: bool, box_side_m: float | None) -> str:
+def format_scene(arena: ArenaCalibration, *, given: bool, box_side_m: float | None, side_given: bool = False) -> str:
     """One line on what the run measured of the scene before its first frame, for the user to check
-    against the recording: the arena circle (found, or given with --arena-px) and the box side."""
+    against the recording: the arena circle (found, or given with --arena-px) and the box side
+    (measured, or given as tracking.box_side_m)."""
     source = "given by --arena-px" if given else "found in the first frames"
     line = (
         f"arena: floor edge centred at ({arena.cx_px:.0f}, {arena.cy_px:.0f}) px, radius {arena.r_px:.0f} px "
@@ -42,7 +43,8 @@ def format_scene(arena: ArenaCalibration, *, given: bool, box_side_m: float | No
     )
     if box_side_m is None:
         return line + "; box side not measured"
-    return line + f"; box side {box_side_m:.3f} m ({box_side_m / arena.m_per_px:.0f} px)"
+    source = "; given by tracking.box_side_m" if side_given else ""
+    return line + f"; box side {box_side_m:.3f} m ({box_side_m / arena.m_per_px:.0f} px{source})"
 
 
 def format_box_counts(counts: dict[str, int] | None, pushes: int) -> str:

@@ -329,6 +329,22 @@ class BoxDetector:
 
     def detect(self, frame_bgr: np.ndarray, *, frame: int, t_ns: int) -> list[Detection]:
         """Boxes in one (H,W,3) uint8 BGR frame; xy_px in image pixels, xy_m via the calibration."""
+        p = self.params
+        blobs, x0, y0 = self._blobs(frame_bgr)
+        self._frames_seen += 1
+        if self.single_box_area_px_ is None and self._frames_seen <= p.learn_max_frames:
+            self._learn(blobs)
+        return self._boxes(blobs, x0, y0, frame=frame, t_ns=t_ns)
+
+    def blob_census(self, frame_bgr: np.ndarray) -> list[tuple[str, float, bool]]:
+        """The colour blobs of one frame before any split: (colour, area in image pixels, whether it
+        looks like one square) each. What a side must explain before it sizes a detector; learns nothing."""
+        blobs, _, _ = self._blobs(frame_bgr)
+        inv = 1.0 / (self._sx * self._sy)
+        return [(b.color, b.area_work * inv, self._looks_square(b)) for b in blobs]
+
+    def _blobs(self, frame_bgr: np.ndarray) -> tuple[list[_Blob], int, int]:
+        """The frame's colour blobs in work pixels, and the crop's origin (x0, y0) in the image."""
         if frame_bgr.ndim != 3 or frame_bgr.shape[2] != 3:
             raise ConfigError(f"detect expects an (H,W,3) BGR frame, got shape {frame_bgr.shape}")
         if self._geometry_for != frame_bgr.shape[:2]:
@@ -381,11 +397,11 @@ class BoxDetector:
                     found.append((ci, contour, bbox))
         if found:
             blobs.extend(self._measure(crop, found, grow))
+        return blobs, x0, y0
 
-        self._frames_seen += 1
-        if self.single_box_area_px_ is None and self._frames_seen <= p.learn_max_frames:
-            self._learn(blobs)
-
+    def _boxes(self, blobs: list[_Blob], x0: int, y0: int, *, frame: int, t_ns: int) -> list[Detection]:
+        """One detection per box: blobs too small dropped, merged ones split by k-means."""
+        p = self.params
         a1_work = self.single_box_area_px_ or self._prior_area
         a1_work *= self._sx * self._sy
         boxes: list[tuple[str, float, float, float]] = []  # (colour, x, y, pixel count) work pixels
@@ -494,6 +510,11 @@ class BoxDetector:
             out.append(_Blob(names[ci], (sx / n + origin[0], sy / n + origin[1]), n, member=slot, origin=origin))
         return out
 
+    @property
+    def prior_side_px(self) -> float:
+        """The box side (image pixels) this detector assumes until it learns one."""
+        return float(np.sqrt(self._prior_area))
+
     def learns_side_px(self, side_px: float) -> bool:
         """Whether a whole square box of this side (image pixels) lies inside the learning window, so
         that this detector learns its area; one outside it is measured against the prior only."""
@@ -507,18 +528,21 @@ class BoxDetector:
         scale_a = self._sx * self._sy
         lo_a, hi_a = LEARN_AREA_LO * lo_side * lo_side * scale_a, LEARN_AREA_HI * hi_side * hi_side * scale_a
         for b in blobs:
-            if not lo_a <= b.area_work <= hi_a:
-                continue
-            outline = b.outline()
-            if outline is None:
-                continue
-            (_, _), (rw, rh), _ = cv2.minAreaRect(outline)
-            # A rectangle through boundary pixel centres is one pixel short per side.
-            rw, rh = rw + 1.0, rh + 1.0
-            if b.area_work / (rw * rh) >= p.square_min_fill and max(rw, rh) / min(rw, rh) <= p.square_max_aspect:
+            if lo_a <= b.area_work <= hi_a and self._looks_square(b):
                 self._learn_samples.append(b.area_work / scale_a)
         if len(self._learn_samples) >= p.learn_min_samples:
             self.single_box_area_px_ = float(np.median(self._learn_samples))
+
+    def _looks_square(self, b: _Blob) -> bool:
+        """The blob fills a rotated rectangle of nearly equal sides (one whole box, or a square block)."""
+        p = self.params
+        outline = b.outline()
+        if outline is None:
+            return False
+        (_, _), (rw, rh), _ = cv2.minAreaRect(outline)
+        # A rectangle through boundary pixel centres is one pixel short per side.
+        rw, rh = rw + 1.0, rh + 1.0
+        return b.area_work / (rw * rh) >= p.square_min_fill and max(rw, rh) / min(rw, rh) <= p.square_max_aspect
 
 
 def _near_pairs(found: list[tuple[int, np.ndarray, tuple[int, int, int, int]]], reach: int) -> list[tuple[int, int]]:

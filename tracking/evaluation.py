@@ -192,7 +192,8 @@ def perceive_scene(scene_dir: Path, *, config, progress: bool = False) -> tuple[
     info = probe_video(scene_video(scene_dir))
     warn_if_another_videos_truth(truth, info, truth_path)
     arena = calibrate(info, arena_px=None, arena_radius_m=truth.arena_radius_m, config=config)
-    detector, box_side_m = scene_detector(info, arena, config)
+    # Tracks and pushes are scored here, not the features that use the side.
+    detector, box_side_m = scene_detector(info, arena, config, grouping_warning=False)
     stages = DownstreamStages(
         config, arena_radius_m=truth.arena_radius_m, m_per_px=arena.m_per_px, box_side_m=box_side_m
     )

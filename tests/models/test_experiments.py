@@ -222,26 +222,36 @@ def test_an_interrupted_study_reports_the_folds_it_ran(tiny_truths, tmp_path, mo
     real = experiments._run_fold_star
     calls = []
 
-    def stop_at_the_fourth(args):
+    def stop_at_the_fifth(args):
         calls.append(args[0])
-        if len(calls) == 4:
+        if len(calls) == 5:
             raise KeyboardInterrupt
         return real(args)
 
-    monkeypatch.setattr(experiments, "_run_fold_star", stop_at_the_fourth)
+    monkeypatch.setattr(experiments, "_run_fold_star", stop_at_the_fifth)
     with pytest.raises(KeyboardInterrupt):
         run_study(tmp_path, truths=tiny_truths, windows_s=(0, 2), feature_sets=("S+D", "D"), jobs=1,
                   progress=False, max_iter=40)
     results = json.loads((tmp_path / "results.json").read_text())
-    assert results["interrupted"] == {"fold_tasks_done": 3, "fold_tasks": 6}
-    # The three tasks run are kept: the set whose three folds all ran is complete, the other is not.
-    done = calls[:3]
-    by_set = {fs: sum(t.feature_set == fs for t in done) for fs in ("S+D", "D")}
+    assert results["interrupted"] == {"fold_tasks_done": 4, "fold_tasks": 6}
+    # The four tasks run are kept: one set has its three folds, the other one of them.
+    by_set = {fs: sum(t.feature_set == fs for t in calls[:4]) for fs in ("S+D", "D")}
+    assert sorted(by_set.values()) == [1, 3]
     for row in results["rows"]:
         assert row["folds"] == by_set[row["feature_set"]]
         assert row["complete"] == (by_set[row["feature_set"]] == 3)
+    partial = min(by_set, key=by_set.get)
+    assert results["best"]["feature_set"] != partial
     report = (tmp_path / "report.md").read_text()
-    assert "**Interrupted**: stopped after 3 of 6 fold tasks" in report
+    assert "**Interrupted**: stopped after 4 of 6 fold tasks" in report
+    assert " (1 fold) |" in report
+
+
+def test_a_set_the_interrupted_sweep_never_ran_reads_not_run():
+    row = {"feature_set": "S+D", "w_s": 2.0, "method": "crf-online", "accuracy_mean": 0.9, "complete": True,
+           "folds": 3}
+    table = experiments._table([row], "crf-online", (0.0, 2.0), ("S+D", "D"), lambda r: f"{r['accuracy_mean']:.1f}")
+    assert table.splitlines()[2:] == ["| S+D | n/a | 0.9 |", "| D | not run | not run |"]
 
 
 def test_a_study_stopped_before_any_fold_writes_nothing(tiny_truths, tmp_path, monkeypatch):

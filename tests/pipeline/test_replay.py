@@ -140,25 +140,6 @@ def test_a_box_side_in_the_config_is_used_as_given(short_scene):
     assert measure_box_side_m(info, arena, config) != 0.2
 
 
-def test_a_given_side_outside_the_prior_sizes_the_detector(short_scene):
-    import dataclasses
-
-    from pipeline.config import PipelineConfig
-    from pipeline.process import calibrate, scene_detector
-    from pipeline.video import probe_video
-
-    config = PipelineConfig.defaults()
-    info = probe_video(short_scene / "scene.mp4")
-    arena = calibrate(info, arena_px=None, arena_radius_m=1.5, config=config)
-    # The prior is 5-9 % of the 3 m floor diameter: 0.2 m lies inside it, 0.45 m beyond it.
-    for side_m, sized in ((0.2, False), (0.45, True)):
-        given = config.replace(tracking=dataclasses.replace(config.tracking, box_side_m=side_m))
-        detector, measured = scene_detector(info, arena, given)
-        assert measured == side_m
-        assert detector.box_side_m == (side_m if sized else None)
-        assert not detector.learns_side_px(0.5 * side_m / arena.m_per_px)
-
-
 def test_a_replay_without_a_log_may_write_into_the_logs_own_folder(tmp_path, processed_short_scene):
     # Without an MCAP of its own the replay writes no run.mcap, so the log it reads is safe there.
     import shutil
