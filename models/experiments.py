@@ -592,10 +592,7 @@ def sequences_from_videos(
     """
     from models.dataset import ALL_BLOCKS_SET, first_move_indices, labels_at, segment_start_indices
     from models.dataset import Sequence as DataSequence
-    from pipeline.downstream import DownstreamStages
-    from pipeline.process import calibrate, scene_detector
-    from pipeline.video import probe_video, read_frames
-    from recordings.truth import load_truth
+    from tracking.evaluation import scene_steps
 
     config = config if config is not None else PipelineConfig.defaults()
     params = FeatureParams(**{**_params_dict(config.features), "feature_set": ALL_BLOCKS_SET})
@@ -603,24 +600,8 @@ def sequences_from_videos(
     out = []
     for scene in scene_dirs:
         scene = Path(scene)
-        truth = load_truth(scene / "truth.json")
-        if truth.video is None:
-            raise InputError(f"{scene}: truth.json names no video")
-        info = probe_video(scene / truth.video.file)
-        arena = calibrate(info, arena_px=None, arena_radius_m=truth.arena_radius_m, config=run_config)
-        detector, box_side_m = scene_detector(info, arena, run_config)
-        stages = DownstreamStages(
-            run_config, arena_radius_m=truth.arena_radius_m, m_per_px=arena.m_per_px, box_side_m=box_side_m
-        )
-        observations = []
-        last_t_ns = 0
-        for vf in read_frames(info):
-            detections = detector.detect(vf.image_bgr, frame=vf.index, t_ns=vf.t_ns)
-            for step in stages.on_detections(detections, frame=vf.index, t_ns=vf.t_ns):
-                observations += step.observations
-            last_t_ns = vf.t_ns
-        for step in stages.finish(last_t_ns=last_t_ns):
-            observations += step.observations
+        truth, steps = scene_steps(scene, config=run_config)
+        observations = [o for step in steps for o in step.observations]
         if not observations:
             raise InputError(f"{scene}: the video produced no observations")
         t_s = np.array([o.t_ns / NS_PER_S for o in observations])

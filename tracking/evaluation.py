@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import sys
 from collections import Counter
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -181,36 +182,53 @@ def scene_video(scene_dir: Path) -> Path:
     raise InputError(f"{scene_dir}: no scene.mp4 or scene.avi (make one with `boxintent synth`)")
 
 
-def perceive_scene(scene_dir: Path, *, config, progress: bool = False) -> tuple[SceneTruth, list[list[Track]], list]:
-    """Run calibration, detection, tracking and push detection on a rendered scene's video."""
+def scene_steps(
+    scene_dir: Path, *, config, progress: bool = False, grouping_warning: bool = True
+) -> tuple[SceneTruth, Iterator]:
+    """A rendered scene folder's truth, and the pipeline's steps (`StepOutput`) over its video as
+    `boxintent process` makes them: arena calibration, the detector sized by `scene_detector`,
+    tracking, push detection and features; the end-of-stream steps last. The video is the one the
+    truth names when it is in the folder, else scene.mp4 or scene.avi. `grouping_warning`: off when
+    the features are not used (see `scene_detector`)."""
     from pipeline.downstream import DownstreamStages
     from pipeline.process import calibrate, scene_detector, warn_if_another_videos_truth
     from pipeline.video import probe_video, read_frames
 
     truth_path = Path(scene_dir) / "truth.json"
     truth = load_truth(truth_path)
-    info = probe_video(scene_video(scene_dir))
+    named = Path(scene_dir) / truth.video.file if truth.video is not None else None
+    info = probe_video(named if named is not None and named.is_file() else scene_video(scene_dir))
     warn_if_another_videos_truth(truth, info, truth_path)
     arena = calibrate(info, arena_px=None, arena_radius_m=truth.arena_radius_m, config=config)
-    # Tracks and pushes are scored here, not the features that use the side.
-    detector, box_side_m = scene_detector(info, arena, config, grouping_warning=False)
+    detector, box_side_m = scene_detector(info, arena, config, grouping_warning=grouping_warning)
     stages = DownstreamStages(
         config, arena_radius_m=truth.arena_radius_m, m_per_px=arena.m_per_px, box_side_m=box_side_m
     )
+
+    def steps() -> Iterator:
+        frames = read_frames(info)
+        if progress:
+            from tqdm import tqdm
+
+            frames = tqdm(frames, total=info.frame_count or None, unit="frame", desc=Path(scene_dir).name,
+                          file=sys.stderr)
+        last_t_ns = 0
+        for vf in frames:
+            detections = detector.detect(vf.image_bgr, frame=vf.index, t_ns=vf.t_ns)
+            yield from stages.on_detections(detections, frame=vf.index, t_ns=vf.t_ns)
+            last_t_ns = vf.t_ns
+        yield from stages.finish(last_t_ns=last_t_ns)
+
+    return truth, steps()
+
+
+def perceive_scene(scene_dir: Path, *, config, progress: bool = False) -> tuple[SceneTruth, list[list[Track]], list]:
+    """Run calibration, detection, tracking and push detection on a rendered scene's video."""
+    # Tracks and pushes are scored here, not the features that use the box side.
+    truth, steps = scene_steps(scene_dir, config=config, progress=progress, grouping_warning=False)
     tracks_by_frame: list[list[Track]] = []
     pushes: list[PushEvent] = []
-    frames = read_frames(info)
-    if progress:
-        from tqdm import tqdm
-
-        frames = tqdm(frames, total=info.frame_count or None, unit="frame", desc=Path(scene_dir).name, file=sys.stderr)
-    last_t_ns = 0
-    for vf in frames:
-        detections = detector.detect(vf.image_bgr, frame=vf.index, t_ns=vf.t_ns)
-        steps = stages.on_detections(detections, frame=vf.index, t_ns=vf.t_ns)
-        last_t_ns = vf.t_ns
-        _collect(steps, tracks_by_frame, pushes)
-    _collect(stages.finish(last_t_ns=last_t_ns), tracks_by_frame, pushes)
+    _collect(steps, tracks_by_frame, pushes)
     return truth, tracks_by_frame, pushes
 
 
