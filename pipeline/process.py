@@ -239,13 +239,17 @@ def scene_detector(
     (`_measured_side`) or is given as `tracking.box_side_m` outside the prior's learning window:
     then it is sized from that side, as with the prior such boxes would be dropped as scraps or
     split into several. `grouping_warning`: say when no side was found and the intent features'
-    grouping threshold falls back (off for runs without features)."""
+    grouping threshold falls back (off for runs without features). The detector has measured the
+    floor's colour (`floor_bgr_`, `balance_gains_`) on the video's first frame."""
     side_m, sized = _measured_side(
         video_info, arena, config, max_frames=max_frames, grouping_warning=grouping_warning
     )
-    if sized:
-        return BoxDetector(config.detection, arena, box_side_m=side_m), side_m
-    return BoxDetector(config.detection, arena), side_m
+    detector = BoxDetector(config.detection, arena, box_side_m=side_m if sized else None)
+    # The floor's colour is measured on the first frame now, as the probes above did, so that the
+    # run can say before its first frame whether it balances a tinted light.
+    for vf in read_frames(video_info, max_frames=1):
+        detector.learn_floor(vf.image_bgr)
+    return detector, side_m
 
 
 def process_video(
@@ -310,8 +314,8 @@ def process_video(
         raise
     if progress:
         side_given = config.tracking.box_side_m is not None
-        print(format_scene(arena, given=arena_px is not None, box_side_m=box_side_m, side_given=side_given),
-              file=sys.stderr)
+        print(format_scene(arena, given=arena_px is not None, box_side_m=box_side_m, side_given=side_given,
+                           balance_gains=detector.balance_gains_), file=sys.stderr)
     stages = DownstreamStages(
         config, arena_radius_m=arena_radius_m, model=model, m_per_px=arena.m_per_px, box_side_m=box_side_m
     )
@@ -335,6 +339,8 @@ def process_video(
             "arena_radius_m": arena_radius_m,
             "fps": info.fps,
             "box_side_m": box_side_m,
+            "floor_bgr": detector.floor_bgr_,
+            "balance_gains_bgr": detector.balance_gains_,
         },
         config=config.to_dict(),
         model_info=model_identity(model, model_path),

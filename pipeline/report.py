@@ -9,6 +9,10 @@ import numpy as np
 
 from pipeline.records import LABELS, NS_PER_S, ArenaCalibration, IntentEstimate
 
+# A floor whose balance moves a channel by less than this is called neutral in the scene report
+# (the balance is applied all the same): a tint of a few percent is not worth a line.
+BALANCE_REPORT_GAIN = 0.05
+
 
 @dataclass(frozen=True, slots=True)
 class LabelSegment:
@@ -32,19 +36,30 @@ def label_segments(estimates: list[IntentEstimate]) -> list[LabelSegment]:
     return out
 
 
-def format_scene(arena: ArenaCalibration, *, given: bool, box_side_m: float | None, side_given: bool = False) -> str:
-    """One line on what the run measured of the scene before its first frame, for the user to check
-    against the recording: the arena circle (found, or given with --arena-px) and the box side
-    (measured, or given as tracking.box_side_m)."""
+def format_scene(
+    arena: ArenaCalibration, *, given: bool, box_side_m: float | None, side_given: bool = False,
+    balance_gains: tuple[float, float, float] | None = None,
+) -> str:
+    """What the run measured of the scene before its first frame, for the user to check against the
+    recording: the arena circle (found, or given with --arena-px), the box side (measured, or given
+    as tracking.box_side_m) and, on a second line, a tinted light balanced out on the floor."""
     source = "given by --arena-px" if given else "found in the first frames"
     line = (
         f"arena: floor edge centred at ({arena.cx_px:.0f}, {arena.cy_px:.0f}) px, radius {arena.r_px:.0f} px "
         f"= {arena.radius_m:g} m ({arena.m_per_px * 1000:.1f} mm a pixel; {source})"
     )
     if box_side_m is None:
-        return line + "; box side not measured"
-    source = "; given by tracking.box_side_m" if side_given else ""
-    return line + f"; box side {box_side_m:.3f} m ({box_side_m / arena.m_per_px:.0f} px{source})"
+        line += "; box side not measured"
+    else:
+        source = "; given by tracking.box_side_m" if side_given else ""
+        line += f"; box side {box_side_m:.3f} m ({box_side_m / arena.m_per_px:.0f} px{source})"
+    if balance_gains is not None and max(abs(g - 1.0) for g in balance_gains) >= BALANCE_REPORT_GAIN:
+        b, g, r = balance_gains
+        line += (
+            f"\nlight: the floor is tinted; colours balanced with gains B {b:.2f}, G {g:.2f}, R {r:.2f} "
+            "(detection.white_balance)"
+        )
+    return line
 
 
 def format_box_counts(counts: dict[str, int] | None, pushes: int) -> str:

@@ -36,11 +36,14 @@ import numpy as np
 from pipeline.errors import ConfigError
 from pipeline.records import ArenaCalibration, Detection
 from pipeline.validation import check_range
+from tracking.white_balance import BALANCE_MAX_FRAMES, MIN_FLOOR_LEVEL, floor_gains, floor_median_bgr, gain_lut
 
 # The learning window's areas, relative to the side prior's squares: slightly wider than the
 # prior, as outlines and blur shave a box's visible area.
 LEARN_AREA_LO = 0.6
 LEARN_AREA_HI = 1.15
+# The floor's colour is sampled inside this fraction of its radius.
+FLOOR_SAMPLE_R = 0.9
 
 
 @dataclass(frozen=True, slots=True)
@@ -119,6 +122,10 @@ class DetectionParams:
     # a fraction of the frame's rows and is faster, averaging halves the pixel noise and places
     # boxes more precisely.
     downscale: str = "area"  # how frames are reduced: "area" (block mean) or "sample" (centre pixel)
+    # The classes are set for neutral light: a tinted light is measured on the floor (grey or
+    # beige) in the first frame and divided out (tracking/white_balance.py).
+    white_balance: bool = True  # balance the colours so that the floor reads grey
+    max_balance_gain: float = 1.5  # ... each channel's gain within [1 / this, this]
 
     def __post_init__(self) -> None:
         if not 1 <= len(self.colors) <= 8:
@@ -139,6 +146,7 @@ class DetectionParams:
         check_range("detection", "learn_min_samples", self.learn_min_samples, 1, 1000)
         check_range("detection", "learn_max_frames", self.learn_max_frames, 0, 10**6)
         check_range("detection", "kmeans_iters", self.kmeans_iters, 1, 1000)
+        check_range("detection", "max_balance_gain", self.max_balance_gain, 1.0, 4.0)
         if self.downscale not in DOWNSCALE_METHODS:
             raise ConfigError(f"detection.downscale = {self.downscale!r} must be one of {list(DOWNSCALE_METHODS)}")
 
@@ -203,7 +211,9 @@ class BoxDetector:
     fewer pixels while the positions keep the precision of the finer scale.
 
     Learned attributes (work pixels converted to original image pixels):
-    `single_box_area_px_` the area of one unoccluded box (None while only the prior is known).
+    `single_box_area_px_` the area of one unoccluded box (None while only the prior is known);
+    `floor_bgr_` the floor's median colour in the first usable frame and `balance_gains_` the
+    (B, G, R) gains applied to every frame since (None when the floor is neutral or balance is off).
     """
 
     def __init__(self, params: DetectionParams, arena: ArenaCalibration, *, box_side_m: float | None = None):
@@ -226,6 +236,9 @@ class BoxDetector:
         self.single_box_area_px_: float | None = None
         self._learn_samples: list[float] = []
         self._frames_seen = 0
+        self.floor_bgr_: tuple[float, float, float] | None = None
+        self.balance_gains_: tuple[float, float, float] | None = None
+        self._balance_lut: np.ndarray | None = None
         self._geometry_for: tuple[int, int] | None = None
         # Structuring elements by size: ellipses under key k, squares under -k.
         self._kernels: dict[int, np.ndarray] = {}
@@ -270,6 +283,9 @@ class BoxDetector:
         rr = a.r_px * (1.0 + 2.0 * p.disk_margin_d)
         disk = (u[None, :] - a.cx_px) ** 2 + (v[:, None] - a.cy_px) ** 2 <= rr * rr
         self._disk = disk.astype(np.uint8) * 255
+        # The floor's colour is read well inside its edge, away from the wall's blurred rim.
+        inner = (u[None, :] - a.cx_px) ** 2 + (v[:, None] - a.cy_px) ** 2 <= (FLOOR_SAMPLE_R * a.r_px) ** 2
+        self._floor_sample = inner.astype(np.uint8)
         self._luts = _class_luts(p.colors)
         self._bounds = [c.cv_bounds() for c in p.colors]
         self._geometry_for = shape
@@ -345,15 +361,16 @@ class BoxDetector:
 
     def _blobs(self, frame_bgr: np.ndarray) -> tuple[list[_Blob], int, int]:
         """The frame's colour blobs in work pixels, and the crop's origin (x0, y0) in the image."""
-        if frame_bgr.ndim != 3 or frame_bgr.shape[2] != 3:
-            raise ConfigError(f"detect expects an (H,W,3) BGR frame, got shape {frame_bgr.shape}")
-        if self._geometry_for != frame_bgr.shape[:2]:
-            self._setup(frame_bgr.shape[:2])
         p = self.params
-        x0, x1, y0, y1 = self._crop
+        crop = self._arena_crop(frame_bgr)
+        x0, y0 = self._crop[0], self._crop[2]
         g, f = self._work_block, self._find_block
-        crop = frame_bgr[y0:y1, x0:x1]
-        hsv = cv2.cvtColor(self._reduce(crop, f, exact=f == g), cv2.COLOR_BGR2HSV)
+        small = self._reduce(crop, f, exact=f == g)
+        if p.white_balance and self.floor_bgr_ is None and self._frames_seen < BALANCE_MAX_FRAMES:
+            self._learn_balance(small)
+        if self._balance_lut is not None:
+            small = cv2.LUT(small, self._balance_lut)
+        hsv = cv2.cvtColor(small, cv2.COLOR_BGR2HSV)
 
         a1_px = self.single_box_area_px_ or self._prior_area
         side_find = np.sqrt(a1_px) / f
@@ -490,6 +507,8 @@ class BoxDetector:
             d_here = cv2.distanceTransform(here, cv2.DIST_C, 3)[grow:-grow, grow:-grow]
             d_there = cv2.distanceTransform(there, cv2.DIST_C, 3)[grow:-grow, grow:-grow]
             own[:wh, s : s + ww][d_there < d_here] = 0
+        if self._balance_lut is not None:
+            work = cv2.LUT(work, self._balance_lut)
         label = self._label(cv2.cvtColor(work, cv2.COLOR_BGR2HSV))
         own = cv2.resize(own, (work.shape[1], work.shape[0]), interpolation=cv2.INTER_NEAREST)
         member = cv2.bitwise_and(label, own)
@@ -532,6 +551,36 @@ class BoxDetector:
                 self._learn_samples.append(b.area_work / scale_a)
         if len(self._learn_samples) >= p.learn_min_samples:
             self.single_box_area_px_ = float(np.median(self._learn_samples))
+
+    def learn_floor(self, frame_bgr: np.ndarray) -> None:
+        """Measure the floor's colour (and the balance) on this (H,W,3) BGR frame now, rather than on
+        the first frame detected: for a run that reports it before its first frame. Does nothing
+        once measured, or with `white_balance` off; a dark frame leaves it to the frames detected."""
+        if not self.params.white_balance or self.floor_bgr_ is not None:
+            return
+        crop = self._arena_crop(frame_bgr)
+        f = self._find_block
+        self._learn_balance(self._reduce(crop, f, exact=f == self._work_block))
+
+    def _arena_crop(self, frame_bgr: np.ndarray) -> np.ndarray:
+        """The arena's bounding square of a (H,W,3) BGR frame (geometry set up for its size)."""
+        if frame_bgr.ndim != 3 or frame_bgr.shape[2] != 3:
+            raise ConfigError(f"detect expects an (H,W,3) BGR frame, got shape {frame_bgr.shape}")
+        if self._geometry_for != frame_bgr.shape[:2]:
+            self._setup(frame_bgr.shape[:2])
+        x0, x1, y0, y1 = self._crop
+        return frame_bgr[y0:y1, x0:x1]
+
+    def _learn_balance(self, small_bgr: np.ndarray) -> None:
+        """Measure the floor's colour on one reduced frame and fix the gains that make it grey."""
+        floor = floor_median_bgr(small_bgr, self._floor_sample)
+        if floor is None or float(floor.mean()) < MIN_FLOOR_LEVEL:
+            return  # a dark or empty frame (a fade-in): the next one is tried
+        self.floor_bgr_ = (float(floor[0]), float(floor[1]), float(floor[2]))
+        gains = floor_gains(floor, max_gain=self.params.max_balance_gain)
+        if gains is not None:
+            self.balance_gains_ = (float(gains[0]), float(gains[1]), float(gains[2]))
+            self._balance_lut = gain_lut(gains)
 
     def _looks_square(self, b: _Blob) -> bool:
         """The blob fills a rotated rectangle of nearly equal sides (one whole box, or a square block)."""

@@ -260,3 +260,31 @@ def test_the_scene_line_reports_the_rendered_arena(short_scene, tmp_path):
     true_cx, true_cy, true_r = json.loads((short_scene / "truth.json").read_text())["video"]["arena_px"]
     assert abs(cx - true_cx) <= 1.0 and abs(cy - true_cy) <= 1.0 and abs(r - true_r) <= 1.0
     assert abs(mm - 1500.0 / r) < 0.1
+
+
+def test_a_tinted_light_is_balanced_reported_and_logged(short_scene, tmp_path):
+    import re
+
+    import cv2
+
+    from pipeline.mcap_read import read_log
+
+    light = np.float32([0.85, 1.22, 0.85])  # B, G, R: a green fluorescent cast
+    cap = cv2.VideoCapture(str(short_scene / "scene.mp4"))
+    video = tmp_path / "green.mp4"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"mp4v"), 15.0, (640, 480))
+    for _ in range(45):
+        ok, frame = cap.read()
+        assert ok
+        writer.write(np.clip(frame * light, 0, 255).astype(np.uint8))
+    writer.release()
+    out = tmp_path / "run"
+    result = run_cli("process", str(video), "--out", str(out), "--log-images", "0")
+    assert result.returncode == 0, result.stderr
+    line = next(ln for ln in result.stderr.splitlines() if ln.startswith("light: "))
+    gains = np.array(list(map(float, re.search(r"gains B ([\d.]+), G ([\d.]+), R ([\d.]+)", line).groups())))
+    undo = gains * light
+    assert np.allclose(undo / undo.mean(), 1.0, atol=0.06), line  # up to the rendered floor's own faint tint
+    assert "boxes: 6 tracked (2 red, 2 green, 2 blue)" in result.stdout, result.stdout
+    config = next(iter(read_log(out / "run.mcap", topics=["/config"]))).value
+    assert np.allclose(config["config"]["run"]["balance_gains_bgr"], gains, atol=0.006)

@@ -21,3 +21,12 @@ def test_box_counts_line():
     line = format_box_counts({"red": 3, "green": 2, "blue": 4}, 1)
     assert line == "boxes: 9 tracked (3 red, 2 green, 4 blue); 1 push"
     assert format_box_counts({}, 0) == "boxes: none tracked; 0 pushes"
+
+
+def test_a_tinted_floor_adds_the_balance_line_and_a_near_neutral_one_does_not():
+    arena = ArenaCalibration(cx_px=320.0, cy_px=240.0, r_px=200.0, radius_m=1.5)
+    tinted = format_scene(arena, given=False, box_side_m=0.2, balance_gains=(1.21, 0.79, 1.1))
+    assert tinted.splitlines()[1] == (
+        "light: the floor is tinted; colours balanced with gains B 1.21, G 0.79, R 1.10 (detection.white_balance)"
+    )
+    assert "\n" not in format_scene(arena, given=False, box_side_m=0.2, balance_gains=(1.03, 1.0, 0.98))

@@ -42,6 +42,7 @@ def draw(
     outline_px: int = 1,
     jpeg_quality: int | None = 60,
     seed: int = 0,
+    floor_bgr: tuple[int, int, int] = (170, 178, 186),
 ) -> np.ndarray:
     """(H,W,3) uint8 overhead frame.
 
@@ -54,7 +55,7 @@ def draw(
     img[:] = (45, 50, 48)
     c = (round(cx * ONE), round(cy * ONE))
     cv2.circle(img, c, round(1.04 * r * ONE), (90, 94, 98), -1, cv2.LINE_AA, SHIFT)
-    cv2.circle(img, c, round(r * ONE), (170, 178, 186), -1, cv2.LINE_AA, SHIFT)
+    cv2.circle(img, c, round(r * ONE), floor_bgr, -1, cv2.LINE_AA, SHIFT)
     for color, x, y, side, ang in boxes:
         pts = square(x, y, side, ang)
         cv2.fillConvexPoly(img, pts, BGR[color], cv2.LINE_AA, SHIFT)
