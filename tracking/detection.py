@@ -36,7 +36,7 @@ import numpy as np
 from pipeline.errors import ConfigError
 from pipeline.records import ArenaCalibration, Detection
 from pipeline.validation import check_range
-from tracking.white_balance import BALANCE_MAX_FRAMES, MIN_FLOOR_LEVEL, floor_gains, floor_median_bgr, gain_lut
+from tracking.white_balance import BALANCE_MAX_FRAMES, MIN_FLOOR_LEVEL, balance, floor_gains, floor_median_bgr
 
 # The learning window's areas, relative to the side prior's squares: slightly wider than the
 # prior, as outlines and blur shave a box's visible area.
@@ -238,7 +238,7 @@ class BoxDetector:
         self._frames_seen = 0
         self.floor_bgr_: tuple[float, float, float] | None = None
         self.balance_gains_: tuple[float, float, float] | None = None
-        self._balance_lut: np.ndarray | None = None
+        self._gains: np.ndarray | None = None
         self._geometry_for: tuple[int, int] | None = None
         # Structuring elements by size: ellipses under key k, squares under -k.
         self._kernels: dict[int, np.ndarray] = {}
@@ -368,8 +368,8 @@ class BoxDetector:
         small = self._reduce(crop, f, exact=f == g)
         if p.white_balance and self.floor_bgr_ is None and self._frames_seen < BALANCE_MAX_FRAMES:
             self._learn_balance(small)
-        if self._balance_lut is not None:
-            small = cv2.LUT(small, self._balance_lut)
+        if self._gains is not None:
+            small = balance(small, self._gains)
         hsv = cv2.cvtColor(small, cv2.COLOR_BGR2HSV)
 
         a1_px = self.single_box_area_px_ or self._prior_area
@@ -507,8 +507,8 @@ class BoxDetector:
             d_here = cv2.distanceTransform(here, cv2.DIST_C, 3)[grow:-grow, grow:-grow]
             d_there = cv2.distanceTransform(there, cv2.DIST_C, 3)[grow:-grow, grow:-grow]
             own[:wh, s : s + ww][d_there < d_here] = 0
-        if self._balance_lut is not None:
-            work = cv2.LUT(work, self._balance_lut)
+        if self._gains is not None:
+            work = balance(work, self._gains)
         label = self._label(cv2.cvtColor(work, cv2.COLOR_BGR2HSV))
         own = cv2.resize(own, (work.shape[1], work.shape[0]), interpolation=cv2.INTER_NEAREST)
         member = cv2.bitwise_and(label, own)
@@ -580,7 +580,7 @@ class BoxDetector:
         gains = floor_gains(floor, max_gain=self.params.max_balance_gain)
         if gains is not None:
             self.balance_gains_ = (float(gains[0]), float(gains[1]), float(gains[2]))
-            self._balance_lut = gain_lut(gains)
+            self._gains = gains
 
     def _looks_square(self, b: _Blob) -> bool:
         """The blob fills a rotated rectangle of nearly equal sides (one whole box, or a square block)."""

@@ -11,6 +11,7 @@ shifts a box's hue by a few degrees at most, well inside the classes' margins.
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 # Gains this close to 1 change no pixel by more than a grey level or two: no balance is applied.
@@ -34,11 +35,10 @@ def floor_gains(floor_bgr: np.ndarray, *, max_gain: float) -> np.ndarray | None:
     return gains
 
 
-def gain_lut(gains_bgr: np.ndarray) -> np.ndarray:
-    """(1, 256, 3) uint8 table for `cv2.LUT` on a BGR image: channel c scaled by gains_bgr[c],
-    rounded and clipped to 0-255."""
-    levels = np.arange(256, dtype=np.float64)[:, None] * np.asarray(gains_bgr, dtype=np.float64)[None, :]
-    return np.clip(np.rint(levels), 0, 255).astype(np.uint8).reshape(1, 256, 3)
+def balance(image_bgr: np.ndarray, gains_bgr: np.ndarray) -> np.ndarray:
+    """(H,W,3) uint8 BGR image with channel c scaled by gains_bgr[c], rounded and clipped to 0-255.
+    A diagonal colour transform: a few times cheaper than a three-channel lookup table in OpenCV."""
+    return cv2.transform(image_bgr, np.diag(np.asarray(gains_bgr, dtype=np.float64)))
 
 
 def floor_median_bgr(image_bgr: np.ndarray, floor_mask: np.ndarray) -> np.ndarray | None:

@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 import pytest
 
 from tests.tracking.test_detection import assert_all_found_once, draw, spread_boxes
 from tracking.arena import arena_from_override
 from tracking.detection import BoxDetector, DetectionParams
-from tracking.white_balance import floor_gains, floor_median_bgr, gain_lut
+from tracking.white_balance import balance, floor_gains, floor_median_bgr
 
 ARENA = (320.0, 240.0, 200.0)
 SIDE = 0.07 * 2 * ARENA[2]
@@ -40,12 +39,15 @@ def test_gains_are_limited_and_none_for_a_neutral_dark_or_empty_floor():
     assert floor_median_bgr(np.zeros((4, 4, 3), np.uint8), np.zeros((4, 4), np.uint8)) is None
 
 
-def test_lookup_table_scales_each_channel():
+def test_balance_scales_each_channel_rounded_and_clipped():
     rng = np.random.default_rng(3)
     img = rng.integers(0, 256, (37, 53, 3), dtype=np.uint8)
     gains = np.array([0.8, 1.0, 1.3])
-    expected = np.clip(np.rint(img.astype(np.float64) * gains), 0, 255).astype(np.uint8)
-    assert np.array_equal(cv2.LUT(img, gain_lut(gains)), expected)
+    scaled = img.astype(np.float64) * gains
+    diff = balance(img, gains).astype(int) - np.clip(np.rint(scaled), 0, 255).astype(int)
+    # Exact halves may round either way; every other level is the nearest one.
+    half = np.isclose(scaled % 1.0, 0.5)
+    assert np.all(np.abs(diff) <= 1) and np.all(diff[~half] == 0)
 
 
 def test_floor_median_ignores_the_boxes_on_it():
