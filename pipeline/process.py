@@ -29,7 +29,7 @@ from pipeline.records import NS_PER_S, ArenaCalibration, IntentEstimate
 from pipeline.report import format_box_counts, format_scene, format_segments, label_segments, plot_timeline
 from pipeline.sinks import RunSinks, views_every_for
 from pipeline.video import VideoFrameSizeChanged, probe_video, read_frames
-from tracking.detection import BoxDetector
+from tracking.detection import BALANCE_MAX_FRAMES, BoxDetector
 
 CALIBRATION_S = 2.0
 CALIBRATION_MAX_FRAMES = 24
@@ -240,15 +240,20 @@ def scene_detector(
     then it is sized from that side, as with the prior such boxes would be dropped as scraps or
     split into several. `grouping_warning`: say when no side was found and the intent features'
     grouping threshold falls back (off for runs without features). The detector has measured the
-    floor's colour (`floor_bgr_`, `balance_gains_`) on the video's first frame."""
+    floor's colour (`floor_bgr_`, `balance_gains_`) on the video's first frame lit enough, as the
+    probes do, unless there is none in the first `BALANCE_MAX_FRAMES`."""
     side_m, sized = _measured_side(
         video_info, arena, config, max_frames=max_frames, grouping_warning=grouping_warning
     )
     detector = BoxDetector(config.detection, arena, box_side_m=side_m if sized else None)
-    # The floor's colour is measured on the first frame now, as the probes above did, so that the
-    # run can say before its first frame whether it balances a tinted light.
-    for vf in read_frames(video_info, max_frames=1):
-        detector.learn_floor(vf.image_bgr)
+    # The floor's colour is measured now, on the frame a probe would take it from, so that the run
+    # can say (and log) before its first frame whether it balances a tinted light.
+    if config.detection.white_balance:
+        limit = BALANCE_MAX_FRAMES if max_frames is None else max(1, min(BALANCE_MAX_FRAMES, max_frames))
+        for vf in read_frames(video_info, max_frames=limit):
+            detector.learn_floor(vf.image_bgr)
+            if detector.floor_bgr_ is not None:
+                break
     return detector, side_m
 
 
@@ -315,7 +320,8 @@ def process_video(
     if progress:
         side_given = config.tracking.box_side_m is not None
         print(format_scene(arena, given=arena_px is not None, box_side_m=box_side_m, side_given=side_given,
-                           balance_gains=detector.balance_gains_), file=sys.stderr)
+                           balance_gains=detector.balance_gains_,
+                           max_balance_gain=config.detection.max_balance_gain), file=sys.stderr)
     stages = DownstreamStages(
         config, arena_radius_m=arena_radius_m, model=model, m_per_px=arena.m_per_px, box_side_m=box_side_m
     )

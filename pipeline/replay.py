@@ -42,6 +42,7 @@ UPSTREAM_SECTIONS = ("arena", "detection", "tracking", "push", "features", "inte
 KEYS_LOGGED_SINCE: dict[str, dict[str, object]] = {
     "push": {"rest_radius_px": 0.0},  # the pixel floor of the rest radius
     "tracking": {"hidden_rest_weight": 0.0},  # the likelihood of a hidden still box standing where it was
+    "detection": {"white_balance": False},  # the floor's white balance
 }
 
 

@@ -8,10 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.records import LABELS, NS_PER_S, ArenaCalibration, IntentEstimate
-
-# A floor whose balance moves a channel by less than this is called neutral in the scene report
-# (the balance is applied all the same): a tint of a few percent is not worth a line.
-BALANCE_REPORT_GAIN = 0.05
+from tracking.white_balance import gains_limited
 
 
 @dataclass(frozen=True, slots=True)
@@ -38,11 +35,12 @@ def label_segments(estimates: list[IntentEstimate]) -> list[LabelSegment]:
 
 def format_scene(
     arena: ArenaCalibration, *, given: bool, box_side_m: float | None, side_given: bool = False,
-    balance_gains: tuple[float, float, float] | None = None,
+    balance_gains: tuple[float, float, float] | None = None, max_balance_gain: float | None = None,
 ) -> str:
     """What the run measured of the scene before its first frame, for the user to check against the
     recording: the arena circle (found, or given with --arena-px), the box side (measured, or given
-    as tracking.box_side_m) and, on a second line, a tinted light balanced out on the floor."""
+    as tracking.box_side_m) and, on a second line, a tinted light balanced out on the floor (said to
+    be only partly balanced when a gain sits at `max_balance_gain`)."""
     source = "given by --arena-px" if given else "found in the first frames"
     line = (
         f"arena: floor edge centred at ({arena.cx_px:.0f}, {arena.cy_px:.0f}) px, radius {arena.r_px:.0f} px "
@@ -53,11 +51,13 @@ def format_scene(
     else:
         source = "; given by tracking.box_side_m" if side_given else ""
         line += f"; box side {box_side_m:.3f} m ({box_side_m / arena.m_per_px:.0f} px{source})"
-    if balance_gains is not None and max(abs(g - 1.0) for g in balance_gains) >= BALANCE_REPORT_GAIN:
+    if balance_gains is not None:
         b, g, r = balance_gains
+        partly = max_balance_gain is not None and gains_limited(balance_gains, max_gain=max_balance_gain)
         line += (
-            f"\nlight: the floor is tinted; colours balanced with gains B {b:.2f}, G {g:.2f}, R {r:.2f} "
-            "(detection.white_balance)"
+            f"\nlight: the floor is tinted; colours {'partly ' if partly else ''}balanced with gains "
+            f"B {b:.2f}, G {g:.2f}, R {r:.2f} (detection.white_balance"
+            f"{', limited by detection.max_balance_gain' if partly else ''})"
         )
     return line
 

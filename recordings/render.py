@@ -55,6 +55,7 @@ _TUPLE_FIELDS: tuple[str, ...] = (
     "floor_bgr",
     "wall_bgr",
     "outside_bgr",
+    "light_bgr",
     "sat_range",
     "val_range",
     "shirt_val_range",
@@ -116,6 +117,9 @@ class RenderParams:
     light_gradient: float = 0.15
     # Relative darkening at the frame corners (gain 1 - vignette * (rho / rho_corner)^2).
     vignette: float = 0.08
+    # Colour of the light as (b, g, r) gains on the whole image: (1, 1, 1) is white light; e.g.
+    # (0.9, 1.15, 0.9) a green fluorescent cast, (0.7, 0.92, 1.25) a tungsten lamp.
+    light_bgr: tuple[float, float, float] = (1.0, 1.0, 1.0)
     noise_std: float = 3.0
     hue_jitter_deg: float = 6.0
     sat_range: tuple[float, float] = (0.6, 0.95)
@@ -167,6 +171,12 @@ class RenderParams:
         _check_range("floor_texture_std", self.floor_texture_std, 0.0, 20.0)
         _check_range("light_gradient", self.light_gradient, 0.0, 0.25)
         _check_range("vignette", self.vignette, 0.0, 0.3)
+        light = self.light_bgr
+        if not (
+            isinstance(light, tuple) and len(light) == 3
+            and all(isinstance(v, int | float) and not isinstance(v, bool) and 0.5 <= v <= 1.5 for v in light)
+        ):
+            raise _fail("light_bgr", light, "a (b, g, r) tuple of three gains in [0.5, 1.5]")
         _check_range("noise_std", self.noise_std, 0.0, 15.0)
         _check_range("hue_jitter_deg", self.hue_jitter_deg, 0.0, 10.0)
         _check_interval("sat_range", self.sat_range, 0.5, 1.0)
@@ -305,7 +315,8 @@ class SceneRenderer:
 
     def _make_gain(self, rng: np.random.Generator) -> np.ndarray | None:
         p = self.params
-        if p.light_gradient == 0.0 and p.vignette == 0.0:
+        white = all(v == 1.0 for v in p.light_bgr)
+        if p.light_gradient == 0.0 and p.vignette == 0.0 and white:
             return None
         h, w = self.height, self.width
         ys, xs = np.mgrid[0:h, 0:w].astype(np.float32)
@@ -315,8 +326,11 @@ class SceneRenderer:
         ramp = (dx * math.cos(ang) + dy * math.sin(ang)) / half_diag  # in [-1, 1]
         rho2 = (dx * dx + dy * dy) / (half_diag * half_diag)
         gain = (1.0 + p.light_gradient * ramp) * (1.0 - p.vignette * rho2)
-        g8 = np.clip(np.round(gain * _GAIN_ONE), 0, 255).astype(np.uint8)
-        return np.repeat(g8[..., None], 3, axis=2)
+        if white:
+            g8 = np.clip(np.round(gain * _GAIN_ONE), 0, 255).astype(np.uint8)
+            return np.repeat(g8[..., None], 3, axis=2)
+        tinted = gain[..., None] * np.asarray(p.light_bgr, np.float32)[None, None, :]
+        return np.clip(np.round(tinted * _GAIN_ONE), 0, 255).astype(np.uint8)
 
     def _make_noise(self, rng: np.random.Generator) -> None:
         """A bank of Gaussian noise 1.5x the frame, split into its positive and negative parts.

@@ -16,7 +16,8 @@ than the floor, boxes without outline, strong floor texture, dark and bright exp
 saturation and value at their lowest, hues at exactly +-10 degrees of nominal, bare and sleeved
 arms, the largest person, 10 fps at 1920x1080 and 30 fps at 320x240, MJPG `.avi` input, the
 lighting gradient at +-25 % with a strong vignette, a surround close to the wall's shade (dark
-and bright), a thin wall; then two scenes that combine the worst of these. The table also gives
+and bright), a thin wall; then two scenes that combine the worst of these, and two tinted lights
+(green fluorescent, tungsten) beyond the recordings' white light. The table also gives
 the calibration error (centre offset plus radius error of the found floor circle, % of radius).
 """
 
@@ -89,6 +90,9 @@ def default_conditions() -> list[Condition]:
 # to a dark and to a light wall's shade.
 BEIGE_FLOOR = (168, 196, 214)
 LIGHT_WALL = (222, 226, 230)
+# Tinted lights as (b, g, r) gains on the image.
+GREEN_LIGHT = (0.9, 1.15, 0.9)
+TUNGSTEN_LIGHT = (0.72, 0.93, 1.25)
 EDGE = {"light_gradient": 0.25, "vignette": 0.3, "noise_std": 6.0, "jpeg_quality": 50}
 
 
@@ -142,6 +146,9 @@ def envelope_conditions() -> list[Condition]:
                     **dark, "wall_bgr": (70, 72, 74), "outside_bgr": (60, 62, 64), "floor_texture_std": 8.0,
                     "hue_jitter_deg": 10.0, "person_scale": 0.5, "arms": "skin"},
         ),
+        # Beyond the recordings' white light: a green fluorescent cast and a tungsten lamp.
+        Condition("green_light", render={"light_bgr": GREEN_LIGHT}),
+        Condition("tungsten_light", render={"light_bgr": TUNGSTEN_LIGHT}),
     ]
 
 

@@ -1,7 +1,9 @@
 """Colour-blob box detection: one `Detection` per visible box per frame.
 
 Per frame: crop the arena's bounding square, downscale it so that a box is still about six
-pixels wide (the find scale), convert to HSV once, and for each colour class threshold
+pixels wide (the find scale), white-balance it when the floor measured in the first frame is
+neither grey nor beige (tracking/white_balance.py: a tinted light would push the floor toward a
+class and the boxes out of theirs), convert to HSV once, and for each colour class threshold
 hue/saturation/value inside the floor disk, clean the mask with morphology sized from the
 expected box side, and take outer contours. The person is rejected by colour (the shirt and
 head are unsaturated or dark, skin lies outside the box hue ranges) and by size (thin arms
@@ -36,7 +38,7 @@ import numpy as np
 from pipeline.errors import ConfigError
 from pipeline.records import ArenaCalibration, Detection
 from pipeline.validation import check_range
-from tracking.white_balance import BALANCE_MAX_FRAMES, MIN_FLOOR_LEVEL, balance, floor_gains, floor_median_bgr
+from tracking.white_balance import MIN_FLOOR_LEVEL, balance, floor_gains, floor_median_bgr
 
 # The learning window's areas, relative to the side prior's squares: slightly wider than the
 # prior, as outlines and blur shave a box's visible area.
@@ -44,6 +46,8 @@ LEARN_AREA_LO = 0.6
 LEARN_AREA_HI = 1.15
 # The floor's colour is sampled inside this fraction of its radius.
 FLOOR_SAMPLE_R = 0.9
+# Frames a detector waits for a lit floor (a video may fade in) before it gives up balancing.
+BALANCE_MAX_FRAMES = 50
 
 
 @dataclass(frozen=True, slots=True)
@@ -122,10 +126,12 @@ class DetectionParams:
     # a fraction of the frame's rows and is faster, averaging halves the pixel noise and places
     # boxes more precisely.
     downscale: str = "area"  # how frames are reduced: "area" (block mean) or "sample" (centre pixel)
-    # The classes are set for neutral light: a tinted light is measured on the floor (grey or
-    # beige) in the first frame and divided out (tracking/white_balance.py).
-    white_balance: bool = True  # balance the colours so that the floor reads grey
-    max_balance_gain: float = 1.5  # ... each channel's gain within [1 / this, this]
+    # The classes are set for white light: a tinted light is measured on the floor (grey or beige)
+    # in the first frame lit enough and divided out (tracking/white_balance.py).
+    white_balance: bool = True  # balance the colours so that the floor reads as lit by white light
+    floor_hue_deg: float = 35.0  # floors taken as white-lit: grey to a beige of this hue ...
+    floor_max_saturation: float = 0.3  # ... and saturation up to this (HSV)
+    max_balance_gain: float = 1.5  # each channel's gain within [1 / this, this]
 
     def __post_init__(self) -> None:
         if not 1 <= len(self.colors) <= 8:
@@ -147,6 +153,8 @@ class DetectionParams:
         check_range("detection", "learn_max_frames", self.learn_max_frames, 0, 10**6)
         check_range("detection", "kmeans_iters", self.kmeans_iters, 1, 1000)
         check_range("detection", "max_balance_gain", self.max_balance_gain, 1.0, 4.0)
+        check_range("detection", "floor_hue_deg", self.floor_hue_deg, 0.0, 360.0)
+        check_range("detection", "floor_max_saturation", self.floor_max_saturation, 0.0, 1.0)
         if self.downscale not in DOWNSCALE_METHODS:
             raise ConfigError(f"detection.downscale = {self.downscale!r} must be one of {list(DOWNSCALE_METHODS)}")
 
@@ -212,8 +220,9 @@ class BoxDetector:
 
     Learned attributes (work pixels converted to original image pixels):
     `single_box_area_px_` the area of one unoccluded box (None while only the prior is known);
-    `floor_bgr_` the floor's median colour in the first usable frame and `balance_gains_` the
-    (B, G, R) gains applied to every frame since (None when the floor is neutral or balance is off).
+    `floor_bgr_` the floor's median colour in the first frame lit enough (None with balance off or
+    before such a frame) and `balance_gains_` the (B, G, R) gains applied to every frame since
+    (None also when that colour is neutral).
     """
 
     def __init__(self, params: DetectionParams, arena: ArenaCalibration, *, box_side_m: float | None = None):
@@ -354,7 +363,8 @@ class BoxDetector:
 
     def blob_census(self, frame_bgr: np.ndarray) -> list[tuple[str, float, bool]]:
         """The colour blobs of one frame before any split: (colour, area in image pixels, whether it
-        looks like one square) each. What a side must explain before it sizes a detector; learns nothing."""
+        looks like one square) each. What a side must explain before it sizes a detector. Learns no
+        box side; the floor's balance it learns as `detect` would, so that its blobs are `detect`'s."""
         blobs, _, _ = self._blobs(frame_bgr)
         inv = 1.0 / (self._sx * self._sy)
         return [(b.color, b.area_work * inv, self._looks_square(b)) for b in blobs]
@@ -565,19 +575,22 @@ class BoxDetector:
     def _arena_crop(self, frame_bgr: np.ndarray) -> np.ndarray:
         """The arena's bounding square of a (H,W,3) BGR frame (geometry set up for its size)."""
         if frame_bgr.ndim != 3 or frame_bgr.shape[2] != 3:
-            raise ConfigError(f"detect expects an (H,W,3) BGR frame, got shape {frame_bgr.shape}")
+            raise ConfigError(f"box detection expects an (H,W,3) BGR frame, got shape {frame_bgr.shape}")
         if self._geometry_for != frame_bgr.shape[:2]:
             self._setup(frame_bgr.shape[:2])
         x0, x1, y0, y1 = self._crop
         return frame_bgr[y0:y1, x0:x1]
 
     def _learn_balance(self, small_bgr: np.ndarray) -> None:
-        """Measure the floor's colour on one reduced frame and fix the gains that make it grey."""
+        """Measure the floor's colour on one reduced frame and fix the gains that bring it back to a
+        white-lit floor's (none when it is one)."""
         floor = floor_median_bgr(small_bgr, self._floor_sample)
         if floor is None or float(floor.mean()) < MIN_FLOOR_LEVEL:
             return  # a dark or empty frame (a fade-in): the next one is tried
         self.floor_bgr_ = (float(floor[0]), float(floor[1]), float(floor[2]))
-        gains = floor_gains(floor, max_gain=self.params.max_balance_gain)
+        p = self.params
+        gains = floor_gains(floor, max_gain=p.max_balance_gain, floor_hue_deg=p.floor_hue_deg,
+                            floor_max_saturation=p.floor_max_saturation)
         if gains is not None:
             self.balance_gains_ = (float(gains[0]), float(gains[1]), float(gains[2]))
             self._gains = gains

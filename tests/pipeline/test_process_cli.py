@@ -262,7 +262,7 @@ def test_the_scene_line_reports_the_rendered_arena(short_scene, tmp_path):
     assert abs(mm - 1500.0 / r) < 0.1
 
 
-def test_a_tinted_light_is_balanced_reported_and_logged(short_scene, tmp_path):
+def test_a_tinted_light_after_a_black_frame_is_balanced_reported_and_logged(short_scene, tmp_path):
     import re
 
     import cv2
@@ -273,6 +273,7 @@ def test_a_tinted_light_is_balanced_reported_and_logged(short_scene, tmp_path):
     cap = cv2.VideoCapture(str(short_scene / "scene.mp4"))
     video = tmp_path / "green.mp4"
     writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"mp4v"), 15.0, (640, 480))
+    writer.write(np.zeros((480, 640, 3), np.uint8))  # a black first frame: measured on the next
     for _ in range(45):
         ok, frame = cap.read()
         assert ok
@@ -283,8 +284,10 @@ def test_a_tinted_light_is_balanced_reported_and_logged(short_scene, tmp_path):
     assert result.returncode == 0, result.stderr
     line = next(ln for ln in result.stderr.splitlines() if ln.startswith("light: "))
     gains = np.array(list(map(float, re.search(r"gains B ([\d.]+), G ([\d.]+), R ([\d.]+)", line).groups())))
-    undo = gains * light
-    assert np.allclose(undo / undo.mean(), 1.0, atol=0.06), line  # up to the rendered floor's own faint tint
     assert "boxes: 6 tracked (2 red, 2 green, 2 blue)" in result.stdout, result.stdout
-    config = next(iter(read_log(out / "run.mcap", topics=["/config"]))).value
-    assert np.allclose(config["config"]["run"]["balance_gains_bgr"], gains, atol=0.006)
+    run = next(iter(read_log(out / "run.mcap", topics=["/config"]))).value["config"]["run"]
+    assert np.allclose(run["balance_gains_bgr"], gains, atol=0.006)
+    # The balanced floor is the renderer's floor under white light, up to its mean level.
+    balanced = np.array(run["balance_gains_bgr"]) * np.array(run["floor_bgr"])
+    rendered = np.array([176.0, 182.0, 186.0])
+    assert np.allclose(balanced / balanced.mean(), rendered / rendered.mean(), atol=0.04), (line, run)

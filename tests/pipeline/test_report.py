@@ -23,10 +23,15 @@ def test_box_counts_line():
     assert format_box_counts({}, 0) == "boxes: none tracked; 0 pushes"
 
 
-def test_a_tinted_floor_adds_the_balance_line_and_a_near_neutral_one_does_not():
+def test_a_tinted_floor_adds_the_balance_line_and_a_white_lit_one_does_not():
     arena = ArenaCalibration(cx_px=320.0, cy_px=240.0, r_px=200.0, radius_m=1.5)
     tinted = format_scene(arena, given=False, box_side_m=0.2, balance_gains=(1.21, 0.79, 1.1))
     assert tinted.splitlines()[1] == (
         "light: the floor is tinted; colours balanced with gains B 1.21, G 0.79, R 1.10 (detection.white_balance)"
     )
-    assert "\n" not in format_scene(arena, given=False, box_side_m=0.2, balance_gains=(1.03, 1.0, 0.98))
+    assert "\n" not in format_scene(arena, given=False, box_side_m=0.2, balance_gains=None)
+    limited = format_scene(arena, given=False, box_side_m=0.2, balance_gains=(1.5, 0.79, 1.1), max_balance_gain=1.5)
+    assert limited.splitlines()[1] == (
+        "light: the floor is tinted; colours partly balanced with gains B 1.50, G 0.79, R 1.10 "
+        "(detection.white_balance, limited by detection.max_balance_gain)"
+    )

@@ -323,6 +323,8 @@ def test_same_inputs_give_identical_frames_in_any_order():
         ({"floor_texture_std": -1.0}, "floor_texture_std"),
         ({"light_gradient": 0.3}, "light_gradient"),
         ({"vignette": 0.5}, "vignette"),
+        ({"light_bgr": (1.0, 2.0, 1.0)}, "light_bgr"),
+        ({"light_bgr": (1.0, 1.0)}, "light_bgr"),
         ({"noise_std": 20.0}, "noise_std"),
         ({"hue_jitter_deg": 11.0}, "hue_jitter_deg"),
         ({"sat_range": (0.4, 0.9)}, "sat_range"),
@@ -340,6 +342,18 @@ def test_same_inputs_give_identical_frames_in_any_order():
 def test_invalid_params_name_the_key(changes: dict, key: str):
     with pytest.raises(ConfigError, match=key):
         replace(RenderParams(), **changes)
+
+
+def test_a_tinted_light_scales_each_channel_of_the_white_lit_frame():
+    truth = make_truth([], np.zeros((1, 2)), np.zeros(1))
+    plain = replace(RenderParams(), noise_std=0.0, floor_texture_std=0.0)
+    light = (0.9, 1.2, 0.8)
+    white = SceneRenderer(truth, size=(320, 240), params=plain, seed=4).render(0).astype(float)
+    tinted = SceneRenderer(truth, size=(320, 240), params=replace(plain, light_bgr=light), seed=4).render(0)
+    expected = np.clip(white * np.array(light), 0, 255)
+    # The lighting gain is stored in 1/128 steps: within that and the rounding of both frames.
+    assert np.max(np.abs(tinted - expected)) <= 0.01 * 255 + 1.5
+    assert np.mean(tinted[..., 1]) > 1.1 * np.mean(white[..., 1])
 
 
 def test_params_from_a_config_file_accept_lists():

@@ -7,8 +7,8 @@ import pytest
 
 from tests.tracking.test_detection import assert_all_found_once, draw, spread_boxes
 from tracking.arena import arena_from_override
-from tracking.detection import BoxDetector, DetectionParams
-from tracking.white_balance import balance, floor_gains, floor_median_bgr
+from tracking.detection import BALANCE_MAX_FRAMES, BoxDetector, DetectionParams
+from tracking.white_balance import balance, floor_gains, floor_median_bgr, gains_limited
 
 ARENA = (320.0, 240.0, 200.0)
 SIDE = 0.07 * 2 * ARENA[2]
@@ -22,20 +22,52 @@ def detector(**kw) -> BoxDetector:
     return BoxDetector(DetectionParams(**kw), arena_from_override(*ARENA, radius_m=1.5))
 
 
-@pytest.mark.parametrize("floor", [(150, 210, 164), (200, 180, 140), (90, 60, 95)])
-def test_gains_turn_the_floor_grey_at_its_own_level(floor):
-    gains = floor_gains(np.array(floor, float), max_gain=1.5)
-    balanced = gains * np.array(floor, float)
-    assert np.allclose(balanced, balanced.mean(), atol=1e-9)
-    assert balanced.mean() == pytest.approx(np.mean(floor))
+FAMILY = {"floor_hue_deg": 35.0, "floor_max_saturation": 0.3}
 
 
-def test_gains_are_limited_and_none_for_a_neutral_dark_or_empty_floor():
-    gains = floor_gains(np.array([40.0, 200.0, 200.0]), max_gain=1.5)
-    assert gains[0] == pytest.approx(1.5) and np.all(gains <= 1.5) and np.all(gains >= 1 / 1.5)
-    assert floor_gains(np.array([180.0, 181.0, 182.0]), max_gain=1.5) is None
-    assert floor_gains(np.array([5.0, 12.0, 6.0]), max_gain=1.5) is None
-    assert floor_gains(np.array([0.0, 120.0, 120.0]), max_gain=1.5) is None
+def gains(floor, max_gain=1.5):
+    return floor_gains(np.array(floor, float), max_gain=max_gain, **FAMILY)
+
+
+def hsv_of(bgr) -> tuple[float, float]:
+    """(hue degrees, saturation) of a BGR colour (floats)."""
+    import colorsys
+
+    h, s, _ = colorsys.rgb_to_hsv(bgr[2] / 255, bgr[1] / 255, bgr[0] / 255)
+    return 360.0 * h, s
+
+
+@pytest.mark.parametrize(
+    "floor",
+    [(150, 210, 164), (190, 156, 201), (202, 182, 152), (127, 169, 232), (90, 60, 95), (121, 182, 250)],
+    ids=["green-lit", "magenta-lit", "cool-lit", "tungsten-lit", "dark purple", "beige under tungsten"],
+)
+def test_gains_bring_a_tinted_floor_into_the_white_lit_family_at_its_own_level(floor):
+    g = gains(floor)
+    balanced = g * np.array(floor, float)
+    assert balanced.mean() == pytest.approx(np.mean(floor), rel=0.02)
+    hue, sat = hsv_of(balanced)
+    assert sat <= 0.3 + 1e-6 and (sat < 0.02 or abs(hue - 35.0) < 1.0), (hue, sat)
+    assert gains(balanced) is None  # balancing twice changes nothing
+
+
+@pytest.mark.parametrize("floor", [(180, 181, 182), (176, 182, 186), (168, 196, 214), (150, 180, 200)],
+                         ids=["grey", "bluish grey", "beige", "saturated beige"])
+def test_grey_and_beige_floors_are_taken_as_white_lit(floor):
+    assert gains(floor) is None
+
+
+def test_a_tungsten_lit_floor_keeps_what_a_beige_floor_could_explain():
+    balanced = gains((127, 169, 232)) * np.array([127, 169, 232])
+    hue, sat = hsv_of(balanced)
+    assert sat == pytest.approx(0.3, abs=0.01) and hue == pytest.approx(35.0, abs=1.0)
+
+
+def test_gains_are_limited_and_none_for_a_dark_or_empty_floor():
+    g = gains((40.0, 200.0, 200.0))
+    assert g[0] == pytest.approx(1.5) and np.all(g <= 1.5) and np.all(g >= 1 / 1.5)
+    assert gains((5.0, 12.0, 6.0)) is None
+    assert gains((0.0, 120.0, 120.0)) is None
     assert floor_median_bgr(np.zeros((4, 4, 3), np.uint8), np.zeros((4, 4), np.uint8)) is None
 
 
@@ -67,10 +99,11 @@ def test_green_light_is_balanced_out_and_every_box_found_once():
     det = detector()
     dets = det.detect(frame, frame=0, t_ns=0)
     assert_all_found_once(dets, boxes, SIDE)
-    # The gains undo the light and the drawn floor's own faint tint.
-    undo = np.array(det.balance_gains_) * np.array(GREEN_LIGHT)
-    own = floor_gains(np.array([170.0, 178.0, 186.0]), max_gain=1.5)
-    assert np.allclose(undo / undo.mean(), own / own.mean(), atol=0.01), det.balance_gains_
+    # The gains bring the floor back near its drawn (white-lit) colour.
+    balanced = np.array(det.balance_gains_) * np.array(det.floor_bgr_)
+    drawn = np.array([170.0, 178.0, 186.0]) * balanced.mean() / 178.0
+    assert np.allclose(balanced, drawn, rtol=0.05), (det.balance_gains_, det.floor_bgr_)
+    assert gains(balanced) is None
 
 
 def test_without_balance_the_green_lit_floor_reads_as_green():
@@ -91,8 +124,8 @@ def test_neutral_floor_is_left_alone():
     on, off = detector(), detector(white_balance=False)
     a, b = on.detect(frame, frame=0, t_ns=0), off.detect(frame, frame=0, t_ns=0)
     assert on.floor_bgr_ is not None and on.balance_gains_ is None
-    assert a == b
     assert_all_found_once(a, boxes, SIDE)
+    assert_all_found_once(b, boxes, SIDE)
 
 
 def test_a_black_first_frame_waits_for_a_lit_floor():
@@ -103,6 +136,27 @@ def test_a_black_first_frame_waits_for_a_lit_floor():
     assert det.floor_bgr_ is None and det.balance_gains_ is None
     assert_all_found_once(det.detect(lit, frame=1, t_ns=1), boxes, SIDE)
     assert det.balance_gains_ is not None
+
+
+def test_the_census_balances_as_detect_does_and_a_detector_gives_up_on_a_dark_video():
+    boxes = spread_boxes(ARENA, SIDE, 2, seed=2)
+    lit = tinted(draw((640, 480), ARENA, boxes, seed=2), GREEN_LIGHT)
+    census_first, detect_first = detector(), detector()
+    census = census_first.blob_census(lit)
+    detect_first.detect(lit, frame=0, t_ns=0)
+    assert census_first.balance_gains_ == detect_first.balance_gains_ is not None
+    assert sorted(c for c, _, _ in census) == sorted(b[0] for b in boxes)
+    dark = detector()
+    for k in range(BALANCE_MAX_FRAMES):
+        dark.detect(np.full_like(lit, 12), frame=k, t_ns=k)
+    dark.detect(lit, frame=BALANCE_MAX_FRAMES, t_ns=BALANCE_MAX_FRAMES)
+    assert dark.floor_bgr_ is None and dark.balance_gains_ is None
+
+
+def test_gains_at_their_limit_are_flagged():
+    assert gains_limited((1.5, 0.8, 1.1), max_gain=1.5)
+    assert gains_limited((1.2, 1 / 1.5, 1.1), max_gain=1.5)
+    assert not gains_limited((1.49, 0.8, 1.1), max_gain=1.5)
 
 
 def test_balance_gain_limit_is_validated():
