@@ -40,7 +40,7 @@ UPSTREAM_SECTIONS = ("arena", "detection", "tracking", "push", "features", "inte
 # Keys added after logs were first written, with the value that reproduces how such a log was made
 # (a missing key would otherwise load as today's default and change the replayed outputs).
 KEYS_LOGGED_SINCE: dict[str, dict[str, object]] = {
-    "push": {"rest_radius_px": 0.0},  # the pixel floor of the rest radius
+    "push": {"rest_radius_px": 0.0, "min_round_trip_m": 0.0},  # the rest radius's pixel floor; round trips
     "tracking": {"hidden_rest_weight": 0.0},  # the likelihood of a hidden still box standing where it was
     "detection": {"white_balance": False},  # the floor's white balance
 }

@@ -8,7 +8,10 @@ rest position by more than `move_dist_m`; it has been *pushed* once it is at res
 starts where the box rested and when its smoothed position was last near there, and ends where
 it came to rest and when it first arrived there (the first of the positions that stay near the
 new rest position). A push shorter than `min_push_dist_m` (start to end) is
-jitter and yields no event.
+jitter and yields no event, unless it took the box at least `min_round_trip_m` (and
+`min_push_dist_m`) away on the way:
+a box pushed out and back, with no rest long enough to split the two (the person walked over it
+at the far end), was pushed, and no partial view of a box at rest shifts its centroid that far.
 
 Why positions rather than a speed threshold. Pushes that turn a box are slowed to a few
 cm/s, and mid-push pauses last up to ~1.5 s. A speed threshold low enough for slow pushes
@@ -92,7 +95,8 @@ class PushParams:
     rest_radius_m: float = 0.025  # ... and is at rest again while it stays within this of one place
     min_rest_s: float = 2.5  # ... for this long (a shorter pause does not end the push)
     rest_outlier_frac: float = 0.1  # positions of the rest window allowed outside rest_radius_m
-    min_push_dist_m: float = 0.05  # a move shorter than this, start to end, is jitter, not a push
+    min_push_dist_m: float = 0.05  # a move shorter than this, start to end, is jitter, not a push ...
+    min_round_trip_m: float = 0.2  # ... unless the box went this far from its start on the way; 0: never
     speed_window_s: float = 1.0  # positions are smoothed over this window before the tests
     rest_radius_px: float = 2.0  # floor of rest_radius_m in image pixels (move_dist_m follows it); 0: none
 
@@ -101,9 +105,10 @@ class PushParams:
             value = getattr(self, key)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ConfigError(f"push.{key} must be a finite number > 0, got {value!r}")
-        px = self.rest_radius_px
-        if not (isinstance(px, (int, float)) and math.isfinite(px) and px >= 0):
-            raise ConfigError(f"push.rest_radius_px must be a finite number >= 0, got {px!r}")
+        for key in ("rest_radius_px", "min_round_trip_m"):
+            value = getattr(self, key)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ConfigError(f"push.{key} must be a finite number >= 0, got {value!r}")
         f = self.rest_outlier_frac
         if not (isinstance(f, (int, float)) and 0.0 <= f < 0.5):
             raise ConfigError(f"push.rest_outlier_frac must be in [0, 0.5), got {f!r}")
@@ -660,6 +665,7 @@ class PushHysteresis:
         self._anchor_in_window = False  # the anchor is the rest window's median, computed when read
         self._near_anchor_t: float | None = None  # last time the smoothed position was near it
         self._start: tuple[float, tuple[float, float]] | None = None
+        self._excursion_m = 0.0  # farthest smoothed position from the start during this push
         self._last_visible: tuple[float, tuple[float, float]] | None = None
         self._raw: deque[tuple[float, tuple[float, float]]] = deque()  # visible (t_s, xy_m)
         self._raw_clock: deque[float] = deque()  # their times less the hidden spells before them
@@ -715,6 +721,8 @@ class PushHysteresis:
         self._window.add(speed.t_s, xy_s, after_gap=self._gap_pending)
         self._gap_pending = False
         if self.moving:
+            x0, y0 = self._start[1]
+            self._excursion_m = max(self._excursion_m, math.hypot(xy_s[0] - x0, xy_s[1] - y0))
             rest = self._window.rest()
             return self._finish(rest) if rest is not None else None
         check = self._window.check()
@@ -782,6 +790,7 @@ class PushHysteresis:
     def _begin(self, t_s: float, xy_m: tuple[float, float]) -> None:
         self.moving = True
         self._start = (t_s, xy_m)
+        self._excursion_m = 0.0
 
     def _finish(self, rest: Rest) -> PushEvent | None:
         assert self._start is not None
@@ -797,7 +806,10 @@ class PushHysteresis:
         self._start = None
         self._anchor, self._anchor_in_window = rest.xy_m, False
         self._near_anchor_t = None
-        if math.hypot(rest.xy_m[0] - xy0[0], rest.xy_m[1] - xy0[1]) < self.params.min_push_dist_m:
+        p = self.params
+        # Out and back: far enough to be no partial view, and never nearer than a push must go.
+        round_trip = p.min_round_trip_m > 0 and self._excursion_m >= max(p.min_round_trip_m, p.min_push_dist_m)
+        if math.hypot(rest.xy_m[0] - xy0[0], rest.xy_m[1] - xy0[1]) < p.min_push_dist_m and not round_trip:
             return None
         return PushEvent(
             track_id=self.track_id,

@@ -244,6 +244,38 @@ def test_a_box_walked_over_right_after_it_stopped_ends_its_push_when_it_arrived(
     assert np.hypot(*ev.end_xy_m) == pytest.approx(0.6, abs=0.02)
 
 
+def out_and_back(out_m: float, *, hidden_s: float):
+    """(T,) times, (T,1,2) positions, (T,1) visibility and the time the box is back: a box at rest,
+    pushed `out_m` out at 0.3 m/s, still for 0.5 s, hidden `hidden_s` (the person walks over it),
+    seen still for 0.5 s, pushed back the same way and left at rest where it started."""
+    leg_s = out_m / 0.3
+    keys_t = np.cumsum([0.0, 2.0, leg_s, 1.0 + hidden_s, leg_s, 3.0])
+    keys_d = np.array([0.0, 0.0, out_m, out_m, 0.0, 0.0])
+    t = np.arange(0.0, keys_t[-1], 1.0 / FPS)
+    d = np.interp(t, keys_t, keys_d)
+    xy = (d[:, None] * np.array([np.cos(0.3), np.sin(0.3)])[None, :])[:, None, :]
+    vis = np.ones((t.shape[0], 1), dtype=bool)
+    t_far = keys_t[2] + 0.5
+    vis[(t >= t_far) & (t < t_far + hidden_s), 0] = False
+    return t, xy, vis, keys_t[4]
+
+
+def test_a_box_pushed_out_and_back_without_a_visible_rest_is_one_push():
+    # The box rests at the far end only while hidden: the push is not split there, and it ends
+    # where it started, yet it took the box 0.6 m away.
+    t, xy, vis, t_back = out_and_back(0.6, hidden_s=2.0)
+    (ev,) = events_for(t, xy, vis)
+    assert np.hypot(*np.subtract(ev.end_xy_m, ev.start_xy_m)) < PushParams().min_push_dist_m
+    assert ev.t_start_ns / NS_PER_S == pytest.approx(2.0, abs=0.3)
+    assert ev.t_end_ns / NS_PER_S == pytest.approx(t_back, abs=0.4)
+    assert events_for(t, xy, vis, params=PushParams(min_round_trip_m=0.0)) == []
+
+
+def test_a_short_out_and_back_wobble_is_still_jitter():
+    t, xy, vis, _ = out_and_back(0.12, hidden_s=2.0)
+    assert events_for(t, xy, vis) == []
+
+
 def test_box_pushed_while_hidden_gives_a_push_from_its_last_visible_place():
     t, xy = profile([(3.0, 0.0), (2.0, 0.25), (4.0, 0.0)])
     vis = np.ones((t.shape[0], 1), dtype=bool)
@@ -307,6 +339,7 @@ def test_detect_pushes_checks_shapes():
         ({"rest_outlier_frac": 0.5}, "rest_outlier_frac"),
         ({"min_push_dist_m": float("nan")}, "min_push_dist_m"),
         ({"speed_window_s": 0.0}, "speed_window_s"),
+        ({"min_round_trip_m": -0.1}, "min_round_trip_m"),
     ],
 )
 def test_params_are_validated(kwargs, key):
@@ -373,6 +406,7 @@ class PlainPushes:
                 b["raw_hidden"] += max(t - t_prev, 0.0)
                 if np.hypot(*np.subtract(tr.xy_m, xy_prev)) > p.move_dist_m and not b["moving"]:
                     b["moving"], b["start"] = True, (t_prev, b["anchor"] if b["anchor"] is not None else xy_prev)
+                    b["excursion"] = 0.0
                 if t - t_prev > p.speed_window_s:
                     b["speed"] = []
         b["last"] = (t, tr.xy_m)
@@ -395,6 +429,8 @@ class PlainPushes:
         b["gap"] = False
         rest = self._rest(b, p.min_rest_s)
         if b["moving"]:
+            x0, y0 = b["start"][1]
+            b["excursion"] = max(b["excursion"], float(np.hypot(sample[0] - x0, sample[1] - y0)))
             return self._end(b, rest) if rest is not None else None
         if rest is not None:
             b["anchor"] = rest[1]
@@ -405,6 +441,7 @@ class PlainPushes:
             b["near_t"] = tm
         if off > p.move_dist_m:
             b["moving"], b["start"] = True, (b["near_t"], b["anchor"])
+            b["excursion"] = 0.0
         return None
 
     def _rest(self, b: dict, min_rest_s: float):
@@ -441,7 +478,9 @@ class PlainPushes:
         if len(far) and not far[-1]:
             t_since = min(t_since, float(raw_t[settled(raw_t, far, self.p.min_rest_s)]))
         b.update(moving=False, start=None, anchor=xy, near_t=None)
-        if np.hypot(xy[0] - xy0[0], xy[1] - xy0[1]) < self.p.min_push_dist_m:
+        reach = max(self.p.min_round_trip_m, self.p.min_push_dist_m)
+        round_trip = self.p.min_round_trip_m > 0 and b["excursion"] >= reach
+        if np.hypot(xy[0] - xy0[0], xy[1] - xy0[1]) < self.p.min_push_dist_m and not round_trip:
             return None
         return PushEvent(b["id"], b["color"], s_to_ns(t0), s_to_ns(max(t_since, t0)), xy0, xy)
 
