@@ -665,7 +665,8 @@ class PushHysteresis:
         self._anchor_in_window = False  # the anchor is the rest window's median, computed when read
         self._near_anchor_t: float | None = None  # last time the smoothed position was near it
         self._start: tuple[float, tuple[float, float]] | None = None
-        self._excursion_m = 0.0  # farthest smoothed position from the start during this push
+        self._excursion_m = 0.0  # farthest smoothed position from the start during this push ...
+        self._excursion_t = 0.0  # ... and its time (s)
         self._last_visible: tuple[float, tuple[float, float]] | None = None
         self._raw: deque[tuple[float, tuple[float, float]]] = deque()  # visible (t_s, xy_m)
         self._raw_clock: deque[float] = deque()  # their times less the hidden spells before them
@@ -722,7 +723,9 @@ class PushHysteresis:
         self._gap_pending = False
         if self.moving:
             x0, y0 = self._start[1]
-            self._excursion_m = max(self._excursion_m, math.hypot(xy_s[0] - x0, xy_s[1] - y0))
+            off = math.hypot(xy_s[0] - x0, xy_s[1] - y0)
+            if off > self._excursion_m:
+                self._excursion_m, self._excursion_t = off, speed.t_s
             rest = self._window.rest()
             return self._finish(rest) if rest is not None else None
         check = self._window.check()
@@ -790,7 +793,7 @@ class PushHysteresis:
     def _begin(self, t_s: float, xy_m: tuple[float, float]) -> None:
         self.moving = True
         self._start = (t_s, xy_m)
-        self._excursion_m = 0.0
+        self._excursion_m = self._excursion_t = 0.0
 
     def _finish(self, rest: Rest) -> PushEvent | None:
         assert self._start is not None
@@ -807,8 +810,11 @@ class PushHysteresis:
         self._anchor, self._anchor_in_window = rest.xy_m, False
         self._near_anchor_t = None
         p = self.params
-        # Out and back: far enough to be no partial view, and never nearer than a push must go.
-        round_trip = p.min_round_trip_m > 0 and self._excursion_m >= max(p.min_round_trip_m, p.min_push_dist_m)
+        # Out and back: far enough to be no partial view, never nearer than a push must go, and back
+        # after it was far (a rest dated before the far position is the old one, its newest views
+        # outvoted: a box seen once elsewhere after a hidden spell, as it is being pushed away).
+        round_trip = (p.min_round_trip_m > 0 and self._excursion_m >= max(p.min_round_trip_m, p.min_push_dist_m)
+                      and t_end > self._excursion_t)
         if math.hypot(rest.xy_m[0] - xy0[0], rest.xy_m[1] - xy0[1]) < p.min_push_dist_m and not round_trip:
             return None
         return PushEvent(

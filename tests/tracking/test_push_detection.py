@@ -406,7 +406,7 @@ class PlainPushes:
                 b["raw_hidden"] += max(t - t_prev, 0.0)
                 if np.hypot(*np.subtract(tr.xy_m, xy_prev)) > p.move_dist_m and not b["moving"]:
                     b["moving"], b["start"] = True, (t_prev, b["anchor"] if b["anchor"] is not None else xy_prev)
-                    b["excursion"] = 0.0
+                    b["excursion"] = b["excursion_t"] = 0.0
                 if t - t_prev > p.speed_window_s:
                     b["speed"] = []
         b["last"] = (t, tr.xy_m)
@@ -430,7 +430,9 @@ class PlainPushes:
         rest = self._rest(b, p.min_rest_s)
         if b["moving"]:
             x0, y0 = b["start"][1]
-            b["excursion"] = max(b["excursion"], float(np.hypot(sample[0] - x0, sample[1] - y0)))
+            off = float(np.hypot(sample[0] - x0, sample[1] - y0))
+            if off > b["excursion"]:
+                b["excursion"], b["excursion_t"] = off, tm
             return self._end(b, rest) if rest is not None else None
         if rest is not None:
             b["anchor"] = rest[1]
@@ -441,7 +443,7 @@ class PlainPushes:
             b["near_t"] = tm
         if off > p.move_dist_m:
             b["moving"], b["start"] = True, (b["near_t"], b["anchor"])
-            b["excursion"] = 0.0
+            b["excursion"] = b["excursion_t"] = 0.0
         return None
 
     def _rest(self, b: dict, min_rest_s: float):
@@ -479,7 +481,7 @@ class PlainPushes:
             t_since = min(t_since, float(raw_t[settled(raw_t, far, self.p.min_rest_s)]))
         b.update(moving=False, start=None, anchor=xy, near_t=None)
         reach = max(self.p.min_round_trip_m, self.p.min_push_dist_m)
-        round_trip = self.p.min_round_trip_m > 0 and b["excursion"] >= reach
+        round_trip = self.p.min_round_trip_m > 0 and b["excursion"] >= reach and t_since > b["excursion_t"]
         if np.hypot(xy[0] - xy0[0], xy[1] - xy0[1]) < self.p.min_push_dist_m and not round_trip:
             return None
         return PushEvent(b["id"], b["color"], s_to_ns(t0), s_to_ns(max(t_since, t0)), xy0, xy)
