@@ -69,9 +69,11 @@ def make_snapshot(
 def established_pushes(active: list[ActivePush], min_dist_m: float) -> list[ActivePush]:
     """The pushes in progress whose box is at least `min_dist_m` from where the push started.
 
-    A finished push shorter than the push detector's `min_push_dist_m` is jitter; the features
-    see a push in progress only once it is long enough to count, so a box jostled by the
-    person walking past is not taken for the latest push while it wobbles.
+    A finished push shorter than the push detector's `min_push_dist_m` is jitter (but for a round
+    trip, `PushParams.min_round_trip_m`); the features see a push in progress only while its box
+    is that far from the start, so a box jostled by the person walking past is not taken for the
+    latest push while it wobbles (a round trip's return leg drops out near its start, and comes
+    back as a finished push).
     """
     d2 = min_dist_m * min_dist_m
     return [a for a in active if (a.xy_m[0] - a.start_xy_m[0]) ** 2 + (a.xy_m[1] - a.start_xy_m[1]) ** 2 >= d2]

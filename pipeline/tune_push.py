@@ -199,7 +199,8 @@ def f1_of(scenes: list[TuneScene], params) -> tuple[float, float, float]:
 
 # Not searched: the pixel floor of the rest radius is a property of the camera view, not of how people
 # push; in views finer than 1.25 cm a pixel it has no effect, so a searched value would only drift.
-NOT_SEARCHED = ("rest_radius_px",)
+# Guards against what the view does to centroids (pixel jitter, partial views), not pushing habits.
+NOT_SEARCHED = ("rest_radius_px", "min_round_trip_m")
 
 
 def tunable_fields(params) -> list[str]:

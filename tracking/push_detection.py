@@ -8,10 +8,14 @@ rest position by more than `move_dist_m`; it has been *pushed* once it is at res
 starts where the box rested and when its smoothed position was last near there, and ends where
 it came to rest and when it first arrived there (the first of the positions that stay near the
 new rest position). A push shorter than `min_push_dist_m` (start to end) is
-jitter and yields no event, unless it took the box at least `min_round_trip_m` (and
-`min_push_dist_m`) away on the way:
-a box pushed out and back, with no rest long enough to split the two (the person walked over it
-at the far end), was pushed, and no partial view of a box at rest shifts its centroid that far.
+jitter and yields no event, unless its smoothed positions took the box at least
+`min_round_trip_m` (and `min_push_dist_m`) away and its arrival back came after that farthest
+position: a box pushed out and back, with no rest long enough to split the two (the person walked
+over it at the far end), was pushed, and a partial view of a box at rest shifts its centroid by
+at most half a side. A far spell shorter than `min_rest_s` is still dated to the old rest (the
+arrival skips such excursions), so a quick out-and-back without a pause stays jitter; and a track
+seen for a second on another box between two hidden spells can pass for a round trip (it takes a
+misassociation, which the tracker's identity scores show to be rare).
 
 Why positions rather than a speed threshold. Pushes that turn a box are slowed to a few
 cm/s, and mid-push pauses last up to ~1.5 s. A speed threshold low enough for slow pushes
@@ -96,7 +100,7 @@ class PushParams:
     min_rest_s: float = 2.5  # ... for this long (a shorter pause does not end the push)
     rest_outlier_frac: float = 0.1  # positions of the rest window allowed outside rest_radius_m
     min_push_dist_m: float = 0.05  # a move shorter than this, start to end, is jitter, not a push ...
-    min_round_trip_m: float = 0.2  # ... unless the box went this far from its start on the way; 0: never
+    min_round_trip_m: float = 0.2  # ... unless the box went this far from its start and came back; 0: never
     speed_window_s: float = 1.0  # positions are smoothed over this window before the tests
     rest_radius_px: float = 2.0  # floor of rest_radius_m in image pixels (move_dist_m follows it); 0: none
 

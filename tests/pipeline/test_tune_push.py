@@ -466,6 +466,7 @@ def test_tunable_fields_are_the_positive_float_thresholds():
     assert names and set(names) <= {f.name for f in dataclasses.fields(PushParams)}
     assert all(isinstance(getattr(PushParams(), n), float) and getattr(PushParams(), n) > 0 for n in names)
     assert "rest_radius_px" not in names  # the view's pixel floor, not a pushing habit
+    assert "min_round_trip_m" not in names  # beyond a partial view's centroid shift, not a habit
 
 
 @pytest.mark.parametrize("seed", [0, 7])

@@ -557,7 +557,7 @@ def drop_older(samples: list[tuple], cut_s: float) -> list[tuple]:
 
 def random_trial(rng: np.random.Generator, n_boxes: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(T,) times in ns, (T,N,2) positions in m and (T,N) visibility of boxes that rest, are
-    pushed (slowly or fast, with pauses), jitter, hide for short or long spells, at a random
+    pushed (slowly or fast, with pauses, some out and back), jitter, hide for short or long spells, at a random
     frame rate with irregular, sometimes repeated or backward timestamps."""
     fps = float(rng.choice([4.0, 10.0, 15.0, 30.0]))
     T = int(fps * rng.uniform(25.0, 45.0))
@@ -571,14 +571,18 @@ def random_trial(rng: np.random.Generator, n_boxes: int) -> tuple[np.ndarray, np
         pos, k = rng.uniform(-1.0, 1.0, 2), 0
         while k < T:
             n = int(rng.uniform(0.3, 5.0) * fps) + 1
-            if rng.random() < 0.5:
+            kind = rng.random()
+            if kind < 0.65:
                 speed, heading = rng.choice([0.02, 0.05, 0.2, 0.5]), rng.uniform(0.0, 2 * np.pi)
                 steps = speed / fps * np.array([np.cos(heading), np.sin(heading)])
                 path = pos + np.arange(1, n + 1)[:, None] * steps
+                if kind >= 0.5:  # out, a pause of up to 2 s, and back the same way (a round trip)
+                    pause = np.repeat(path[-1:], int(rng.uniform(0.0, 2.0) * fps), axis=0)
+                    path = np.concatenate((path, pause, path[-2::-1], pos[None]))
             else:
                 path = np.repeat(pos[None], n, axis=0)
-            xy[k: k + n, i] = path[: T - k]
-            pos, k = path[-1], k + n
+            xy[k: k + len(path), i] = path[: T - k]
+            pos, k = path[-1], k + len(path)
         xy[:, i] += rng.normal(0.0, rng.choice([0.0, 0.002, 0.008, 0.015]), (T, 2))
         for _ in range(int(rng.integers(0, 4))):
             k0 = int(rng.integers(T))
@@ -748,3 +752,23 @@ def test_downstream_stages_detect_pushes_at_the_camera_views_scale():
     coarse = DownstreamStages(config, arena_radius_m=2.0, m_per_px=0.028)
     assert coarse.push_detector.params == config.push.at_scale(0.028)
     assert DownstreamStages(config, arena_radius_m=2.0).push_detector.params == config.push
+
+
+def test_a_box_pushed_while_hidden_is_one_push_not_also_a_round_trip_back_to_its_old_rest():
+    # At rest, hidden 1.5 s while pushed 0.6 m, then at rest there: the first views after the spell
+    # are outvoted by the rest window's older ones, and the push begun there ends at once at the old
+    # rest; it must not pass for a round trip (its far position comes after that arrival).
+    t = np.arange(0.0, 20.0, 1.0 / FPS)
+    xy = np.zeros((t.size, 1, 2))
+    xy[t >= 6.75, 0, 0] = 0.6
+    vis = np.ones((t.size, 1), dtype=bool)
+    vis[(t >= 6.0) & (t < 7.5), 0] = False
+    (ev,) = events_for(t, xy, vis)
+    assert np.hypot(*np.subtract(ev.end_xy_m, ev.start_xy_m)) > 0.5
+
+
+def test_a_round_trip_must_also_reach_min_push_dist():
+    # min_round_trip_m below min_push_dist_m does not admit a trip shorter than a push must be.
+    t, xy, vis, _ = out_and_back(0.3, hidden_s=2.0)
+    assert len(events_for(t, xy, vis, params=PushParams(min_round_trip_m=0.1))) == 1
+    assert events_for(t, xy, vis, params=PushParams(min_round_trip_m=0.1, min_push_dist_m=0.4)) == []
