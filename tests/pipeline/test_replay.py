@@ -76,6 +76,24 @@ def test_a_log_made_before_the_hidden_rest_likelihood_replays_as_it_was_made(pro
     assert config_from_dict(logged_run(processed_short_scene / "run.mcap")[0]).tracking.hidden_rest_weight == 0.5
 
 
+@pytest.mark.parametrize(("section", "key", "then", "now"), [
+    ("push", "min_round_trip_m", 0.0, 0.2),  # round trips were jitter
+    ("detection", "white_balance", False, True),  # no floor balance
+])
+def test_a_log_made_before_a_later_key_loads_with_the_value_it_was_made_with(
+        processed_short_scene, tmp_path, section, key, then, now):
+    from pipeline.config import config_from_dict
+    from pipeline.replay import logged_run
+    from tests.log_rewrite import rewrite_log
+
+    def drop_key(value):
+        value["config"]["pipeline"][section].pop(key)
+
+    old = rewrite_log(processed_short_scene / "run.mcap", tmp_path / "old.mcap", edit={"/config": drop_key})
+    assert getattr(getattr(config_from_dict(logged_run(old)[0]), section), key) == then
+    assert getattr(getattr(config_from_dict(logged_run(processed_short_scene / "run.mcap")[0]), section), key) == now
+
+
 def test_a_coarse_view_replays_with_the_same_pixel_floor(tmp_path):
     # 320x240 with a 2 m arena: ~2 cm a pixel, so the rest radius is raised to its pixel floor; the
     # replay takes the view's scale from the logged calibration and must find the very same pushes.
