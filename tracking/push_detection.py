@@ -10,12 +10,11 @@ it came to rest and when it first arrived there (the first of the positions that
 new rest position). A push shorter than `min_push_dist_m` (start to end) is
 jitter and yields no event, unless its smoothed positions took the box at least
 `min_round_trip_m` (and `min_push_dist_m`) away and its arrival back came after that farthest
-position: a box pushed out and back, with no rest long enough to split the two (the person walked
-over it at the far end), was pushed, and a partial view of a box at rest shifts its centroid by
-at most half a side. A far spell shorter than `min_rest_s` is still dated to the old rest (the
-arrival skips such excursions), so a quick out-and-back without a pause stays jitter; and a track
-seen for a second on another box between two hidden spells can pass for a round trip (it takes a
-misassociation, which the tracker's identity scores show to be rare).
+position, reached by motion seen (positions after a jump across a hidden spell do not count until
+the box has been seen at rest on views all taken since: such a view may be another box's): a box pushed out and back, with no rest long enough to split the two
+(the person walked over it at the far end), was pushed, and a partial view of a box at rest shifts
+its centroid by at most half a side. A far spell shorter than `min_rest_s` is still dated to the
+old rest (the arrival skips such excursions), so a quick out-and-back without a pause stays jitter.
 
 Why positions rather than a speed threshold. Pushes that turn a box are slowed to a few
 cm/s, and mid-push pauses last up to ~1.5 s. A speed threshold low enough for slow pushes
@@ -452,6 +451,11 @@ class RestWindow:
             return RestCheck.MOVED
         return RestCheck.MOVED if self._exact_rest(k0, arrival=False) is None else RestCheck.AT_REST
 
+    @property
+    def oldest_t_s(self) -> float | None:
+        """Time (s) of the oldest position kept (None when empty)."""
+        return self._t[0] if self._t else None
+
     def rest_xy_m(self) -> tuple[float, float]:
         """Median position (m) of the window last found at rest by `check` or `rest`."""
         if self._rest_xy is None:
@@ -671,6 +675,9 @@ class PushHysteresis:
         self._start: tuple[float, tuple[float, float]] | None = None
         self._excursion_m = 0.0  # farthest smoothed position from the start during this push ...
         self._excursion_t = 0.0  # ... and its time (s)
+        self._excursion_blind = False  # the push does not count its excursion (an unseen jump)
+        self._unseen_jump = False  # the box jumped across a hidden spell and was not seen at rest since
+        self._jump_t = 0.0  # ... at this time (s)
         self._last_visible: tuple[float, tuple[float, float]] | None = None
         self._raw: deque[tuple[float, tuple[float, float]]] = deque()  # visible (t_s, xy_m)
         self._raw_clock: deque[float] = deque()  # their times less the hidden spells before them
@@ -703,9 +710,14 @@ class PushHysteresis:
                 t_prev, xy_prev = self._last_visible
                 self._raw_hidden_s += max(t_s - t_prev, 0.0)
                 jump = math.hypot(xy_m[0] - xy_prev[0], xy_m[1] - xy_prev[1])
-                if jump > p.move_dist_m and not self.moving:
-                    anchor = self._anchor_xy()
-                    self._begin(t_prev, anchor if anchor is not None else xy_prev)
+                if jump > p.move_dist_m:
+                    if not self.moving:
+                        anchor = self._anchor_xy()
+                        self._begin(t_prev, anchor if anchor is not None else xy_prev)
+                    # Unseen motion: where the track shows up may be another box's view, not a trip,
+                    # until the box is seen at rest again.
+                    self._unseen_jump = self._excursion_blind = True
+                    self._jump_t = t_s
                 if t_s - t_prev > p.speed_window_s:
                     self._speed.clear()
         self._last_visible = (t_s, xy_m)
@@ -728,13 +740,16 @@ class PushHysteresis:
         if self.moving:
             x0, y0 = self._start[1]
             off = math.hypot(xy_s[0] - x0, xy_s[1] - y0)
-            if off > self._excursion_m:
+            if off > self._excursion_m and not self._excursion_blind:
                 self._excursion_m, self._excursion_t = off, speed.t_s
             rest = self._window.rest()
             return self._finish(rest) if rest is not None else None
         check = self._window.check()
         if check is not RestCheck.MOVED:
             self._anchor, self._anchor_in_window = None, True
+            oldest = self._window.oldest_t_s
+            if self._unseen_jump and oldest is not None and oldest >= self._jump_t:
+                self._unseen_jump = False  # at rest on views all taken since the jump
         elif self._anchor is None and not self._anchor_in_window:
             self._anchor = xy_s
         if check is RestCheck.AT_REST_NEAR:
@@ -798,6 +813,7 @@ class PushHysteresis:
         self.moving = True
         self._start = (t_s, xy_m)
         self._excursion_m = self._excursion_t = 0.0
+        self._excursion_blind = self._unseen_jump
 
     def _finish(self, rest: Rest) -> PushEvent | None:
         assert self._start is not None

@@ -393,6 +393,7 @@ class PlainPushes:
         b = self.boxes.setdefault(tr.track_id, dict(
             id=tr.track_id, color=tr.color, moving=False, speed=[], rest=[], raw=[], anchor=None, near_t=None,
             start=None, last=None, hidden=False, gap=False, xy=(0.0, 0.0), v=(0.0, 0.0),
+            excursion=0.0, excursion_t=0.0, blind=False, unseen_jump=False, jump_t=0.0,
             raw_clock=[], raw_hidden=0.0, rest_clock=[], rest_hidden=0.0))
         t = tr.t_ns / NS_PER_S
         b["xy"] = tr.xy_m
@@ -404,9 +405,12 @@ class PlainPushes:
             if b["last"] is not None:
                 t_prev, xy_prev = b["last"]
                 b["raw_hidden"] += max(t - t_prev, 0.0)
-                if np.hypot(*np.subtract(tr.xy_m, xy_prev)) > p.move_dist_m and not b["moving"]:
-                    b["moving"], b["start"] = True, (t_prev, b["anchor"] if b["anchor"] is not None else xy_prev)
-                    b["excursion"] = b["excursion_t"] = 0.0
+                if np.hypot(*np.subtract(tr.xy_m, xy_prev)) > p.move_dist_m:
+                    if not b["moving"]:
+                        b["moving"], b["start"] = True, (t_prev, b["anchor"] if b["anchor"] is not None else xy_prev)
+                        b["excursion"] = b["excursion_t"] = 0.0
+                    b["blind"] = b["unseen_jump"] = True
+                    b["jump_t"] = t
                 if t - t_prev > p.speed_window_s:
                     b["speed"] = []
         b["last"] = (t, tr.xy_m)
@@ -431,11 +435,13 @@ class PlainPushes:
         if b["moving"]:
             x0, y0 = b["start"][1]
             off = float(np.hypot(sample[0] - x0, sample[1] - y0))
-            if off > b["excursion"]:
+            if off > b["excursion"] and not b["blind"]:
                 b["excursion"], b["excursion_t"] = off, tm
             return self._end(b, rest) if rest is not None else None
         if rest is not None:
             b["anchor"] = rest[1]
+            if b["unseen_jump"] and b["rest"][0][0] >= b["jump_t"]:
+                b["unseen_jump"] = False
         if b["anchor"] is None:
             b["anchor"] = sample
         off = float(np.hypot(sample[0] - b["anchor"][0], sample[1] - b["anchor"][1]))
@@ -444,6 +450,7 @@ class PlainPushes:
         if off > p.move_dist_m:
             b["moving"], b["start"] = True, (b["near_t"], b["anchor"])
             b["excursion"] = b["excursion_t"] = 0.0
+            b["blind"] = b["unseen_jump"]
         return None
 
     def _rest(self, b: dict, min_rest_s: float):
@@ -772,3 +779,15 @@ def test_a_round_trip_must_also_reach_min_push_dist():
     t, xy, vis, _ = out_and_back(0.3, hidden_s=2.0)
     assert len(events_for(t, xy, vis, params=PushParams(min_round_trip_m=0.1))) == 1
     assert events_for(t, xy, vis, params=PushParams(min_round_trip_m=0.1, min_push_dist_m=0.4)) == []
+
+
+def test_a_track_seen_on_another_box_between_two_hidden_spells_is_no_round_trip():
+    # A still box, hidden 2 s; its track then shows 1 s on another box 0.5 m away, is hidden 2 s
+    # more and is back on its own: unseen motion, so no round trip.
+    t = np.arange(0.0, 20.0, 1.0 / FPS)
+    xy = np.zeros((t.size, 1, 2))
+    xy[(t >= 8.0) & (t < 9.0), 0, 0] = 0.5
+    vis = np.ones((t.size, 1), dtype=bool)
+    vis[(t >= 6.0) & (t < 8.0), 0] = False
+    vis[(t >= 9.0) & (t < 11.0), 0] = False
+    assert events_for(t, xy, vis) == []
