@@ -11,8 +11,9 @@ new rest position). A push shorter than `min_push_dist_m` (start to end) is
 jitter and yields no event, unless its smoothed positions took the box at least
 `min_round_trip_m` (and `min_push_dist_m`) away and its arrival back came after that farthest
 position, reached by motion seen (positions after a jump across a hidden spell do not count until
-the box has been seen at rest on views all taken since: such a view may be another box's): a box pushed out and back, with no rest long enough to split the two
-(the person walked over it at the far end), was pushed, and a partial view of a box at rest shifts
+the box has been seen at rest on views all taken since: such a view may be another box's): a box
+pushed out and back, with no rest long enough to split the two (the person walked over it at the
+far end), was pushed, and a partial view of a box at rest shifts
 its centroid by at most half a side. A far spell shorter than `min_rest_s` is still dated to the
 old rest (the arrival skips such excursions), so a quick out-and-back without a pause stays jitter.
 
