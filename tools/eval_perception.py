@@ -1,7 +1,7 @@
 """Perception quality across recording conditions: render a suite of synthetic scenes, run
 calibration + detection + tracking + push detection on each video and score it.
 
-    python -m tools.eval_perception CACHE_DIR [--suite default|envelope] [--only NAME ...] [--jobs 2]
+    python -m tools.eval_perception CACHE_DIR [--suite default|envelope|random] [--only NAME ...] [--jobs 2]
                                     [--scenes 1] [--out-csv FILE] [--out-md FILE] [--save-failures]
 
 Scenes are rendered once into `CACHE_DIR/<condition>_<i>/` (truth.json + scene.mp4) and reused
@@ -19,6 +19,12 @@ lighting gradient at +-25 % with a strong vignette, a surround close to the wall
 and bright), a thin wall; then two scenes that combine the worst of these, and two tinted lights
 (green fluorescent, tungsten) beyond the recordings' white light. The table also gives
 the calibration error (centre offset plus radius error of the found floor circle, % of radius).
+
+The `random` suite (seeds from 9900) draws every knob at once, at random inside that envelope,
+for each of its 16 conditions: frame size and rate, box counts, arena size in metres and in the
+frame, floor / wall / surround shades, lighting, noise, compression, box colours, the person's
+looks and how fast and how haltingly they push. It checks that no tuning fits only the
+project's own hand-made conditions.
 """
 
 from __future__ import annotations
@@ -36,6 +42,7 @@ import numpy as np
 
 SEED_BASE = 9100
 ENVELOPE_SEED_BASE = 9600
+RANDOM_SEED_BASE = 9900
 
 
 @dataclass(frozen=True)
@@ -53,6 +60,7 @@ class Condition:
     # Every box's hue at exactly +- RenderParams.hue_jitter_deg from nominal (sign per box)
     # instead of uniform within it.
     hue_at_edge: bool = False
+    sim: dict = field(default_factory=dict)  # SimParams field -> value: how the person behaves
 
 
 HARSH = {"light_gradient": 0.25, "vignette": 0.25, "noise_std": 8.0, "hue_jitter_deg": 10.0, "jpeg_quality": 40}
@@ -152,7 +160,100 @@ def envelope_conditions() -> list[Condition]:
     ]
 
 
-SUITES = {"default": (default_conditions, SEED_BASE), "envelope": (envelope_conditions, ENVELOPE_SEED_BASE)}
+# Frame sizes and rates a user's camera may give, for the random suite.
+RANDOM_SIZES = ((320, 240), (426, 240), (640, 360), (640, 480), (800, 600), (960, 540), (1024, 768),
+                (1280, 720), (1600, 900), (1920, 1080))
+RANDOM_FPS = (10.0, 12.0, 15.0, 20.0, 24.0, 25.0, 30.0)
+RANDOM_CONDITIONS = 16
+
+
+def random_conditions(n: int = RANDOM_CONDITIONS) -> list[Condition]:
+    """`n` recordings drawn at random inside the envelope the project must handle, every knob at
+    once: frame size and rate, box counts, arena size in metres and in the frame, floor, wall and
+    surround shades, lighting, noise, compression, box colours, the person's looks and how they
+    push. Condition i is drawn from its own seed, so the list is the same on every machine and a
+    longer list begins with a shorter one."""
+    return [_random_condition(i, np.random.default_rng((RANDOM_SEED_BASE, i))) for i in range(n)]
+
+
+def _random_condition(i: int, rng: np.random.Generator) -> Condition:
+    size = RANDOM_SIZES[int(rng.integers(len(RANDOM_SIZES)))]
+    radius_frac_h = float(rng.uniform(0.3, 0.5))
+    # The floor and its wall ring stay in the frame: the ring is at most 12 % of the radius.
+    room_y = max(0.0, 0.5 - 1.12 * radius_frac_h)
+    room_x = max(0.0, min(0.5, size[0] / size[1] / 2.0 - 1.12 * radius_frac_h))
+    floor = _random_floor(rng)
+    floor_mean = sum(floor) / 3.0
+    if floor_mean > 150.0 and rng.random() < 0.3:
+        wall = _grey(min(250.0, floor_mean + rng.uniform(30.0, 60.0)), rng)  # a wall lighter than the floor
+    else:
+        wall = _grey(floor_mean * rng.uniform(0.3, 0.7), rng)
+    while True:
+        outside = _grey(rng.uniform(15.0, 245.0), rng)
+        if abs(sum(outside) - sum(wall)) / 3.0 >= 15.0 and abs(sum(outside) - sum(floor)) / 3.0 >= 25.0:
+            break
+    sat_lo, val_lo = float(rng.uniform(0.5, 0.8)), float(rng.uniform(0.4, 0.75))
+    render = {
+        "arena_radius_frac_h": round(radius_frac_h, 3),
+        "arena_center_offset_frac": (round(float(rng.uniform(-room_x, room_x)), 3),
+                                     round(float(rng.uniform(-room_y, room_y)), 3)),
+        "floor_bgr": floor, "wall_bgr": wall, "outside_bgr": outside,
+        "floor_texture_std": round(float(rng.uniform(0.0, 10.0)), 1),
+        "light_gradient": round(float(rng.uniform(0.0, 0.25)), 3),
+        "vignette": round(float(rng.uniform(0.0, 0.3)), 3),
+        "noise_std": round(float(rng.uniform(0.0, 8.0)), 1),
+        "jpeg_quality": None if rng.random() < 0.3 else int(rng.integers(40, 91)),
+        "hue_jitter_deg": round(float(rng.uniform(0.0, 10.0)), 1),
+        "sat_range": (round(sat_lo, 2), round(min(1.0, sat_lo + float(rng.uniform(0.1, 0.3))), 2)),
+        "val_range": (round(val_lo, 2), round(min(1.0, val_lo + float(rng.uniform(0.1, 0.3))), 2)),
+        "outline_px": int(rng.integers(0, 3)),
+        "person_scale": round(float(rng.uniform(0.28, 0.5)), 3),
+        "person_depth_ratio": round(float(rng.uniform(0.6, 0.9)), 2),
+        "arms": ("skin", "sleeve")[int(rng.integers(2))],
+    }
+    push_lo = float(rng.uniform(0.1, 0.35))
+    sim = {
+        "push_speed_mps": (round(push_lo, 2), round(push_lo + float(rng.uniform(0.05, 0.3)), 2)),
+        "walk_speed_mps": (round(float(rng.uniform(0.4, 0.8)), 2), round(float(rng.uniform(0.9, 1.5)), 2)),
+        "pause_prob": round(float(rng.uniform(0.0, 0.5)), 2),
+        "pause_s": (0.3, round(float(rng.uniform(0.8, 2.0)), 2)),
+        "between_boxes_pause_s": (round(float(rng.uniform(0.0, 0.5)), 2), round(float(rng.uniform(0.8, 2.0)), 2)),
+    }
+    counts = tuple(int(v) for v in rng.integers(2, 6, size=3))
+    return Condition(
+        f"random_{i:02d}",
+        size=size,
+        fps=RANDOM_FPS[int(rng.integers(len(RANDOM_FPS)))],
+        counts=counts,
+        radius_m=round(float(rng.uniform(0.8, 2.0)), 2),
+        render=render,
+        video_suffix=".avi" if rng.random() < 0.2 else ".mp4",
+        sim=sim,
+    )
+
+
+def _random_floor(rng: np.random.Generator) -> tuple[int, int, int]:
+    """A grey or beige floor (unsaturated), mid to light."""
+    import colorsys
+
+    value = float(rng.uniform(0.45, 0.85))
+    if rng.random() < 0.5:
+        r, g, b = colorsys.hsv_to_rgb(float(rng.uniform(0.0, 1.0)), float(rng.uniform(0.0, 0.04)), value)
+    else:
+        r, g, b = colorsys.hsv_to_rgb(float(rng.uniform(25.0, 45.0)) / 360.0, float(rng.uniform(0.08, 0.25)), value)
+    return (round(255 * b), round(255 * g), round(255 * r))
+
+
+def _grey(level: float, rng: np.random.Generator) -> tuple[int, int, int]:
+    """A near-grey (b, g, r) of mean `level`, each channel off by up to 3 levels."""
+    return tuple(int(np.clip(round(level + float(rng.uniform(-3.0, 3.0))), 0, 255)) for _ in range(3))
+
+
+SUITES = {
+    "default": (default_conditions, SEED_BASE),
+    "envelope": (envelope_conditions, ENVELOPE_SEED_BASE),
+    "random": (random_conditions, RANDOM_SEED_BASE),
+}
 
 
 def _render_params(cond: Condition):
@@ -161,10 +262,16 @@ def _render_params(cond: Condition):
     return replace(RenderParams(), **cond.render)
 
 
+def _sim_params(cond: Condition):
+    from recordings.simulator import SimParams
+
+    return replace(SimParams(), **cond.sim)
+
+
 def _describe(cond: Condition, seed: int) -> dict:
     d = asdict(cond)
     # Fields at their defaults are left out, so adding one does not invalidate cached scenes.
-    for name, default in (("video_suffix", ".mp4"), ("hue_at_edge", False)):
+    for name, default in (("video_suffix", ".mp4"), ("hue_at_edge", False), ("sim", {})):
         if d[name] == default:
             del d[name]
     d["seed"] = seed
@@ -226,7 +333,7 @@ def ensure_scene(scene_dir: Path, cond: Condition, seed: int) -> Path:
     for old in scene_dir.glob("scene.*"):
         old.unlink()
     truth = simulate_scene(seed=seed, goals=cond.goals, rate_hz=cond.fps, boxes_per_color=cond.counts,
-                           arena_radius_m=cond.radius_m)
+                           arena_radius_m=cond.radius_m, params=_sim_params(cond))
     truth.video = _write_scene_video(truth, video, cond, seed)
     save_truth(truth, scene_dir / "truth.json")
     desc_path.write_text(json.dumps(desc, indent=1) + "\n")

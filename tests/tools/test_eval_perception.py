@@ -7,13 +7,16 @@ import pytest
 from recordings.render import RenderParams
 from tools.eval_perception import (
     ENVELOPE_SEED_BASE,
+    RANDOM_SEED_BASE,
     SEED_BASE,
     SUITES,
     Condition,
     _describe,
     _edge_hue_renderer,
     _render_params,
+    _sim_params,
     envelope_conditions,
+    random_conditions,
 )
 
 
@@ -29,7 +32,49 @@ def test_every_condition_is_a_valid_render_setting_with_a_unique_name(suite):
 
 def test_suites_use_disjoint_seeds():
     n_default = len(SUITES["default"][0]())
+    n_envelope = len(SUITES["envelope"][0]())
     assert SEED_BASE + 10 * n_default <= ENVELOPE_SEED_BASE
+    assert ENVELOPE_SEED_BASE + 10 * n_envelope <= RANDOM_SEED_BASE
+
+
+def test_random_suite_is_reproducible_and_a_longer_list_extends_a_shorter_one():
+    assert random_conditions(6) == random_conditions(6)
+    assert random_conditions(10)[:6] == random_conditions(6)
+
+
+def test_random_conditions_stay_inside_the_recording_envelope():
+    from recordings.simulator import SimParams
+
+    conditions = random_conditions(40)
+    for c in conditions:
+        params, sim = _render_params(c), _sim_params(c)
+        assert isinstance(sim, SimParams)
+        assert 320 <= c.size[0] <= 1920 and 240 <= c.size[1] <= 1080 and 10.0 <= c.fps <= 30.0
+        assert all(2 <= n <= 5 for n in c.counts)
+        assert 0.3 <= params.arena_radius_frac_h <= 0.5
+        # The floor circle is in the frame.
+        w_over_h = c.size[0] / c.size[1]
+        ox, oy = params.arena_center_offset_frac
+        assert abs(ox) + params.arena_radius_frac_h <= w_over_h / 2 + 1e-9
+        assert abs(oy) + params.arena_radius_frac_h <= 0.5 + 1e-9
+        assert params.sat_range[0] >= 0.5 and params.val_range[0] >= 0.4 and params.hue_jitter_deg <= 10.0
+        assert params.light_gradient <= 0.25 and params.noise_std <= 8.0
+        floor_sat = (max(params.floor_bgr) - min(params.floor_bgr)) / max(params.floor_bgr)
+        assert floor_sat <= 0.25  # unsaturated
+        assert params.light_bgr == (1.0, 1.0, 1.0)
+    # The draws cover the envelope rather than sitting at one corner of it.
+    assert len({c.size for c in conditions}) >= 6
+    assert {c.video_suffix for c in conditions} == {".mp4", ".avi"}
+    assert {c.render["arms"] for c in conditions} == {"skin", "sleeve"}
+    walls = [sum(c.render["wall_bgr"]) > sum(c.render["floor_bgr"]) for c in conditions]
+    assert any(walls) and not all(walls)
+
+
+def test_description_of_a_scene_records_how_the_person_behaves():
+    plain = _describe(Condition("x"), 1)
+    assert "sim" not in plain
+    slow = _describe(Condition("x", sim={"push_speed_mps": (0.1, 0.2)}), 1)
+    assert slow["sim"] == {"push_speed_mps": [0.1, 0.2]}
 
 
 def test_description_leaves_out_new_fields_at_their_defaults():
