@@ -122,6 +122,13 @@ class DetectionParams:
     learn_min_samples: int = 3  # square-looking blobs needed before the learned area is used
     learn_max_frames: int = 50  # stop looking for them after this many frames (prior stays in use)
     kmeans_iters: int = 20  # k-means iterations when a merged blob is split into boxes
+    # A merged blob's split starts from the previous frame's split centres inside it when there
+    # are as many: where the boxes were, a frame ago. Its cold seedings spread the centres evenly
+    # over what is visible, so a box of the group partly hidden by the person drags every centre
+    # toward the hidden part, by up to a third of a side; the warm start lets the other boxes'
+    # centres stay put. The warm split is kept unless its within-cluster sum of squares exceeds
+    # the best cold split's by more than this fraction (a stale start after the blob changed).
+    warm_split_sse_tol: float = 0.15  # negative: never start from the previous frame
     # "area" averages each power-of-two block, "sample" takes its centre pixel: sampling reads
     # a fraction of the frame's rows and is faster, averaging halves the pixel noise and places
     # boxes more precisely.
@@ -152,6 +159,7 @@ class DetectionParams:
         check_range("detection", "learn_min_samples", self.learn_min_samples, 1, 1000)
         check_range("detection", "learn_max_frames", self.learn_max_frames, 0, 10**6)
         check_range("detection", "kmeans_iters", self.kmeans_iters, 1, 1000)
+        check_range("detection", "warm_split_sse_tol", self.warm_split_sse_tol, -1.0, 10.0)
         check_range("detection", "max_balance_gain", self.max_balance_gain, 1.0, 4.0)
         check_range("detection", "floor_hue_deg", self.floor_hue_deg, 0.0, 360.0)
         check_range("detection", "floor_max_saturation", self.floor_max_saturation, 0.0, 1.0)
@@ -245,6 +253,9 @@ class BoxDetector:
         self.single_box_area_px_: float | None = None
         self._learn_samples: list[float] = []
         self._frames_seen = 0
+        # Centres (work pixels) of the last frame's split blobs per colour, and that frame's index.
+        self._split_centres: dict[str, list[tuple[float, float]]] = {}
+        self._split_frame: int | None = None
         self.floor_bgr_: tuple[float, float, float] | None = None
         self.balance_gains_: tuple[float, float, float] | None = None
         self._gains: np.ndarray | None = None
@@ -432,6 +443,8 @@ class BoxDetector:
         a1_work = self.single_box_area_px_ or self._prior_area
         a1_work *= self._sx * self._sy
         boxes: list[tuple[str, float, float, float]] = []  # (colour, x, y, pixel count) work pixels
+        warm_from = self._split_centres if p.warm_split_sse_tol >= 0 and self._split_frame == frame - 1 else {}
+        split_centres: dict[str, list[tuple[float, float]]] = {}
         for b in blobs:
             if b.area_work < p.min_visible_area * a1_work:
                 continue
@@ -439,9 +452,14 @@ class BoxDetector:
             if n == 1:
                 boxes.append((b.color, *b.xy_work, b.area_work))
                 continue
-            centres, counts = _kmeans(b.pixels(), n, iters=p.kmeans_iters)
+            pts = b.pixels()
+            warm = _centres_inside(pts, warm_from.get(b.color, ()))
+            centres, counts = _kmeans(pts, n, iters=p.kmeans_iters,
+                                      warm=warm if len(warm) == n else None, warm_tol=p.warm_split_sse_tol)
             for cxy, cnt in zip(centres, counts, strict=True):
                 boxes.append((b.color, float(cxy[0]), float(cxy[1]), float(cnt)))
+                split_centres.setdefault(b.color, []).append((float(cxy[0]), float(cxy[1])))
+        self._split_centres, self._split_frame = split_centres, frame
 
         if not boxes:
             return []
@@ -649,8 +667,25 @@ def _fit_multiple(lo: int, hi: int, f: int, limit: int) -> tuple[int, int]:
     return lo, hi - short
 
 
-def _kmeans(pts: np.ndarray, k: int, *, iters: int) -> tuple[np.ndarray, np.ndarray]:
-    """k-means on (P,2) points -> ((k,2) centres, (k,) member counts), best of three seedings.
+def _centres_inside(pts: np.ndarray, centres) -> np.ndarray:
+    """The (m,2) of `centres` (x, y) that lie on the blob of (P,2) pixels `pts` (within 1.5 px of one)."""
+    if not len(centres):
+        return np.zeros((0, 2))
+    c = np.asarray(centres, dtype=np.float64)  # (M,2)
+    d2 = np.min((pts[:, 0, None] - c[:, 0]) ** 2 + (pts[:, 1, None] - c[:, 1]) ** 2, axis=0)  # (M,)
+    return c[d2 <= _WARM_INSIDE_PX2]
+
+
+# A previous centre on the blob (its pixel or a neighbour's, diagonals included) seeds its split.
+_WARM_INSIDE_PX2 = 2.0
+
+
+def _kmeans(
+    pts: np.ndarray, k: int, *, iters: int, warm: np.ndarray | None = None, warm_tol: float = 0.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """k-means on (P,2) points -> ((k,2) centres, (k,) member counts), best of three seedings;
+    with (k,2) `warm` centres, the split iterated from them unless its within-cluster sum of
+    squares exceeds the best seeding's by more than the fraction `warm_tol`.
 
     Lloyd's iterations stop in local minima that matter here (a row of four seeded at both ends
     and twice in the middle splits the middle pair across the row), so it starts from three
@@ -684,12 +719,31 @@ def _kmeans(pts: np.ndarray, k: int, *, iters: int) -> tuple[np.ndarray, np.ndar
     if best is None:  # unreachable: farthest-point seeds always exist
         raise ValueError("k-means needs at least one seeding")
     if sub is pts:
-        return best[1], np.bincount(_nearest(pts, best[1]), minlength=k)
-    # The subsample's optimum is within a fraction of its stride of the full one's: a few
-    # iterations on every point from there.
-    labels = _nearest(pts, best[1]).astype(np.int32).reshape(-1, 1)
-    _, labels, centres = cv2.kmeans(pts.astype(np.float32), k, labels, criteria, 1, cv2.KMEANS_USE_INITIAL_LABELS)
-    return centres.astype(np.float64), np.bincount(labels.ravel(), minlength=k)
+        centres, counts = best[1], np.bincount(_nearest(pts, best[1]), minlength=k)
+    else:
+        # The subsample's optimum is within a fraction of its stride of the full one's: a few
+        # iterations on every point from there.
+        labels = _nearest(pts, best[1]).astype(np.int32).reshape(-1, 1)
+        _, labels, centres = cv2.kmeans(pts.astype(np.float32), k, labels, criteria, 1,
+                                        cv2.KMEANS_USE_INITIAL_LABELS)
+        centres, counts = centres.astype(np.float64), np.bincount(labels.ravel(), minlength=k)
+    if warm is None or len(warm) != k:
+        return centres, counts
+    labels = _nearest(pts, warm).astype(np.int32).reshape(-1, 1)
+    if np.bincount(labels.ravel(), minlength=k).min() == 0:
+        return centres, counts
+    _, labels, warm_centres = cv2.kmeans(pts.astype(np.float32), k, labels, criteria, 1,
+                                         cv2.KMEANS_USE_INITIAL_LABELS)
+    warm_centres = warm_centres.astype(np.float64)
+    if _sse(pts, warm_centres) <= (1.0 + warm_tol) * _sse(pts, centres):
+        return warm_centres, np.bincount(labels.ravel(), minlength=k)
+    return centres, counts
+
+
+def _sse(pts: np.ndarray, centres: np.ndarray) -> float:
+    """Within-cluster sum of squared distances of (P,2) points to their nearest of (k,2) centres."""
+    d = pts - centres[_nearest(pts, centres)]
+    return float(np.einsum("ij,ij->", d, d))
 
 
 # Points per cluster kept for the seeded k-means runs: enough to keep a square's shape, few

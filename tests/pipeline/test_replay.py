@@ -79,6 +79,7 @@ def test_a_log_made_before_the_hidden_rest_likelihood_replays_as_it_was_made(pro
 @pytest.mark.parametrize(("section", "key", "then", "now"), [
     ("push", "min_round_trip_m", 0.0, 0.2),  # round trips were jitter
     ("detection", "white_balance", False, True),  # no floor balance
+    ("detection", "warm_split_sse_tol", -1.0, 0.15),  # every merged blob split cold
 ])
 def test_a_log_made_before_a_later_key_loads_with_the_value_it_was_made_with(
         processed_short_scene, tmp_path, section, key, then, now):

@@ -502,3 +502,55 @@ def test_the_learning_window_is_the_side_prior_widened_for_blur():
     assert detector.learns_side_px(38.0) and not detector.learns_side_px(39.0)  # area 1.15 of 36 px squared
     sized = BoxDetector(DetectionParams(), arena, box_side_m=0.45)  # 60 px
     assert sized.learns_side_px(60.0) and not detector.learns_side_px(60.0)
+
+
+# --- a merged group partly hidden -------------------------------------------------------------
+
+
+def _row_split_when_the_end_box_is_partly_hidden(params: DetectionParams, cover_side: float):
+    """A touching row of four blue boxes (no outline, one merged blob) seen whole, then with the
+    person's shirt over `cover_side` of the first box's side, the next frame -> (shifts (4,) px of
+    the split centres along the row since the whole view, areas (4,) px), first box first."""
+    size, arena, side = (640, 480), (320.0, 240.0, 200.0), 26.0
+    row = [("blue", 300.0, 230.0 + k * side, side, 0.0) for k in range(4)]
+    det = BoxDetector(params, arena_from_override(*arena, radius_m=1.5))
+    whole = sorted(det.detect(draw(size, arena, row, outline_px=0, seed=1), frame=0, t_ns=0),
+                   key=lambda d: d.xy_px[1])
+    # The shirt reaches 0.8 side below its centre; the first box's top edge is half a side above its own.
+    shirt_y = 230.0 - (1.3 - cover_side) * side
+    covered = draw(size, arena, row, outline_px=0, seed=2, person=(300.0, shirt_y, 1.6 * side))
+    dets = sorted(det.detect(covered, frame=1, t_ns=100_000_000), key=lambda d: d.xy_px[1])
+    assert len(whole) == len(dets) == 4
+    shifts = np.array([b.xy_px[1] - a.xy_px[1] for a, b in zip(whole, dets, strict=True)])
+    return shifts, np.array([d.area_px for d in dets])
+
+
+@pytest.mark.parametrize("cover_side", [0.25, 0.45])
+def test_partly_hidden_box_in_a_merged_row_leaves_the_other_centres_in_place(cover_side):
+    """Split from the previous frame's centres, the boxes away from the covered one stay put and
+    the covered one shows as a partial view (its area short); split cold, the deficit is spread
+    over the row: every centre moves toward the hidden part and no box looks partial."""
+    warm, warm_area = _row_split_when_the_end_box_is_partly_hidden(DetectionParams(), cover_side)
+    cold, cold_area = _row_split_when_the_end_box_is_partly_hidden(DetectionParams(warm_split_sse_tol=-1.0),
+                                                                   cover_side)
+    side = 26.0
+    assert np.abs(warm[2:]).max() < 0.05 * side
+    assert warm_area[0] < 0.9 * np.median(warm_area[1:])
+    assert cold[1] > 0.1 * side and cold[1] > 2.0 * warm[1]
+
+
+def test_warm_split_is_not_used_across_a_frame_gap():
+    """The previous split seeds only the next frame's: fed a later frame, the detector splits cold."""
+    size, arena, side = (640, 480), (320.0, 240.0, 200.0), 26.0
+    row = [("blue", 300.0, 230.0 + k * side, side, 0.0) for k in range(4)]
+    whole = draw(size, arena, row, outline_px=0, seed=1)
+    covered = draw(size, arena, row, outline_px=0, seed=2, person=(300.0, 230.0 - 0.9 * side, 1.6 * side))
+
+    def split(params: DetectionParams, frame: int) -> list:
+        det = BoxDetector(params, arena_from_override(*arena, radius_m=1.5))
+        det.detect(whole, frame=0, t_ns=0)
+        return sorted(d.xy_px for d in det.detect(covered, frame=frame, t_ns=frame * 100_000_000))
+
+    cold = split(DetectionParams(warm_split_sse_tol=-1.0), 1)
+    assert split(DetectionParams(), 1) != cold
+    assert split(DetectionParams(), 5) == cold
