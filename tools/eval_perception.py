@@ -504,7 +504,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("cache_dir", type=Path, help="folder for the rendered scenes (reused between runs)")
     ap.add_argument("--suite", choices=sorted(SUITES), default="default",
-                    help="condition list: the project's usual conditions, or the recording envelope's edges")
+                    help="condition list: the project's usual conditions, the recording envelope's edges, "
+                         "or random draws inside it")
     ap.add_argument("--only", nargs="*", default=None, help="condition names to run (default: all)")
     ap.add_argument("--scenes", type=int, default=1, help="scenes (seeds) per condition")
     ap.add_argument("--jobs", type=int, default=2)
