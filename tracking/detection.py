@@ -667,6 +667,10 @@ def _fit_multiple(lo: int, hi: int, f: int, limit: int) -> tuple[int, int]:
     return lo, hi - short
 
 
+# A previous centre on the blob (its pixel or a neighbour's, diagonals included) seeds its split.
+_WARM_INSIDE_PX2 = 2.0
+
+
 def _centres_inside(pts: np.ndarray, centres) -> np.ndarray:
     """The (m,2) of `centres` (x, y) that lie on the blob of (P,2) pixels `pts` (within 1.5 px of one)."""
     if not len(centres):
@@ -674,10 +678,6 @@ def _centres_inside(pts: np.ndarray, centres) -> np.ndarray:
     c = np.asarray(centres, dtype=np.float64)  # (M,2)
     d2 = np.min((pts[:, 0, None] - c[:, 0]) ** 2 + (pts[:, 1, None] - c[:, 1]) ** 2, axis=0)  # (M,)
     return c[d2 <= _WARM_INSIDE_PX2]
-
-
-# A previous centre on the blob (its pixel or a neighbour's, diagonals included) seeds its split.
-_WARM_INSIDE_PX2 = 2.0
 
 
 def _kmeans(
