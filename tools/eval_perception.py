@@ -2,7 +2,7 @@
 calibration + detection + tracking + push detection on each video and score it.
 
     python -m tools.eval_perception CACHE_DIR [--suite default|envelope|random] [--only NAME ...] [--jobs 2]
-                                    [--scenes 1] [--out-csv FILE] [--out-md FILE] [--save-failures]
+                                    [--scenes 1] [--draws 16] [--out-csv FILE] [--out-md FILE] [--save-failures]
 
 Scenes are rendered once into `CACHE_DIR/<condition>_<i>/` (truth.json + scene.mp4) and reused
 while their description (`condition.json`) is unchanged. Per condition the table gives MOTA,
@@ -21,10 +21,10 @@ and bright), a thin wall; then two scenes that combine the worst of these, and t
 the calibration error (centre offset plus radius error of the found floor circle, % of radius).
 
 The `random` suite (seeds from 9900) draws every knob at once, at random inside that envelope,
-for each of its 16 conditions: frame size and rate, box counts, arena size in metres and in the
-frame, floor / wall / surround shades, lighting, noise, compression, box colours, the person's
-looks and how fast and how haltingly they push. It checks that no tuning fits only the
-project's own hand-made conditions.
+for each of its 16 conditions (`--draws N` for more; the first 16 are always the same): frame
+size and rate, box counts, arena size in metres and in the frame, floor / wall / surround
+shades, lighting, noise, compression, box colours, the person's looks and how fast and how
+haltingly they push. It checks that no tuning fits only the project's own hand-made conditions.
 """
 
 from __future__ import annotations
@@ -179,7 +179,8 @@ def random_conditions(n: int = RANDOM_CONDITIONS) -> list[Condition]:
 def _random_condition(i: int, rng: np.random.Generator) -> Condition:
     size = RANDOM_SIZES[int(rng.integers(len(RANDOM_SIZES)))]
     radius_frac_h = float(rng.uniform(0.3, 0.5))
-    # The floor and its wall ring stay in the frame: the ring is at most 12 % of the radius.
+    # The floor stays in view (with room for a wall ring of up to 12 % of the radius, where the
+    # frame leaves it; an arena filling the frame height shows its floor edge only).
     room_y = max(0.0, 0.5 - 1.12 * radius_frac_h)
     room_x = max(0.0, min(0.5, size[0] / size[1] / 2.0 - 1.12 * radius_frac_h))
     floor = _random_floor(rng)
@@ -508,6 +509,8 @@ def main(argv: list[str] | None = None) -> int:
                          "or random draws inside it")
     ap.add_argument("--only", nargs="*", default=None, help="condition names to run (default: all)")
     ap.add_argument("--scenes", type=int, default=1, help="scenes (seeds) per condition")
+    ap.add_argument("--draws", type=int, default=RANDOM_CONDITIONS,
+                    help=f"random suite: conditions drawn (default {RANDOM_CONDITIONS}; more extend the same list)")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--out-csv", type=Path, default=None, help="default CACHE_DIR/perception.csv")
     ap.add_argument("--out-md", type=Path, default=None, help="default CACHE_DIR/perception.md")
@@ -515,7 +518,10 @@ def main(argv: list[str] | None = None) -> int:
                     help="write diagnostics.json (missed / spurious pushes, id changes) in each scene folder")
     args = ap.parse_args(argv)
     make_conditions, seed_base = SUITES[args.suite]
-    conditions = make_conditions()
+    if args.draws < 1:
+        print(f"eval_perception: --draws must be >= 1, got {args.draws}", file=sys.stderr)
+        return 2
+    conditions = random_conditions(args.draws) if args.suite == "random" else make_conditions()
     if args.only:
         known = {c.name for c in conditions}
         unknown = sorted(set(args.only) - known)

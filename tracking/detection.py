@@ -124,8 +124,8 @@ class DetectionParams:
     kmeans_iters: int = 20  # k-means iterations when a merged blob is split into boxes
     # A merged blob's split starts from the previous frame's split centres inside it when there
     # are as many: where the boxes were, a frame ago. Its cold seedings spread the centres evenly
-    # over what is visible, so a box of the group partly hidden by the person drags every centre
-    # toward the hidden part, by up to a third of a side; the warm start lets the other boxes'
+    # over what is visible, so a box of the group partly hidden by the person pushes every centre
+    # away from the hidden part, by up to a third of a side; the warm start lets the other boxes'
     # centres stay put. The warm split is kept unless its within-cluster sum of squares exceeds
     # the best cold split's by more than this fraction (a stale start after the blob changed).
     warm_split_sse_tol: float = 0.15  # negative: never start from the previous frame

@@ -97,3 +97,29 @@ def test_edge_hue_renderer_puts_every_box_at_the_jitter_edge():
         h, _, _ = colorsys.rgb_to_hsv(r / 255, g / 255, b / 255)
         off = (360.0 * h - nominal[box.color] + 180.0) % 360.0 - 180.0
         assert abs(abs(off) - cond.render["hue_jitter_deg"]) < 1.0
+
+
+def test_a_conditions_person_reaches_the_simulator(monkeypatch, tmp_path):
+    import recordings.simulator
+    from tools.eval_perception import ensure_scene
+
+    seen = {}
+
+    def fake_simulate(**kw):
+        seen.update(kw)
+        raise RuntimeError("stop before rendering")
+
+    monkeypatch.setattr(recordings.simulator, "simulate_scene", fake_simulate)
+    cond = Condition("x", sim={"push_speed_mps": (0.1, 0.2), "pause_prob": 0.4})
+    with pytest.raises(RuntimeError, match="stop before rendering"):
+        ensure_scene(tmp_path / "scene", cond, 1)
+    assert seen["params"].push_speed_mps == (0.1, 0.2) and seen["params"].pause_prob == 0.4
+
+
+def test_draws_extends_the_random_suite_and_rejects_nonsense(capsys, tmp_path):
+    from tools.eval_perception import main
+
+    assert main([str(tmp_path), "--suite", "random", "--draws", "0"]) == 2
+    assert "--draws must be >= 1" in capsys.readouterr().err
+    assert main([str(tmp_path), "--suite", "random", "--draws", "20", "--only", "random_19", "random_99"]) == 2
+    assert "random_99" in capsys.readouterr().err  # random_19 exists with 20 draws, random_99 does not

@@ -529,7 +529,7 @@ def _row_split_when_the_end_box_is_partly_hidden(params: DetectionParams, cover_
 def test_partly_hidden_box_in_a_merged_row_leaves_the_other_centres_in_place(cover_side):
     """Split from the previous frame's centres, the boxes away from the covered one stay put and
     the covered one shows as a partial view (its area short); split cold, the deficit is spread
-    over the row: every centre moves toward the hidden part and no box looks partial."""
+    over the row: every centre moves away from the hidden part and no box looks partial."""
     warm, warm_area = _row_split_when_the_end_box_is_partly_hidden(DetectionParams(), cover_side)
     cold, cold_area = _row_split_when_the_end_box_is_partly_hidden(DetectionParams(warm_split_sse_tol=-1.0),
                                                                    cover_side)
@@ -554,3 +554,34 @@ def test_warm_split_is_not_used_across_a_frame_gap():
     cold = split(DetectionParams(warm_split_sse_tol=-1.0), 1)
     assert split(DetectionParams(), 1) != cold
     assert split(DetectionParams(), 5) == cold
+
+
+def test_a_stale_warm_start_loses_to_the_cold_split():
+    """Warm centres all along the top row of a 2x2 block (the blob changed since the last frame)
+    converge to four vertical strips, a local minimum whose sum of squares is about twice the
+    cold split's: the cold split is returned, and only a tolerance that accepts anything keeps
+    the stale one."""
+    from scipy.optimize import linear_sum_assignment
+
+    from tracking.detection import _kmeans
+
+    side = 20.0
+    centres = np.array([[30.0 + dx * side, 30.0 + dy * side] for dy in (0, 1) for dx in (0, 1)])
+    canvas = np.zeros((80, 80), np.uint8)
+    for x, y in centres:
+        cv2.fillConvexPoly(canvas, square(x, y, side, 0.0), 1, cv2.LINE_8, SHIFT)
+    ys, xs = np.nonzero(canvas)
+    pts = np.column_stack((xs, ys)).astype(float)
+    stale = np.array([[25.0, 30.0], [35.0, 30.0], [45.0, 30.0], [55.0, 30.0]])
+
+    def worst_error(got):
+        cost = np.linalg.norm(got[:, None, :] - centres[None, :, :], axis=2)
+        rows, cols = linear_sum_assignment(cost)
+        return cost[rows, cols].max()
+
+    cold, _ = _kmeans(pts, 4, iters=20)
+    guarded, _ = _kmeans(pts, 4, iters=20, warm=stale, warm_tol=0.15)
+    np.testing.assert_array_equal(guarded, cold)
+    assert worst_error(cold) < 0.1 * side
+    anything, _ = _kmeans(pts, 4, iters=20, warm=stale, warm_tol=10.0)
+    assert worst_error(anything) > 0.25 * side
