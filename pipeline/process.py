@@ -364,6 +364,7 @@ def process_video(
                 for step in stages.on_detections(detections, frame=vf.index, t_ns=vf.t_ns):
                     sinks.write_step(step)
                     summary.add(step)
+                detector.box_counts = stages.tracker.counts_per_color
                 summary.frames = vf.index + 1
                 last_t_ns = vf.t_ns
                 if bar is not None:

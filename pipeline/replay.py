@@ -42,7 +42,7 @@ UPSTREAM_SECTIONS = ("arena", "detection", "tracking", "push", "features", "inte
 KEYS_LOGGED_SINCE: dict[str, dict[str, object]] = {
     "push": {"rest_radius_px": 0.0, "min_round_trip_m": 0.0},  # the rest radius's pixel floor; round trips
     "tracking": {"hidden_rest_weight": 0.0},  # the likelihood of a hidden still box standing where it was
-    "detection": {"white_balance": False, "warm_split_sse_tol": -1.0},  # the floor's white balance; warm splits
+    "detection": {"white_balance": False, "warm_split_sse_tol": -1.0, "cap_split_at_counts": False},
 }
 
 

@@ -21,7 +21,12 @@ and is split by k-means on its pixel coordinates. Boxes are equal squares, so th
 (Voronoi) partition of their union puts a centre on each square, for rows, L shapes and 2x2
 blocks alike, where distance-transform peaks would be ambiguous along the flat ridge of a row.
 k-means is seeded deterministically (farthest-point from the deepest pixel), so the same frame
-always gives the same detections.
+always gives the same detections. Two priors from the video come on top, each with its key:
+the split starts from the previous frame's centres inside the blob when there are as many
+(`warm_split_sse_tol`: a box of the group partly hidden then leaves its neighbours' centres in
+place), and once the tracker has learned the boxes per colour (`box_counts`, set by the
+pipeline) a blob is split into no more boxes than its colour has left, unless it exceeds that
+by a box's worth (`cap_split_at_counts`).
 
 The single-box area comes from the box side in metres when given, otherwise it is learned
 from the first frames as the median area of blobs that look like one square (filled
@@ -30,6 +35,7 @@ rotated rectangle, aspect near 1, size within the prior range of box sides).
 
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import dataclass, field
 
 import cv2
@@ -129,6 +135,12 @@ class DetectionParams:
     # centres stay put. The warm split is kept unless its within-cluster sum of squares exceeds
     # the best cold split's by more than this fraction (a stale start after the blob changed).
     warm_split_sse_tol: float = 0.15  # negative: never start from the previous frame
+    # Boxes neither appear nor vanish: once the tracker knows how many boxes each colour has, a
+    # merged blob is split into no more than that, less one for each other blob of its colour (a
+    # row of small boxes measures more than its count of single-box areas: most likely a lone box
+    # loses its anti-aliased fringe on four sides, a row only along its outline). A blob a box's
+    # worth (0.75 single-box areas) or more above that holds a box the count missed: not capped.
+    cap_split_at_counts: bool = True  # the pipeline passes the tracker's counts (`BoxDetector.box_counts`)
     # "area" averages each power-of-two block, "sample" takes its centre pixel: sampling reads
     # a fraction of the frame's rows and is faster, averaging halves the pixel noise and places
     # boxes more precisely.
@@ -256,6 +268,8 @@ class BoxDetector:
         # Centres (work pixels) of the last frame's split blobs per colour, and that frame's index.
         self._split_centres: dict[str, list[tuple[float, float]]] = {}
         self._split_frame: int | None = None
+        # Boxes per colour, once the tracker has learned them (set by the pipeline); None: unknown.
+        self.box_counts: dict[str, int] | None = None
         self.floor_bgr_: tuple[float, float, float] | None = None
         self.balance_gains_: tuple[float, float, float] | None = None
         self._gains: np.ndarray | None = None
@@ -445,10 +459,17 @@ class BoxDetector:
         boxes: list[tuple[str, float, float, float]] = []  # (colour, x, y, pixel count) work pixels
         warm_from = self._split_centres if p.warm_split_sse_tol >= 0 and self._split_frame == frame - 1 else {}
         split_centres: dict[str, list[tuple[float, float]]] = {}
-        for b in blobs:
-            if b.area_work < p.min_visible_area * a1_work:
-                continue
+        kept = [b for b in blobs if b.area_work >= p.min_visible_area * a1_work]
+        blobs_of = Counter(b.color for b in kept)
+        counts = self.box_counts if p.cap_split_at_counts else None
+        for b in kept:
             n = max(1, int(np.floor(b.area_work / a1_work + 0.5)))
+            if counts is not None and b.color in counts:
+                # No more boxes than the colour has, less one for each of its other blobs, unless the
+                # blob holds a box's worth more (a count learned short: the extra box must show).
+                room = counts[b.color] - (blobs_of[b.color] - 1)
+                if 1 <= room < n and b.area_work / a1_work - room < _CAP_EXCESS_MAX:
+                    n = room
             if n == 1:
                 boxes.append((b.color, *b.xy_work, b.area_work))
                 continue
@@ -665,6 +686,11 @@ def _fit_multiple(lo: int, hi: int, f: int, limit: int) -> tuple[int, int]:
     lo -= min(extra - grow_hi, lo)
     short = (hi - lo) % f
     return lo, hi - short
+
+
+# A blob that exceeds its colour's remaining count by less than this many single-box areas is split
+# into that count; one that exceeds it by more holds a box the count has missed.
+_CAP_EXCESS_MAX = 0.75
 
 
 # A previous centre on the blob (its pixel or a neighbour's, diagonals included) seeds its split.

@@ -216,6 +216,7 @@ def scene_steps(
         for vf in frames:
             detections = detector.detect(vf.image_bgr, frame=vf.index, t_ns=vf.t_ns)
             yield from stages.on_detections(detections, frame=vf.index, t_ns=vf.t_ns)
+            detector.box_counts = stages.tracker.counts_per_color
             last_t_ns = vf.t_ns
         yield from stages.finish(last_t_ns=last_t_ns)
 

@@ -585,3 +585,28 @@ def test_a_stale_warm_start_loses_to_the_cold_split():
     assert worst_error(cold) < 0.1 * side
     anything, _ = _kmeans(pts, 4, iters=20, warm=stale, warm_tol=10.0)
     assert worst_error(anything) > 0.25 * side
+
+
+def test_a_blob_is_split_into_no_more_boxes_than_its_colour_has_left():
+    """A row of five blue boxes that measures more than five single-box areas (here drawn 6 % larger
+    than the lone boxes the area is learned from: 5.6 areas) is split into six without the counts;
+    with the tracker's counts (six blues, one of them alone elsewhere) into five, one per box."""
+    size, arena, side = (320, 240), (160.0, 120.0, 100.0), 9.0
+    alone = [("red", 110.0 + 30 * k, 80.0, side, 0.0) for k in range(3)] + [("blue", 110.0, 60.0, side, 0.0)]
+    big = 1.06 * side
+    row = [("blue", 120.0 + k * big, 140.0, big, 0.0) for k in range(5)]
+    frame = draw(size, arena, alone + row, outline_px=0, seed=1, noise_std=2.0, gradient=0.0)
+
+    def row_pieces(counts, **kw) -> list:
+        det = BoxDetector(DetectionParams(**kw), arena_from_override(*arena, radius_m=1.5))
+        det.box_counts = counts
+        dets = [det.detect(frame, frame=k, t_ns=k) for k in range(3)][-1]
+        return [d for d in dets if d.color == "blue" and d.xy_px[1] > 100.0]
+
+    assert len(row_pieces(None)) == 6
+    capped = row_pieces({"red": 3, "blue": 6})
+    assert len(capped) == 5 and -1 not in match(capped, row, 0.7 * big)
+    assert len(row_pieces({"red": 3, "blue": 6}, cap_split_at_counts=False)) == 6
+    # A count learned one short leaves the row a box's worth over it: not capped, so the box the
+    # count missed still shows and can become a track.
+    assert len(row_pieces({"red": 3, "blue": 5})) == 6
