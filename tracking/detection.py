@@ -475,8 +475,7 @@ class BoxDetector:
                 continue
             pts = b.pixels()
             warm = _centres_inside(pts, warm_from.get(b.color, ()))
-            centres, counts = _kmeans(pts, n, iters=p.kmeans_iters,
-                                      warm=warm if len(warm) == n else None, warm_tol=p.warm_split_sse_tol)
+            centres, counts = _kmeans(pts, n, iters=p.kmeans_iters, warm=warm, warm_tol=p.warm_split_sse_tol)
             for cxy, cnt in zip(centres, counts, strict=True):
                 boxes.append((b.color, float(cxy[0]), float(cxy[1]), float(cnt)))
                 split_centres.setdefault(b.color, []).append((float(cxy[0]), float(cxy[1])))
@@ -738,32 +737,35 @@ def _kmeans(
     for seeds in (_farthest_seeds(sub, k), _axis_seeds(sub, k), _grid_seeds(sub, k)):
         if seeds is None:
             continue
-        labels = _nearest(sub, seeds).astype(np.int32).reshape(-1, 1)
-        sse, _, centres = cv2.kmeans(sub32, k, labels, criteria, 1, cv2.KMEANS_USE_INITIAL_LABELS)
+        sse, _, centres = _lloyd(sub, sub32, seeds, criteria)
         if best is None or sse < best[0] * (1.0 - 1e-6):
-            best = (float(sse), centres.astype(np.float64))
+            best = (sse, centres)
     if best is None:  # unreachable: farthest-point seeds always exist
         raise ValueError("k-means needs at least one seeding")
+    pts32 = sub32 if sub is pts else pts.astype(np.float32)
     if sub is pts:
         centres, counts = best[1], np.bincount(_nearest(pts, best[1]), minlength=k)
     else:
         # The subsample's optimum is within a fraction of its stride of the full one's: a few
         # iterations on every point from there.
-        labels = _nearest(pts, best[1]).astype(np.int32).reshape(-1, 1)
-        _, labels, centres = cv2.kmeans(pts.astype(np.float32), k, labels, criteria, 1,
-                                        cv2.KMEANS_USE_INITIAL_LABELS)
-        centres, counts = centres.astype(np.float64), np.bincount(labels.ravel(), minlength=k)
+        _, labels, centres = _lloyd(pts, pts32, best[1], criteria)
+        counts = np.bincount(labels, minlength=k)
     if warm is None or len(warm) != k:
         return centres, counts
-    labels = _nearest(pts, warm).astype(np.int32).reshape(-1, 1)
-    if np.bincount(labels.ravel(), minlength=k).min() == 0:
+    if np.bincount(_nearest(pts, warm), minlength=k).min() == 0:
         return centres, counts
-    _, labels, warm_centres = cv2.kmeans(pts.astype(np.float32), k, labels, criteria, 1,
-                                         cv2.KMEANS_USE_INITIAL_LABELS)
-    warm_centres = warm_centres.astype(np.float64)
+    _, labels, warm_centres = _lloyd(pts, pts32, warm, criteria)
     if _sse(pts, warm_centres) <= (1.0 + warm_tol) * _sse(pts, centres):
-        return warm_centres, np.bincount(labels.ravel(), minlength=k)
+        return warm_centres, np.bincount(labels, minlength=k)
     return centres, counts
+
+
+def _lloyd(pts: np.ndarray, pts32: np.ndarray, seeds: np.ndarray, criteria) -> tuple[float, np.ndarray, np.ndarray]:
+    """OpenCV's Lloyd iterations on (P,2) points (`pts32` their float32 copy) from the nearest-seed
+    labels of (k,2) `seeds` -> (within-cluster sum of squares, (P,) labels, (k,2) float64 centres)."""
+    labels = _nearest(pts, seeds).astype(np.int32).reshape(-1, 1)
+    sse, labels, centres = cv2.kmeans(pts32, len(seeds), labels, criteria, 1, cv2.KMEANS_USE_INITIAL_LABELS)
+    return float(sse), labels.ravel(), centres.astype(np.float64)
 
 
 def _sse(pts: np.ndarray, centres: np.ndarray) -> float:
