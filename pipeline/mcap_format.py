@@ -91,6 +91,18 @@ def json_schemas() -> dict[str, tuple[str, dict[str, Any]]]:
         },
         "Detection",
     )
+    # Optional: only partial views of one box carry it (`pipeline.records.PartialView`).
+    detection["properties"]["partial"] = _obj(
+        {
+            "hull_m": {
+                "type": "array",
+                "items": _xy("world metres"),
+                "description": "convex hull of the visible pixel centres",
+            },
+            "max_extent_m": {"type": "number", "description": "a whole box's extent along its own axes"},
+        },
+        "PartialView",
+    )
     track = _obj(
         {
             "track_id": integer,

@@ -265,9 +265,14 @@ class McapLogger:
             quoted = self._quoted[name] = self._encoder.encode(name)
         return quoted
 
-    def _detection_fields(self, d: Detection) -> tuple:
+    def _detection_text(self, d: Detection) -> tuple[str]:
         (x, y), (xm, ym) = d.xy_px, d.xy_m
-        return (self._quote(d.color), float(x), float(y), float(xm), float(ym), float(d.area_px))
+        text = _DETECTION_JSON % (self._quote(d.color), float(x), float(y), float(xm), float(ym), float(d.area_px))
+        view = d.partial
+        if view is None:
+            return (text,)
+        hull = ",".join([f"[{float(hx)!r},{float(hy)!r}]" for hx, hy in view.hull_m])
+        return (f'{text[:-1]},"partial":{{"hull_m":[{hull}],"max_extent_m":{float(view.max_extent_m)!r}}}}}',)
 
     def _track_fields(self, t: Track) -> tuple:
         (x, y), (vx, vy) = t.xy_m, t.v_mps
@@ -277,7 +282,11 @@ class McapLogger:
         return (t.track_id, self._quote(t.color), float(x), float(y), float(vx), float(vy), visible, float(t.pos_std_m))
 
     def _legacy_detections(self, frame: int, dets: list[Detection]) -> bytes:
-        items = [{"color": d.color, "xy_px": d.xy_px, "xy_m": d.xy_m, "area_px": d.area_px} for d in dets]
+        items = [
+            {"color": d.color, "xy_px": d.xy_px, "xy_m": d.xy_m, "area_px": d.area_px}
+            | ({} if d.partial is None else {"partial": dataclasses.asdict(d.partial)})
+            for d in dets
+        ]
         return self._encoder.encode({"frame": frame, "detections": items}).encode()
 
     def _legacy_tracks(self, frame: int, trs: list[Track]) -> bytes:
@@ -353,7 +362,7 @@ class McapLogger:
             self._add(TOPIC_DETECTIONS, t_ns, encoded, frame)
         else:
             data = _records_json(
-                "detections", frame, dets, _DETECTION_JSON, self._detection_fields, self._legacy_detections
+                "detections", frame, dets, "%s", self._detection_text, self._legacy_detections
             )
             self._add(TOPIC_DETECTIONS, t_ns, data, frame)
         if not self.views or frame % self.views_every_frames:

@@ -53,6 +53,7 @@ from pipeline.records import (
     Detection,
     IntentEstimate,
     Observation,
+    PartialView,
     PushEvent,
     Track,
     ns_to_s,
@@ -108,12 +109,19 @@ def _pair(v: Any) -> tuple[float, float]:
     return (v[0], v[1])
 
 
+def _partial(v: Any) -> PartialView | None:
+    return None if v is None else PartialView(tuple(_pair(p) for p in v["hull_m"]), v["max_extent_m"])
+
+
 def _to_record(topic: str, t_ns: int, frame: int, obj: Any) -> tuple[int | None, Any]:
     """Decoded message -> (frame or None, project record(s)) for the topics `McapLogger` writes."""
     if topic == TOPIC_DETECTIONS:
         f = obj["frame"]
         return f, [
-            Detection(f, t_ns, d["color"], _pair(d["xy_px"]), _pair(d["xy_m"]), d["area_px"]) for d in obj["detections"]
+            Detection(
+                f, t_ns, d["color"], _pair(d["xy_px"]), _pair(d["xy_m"]), d["area_px"], _partial(d.get("partial"))
+            )
+            for d in obj["detections"]
         ]
     if topic == TOPIC_TRACKS:
         f = obj["frame"]

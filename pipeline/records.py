@@ -52,8 +52,19 @@ class ArenaCalibration:
 
 
 @dataclass(frozen=True, slots=True)
+class PartialView:
+    """What shows of one box partly hidden (by the person, mostly): the convex hull of its visible
+    pixels' centres in the world frame, and the largest extent a whole box's pixel centres span
+    along its own axes, measured the same way (its side; `tracking.partial_view`)."""
+
+    hull_m: tuple[tuple[float, float], ...]
+    max_extent_m: float
+
+
+@dataclass(frozen=True, slots=True)
 class Detection:
-    """One colour blob judged to be one box, in one frame."""
+    """One colour blob judged to be one box, in one frame. `partial`: the blob's shape when it is
+    a partial view of one box (None for whole boxes and the parts of split blobs)."""
 
     frame: int
     t_ns: int
@@ -61,6 +72,7 @@ class Detection:
     xy_px: tuple[float, float]
     xy_m: tuple[float, float]
     area_px: float
+    partial: PartialView | None = None
 
 
 @dataclass(frozen=True, slots=True)

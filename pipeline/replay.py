@@ -41,8 +41,11 @@ UPSTREAM_SECTIONS = ("arena", "detection", "tracking", "push", "features", "inte
 # (a missing key would otherwise load as today's default and change the replayed outputs).
 KEYS_LOGGED_SINCE: dict[str, dict[str, object]] = {
     "push": {"rest_radius_px": 0.0, "min_round_trip_m": 0.0},  # the rest radius's pixel floor; round trips
-    "tracking": {"hidden_rest_weight": 0.0},  # the likelihood of a hidden still box standing where it was
-    "detection": {"white_balance": False, "warm_split_sse_tol": -1.0, "cap_split_at_counts": False},
+    # the likelihood of a hidden still box standing where it was; partial views' completed centres
+    "tracking": {"hidden_rest_weight": 0.0, "use_partial_views": False},
+    "detection": {
+        "white_balance": False, "warm_split_sse_tol": -1.0, "cap_split_at_counts": False, "partial_below_area": 0.0,
+    },
 }
 
 

@@ -15,6 +15,17 @@ Rules, in the order they are applied each frame:
    A detection whose area differs from the box's usual area (partly occluded, or merged
    with a neighbour) updates with measurement noise inflated by the centroid shift that
    such an area change implies, side * |1 - area ratio| / 2.
+   A partial view (`Detection.partial`: the convex hull of what shows of one box) of a box
+   seen whole before measures instead the centre of a square of the box's side holding it
+   that lies nearest to the track's last measured position, with noise
+   `partial_view_std_sides` box sides (`use_partial_views`, `tracking.partial_view`): the
+   least motion the view allows. A box pushed with the person behind it is then measured at
+   its trailing end, where its centre is; one the person stands over or walks across stays
+   where it was while the moving cover shifts the visible part. The reference is the last
+   measurement, not the estimate: the measurement would otherwise follow the filter, whose
+   velocity would carry a stopping box on across what the view allows. A box never seen
+   whole (dark or pale, its colour gates shave every view) keeps its centroids: its views
+   are not cut by a cover but thinned all round, and the least motion would lag it.
    A track unseen in the previous frame whose box was still when last seen (slower than
    `still_speed_sides_per_s`) adds to the motion model's likelihood `hidden_rest_weight` times
    that of a box still standing there (`association.rest_bonus_cost`): coasting widens the
@@ -96,6 +107,7 @@ from tracking.association import (
     track_detection_costs,
 )
 from tracking.kalman import BoxFilter, CvModel, FilterBank, KalmanSettings
+from tracking.partial_view import nearest_centre
 
 # Bounded per-track area history; the usual area is a high quantile of it so that spells of
 # partial occlusion do not shrink it.
@@ -142,6 +154,12 @@ class TrackerParams:
     hold_release_s: float = 0.2  # a hold ends after partial views beyond the bound for this long
     hold_break_sides: float = 0.2  # ... or at once when one lies this far beyond it, in box sides
     hidden_rest_weight: float = 0.5  # a box hidden while still: weight of "still there" beside the motion model
+    # A partial view (`Detection.partial`) updates its track with the centre a square holding it can
+    # have nearest to the last measured position (`tracking.partial_view`), not with the visible
+    # part's centroid: a box half hidden while the person pushes, stands over or walks across it
+    # then stays where the view allows.
+    use_partial_views: bool = True  # measure a detection with a visible hull at a centre a square holding it allows
+    partial_view_std_sides: float = 0.05  # std of that measured centre (the hull's fit), in box sides
 
     def __post_init__(self) -> None:
         if not isinstance(self.kalman, KalmanSettings):
@@ -173,8 +191,11 @@ class TrackerParams:
             "hold_still_s",
             "hold_release_s",
             "hold_break_sides",
+            "partial_view_std_sides",
         ):
             check_positive("tracking", key, getattr(self, key))
+        if not isinstance(self.use_partial_views, bool):
+            raise ConfigError(f"tracking.use_partial_views must be true or false, got {self.use_partial_views!r}")
         if self.box_side_m is not None:
             check_positive("tracking", "box_side_m", self.box_side_m)
         for key in ("count_quantile", "candidate_hit_frac", "blob_in_view_area_frac", "partial_area_frac"):
@@ -293,6 +314,10 @@ class BoxTrack:
         self.hold_out_since_ns: int | None = None
         # Position (2,) m at the last full view if the box was at rest then, else None.
         self.full_rest_xy: np.ndarray | None = None
+        # The position its last detection gave (a partial view's completed centre, a hold's position).
+        self.measured_xy: tuple[float, float] | None = None
+        # Whether a detection of it has been whole (not a partial view).
+        self.seen_whole = False
 
     def predict(self, dt_s: float) -> None:
         self.filter.predict(dt_s, coasting=not self.visible)
@@ -570,6 +595,8 @@ class BoxTracker:
         coasting = np.array(
             [not tr.visible for tr in self._tracks] + [not c.seen for c in self._candidates], dtype=bool
         )
+        # Where each track was after the previous frame: a partial view moves it no farther than it must.
+        last_xy = bank.X[:n, :2].copy()
         X, P = bank.predict(dt_s, coasting)
         self._coasting = coasting[:n]
         for tr in self._tracks:
@@ -580,7 +607,7 @@ class BoxTracker:
             c.seen = False
 
         # Copies: the bank's arrays change in place with the updates below.
-        unmatched = self._match_tracks(dets, t_ns, side, X[:n, :2].copy(), P[:n, :2, :2].copy())
+        unmatched = self._match_tracks(dets, t_ns, side, X[:n, :2].copy(), P[:n, :2, :2].copy(), last_xy)
         for tr in self._tracks:
             if not tr.visible:
                 # Unseen, the box may be pushed away: a hold starts afresh when it is seen.
@@ -620,11 +647,12 @@ class BoxTracker:
         return np.array([codes[c] for c in colors], dtype=np.int64)
 
     def _match_tracks(
-        self, dets: list[Detection], t_ns: int, side: float, pred: np.ndarray, cov: np.ndarray
+        self, dets: list[Detection], t_ns: int, side: float, pred: np.ndarray, cov: np.ndarray, last_xy: np.ndarray
     ) -> list[int]:
         """Update matched tracks; return indices of unmatched detections.
 
-        pred (N,2) and cov (N,2,2) are the tracks' predicted positions and covariances.
+        pred (N,2) and cov (N,2,2) are the tracks' predicted positions and covariances, last_xy (N,2)
+        their positions after the previous frame.
         """
         p = self.params
         tracks = self._tracks
@@ -672,10 +700,19 @@ class BoxTracker:
         matches, _, un_cols = assign_per_color(gated, track_colors, det_colors)
         if len(matches):
             rows, cols = matches[:, 0], matches[:, 1]
-            held_xy = self._occlusion_holds(rows, ratio[rows, cols], z[cols], pred[rows], t_ns, side)
+            z_meas, completed = self._partial_view_centres(dets, rows, cols, z, last_xy)
+            held_xy = self._occlusion_holds(rows, ratio[rows, cols], z[cols], z_meas, pred[rows], t_ns, side)
             hold_rows = ~np.isnan(held_xy[:, 0])
-            z_rows = np.where(hold_rows[:, None], held_xy, z[cols])
-            x_post, _ = self._bank.update(rows, z_rows, meas_std[rows, cols])
+            z_rows = np.where(hold_rows[:, None], held_xy, z_meas)
+            z_std = meas_std[rows, cols]
+            if completed.any():
+                # The square takes up the centroid's offset: only the fit's own error remains.
+                fit_std = math.hypot(p.kalman.pos_meas_std_m, p.partial_view_std_sides * side)
+                free = completed & ~hold_rows
+                z_std[free] = np.minimum(z_std[free], fit_std)
+            for i, zxy in zip(rows.tolist(), z_rows.tolist(), strict=True):
+                tracks[i].measured_xy = (zxy[0], zxy[1])
+            x_post, _ = self._bank.update(rows, z_rows, z_std)
             if hold_rows.any():
                 # At rest where it stood: position kept, velocity zero (the bank's rows are
                 # the filters' states).
@@ -692,6 +729,8 @@ class BoxTracker:
             for j, (i, k, v) in enumerate(zip(rows.tolist(), cols.tolist(), speed_post, strict=True)):
                 tr = tracks[i]
                 tr.seen(area_px=area[k], t_ns=t_ns)
+                if dets[k].partial is None:
+                    tr.seen_whole = True
                 tr.seen_xy = xy_post[j]
                 tr.held_when_seen = held_now[j]
                 tr.seen_speed_mps = v
@@ -730,6 +769,28 @@ class BoxTracker:
             tr.in_blob = math.hypot(vx, vy) <= p.still_speed_sides_per_s * side
         return [k for k in un_cols.tolist() if not ambiguous[k]]
 
+    def _partial_view_centres(
+        self, dets: list[Detection], rows: np.ndarray, cols: np.ndarray, z: np.ndarray, last_xy: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(M,2) position each matched detection measures, and (M,) whether it is a partial view's
+        completed centre (`tracking.partial_view.nearest_centre` from the track's last measured
+        position) rather than the detection's centroid."""
+        z_meas = z[cols].copy()
+        completed = np.zeros(len(rows), dtype=bool)
+        if not self.params.use_partial_views:
+            return z_meas, completed
+        for j, (i, k) in enumerate(zip(rows.tolist(), cols.tolist(), strict=True)):
+            view = dets[k].partial
+            tr = self._tracks[i]
+            if view is None or not tr.seen_whole:
+                continue
+            ref = tr.measured_xy
+            centre = nearest_centre(view, ref if ref is not None else (float(last_xy[i, 0]), float(last_xy[i, 1])))
+            if centre is not None:
+                z_meas[j] = centre
+                completed[j] = True
+        return z_meas, completed
+
     def _hidden_at_rest(self, side: float) -> np.ndarray:
         """(N,) tracks unseen in the previous frame whose box was still when last seen (slower than
         `still_speed_sides_per_s`). A box last seen held counts: where it is most likely found again
@@ -744,12 +805,17 @@ class BoxTracker:
         )
 
     def _occlusion_holds(
-        self, rows: np.ndarray, ratio: np.ndarray, z: np.ndarray, pred: np.ndarray, t_ns: int, side: float
+        self, rows: np.ndarray, ratio: np.ndarray, z: np.ndarray, z_centre: np.ndarray, pred: np.ndarray,
+        t_ns: int, side: float,
     ) -> np.ndarray:
-        """(M,) matched track indices, (M,) area ratios to their usual areas, (M,2) detections and
-        (M,2) predictions -> (M,2) position each track is held at this frame (NaN: not held).
+        """(M,) matched track indices, (M,) area ratios to their usual areas, (M,2) detection
+        centroids, (M,2) the box centres they measure (`_partial_view_centres`) and (M,2)
+        predictions -> (M,2) position each track is held at this frame (NaN: not held).
 
-        Starts, keeps and ends the tracks' holds (module docstring, rule 2).
+        Starts, keeps and ends the tracks' holds (module docstring, rule 2). A rest position is
+        a measured centre; whether a view lies within the occlusion bound of one is judged on its
+        centroid, which is what the bound bounds (a centre chosen nearest to the held position
+        would never leave it while the view still admits it).
         """
         p = self.params
         out = np.full((len(rows), 2), np.nan)
@@ -762,8 +828,8 @@ class BoxTracker:
             if not partial[m]:
                 tr.hold_xy = None
                 if at_rest:
-                    tr.full_rest_xy = z[m].copy()
-                elif tr.full_rest_xy is not None and math.hypot(*(z[m] - tr.full_rest_xy).tolist()) > (
+                    tr.full_rest_xy = z_centre[m].copy()
+                elif tr.full_rest_xy is not None and math.hypot(*(z_centre[m] - tr.full_rest_xy).tolist()) > (
                     p.hold_break_sides * side
                 ):
                     tr.full_rest_xy = None  # it left where it rested

@@ -42,7 +42,7 @@ import cv2
 import numpy as np
 
 from pipeline.errors import ConfigError
-from pipeline.records import ArenaCalibration, Detection
+from pipeline.records import ArenaCalibration, Detection, PartialView
 from pipeline.validation import check_range
 from tracking.white_balance import MIN_FLOOR_LEVEL, balance, floor_gains, floor_median_bgr
 
@@ -141,6 +141,11 @@ class DetectionParams:
     # loses its anti-aliased fringe on four sides, a row only along its outline). A blob a box's
     # worth (0.75 single-box areas) or more above that holds a box the count missed: not capped.
     cap_split_at_counts: bool = True  # the pipeline passes the tracker's counts (`BoxDetector.box_counts`)
+    # A lone blob smaller than one box is a box partly hidden (by the person, mostly): its centroid
+    # lies off the box's centre, toward the part in view, by up to half a side. Such a detection
+    # carries the blob's convex hull (`Detection.partial`), from which the tracker finds where a
+    # square of the box's side holding it can be (`tracking.partial_view`).
+    partial_below_area: float = 0.9  # blobs below this fraction of one box's area are partial views; 0: none
     # "area" averages each power-of-two block, "sample" takes its centre pixel: sampling reads
     # a fraction of the frame's rows and is faster, averaging halves the pixel noise and places
     # boxes more precisely.
@@ -172,6 +177,7 @@ class DetectionParams:
         check_range("detection", "learn_max_frames", self.learn_max_frames, 0, 10**6)
         check_range("detection", "kmeans_iters", self.kmeans_iters, 1, 1000)
         check_range("detection", "warm_split_sse_tol", self.warm_split_sse_tol, -1.0, 10.0)
+        check_range("detection", "partial_below_area", self.partial_below_area, 0.0, 1.0)
         check_range("detection", "max_balance_gain", self.max_balance_gain, 1.0, 4.0)
         check_range("detection", "floor_hue_deg", self.floor_hue_deg, 0.0, 360.0)
         check_range("detection", "floor_max_saturation", self.floor_max_saturation, 0.0, 1.0)
@@ -456,7 +462,8 @@ class BoxDetector:
         p = self.params
         a1_work = self.single_box_area_px_ or self._prior_area
         a1_work *= self._sx * self._sy
-        boxes: list[tuple[str, float, float, float]] = []  # (colour, x, y, pixel count) work pixels
+        # (colour, x, y, pixel count, visible hull or None) in work pixels
+        boxes: list[tuple[str, float, float, float, np.ndarray | None]] = []
         warm_from = self._split_centres if p.warm_split_sse_tol >= 0 and self._split_frame == frame - 1 else {}
         split_centres: dict[str, list[tuple[float, float]]] = {}
         kept = [b for b in blobs if b.area_work >= p.min_visible_area * a1_work]
@@ -471,24 +478,24 @@ class BoxDetector:
                 if 1 <= room < n and b.area_work / a1_work - room < _CAP_EXCESS_MAX:
                     n = room
             if n == 1:
-                boxes.append((b.color, *b.xy_work, b.area_work))
+                hull = _visible_hull(b) if b.area_work < p.partial_below_area * a1_work else None
+                boxes.append((b.color, *b.xy_work, b.area_work, hull))
                 continue
             pts = b.pixels()
             warm = _centres_inside(pts, warm_from.get(b.color, ()))
             centres, counts = _kmeans(pts, n, iters=p.kmeans_iters, warm=warm, warm_tol=p.warm_split_sse_tol)
             for cxy, cnt in zip(centres, counts, strict=True):
-                boxes.append((b.color, float(cxy[0]), float(cxy[1]), float(cnt)))
+                boxes.append((b.color, float(cxy[0]), float(cxy[1]), float(cnt), None))
                 split_centres.setdefault(b.color, []).append((float(cxy[0]), float(cxy[1])))
         self._split_centres, self._split_frame = split_centres, frame
 
         if not boxes:
             return []
-        xy_work = np.array([(bx, by) for _, bx, by, _ in boxes], dtype=np.float64)
-        xy_px = np.column_stack(
-            (xy_work[:, 0] / self._sx + self._offset_px + x0, xy_work[:, 1] / self._sy + self._offset_px + y0)
-        )
+        xy_work = np.array([(bx, by) for _, bx, by, _, _ in boxes], dtype=np.float64)
+        xy_px = self._work_to_px(xy_work, x0, y0)
         xy_m = self.arena.px_to_world(xy_px)
         inv_area = 1.0 / (self._sx * self._sy)
+        extent_m = (float(np.sqrt(a1_work)) + _PARTIAL_EXTENT_SLACK_PX) * self.arena.m_per_px / self._sx
         return [
             Detection(
                 frame=frame,
@@ -497,9 +504,24 @@ class BoxDetector:
                 xy_px=(float(xy_px[k, 0]), float(xy_px[k, 1])),
                 xy_m=(float(xy_m[k, 0]), float(xy_m[k, 1])),
                 area_px=area * inv_area,
+                partial=None if hull is None else PartialView(self._world_hull(hull, x0, y0), extent_m),
             )
-            for k, (color, _, _, area) in enumerate(boxes)
+            for k, (color, _, _, area, hull) in enumerate(boxes)
         ]
+
+    def _work_to_px(self, xy_work: np.ndarray, x0: int, y0: int) -> np.ndarray:
+        """(N,2) work pixels of the crop -> (N,2) image pixels."""
+        return np.column_stack(
+            (xy_work[:, 0] / self._sx + self._offset_px + x0, xy_work[:, 1] / self._sy + self._offset_px + y0)
+        )
+
+    def _world_hull(self, hull_work: np.ndarray, x0: int, y0: int) -> tuple[tuple[float, float], ...]:
+        """`_work_to_px` then `ArenaCalibration.px_to_world`, in plain floats (a hull has a dozen points)."""
+        a, off = self.arena, self._offset_px
+        m, gx, gy = a.m_per_px, 1.0 / self._sx, 1.0 / self._sy
+        return tuple(
+            (((u * gx + off + x0) - a.cx_px) * m, (a.cy_px - (v * gy + off + y0)) * m) for u, v in hull_work.tolist()
+        )
 
     def _measure(
         self, crop: np.ndarray, found: list[tuple[int, np.ndarray, tuple[int, int, int, int]]], grow: int
@@ -694,6 +716,22 @@ _CAP_EXCESS_MAX = 0.75
 
 # A previous centre on the blob (its pixel or a neighbour's, diagonals included) seeds its split.
 _WARM_INSIDE_PX2 = 2.0
+
+# Work pixels a whole box's visible hull may span beyond the root of its area along its own axes:
+# a turned box's anti-aliased fringe adds 0.5-1.4 px (measured on rendered boxes of 14-20 px at
+# 0, 20 and 40 degrees), the partial view's angle steps up to 3.4 % of the side.
+_PARTIAL_EXTENT_SLACK_PX = 1.5
+
+
+def _visible_hull(blob: _Blob) -> np.ndarray | None:
+    """(K,2) float convex hull of the blob's pixel centres in work pixels, or None when degenerate."""
+    contour = blob.outline()
+    if contour is None or len(contour) < 3:
+        return None
+    hull = cv2.convexHull(contour).reshape(-1, 2).astype(np.float64)
+    if blob.contour is None:
+        hull += blob.origin
+    return hull
 
 
 def _centres_inside(pts: np.ndarray, centres) -> np.ndarray:

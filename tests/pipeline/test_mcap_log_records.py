@@ -18,7 +18,7 @@ from pipeline.mcap_format import (
 )
 from pipeline.mcap_log import McapLogger
 from pipeline.mcap_read import read_log
-from pipeline.records import ArenaCalibration, Detection, Track
+from pipeline.records import ArenaCalibration, Detection, PartialView, Track
 
 ARENA = ArenaCalibration(cx_px=320.0, cy_px=240.0, r_px=200.0, radius_m=1.5)
 _JSON = json.JSONEncoder(separators=(",", ":"), ensure_ascii=False)
@@ -40,6 +40,9 @@ def _reference_detections(frame, dets) -> bytes:
     items = [
         {"color": d.color, "xy_px": [float(v) for v in d.xy_px], "xy_m": [float(v) for v in d.xy_m],
          "area_px": float(d.area_px)}
+        | ({} if d.partial is None else {"partial": {
+            "hull_m": [[float(x), float(y)] for x, y in d.partial.hull_m],
+            "max_extent_m": float(d.partial.max_extent_m)}})
         for d in dets
     ]
     return _JSON.encode({"frame": frame, "detections": items}).encode()
@@ -51,26 +54,44 @@ def _written(path, topic) -> list[bytes]:
 
 @settings(max_examples=60, deadline=None)
 @given(
-    st.lists(st.tuples(st.integers(0, 10**6), colors, st.lists(floats, min_size=5, max_size=5), st.booleans()),
+    st.lists(st.tuples(st.integers(0, 10**6), colors, st.lists(floats, min_size=5, max_size=5), st.booleans(),
+                       st.none() | st.lists(st.tuples(floats, floats), min_size=1, max_size=5)),
              max_size=6),
     st.booleans(),
 )
 def test_track_and_detection_messages_are_the_json_encoders_bytes(tmp_path_factory, rows, numpy_types):
     """Whatever the numbers (tiny, huge, -0.0, NaN, infinities) and colour names, the per-frame
-    messages hold exactly the bytes the JSON encoder writes for the same records."""
+    messages hold exactly the bytes the JSON encoder writes for the same records, partial views'
+    hulls included, and read back as the records written."""
     path = tmp_path_factory.mktemp("rec") / "run.mcap"
     wrap = np.float64 if numpy_types else float
     tracks = [
         Track(4, 10, np.int64(i) if numpy_types else i, c, (wrap(v[0]), wrap(v[1])), (wrap(v[2]), v[3]),
               np.bool_(vis) if numpy_types else vis, wrap(v[4]))
-        for i, c, v, vis in rows
+        for i, c, v, vis, _ in rows
     ]
-    dets = [Detection(4, 10, c, (v[0], wrap(v[1])), (wrap(v[2]), v[3]), wrap(v[4])) for _, c, v, _ in rows]
+    dets = [
+        Detection(4, 10, c, (v[0], wrap(v[1])), (wrap(v[2]), v[3]), wrap(v[4]),
+                  None if hull is None else PartialView(tuple((wrap(x), y) for x, y in hull), wrap(v[0])))
+        for _, c, v, _, hull in rows
+    ]
     with McapLogger(path, views=False) as log:
         log.log_detections(10, 4, dets)
         log.log_tracks(10, 4, tracks)
     assert _written(path, TOPIC_TRACKS) == [_reference_tracks(4, tracks)]
     assert _written(path, TOPIC_DETECTIONS) == [_reference_detections(4, dets)]
+    (back,) = [m.value for m in read_log(path, topics=[TOPIC_DETECTIONS])]
+    assert [d.partial is None for d in back] == [d.partial is None for d in dets]
+    for got, want in zip(back, dets, strict=True):
+        if want.partial is not None:
+            assert _same_floats(got.partial.hull_m, want.partial.hull_m)
+            assert _same_floats([got.partial.max_extent_m], [want.partial.max_extent_m])
+
+
+def _same_floats(a, b) -> bool:
+    """Equal numbers, NaN equal to NaN."""
+    fa, fb = np.asarray(a, dtype=float).ravel(), np.asarray(b, dtype=float).ravel()
+    return fa.shape == fb.shape and bool(np.all((fa == fb) | (np.isnan(fa) & np.isnan(fb))))
 
 
 def test_a_non_integer_track_id_is_written_as_it_is(tmp_path):

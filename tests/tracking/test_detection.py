@@ -12,6 +12,7 @@ from pipeline.errors import ConfigError
 from pipeline.records import ArenaCalibration
 from tracking.arena import arena_from_override
 from tracking.detection import BoxDetector, ColorClass, DetectionParams, default_colors
+from tracking.partial_view import nearest_centre
 
 SHIFT = 4
 ONE = 1 << SHIFT
@@ -610,3 +611,47 @@ def test_a_blob_is_split_into_no_more_boxes_than_its_colour_has_left():
     # A count learned one short leaves the row a box's worth over it: not capped, so the box the
     # count missed still shows and can become a track.
     assert len(row_pieces({"red": 3, "blue": 5})) == 6
+
+
+@pytest.mark.parametrize("angle_deg", [0.0, 20.0, 40.0])
+@pytest.mark.parametrize("cover", [0.3, 0.5])
+def test_partly_hidden_box_is_a_partial_view_that_admits_its_centre(angle_deg, cover):
+    size, arena = (640, 480), (320.0, 240.0, 200.0)
+    side = 0.07 * 400
+    pw = 0.34 * 200
+    px, py = 300.0, 240.0
+    # The shirt ellipse's right edge (0.39 pw from its centre) hides about `cover` of the box's width.
+    bx = px + 0.39 * pw + (0.5 - cover) * side
+    img = draw(size, arena, [("red", bx, py, side, angle_deg), ("green", 420.0, 150.0, side, angle_deg),
+                             ("blue", 430.0, 330.0, side, 30.0)], person=(px, py, pw))
+    det = detector(arena, box_side_m=side * 1.5 / arena[2])
+    dets = det.detect(img, frame=0, t_ns=0)
+    (red,) = [d for d in dets if d.color == "red"]
+    assert red.partial is not None
+    assert all(d.partial is None for d in dets if d.color != "red")
+    true_m = det.arena.px_to_world(np.array([[bx, py]]))[0]
+    side_m = side * det.arena.m_per_px
+    off_centroid = math.hypot(red.xy_m[0] - true_m[0], red.xy_m[1] - true_m[1])
+    # The centroid sits about cover/2 of a side off the centre; a square of the box's extent at
+    # its true angle holds the view with its centre there.
+    assert off_centroid > 0.25 * cover * side_m
+    here = nearest_centre(red.partial, (float(true_m[0]), float(true_m[1])))
+    assert here is not None and math.dist(here, true_m) < 0.04 * side_m
+    # From the centroid, the least motion the view allows moves toward the hidden part.
+    moved = nearest_centre(red.partial, red.xy_m)
+    assert moved is not None and math.dist(moved, true_m) <= off_centroid + 1e-9
+    hull = np.array(red.partial.hull_m)
+    # A whole box's extent: its side and a pixel and a half of slack (a box is 14 work pixels here).
+    assert side_m < red.partial.max_extent_m < 1.15 * side_m
+    assert np.ptp(hull[:, 0]) < (1.0 - 0.6 * cover) * side_m * (abs(math.cos(math.radians(angle_deg)))
+                                                                + abs(math.sin(math.radians(angle_deg))))
+
+
+def test_partial_views_off_gives_plain_centroids():
+    size, arena = (640, 480), (320.0, 240.0, 200.0)
+    side, pw = 0.07 * 400, 0.34 * 200
+    img = draw(size, arena, [("red", 300.0 + 0.39 * pw, 240.0, side, 0.0)], person=(300.0, 240.0, pw))
+    det = BoxDetector(DetectionParams(partial_below_area=0.0), arena_from_override(*arena, radius_m=1.5),
+                      box_side_m=side * 1.5 / arena[2])
+    (red,) = det.detect(img, frame=0, t_ns=0)
+    assert red.partial is None
