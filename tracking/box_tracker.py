@@ -16,16 +16,19 @@ Rules, in the order they are applied each frame:
    with a neighbour) updates with measurement noise inflated by the centroid shift that
    such an area change implies, side * |1 - area ratio| / 2.
    A partial view (`Detection.partial`: the convex hull of what shows of one box) of a box
-   seen whole before measures instead the centre of a square of the box's side holding it
-   that lies nearest to the track's last measured position, with noise
-   `partial_view_std_sides` box sides (`use_partial_views`, `tracking.partial_view`): the
-   least motion the view allows. A box pushed with the person behind it is then measured at
-   its trailing end, where its centre is; one the person stands over or walks across stays
-   where it was while the moving cover shifts the visible part. The reference is the last
-   measurement, not the estimate: the measurement would otherwise follow the filter, whose
-   velocity would carry a stopping box on across what the view allows. A box never seen
-   whole (dark or pale, its colour gates shave every view) keeps its centroids: its views
-   are not cut by a cover but thinned all round, and the least motion would lag it.
+   seen whole before (a view with no hull, no same-colour detection within `blob_link_sides`)
+   and not held (below) measures instead the centre of a square of the box's side holding it
+   that lies nearest to the track's last measured position (`use_partial_views`,
+   `tracking.partial_view`): the least motion the view allows. Its noise is the centroid's
+   area-inflated noise, capped at the detection noise combined with `partial_view_std_sides`
+   box sides. A box pushed with the person behind it is then measured at its trailing end,
+   where its centre is; one the person stands over or walks across stays where it was while
+   the moving cover shifts the visible part. The reference is the last measurement, not the
+   estimate: the measurement would otherwise follow the filter, whose velocity would carry a
+   stopping box on across what the view allows (a re-acquired track has none: its first
+   partial view is taken from its estimate). A box never seen whole (dark or pale, its colour
+   gates shave every view) keeps its centroids: its views are not cut by a cover but thinned
+   all round, and the least motion would lag it.
    A track unseen in the previous frame whose box was still when last seen (slower than
    `still_speed_sides_per_s`) adds to the motion model's likelihood `hidden_rest_weight` times
    that of a box still standing there (`association.rest_bonus_cost`): coasting widens the
@@ -246,6 +249,14 @@ class IdCounter:
         return value
 
 
+def _lone_detections(z: np.ndarray, colors: np.ndarray, link_m: float) -> list[bool]:
+    """(K,2) detections and (K,) colour codes -> whether each has no same-colour detection within
+    `link_m`: a box seen on its own, not a piece of a split blob nor touching a neighbour."""
+    d2 = ((z[:, None, :] - z[None, :, :]) ** 2).sum(axis=2)
+    near = (d2 <= link_m * link_m) & (colors[:, None] == colors[None, :])
+    return (near.sum(axis=1) == 1).tolist()  # itself only
+
+
 class AreaHistory:
     """The last `maxlen` blob areas of a track (px) and their `quantile` quantile.
 
@@ -316,7 +327,7 @@ class BoxTrack:
         self.full_rest_xy: np.ndarray | None = None
         # The position its last detection gave (a partial view's completed centre, a hold's position).
         self.measured_xy: tuple[float, float] | None = None
-        # Whether a detection of it has been whole (not a partial view).
+        # Whether a detection of it has been whole: no partial view, and on its own (`_lone_detections`).
         self.seen_whole = False
 
     def predict(self, dt_s: float) -> None:
@@ -726,10 +737,11 @@ class BoxTracker:
             xy_post = np.where(hold_rows[:, None], held_xy, x_post[:, :2]).tolist()
             held_now = hold_rows.tolist()
             slow_mps = p.hold_speed_sides_per_s * side
+            lone = _lone_detections(z, det_colors, p.blob_link_sides * side)
             for j, (i, k, v) in enumerate(zip(rows.tolist(), cols.tolist(), speed_post, strict=True)):
                 tr = tracks[i]
                 tr.seen(area_px=area[k], t_ns=t_ns)
-                if dets[k].partial is None:
+                if dets[k].partial is None and lone[k]:
                     tr.seen_whole = True
                 tr.seen_xy = xy_post[j]
                 tr.held_when_seen = held_now[j]
@@ -944,8 +956,9 @@ class BoxTracker:
                 nearest.filter = c.filter
                 nearest.hold_xy = None
                 nearest.slow_since_ns = None
-                # Where it was at rest, or held, no longer says anything about it.
+                # Where it was at rest, held or measured no longer says anything about it.
                 nearest.full_rest_xy = None
+                nearest.measured_xy = None
                 nearest.seen_xy = c.filter.xy_m.tolist()
                 nearest.held_when_seen = False
                 nearest.areas.append(c.area_px)

@@ -724,14 +724,19 @@ _PARTIAL_EXTENT_SLACK_PX = 1.5
 
 
 def _visible_hull(blob: _Blob) -> np.ndarray | None:
-    """(K,2) float convex hull of the blob's pixel centres in work pixels, or None when degenerate."""
-    contour = blob.outline()
-    if contour is None or len(contour) < 3:
+    """(K,2) float convex hull of all the blob's pixel centres in work pixels (an arm across a box
+    may cut its member mask in pieces: the box holds them all), or None when degenerate."""
+    if blob.contour is not None:
+        points = blob.contour
+    else:
+        assert blob.member is not None
+        contours, _ = cv2.findContours(blob.member, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        if not contours:
+            return None
+        points = np.vstack(contours) + np.asarray(blob.origin, dtype=np.int32)
+    if len(points) < 3:
         return None
-    hull = cv2.convexHull(contour).reshape(-1, 2).astype(np.float64)
-    if blob.contour is None:
-        hull += blob.origin
-    return hull
+    return cv2.convexHull(points).reshape(-1, 2).astype(np.float64)
 
 
 def _centres_inside(pts: np.ndarray, centres) -> np.ndarray:

@@ -12,9 +12,9 @@ Which of the allowed centres to take: the one nearest to where the box was last 
 least motion the view allows. A box at rest that the person stands over or walks across stays
 where it was while the cover and the centroid move; a box pushed with the person behind it is
 measured at its trailing end, where its centre is. Angles are tried in `ANGLE_STEPS` steps over
-a quarter turn (a square looks the same a quarter turn on); the detector's extent carries a
-pixel of slack for the steps and for blur.
-"""
+a quarter turn (a square looks the same a quarter turn on); the detector's extent carries
+1.5 work pixels of slack beyond the root of a box's area for the steps and for blur (the extent
+is then 1.07-1.11 box sides at the detector's work scale, 10-20 pixels a side)."""
 
 from __future__ import annotations
 

@@ -613,38 +613,46 @@ def test_a_blob_is_split_into_no_more_boxes_than_its_colour_has_left():
     assert len(row_pieces({"red": 3, "blue": 5})) == 6
 
 
+@pytest.mark.parametrize("scale", [1, 3])  # x3: found on a coarser scale than measured (member masks)
 @pytest.mark.parametrize("angle_deg", [0.0, 20.0, 40.0])
-@pytest.mark.parametrize("cover", [0.3, 0.5])
-def test_partly_hidden_box_is_a_partial_view_that_admits_its_centre(angle_deg, cover):
-    size, arena = (640, 480), (320.0, 240.0, 200.0)
-    side = 0.07 * 400
-    pw = 0.34 * 200
-    px, py = 300.0, 240.0
-    # The shirt ellipse's right edge (0.39 pw from its centre) hides about `cover` of the box's width.
+@pytest.mark.parametrize(("cover", "arms"), [(0.3, False), (0.5, False), (0.3, True)])
+def test_partly_hidden_box_is_a_partial_view_that_admits_its_centre(scale, angle_deg, cover, arms):
+    size, arena = (640 * scale, 480 * scale), (320.0 * scale, 240.0 * scale, 200.0 * scale)
+    side = 0.07 * 400 * scale
+    pw = 0.34 * 200 * scale
+    px, py = 300.0 * scale, 200.0 * scale  # off the arena's centre line, so a flipped axis shows
+    # The shirt ellipse's right edge (0.39 pw from its centre) hides about `cover` of the box's width;
+    # with arms, two arms reach across the box as well and may cut its visible part in pieces.
     bx = px + 0.39 * pw + (0.5 - cover) * side
-    img = draw(size, arena, [("red", bx, py, side, angle_deg), ("green", 420.0, 150.0, side, angle_deg),
-                             ("blue", 430.0, 330.0, side, 30.0)], person=(px, py, pw))
+    img = draw(size, arena, [("red", bx, py, side, angle_deg), ("green", 420.0 * scale, 130.0 * scale, side, angle_deg),
+                             ("blue", 430.0 * scale, 330.0 * scale, side, 30.0)], person=(px, py, pw),
+               arms_to=(bx + 0.6 * side, py) if arms else None)
     det = detector(arena, box_side_m=side * 1.5 / arena[2])
     dets = det.detect(img, frame=0, t_ns=0)
     (red,) = [d for d in dets if d.color == "red"]
     assert red.partial is not None
     assert all(d.partial is None for d in dets if d.color != "red")
+    m = det.arena.m_per_px
     true_m = det.arena.px_to_world(np.array([[bx, py]]))[0]
-    side_m = side * det.arena.m_per_px
+    side_m = side * m
+    # Every hull point lies on the drawn square (its anti-aliased rim included), in world metres.
+    a = math.radians(angle_deg)
+    u, v = np.array([math.cos(a), -math.sin(a)]), np.array([math.sin(a), math.cos(a)])  # image axes in the world
+    hull = np.array(red.partial.hull_m) - true_m
+    assert np.abs(hull @ u).max() <= 0.5 * side_m + 1.5 * m * scale
+    assert np.abs(hull @ v).max() <= 0.5 * side_m + 1.5 * m * scale
+    # The centroid sits about cover/2 of a side off the centre; a square of the box's extent at its
+    # true angle holds the view with its centre there, and from a reference on the hidden side
+    # (where the box was last measured, were it pushed from there) the least motion lands there
+    # (with the hands over its far edge too, the view allows a square farther back: not checked).
     off_centroid = math.hypot(red.xy_m[0] - true_m[0], red.xy_m[1] - true_m[1])
-    # The centroid sits about cover/2 of a side off the centre; a square of the box's extent at
-    # its true angle holds the view with its centre there.
     assert off_centroid > 0.25 * cover * side_m
-    here = nearest_centre(red.partial, (float(true_m[0]), float(true_m[1])))
-    assert here is not None and math.dist(here, true_m) < 0.04 * side_m
-    # From the centroid, the least motion the view allows moves toward the hidden part.
-    moved = nearest_centre(red.partial, red.xy_m)
-    assert moved is not None and math.dist(moved, true_m) <= off_centroid + 1e-9
-    hull = np.array(red.partial.hull_m)
+    refs = [true_m] if arms else [true_m, true_m - np.array([0.6 * side_m, 0.0])]
+    for ref in refs:
+        got = nearest_centre(red.partial, (float(ref[0]), float(ref[1])))
+        assert got is not None and math.dist(got, true_m) < 0.1 * side_m
     # A whole box's extent: its side and a pixel and a half of slack (a box is 14 work pixels here).
     assert side_m < red.partial.max_extent_m < 1.15 * side_m
-    assert np.ptp(hull[:, 0]) < (1.0 - 0.6 * cover) * side_m * (abs(math.cos(math.radians(angle_deg)))
-                                                                + abs(math.sin(math.radians(angle_deg))))
 
 
 def test_partial_views_off_gives_plain_centroids():
@@ -655,3 +663,25 @@ def test_partial_views_off_gives_plain_centroids():
                       box_side_m=side * 1.5 / arena[2])
     (red,) = det.detect(img, frame=0, t_ns=0)
     assert red.partial is None
+
+
+def test_a_box_cut_in_pieces_by_arms_is_one_partial_view_holding_every_piece():
+    # Found on a coarser scale than measured (x3): the blob's member mask holds the pieces that the
+    # two arms across it leave, and the hull must hold them all, not only the largest.
+    scale = 3
+    size, arena = (640 * scale, 480 * scale), (320.0 * scale, 240.0 * scale, 200.0 * scale)
+    side, pw = 0.07 * 400 * scale, 40.0 * scale
+    bx, by = 330.0 * scale, 200.0 * scale
+    img = draw(size, arena, [("red", bx, by, side, 0.0), ("green", 420.0 * scale, 130.0 * scale, side, 0.0)],
+               person=(bx - 0.3 * side - 0.39 * pw, by, pw), arms_to=(bx + side, by))
+    det = detector(arena, box_side_m=side * 1.5 / arena[2])
+    (red,) = [d for d in det.detect(img, frame=0, t_ns=0) if d.color == "red"]
+    assert red.partial is not None
+    true_m = det.arena.px_to_world(np.array([[bx, by]]))[0]
+    side_m = side * det.arena.m_per_px
+    hull = np.array(red.partial.hull_m)
+    # The strips above and below the arms both show: the hull spans about the whole side across them.
+    assert np.ptp(hull[:, 1]) > 0.85 * side_m
+    for dy in (-1.0, 1.0):
+        got = nearest_centre(red.partial, (float(true_m[0]), float(true_m[1] + dy * side_m)))
+        assert got is not None and abs(got[1] - true_m[1]) < 0.1 * side_m

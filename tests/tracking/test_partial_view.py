@@ -197,3 +197,25 @@ def test_partial_view_settings_are_checked(key, value):
 
     with pytest.raises(ConfigError, match=key):
         TrackerParams(**{key: value})
+
+
+def test_a_box_reacquired_far_away_is_not_drawn_back_toward_where_it_was():
+    """Seen whole at A, hidden 2 s, found again 1 m off at B with 45 % of it hidden on the side away
+    from A: its old measurement says nothing about it now (re-acquisition forgets it), so its partial
+    views are completed from its new estimate, not toward A."""
+    a, b = np.array([-0.5, 0.0]), np.array([0.5, 0.0])
+    frames = []
+    for f in range(int(8 * FPS)):
+        t = f / FPS
+        if t < 2.0:
+            dets = [partial_detection(f, a, 0.0, (1.0, 0.0), 10.0)]
+        elif t < 4.0:
+            dets = []
+        else:
+            dets = [partial_detection(f, b, 0.0, (1.0, 0.0), 0.05 * SIDE_M)]
+        frames.append(dets + [far_green(f)])
+    got = track_red(frames)
+    late = np.arange(len(frames)) >= int(6 * FPS)
+    centroid_err = math.dist(frames[-1][0].xy_m, b)
+    err = np.hypot(*(got[late] - b).T)
+    assert err.max() <= centroid_err + 0.02 * SIDE_M
