@@ -721,8 +721,6 @@ class BoxTracker:
                 fit_std = math.hypot(p.kalman.pos_meas_std_m, p.partial_view_std_sides * side)
                 free = completed & ~hold_rows
                 z_std[free] = np.minimum(z_std[free], fit_std)
-            for i, zxy in zip(rows.tolist(), z_rows.tolist(), strict=True):
-                tracks[i].measured_xy = (zxy[0], zxy[1])
             x_post, _ = self._bank.update(rows, z_rows, z_std)
             if hold_rows.any():
                 # At rest where it stood: position kept, velocity zero (the bank's rows are
@@ -737,11 +735,17 @@ class BoxTracker:
             xy_post = np.where(hold_rows[:, None], held_xy, x_post[:, :2]).tolist()
             held_now = hold_rows.tolist()
             slow_mps = p.hold_speed_sides_per_s * side
-            lone = _lone_detections(z, det_colors, p.blob_link_sides * side)
+            # Only needed while a matched track has not been seen whole yet (the first seconds, mostly).
+            lone = (
+                _lone_detections(z, det_colors, p.blob_link_sides * side)
+                if not all(tracks[i].seen_whole for i in rows.tolist()) else None
+            )
+            measured = z_rows.tolist()
             for j, (i, k, v) in enumerate(zip(rows.tolist(), cols.tolist(), speed_post, strict=True)):
                 tr = tracks[i]
                 tr.seen(area_px=area[k], t_ns=t_ns)
-                if dets[k].partial is None and lone[k]:
+                tr.measured_xy = (measured[j][0], measured[j][1])
+                if lone is not None and lone[k] and dets[k].partial is None:
                     tr.seen_whole = True
                 tr.seen_xy = xy_post[j]
                 tr.held_when_seen = held_now[j]
