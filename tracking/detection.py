@@ -211,12 +211,18 @@ class _Blob:
         ys, xs = np.nonzero(canvas)
         return np.column_stack((xs + bx, ys + by)).astype(np.float64)
 
-    def outline(self) -> np.ndarray | None:
-        """(K,1,2) int32 outer contour of the blob in work pixels (the largest, for a member mask)."""
+    def outlines(self) -> list[np.ndarray]:
+        """(K,1,2) int32 outer contours of the blob: its `contour` in work pixels, or each piece of its
+        member mask relative to `origin`."""
         if self.contour is not None:
-            return self.contour
+            return [self.contour]
         assert self.member is not None
         contours, _ = cv2.findContours(self.member, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        return list(contours)
+
+    def outline(self) -> np.ndarray | None:
+        """(K,1,2) int32 outer contour of the blob (the largest, for a member mask)."""
+        contours = self.outlines()
         return max(contours, key=cv2.contourArea) if contours else None
 
 
@@ -726,14 +732,10 @@ _PARTIAL_EXTENT_SLACK_PX = 1.5
 def _visible_hull(blob: _Blob) -> np.ndarray | None:
     """(K,2) float convex hull of all the blob's pixel centres in work pixels (an arm across a box
     may cut its member mask in pieces: the box holds them all), or None when degenerate."""
-    if blob.contour is not None:
-        points = blob.contour
-    else:
-        assert blob.member is not None
-        contours, _ = cv2.findContours(blob.member, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-        if not contours:
-            return None
-        points = np.vstack(contours) + np.asarray(blob.origin, dtype=np.int32)
+    contours = blob.outlines()
+    if not contours:
+        return None
+    points = contours[0] if blob.contour is not None else np.vstack(contours) + np.asarray(blob.origin, dtype=np.int32)
     if len(points) < 3:
         return None
     return cv2.convexHull(points).reshape(-1, 2).astype(np.float64)
