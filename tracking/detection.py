@@ -365,7 +365,8 @@ class BoxDetector:
 
         `exact` keeps the `downscale` method's meaning at every f; otherwise an averaged
         reduction beyond 2x averages only the block's central 2x2 (a bilinear sample at the
-        block centre), which reads half the rows and is enough to find blobs."""
+        block centre), which reads half the rows and is enough to find blobs. One pixel per
+        block (4-5 times cheaper) loses the thin strips an arm leaves of a box it crosses."""
         if f == 1:
             return image
         size = (image.shape[1] // f, image.shape[0] // f)
@@ -676,12 +677,15 @@ class BoxDetector:
 def _near_pairs(found: list[tuple[int, np.ndarray, tuple[int, int, int, int]]], reach: int) -> list[tuple[int, int]]:
     """Ordered pairs (k, j) of same-class blobs whose bounding boxes (x, y, w, h) come within
     `reach` pixels of each other (k != j)."""
+    of_class: dict[int, list[int]] = {}
+    for k, (ck, _, _) in enumerate(found):
+        of_class.setdefault(ck, []).append(k)
     out = []
     for k, (ck, _, (xk, yk, wk, hk)) in enumerate(found):
-        for j, (cj, _, (xj, yj, wj, hj)) in enumerate(found):
+        for j in of_class[ck]:
+            xj, yj, wj, hj = found[j][2]
             if (
                 j != k
-                and cj == ck
                 and xj < xk + wk + reach
                 and xj + wj > xk - reach
                 and yj < yk + hk + reach
