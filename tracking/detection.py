@@ -490,8 +490,8 @@ class BoxDetector:
                 continue
             pts = b.pixels()
             warm = _centres_inside(pts, warm_from.get(b.color, ()))
-            centres, counts = _kmeans(pts, n, iters=p.kmeans_iters, warm=warm, warm_tol=p.warm_split_sse_tol)
-            for cxy, cnt in zip(centres, counts, strict=True):
+            centres, pixel_counts = _kmeans(pts, n, iters=p.kmeans_iters, warm=warm, warm_tol=p.warm_split_sse_tol)
+            for cxy, cnt in zip(centres, pixel_counts, strict=True):
                 boxes.append((b.color, float(cxy[0]), float(cxy[1]), float(cnt), None))
                 split_centres.setdefault(b.color, []).append((float(cxy[0]), float(cxy[1])))
         self._split_centres, self._split_frame = split_centres, frame

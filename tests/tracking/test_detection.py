@@ -613,6 +613,23 @@ def test_a_blob_is_split_into_no_more_boxes_than_its_colour_has_left():
     assert len(row_pieces({"red": 3, "blue": 5})) == 6
 
 
+def test_the_cap_holds_after_another_colour_s_blob_was_split_in_the_same_frame():
+    """Two touching red boxes, found before the blue row and split by k-means, leave the blue row's
+    cap in force: five pieces, one per box, as without the red pair."""
+    size, arena, side = (320, 240), (160.0, 120.0, 100.0), 9.0
+    reds = [("red", 110.0, 80.0, side, 0.0), ("red", 110.0 + side, 80.0, side, 0.0), ("red", 170.0, 80.0, side, 0.0)]
+    alone = [*reds, ("blue", 110.0, 60.0, side, 0.0)]
+    big = 1.06 * side
+    row = [("blue", 120.0 + k * big, 140.0, big, 0.0) for k in range(5)]
+    frame = draw(size, arena, alone + row, outline_px=0, seed=1, noise_std=2.0, gradient=0.0)
+    det = BoxDetector(DetectionParams(), arena_from_override(*arena, radius_m=1.5))
+    det.box_counts = {"red": 3, "blue": 6}
+    dets = [det.detect(frame, frame=k, t_ns=k) for k in range(3)][-1]
+    assert len([d for d in dets if d.color == "red"]) == 3  # the pair was split
+    pieces = [d for d in dets if d.color == "blue" and d.xy_px[1] > 100.0]
+    assert len(pieces) == 5 and -1 not in match(pieces, row, 0.7 * big)
+
+
 @pytest.mark.parametrize("scale", [1, 3])  # x3: found on a coarser scale than measured (member masks)
 @pytest.mark.parametrize("angle_deg", [0.0, 20.0, 40.0])
 @pytest.mark.parametrize(("cover", "arms"), [(0.3, False), (0.5, False), (0.3, True)])
