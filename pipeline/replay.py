@@ -45,6 +45,7 @@ KEYS_LOGGED_SINCE: dict[str, dict[str, object]] = {
     "tracking": {"hidden_rest_weight": 0.0, "use_partial_views": False},
     "detection": {
         "white_balance": False, "warm_split_sse_tol": -1.0, "cap_split_at_counts": False, "partial_below_area": 0.0,
+        "whole_split_sse_tol": -1.0,
     },
 }
 

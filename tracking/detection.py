@@ -21,12 +21,15 @@ and is split by k-means on its pixel coordinates. Boxes are equal squares, so th
 (Voronoi) partition of their union puts a centre on each square, for rows, L shapes and 2x2
 blocks alike, where distance-transform peaks would be ambiguous along the flat ridge of a row.
 k-means is seeded deterministically (farthest-point from the deepest pixel), so the same frame
-always gives the same detections. Two priors from the video come on top, each with its key:
+always gives the same detections. Three priors from the video come on top, each with its key:
 the split starts from the previous frame's centres inside the blob when there are as many
-(`warm_split_sse_tol`: a box of the group partly hidden then leaves its neighbours' centres in
-place), and once the tracker has learned the boxes per colour (`box_counts`, set by the
-pipeline) a blob is split into no more boxes than its colour has left, unless it exceeds that
-by a box's worth (`cap_split_at_counts`).
+(`warm_split_sse_tol`); a split in which a box shows less than a partial view's share of pixels
+(the person hides part of it) is replaced by one assignment step from the centres of the blob's
+latest whole split, so the box partly hidden gets the centroid of what shows of it and its
+neighbours keep theirs, where k-means would move the boundaries into them (`whole_split_sse_tol`);
+and once the tracker has learned the boxes
+per colour (`box_counts`, set by the pipeline) a blob is split into no more boxes than its colour
+has left, unless it exceeds that by a box's worth (`cap_split_at_counts`).
 
 The single-box area comes from the box side in metres when given, otherwise it is learned
 from the first frames as the median area of blobs that look like one square (filled
@@ -146,6 +149,16 @@ class DetectionParams:
     # carries the blob's convex hull (`Detection.partial`), from which the tracker finds where a
     # square of the box's side holding it can be (`tracking.partial_view`).
     partial_below_area: float = 0.9  # blobs below this fraction of one box's area are partial views; 0: none
+    # k-means moves the centre of a merged blob's box that the person partly hides by more than the
+    # centroid of its visible part moves: the boundary with its neighbour shifts into the neighbour
+    # (the clusters share the loss), and the warm start carries that drift on frame after frame. A
+    # split in which some box gets less than `partial_below_area` of one box's pixels (a partial
+    # view's share) is therefore taken, when the blob holds as many centres of a split of that colour
+    # in which every box showed whole, as one assignment step from those centres: a box still whole
+    # keeps its centre, a partly hidden one gets the centroid of what shows of it in its own cell.
+    # Kept unless its within-cluster sum of squares exceeds the k-means split's by more than this
+    # fraction (a box moved since).
+    whole_split_sse_tol: float = 0.15  # negative: a partly hidden merged blob is split by k-means alone
     # "area" averages each power-of-two block, "sample" takes its centre pixel: sampling reads
     # a fraction of the frame's rows and is faster, averaging halves the pixel noise and places
     # boxes more precisely.
@@ -177,6 +190,7 @@ class DetectionParams:
         check_range("detection", "learn_max_frames", self.learn_max_frames, 0, 10**6)
         check_range("detection", "kmeans_iters", self.kmeans_iters, 1, 1000)
         check_range("detection", "warm_split_sse_tol", self.warm_split_sse_tol, -1.0, 10.0)
+        check_range("detection", "whole_split_sse_tol", self.whole_split_sse_tol, -1.0, 10.0)
         check_range("detection", "partial_below_area", self.partial_below_area, 0.0, 1.0)
         check_range("detection", "max_balance_gain", self.max_balance_gain, 1.0, 4.0)
         check_range("detection", "floor_hue_deg", self.floor_hue_deg, 0.0, 360.0)
@@ -280,6 +294,9 @@ class BoxDetector:
         # Centres (work pixels) of the last frame's split blobs per colour, and that frame's index.
         self._split_centres: dict[str, list[tuple[float, float]]] = {}
         self._split_frame: int | None = None
+        # Per colour, the centres (x, y in work pixels) of the latest splits in which every box showed
+        # whole, each with the last frame it lay on a blob.
+        self._whole_centres: dict[str, list[tuple[float, float, int]]] = {}
         # Boxes per colour, once the tracker has learned them (set by the pipeline); None: unknown.
         self.box_counts: dict[str, int] | None = None
         self.floor_bgr_: tuple[float, float, float] | None = None
@@ -491,6 +508,10 @@ class BoxDetector:
             pts = b.pixels()
             warm = _centres_inside(pts, warm_from.get(b.color, ()))
             centres, pixel_counts = _kmeans(pts, n, iters=p.kmeans_iters, warm=warm, warm_tol=p.warm_split_sse_tol)
+            if p.whole_split_sse_tol >= 0:
+                centres, pixel_counts = self._split_under_cover(
+                    b.color, pts, centres, pixel_counts, p.partial_below_area * a1_work, frame
+                )
             for cxy, cnt in zip(centres, pixel_counts, strict=True):
                 boxes.append((b.color, float(cxy[0]), float(cxy[1]), float(cnt), None))
                 split_centres.setdefault(b.color, []).append((float(cxy[0]), float(cxy[1])))
@@ -515,6 +536,38 @@ class BoxDetector:
             )
             for k, (color, _, _, area, hull) in enumerate(boxes)
         ]
+
+    def _split_under_cover(
+        self, color: str, pts: np.ndarray, centres: np.ndarray, pixel_counts: np.ndarray, whole_px: float, frame: int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """A merged blob's k-means split ((k,2) centres, (k,) pixel counts of its (P,2) pixels) ->
+        the split to report: that one, or one assignment step from the whole split's centres on the
+        blob (`DetectionParams.whole_split_sse_tol`); a box below `whole_px` pixels is partly hidden.
+        Keeps the whole splits' centres up to date."""
+        # Centres that have lain on no blob for a while (their boxes went apart, or stay hidden) go.
+        known = [c for c in self._whole_centres.get(color, []) if frame - c[2] <= _WHOLE_CENTRE_MAX_FRAMES]
+        xy = np.array([c[:2] for c in known], dtype=np.float64).reshape(-1, 2)
+        on = _on_blob(pts, xy).tolist()
+        if pixel_counts.min() >= whole_px and len(centres) >= sum(on):
+            # Every box shows whole: these centres replace those the blob held (not when it reads as
+            # fewer boxes than they are: hidden so much that a box's worth is gone).
+            self._whole_centres[color] = [c for c, o in zip(known, on, strict=True) if not o] + [
+                (x, y, frame) for x, y in centres.tolist()
+            ]
+            return centres, pixel_counts
+        self._whole_centres[color] = [(c[0], c[1], frame) if o else c for c, o in zip(known, on, strict=True)]
+        whole = xy[np.array(on, dtype=bool)]
+        if len(whole) != len(centres):
+            return centres, pixel_counts
+        labels = _nearest(pts, whole)
+        counts = np.bincount(labels, minlength=len(whole))
+        if counts.min() == 0:
+            return centres, pixel_counts
+        step = np.column_stack((np.bincount(labels, weights=pts[:, 0]), np.bincount(labels, weights=pts[:, 1])))
+        step /= counts[:, None]
+        if _sse(pts, step) > (1.0 + self.params.whole_split_sse_tol) * _sse(pts, centres):
+            return centres, pixel_counts
+        return step, counts
 
     def _work_to_px(self, xy_work: np.ndarray, x0: int, y0: int) -> np.ndarray:
         """(N,2) work pixels of the crop -> (N,2) image pixels."""
@@ -726,6 +779,8 @@ _CAP_EXCESS_MAX = 0.75
 
 # A previous centre on the blob (its pixel or a neighbour's, diagonals included) seeds its split.
 _WARM_INSIDE_PX2 = 2.0
+# Frames after which a whole split's centre that has lain on no blob since is dropped.
+_WHOLE_CENTRE_MAX_FRAMES = 60
 
 # Work pixels a whole box's visible hull may span beyond the root of its area along its own axes:
 # a turned box's anti-aliased fringe adds 0.5-1.4 px (measured on rendered boxes of 14-20 px at
@@ -750,8 +805,15 @@ def _centres_inside(pts: np.ndarray, centres) -> np.ndarray:
     if not len(centres):
         return np.zeros((0, 2))
     c = np.asarray(centres, dtype=np.float64)  # (M,2)
-    d2 = np.min((pts[:, 0, None] - c[:, 0]) ** 2 + (pts[:, 1, None] - c[:, 1]) ** 2, axis=0)  # (M,)
-    return c[d2 <= _WARM_INSIDE_PX2]
+    return c[_on_blob(pts, c)]
+
+
+def _on_blob(pts: np.ndarray, centres: np.ndarray) -> np.ndarray:
+    """(M,) whether each of (M,2) `centres` lies on the blob of (P,2) pixels `pts` (within 1.5 px of one)."""
+    if not len(centres):
+        return np.zeros(0, dtype=bool)
+    d2 = np.min((pts[:, 0, None] - centres[:, 0]) ** 2 + (pts[:, 1, None] - centres[:, 1]) ** 2, axis=0)  # (M,)
+    return d2 <= _WARM_INSIDE_PX2
 
 
 def _kmeans(

@@ -82,6 +82,7 @@ def test_a_log_made_before_the_hidden_rest_likelihood_replays_as_it_was_made(pro
     ("detection", "warm_split_sse_tol", -1.0, 0.15),  # every merged blob split cold
     ("detection", "cap_split_at_counts", False, True),  # splits not capped at the tracker's counts
     ("detection", "partial_below_area", 0.0, 0.9),  # no partial views' hulls in the log
+    ("detection", "whole_split_sse_tol", -1.0, 0.15),  # covered merged blobs split by k-means alone
     ("tracking", "use_partial_views", False, True),  # partial views measured at their centroids
 ])
 def test_a_log_made_before_a_later_key_loads_with_the_value_it_was_made_with(

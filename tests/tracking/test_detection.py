@@ -541,7 +541,8 @@ def test_partly_hidden_box_in_a_merged_row_leaves_the_other_centres_in_place(cov
 
 
 def test_warm_split_is_not_used_across_a_frame_gap():
-    """The previous split seeds only the next frame's: fed a later frame, the detector splits cold."""
+    """The previous split seeds only the next frame's: fed a later frame, the detector splits cold.
+    (The split of a covered blob from its last whole one, which outlasts a frame gap, is off here.)"""
     size, arena, side = (640, 480), (320.0, 240.0, 200.0), 26.0
     row = [("blue", 300.0, 230.0 + k * side, side, 0.0) for k in range(4)]
     whole = draw(size, arena, row, outline_px=0, seed=1)
@@ -553,8 +554,9 @@ def test_warm_split_is_not_used_across_a_frame_gap():
         return sorted(d.xy_px for d in det.detect(covered, frame=frame, t_ns=frame * 100_000_000))
 
     cold = split(DetectionParams(warm_split_sse_tol=-1.0), 1)
-    assert split(DetectionParams(), 1) != cold
-    assert split(DetectionParams(), 5) == cold
+    warm = DetectionParams(whole_split_sse_tol=-1.0)
+    assert split(warm, 1) != cold
+    assert split(warm, 5) == cold
 
 
 def test_a_stale_warm_start_loses_to_the_cold_split():
@@ -628,6 +630,36 @@ def test_the_cap_holds_after_another_colour_s_blob_was_split_in_the_same_frame()
     assert len([d for d in dets if d.color == "red"]) == 3  # the pair was split
     pieces = [d for d in dets if d.color == "blue" and d.xy_px[1] > 100.0]
     assert len(pieces) == 5 and -1 not in match(pieces, row, 0.7 * big)
+
+
+@pytest.mark.parametrize("cover", [0.25, 0.35])
+def test_a_box_of_a_merged_row_partly_hidden_leaves_its_neighbours_centres_in_place(cover):
+    """A row of three touching reds, then the person's shirt over `cover` of the right one for five
+    frames: the other two keep the centres of the whole split, the hidden one moves to the centroid
+    of what shows (cover / 2 sides inward). Plain k-means shifts the boundary into the middle box."""
+    size, arena, side, by = (640, 480), (320.0, 240.0, 200.0), 28.0, 240.0
+    xs = [280.0 + k * side for k in range(3)]
+    # Three lone greens, at three angles, to learn the single-box area from.
+    boxes = [("red", x, by, side, 0.0) for x in xs]
+    boxes += [("green", 250.0 + 60 * k, 130.0, side, 10.0 * k) for k in range(3)]
+    pw = 0.34 * 200
+    px = xs[2] + 0.39 * pw + (0.5 - cover) * side  # the shirt's left edge hides `cover` of the right box
+    frames = [draw(size, arena, boxes, seed=k) for k in range(3)]
+    frames += [draw(size, arena, boxes, person=(px, by, pw), seed=k) for k in range(3, 8)]
+
+    def red_x(**kw) -> np.ndarray:
+        det = BoxDetector(DetectionParams(**kw), arena_from_override(*arena, radius_m=1.5))
+        out = [sorted(d.xy_px[0] for d in det.detect(f, frame=k, t_ns=k) if d.color == "red")
+               for k, f in enumerate(frames)]
+        # (The first covered frame may read as two boxes: a third of a box is gone, and no counts are known.)
+        assert len(out[2]) == len(out[-1]) == 3
+        return (np.array(out[-1]) - np.array(out[2])) / side  # shift from the last whole frame, in sides
+
+    shift = red_x()
+    assert np.all(np.abs(shift[:2]) < 0.03)
+    assert shift[2] == pytest.approx(-cover / 2, abs=0.05)
+    plain = red_x(whole_split_sse_tol=-1.0)
+    assert abs(plain[1]) > abs(shift[1]) + 0.025
 
 
 @pytest.mark.parametrize("scale", [1, 3])  # x3: found on a coarser scale than measured (member masks)
