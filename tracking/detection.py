@@ -38,6 +38,7 @@ rotated rectangle, aspect near 1, size within the prior range of box sides).
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from dataclasses import dataclass, field
 
@@ -509,9 +510,7 @@ class BoxDetector:
             warm = _centres_inside(pts, warm_from.get(b.color, ()))
             centres, pixel_counts = _kmeans(pts, n, iters=p.kmeans_iters, warm=warm, warm_tol=p.warm_split_sse_tol)
             if p.whole_split_sse_tol >= 0:
-                centres, pixel_counts = self._split_under_cover(
-                    b.color, pts, centres, pixel_counts, p.partial_below_area * a1_work, frame
-                )
+                centres, pixel_counts = self._split_under_cover(b.color, pts, centres, pixel_counts, a1_work, frame)
             for cxy, cnt in zip(centres, pixel_counts, strict=True):
                 boxes.append((b.color, float(cxy[0]), float(cxy[1]), float(cnt), None))
                 split_centres.setdefault(b.color, []).append((float(cxy[0]), float(cxy[1])))
@@ -538,34 +537,47 @@ class BoxDetector:
         ]
 
     def _split_under_cover(
-        self, color: str, pts: np.ndarray, centres: np.ndarray, pixel_counts: np.ndarray, whole_px: float, frame: int
+        self, color: str, pts: np.ndarray, centres: np.ndarray, pixel_counts: np.ndarray, a1_work: float, frame: int
     ) -> tuple[np.ndarray, np.ndarray]:
         """A merged blob's k-means split ((k,2) centres, (k,) pixel counts of its (P,2) pixels) ->
         the split to report: that one, or one assignment step from the whole split's centres on the
-        blob (`DetectionParams.whole_split_sse_tol`); a box below `whole_px` pixels is partly hidden.
-        Keeps the whole splits' centres up to date."""
-        # Centres that have lain on no blob for a while (their boxes went apart, or stay hidden) go.
+        blob (`DetectionParams.whole_split_sse_tol`). Keeps the whole splits' centres up to date."""
+        p = self.params
+        whole_px = p.partial_below_area * a1_work  # a box with fewer pixels is partly hidden
+        # Centres that have lain near no merged blob for a while (their boxes went apart, or stay hidden) go.
         known = [c for c in self._whole_centres.get(color, []) if frame - c[2] <= _WHOLE_CENTRE_MAX_FRAMES]
+        if not known and pixel_counts.min() < whole_px:
+            return centres, pixel_counts
         xy = np.array([c[:2] for c in known], dtype=np.float64).reshape(-1, 2)
-        on = _on_blob(pts, xy).tolist()
-        if pixel_counts.min() >= whole_px and len(centres) >= sum(on):
+        # Held centres on the blob, and near it: the centre of a box mostly hidden lies off what shows.
+        reach = 0.5 * math.sqrt(a1_work) + 1.5
+        d2 = _min_d2(pts, xy, reach)
+        on = d2 <= _WARM_INSIDE_PX2
+        near = d2 <= reach * reach
+        held = xy[on]
+        labels = None
+        if len(held) == len(centres):
+            # Judged on the held boxes' own cells: k-means shares a hidden part's loss with the neighbours.
+            labels = _nearest(pts, held)
+            counts = np.bincount(labels, minlength=len(held))
+            is_whole = counts.min() >= whole_px
+        else:
+            is_whole = pixel_counts.min() >= whole_px
+        if is_whole and len(centres) >= int(near.sum()):
             # Every box shows whole: these centres replace those the blob held (not when it reads as
             # fewer boxes than they are: hidden so much that a box's worth is gone).
-            self._whole_centres[color] = [c for c, o in zip(known, on, strict=True) if not o] + [
+            self._whole_centres[color] = [c for c, n in zip(known, near.tolist(), strict=True) if not n] + [
                 (x, y, frame) for x, y in centres.tolist()
             ]
             return centres, pixel_counts
-        self._whole_centres[color] = [(c[0], c[1], frame) if o else c for c, o in zip(known, on, strict=True)]
-        whole = xy[np.array(on, dtype=bool)]
-        if len(whole) != len(centres):
-            return centres, pixel_counts
-        labels = _nearest(pts, whole)
-        counts = np.bincount(labels, minlength=len(whole))
-        if counts.min() == 0:
+        self._whole_centres[color] = [
+            (c[0], c[1], frame) if n else c for c, n in zip(known, near.tolist(), strict=True)
+        ]
+        if labels is None or counts.min() == 0:
             return centres, pixel_counts
         step = np.column_stack((np.bincount(labels, weights=pts[:, 0]), np.bincount(labels, weights=pts[:, 1])))
         step /= counts[:, None]
-        if _sse(pts, step) > (1.0 + self.params.whole_split_sse_tol) * _sse(pts, centres):
+        if _sse(pts, step) > (1.0 + p.whole_split_sse_tol) * _sse(pts, centres):
             return centres, pixel_counts
         return step, counts
 
@@ -779,7 +791,7 @@ _CAP_EXCESS_MAX = 0.75
 
 # A previous centre on the blob (its pixel or a neighbour's, diagonals included) seeds its split.
 _WARM_INSIDE_PX2 = 2.0
-# Frames after which a whole split's centre that has lain on no blob since is dropped.
+# Frames after which a whole split's centre that has lain near no merged blob since is dropped.
 _WHOLE_CENTRE_MAX_FRAMES = 60
 
 # Work pixels a whole box's visible hull may span beyond the root of its area along its own axes:
@@ -810,10 +822,21 @@ def _centres_inside(pts: np.ndarray, centres) -> np.ndarray:
 
 def _on_blob(pts: np.ndarray, centres: np.ndarray) -> np.ndarray:
     """(M,) whether each of (M,2) `centres` lies on the blob of (P,2) pixels `pts` (within 1.5 px of one)."""
-    if not len(centres):
-        return np.zeros(0, dtype=bool)
-    d2 = np.min((pts[:, 0, None] - centres[:, 0]) ** 2 + (pts[:, 1, None] - centres[:, 1]) ** 2, axis=0)  # (M,)
-    return d2 <= _WARM_INSIDE_PX2
+    return _min_d2(pts, centres, math.sqrt(_WARM_INSIDE_PX2)) <= _WARM_INSIDE_PX2
+
+
+def _min_d2(pts: np.ndarray, centres: np.ndarray, reach: float) -> np.ndarray:
+    """(M,) squared distance from each of (M,2) `centres` to the nearest of (P,2) pixels `pts`; inf for
+    centres more than `reach` outside the pixels' bounding box (not measured)."""
+    out = np.full(len(centres), np.inf)
+    if not len(centres) or not len(pts):
+        return out
+    lo, hi = pts.min(axis=0) - reach, pts.max(axis=0) + reach
+    near = np.flatnonzero(np.all((centres >= lo) & (centres <= hi), axis=1))
+    if len(near):
+        c = centres[near]
+        out[near] = np.min((pts[:, 0, None] - c[:, 0]) ** 2 + (pts[:, 1, None] - c[:, 1]) ** 2, axis=0)
+    return out
 
 
 def _kmeans(

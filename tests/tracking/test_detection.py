@@ -532,8 +532,10 @@ def test_partly_hidden_box_in_a_merged_row_leaves_the_other_centres_in_place(cov
     the covered one shows as a partial view (its area short); split cold, the deficit is spread
     over the row: every centre moves away from the hidden part and no box looks partial."""
     warm, warm_area = _row_split_when_the_end_box_is_partly_hidden(DetectionParams(), cover_side)
-    cold, cold_area = _row_split_when_the_end_box_is_partly_hidden(DetectionParams(warm_split_sse_tol=-1.0),
-                                                                   cover_side)
+    # Cold: neither the previous frame's centres nor the last whole split's.
+    cold, cold_area = _row_split_when_the_end_box_is_partly_hidden(
+        DetectionParams(warm_split_sse_tol=-1.0, whole_split_sse_tol=-1.0), cover_side
+    )
     side = 26.0
     assert np.abs(warm[2:]).max() < 0.05 * side
     assert warm_area[0] < 0.9 * np.median(warm_area[1:])
@@ -553,7 +555,7 @@ def test_warm_split_is_not_used_across_a_frame_gap():
         det.detect(whole, frame=0, t_ns=0)
         return sorted(d.xy_px for d in det.detect(covered, frame=frame, t_ns=frame * 100_000_000))
 
-    cold = split(DetectionParams(warm_split_sse_tol=-1.0), 1)
+    cold = split(DetectionParams(warm_split_sse_tol=-1.0, whole_split_sse_tol=-1.0), 1)
     warm = DetectionParams(whole_split_sse_tol=-1.0)
     assert split(warm, 1) != cold
     assert split(warm, 5) == cold
@@ -660,6 +662,25 @@ def test_a_box_of_a_merged_row_partly_hidden_leaves_its_neighbours_centres_in_pl
     assert shift[2] == pytest.approx(-cover / 2, abs=0.05)
     plain = red_x(whole_split_sse_tol=-1.0)
     assert abs(plain[1]) > abs(shift[1]) + 0.025
+
+
+def test_a_row_read_as_fewer_boxes_under_a_deep_cover_keeps_its_whole_split():
+    """The shirt over a quarter, then over 60 % of the right box (its centre hidden: the row reads as
+    two boxes), then a quarter again: the two boxes still whole are back at their whole centres, not
+    at those of the two-box split made while the third was mostly hidden."""
+    size, arena, side, by = (640, 480), (320.0, 240.0, 200.0), 28.0, 240.0
+    xs = [280.0 + k * side for k in range(3)]
+    boxes = [("red", x, by, side, 0.0) for x in xs]
+    boxes += [("green", 250.0 + 60 * k, 130.0, side, 10.0 * k) for k in range(3)]
+    pw = 0.34 * 200
+    frames = [draw(size, arena, boxes, seed=k) for k in range(3)]
+    frames += [draw(size, arena, boxes, person=(xs[2] + 0.39 * pw + (0.5 - c) * side, by, pw), seed=10 + j)
+               for j, c in enumerate([0.25, 0.6, 0.6, 0.25, 0.25])]
+    det = BoxDetector(DetectionParams(), arena_from_override(*arena, radius_m=1.5))
+    out = [sorted(d.xy_px[0] for d in det.detect(f, frame=k, t_ns=k) if d.color == "red") for k, f in enumerate(frames)]
+    assert [len(x) for x in out[3:]] == [3, 2, 2, 3, 3]
+    shift = (np.array(out[-1]) - np.array(out[2])) / side
+    assert np.all(np.abs(shift[:2]) < 0.03)
 
 
 @pytest.mark.parametrize("scale", [1, 3])  # x3: found on a coarser scale than measured (member masks)
