@@ -296,7 +296,7 @@ class BoxDetector:
         self._split_centres: dict[str, list[tuple[float, float]]] = {}
         self._split_frame: int | None = None
         # Per colour, the centres (x, y in work pixels) of the latest splits in which every box showed
-        # whole, each with the last frame it lay on a blob.
+        # whole, each with the last frame it lay near a merged blob.
         self._whole_centres: dict[str, list[tuple[float, float, int]]] = {}
         # Boxes per colour, once the tracker has learned them (set by the pipeline); None: unknown.
         self.box_counts: dict[str, int] | None = None
@@ -817,12 +817,7 @@ def _centres_inside(pts: np.ndarray, centres) -> np.ndarray:
     if not len(centres):
         return np.zeros((0, 2))
     c = np.asarray(centres, dtype=np.float64)  # (M,2)
-    return c[_on_blob(pts, c)]
-
-
-def _on_blob(pts: np.ndarray, centres: np.ndarray) -> np.ndarray:
-    """(M,) whether each of (M,2) `centres` lies on the blob of (P,2) pixels `pts` (within 1.5 px of one)."""
-    return _min_d2(pts, centres, math.sqrt(_WARM_INSIDE_PX2)) <= _WARM_INSIDE_PX2
+    return c[_min_d2(pts, c, math.sqrt(_WARM_INSIDE_PX2)) <= _WARM_INSIDE_PX2]
 
 
 def _min_d2(pts: np.ndarray, centres: np.ndarray, reach: float) -> np.ndarray:
