@@ -634,33 +634,49 @@ def test_the_cap_holds_after_another_colour_s_blob_was_split_in_the_same_frame()
     assert len(pieces) == 5 and -1 not in match(pieces, row, 0.7 * big)
 
 
+_ROW_SIDE = 28.0
+
+
+def red_row_under_the_shirt(covers: list[float], *, first_seed: int) -> list[np.ndarray]:
+    """A row of three touching reds (and three lone greens, at three angles, to learn the single-box
+    area from): three whole frames, then one per `covers` entry with the person's shirt over that
+    fraction of the right red."""
+    size, arena, side, by = (640, 480), (320.0, 240.0, 200.0), _ROW_SIDE, 240.0
+    xs = [280.0 + k * side for k in range(3)]
+    boxes = [("red", x, by, side, 0.0) for x in xs]
+    boxes += [("green", 250.0 + 60 * k, 130.0, side, 10.0 * k) for k in range(3)]
+    pw = 0.34 * 200
+    frames = [draw(size, arena, boxes, seed=k) for k in range(3)]
+    # The shirt's left edge hides `c` of the right box.
+    frames += [draw(size, arena, boxes, person=(xs[2] + 0.39 * pw + (0.5 - c) * side, by, pw), seed=first_seed + j)
+               for j, c in enumerate(covers)]
+    return frames
+
+
+def red_xs(frames: list[np.ndarray], **kw) -> list[list[float]]:
+    """Each frame's red detections' x (image px), sorted, from one detector over the frames in order."""
+    det = BoxDetector(DetectionParams(**kw), arena_from_override(320.0, 240.0, 200.0, radius_m=1.5))
+    return [sorted(d.xy_px[0] for d in det.detect(f, frame=k, t_ns=k) if d.color == "red")
+            for k, f in enumerate(frames)]
+
+
 @pytest.mark.parametrize("cover", [0.25, 0.35])
 def test_a_box_of_a_merged_row_partly_hidden_leaves_its_neighbours_centres_in_place(cover):
     """A row of three touching reds, then the person's shirt over `cover` of the right one for five
     frames: the other two keep the centres of the whole split, the hidden one moves to the centroid
     of what shows (cover / 2 sides inward). Plain k-means shifts the boundary into the middle box."""
-    size, arena, side, by = (640, 480), (320.0, 240.0, 200.0), 28.0, 240.0
-    xs = [280.0 + k * side for k in range(3)]
-    # Three lone greens, at three angles, to learn the single-box area from.
-    boxes = [("red", x, by, side, 0.0) for x in xs]
-    boxes += [("green", 250.0 + 60 * k, 130.0, side, 10.0 * k) for k in range(3)]
-    pw = 0.34 * 200
-    px = xs[2] + 0.39 * pw + (0.5 - cover) * side  # the shirt's left edge hides `cover` of the right box
-    frames = [draw(size, arena, boxes, seed=k) for k in range(3)]
-    frames += [draw(size, arena, boxes, person=(px, by, pw), seed=k) for k in range(3, 8)]
+    frames = red_row_under_the_shirt([cover] * 5, first_seed=3)
 
-    def red_x(**kw) -> np.ndarray:
-        det = BoxDetector(DetectionParams(**kw), arena_from_override(*arena, radius_m=1.5))
-        out = [sorted(d.xy_px[0] for d in det.detect(f, frame=k, t_ns=k) if d.color == "red")
-               for k, f in enumerate(frames)]
+    def shift_of(**kw) -> np.ndarray:
+        out = red_xs(frames, **kw)
         # (The first covered frame may read as two boxes: a third of a box is gone, and no counts are known.)
         assert len(out[2]) == len(out[-1]) == 3
-        return (np.array(out[-1]) - np.array(out[2])) / side  # shift from the last whole frame, in sides
+        return (np.array(out[-1]) - np.array(out[2])) / _ROW_SIDE  # shift from the last whole frame, in sides
 
-    shift = red_x()
+    shift = shift_of()
     assert np.all(np.abs(shift[:2]) < 0.03)
     assert shift[2] == pytest.approx(-cover / 2, abs=0.05)
-    plain = red_x(whole_split_sse_tol=-1.0)
+    plain = shift_of(whole_split_sse_tol=-1.0)
     assert abs(plain[1]) > abs(shift[1]) + 0.025
 
 
@@ -668,18 +684,9 @@ def test_a_row_read_as_fewer_boxes_under_a_deep_cover_keeps_its_whole_split():
     """The shirt over a quarter, then over 60 % of the right box (its centre hidden: the row reads as
     two boxes), then a quarter again: the two boxes still whole are back at their whole centres, not
     at those of the two-box split made while the third was mostly hidden."""
-    size, arena, side, by = (640, 480), (320.0, 240.0, 200.0), 28.0, 240.0
-    xs = [280.0 + k * side for k in range(3)]
-    boxes = [("red", x, by, side, 0.0) for x in xs]
-    boxes += [("green", 250.0 + 60 * k, 130.0, side, 10.0 * k) for k in range(3)]
-    pw = 0.34 * 200
-    frames = [draw(size, arena, boxes, seed=k) for k in range(3)]
-    frames += [draw(size, arena, boxes, person=(xs[2] + 0.39 * pw + (0.5 - c) * side, by, pw), seed=10 + j)
-               for j, c in enumerate([0.25, 0.6, 0.6, 0.25, 0.25])]
-    det = BoxDetector(DetectionParams(), arena_from_override(*arena, radius_m=1.5))
-    out = [sorted(d.xy_px[0] for d in det.detect(f, frame=k, t_ns=k) if d.color == "red") for k, f in enumerate(frames)]
+    out = red_xs(red_row_under_the_shirt([0.25, 0.6, 0.6, 0.25, 0.25], first_seed=10))
     assert [len(x) for x in out[3:]] == [3, 2, 2, 3, 3]
-    shift = (np.array(out[-1]) - np.array(out[2])) / side
+    shift = (np.array(out[-1]) - np.array(out[2])) / _ROW_SIDE
     assert np.all(np.abs(shift[:2]) < 0.03)
 
 
