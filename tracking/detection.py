@@ -100,9 +100,15 @@ class ColorClass:
 
 
 def default_colors() -> tuple[ColorClass, ...]:
-    """Red, green and blue boxes: nominal hue +-10 degrees plus margin for compression and lighting."""
+    """Red, green and blue boxes: nominal hue +-10 degrees plus margin for compression and lighting.
+
+    Compression spreads the hue of small boxes and pulls it toward their surround's: a red drawn at 10
+    degrees, ten pixels wide on a beige floor, has a fifth of its inner pixels past 15 degrees at JPEG
+    quality 70 (5-95 % of them: 6-18), and most of them at quality 50 when nine pixels wide (10-24).
+    Red's margin stops at 18 degrees on the floor's side, where skin tones begin (where an arm crosses
+    a box's edge the two blend), and is 20 on the other."""
     return (
-        ColorClass("red", ((345.0, 15.0),), min_saturation=0.42, min_value=0.2),
+        ColorClass("red", ((340.0, 18.0),), min_saturation=0.42, min_value=0.2),
         ColorClass("green", ((95.0, 145.0),), min_saturation=0.35, min_value=0.15),
         ColorClass("blue", ((215.0, 265.0),), min_saturation=0.35, min_value=0.15),
     )
@@ -234,11 +240,6 @@ class _Blob:
         assert self.member is not None
         contours, _ = cv2.findContours(self.member, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
         return list(contours)
-
-    def outline(self) -> np.ndarray | None:
-        """(K,1,2) int32 outer contour of the blob (the largest, for a member mask)."""
-        contours = self.outlines()
-        return max(contours, key=cv2.contourArea) if contours else None
 
 
 def _contour_blob(color: str, contour: np.ndarray) -> _Blob:
@@ -502,6 +503,12 @@ class BoxDetector:
                 room = counts[b.color] - (blobs_of[b.color] - 1)
                 if 1 <= room < n and b.area_work / a1_work - room < _CAP_EXCESS_MAX:
                     n = room
+            if n == 2 and (rect := self._square_area(b)) is not None and rect < _ONE_SQUARE_MAX_AREAS * a1_work:
+                # Two equal squares that touch never fill a square outline (a 2:1 rectangle, or 2/3
+                # of one at most), and a square of this size holds no 2x2 block: one box larger than
+                # the single-box area says (learned on boxes the colour gates shave, while the
+                # light's gradient leaves this one whole).
+                n = 1
             if n == 1:
                 hull = _visible_hull(b) if b.area_work < p.partial_below_area * a1_work else None
                 boxes.append((b.color, *b.xy_work, b.area_work, hull))
@@ -728,15 +735,23 @@ class BoxDetector:
             self._gains = gains
 
     def _looks_square(self, b: _Blob) -> bool:
-        """The blob fills a rotated rectangle of nearly equal sides (one whole box, or a square block)."""
+        """The blob is one piece that fills a rotated rectangle of nearly equal sides (one whole box, or
+        a square block)."""
+        return self._square_area(b) is not None
+
+    def _square_area(self, b: _Blob) -> float | None:
+        """The area (work pixels) of the nearly square rectangle the blob fills as one piece; None when
+        it is not one."""
         p = self.params
-        outline = b.outline()
-        if outline is None:
-            return False
-        (_, _), (rw, rh), _ = cv2.minAreaRect(outline)
+        outlines = b.outlines()
+        if len(outlines) != 1:
+            return None  # the largest piece's rectangle would not hold the blob's area
+        (_, _), (rw, rh), _ = cv2.minAreaRect(outlines[0])
         # A rectangle through boundary pixel centres is one pixel short per side.
         rw, rh = rw + 1.0, rh + 1.0
-        return b.area_work / (rw * rh) >= p.square_min_fill and max(rw, rh) / min(rw, rh) <= p.square_max_aspect
+        if b.area_work / (rw * rh) >= p.square_min_fill and max(rw, rh) / min(rw, rh) <= p.square_max_aspect:
+            return rw * rh
+        return None
 
 
 def _near_pairs(found: list[tuple[int, np.ndarray, tuple[int, int, int, int]]], reach: int) -> list[tuple[int, int]]:
@@ -783,6 +798,10 @@ def _fit_multiple(lo: int, hi: int, f: int, limit: int) -> tuple[int, int]:
     short = (hi - lo) % f
     return lo, hi - short
 
+
+# A blob read as two boxes that fills a square rectangle smaller than this many single-box areas is one
+# box: a 2x2 block partly hidden still holds about three in its rectangle where it looks square at all.
+_ONE_SQUARE_MAX_AREAS = 2.5
 
 # A blob that exceeds its colour's remaining count by less than this many single-box areas is split
 # into that count; one that exceeds it by more holds a box the count has missed.
