@@ -102,13 +102,13 @@ class ColorClass:
 def default_colors() -> tuple[ColorClass, ...]:
     """Red, green and blue boxes: nominal hue +-10 degrees plus margin for compression and lighting.
 
-    Compression spreads the hue of small boxes and pulls it toward their surround's: a red drawn at 10
-    degrees, ten pixels wide on a beige floor, has a fifth of its inner pixels past 15 degrees at JPEG
-    quality 70 (5-95 % of them: 6-18), and most of them at quality 50 when nine pixels wide (10-24).
-    Red's margin stops at 18 degrees on the floor's side, where skin tones begin (where an arm crosses
-    a box's edge the two blend), and is 20 on the other."""
+    Red's margin is the narrowest: warm surroundings (skin, a beige floor, a wall under warm light)
+    lie just above it, and where they meet a red box the pixels blend the two. Compression pulls the
+    hue of small boxes toward their surround's, so a small dull red drawn at +10 degrees on a beige
+    floor loses pixels past 15, or all of them; a range to 18 recovered those boxes but moved the
+    ends of pushes beside warm neighbours (README: "The colour gates at the hue edge")."""
     return (
-        ColorClass("red", ((340.0, 18.0),), min_saturation=0.42, min_value=0.2),
+        ColorClass("red", ((345.0, 15.0),), min_saturation=0.42, min_value=0.2),
         ColorClass("green", ((95.0, 145.0),), min_saturation=0.35, min_value=0.15),
         ColorClass("blue", ((215.0, 265.0),), min_saturation=0.35, min_value=0.15),
     )

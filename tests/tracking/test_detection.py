@@ -44,15 +44,12 @@ def draw(
     jpeg_quality: int | None = 60,
     seed: int = 0,
     floor_bgr: tuple[int, int, int] = (170, 178, 186),
-    palette: dict[str, tuple[int, int, int]] | None = None,
 ) -> np.ndarray:
     """(H,W,3) uint8 overhead frame.
 
-    boxes: (colour, x_px, y_px, side_px, angle_deg), in `palette`'s BGR (default `BGR`); person:
-    (x_px, y_px, shoulder width px), drawn over the boxes as a grey shirt ellipse, a dark head and
-    two arms to `arms_to`.
+    boxes: (colour, x_px, y_px, side_px, angle_deg); person: (x_px, y_px, shoulder width px),
+    drawn over the boxes as a grey shirt ellipse, a dark head and two arms to `arms_to`.
     """
-    palette = BGR if palette is None else palette
     w, h = size
     cx, cy, r = arena
     img = np.empty((h, w, 3), np.float32)
@@ -62,9 +59,9 @@ def draw(
     cv2.circle(img, c, round(r * ONE), floor_bgr, -1, cv2.LINE_AA, SHIFT)
     for color, x, y, side, ang in boxes:
         pts = square(x, y, side, ang)
-        cv2.fillConvexPoly(img, pts, palette[color], cv2.LINE_AA, SHIFT)
+        cv2.fillConvexPoly(img, pts, BGR[color], cv2.LINE_AA, SHIFT)
         if outline_px:
-            dark = tuple(0.35 * v for v in palette[color])
+            dark = tuple(0.35 * v for v in BGR[color])
             cv2.polylines(img, [pts], True, dark, outline_px, cv2.LINE_AA, SHIFT)
     if person is not None:
         px, py, pw = person
@@ -257,25 +254,6 @@ def test_strong_light_gradient_and_noise_without_jpeg_or_outline():
     boxes = spread_boxes(arena, side, 4, seed=9)
     img = draw(size, arena, boxes, gradient=0.25, noise_std=8.0, outline_px=0, jpeg_quality=None, seed=9)
     assert_all_found_once(detector(arena).detect(img, frame=0, t_ns=0), boxes, side)
-
-
-@pytest.mark.parametrize("hue_off_deg", [-10.0, 10.0])
-def test_small_dull_boxes_at_the_hue_edge_are_found_through_noise_and_compression(hue_off_deg):
-    """Boxes 10 degrees off their nominal hue (+10: the red toward the beige floor's), at about the least
-    saturation and brightness of the recordings, ten pixels wide, with noise and JPEG: compressing so
-    few pixels spreads their measured hue toward the floor's (at +10 a fifth of the red's inner pixels
-    read past 15 degrees) and the gates shave some boxes more than others, and every box must still be
-    found once."""
-    size, arena = (320, 240), (160.0, 120.0, 0.32 * 240)
-    side = 10.0
-    palette = {c: hsv_bgr(h + hue_off_deg, 0.5, 0.45) for c, h in (("red", 0.0), ("green", 120.0), ("blue", 240.0))}
-    for seed in range(6):
-        boxes = spread_boxes(arena, side, 3, seed=seed)
-        img = draw(size, arena, boxes, palette=palette, floor_bgr=(168, 196, 214), noise_std=6.0, outline_px=0,
-                   jpeg_quality=70, seed=seed)
-        dets = detector(arena).detect(img, frame=0, t_ns=0)
-        # Found is the claim here (a colour test that drops a box's edge pixels costs precision, tested elsewhere).
-        assert -1 not in match(dets, boxes, 2.0 * side) and len(dets) == len(boxes), f"seed {seed}"
 
 
 @pytest.mark.parametrize("angle_deg", [0.0, 30.0])
