@@ -110,10 +110,18 @@ PROGRESS_NAMES: tuple[str, ...] = (
 # eps_wall_r 0.15: a box resting on the wall has its centre half a side (0.05-0.09 r) in, up to
 #   0.7 side (0.13 r) when turned 45 degrees, plus a little slack.
 # eps_line_r 0.09: half the largest side, so the line still passes through every box it admits.
+# eps_wall_sides 0.8, eps_line_sides 0.5: the same reasoning in box sides, for boxes larger than 9 %
+#   when the side is known; the thresholds are at least that many sides. For boxes up to 9 % of the
+#   diameter (0.18 r: 0.8 side = 0.144 r, 0.5 side = 0.09 r) they are eps_wall_r and eps_line_r as
+#   before. A 13 % box turned 45 degrees against the wall has its centre 0.18 r in, past eps_wall_r:
+#   no to-wall layout of such boxes was ever complete. On six simulated scenes of six boxes of 12.5-13.5 %
+#   (the shipped model, true positions) on-line accuracy 0.597 -> 0.748, mean TTCC 46.2 -> 24.9.
 DEFAULT_EPS_GROUP_R = 0.30
 DEFAULT_EPS_GROUP_SIDES = 1.3
 DEFAULT_EPS_WALL_R = 0.15
 DEFAULT_EPS_LINE_R = 0.09
+DEFAULT_EPS_WALL_SIDES = 0.8
+DEFAULT_EPS_LINE_SIDES = 0.5
 
 # A heading needs a direction: below this speed (arena radii per second) the displacement
 # since the push started is used instead of the velocity.
@@ -135,8 +143,10 @@ class FeatureParams:
     delta_w_s: float = 8.0  # delta window; 0 disables the D block
     eps_group_r: float = DEFAULT_EPS_GROUP_R  # used when the box side is unknown
     eps_group_sides: float = DEFAULT_EPS_GROUP_SIDES  # eps_group in box sides when it is known; 0: always eps_group_r
-    eps_wall_r: float = DEFAULT_EPS_WALL_R
-    eps_line_r: float = DEFAULT_EPS_LINE_R
+    eps_wall_r: float = DEFAULT_EPS_WALL_R  # at least eps_wall_sides box sides when the side is known
+    eps_line_r: float = DEFAULT_EPS_LINE_R  # at least eps_line_sides box sides when the side is known
+    eps_wall_sides: float = DEFAULT_EPS_WALL_SIDES  # 0: always eps_wall_r
+    eps_line_sides: float = DEFAULT_EPS_LINE_SIDES  # 0: always eps_line_r
     max_boxes_per_color: int = 5  # f4 cluster sizes k = 2..this, fixed vector length
     last_pushes: int = 4  # f5/f6 for the last this-many pushes, f7 for the last 3..this
 
@@ -155,6 +165,10 @@ class FeatureParams:
             raise ConfigError(
                 f"features.eps_group_sides must be 0 (off) or in [1, 10] box sides, got {self.eps_group_sides}"
             )
+        for key in ("eps_wall_sides", "eps_line_sides"):
+            value = getattr(self, key)
+            if not 0.0 <= value <= 5.0:
+                raise ConfigError(f"features.{key} must be 0 (off) or in (0, 5] box sides, got {value}")
         for key in ("max_boxes_per_color", "last_pushes"):
             if isinstance(getattr(self, key), bool) or not isinstance(getattr(self, key), int):
                 raise ConfigError(f"features.{key} must be an integer, got {getattr(self, key)!r}")
@@ -166,12 +180,21 @@ class FeatureParams:
             raise ConfigError("features.delta_w_s must be > 0 for feature_set 'D' (0 disables the D block)")
 
     def for_box_side(self, box_side_m: float | None, arena_radius_m: float) -> FeatureParams:
-        """These parameters with eps_group_r set from the box side (`eps_group_sides` of it, in arena
-        radii, capped to the valid range); unchanged when the side is unknown or the option is off."""
-        if box_side_m is None or not (math.isfinite(box_side_m) and box_side_m > 0) or self.eps_group_sides == 0.0:
+        """These parameters sized for boxes of `box_side_m`: eps_group_r set to `eps_group_sides` sides,
+        eps_wall_r and eps_line_r raised to `eps_wall_sides` / `eps_line_sides` sides where those are
+        larger (in arena radii, capped to the valid range; an option at 0 is off). Unchanged when the
+        side is unknown."""
+        if box_side_m is None or not (math.isfinite(box_side_m) and box_side_m > 0):
             return self
-        eps_r = min(max(self.eps_group_sides * box_side_m / arena_radius_m, 1e-3), 2.0)
-        return replace(self, eps_group_r=eps_r)
+        side_r = box_side_m / arena_radius_m
+        changes = {}
+        if self.eps_group_sides > 0.0:
+            changes["eps_group_r"] = min(max(self.eps_group_sides * side_r, 1e-3), 2.0)
+        if self.eps_wall_sides * side_r > self.eps_wall_r:
+            changes["eps_wall_r"] = min(self.eps_wall_sides * side_r, 2.0)
+        if self.eps_line_sides * side_r > self.eps_line_r:
+            changes["eps_line_r"] = min(self.eps_line_sides * side_r, 2.0)
+        return replace(self, **changes) if changes else self
 
     @property
     def blocks(self) -> tuple[str, ...]:

@@ -119,6 +119,11 @@ WIDE_BOX_SIDE_D = (0.02, 0.2)
 # The most boxes of one colour a side may imply for it to explain a frame: above the 2-5 a scene holds,
 # far below what a side taken from a scrap implies (every box split into tens).
 MAX_BOXES_PER_COLOR = 8
+# The most boxes of one colour a scene is expected to hold. A side that makes a frame's every blob a
+# 2x2 block of twice as many boxes as that still explains the frame; when the larger side explains it
+# with no more than this, that side is the likelier: boxes of about twice the prior's side, not every
+# box of the first frame in a 2x2 block.
+EXPECTED_MAX_BOXES_PER_COLOR = 5
 # Boxes of one side joined face to face make a square only as a 1x1, 2x2 or 3x3 block.
 _SQUARE_BLOCKS = (1, 4, 9)
 
@@ -145,7 +150,7 @@ def _measured_side(
     Boxes outside the configured side range (`detection.box_side_min_d` .. `box_side_max_d`) are never
     learned there. When nothing is learned, the video gets a second look, below and then above that
     range within `WIDE_BOX_SIDE_D`; a side found there is taken if it explains the blobs of that look's
-    first frame and the prior does not (`_side_explains`). A prior that explains them is kept: a
+    first frame better than the prior (`_side_beats_prior`). A prior that explains them is kept: a
     frame of 2x2 blocks of boxes, or of boxes in pairs, holds no whole box to learn from, and the
     prior splits it right."""
     if config.tracking.box_side_m is not None:  # the user's own measurement
@@ -168,11 +173,7 @@ def _measured_side(
             wide = replace(d, box_side_min_d=lo, box_side_max_d=hi)
             # Judged on that look's own census: the blobs the prior drops as scraps are the small boxes.
             found_m, _, census, _ = _learned_side_m(video_info, arena, wide, limit)
-            if (
-                found_m is not None
-                and _side_explains(census, found_m / arena.m_per_px, min_area)
-                and not _side_explains(census, prior_px, min_area)
-            ):
+            if found_m is not None and _side_beats_prior(census, found_m / arena.m_per_px, prior_px, min_area):
                 side_m, second = found_m, True
                 warnings.warn(
                     f"{video_info.path}: the boxes' side, {side_m:.3f} m, is {side_m / (2 * arena.radius_m):.1%} "
@@ -210,12 +211,12 @@ def _learned_side_m(
     return None, seen, census, probe.prior_side_px
 
 
-def _side_explains(census: list[tuple[str, float, bool]], side_px: float, min_visible_area: float) -> bool:
-    """Whether boxes of `side_px` account for a frame's blobs (colour, area px, looks square), as the
-    detector would count them (round(area / box area), blobs under `min_visible_area` of a box dropped):
-    every square blob holds a square block of boxes, no colour more than MAX_BOXES_PER_COLOR boxes, and
-    some colour at least two (a scene has 2-5 of each: a side that makes one box of each colour's
-    blob is the side of a block of boxes, as after to-groups)."""
+def _boxes_per_color(
+    census: list[tuple[str, float, bool]], side_px: float, min_visible_area: float
+) -> dict[str, int] | None:
+    """How many boxes of `side_px` each colour's blobs (colour, area px, looks square) hold, as the
+    detector would count them (round(area / box area), blobs under `min_visible_area` of a box
+    dropped); None when a square blob would hold no square block of boxes."""
     box_area = side_px * side_px
     counts: dict[str, int] = {}
     for color, area, square in census:
@@ -224,9 +225,33 @@ def _side_explains(census: list[tuple[str, float, bool]], side_px: float, min_vi
             continue
         n = max(1, int(ratio + 0.5))
         if square and n not in _SQUARE_BLOCKS:
-            return False
+            return None
         counts[color] = counts.get(color, 0) + n
+    return counts
+
+
+def _side_explains(census: list[tuple[str, float, bool]], side_px: float, min_visible_area: float) -> bool:
+    """Whether boxes of `side_px` account for a frame's blobs: every square blob holds a square block
+    of boxes, no colour more than MAX_BOXES_PER_COLOR boxes, and some colour at least two (a scene has
+    2-5 of each: a side that makes one box of each colour's blob is the side of a block of boxes, as
+    after to-groups)."""
+    counts = _boxes_per_color(census, side_px, min_visible_area)
     return bool(counts) and 2 <= max(counts.values()) <= MAX_BOXES_PER_COLOR
+
+
+def _side_beats_prior(
+    census: list[tuple[str, float, bool]], side_px: float, prior_px: float, min_visible_area: float
+) -> bool:
+    """Whether a side found by the second look, not the prior, accounts for the first frame's blobs:
+    it explains them and the prior does not, or the prior needs more than EXPECTED_MAX_BOXES_PER_COLOR
+    boxes of some colour where the side needs no more than that of any."""
+    if not _side_explains(census, side_px, min_visible_area):
+        return False
+    if not _side_explains(census, prior_px, min_visible_area):
+        return True
+    found = _boxes_per_color(census, side_px, min_visible_area)
+    prior = _boxes_per_color(census, prior_px, min_visible_area)
+    return max(found.values()) <= EXPECTED_MAX_BOXES_PER_COLOR < max(prior.values())
 
 
 def scene_detector(

@@ -714,6 +714,21 @@ def test_grouping_threshold_follows_the_box_side():
         FeatureParams(eps_group_sides=0.5)
 
 
+def test_wall_and_line_thresholds_grow_only_for_large_boxes():
+    p = FeatureParams()
+    # Boxes under 9 % of the diameter (here 8.7 %, 0.173 r): the thresholds in arena radii hold.
+    small = p.for_box_side(0.26, 1.5)
+    assert (small.eps_wall_r, small.eps_line_r) == (p.eps_wall_r, p.eps_line_r)
+    # 13 % (0.26 r): a box turned 45 degrees against the wall has its centre 0.18 r in.
+    large = p.for_box_side(0.39, 1.5)
+    assert large.eps_wall_r == pytest.approx(p.eps_wall_sides * 0.26) and large.eps_wall_r > 0.18
+    assert large.eps_line_r == pytest.approx(p.eps_line_sides * 0.26)
+    off = FeatureParams(eps_wall_sides=0.0, eps_line_sides=0.0).for_box_side(0.39, 1.5)
+    assert (off.eps_wall_r, off.eps_line_r) == (p.eps_wall_r, p.eps_line_r)
+    with pytest.raises(ConfigError, match="eps_wall_sides"):
+        FeatureParams(eps_wall_sides=-1.0)
+
+
 def test_downstream_features_use_the_box_side():
     from pipeline.config import PipelineConfig
     from pipeline.downstream import DownstreamStages

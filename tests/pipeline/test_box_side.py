@@ -7,6 +7,7 @@ layout that a side must explain before it replaces the detector's prior (5-9 % o
 from __future__ import annotations
 
 import dataclasses
+import math
 import warnings
 from pathlib import Path
 from types import SimpleNamespace
@@ -64,6 +65,22 @@ def test_boxes_outside_the_prior_are_measured_and_each_found_once(monkeypatch, s
     assert found == 6 and plain != 6  # the prior drops the small ones, splits the large ones
     assert measured == pytest.approx(side_px, rel=0.15)
     assert any("drawn.mp4: the boxes' side" in m and "outside detection.box_side_min_d" in m for m in said)
+
+
+def _ring_of_six(side_px: float) -> list[tuple]:
+    """Two boxes of each colour, apart, on a ring around the centre."""
+    colors = ("red", "green", "blue") * 2
+    return [(c, 320 + 110 * math.cos(k * math.pi / 3), 240 + 110 * math.sin(k * math.pi / 3), side_px, 15.0 * k)
+            for k, c in enumerate(colors)]
+
+
+def test_boxes_twice_the_prior_side_are_not_taken_for_2x2_blocks(monkeypatch):
+    # 13 % of the floor diameter: each box holds about four of the prior's boxes, a 2x2 block, so the
+    # prior too explains the frame, but with eight boxes of each colour against two.
+    found, plain, measured, said = _run(monkeypatch, _ring_of_six(52.0))
+    assert found == 6 and plain > 6
+    assert measured == pytest.approx(52.0, rel=0.15)
+    assert any("outside detection.box_side_min_d" in m for m in said)
 
 
 def test_a_scrap_does_not_become_the_box_side(monkeypatch):
