@@ -114,8 +114,9 @@ PROGRESS_NAMES: tuple[str, ...] = (
 #   when the side is known; the thresholds are at least that many sides. For boxes up to 9 % of the
 #   diameter (0.18 r: 0.8 side = 0.144 r, 0.5 side = 0.09 r) they are eps_wall_r and eps_line_r as
 #   before. A 13 % box turned 45 degrees against the wall has its centre 0.18 r in, past eps_wall_r:
-#   no to-wall layout of such boxes was ever complete. On six simulated scenes of six boxes of 12.5-13.5 %
-#   (the shipped model, true positions) on-line accuracy 0.597 -> 0.748, mean TTCC 46.2 -> 24.9.
+#   a to-wall layout of such boxes was complete only with every box square to the wall. On six
+#   simulated scenes of six boxes of 12.5-13.5 % (the shipped model, true positions) on-line
+#   accuracy 0.597 -> 0.748, mean TTCC 46.2 -> 24.9.
 DEFAULT_EPS_GROUP_R = 0.30
 DEFAULT_EPS_GROUP_SIDES = 1.3
 DEFAULT_EPS_WALL_R = 0.15
