@@ -3,8 +3,11 @@
     python -m tools.bench_perception [--frames 300] [--threads 1] [--repeats 3] [--video FILE ...]
 
 Without `--video`, renders a 1280x720 and a 640x480 mp4 of one synthetic scene into a
-temporary directory (skipped with a message when the renderer is missing). OpenCV and BLAS
-are limited to `--threads` threads (1 = one core). Each video is measured `--repeats` times
+temporary directory (skipped with a message when the renderer is missing). OpenCV, BLAS and the
+video decoder (FFmpeg, whose threads `cv2.setNumThreads` does not limit) are limited to `--threads`
+threads, and the process to as many CPUs where the OS allows it (1 = one core: the decoder's
+threads then neither add their own overhead to the decode rate nor run beside the pipeline on
+another core). Each video is measured `--repeats` times
 (decode, decode+detect and decode+detect+track interleaved) and the fastest run of each is
 kept. Rates are given twice: from wall-clock time, and from the process's CPU time, which
 is what one core can do and is not skewed by other programs sharing the machine. The arena
@@ -14,6 +17,7 @@ is calibrated once from the first frames (reported, not part of the per-frame ra
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
 from collections.abc import Iterator
@@ -61,8 +65,22 @@ class PipelineRun:
     box_side_px: float | None
 
 
+# The video decoder's own threads (FFmpeg's; `cv2.setNumThreads` does not reach them), set by `main`.
+_DECODER_THREADS = [0]  # 0: the decoder's default
+
+
+def _open(path: Path) -> cv2.VideoCapture:
+    """The video opened with the decoder limited to `_DECODER_THREADS` threads when a limit is set."""
+    threads = _DECODER_THREADS[0]
+    if threads > 0:
+        cap = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG, [cv2.CAP_PROP_N_THREADS, threads])
+        if cap.isOpened():
+            return cap
+    return cv2.VideoCapture(str(path))
+
+
 def _frames(path: Path) -> Iterator[np.ndarray]:
-    cap = cv2.VideoCapture(str(path))
+    cap = _open(path)
     try:
         while True:
             ok, frame = cap.read()
@@ -164,7 +182,7 @@ def _fastest_run(runs: list[PipelineRun]) -> PipelineRun:
 def measure(path: Path, *, radius_m: float, repeats: int) -> tuple[Rate, PipelineRun, PipelineRun, float]:
     """(decode, decode+detect, decode+detect+track, calibration seconds), fastest of `repeats`."""
     arena, calib_s = calibrate(path, radius_m=radius_m)
-    cap = cv2.VideoCapture(str(path))
+    cap = _open(path)
     fps = cap.get(cv2.CAP_PROP_FPS) or 15.0
     cap.release()
     dec, det, full = [], [], []
@@ -204,15 +222,31 @@ def _table(rows: list[tuple[str, int, Rate, PipelineRun, PipelineRun, float]], c
     return lines
 
 
+def _pin_to_cores(n: int) -> str:
+    """Restrict the process to its first `n` allowed CPUs where the OS allows it; says which."""
+    try:
+        allowed = sorted(os.sched_getaffinity(0))
+        chosen = allowed[: max(1, n)]
+        os.sched_setaffinity(0, chosen)
+    except (AttributeError, OSError):  # not Linux, or not permitted: any core
+        return "any core"
+    return f"CPU {','.join(map(str, chosen))}"
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=300, help="frames per rendered video")
-    ap.add_argument("--threads", type=int, default=1, help="OpenCV and BLAS threads (1 = one core)")
+    ap.add_argument(
+        "--threads", type=int, default=1,
+        help="threads of OpenCV, BLAS and the video decoder, and CPUs the process may run on (1 = one core)",
+    )
     ap.add_argument("--repeats", type=int, default=3, help="measurements per video; the fastest is kept")
     ap.add_argument("--video", type=Path, nargs="*", default=None, help="measure these videos instead")
     ap.add_argument("--arena-radius-m", type=float, default=1.5, help="floor radius for --video files")
     args = ap.parse_args(argv)
     cv2.setNumThreads(args.threads)
+    _DECODER_THREADS[0] = args.threads
+    cores = _pin_to_cores(args.threads)
     tracked = "detect+track" if _make_tracker() is not None else "detect (no tracker)"
     with tempfile.TemporaryDirectory() as tmp, threadpool_limits(limits=args.threads):
         if args.video:
@@ -223,8 +257,8 @@ def main(argv: list[str] | None = None) -> None:
                 return
             paths, radius_m, source = made
         print(
-            f"source: {source}; OpenCV and BLAS threads {args.threads}; pipeline: decode+{tracked}; "
-            f"fastest of {args.repeats}"
+            f"source: {source}; OpenCV, BLAS and decoder threads {args.threads}, on {cores}; "
+            f"pipeline: decode+{tracked}; fastest of {args.repeats}"
         )
         rows = []
         for path in paths:
