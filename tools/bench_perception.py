@@ -65,13 +65,9 @@ class PipelineRun:
     box_side_px: float | None
 
 
-# The video decoder's own threads (FFmpeg's; `cv2.setNumThreads` does not reach them), set by `main`.
-_DECODER_THREADS = [0]  # 0: the decoder's default
-
-
-def _open(path: Path) -> cv2.VideoCapture:
-    """The video opened with the decoder limited to `_DECODER_THREADS` threads when a limit is set."""
-    threads = _DECODER_THREADS[0]
+def _open(path: Path, threads: int) -> cv2.VideoCapture:
+    """The video opened with its decoder (FFmpeg, whose threads `cv2.setNumThreads` does not reach)
+    limited to `threads` threads; 0 leaves the decoder's default."""
     if threads > 0:
         cap = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG, [cv2.CAP_PROP_N_THREADS, threads])
         if cap.isOpened():
@@ -79,8 +75,8 @@ def _open(path: Path) -> cv2.VideoCapture:
     return cv2.VideoCapture(str(path))
 
 
-def _frames(path: Path) -> Iterator[np.ndarray]:
-    cap = _open(path)
+def _frames(path: Path, threads: int) -> Iterator[np.ndarray]:
+    cap = _open(path, threads)
     try:
         while True:
             ok, frame = cap.read()
@@ -100,17 +96,17 @@ def _since(start: tuple[float, float], frames: int) -> Rate:
     return Rate(frames=frames, wall_s=wall - start[0], cpu_s=cpu - start[1])
 
 
-def decode_rate(path: Path) -> Rate:
+def decode_rate(path: Path, *, threads: int) -> Rate:
     """Rate of reading every frame and nothing else."""
     start = _clock()
-    n = sum(1 for _ in _frames(path))
+    n = sum(1 for _ in _frames(path, threads))
     return _since(start, n)
 
 
-def calibrate(path: Path, *, radius_m: float) -> tuple[ArenaCalibration, float]:
+def calibrate(path: Path, *, radius_m: float, threads: int) -> tuple[ArenaCalibration, float]:
     """Arena calibration from the first frames, and the seconds it took."""
     head = []
-    for frame in _frames(path):
+    for frame in _frames(path, threads):
         head.append(frame)
         if len(head) >= CALIBRATION_FRAMES:
             break
@@ -119,7 +115,7 @@ def calibrate(path: Path, *, radius_m: float) -> tuple[ArenaCalibration, float]:
     return arena, time.perf_counter() - start
 
 
-def pipeline_rate(path: Path, *, arena: ArenaCalibration, fps: float, track: bool) -> PipelineRun:
+def pipeline_rate(path: Path, *, arena: ArenaCalibration, fps: float, track: bool, threads: int) -> PipelineRun:
     """Decode + detect, and track when `track`, every frame of `path`."""
     detector = BoxDetector(DetectionParams(), arena)
     tracker = _make_tracker() if track else None
@@ -128,7 +124,7 @@ def pipeline_rate(path: Path, *, arena: ArenaCalibration, fps: float, track: boo
     detect_cpu = 0.0
     track_cpu = 0.0
     start = _clock()
-    for k, frame in enumerate(_frames(path)):
+    for k, frame in enumerate(_frames(path, threads)):
         t_ns = int(round(k * NS_PER_S / fps))
         c0 = time.process_time()
         dets = detector.detect(frame, frame=k, t_ns=t_ns)
@@ -179,17 +175,20 @@ def _fastest_run(runs: list[PipelineRun]) -> PipelineRun:
     )
 
 
-def measure(path: Path, *, radius_m: float, repeats: int) -> tuple[Rate, PipelineRun, PipelineRun, float]:
-    """(decode, decode+detect, decode+detect+track, calibration seconds), fastest of `repeats`."""
-    arena, calib_s = calibrate(path, radius_m=radius_m)
-    cap = _open(path)
+def measure(
+    path: Path, *, radius_m: float, repeats: int, threads: int = 1
+) -> tuple[Rate, PipelineRun, PipelineRun, float]:
+    """(decode, decode+detect, decode+detect+track, calibration seconds), fastest of `repeats`; the
+    decoder limited to `threads` threads."""
+    arena, calib_s = calibrate(path, radius_m=radius_m, threads=threads)
+    cap = _open(path, threads)
     fps = cap.get(cv2.CAP_PROP_FPS) or 15.0
     cap.release()
     dec, det, full = [], [], []
     for _ in range(repeats):
-        dec.append(decode_rate(path))
-        det.append(pipeline_rate(path, arena=arena, fps=fps, track=False))
-        full.append(pipeline_rate(path, arena=arena, fps=fps, track=True))
+        dec.append(decode_rate(path, threads=threads))
+        det.append(pipeline_rate(path, arena=arena, fps=fps, track=False, threads=threads))
+        full.append(pipeline_rate(path, arena=arena, fps=fps, track=True, threads=threads))
     return _fastest(dec), _fastest_run(det), _fastest_run(full), calib_s
 
 
@@ -245,7 +244,6 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--arena-radius-m", type=float, default=1.5, help="floor radius for --video files")
     args = ap.parse_args(argv)
     cv2.setNumThreads(args.threads)
-    _DECODER_THREADS[0] = args.threads
     cores = _pin_to_cores(args.threads)
     tracked = "detect+track" if _make_tracker() is not None else "detect (no tracker)"
     with tempfile.TemporaryDirectory() as tmp, threadpool_limits(limits=args.threads):
@@ -262,7 +260,8 @@ def main(argv: list[str] | None = None) -> None:
         )
         rows = []
         for path in paths:
-            dec, det, full, calib_s = measure(path, radius_m=radius_m, repeats=max(1, args.repeats))
+            repeats = max(1, args.repeats)
+            dec, det, full, calib_s = measure(path, radius_m=radius_m, repeats=repeats, threads=args.threads)
             rows.append((path.name, dec.frames, dec, det, full, calib_s))
         for clock in ("wall", "cpu"):
             print("\n".join(_table(rows, clock)))
