@@ -230,12 +230,11 @@ def _boxes_per_color(
     return counts
 
 
-def _side_explains(census: list[tuple[str, float, bool]], side_px: float, min_visible_area: float) -> bool:
-    """Whether boxes of `side_px` account for a frame's blobs: every square blob holds a square block
-    of boxes, no colour more than MAX_BOXES_PER_COLOR boxes, and some colour at least two (a scene has
-    2-5 of each: a side that makes one box of each colour's blob is the side of a block of boxes, as
-    after to-groups)."""
-    counts = _boxes_per_color(census, side_px, min_visible_area)
+def _explains(counts: dict[str, int] | None) -> bool:
+    """Whether boxes counted by `_boxes_per_color` account for a frame's blobs: every square blob holds
+    a square block of boxes, no colour more than MAX_BOXES_PER_COLOR boxes, and some colour at least
+    two (a scene has 2-5 of each: a side that makes one box of each colour's blob is the side of a
+    block of boxes, as after to-groups)."""
     return bool(counts) and 2 <= max(counts.values()) <= MAX_BOXES_PER_COLOR
 
 
@@ -245,12 +244,12 @@ def _side_beats_prior(
     """Whether a side found by the second look, not the prior, accounts for the first frame's blobs:
     it explains them and the prior does not, or the prior needs more than EXPECTED_MAX_BOXES_PER_COLOR
     boxes of some colour where the side needs no more than that of any."""
-    if not _side_explains(census, side_px, min_visible_area):
-        return False
-    if not _side_explains(census, prior_px, min_visible_area):
-        return True
     found = _boxes_per_color(census, side_px, min_visible_area)
+    if not _explains(found):
+        return False
     prior = _boxes_per_color(census, prior_px, min_visible_area)
+    if not _explains(prior):
+        return True
     return max(found.values()) <= EXPECTED_MAX_BOXES_PER_COLOR < max(prior.values())
 
 
