@@ -845,11 +845,19 @@ def _min_d2(pts: np.ndarray, centres: np.ndarray, reach: float) -> np.ndarray:
     out = np.full(len(centres), np.inf)
     if not len(centres) or not len(pts):
         return out
-    lo, hi = pts.min(axis=0) - reach, pts.max(axis=0) + reach
-    near = np.flatnonzero(np.all((centres >= lo) & (centres <= hi), axis=1))
+    # Per coordinate: reductions over a column of a (P,2) array cost several times less than over its axis 0.
+    x, y = pts[:, 0], pts[:, 1]
+    cx, cy = centres[:, 0], centres[:, 1]
+    near = np.flatnonzero(
+        (cx >= x.min() - reach) & (cx <= x.max() + reach) & (cy >= y.min() - reach) & (cy <= y.max() + reach)
+    )
     if len(near):
-        c = centres[near]
-        out[near] = np.min((pts[:, 0, None] - c[:, 0]) ** 2 + (pts[:, 1, None] - c[:, 1]) ** 2, axis=0)
+        d2 = np.subtract.outer(x, cx[near])
+        d2 *= d2
+        dy = np.subtract.outer(y, cy[near])
+        dy *= dy
+        d2 += dy
+        out[near] = d2.min(axis=0)
     return out
 
 
@@ -871,16 +879,30 @@ def _kmeans(
     regular subsample of about `_KMEANS_POINTS_PER_CLUSTER` points per cluster (pixels of a blob
     lie on a grid, so every few rows and columns keep its shape); the iterations on every point
     then start from the best subsample solution and take a few steps only.
+
+    `pts` are distinct pixels (unit grid). The warm split is tried first: when its sum of squares
+    is within `warm_tol` of a lower bound on any split's (`_min_split_sse`), the seeded runs could
+    not reject it and are skipped, which is the usual case for a group at rest.
     """
     k = min(k, pts.shape[0])
+    # Converged when no centre moves by more than a hundredth of a (work) pixel.
+    criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_MAX_ITER, iters, 0.01)
+    pts32 = pts.astype(np.float32)
+    warm_split = None
+    if warm is not None and len(warm) == k and np.bincount(_nearest(pts, warm), minlength=k).min() > 0:
+        _, labels, warm_centres = _lloyd(pts, pts32, warm, criteria)
+        warm_sse = _sse(pts, warm_centres)
+        warm_split = (warm_centres, np.bincount(labels, minlength=k))
+        if warm_sse <= (1.0 + warm_tol) * _min_split_sse(pts.shape[0], k):
+            # No split of these pixels can beat it by more than warm_tol: the seeded runs below
+            # would find a split that it is within warm_tol of, and keep it.
+            return warm_split
     x, y = pts[:, 0], pts[:, 1]
     stride = max(1, int(np.sqrt(pts.shape[0] / (k * _KMEANS_POINTS_PER_CLUSTER))))
     sub = pts[((x.astype(np.int64) % stride) == 0) & ((y.astype(np.int64) % stride) == 0)] if stride > 1 else pts
     if sub.shape[0] < 2 * k:
         sub = pts
-    sub32 = sub.astype(np.float32)
-    # Converged when no centre moves by more than a hundredth of a (work) pixel.
-    criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_MAX_ITER, iters, 0.01)
+    sub32 = pts32 if sub is pts else sub.astype(np.float32)
     best: tuple[float, np.ndarray] | None = None
     for seeds in (_farthest_seeds(sub, k), _axis_seeds(sub, k), _grid_seeds(sub, k)):
         if seeds is None:
@@ -890,7 +912,6 @@ def _kmeans(
             best = (sse, centres)
     if best is None:  # unreachable: farthest-point seeds always exist
         raise ValueError("k-means needs at least one seeding")
-    pts32 = sub32 if sub is pts else pts.astype(np.float32)
     if sub is pts:
         centres, counts = best[1], np.bincount(_nearest(pts, best[1]), minlength=k)
     else:
@@ -898,14 +919,22 @@ def _kmeans(
         # iterations on every point from there.
         _, labels, centres = _lloyd(pts, pts32, best[1], criteria)
         counts = np.bincount(labels, minlength=k)
-    if warm is None or len(warm) != k:
-        return centres, counts
-    if np.bincount(_nearest(pts, warm), minlength=k).min() == 0:
-        return centres, counts
-    _, labels, warm_centres = _lloyd(pts, pts32, warm, criteria)
-    if _sse(pts, warm_centres) <= (1.0 + warm_tol) * _sse(pts, centres):
-        return warm_centres, np.bincount(labels, minlength=k)
+    if warm_split is not None and warm_sse <= (1.0 + warm_tol) * _sse(pts, centres):
+        return warm_split
     return centres, counts
+
+
+def _min_split_sse(n_pixels: int, k: int) -> float:
+    """A lower bound on the within-cluster sum of squares of any split of n distinct pixels into k
+    clusters (pixel units).
+
+    A cluster of m pixels, each a unit square, covers area m; no region of area m has a smaller
+    second moment about a point than a disc, m^2 / (2 pi), and each unit square adds 1/6 to its
+    centre's squared distance: the cluster's sum is at least m^2 / (2 pi) - m / 6. Summed over
+    clusters that is smallest with equal sizes (convexity). For k whole squares the true sum is
+    k a^2 / 6 for squares of a pixels, 2 pi / 6 = 1.05 times the bound.
+    """
+    return (n_pixels * n_pixels / (2.0 * math.pi * k) - n_pixels / 6.0) * (1.0 - 1e-9)
 
 
 def _lloyd(pts: np.ndarray, pts32: np.ndarray, seeds: np.ndarray, criteria) -> tuple[float, np.ndarray, np.ndarray]:

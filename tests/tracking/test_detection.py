@@ -7,6 +7,9 @@ import math
 import cv2
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
 
 from pipeline.errors import ConfigError
 from pipeline.records import ArenaCalibration
@@ -606,6 +609,84 @@ def test_a_stale_warm_start_loses_to_the_cold_split():
     assert worst_error(cold) < 0.1 * side
     anything, _ = _kmeans(pts, 4, iters=20, warm=stale, warm_tol=10.0)
     assert worst_error(anything) > 0.25 * side
+
+
+def _raster(shapes: list[np.ndarray], size: int) -> np.ndarray:
+    """(P,2) float pixel coordinates of the filled fixed-point polygons."""
+    canvas = np.zeros((size, size), np.uint8)
+    for poly in shapes:
+        cv2.fillConvexPoly(canvas, poly, 1, cv2.LINE_8, SHIFT)
+    ys, xs = np.nonzero(canvas)
+    return np.column_stack((xs, ys)).astype(float)
+
+
+def _disc(x: float, y: float, r: float) -> np.ndarray:
+    t = np.linspace(0.0, 2.0 * math.pi, 64, endpoint=False)
+    return np.round(np.column_stack((x + r * np.cos(t), y + r * np.sin(t))) * ONE).astype(np.int32)
+
+
+@pytest.mark.parametrize("k", [1, 2, 3])
+@pytest.mark.parametrize("r", [1.5, 3.0, 7.0, 15.0])
+def test_the_split_bound_holds_for_rasterised_discs_the_most_compact_clusters(k, r):
+    """k separate rasterised discs split into their discs: no split of a pixel set has a smaller sum
+    of squares than its discs' (the bound's extremal case), and the bound stays close below it."""
+    from tracking.detection import _min_split_sse, _sse
+
+    gap = 2 * r + 4
+    pts = _raster([_disc(5 + r + i * gap, 5 + r, r) for i in range(k)], int(k * gap + 2 * r + 10))
+    centres = np.array([pts[np.abs(pts[:, 0] - (5 + r + i * gap)) <= r + 1].mean(axis=0) for i in range(k)])
+    sse = _sse(pts, centres)
+    bound = _min_split_sse(len(pts), k)
+    assert bound <= sse
+    if r >= 7.0:
+        assert sse < 1.1 * bound
+
+
+@given(
+    mask=hnp.arrays(np.uint8, (12, 12), elements=st.integers(0, 1)),
+    seeds=hnp.arrays(np.float64, (4, 2), elements=st.floats(0.0, 11.0)),
+    k=st.integers(1, 4),
+)
+@settings(max_examples=200, deadline=None)
+def test_no_split_of_any_pixel_set_beats_the_bound(mask, seeds, k):
+    """Any pixels, any k centres: the nearest-centre sum of squares is at least the bound."""
+    from tracking.detection import _min_split_sse, _sse
+
+    ys, xs = np.nonzero(mask)
+    pts = np.column_stack((xs, ys)).astype(float)
+    if len(pts) < k:
+        return
+    assert _sse(pts, seeds[:k]) >= _min_split_sse(len(pts), k)
+
+
+@pytest.mark.parametrize("layout", sorted(LAYOUTS))
+@pytest.mark.parametrize("shift", [(0.0, 0.0), (1.3, -0.7), (4.0, 3.0)])
+def test_a_warm_split_taken_without_the_seeded_runs_is_the_one_they_would_keep(monkeypatch, layout, shift):
+    """The seeded runs are skipped only when they could not reject the warm split: with the early
+    acceptance switched off (a bound of zero) every result is the same, and for whole squares
+    with warm centres near theirs the seeded runs are indeed skipped."""
+    import tracking.detection as detection
+
+    side = 14.0
+    truth = np.array(LAYOUTS[layout], dtype=float) * side + 2 * side
+    pts = _raster([square(x, y, side, 25.0) for x, y in truth], int(8 * side))
+    warm = truth + np.array(shift)
+    seeded = []
+    farthest = detection._farthest_seeds
+
+    def counting(*args):
+        seeded.append(1)
+        return farthest(*args)
+
+    monkeypatch.setattr(detection, "_farthest_seeds", counting)
+    early = detection._kmeans(pts, len(truth), iters=20, warm=warm, warm_tol=0.15)
+    skipped = not seeded
+    monkeypatch.setattr(detection, "_min_split_sse", lambda n, k: 0.0)
+    full = detection._kmeans(pts, len(truth), iters=20, warm=warm, warm_tol=0.15)
+    np.testing.assert_array_equal(early[0], full[0])
+    np.testing.assert_array_equal(early[1], full[1])
+    if shift != (4.0, 3.0):
+        assert skipped
 
 
 def test_a_blob_is_split_into_no_more_boxes_than_its_colour_has_left():
