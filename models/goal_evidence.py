@@ -26,7 +26,7 @@ same-colour neighbours at most eps_group apart.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from itertools import compress
 from operator import mul
@@ -147,23 +147,36 @@ def line_fraction(xs: Sequence[float], ys: Sequence[float], eps_r: float) -> flo
 GROUP_SEPARATION = 1.5
 
 
-class _DisjointSets:
-    """Union-find over 0..n-1 with path halving; `join(i, j)` puts i's set under j's root."""
+def _clusters(xs: Sequence[float], ys: Sequence[float], members: Sequence[int], e2: float) -> Iterator[list[int]]:
+    """One colour's boxes (indices, ascending) -> its clusters (single linkage, neighbours with squared
+    distance <= e2), lazily, in the order of their lowest box; each grown from that box, so a box is
+    measured against the cluster only until it joins."""
+    outside = list(members)
+    while outside:
+        cluster = outside[:1]
+        frontier = outside[:1]
+        outside = outside[1:]
+        while frontier and outside:
+            i = frontier.pop()
+            xi, yi = xs[i], ys[i]
+            still_out = []
+            for j in outside:
+                dx, dy = xi - xs[j], yi - ys[j]
+                if dx * dx + dy * dy <= e2:
+                    frontier.append(j)
+                    cluster.append(j)
+                else:
+                    still_out.append(j)
+            outside = still_out
+        yield cluster
 
-    __slots__ = ("parent",)
 
-    def __init__(self, n: int) -> None:
-        self.parent = list(range(n))
-
-    def root(self, i: int) -> int:
-        parent = self.parent
-        while parent[i] != i:
-            parent[i] = parent[parent[i]]
-            i = parent[i]
-        return i
-
-    def join(self, i: int, j: int) -> None:
-        self.parent[self.root(i)] = self.root(j)
+def _by_colour(cs: Sequence[int]) -> dict[int, list[int]]:
+    """Colour indices (N,) -> each present colour's box indices, ascending."""
+    members: dict[int, list[int]] = {}
+    for i, c in enumerate(cs):
+        members.setdefault(c, []).append(i)
+    return members
 
 
 def group_fraction(
@@ -174,7 +187,8 @@ def group_fraction(
     near: Sequence[tuple[float, float]] | None = None,
 ) -> float:
     """Fraction of boxes that are grouped: in their colour's largest same-colour cluster (neighbours
-    <= eps_r apart) and with no box of another colour within GROUP_SEPARATION x their nearest like box.
+    <= eps_r apart; of equally large ones, the one with the lowest box) and with no box of another
+    colour within GROUP_SEPARATION x their nearest like box.
 
     1.0 exactly when every colour forms one connected cluster set apart from the others (a colour
     with one box counts as one cluster). `near` (N,) optionally gives each box's squared distances
@@ -185,39 +199,19 @@ def group_fraction(
         return 0.0
     if near is None:
         near = _nearest_d2(xs, ys, cs)
-    sets = _DisjointSets(n)
-    root = sets.root
-
     e2 = eps_r * eps_r
-    by_colour: dict[int, list[int]] = {}
-    for i, c in enumerate(cs):
-        by_colour.setdefault(c, []).append(i)
-    for members in by_colour.values():
-        for a, i in enumerate(members):
-            if near[i][0] > e2:  # no like box close enough to join
-                continue
-            xi, yi = xs[i], ys[i]
-            for j in members[a + 1 :]:
-                dx, dy = xi - xs[j], yi - ys[j]
-                if dx * dx + dy * dy <= e2:
-                    sets.join(i, j)
-    sizes: dict[int, int] = {}
-    roots = [root(i) for i in range(n)]
-    for r in roots:
-        sizes[r] = sizes.get(r, 0) + 1
-    largest: dict[int, int] = {}
-    for r, size in sizes.items():
-        if size > sizes.get(largest.get(cs[r], -1), 0):
-            largest[cs[r]] = r
     s2 = GROUP_SEPARATION * GROUP_SEPARATION
     good = 0
-    for i in range(n):
-        if roots[i] != largest[cs[i]]:
-            continue
-        like_d2, unlike_d2 = near[i]
-        if like_d2 < math.inf and unlike_d2 < s2 * like_d2:
-            continue
-        good += 1
+    for members in _by_colour(cs).values():
+        largest: list[int] = []
+        for cluster in _clusters(xs, ys, members, e2):
+            if len(cluster) > len(largest):
+                largest = cluster
+        for i in largest:
+            like_d2, unlike_d2 = near[i]
+            if like_d2 < math.inf and unlike_d2 < s2 * like_d2:
+                continue
+            good += 1
     return good / n
 
 
@@ -244,23 +238,8 @@ def complete_goals(frac: Sequence[float]) -> list[float]:
 
 def _colours_connected(xs: Sequence[float], ys: Sequence[float], cs: Sequence[int], eps_r: float) -> bool:
     """True when every colour's boxes form one cluster of same-colour neighbours <= eps_r apart."""
-    n = len(xs)
-    sets = _DisjointSets(n)
-    root = sets.root
-
     e2 = eps_r * eps_r
-    for i in range(n):
-        for j in range(i + 1, n):
-            if cs[i] == cs[j]:
-                dx, dy = xs[i] - xs[j], ys[i] - ys[j]
-                if dx * dx + dy * dy <= e2:
-                    sets.join(i, j)
-    first: dict[int, int] = {}
-    for i in range(n):
-        r = root(i)
-        if first.setdefault(cs[i], r) != r:
-            return False
-    return True
+    return all(len(next(_clusters(xs, ys, m, e2))) == len(m) for m in _by_colour(cs).values())
 
 
 def complete_flags(
@@ -286,12 +265,13 @@ def complete_flags(
     line = 1.0 if on_line else 0.0
     # group_fraction == 1: no box has an unlike box within GROUP_SEPARATION x its nearest like box,
     # every box of a colour with more boxes has a like box within eps_group, and each colour is one cluster.
-    if near is None:
-        near = _nearest_d2(xs, ys, cs)
+    # Without `near`, each box's row is measured only when the test reaches it: the test usually
+    # fails within the first few boxes.
+    rows = near if near is not None else (_nearest_d2_of(i, xs, ys, cs) for i in range(n))
     s2 = GROUP_SEPARATION * GROUP_SEPARATION
     e2 = th.eps_group_r * th.eps_group_r
     groups = 1.0
-    for like_d2, unlike_d2 in near:
+    for like_d2, unlike_d2 in rows:
         if like_d2 < math.inf and (unlike_d2 < s2 * like_d2 or like_d2 > e2):
             groups = 0.0
             break
@@ -302,9 +282,23 @@ def complete_flags(
 
 def _nearest_d2(xs: Sequence[float], ys: Sequence[float], cs: Sequence[int]) -> list[tuple[float, float]]:
     """Per box (N,) the squared distances to its nearest like- and unlike-coloured box (inf if none)."""
+    return _nearest_d2_arg(xs, ys, cs)[0]
+
+
+def _nearest_d2_arg(
+    xs: Sequence[float], ys: Sequence[float], cs: Sequence[int]
+) -> tuple[list[tuple[float, float]], list[tuple[int, int]]]:
+    """`_nearest_d2` and, per box, the indices of those nearest boxes (-1 if none).
+
+    Each pair is measured once for both its boxes. A box's candidates are met in ascending index
+    order (the pairs (j, i) with j < i first, then (i, j)), so on a tie the lowest index wins.
+    """
     n = len(xs)
-    like = [math.inf] * n
-    unlike = [math.inf] * n
+    inf = math.inf
+    like = [inf] * n
+    unlike = [inf] * n
+    like_j = [-1] * n
+    unlike_j = [-1] * n
     for i in range(n):
         xi, yi, ci = xs[i], ys[i], cs[i]
         for j in range(i + 1, n):
@@ -312,30 +306,44 @@ def _nearest_d2(xs: Sequence[float], ys: Sequence[float], cs: Sequence[int]) -> 
             d2 = dx * dx + dy * dy
             if ci == cs[j]:
                 if d2 < like[i]:
-                    like[i] = d2
+                    like[i], like_j[i] = d2, j
                 if d2 < like[j]:
-                    like[j] = d2
+                    like[j], like_j[j] = d2, i
             else:
                 if d2 < unlike[i]:
-                    unlike[i] = d2
+                    unlike[i], unlike_j[i] = d2, j
                 if d2 < unlike[j]:
-                    unlike[j] = d2
-    return list(zip(like, unlike, strict=True))
+                    unlike[j], unlike_j[j] = d2, i
+    return list(zip(like, unlike, strict=True)), list(zip(like_j, unlike_j, strict=True))
 
 
-def _nearest(x: float, y: float, skip: int, xs, ys, cs, c: int) -> tuple[float, float]:
-    """Distances from (x, y) to the nearest box of colour c and of another colour (box `skip` left out)."""
-    like = unlike = _NO_BOX_DIST_R
-    for i, (bx, by, bc) in enumerate(zip(xs, ys, cs, strict=True)):
-        if i == skip:
+def _nearest_d2_of(i: int, xs: Sequence[float], ys: Sequence[float], cs: Sequence[int]) -> tuple[float, float]:
+    """Box i's entry of `_nearest_d2`, measured from its row alone."""
+    xi, yi, ci = xs[i], ys[i], cs[i]
+    like = unlike = math.inf
+    for j in range(len(xs)):
+        if j == i:
             continue
-        d = math.hypot(bx - x, by - y)
-        if bc == c:
+        dx, dy = xi - xs[j], yi - ys[j]
+        d2 = dx * dx + dy * dy
+        if cs[j] == ci:
+            if d2 < like:
+                like = d2
+        elif d2 < unlike:
+            unlike = d2
+    return like, unlike
+
+
+def _nearest_like(x: float, y: float, skip: int, xs, ys, cs, c: int) -> float:
+    """Distance from (x, y) to the nearest box of colour c (box `skip` left out), _NO_BOX_DIST_R if none."""
+    like = _NO_BOX_DIST_R
+    hypot = math.hypot
+    for i, (bx, by, bc) in enumerate(zip(xs, ys, cs, strict=True)):
+        if bc == c and i != skip:
+            d = hypot(bx - x, by - y)
             if d < like:
                 like = d
-        elif d < unlike:
-            unlike = d
-    return like, unlike
+    return like
 
 
 # --- the stateful block -----------------------------------------------------------------------------
@@ -346,7 +354,9 @@ class _Neighbours:
 
     Between steps usually one box moves (the one being pushed), so only the pairs with a moved box
     are re-measured: a box's row is rescanned when it moved or its nearest box did, else the moved
-    boxes' new distances are merged into its minimum. Same values as `_nearest_d2`.
+    boxes' new distances are merged into its minimum. When many boxes moved (tracked positions
+    jitter in every frame) every pair is measured once for both its boxes instead, which costs
+    less than rescanning each row. Same values as `_nearest_d2`.
     """
 
     def __init__(self) -> None:
@@ -391,10 +401,7 @@ class _Neighbours:
         self.xs, self.ys = list(xs), list(ys)
         if not same or 3 * len(moved) > n:
             self.cs = list(cs)
-            self.near = [(math.inf, math.inf)] * n
-            self._arg = [(-1, -1)] * n
-            for i in range(n):
-                self._row(i)
+            self.near, self._arg = _nearest_d2_arg(xs, ys, cs)
             return self.near
         is_moved = set(moved)
         for i in range(n):
@@ -568,7 +575,7 @@ class GoalEvidence:
         like, unlike = _capped(like_d2), _capped(unlike_d2)
         start_key = (k, sx, sy)
         if start_key != self._start_key or not self._nb.others_still(k):
-            self._start_key, self._like_start = start_key, _nearest(sx, sy, k, xs, ys, cs, c)[0]
+            self._start_key, self._like_start = start_key, _nearest_like(sx, sy, k, xs, ys, cs, c)
         like_start = self._like_start
         out[12] = like_start - like if like < _NO_BOX_DIST_R else 0.0
         out[13] = 1.0 if w_now <= th.eps_wall_r else 0.0

@@ -13,6 +13,7 @@ from models.goal_evidence import (
     GoalEvidence,
     Thresholds,
     _nearest_d2,
+    _nearest_d2_arg,
     _Neighbours,
     complete_flags,
     complete_goals,
@@ -237,3 +238,31 @@ def test_neighbours_follow_single_and_multiple_moves():
         assert nb.update(xs, ys, cs) == _nearest_d2(xs, ys, cs)
     fewer = (xs[:-1], ys[:-1], cs[:-1])  # a box lost: rebuilt from scratch
     assert nb.update(*fewer) == _nearest_d2(*fewer)
+
+
+def test_nearest_pairs_give_each_boxs_first_nearest_like_and_unlike_box():
+    rng = np.random.default_rng(3)
+    for n in (1, 2, 5, 12):
+        # Points on a coarse grid so that equal distances (ties) occur.
+        xy = rng.integers(-3, 4, (n, 2)) * 0.1
+        cs = rng.integers(0, 3, n).tolist()
+        xs, ys = xy[:, 0].tolist(), xy[:, 1].tolist()
+        near, arg = _nearest_d2_arg(xs, ys, cs)
+        for i in range(n):
+            rows = {True: [], False: []}
+            for j in range(n):
+                if j != i:
+                    rows[cs[j] == cs[i]].append(((xs[i] - xs[j]) ** 2 + (ys[i] - ys[j]) ** 2, j))
+            for same, k in ((True, 0), (False, 1)):
+                d2, j = min(rows[same], default=(math.inf, -1))  # min keeps the lowest index of a tie
+                assert (near[i][k], arg[i][k]) == (d2, j)
+
+
+def test_of_two_equally_large_clusters_the_one_with_the_lowest_box_counts():
+    # Colour 0 in two pairs; the first pair has a box of colour 1 right beside it.
+    xs = [0.0, 0.1, 0.6, 0.7, 0.05]
+    ys = [0.0, 0.0, 0.0, 0.0, 0.05]
+    cs = [0, 0, 0, 0, 1]
+    assert group_fraction(xs, ys, cs, 0.15) == pytest.approx(1 / 5)  # the lone colour-1 box only
+    order = [2, 3, 0, 1, 4]  # the same layout with the far pair first
+    assert group_fraction([xs[i] for i in order], [ys[i] for i in order], cs, 0.15) == pytest.approx(3 / 5)
