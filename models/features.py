@@ -427,11 +427,11 @@ def _largest_clusters(like_pairs: Sequence[tuple[int, int]], cs: Sequence[int]) 
 
 
 def _box_pass(
-    xs: Sequence[float], ys: Sequence[float], cs: Sequence[int], counts: Sequence[int]
+    xs: Sequence[float], ys: Sequence[float], groups: Sequence[Sequence[int]]
 ) -> tuple[list[float], list[float], list[float], tuple[float, float, float, float, float] | None]:
     """One pass over the boxes -> (simple features (5), TLS residuals (N), wall distances (N), fit), arena radii.
 
-    xs, ys (N,) arena radii, cs (N,) colour indices, counts (NCOL,) boxes per colour. fit is
+    xs, ys (N,) arena radii, groups (NCOL,) each colour's box indices, ascending. fit is
     (mean x, mean y, Sxx, Syy, Sxy) of all boxes' line for N >= 3, else None.
     """
     n = len(xs)
@@ -447,19 +447,22 @@ def _box_pass(
         resid = [abs(dx * nx + dy * ny) for dx, dy in zip(dxs, dys, strict=True)]
         fit = (mx, my, sxx, syy, sxy)
     wall = [1.0 - h if h < 1.0 else 0.0 for h in map(hypot, xs, ys)]  # max(1 - |p|, 0)
-    # f3: colour centroids, then each box's distance to its own colour's centroid.
-    sx = [0.0] * NCOL
-    sy = [0.0] * NCOL
-    for x, y, c in zip(xs, ys, cs, strict=True):
-        sx[c] += x
-        sy[c] += y
-    cx = [s / k if k else 0.0 for s, k in zip(sx, counts, strict=True)]
-    cy = [s / k if k else 0.0 for s, k in zip(sy, counts, strict=True)]
-    f3 = [0.0] * NCOL
-    for x, y, c in zip(xs, ys, cs, strict=True):
-        f3[c] += hypot(x - cx[c], y - cy[c])
     simple = [sum(resid) / n, sum(wall) / n]
-    simple += [s / k if k > 1 else 0.0 for s, k in zip(f3, counts, strict=True)]
+    # f3: each colour's centroid, then the mean distance of its boxes to it (0 for 0 or 1 boxes).
+    for members in groups:
+        k = len(members)
+        if k <= 1:
+            simple.append(0.0)
+            continue
+        sx = sy = 0.0
+        for i in members:
+            sx += xs[i]
+            sy += ys[i]
+        cx, cy = sx / k, sy / k
+        spread = 0.0
+        for i in members:
+            spread += hypot(xs[i] - cx, ys[i] - cy)
+        simple.append(spread / k)
     return simple, resid, wall, fit
 
 
@@ -471,8 +474,7 @@ def simple_features(xy_r: np.ndarray, color_idx: np.ndarray) -> np.ndarray:
     """
     xy_r = np.asarray(xy_r, dtype=float).reshape(-1, 2)
     cs = np.asarray(color_idx, dtype=np.intp).reshape(-1).tolist()
-    counts = [len(g) for g in _color_groups(cs)]
-    return np.array(_box_pass(xy_r[:, 0].tolist(), xy_r[:, 1].tolist(), cs, counts)[0])
+    return np.array(_box_pass(xy_r[:, 0].tolist(), xy_r[:, 1].tolist(), _color_groups(cs))[0])
 
 
 @dataclass(frozen=True, slots=True)
@@ -722,7 +724,7 @@ def progress_features(
     v = np.asarray(v_r_per_s, dtype=float).reshape(2).tolist()
     s = np.asarray(start_r, dtype=float).reshape(2).tolist()
     groups = _color_groups(cs)
-    _, resid, wall, fit = _box_pass(xs, ys, cs, [len(g) for g in groups])
+    _, resid, wall, fit = _box_pass(xs, ys, groups)
     like, n_mixed = _close_pairs(xs, ys, cs, params.eps_group_r)
     out = _progress(xs, ys, cs, resid, wall, fit, like, n_mixed, moving, (v[0], v[1]), (s[0], s[1]), ends, params)
     return np.array(out)
@@ -763,7 +765,7 @@ class FeatureExtractor:
         self._history.clear()
         self._evidence.reset()
         self._colors_key: tuple[str, ...] | None = None
-        self._by_color: tuple[list[int], list[list[int]], list[int]] = ([], [], [])
+        self._by_color: tuple[list[int], list[list[int]]] = ([], [])
         self._ends_key: tuple | None = None
         self._ends: _Ends | None = None
         self._pass_key: tuple | None = None
@@ -785,15 +787,14 @@ class FeatureExtractor:
         old = hist[0][1]
         return [a - b for a, b in zip(simple, old, strict=True)]
 
-    def _colors(self, colors: tuple[str, ...]) -> tuple[list[int], list[list[int]], list[int]]:
-        """Colour indices (N,), per-colour box indices and counts (NCOL,), recomputed when the colours change."""
+    def _colors(self, colors: tuple[str, ...]) -> tuple[list[int], list[list[int]]]:
+        """Colour indices (N,) and per-colour box indices (NCOL,), recomputed when the colours change."""
         if colors != self._colors_key:
             try:
                 cs = [COLOR_INDEX[c] for c in colors]
             except KeyError as exc:
                 raise ValueError(f"unknown box colour {exc.args[0]!r} (expected one of {COLORS})") from None
-            groups = _color_groups(cs)
-            self._by_color = (cs, groups, [len(g) for g in groups])
+            self._by_color = (cs, _color_groups(cs))
             self._colors_key = colors
         return self._by_color
 
@@ -813,7 +814,7 @@ class FeatureExtractor:
         if not (isinstance(xy, np.ndarray) and xy.ndim == 2 and xy.shape[1] == 2 and xy.dtype == np.float64):
             xy = np.asarray(xy, dtype=float).reshape(-1, 2)
         xs, ys = (xy * scale).T.tolist()
-        cs, groups, counts = self._colors(snapshot.colors)
+        cs, groups = self._colors(snapshot.colors)
         ids: Sequence[int] = snapshot.track_ids
         moving = -1
         v = start = (0.0, 0.0)
@@ -824,14 +825,13 @@ class FeatureExtractor:
                 xs.append(x)
                 ys.append(y)
                 groups = [g + [moving] if k == c else g for k, g in enumerate(groups)]
-                counts = [len(g) for g in groups]
                 cs = [*cs, c]
                 ids = (*ids, track_id)
         values: list[float] = []
         # Between pushes nothing moves: the box pass of the last step still holds.
         pass_key = (xs, ys, cs)
         if pass_key != self._pass_key:
-            self._pass_key, self._pass = pass_key, _box_pass(xs, ys, cs, counts)
+            self._pass_key, self._pass = pass_key, _box_pass(xs, ys, groups)
         simple, resid, wall, fit = self._pass
         if self._use_s:
             values += simple
