@@ -31,7 +31,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable, Sequence
-from operator import mul
+from operator import add, mul
 from pathlib import Path
 
 import numpy as np
@@ -47,6 +47,7 @@ VERSION = 1
 # clipping keeps every state score finite for any finite input.
 Z_CLIP = 1e6
 _TINY_SUM = 1e-280  # below this a probability-space sum has lost its precision
+_add_reduce = np.add.reduce
 # Columns whose spread is below this fraction of their magnitude are numerically constant.
 CONST_REL_STD = 1e-12
 # Chunk length of the scaled scan, in units of sqrt(chain length).
@@ -750,10 +751,14 @@ class OnlineDecoder:
         self._a_cols: list[list[float]] = self._a.T.tolist()  # (M,) columns A[:, j]
         self._labels: list = list(self.classes)
         self._pi_list: list[float] = self._pi.tolist()
+        self._b_list: list[float] = self._b.tolist()
         self.reset()
 
     def reset(self) -> None:
-        self._log_alpha: list[float] | None = None  # log p(y_t | x_1..t), normalised, (M,)
+        # log p(y_t | x_1..t) = _log_alpha_un - _log_norm, (M,); normalised only where needed (the
+        # filter's underflow branch), as the normalised values are not needed at every step
+        self._log_alpha_un: list[float] | None = None
+        self._log_norm = 0.0
         self._delta: list[float] | None = None  # max-product forward scores, shifted to max 0, (M,)
         self.proba: np.ndarray | None = None
         self._prev_p: list[float] = []  # proba as floats
@@ -764,19 +769,20 @@ class OnlineDecoder:
         x = np.asarray(x, dtype=float)
         if x.shape != (self._n_features,):
             raise ValueError(f"step: expected ({self._n_features},) features, got shape {x.shape}")
-        # one cheap reduction on the fast path; only a non-finite sum needs the element-wise check
-        if not math.isfinite(x.sum()) and not np.isfinite(x).all():
+        # one cheap reduction on the fast path (the ufunc's own, without `sum`'s argument handling);
+        # only a non-finite sum needs the element-wise check
+        if not math.isfinite(_add_reduce(x)) and not np.isfinite(x).all():
             raise ValueError("step: observation contains NaN or infinite values")
         # Clipping x to mean +- Z_CLIP scale before standardising clips z to +-Z_CLIP and keeps
         # (x - mean) / scale from overflowing.
         xc = np.minimum(x, self._x_hi)
         np.maximum(xc, self._x_lo, out=xc)
-        u = (self._w @ xc + self._b).tolist()
-        # M is a handful of labels: the recursions run on plain floats (numpy's per-call overhead
+        # M is a handful of labels: from the products on, plain floats (numpy's per-call overhead
         # would dominate the M x M work).
+        u = list(map(add, (self._w @ xc).tolist(), self._b_list))
         exp = math.exp
-        if self._log_alpha is None:
-            la = [p0 + uj for p0, uj in zip(self._pi_list, u, strict=True)]
+        if self._log_alpha_un is None:
+            la = list(map(add, self._pi_list, u))
             if self._viterbi:
                 top = max(la)
                 self._delta = [v - top for v in la]
@@ -792,7 +798,8 @@ class OnlineDecoder:
                 if q > _TINY_SUM:
                     la.append(math.log(q) + shift + uj)
                     continue
-                s = [l0 + aij for l0, aij in zip(self._log_alpha, col, strict=True)]
+                norm = self._log_norm
+                s = [(l0 - norm) + aij for l0, aij in zip(self._log_alpha_un, col, strict=True)]
                 mx = max(s)
                 la.append(math.log(sum([exp(v - mx) for v in s])) + mx + uj)
             if self._viterbi:
@@ -807,10 +814,9 @@ class OnlineDecoder:
         mx = max(la)
         e = [exp(v - mx) for v in la]
         tot = sum(e)
-        norm = mx + math.log(tot)
-        self._log_alpha = [v - norm for v in la]
-        self._prev_p = [v / tot for v in e]
-        p = np.array(self._prev_p)
+        self._log_alpha_un, self._log_norm = la, mx + math.log(tot)
+        self._prev_p = prev_p = [v / tot for v in e]
+        p = np.array(prev_p)
         self.proba = p
         scores = self._delta if self._viterbi else e
         self.label = self._labels[scores.index(max(scores))]
