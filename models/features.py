@@ -845,7 +845,7 @@ class FeatureExtractor:
             if self._use_p:
                 values += _progress(xs, ys, cs, resid, wall, fit, like, n_mixed, moving, v, start, ends, p)
         if self._use_e:
-            values += self._evidence.step(snapshot, xs, ys, cs)
+            values += self._evidence.step(snapshot, xs, ys, cs, fit)  # fit: the boxes' scatter, or None
         return Observation(t_ns=snapshot.t_ns, values=np.array(values))
 
 

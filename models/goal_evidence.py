@@ -107,11 +107,15 @@ def line_fit(xs: Sequence[float], ys: Sequence[float]) -> tuple[float, float, fl
     return mx, my, -math.sin(theta), math.cos(theta)
 
 
-def _may_be_on_line(xs: Sequence[float], ys: Sequence[float], eps_r: float) -> bool:
+Scatter = tuple[float, float, float, float, float]  # (centroid x, y, Sxx, Syy, Sxy), as `_scatter` returns it
+
+
+def _may_be_on_line(xs: Sequence[float], ys: Sequence[float], eps_r: float, scatter: Scatter | None = None) -> bool:
     """False when no line has every point (N >= 1) within eps_r: the total-least-squares line has the
     least mean squared distance of all lines, so a line holding every point within eps_r needs that
-    mean (the scatter's smaller eigenvalue / N) to be at most eps_r^2."""
-    _, _, sxx, syy, sxy = _scatter(xs, ys)
+    mean (the scatter's smaller eigenvalue / N) to be at most eps_r^2. `scatter`: the points'
+    `_scatter`, when the caller has it."""
+    _, _, sxx, syy, sxy = scatter if scatter is not None else _scatter(xs, ys)
     lam_min = 0.5 * (sxx + syy - math.hypot(sxx - syy, 2.0 * sxy))
     return lam_min <= len(xs) * eps_r * eps_r * (1.0 + 1e-9)
 
@@ -248,12 +252,14 @@ def complete_flags(
     cs: Sequence[int],
     th: Thresholds,
     near: Sequence[tuple[float, float]] | None = None,
+    scatter: Scatter | None = None,
 ) -> list[float]:
     """`complete_goals(completion(...))` without the fractions, (3,) of 0.0 / 1.0.
 
     Each test stops at its first failing box, so a configuration far from every goal (the usual
     case while a goal is under way) costs about one pass over the boxes. `near` (N,) optionally
-    gives each box's squared distances to its nearest like- and unlike-coloured box (inf if none).
+    gives each box's squared distances to its nearest like- and unlike-coloured box (inf if none),
+    `scatter` the boxes' `_scatter`.
     """
     n = len(xs)
     if n == 0:
@@ -261,7 +267,7 @@ def complete_flags(
     eps_w = th.eps_wall_r
     wall = 1.0 if all(wall_dist(x, y) <= eps_w for x, y in zip(xs, ys, strict=True)) else 0.0
     eps_l = th.eps_line_r
-    on_line = n >= 3 and _may_be_on_line(xs, ys, eps_l) and line_fraction(xs, ys, eps_l) >= 1.0 - 1e-9
+    on_line = n >= 3 and _may_be_on_line(xs, ys, eps_l, scatter) and line_fraction(xs, ys, eps_l) >= 1.0 - 1e-9
     line = 1.0 if on_line else 0.0
     # group_fraction == 1: no box has an unlike box within GROUP_SEPARATION x its nearest like box,
     # every box of a colour with more boxes has a like box within eps_group, and each colour is one cluster.
@@ -505,6 +511,8 @@ class GoalEvidence:
         self._line_key: tuple | None = None
         self._line: tuple[float, float, float, float] | None = None
         self._near: list[tuple[float, float]] = []
+        self._scatter_now: Scatter | None = None
+        self._flags_now: list[float] | None = None
 
     @property
     def complete_now(self) -> list[float]:
@@ -517,12 +525,16 @@ class GoalEvidence:
         xs: Sequence[float],
         ys: Sequence[float],
         cs: Sequence[int],
+        scatter: Scatter | None = None,
     ) -> list[float]:
         """Evidence (len(EVIDENCE_NAMES),) from one snapshot; xs, ys (N,) the boxes in arena radii,
-        cs (N,) colour indices, in the snapshot's track order."""
+        cs (N,) colour indices, in the snapshot's track order; `scatter` optionally the boxes'
+        (centroid x, y, Sxx, Syy, Sxy) about their centroid, when the caller has computed it."""
         if self._last_t is not None and snapshot.t_ns <= self._last_t:
             self.reset()
         self._last_t = snapshot.t_ns
+        self._scatter_now = scatter
+        self._flags_now = None
         scale = 1.0 / snapshot.arena_radius_m
         ids = snapshot.track_ids
         if ids != self._ids:
@@ -603,7 +615,7 @@ class GoalEvidence:
         pushed since (a goal is finished when its last box arrives; the next push starts another)."""
         th = self.th
         if self._nb.moved and _moved_since(xs, ys, self._now_xy, _RETEST_MOVE_R):
-            now = complete_flags(xs, ys, cs, th, self._near)
+            now = self._complete_flags_now(xs, ys, cs)
             if any(now) and now != self._now:  # an onset: some goal became complete
                 self._done = now
                 self._done_t = t_ns
@@ -670,7 +682,7 @@ class GoalEvidence:
         if not self._records or not self._records[-1].open:
             return
         rec = self._records[-1]
-        now = complete_flags(xs, ys, cs, self.th, self._near)
+        now = self._complete_flags_now(xs, ys, cs)
         broken = [1.0 if w and not c else 0.0 for w, c in zip(rec.was_complete, now, strict=True)]
         if any(broken):
             rec.left = broken
@@ -678,6 +690,12 @@ class GoalEvidence:
             self._episode_from = len(self._records) - 1
             self._left_goal = broken
             self._left_index = len(self._records) - 1
+
+    def _complete_flags_now(self, xs, ys, cs) -> list[float]:
+        """`complete_flags` of this step's positions, tested at most once per step."""
+        if self._flags_now is None:
+            self._flags_now = complete_flags(xs, ys, cs, self.th, self._near, self._scatter_now)
+        return self._flags_now
 
     def _episode_boxes(self, index: dict[int, int]) -> list[int]:
         """Box indices pushed in the current episode, in first-push order."""
