@@ -6,11 +6,17 @@ baselines are timed in the same run, interleaved with the measured calls, so the
 comparable across machines and loads: one bare numpy matrix-vector product of the decoder's
 size, and the features' "S" set (the study's five simple features) on the same snapshots.
 
+The simulated positions are exact, so a box at rest never moves and the per-step caches hit
+more often than at run time, where tracked positions jitter in every frame. The same scene is
+therefore also timed (in the same interleaved run) on snapshots made with Gaussian position
+noise of `--noise-std-r` arena radii per frame (default 0.005, inside the 0.003-0.01 the
+training recipe adds to its noisy copies), printed as the "with position noise" lines.
+
 Each call is timed on its own, every repeat; a call's cost is its fastest repeat (what it costs
 when nothing else holds the core), and the reported figure is the mean of those over the
 observations. The time of the fastest whole pass is printed beside it.
 
-    python -m tools.bench_online [--feature-set S+E] [--delta-w-s 2] [--repeats 15]
+    python -m tools.bench_online [--feature-set S+E] [--delta-w-s 2] [--repeats 15] [--noise-std-r 0.005]
 
 Without --feature-set / --delta-w-s the shipped defaults (`FeatureParams()`) are timed.
     python -m tools.bench_online --all-sets
@@ -27,10 +33,14 @@ import numpy as np
 
 TARGET_US = 50.0
 BASELINE_SET = "S"
+# Position noise of the run-time-like pass, arena radii: inside the training recipe's range
+# (models.training.NOISE_STD_RANGE_R, 0.003-0.01).
+NOISE_STD_R = 0.005
 
 
-def scene_snapshots(*, seed: int, goals: int, params) -> list:
-    """SceneSnapshots at the observation rate for one simulated scene (ground-truth tracks)."""
+def scene_snapshots(*, seed: int, goals: int, params, noise_std_r: float = 0.0) -> list:
+    """SceneSnapshots at the observation rate for one simulated scene (ground-truth tracks, with
+    Gaussian position noise of `noise_std_r` arena radii per frame when it is > 0)."""
     from models.dataset import truth_tracks
     from pipeline.config import PipelineConfig
     from pipeline.observation import ObservationClock, established_pushes, make_snapshot
@@ -42,7 +52,7 @@ def scene_snapshots(*, seed: int, goals: int, params) -> list:
     clock = ObservationClock(params.rate_hz)
     snapshots = []
     current: list = []
-    for tracks in truth_tracks(truth):
+    for tracks in truth_tracks(truth, noise_std_r=noise_std_r, seed=seed):
         t_ns = tracks[0].t_ns
         for t_obs in clock.due_before(t_ns):
             snapshots.append(
@@ -85,7 +95,9 @@ def per_call_us(
     ]
 
 
-def bench(*, feature_set: str, delta_w_s: float, seed: int, goals: int, repeats: int) -> dict:
+def bench(
+    *, feature_set: str, delta_w_s: float, seed: int, goals: int, repeats: int, noise_std_r: float = NOISE_STD_R
+) -> dict:
     from models.crf import LinearChainCRF
     from models.dataset import labels_at
     from models.features import FeatureExtractor, FeatureParams
@@ -94,21 +106,26 @@ def bench(*, feature_set: str, delta_w_s: float, seed: int, goals: int, repeats:
 
     params = dataclasses.replace(FeatureParams(), feature_set=feature_set, delta_w_s=delta_w_s)
     snapshots = scene_snapshots(seed=seed, goals=goals, params=params)
+    noisy = scene_snapshots(seed=seed, goals=goals, params=params, noise_std_r=noise_std_r)
     extractor = FeatureExtractor(params)
     baseline = FeatureExtractor(dataclasses.replace(params, feature_set=BASELINE_SET))
     X = np.array([extractor.step(s).values for s in snapshots])
+    extractor.reset()
+    X_noisy = [extractor.step(s).values for s in noisy]
     truth = simulate_scene(seed=seed, goals=goals)
     y = labels_at(truth, np.array([s.t_ns / NS_PER_S for s in snapshots]))
     model = LinearChainCRF(l2=1.0, max_iter=30).fit([X], [y])
     decoder = model.online("filter")
     w = np.ascontiguousarray(model.W_)
     z = X[len(X) // 2].copy()
-    (feat, feat_pass), (dec, dec_pass), (base, _), (dot, _) = per_call_us(
+    (feat, feat_pass), (dec, dec_pass), (base, _), (dot, _), (feat_n, feat_n_pass), (dec_n, dec_n_pass) = per_call_us(
         [
             (extractor.reset, extractor.step, snapshots),
             (decoder.reset, decoder.step, list(X)),
             (baseline.reset, baseline.step, snapshots),
             (lambda: None, lambda _: w @ z, range(len(X))),
+            (extractor.reset, extractor.step, noisy),
+            (decoder.reset, decoder.step, X_noisy),
         ],
         repeats,
     )
@@ -121,12 +138,20 @@ def bench(*, feature_set: str, delta_w_s: float, seed: int, goals: int, repeats:
         "total_pass_us": feat_pass + dec_pass,
         "baseline_s_us": base,
         "dot_us": dot,
+        "noise_std_r": noise_std_r,
+        "noisy_observations": len(noisy),
+        "noisy_features_us": feat_n,
+        "noisy_decoder_us": dec_n,
+        "noisy_total_us": feat_n + dec_n,
+        "noisy_total_pass_us": feat_n_pass + dec_n_pass,
     }
 
 
 def report(r: dict, *, feature_set: str, delta_w_s: float) -> str:
     total = r["total_us"]
     verdict = "meets" if total <= TARGET_US else "misses"
+    noisy = r["noisy_total_us"]
+    noisy_verdict = "meets" if noisy <= TARGET_US else "misses"
     return "\n".join(
         [
             f"{r['observations']} observations, {r['features']} features ({feature_set}, w={delta_w_s:g} s)",
@@ -137,6 +162,12 @@ def report(r: dict, *, feature_set: str, delta_w_s: float) -> str:
             f"baseline '{BASELINE_SET}' features {r['baseline_s_us']:6.1f} us/obs -> total is"
             f" {total / r['baseline_s_us']:.1f}x the simple features",
             f"baseline W @ z  {r['dot_us']:8.2f} us/call -> total is {total / r['dot_us']:.0f}x the bare product",
+            f"with position noise {r['noise_std_r']:g} r ({r['noisy_observations']} observations, as at run time):",
+            f"features.step   {r['noisy_features_us']:8.1f} us/obs",
+            f"decoder.step    {r['noisy_decoder_us']:8.1f} us/obs",
+            f"total           {noisy:8.1f} us/obs  ({noisy_verdict} the target of {TARGET_US:g};"
+            f" fastest whole pass {r['noisy_total_pass_us']:.1f}; {noisy / r['baseline_s_us']:.1f}x the simple"
+            " features)",
         ]
     )
 
@@ -152,13 +183,25 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=3)
     parser.add_argument("--goals", type=int, default=3)
     parser.add_argument("--repeats", type=int, default=15)
+    parser.add_argument(
+        "--noise-std-r", type=float, default=NOISE_STD_R, help="position noise of the run-time-like pass, arena radii"
+    )
     args = parser.parse_args(argv)
-    common = {"delta_w_s": args.delta_w_s, "seed": args.seed, "goals": args.goals, "repeats": args.repeats}
+    common = {
+        "delta_w_s": args.delta_w_s,
+        "seed": args.seed,
+        "goals": args.goals,
+        "repeats": args.repeats,
+        "noise_std_r": args.noise_std_r,
+    }
     if not args.all_sets:
         r = bench(feature_set=args.feature_set, **common)
         print(report(r, feature_set=args.feature_set, delta_w_s=args.delta_w_s))
         return 0
-    print(f"{'set':10s} {'features':>9s} {'decoder':>8s} {'total':>7s}  us/obs   x'{BASELINE_SET}'  x(W@z)")
+    print(
+        f"{'set':10s} {'features':>9s} {'decoder':>8s} {'total':>7s}  us/obs   x'{BASELINE_SET}'  x(W@z)"
+        f"  total with noise {args.noise_std_r:g} r"
+    )
     for name in FEATURE_SETS:
         if name == "D" and args.delta_w_s == 0.0:
             continue
@@ -166,6 +209,7 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"{name:10s} {r['features_us']:9.1f} {r['decoder_us']:8.1f} {r['total_us']:7.1f}"
             f"         {r['total_us'] / r['baseline_s_us']:6.1f}  {r['total_us'] / r['dot_us']:6.0f}"
+            f"  {r['noisy_total_us']:7.1f}"
         )
     return 0
 
