@@ -2,8 +2,10 @@
 
     python -m tools.bench_perception [--frames 300] [--threads 1] [--repeats 3] [--video FILE ...]
 
-Without `--video`, renders a 1280x720 and a 640x480 mp4 of one synthetic scene into a
-temporary directory (skipped with a message when the renderer is missing). OpenCV, BLAS and the
+Without `--video`, renders a 1280x720 and a 640x480 mp4 of one synthetic scene's start into a
+temporary directory (skipped with a message when the renderer is missing), and a 1280x720 clip
+of the same scene ending where its first to-groups goal is finished: the start has no touching
+boxes, the clip has merged blobs to split, which cost the detector more. OpenCV, BLAS and the
 video decoder (FFmpeg, whose threads `cv2.setNumThreads` does not limit) are limited to `--threads`
 threads, and the process to as many CPUs where the OS allows it (1 = one core: the decoder's
 threads then neither add their own overhead to the decode rate nor run beside the pipeline on
@@ -35,6 +37,7 @@ from tracking.detection import BoxDetector, DetectionParams
 SIZES: tuple[tuple[int, int], ...] = ((1280, 720), (640, 480))
 CALIBRATION_FRAMES = 10
 TARGET_RATIO = 0.5
+GROUPS_PREFIX = "bench_groups_"  # the clip that ends a to-groups goal: merged blobs to split
 
 
 @dataclass(frozen=True, slots=True)
@@ -195,7 +198,7 @@ def measure(
 def _render_videos(out_dir: Path, *, n_frames: int) -> tuple[list[Path], float, str] | None:
     try:
         from recordings.render import write_video
-        from tools.bench_render import bench_scene
+        from tools.bench_render import bench_scene, grouped_clip
     except ImportError as exc:
         print(f"renderer not available ({exc}); pass --video FILE to measure real videos")
         return None
@@ -204,6 +207,12 @@ def _render_videos(out_dir: Path, *, n_frames: int) -> tuple[list[Path], float, 
     for w, h in SIZES:
         path = out_dir / f"bench_{w}x{h}.mp4"
         write_video(truth, path, size=(w, h), fps=float(truth.rate_hz), progress=False)
+        paths.append(path)
+    groups = grouped_clip(n_frames=n_frames)
+    if groups is not None:
+        w, h = SIZES[0]
+        path = out_dir / f"{GROUPS_PREFIX}{w}x{h}.mp4"
+        write_video(groups, path, size=(w, h), fps=float(groups.rate_hz), progress=False)
         paths.append(path)
     return paths, truth.arena_radius_m, source
 
@@ -276,11 +285,11 @@ def main(argv: list[str] | None = None) -> None:
                 f"{name:>22} {1e3 * dec.cpu_s / max(n, 1):>9.3f} {det.detect_ms:>9.3f} {full.track_ms:>8.3f} "
                 f"{full.dets_per_frame:>10.1f} {side:>11} {calib_s:>7.2f}"
             )
-        first = rows[0]
-        ratio = first[4].rate.cpu_fps / first[2].cpu_fps
-        verdict = "meets" if ratio >= TARGET_RATIO else "misses"
-        print(f"{first[0]}: decode+detect+track / decode = {ratio:.2f} (CPU clock), {verdict} the "
-              f"{TARGET_RATIO:.1f}x target")
+        for row in [rows[0], *(r for r in rows[1:] if r[0].startswith(GROUPS_PREFIX))]:
+            ratio = row[4].rate.cpu_fps / row[2].cpu_fps
+            verdict = "meets" if ratio >= TARGET_RATIO else "misses"
+            print(f"{row[0]}: decode+detect+track / decode = {ratio:.2f} (CPU clock), {verdict} the "
+                  f"{TARGET_RATIO:.1f}x target")
 
 
 if __name__ == "__main__":

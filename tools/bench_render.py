@@ -66,24 +66,44 @@ def bench_scene(*, n_frames: int) -> tuple[SceneTruth, str]:
         return hand_built_scene(n_frames=n_frames), f"hand-built (simulator failed: {exc})"
     if truth.n_frames < n_frames:
         return hand_built_scene(n_frames=n_frames), "hand-built (simulated scene too short)"
-    return _trim(truth, n_frames), "simulator"
+    return _window(truth, 0, n_frames), "simulator"
 
 
-def _trim(truth: SceneTruth, n: int) -> SceneTruth:
+def grouped_clip(*, n_frames: int) -> SceneTruth | None:
+    """The `n_frames` frames of the simulated scene that end where its first to-groups goal is
+    finished: touching same-colour boxes, whose merged blobs the detector splits (the scene's
+    start, which `bench_scene` takes, has none). None without the simulator or such a goal."""
+    try:
+        from recordings.simulator import simulate_scene
+
+        truth = simulate_scene(seed=0, rate_hz=15.0)
+    except Exception:  # a benchmark should still run the other measurements
+        return None
+    for seg in truth.goal_segments:
+        if seg.label == "to-groups":
+            end = min(int(np.searchsorted(truth.t_s, seg.t_end_s)), truth.n_frames)
+            if end >= n_frames:
+                return _window(truth, end - n_frames, n_frames)
+    return None
+
+
+def _window(truth: SceneTruth, start: int, n: int) -> SceneTruth:
+    """Frames [start, start + n) of a scene, its times starting again at 0."""
+    sl = slice(start, start + n)
     return SceneTruth(
         seed=truth.seed,
         rate_hz=truth.rate_hz,
         arena_radius_m=truth.arena_radius_m,
         wall_thickness_m=truth.wall_thickness_m,
         boxes=truth.boxes,
-        t_s=truth.t_s[:n],
-        box_xy_m=truth.box_xy_m[:n],
-        box_angle_rad=truth.box_angle_rad[:n],
-        person_xy_m=truth.person_xy_m[:n],
-        person_heading_rad=truth.person_heading_rad[:n],
-        person_target_box=truth.person_target_box[:n],
-        pushing=truth.pushing[:n],
-        goal_index=truth.goal_index[:n],
+        t_s=truth.t_s[sl] - truth.t_s[start],
+        box_xy_m=truth.box_xy_m[sl],
+        box_angle_rad=truth.box_angle_rad[sl],
+        person_xy_m=truth.person_xy_m[sl],
+        person_heading_rad=truth.person_heading_rad[sl],
+        person_target_box=truth.person_target_box[sl],
+        pushing=truth.pushing[sl],
+        goal_index=truth.goal_index[sl],
         goal_segments=truth.goal_segments,
         pushes=truth.pushes,
     )
