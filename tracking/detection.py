@@ -515,9 +515,13 @@ class BoxDetector:
                 continue
             pts = b.pixels()
             warm = _centres_inside(pts, warm_from.get(b.color, ()))
-            centres, pixel_counts = _kmeans(pts, n, iters=p.kmeans_iters, warm=warm, warm_tol=p.warm_split_sse_tol)
+            centres, pixel_counts, sse = _kmeans_sse(
+                pts, n, iters=p.kmeans_iters, warm=warm, warm_tol=p.warm_split_sse_tol
+            )
             if p.whole_split_sse_tol >= 0:
-                centres, pixel_counts = self._split_under_cover(b.color, pts, centres, pixel_counts, a1_work, frame)
+                centres, pixel_counts = self._split_under_cover(
+                    b.color, pts, centres, pixel_counts, a1_work, frame, sse
+                )
             for cxy, cnt in zip(centres, pixel_counts, strict=True):
                 boxes.append((b.color, float(cxy[0]), float(cxy[1]), float(cnt), None))
                 split_centres.setdefault(b.color, []).append((float(cxy[0]), float(cxy[1])))
@@ -544,9 +548,11 @@ class BoxDetector:
         ]
 
     def _split_under_cover(
-        self, color: str, pts: np.ndarray, centres: np.ndarray, pixel_counts: np.ndarray, a1_work: float, frame: int
+        self, color: str, pts: np.ndarray, centres: np.ndarray, pixel_counts: np.ndarray, a1_work: float, frame: int,
+        centres_sse: float | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """A merged blob's k-means split ((k,2) centres, (k,) pixel counts of its (P,2) pixels) ->
+        """A merged blob's k-means split ((k,2) centres, (k,) pixel counts of its (P,2) pixels, and its
+        sum of squares if known) ->
         the split to report: that one, or one assignment step from the whole split's centres on the
         blob (`DetectionParams.whole_split_sse_tol`). Keeps the whole splits' centres up to date."""
         p = self.params
@@ -584,7 +590,9 @@ class BoxDetector:
             return centres, pixel_counts
         step = np.column_stack((np.bincount(labels, weights=pts[:, 0]), np.bincount(labels, weights=pts[:, 1])))
         step /= counts[:, None]
-        if _sse(pts, step) > (1.0 + p.whole_split_sse_tol) * _sse(pts, centres):
+        if centres_sse is None:
+            centres_sse = _sse(pts, centres)
+        if _sse(pts, step) > (1.0 + p.whole_split_sse_tol) * centres_sse:
             return centres, pixel_counts
         return step, counts
 
@@ -864,7 +872,16 @@ def _min_d2(pts: np.ndarray, centres: np.ndarray, reach: float) -> np.ndarray:
 def _kmeans(
     pts: np.ndarray, k: int, *, iters: int, warm: np.ndarray | None = None, warm_tol: float = 0.0
 ) -> tuple[np.ndarray, np.ndarray]:
-    """k-means on (P,2) points -> ((k,2) centres, (k,) member counts), best of three seedings;
+    """`_kmeans_sse` without the sum of squares."""
+    centres, counts, _ = _kmeans_sse(pts, k, iters=iters, warm=warm, warm_tol=warm_tol)
+    return centres, counts
+
+
+def _kmeans_sse(
+    pts: np.ndarray, k: int, *, iters: int, warm: np.ndarray | None = None, warm_tol: float = 0.0
+) -> tuple[np.ndarray, np.ndarray, float | None]:
+    """k-means on (P,2) points -> ((k,2) centres, (k,) member counts, their within-cluster sum of
+    squares `_sse` when it was computed on the way, else None), best of three seedings;
     with (k,2) `warm` centres, the split iterated from them unless its within-cluster sum of
     squares exceeds the best seeding's by more than the fraction `warm_tol`.
 
@@ -889,10 +906,11 @@ def _kmeans(
     criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_MAX_ITER, iters, 0.01)
     pts32 = pts.astype(np.float32)
     warm_split = None
-    if warm is not None and len(warm) == k and np.bincount(_nearest(pts, warm), minlength=k).min() > 0:
-        _, labels, warm_centres = _lloyd(pts, pts32, warm, criteria)
+    warm_labels = _nearest(pts, warm) if warm is not None and len(warm) == k else None
+    if warm_labels is not None and np.bincount(warm_labels, minlength=k).min() > 0:
+        _, labels, warm_centres = _lloyd(pts, pts32, warm, criteria, labels=warm_labels)
         warm_sse = _sse(pts, warm_centres)
-        warm_split = (warm_centres, np.bincount(labels, minlength=k))
+        warm_split = (warm_centres, np.bincount(labels, minlength=k), warm_sse)
         if warm_sse <= (1.0 + warm_tol) * _min_split_sse(pts.shape[0], k):
             # No split of these pixels can beat it by more than warm_tol: the seeded runs below
             # would find a split that it is within warm_tol of, and keep it.
@@ -919,9 +937,12 @@ def _kmeans(
         # iterations on every point from there.
         _, labels, centres = _lloyd(pts, pts32, best[1], criteria)
         counts = np.bincount(labels, minlength=k)
-    if warm_split is not None and warm_sse <= (1.0 + warm_tol) * _sse(pts, centres):
+    if warm_split is None:
+        return centres, counts, None
+    sse = _sse(pts, centres)
+    if warm_sse <= (1.0 + warm_tol) * sse:
         return warm_split
-    return centres, counts
+    return centres, counts, sse
 
 
 def _min_split_sse(n_pixels: int, k: int) -> float:
@@ -937,10 +958,13 @@ def _min_split_sse(n_pixels: int, k: int) -> float:
     return (n_pixels * n_pixels / (2.0 * math.pi * k) - n_pixels / 6.0) * (1.0 - 1e-9)
 
 
-def _lloyd(pts: np.ndarray, pts32: np.ndarray, seeds: np.ndarray, criteria) -> tuple[float, np.ndarray, np.ndarray]:
+def _lloyd(
+    pts: np.ndarray, pts32: np.ndarray, seeds: np.ndarray, criteria, labels: np.ndarray | None = None
+) -> tuple[float, np.ndarray, np.ndarray]:
     """OpenCV's Lloyd iterations on (P,2) points (`pts32` their float32 copy) from the nearest-seed
-    labels of (k,2) `seeds` -> (within-cluster sum of squares, (P,) labels, (k,2) float64 centres)."""
-    labels = _nearest(pts, seeds).astype(np.int32).reshape(-1, 1)
+    labels of (k,2) `seeds` (`labels`, when the caller has them) -> (within-cluster sum of squares,
+    (P,) labels, (k,2) float64 centres)."""
+    labels = (_nearest(pts, seeds) if labels is None else labels).astype(np.int32).reshape(-1, 1)
     sse, labels, centres = cv2.kmeans(pts32, len(seeds), labels, criteria, 1, cv2.KMEANS_USE_INITIAL_LABELS)
     return float(sse), labels.ravel(), centres.astype(np.float64)
 
