@@ -222,15 +222,17 @@ class _Blob:
 
     def pixels(self) -> np.ndarray:
         """(P,2) float (x, y) work coordinates of the blob's pixels."""
+        return self.pixel_set().pts
+
+    def pixel_set(self) -> _PixelSet:
+        """The blob's pixels with their mask."""
         if self.member is not None:
-            ys, xs = np.nonzero(self.member)
-            return np.column_stack((xs + self.origin[0], ys + self.origin[1])).astype(np.float64)
+            return _PixelSet.of_mask(self.member, self.origin)
         assert self.contour is not None
         bx, by, bw, bh = cv2.boundingRect(self.contour)
         canvas = np.zeros((bh, bw), np.uint8)
         cv2.drawContours(canvas, [self.contour], -1, 1, thickness=-1, offset=(-bx, -by))
-        ys, xs = np.nonzero(canvas)
-        return np.column_stack((xs + bx, ys + by)).astype(np.float64)
+        return _PixelSet.of_mask(canvas, (bx, by))
 
     def outlines(self) -> list[np.ndarray]:
         """(K,1,2) int32 outer contours of the blob: its `contour` in work pixels, or each piece of its
@@ -513,14 +515,15 @@ class BoxDetector:
                 hull = _visible_hull(b) if b.area_work < p.partial_below_area * a1_work else None
                 boxes.append((b.color, *b.xy_work, b.area_work, hull))
                 continue
-            pts = b.pixels()
-            warm = _centres_inside(pts, warm_from.get(b.color, ()))
+            pix = b.pixel_set()
+            pts = pix.pts
+            warm = _centres_inside(pix, warm_from.get(b.color, ()))
             centres, pixel_counts, sse = _kmeans_sse(
                 pts, n, iters=p.kmeans_iters, warm=warm, warm_tol=p.warm_split_sse_tol
             )
             if p.whole_split_sse_tol >= 0:
                 centres, pixel_counts = self._split_under_cover(
-                    b.color, pts, centres, pixel_counts, a1_work, frame, sse
+                    b.color, pix, centres, pixel_counts, a1_work, frame, sse
                 )
             for cxy, cnt in zip(centres, pixel_counts, strict=True):
                 boxes.append((b.color, float(cxy[0]), float(cxy[1]), float(cnt), None))
@@ -548,10 +551,10 @@ class BoxDetector:
         ]
 
     def _split_under_cover(
-        self, color: str, pts: np.ndarray, centres: np.ndarray, pixel_counts: np.ndarray, a1_work: float, frame: int,
+        self, color: str, pix: _PixelSet, centres: np.ndarray, pixel_counts: np.ndarray, a1_work: float, frame: int,
         centres_sse: float | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """A merged blob's k-means split ((k,2) centres, (k,) pixel counts of its (P,2) pixels, and its
+        """A merged blob's k-means split ((k,2) centres, (k,) pixel counts of its pixels `pix`, and its
         sum of squares if known) ->
         the split to report: that one, or one assignment step from the whole split's centres on the
         blob (`DetectionParams.whole_split_sse_tol`). Keeps the whole splits' centres up to date."""
@@ -564,7 +567,8 @@ class BoxDetector:
         xy = np.array([c[:2] for c in known], dtype=np.float64).reshape(-1, 2)
         # Held centres on the blob, and near it: the centre of a box mostly hidden lies off what shows.
         reach = 0.5 * math.sqrt(a1_work) + 1.5
-        d2 = _min_d2(pts, xy, reach)
+        d2 = pix.min_d2(xy, reach)
+        pts = pix.pts
         on = d2 <= _WARM_INSIDE_PX2
         near = d2 <= reach * reach
         held = xy[on]
@@ -839,12 +843,59 @@ def _visible_hull(blob: _Blob) -> np.ndarray | None:
     return cv2.convexHull(points).reshape(-1, 2).astype(np.float64)
 
 
-def _centres_inside(pts: np.ndarray, centres) -> np.ndarray:
-    """The (m,2) of `centres` (x, y) that lie on the blob of (P,2) pixels `pts` (within 1.5 px of one)."""
+def _centres_inside(pix: _PixelSet, centres) -> np.ndarray:
+    """The (m,2) of `centres` (x, y) that lie on the blob of pixels `pix` (within 1.5 px of one)."""
     if not len(centres):
         return np.zeros((0, 2))
     c = np.asarray(centres, dtype=np.float64)  # (M,2)
-    return c[_min_d2(pts, c, math.sqrt(_WARM_INSIDE_PX2)) <= _WARM_INSIDE_PX2]
+    return c[pix.min_d2(c, math.sqrt(_WARM_INSIDE_PX2)) <= _WARM_INSIDE_PX2]
+
+
+_CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
+
+
+@dataclass(frozen=True, slots=True)
+class _PixelSet:
+    """A blob's pixels: `pts` (P,2) float (x, y) work coordinates, `edge` (E,2) those with a
+    4-neighbour outside the blob, and the blob's `mask` ((h,w), nonzero inside) whose pixel (0, 0)
+    is work pixel `origin`."""
+
+    pts: np.ndarray
+    edge: np.ndarray
+    mask: np.ndarray
+    origin: tuple[int, int]
+
+    @classmethod
+    def of_mask(cls, mask: np.ndarray, origin: tuple[int, int]) -> _PixelSet:
+        inside = (mask != 0).astype(np.uint8)
+        ys, xs = np.nonzero(inside)
+        pts = np.column_stack((xs + origin[0], ys + origin[1])).astype(np.float64)
+        # Pixels beyond the mask's border count as outside the blob.
+        core = cv2.erode(inside, _CROSS, borderType=cv2.BORDER_CONSTANT, borderValue=0)
+        ey, ex = np.nonzero(inside > core)
+        edge = np.column_stack((ex + origin[0], ey + origin[1])).astype(np.float64)
+        return cls(pts, edge, inside, origin)
+
+    def min_d2(self, centres: np.ndarray, reach: float) -> np.ndarray:
+        """`_min_d2(self.pts, centres, reach)`, from the edge pixels and the mask.
+
+        A pixel nearest to a point is either the grid point nearest to it (when that is in the
+        blob) or an edge pixel: from any other pixel one step toward the point leads to a pixel
+        at least as near, which is in the blob when all four neighbours are."""
+        out = _min_d2(self.edge, centres, reach)
+        if not len(centres) or not len(self.pts):
+            return out
+        h, w = self.mask.shape
+        gx = np.floor(centres[:, 0] + 0.5).astype(np.int64)
+        gy = np.floor(centres[:, 1] + 0.5).astype(np.int64)
+        u, v = gx - self.origin[0], gy - self.origin[1]
+        on = (u >= 0) & (u < w) & (v >= 0) & (v < h)
+        on[on] = self.mask[v[on], u[on]] != 0
+        for m in np.flatnonzero(on).tolist():
+            dx = float(gx[m]) - centres[m, 0]
+            dy = float(gy[m]) - centres[m, 1]
+            out[m] = min(out[m], dx * dx + dy * dy)
+        return out
 
 
 def _min_d2(pts: np.ndarray, centres: np.ndarray, reach: float) -> np.ndarray:

@@ -659,6 +659,24 @@ def test_no_split_of_any_pixel_set_beats_the_bound(mask, seeds, k):
     assert _sse(pts, seeds[:k]) >= _min_split_sse(len(pts), k)
 
 
+@given(
+    mask=hnp.arrays(np.uint8, (9, 11), elements=st.integers(0, 1)),
+    centres=hnp.arrays(np.float64, (6, 2), elements=st.floats(-4.0, 16.0)),
+    reach=st.floats(0.5, 6.0),
+    origin=st.tuples(st.integers(-5, 5), st.integers(-5, 5)),
+)
+@settings(max_examples=300, deadline=None)
+def test_distances_to_a_blob_from_its_edge_pixels_equal_those_to_every_pixel(mask, centres, reach, origin):
+    """The nearest pixel of a blob is an edge pixel or the grid point nearest to the query: the
+    distances from the edge and the mask are those over every pixel, to the last bit."""
+    from tracking.detection import _min_d2, _PixelSet
+
+    pix = _PixelSet.of_mask(mask, origin)
+    c = centres + np.array(origin, dtype=float)
+    np.testing.assert_array_equal(pix.min_d2(c, reach), _min_d2(pix.pts, c, reach))
+    assert len(pix.edge) <= len(pix.pts)
+
+
 @pytest.mark.parametrize("layout", sorted(LAYOUTS))
 @pytest.mark.parametrize("shift", [(0.0, 0.0), (1.3, -0.7), (4.0, 3.0)])
 def test_a_warm_split_taken_without_the_seeded_runs_is_the_one_they_would_keep(monkeypatch, layout, shift):
