@@ -118,7 +118,7 @@ def bench(
     decoder = model.online("filter")
     w = np.ascontiguousarray(model.W_)
     z = X[len(X) // 2].copy()
-    (feat, feat_pass), (dec, dec_pass), (base, _), (dot, _), (feat_n, feat_n_pass), (dec_n, dec_n_pass) = per_call_us(
+    timed = per_call_us(
         [
             (extractor.reset, extractor.step, snapshots),
             (decoder.reset, decoder.step, list(X)),
@@ -126,9 +126,12 @@ def bench(
             (lambda: None, lambda _: w @ z, range(len(X))),
             (extractor.reset, extractor.step, noisy),
             (decoder.reset, decoder.step, X_noisy),
+            (baseline.reset, baseline.step, noisy),
         ],
         repeats,
     )
+    (feat, feat_pass), (dec, dec_pass), (base, _), (dot, _) = timed[:4]
+    (feat_n, feat_n_pass), (dec_n, dec_n_pass), (base_n, _) = timed[4:]
     return {
         "observations": len(snapshots),
         "features": X.shape[1],
@@ -144,6 +147,7 @@ def bench(
         "noisy_decoder_us": dec_n,
         "noisy_total_us": feat_n + dec_n,
         "noisy_total_pass_us": feat_n_pass + dec_n_pass,
+        "noisy_baseline_s_us": base_n,
     }
 
 
@@ -166,8 +170,9 @@ def report(r: dict, *, feature_set: str, delta_w_s: float) -> str:
             f"features.step   {r['noisy_features_us']:8.1f} us/obs",
             f"decoder.step    {r['noisy_decoder_us']:8.1f} us/obs",
             f"total           {noisy:8.1f} us/obs  ({noisy_verdict} the target of {TARGET_US:g};"
-            f" fastest whole pass {r['noisy_total_pass_us']:.1f}; {noisy / r['baseline_s_us']:.1f}x the simple"
-            " features)",
+            f" fastest whole pass {r['noisy_total_pass_us']:.1f})",
+            f"baseline '{BASELINE_SET}' features {r['noisy_baseline_s_us']:6.1f} us/obs on these snapshots -> total is"
+            f" {noisy / r['noisy_baseline_s_us']:.1f}x the simple features",
         ]
     )
 

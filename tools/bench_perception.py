@@ -209,7 +209,9 @@ def _render_videos(out_dir: Path, *, n_frames: int) -> tuple[list[Path], float, 
         write_video(truth, path, size=(w, h), fps=float(truth.rate_hz), progress=False)
         paths.append(path)
     groups = grouped_clip(n_frames=n_frames)
-    if groups is not None:
+    if groups is None:
+        print("no groups clip: the simulated scene (or its to-groups goal) is not available")
+    else:
         w, h = SIZES[0]
         path = out_dir / f"{GROUPS_PREFIX}{w}x{h}.mp4"
         write_video(groups, path, size=(w, h), fps=float(groups.rate_hz), progress=False)

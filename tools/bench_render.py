@@ -12,6 +12,7 @@ import argparse
 import math
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -88,8 +89,17 @@ def grouped_clip(*, n_frames: int) -> SceneTruth | None:
 
 
 def _window(truth: SceneTruth, start: int, n: int) -> SceneTruth:
-    """Frames [start, start + n) of a scene, its times starting again at 0."""
+    """Frames [start, start + n) of a scene, its times (frames, goals, pushes) starting again at 0;
+    the goals and pushes kept are those that overlap the window."""
     sl = slice(start, start + n)
+    t0, t1 = float(truth.t_s[start]), float(truth.t_s[min(start + n, truth.n_frames) - 1])
+    goals = [
+        replace(g, t_start_s=max(g.t_start_s - t0, 0.0), t_end_s=g.t_end_s - t0,
+                t_first_move_s=max(g.t_first_move_s - t0, 0.0))
+        for g in truth.goal_segments if g.t_end_s > t0 and g.t_start_s <= t1
+    ]
+    pushes = [replace(q, t_start_s=q.t_start_s - t0, t_end_s=q.t_end_s - t0)
+              for q in truth.pushes if q.t_end_s > t0 and q.t_start_s <= t1]
     return SceneTruth(
         seed=truth.seed,
         rate_hz=truth.rate_hz,
@@ -103,9 +113,9 @@ def _window(truth: SceneTruth, start: int, n: int) -> SceneTruth:
         person_heading_rad=truth.person_heading_rad[sl],
         person_target_box=truth.person_target_box[sl],
         pushing=truth.pushing[sl],
-        goal_index=truth.goal_index[sl],
-        goal_segments=truth.goal_segments,
-        pushes=truth.pushes,
+        goal_index=truth.goal_index[sl] - truth.goal_index[start],
+        goal_segments=goals,
+        pushes=pushes,
     )
 
 

@@ -877,7 +877,8 @@ class _PixelSet:
         return cls(pts, edge, inside, origin)
 
     def min_d2(self, centres: np.ndarray, reach: float) -> np.ndarray:
-        """`_min_d2(self.pts, centres, reach)`, from the edge pixels and the mask.
+        """`_min_d2(self.pts, centres, reach)`, from the edge pixels and the mask (inf, as there, for
+        centres more than `reach` outside the pixels' bounding box).
 
         A pixel nearest to a point is either the grid point nearest to it (when that is in the
         blob) or an edge pixel: from any other pixel one step toward the point leads to a pixel
@@ -891,6 +892,7 @@ class _PixelSet:
         u, v = gx - self.origin[0], gy - self.origin[1]
         on = (u >= 0) & (u < w) & (v >= 0) & (v < h)
         on[on] = self.mask[v[on], u[on]] != 0
+        on &= np.isfinite(out)  # measured at all: within reach of the bounding box
         for m in np.flatnonzero(on).tolist():
             dx = float(gx[m]) - centres[m, 0]
             dy = float(gy[m]) - centres[m, 1]
@@ -948,7 +950,8 @@ def _kmeans_sse(
     lie on a grid, so every few rows and columns keep its shape); the iterations on every point
     then start from the best subsample solution and take a few steps only.
 
-    `pts` are distinct pixels (unit grid). The warm split is tried first: when its sum of squares
+    `pts` must be distinct pixels of the unit grid (as `_PixelSet` gives them): the early return
+    below relies on it. The warm split is tried first: when its sum of squares
     is within `warm_tol` of a lower bound on any split's (`_min_split_sse`), the seeded runs could
     not reject it and are skipped, which is the usual case for a group at rest.
     """
@@ -962,7 +965,8 @@ def _kmeans_sse(
         _, labels, warm_centres = _lloyd(pts, pts32, warm, criteria, labels=warm_labels)
         warm_sse = _sse(pts, warm_centres)
         warm_split = (warm_centres, np.bincount(labels, minlength=k), warm_sse)
-        if warm_sse <= (1.0 + warm_tol) * _min_split_sse(pts.shape[0], k):
+        bound = _min_split_sse(pts.shape[0], k)
+        if bound > 0.0 and warm_sse <= (1.0 + warm_tol) * bound:
             # No split of these pixels can beat it by more than warm_tol: the seeded runs below
             # would find a split that it is within warm_tol of, and keep it.
             return warm_split

@@ -662,7 +662,7 @@ def test_no_split_of_any_pixel_set_beats_the_bound(mask, seeds, k):
 @given(
     mask=hnp.arrays(np.uint8, (9, 11), elements=st.integers(0, 1)),
     centres=hnp.arrays(np.float64, (6, 2), elements=st.floats(-4.0, 16.0)),
-    reach=st.floats(0.5, 6.0),
+    reach=st.floats(0.0, 6.0),
     origin=st.tuples(st.integers(-5, 5), st.integers(-5, 5)),
 )
 @settings(max_examples=300, deadline=None)
