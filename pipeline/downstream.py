@@ -76,7 +76,9 @@ class DownstreamStages:
         p = np.zeros(len(LABELS))
         for j, c in enumerate(self._model_classes):
             p[c] = p_model[j]
-        label = LABELS[int(np.argmax(p))]
+        # The decoder's own label: the filter's is the argmax of p, the prefix Viterbi's the last label
+        # of the best path so far, which p (still the filtered posterior) need not peak at.
+        label = LABELS[int(self.decoder.label)]
         return IntentEstimate(t_ns=observation.t_ns, label=label, p=tuple(float(v) for v in p))
 
     def finish(self, *, last_t_ns: int) -> list[StepOutput]:

@@ -1,0 +1,49 @@
+"""The intent stage of `DownstreamStages`: which decoder labels the timeline."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from models.crf import LinearChainCRF
+from pipeline.config import IntentParams, PipelineConfig
+from pipeline.downstream import DownstreamStages
+from pipeline.records import LABELS, NS_PER_S, Observation
+
+
+def _model_and_sequence(seed: int) -> tuple[LinearChainCRF, np.ndarray]:
+    """A CRF fitted on noisy sticky sequences and a held-out sequence of the same kind."""
+    rng = np.random.default_rng(seed)
+
+    def sequence(n: int) -> tuple[np.ndarray, np.ndarray]:
+        y = np.repeat(rng.integers(0, 3, size=n // 10), 10)
+        x = rng.normal(0.0, 1.6, size=(len(y), 4))
+        x[np.arange(len(y)), y] += 1.0
+        return x, y
+
+    data = [sequence(200) for _ in range(4)]
+    model = LinearChainCRF(l2=0.1, max_iter=100).fit([x for x, _ in data], [y for _, y in data])
+    return model, sequence(300)[0]
+
+
+@pytest.mark.parametrize("method", ["filter", "prefix-viterbi"])
+def test_the_timeline_label_is_the_configured_decoder_s(method):
+    """With the prefix Viterbi the label is the last label of the best path so far, which the
+    filtered probabilities (still what the timeline's p columns hold) need not peak at; with the
+    filter it is their argmax."""
+    model, x = _model_and_sequence(seed=4)
+    config = PipelineConfig.defaults().replace(intent=IntentParams(online_method=method))
+    stages = DownstreamStages(config, arena_radius_m=1.5, model=model)
+    reference = model.online(method)
+    labels, argmax_p = [], []
+    for t, values in enumerate(x):
+        estimate = stages.on_observation(Observation(t_ns=t * NS_PER_S // 2, values=values))
+        p = reference.step(values)
+        np.testing.assert_allclose(estimate.p, p)
+        labels.append(estimate.label)
+        argmax_p.append(LABELS[int(np.argmax(estimate.p))])
+        assert estimate.label == LABELS[int(reference.label)]
+    if method == "filter":
+        assert labels == argmax_p
+    else:
+        assert sum(a != b for a, b in zip(labels, argmax_p, strict=True)) >= 3
