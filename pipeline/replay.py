@@ -123,7 +123,10 @@ def replay_log(
         out_dir, force=force, inputs=(model_path, config_path), writes=run_writes(write_mcap=write_mcap)
     )
     radius_m = float(run.get("arena_radius_m", arena.radius_m))
-    box_side_m = logged_box_side_m(run)
+    # As in `process`: a side given in the configuration is the user's own measurement and wins
+    # over the one the source run measured.
+    given = config.tracking.box_side_m
+    box_side_m = float(given) if given is not None and start != "features" else logged_box_side_m(run)
     if box_side_m is None and start != "features" and config.features.eps_group_sides > 0:
         warnings.warn(
             f"{log_path}: the log records no box side (made before it was measured, or not learned); the "
@@ -139,7 +142,7 @@ def replay_log(
         log_images_every=0,
         rerun_spawn=False,
         rrd_path=None,
-        run_info={**run, "command": f"replay --from {start}", "source_log": str(log_path)},
+        run_info={**run, "command": f"replay --from {start}", "source_log": str(log_path), "box_side_m": box_side_m},
         config=config.to_dict(),
         model_info=model_identity(model, model_path),
         arena=arena,

@@ -163,6 +163,32 @@ def test_a_box_side_in_the_config_is_used_as_given(short_scene):
     assert measure_box_side_m(info, arena, config) != 0.2
 
 
+def test_a_box_side_in_the_replay_config_wins_over_the_logged_one(processed_short_scene, short_scene, tmp_path):
+    """As in `process`, a side given in the configuration is the one the features use, and the new
+    log records it: replaying the default run's detections with it gives the features of a run
+    made with it (the detections do not depend on it inside the detector's learning window)."""
+    from pipeline import cli
+    from pipeline.config import load_config
+    from pipeline.replay import logged_box_side_m, logged_run
+
+    learned = logged_box_side_m(logged_run(processed_short_scene / "run.mcap")[1])
+    cfg = tmp_path / "side.toml"
+    cfg.write_text(f"[tracking]\nbox_side_m = {0.85 * learned:.5f}\n")
+    run = tmp_path / "run"
+    args = ["process", str(short_scene / "scene.mp4"), "--out", str(run), "--config", str(cfg), "--quiet"]
+    assert cli.main([*args, "--log-images", "0"]) == 0
+    replayed = tmp_path / "replayed"
+    replay_log(processed_short_scene / "run.mcap", start="detections", out_dir=replayed, config=load_config(cfg),
+               quiet=True)
+
+    def features(log):
+        return [m.value.observation.values.tolist() for m in read_log(log, topics=["/features"])]
+
+    assert features(replayed / "run.mcap") == features(run / "run.mcap")
+    assert features(replayed / "run.mcap") != features(processed_short_scene / "run.mcap")
+    assert logged_box_side_m(logged_run(replayed / "run.mcap")[1]) == pytest.approx(0.85 * learned, abs=1e-5)
+
+
 def test_a_replay_without_a_log_may_write_into_the_logs_own_folder(tmp_path, processed_short_scene):
     # Without an MCAP of its own the replay writes no run.mcap, so the log it reads is safe there.
     import shutil
