@@ -28,7 +28,7 @@ class ArenaParams:
     """Settings of the floor-edge search. Radii are fractions of the frame height (`_h`) or of
     the candidate circle's radius (`_r`)."""
 
-    max_frames: int = 15  # frames entering the background median
+    max_frames: int = 15  # frames entering the background median (process hands it 2 s, at most 24 frames)
     work_height_px: int = 600  # the search runs on the median downscaled to at most this height
     hough_height_px: int = 240  # circle candidates are searched at most this tall
     max_edge_frac: float = 0.2  # a Canny pass with more edge pixels than this is skipped

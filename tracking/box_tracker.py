@@ -134,7 +134,7 @@ class TrackerParams:
     init_s: float = 2.0  # seconds of detections the box counts are learned from
     count_quantile: float = 0.8  # learned count: this quantile of the per-frame detection counts
     box_side_m: float | None = None  # box side; unset: estimated from the detections
-    default_box_side_m: float = 0.15  # box side when it cannot be estimated
+    default_box_side_m: float = 0.15  # the tracker's gates' box side when it cannot be estimated
     gate_d2: float = CHI2_2DOF_999  # squared-Mahalanobis association gate (chi-square, 2 dof, 99.9 %)
     gate_cap_sides: float = 1.5  # metric gate cap for a track just seen, in box sides
     coast_gate_speed_mps: float = 0.3  # the cap grows by this speed times the time the track is unseen

@@ -150,7 +150,7 @@ class DetectionParams:
     # row of small boxes measures more than its count of single-box areas: most likely a lone box
     # loses its anti-aliased fringe on four sides, a row only along its outline). A blob a box's
     # worth (0.75 single-box areas) or more above that holds a box the count missed: not capped.
-    cap_split_at_counts: bool = True  # the pipeline passes the tracker's counts (`BoxDetector.box_counts`)
+    cap_split_at_counts: bool = True  # split merged blobs into no more boxes than the tracker counts
     # A lone blob smaller than one box is a box partly hidden (by the person, mostly): its centroid
     # lies off the box's centre, toward the part in view, by up to half a side. Such a detection
     # carries the blob's convex hull (`Detection.partial`), from which the tracker finds where a
