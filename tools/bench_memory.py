@@ -25,7 +25,7 @@ SECONDS_PER_GOAL = 70.0  # typical simulated goal with 4 boxes per colour
 def render(minutes: float, cache: Path, seed: int) -> Path:
     from recordings.render import write_video
     from recordings.simulator import simulate_scene
-    from tools.bench_replay import _trim
+    from tools.bench_render import window
 
     path = cache / f"long_{minutes:g}min.mp4"
     if path.is_file():
@@ -36,7 +36,7 @@ def render(minutes: float, cache: Path, seed: int) -> Path:
     while truth.n_frames < n:  # rare: a scene of quick goals; add goals until long enough
         goals += 3
         truth = simulate_scene(seed=seed, goals=goals, rate_hz=FPS)
-    write_video(_trim(truth, n), path, size=SIZE, fps=FPS, seed=seed, progress=True)
+    write_video(window(truth, 0, n), path, size=SIZE, fps=FPS, seed=seed, progress=True)
     return path
 
 

@@ -67,7 +67,7 @@ def bench_scene(*, n_frames: int) -> tuple[SceneTruth, str]:
         return hand_built_scene(n_frames=n_frames), f"hand-built (simulator failed: {exc})"
     if truth.n_frames < n_frames:
         return hand_built_scene(n_frames=n_frames), "hand-built (simulated scene too short)"
-    return _window(truth, 0, n_frames), "simulator"
+    return window(truth, 0, n_frames), "simulator"
 
 
 def grouped_clip(*, n_frames: int) -> SceneTruth | None:
@@ -84,11 +84,11 @@ def grouped_clip(*, n_frames: int) -> SceneTruth | None:
         if seg.label == "to-groups":
             end = min(int(np.searchsorted(truth.t_s, seg.t_end_s)), truth.n_frames)
             if end >= n_frames:
-                return _window(truth, end - n_frames, n_frames)
+                return window(truth, end - n_frames, n_frames)
     return None
 
 
-def _window(truth: SceneTruth, start: int, n: int) -> SceneTruth:
+def window(truth: SceneTruth, start: int, n: int) -> SceneTruth:
     """Frames [start, start + n) of a scene, its times (frames, goals, pushes) starting again at 0;
     the goals and pushes kept are those that overlap the window."""
     sl = slice(start, start + n)

@@ -31,6 +31,7 @@ def bench(*, seconds: float, size: tuple[int, int], fps: float, seed: int, repea
     from pipeline.replay import replay_log
     from recordings.render import write_video
     from recordings.simulator import simulate_scene
+    from tools.bench_render import window
 
     results = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -38,7 +39,7 @@ def bench(*, seconds: float, size: tuple[int, int], fps: float, seed: int, repea
         truth = simulate_scene(seed=seed, goals=max(1, int(seconds // 60) + 1), rate_hz=fps)
         n = min(truth.n_frames, int(seconds * fps))
         video = tmp / "scene.mp4"
-        write_video(_trim(truth, n), video, size=size, fps=fps, seed=seed, progress=False)
+        write_video(window(truth, 0, n), video, size=size, fps=fps, seed=seed, progress=False)
         # Imports and first-call set-up are paid before timing, so neither run is charged with them.
         process_video(video, out_dir=tmp / "warm", progress=False, max_frames=min(n, 45))
         replay_log(tmp / "warm" / "run.mcap", start="detections", out_dir=tmp / "warm_replay", quiet=True)
@@ -78,22 +79,6 @@ def _same_outputs(a: Path, b: Path) -> bool:
         if src != dst:
             return False
     return True
-
-
-def _trim(truth, n: int):
-    import dataclasses
-
-    per_frame = (
-        "t_s",
-        "box_xy_m",
-        "box_angle_rad",
-        "person_xy_m",
-        "person_heading_rad",
-        "person_target_box",
-        "pushing",
-        "goal_index",
-    )
-    return dataclasses.replace(truth, **{k: getattr(truth, k)[:n] for k in per_frame})
 
 
 def main(argv: list[str] | None = None) -> int:
