@@ -52,7 +52,10 @@ rest while hidden. Positions are kept for a span of visible time too: a person w
 and then walks over it hides it for seconds, and the positions from before, which date the
 arrival, must outlast that. A box that reappears more than `move_dist_m` from where it was last
 seen, while at rest, was pushed while hidden: the push starts at its last visible time and
-position. At the end of the stream no later positions can confirm a rest, so there a box's
+position. A box seen moving up to a hidden spell and first seen at rest just after it stopped
+inside the spell: its arrival is dated where its last speed would have brought it to the rest
+position, not at the first view (the person who stopped it stood over it), within the spell
+(`arrival_across_hidden_s`). At the end of the stream no later positions can confirm a rest, so there a box's
 last half speed window of raw positions may end its push, brief dropouts bridged
 (`PushHysteresis.finish`).
 
@@ -88,6 +91,9 @@ from pipeline.records import NS_PER_S, ActivePush, PushEvent, Track
 # Move distance over rest radius where the rest radius is raised to its pixel floor: the defaults'
 # ratio (4 cm over 2.5 cm); a box must leave its rest disc by well over the disc's own size.
 MOVE_OVER_REST = 1.6
+# A box first seen at rest after a hidden spell longer than this (s) arrived during the spell
+# (`arrival_across_hidden_s`): a frame or two missed at 10 fps or more is no spell.
+HIDDEN_ARRIVAL_GAP_S = 0.25
 
 
 @dataclass(frozen=True, slots=True)
@@ -628,15 +634,15 @@ def _after_last_far(far: Sequence[bool], stop: int) -> int:
     return k
 
 
-def raw_arrival_s(
+def raw_arrival_index(
     t_s: np.ndarray,
     xy_m: np.ndarray,
     rest_xy_m: tuple[float, float],
     radius_m: float,
     *,
     max_excursion_s: float = 0.0,
-) -> float | None:
-    """Time of the first raw position after which the box stays within `radius_m` of `rest_xy_m`.
+) -> int | None:
+    """Index of the first raw position after which the box stays within `radius_m` of `rest_xy_m`.
 
     t_s (n,), xy_m (n,2) visible positions, oldest first. A median of three neighbours stands
     for each position, so one stray detection does not postpone the arrival, and departures
@@ -652,7 +658,44 @@ def raw_arrival_s(
     far = np.linalg.norm(xy_m - np.asarray(rest_xy_m), axis=1) > radius_m
     if far[-1]:
         return None
-    return float(t_s[_settled_index(t_s.tolist(), far.tolist(), max_excursion_s)])
+    return _settled_index(t_s.tolist(), far.tolist(), max_excursion_s)
+
+
+def arrival_across_hidden_s(
+    t_s: np.ndarray, xy_m: np.ndarray, k: int, rest_xy_m: tuple[float, float], window_s: float
+) -> float:
+    """When a box first seen at rest at visible position k (t_s (n,), xy_m (n,2), oldest first)
+    arrived, if it was hidden just before (a spell longer than `HIDDEN_ARRIVAL_GAP_S` ending at
+    most half of `window_s` before position k: a track re-acquired after a long coast takes a few
+    frames to settle on its box): it went on from where it was last seen, at the speed it had
+    then (the least-squares speed of the visible positions of the last `window_s` seconds before
+    the spell), until it reached the rest position `rest_xy_m`. The arrival lies inside the spell
+    or at position k; t_s[k] when no such spell precedes it, or when the box was not seen moving.
+
+    A person who stops a box and stays at it, or walks on over it, hides it for seconds: dated by
+    its first view after that, the push would end when the person left, not when the box stopped.
+    """
+    t_k = float(t_s[k])
+    j = k
+    while j > 0 and t_k - t_s[j - 1] <= 0.5 * window_s and t_s[j] - t_s[j - 1] <= HIDDEN_ARRIVAL_GAP_S:
+        j -= 1
+    if j <= 0 or t_s[j] - t_s[j - 1] <= HIDDEN_ARRIVAL_GAP_S or t_k - t_s[j] > 0.5 * window_s:
+        return t_k
+    t_prev = float(t_s[j - 1])
+    sel = slice(int(np.searchsorted(t_s[:j], t_prev - window_s, side="left")), j)
+    t, xy = t_s[sel], xy_m[sel]
+    if len(t) < 2:
+        return t_k
+    dt = t - t.mean()
+    denom = float(dt @ dt)
+    if denom <= 0.0:
+        return t_k
+    v = dt @ (xy - xy.mean(axis=0)) / denom  # (2,) m/s
+    speed = math.hypot(float(v[0]), float(v[1]))
+    dist = math.hypot(rest_xy_m[0] - float(xy_m[j - 1, 0]), rest_xy_m[1] - float(xy_m[j - 1, 1]))
+    if speed <= 0.0:
+        return t_k
+    return min(t_k, t_prev + dist / speed)
 
 
 def _ns(t_s: float) -> int:
@@ -823,9 +866,12 @@ class PushHysteresis:
         # hidden spell their window is one-sided and lags, where the raw positions still date it.
         raw_t = np.fromiter((r[0] for r in self._raw), dtype=float, count=len(self._raw))
         raw_xy = np.array([r[1] for r in self._raw], dtype=float).reshape(-1, 2)
-        t_raw = raw_arrival_s(raw_t, raw_xy, rest.xy_m, self.params.rest_radius_m,
-                              max_excursion_s=self.params.min_rest_s)
-        t_end = rest.t_since_s if t_raw is None else min(rest.t_since_s, t_raw)
+        k_raw = raw_arrival_index(raw_t, raw_xy, rest.xy_m, self.params.rest_radius_m,
+                                  max_excursion_s=self.params.min_rest_s)
+        t_end = rest.t_since_s
+        if k_raw is not None:
+            t_raw = arrival_across_hidden_s(raw_t, raw_xy, k_raw, rest.xy_m, self.params.speed_window_s)
+            t_end = min(t_end, t_raw)
         self.moving = False
         self._start = None
         self._anchor, self._anchor_in_window = rest.xy_m, False

@@ -10,6 +10,7 @@ import pytest
 from pipeline.errors import ConfigError
 from pipeline.records import NS_PER_S, ActivePush, PushEvent, Track, s_to_ns
 from tracking.push_detection import (
+    HIDDEN_ARRIVAL_GAP_S,
     PushDetector,
     PushParams,
     RestCheck,
@@ -242,6 +243,43 @@ def test_a_box_walked_over_right_after_it_stopped_ends_its_push_when_it_arrived(
     (ev,) = events_for(t, xy, vis)
     assert ev.t_end_ns / NS_PER_S == pytest.approx(4.0, abs=0.3)
     assert np.hypot(*ev.end_xy_m) == pytest.approx(0.6, abs=0.02)
+
+
+def stop_while_hidden(*, hidden_s: float, moving_hidden_s: float, settle_m: float = 0.0):
+    """(T,) times, (T,1,2) positions, (T,1) visibility and the stop time of a box pushed at 0.2 m/s
+    that the person hides `moving_hidden_s` before it stops and for `hidden_s` in all; its track,
+    re-acquired after the spell, comes `settle_m` short of it over its first three frames."""
+    t_stop = 2.0 + 3.0
+    t, xy = profile([(2.0, 0.0), (3.0, 0.2), (hidden_s + 3.0, 0.0)])
+    t_hide = t_stop - moving_hidden_s
+    vis = np.ones((t.shape[0], 1), dtype=bool)
+    vis[(t >= t_hide) & (t < t_hide + hidden_s), 0] = False
+    back = np.flatnonzero(t >= t_hide + hidden_s)[:3]
+    heading = np.array([np.cos(0.3), np.sin(0.3)])
+    for n, f in enumerate(back):
+        xy[f, 0] -= settle_m * (1.0 - n / 3.0) * heading
+    return t, xy, vis, t_stop
+
+
+@pytest.mark.parametrize("moving_hidden_s", [0.5, 1.5])
+@pytest.mark.parametrize("settle_m", [0.0, 0.05])
+def test_a_box_that_stops_while_hidden_ends_its_push_when_it_stopped(moving_hidden_s, settle_m):
+    # The person stops the box and stays over it: dated by its first view after the spell, the
+    # push would end 3 s late, when the person leaves.
+    t, xy, vis, t_stop = stop_while_hidden(hidden_s=3.0 + moving_hidden_s, moving_hidden_s=moving_hidden_s,
+                                           settle_m=settle_m)
+    (ev,) = events_for(t, xy, vis)
+    assert ev.t_end_ns / NS_PER_S == pytest.approx(t_stop, abs=0.25)
+    assert np.hypot(*(np.array(ev.end_xy_m) - xy[-1, 0])) < 0.01
+
+
+def test_a_box_at_rest_before_a_hidden_spell_ends_its_push_when_seen_again():
+    # Not seen moving before the spell: nothing says when in it the box stopped.
+    t, xy = profile([(3.0, 0.0), (2.0, 0.25), (4.0, 0.0)])
+    vis = np.ones((t.shape[0], 1), dtype=bool)
+    vis[(t >= 2.5) & (t < 5.5), 0] = False
+    (ev,) = events_for(t, xy, vis)
+    assert ev.t_end_ns / NS_PER_S == pytest.approx(5.5, abs=0.1)
 
 
 def out_and_back(out_m: float, *, hidden_s: float):
@@ -485,13 +523,36 @@ class PlainPushes:
                                      raw_xy[-1:]))
         far = np.linalg.norm(raw_xy - np.array(xy), axis=1) > self.p.rest_radius_m
         if len(far) and not far[-1]:
-            t_since = min(t_since, float(raw_t[settled(raw_t, far, self.p.min_rest_s)]))
+            k = settled(raw_t, far, self.p.min_rest_s)
+            t_since = min(t_since, self._across_hidden(b, k, xy))
         b.update(moving=False, start=None, anchor=xy, near_t=None)
         reach = max(self.p.min_round_trip_m, self.p.min_push_dist_m)
         round_trip = self.p.min_round_trip_m > 0 and b["excursion"] >= reach and t_since > b["excursion_t"]
         if np.hypot(xy[0] - xy0[0], xy[1] - xy0[1]) < self.p.min_push_dist_m and not round_trip:
             return None
         return PushEvent(b["id"], b["color"], s_to_ns(t0), s_to_ns(max(t_since, t0)), xy0, xy)
+
+    def _across_hidden(self, b: dict, k: int, rest_xy) -> float:
+        """Raw position k dates the arrival, unless a hidden spell ended at most half a speed window
+        before it: then the box's last speed before the spell, from its last place, to the rest."""
+        raw_t = np.array([r[0] for r in b["raw"]])
+        raw_xy = np.array([r[1] for r in b["raw"]]).reshape(-1, 2)
+        half_w = 0.5 * self.p.speed_window_s
+        spells = [i for i in range(1, k + 1)
+                  if raw_t[i] - raw_t[i - 1] > HIDDEN_ARRIVAL_GAP_S and raw_t[k] - raw_t[i] <= half_w]
+        if not spells:
+            return float(raw_t[k])
+        j = max(spells)
+        t_prev = raw_t[j - 1]
+        before = (np.arange(len(raw_t)) < j) & (raw_t >= t_prev - self.p.speed_window_s)
+        if before.sum() < 2:
+            return float(raw_t[k])
+        vx = np.polyfit(raw_t[before], raw_xy[before, 0], 1)[0]
+        vy = np.polyfit(raw_t[before], raw_xy[before, 1], 1)[0]
+        speed = np.hypot(vx, vy)
+        if speed <= 0.0:
+            return float(raw_t[k])
+        return float(min(raw_t[k], t_prev + np.hypot(*(np.array(rest_xy) - raw_xy[j - 1])) / speed))
 
 
 @dataclass
