@@ -21,13 +21,17 @@ and is split by k-means on its pixel coordinates. Boxes are equal squares, so th
 (Voronoi) partition of their union puts a centre on each square, for rows, L shapes and 2x2
 blocks alike, where distance-transform peaks would be ambiguous along the flat ridge of a row.
 k-means is seeded deterministically (farthest-point from the deepest pixel), so the same frame
-always gives the same detections. Three priors from the video come on top, each with its key:
+always gives the same detections. Priors from the video come on top, each with its key:
 the split starts from the previous frame's centres inside the blob when there are as many
 (`warm_split_sse_tol`); a split in which a box shows less than a partial view's share of pixels
 (the person hides part of it) is replaced by one assignment step from the centres of the blob's
 latest whole split, so the box partly hidden gets the centroid of what shows of it and its
 neighbours keep theirs, where k-means would move the boundaries into them (`whole_split_sse_tol`);
-and once the tracker has learned the boxes
+when the blob never showed whole (a box pushed into a group with the person behind it), boxes seen
+whole on their own lately keep their pixels in it when nearly all of them are there, and the
+others share the rest (same key); a box partly hidden in such a split, or in the assignment step,
+is a partial view (`Detection.partial`) of its cell's pixels (both for boxes of 10 work pixels a
+side and more); and once the tracker has learned the boxes
 per colour (`box_counts`, set by the pipeline) a blob is split into no more boxes than its colour
 has left, unless it exceeds that by a box's worth (`cap_split_at_counts`).
 
@@ -301,6 +305,8 @@ class BoxDetector:
         # Per colour, the centres (x, y in work pixels) of the latest splits in which every box showed
         # whole, each with the last frame it lay near a merged blob.
         self._whole_centres: dict[str, list[tuple[float, float, int]]] = {}
+        # Per colour, boxes lately seen whole on their own, with their pixels (`_KnownBox`).
+        self._known: dict[str, list[_KnownBox]] = {}
         # Boxes per colour, once the tracker has learned them (set by the pipeline); None: unknown.
         self.box_counts: dict[str, int] | None = None
         self.floor_bgr_: tuple[float, float, float] | None = None
@@ -494,6 +500,8 @@ class BoxDetector:
         boxes: list[tuple[str, float, float, float, np.ndarray | None]] = []
         warm_from = self._split_centres if p.warm_split_sse_tol >= 0 and self._split_frame == frame - 1 else {}
         split_centres: dict[str, list[tuple[float, float]]] = {}
+        lone_whole: dict[str, list[_Blob]] = {}
+        large = a1_work >= _CELL_MIN_SIDE_PX * _CELL_MIN_SIDE_PX  # boxes large enough for their cells to say more
         kept = [b for b in blobs if b.area_work >= p.min_visible_area * a1_work]
         blobs_of = Counter(b.color for b in kept)
         counts = self.box_counts if p.cap_split_at_counts else None
@@ -514,6 +522,10 @@ class BoxDetector:
             if n == 1:
                 hull = _visible_hull(b) if b.area_work < p.partial_below_area * a1_work else None
                 boxes.append((b.color, *b.xy_work, b.area_work, hull))
+                if hull is None and b.area_work * p.partial_below_area <= a1_work:
+                    # Whole, and not larger than a box by more than a partial view is smaller (a lone
+                    # blob that rounds to one box may be a box and part of another).
+                    lone_whole.setdefault(b.color, []).append(b)
                 continue
             pix = b.pixel_set()
             pts = pix.pts
@@ -521,14 +533,29 @@ class BoxDetector:
             centres, pixel_counts, sse = _kmeans_sse(
                 pts, n, iters=p.kmeans_iters, warm=warm, warm_tol=p.warm_split_sse_tol
             )
+            cells = None
             if p.whole_split_sse_tol >= 0:
-                centres, pixel_counts = self._split_under_cover(
+                centres, pixel_counts, cells = self._split_under_cover(
                     b.color, pix, centres, pixel_counts, a1_work, frame, sse
                 )
-            for cxy, cnt in zip(centres, pixel_counts, strict=True):
-                boxes.append((b.color, float(cxy[0]), float(cxy[1]), float(cnt), None))
+                if not large:
+                    cells = None
+                elif cells is None and pixel_counts.min() < p.partial_below_area * a1_work:
+                    known = self._split_with_known(b.color, pix, n, a1_work, frame)
+                    if known is not None:
+                        centres, pixel_counts, cells = known
+            for k, (cxy, cnt) in enumerate(zip(centres, pixel_counts, strict=True)):
+                # A box partly hidden in a merged blob is a partial view like a lone one, when its
+                # cell is its own (drawn from centres of boxes seen whole): what shows of it is the
+                # cell's pixels, and the square holding them says where its centre can be.
+                hull = None
+                if cells is not None and cnt < p.partial_below_area * a1_work:
+                    hull = _points_hull(pts[cells == k])
+                boxes.append((b.color, float(cxy[0]), float(cxy[1]), float(cnt), hull))
                 split_centres.setdefault(b.color, []).append((float(cxy[0]), float(cxy[1])))
         self._split_centres, self._split_frame = split_centres, frame
+        if p.whole_split_sse_tol >= 0 and large:
+            self._remember_lone(lone_whole, a1_work, frame)
 
         if not boxes:
             return []
@@ -553,17 +580,18 @@ class BoxDetector:
     def _split_under_cover(
         self, color: str, pix: _PixelSet, centres: np.ndarray, pixel_counts: np.ndarray, a1_work: float, frame: int,
         centres_sse: float | None = None,
-    ) -> tuple[np.ndarray, np.ndarray]:
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """A merged blob's k-means split ((k,2) centres, (k,) pixel counts of its pixels `pix`, and its
         sum of squares if known) ->
         the split to report: that one, or one assignment step from the whole split's centres on the
-        blob (`DetectionParams.whole_split_sse_tol`). Keeps the whole splits' centres up to date."""
+        blob (`DetectionParams.whole_split_sse_tol`), with then (P,) each pixel's cell (None for
+        k-means' own split). Keeps the whole splits' centres up to date."""
         p = self.params
         whole_px = p.partial_below_area * a1_work  # a box with fewer pixels is partly hidden
         # Centres that have lain near no merged blob for a while (their boxes went apart, or stay hidden) go.
         known = [c for c in self._whole_centres.get(color, []) if frame - c[2] <= _WHOLE_CENTRE_MAX_FRAMES]
         if not known and pixel_counts.min() < whole_px:
-            return centres, pixel_counts
+            return centres, pixel_counts, None
         xy = np.array([c[:2] for c in known], dtype=np.float64).reshape(-1, 2)
         # Held centres on the blob, and near it: the centre of a box mostly hidden lies off what shows.
         reach = 0.5 * math.sqrt(a1_work) + 1.5
@@ -586,19 +614,97 @@ class BoxDetector:
             self._whole_centres[color] = [c for c, n in zip(known, near.tolist(), strict=True) if not n] + [
                 (x, y, frame) for x, y in centres.tolist()
             ]
-            return centres, pixel_counts
+            return centres, pixel_counts, None
         self._whole_centres[color] = [
             (c[0], c[1], frame) if n else c for c, n in zip(known, near.tolist(), strict=True)
         ]
         if labels is None or counts.min() == 0:
-            return centres, pixel_counts
+            return centres, pixel_counts, None
         step = np.column_stack((np.bincount(labels, weights=pts[:, 0]), np.bincount(labels, weights=pts[:, 1])))
         step /= counts[:, None]
         if centres_sse is None:
             centres_sse = _sse(pts, centres)
         if _sse(pts, step) > (1.0 + p.whole_split_sse_tol) * centres_sse:
-            return centres, pixel_counts
-        return step, counts
+            return centres, pixel_counts, None
+        return step, counts, labels
+
+    def _remember_lone(self, lone_whole: dict[str, list[_Blob]], a1_work: float, frame: int) -> None:
+        """Keep this frame's lone whole boxes as known boxes; older ones stay while no new one lies
+        within half a side of them (the same box seen again) and they lay in a blob lately."""
+        half2 = 0.25 * a1_work
+        for color in set(self._known) | set(lone_whole):
+            new = [_KnownBox(b, b.xy_work, frame) for b in lone_whole.get(color, ())]
+            old = [
+                e
+                for e in self._known.get(color, ())
+                if frame - e.frame <= _WHOLE_CENTRE_MAX_FRAMES
+                and all((e.xy[0] - k.xy[0]) ** 2 + (e.xy[1] - k.xy[1]) ** 2 > half2 for k in new)
+            ]
+            self._known[color] = old + new
+
+    def _split_with_known(
+        self, color: str, pix: _PixelSet, n: int, a1_work: float, frame: int
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """A merged blob of n boxes (pixels `pix`) in which some box is partly hidden and which holds
+        some but not all of its boxes as known whole boxes (`_KnownBox`, nearly all of whose pixels
+        are in it: still where they were, hardly hidden) -> (n,2) centres, (n,) pixel counts and
+        (P,) each pixel's cell: a known box keeps its pixels and its centre, the others share the
+        rest (k-means), so a box that arrives partly hidden gets exactly what shows of it. None when
+        no such split applies.
+
+        k-means would share the hidden part's loss with the known neighbour, moving the boundary
+        into it; the split of the warm start and of `_split_under_cover` needs every box seen
+        whole in the blob, which a box pushed into its group with the person behind it never is."""
+        entries = [e for e in self._known.get(color, ()) if frame - e.frame <= _WHOLE_CENTRE_MAX_FRAMES]
+        if not entries:
+            return None
+        pts = pix.pts
+        labels = np.full(len(pts), -1, dtype=np.int64)
+        u_all = pts[:, 0].astype(np.int64)
+        v_all = pts[:, 1].astype(np.int64)
+        used: list[_KnownBox] = []
+        for e in entries:
+            if e.square is None:
+                # Two boxes partly hidden side by side can show one box's area; they fill no square.
+                # Through pixel centres plus a pixel a side, a whole box's rectangle measures up to
+                # ~1.3 box areas at 14 work pixels a side (its fringe counts too).
+                rect = self._square_area(e.blob)
+                e.square = rect is not None and rect <= _KNOWN_SQUARE_MAX_AREAS * a1_work
+            if not e.square:
+                continue
+            own = e.pixels()
+            inside = own.contains(u_all, v_all) & (labels < 0)
+            if inside.sum() >= _KNOWN_OVERLAP_MIN * len(own.pts):
+                labels[inside] = len(used)
+                used.append(e)
+        m = len(used)
+        if not 1 <= m < n:
+            return None
+        free = labels < 0
+        # Slivers along a known box's outline (its boundary pixels flip with noise) are its own.
+        free_mask = np.zeros(pix.mask.shape, np.uint8)
+        ox, oy = pix.origin
+        free_mask[v_all[free] - oy, u_all[free] - ox] = 1
+        opened = cv2.morphologyEx(free_mask, cv2.MORPH_OPEN, _CROSS)
+        rest = free & (opened[v_all - oy, u_all - ox] != 0)
+        k = n - m
+        if int(rest.sum()) < 3 * k:
+            return None
+        known_xy = np.array([e.xy for e in used], dtype=np.float64)
+        sliver = free & ~rest
+        if sliver.any():
+            labels[sliver] = _nearest(pts[sliver], known_xy)
+        rest_pts = pts[rest]
+        if k == 1:
+            rest_xy = rest_pts.mean(axis=0, keepdims=True)
+            labels[rest] = m
+        else:
+            rest_xy, _ = _kmeans(rest_pts, k, iters=self.params.kmeans_iters)
+            labels[rest] = m + _nearest(rest_pts, rest_xy)
+        for e in used:
+            e.frame = frame
+        counts = np.bincount(labels, minlength=n)
+        return np.vstack((known_xy, rest_xy)), counts, labels
 
     def _work_to_px(self, xy_work: np.ndarray, x0: int, y0: int) -> np.ndarray:
         """(N,2) work pixels of the crop -> (N,2) image pixels."""
@@ -843,6 +949,13 @@ def _visible_hull(blob: _Blob) -> np.ndarray | None:
     return cv2.convexHull(points).reshape(-1, 2).astype(np.float64)
 
 
+def _points_hull(pts: np.ndarray) -> np.ndarray | None:
+    """(K,2) float convex hull of (P,2) pixel centres, or None when there are fewer than three."""
+    if len(pts) < 3:
+        return None
+    return cv2.convexHull(pts.astype(np.float32)).reshape(-1, 2).astype(np.float64)
+
+
 def _centres_inside(pix: _PixelSet, centres) -> np.ndarray:
     """The (m,2) of `centres` (x, y) that lie on the blob of pixels `pix` (within 1.5 px of one)."""
     if not len(centres):
@@ -852,6 +965,34 @@ def _centres_inside(pix: _PixelSet, centres) -> np.ndarray:
 
 
 _CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
+
+# A known box is taken to be in a merged blob, unmoved and hardly hidden, when this fraction of its
+# pixels is in it: a shift by a tenth of a side, or a tenth of it hidden, leaves about 0.9.
+_KNOWN_OVERLAP_MIN = 0.9
+# A known box's blob fills a square rectangle of at most this many single-box areas.
+_KNOWN_SQUARE_MAX_AREAS = 1.5
+# Known boxes split merged blobs, and a split's cells make partial views, only where a box spans
+# this many work pixels a side: below it, its outline pixels (4 sides' worth, flickering with noise
+# and compression) are 40 % of it and more, nine tenths of a box's pixels found again say nothing
+# about where it is, and a cell's hull little about where its square can be.
+_CELL_MIN_SIDE_PX = 10.0
+
+
+@dataclass(slots=True)
+class _KnownBox:
+    """A box seen whole on its own (`blob`, centre `xy` in work pixels), and the last frame in
+    which it was so seen or found unmoved inside a merged blob."""
+
+    blob: _Blob
+    xy: tuple[float, float]
+    frame: int
+    square: bool | None = None  # whether the blob fills one box's square; None: not tested yet
+    _pixels: _PixelSet | None = None
+
+    def pixels(self) -> _PixelSet:
+        if self._pixels is None:
+            self._pixels = self.blob.pixel_set()
+        return self._pixels
 
 
 @dataclass(frozen=True, slots=True)
@@ -875,6 +1016,14 @@ class _PixelSet:
         ey, ex = np.nonzero(inside > core)
         edge = np.column_stack((ex + origin[0], ey + origin[1])).astype(np.float64)
         return cls(pts, edge, inside, origin)
+
+    def contains(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """(P,) whether each work pixel (u, v), (P,) ints each, is one of the set's."""
+        h, w = self.mask.shape
+        du, dv = u - self.origin[0], v - self.origin[1]
+        on = (du >= 0) & (du < w) & (dv >= 0) & (dv < h)
+        on[on] = self.mask[dv[on], du[on]] != 0
+        return on
 
     def min_d2(self, centres: np.ndarray, reach: float) -> np.ndarray:
         """`_min_d2(self.pts, centres, reach)`, from the edge pixels and the mask (inf, as there, for

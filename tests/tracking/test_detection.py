@@ -877,3 +877,51 @@ def test_a_box_cut_in_pieces_by_arms_is_one_partial_view_holding_every_piece():
     for dy in (-1.0, 1.0):
         got = nearest_centre(red.partial, (float(true_m[0]), float(true_m[1] + dy * side_m)))
         assert got is not None and abs(got[1] - true_m[1]) < 0.1 * side_m
+
+
+def red_pushed_into_a_lone_red(cover: float, **kw):
+    """A red box pushed right into a lone red one with the person behind it, the shirt over `cover`
+    of its side: after three frames without the person, frames with the gap closing (0.6, 0.3
+    sides), then touching (two frames). -> (red detections per frame, sorted by x; the boxes'
+    true x per frame; side px)."""
+    size, arena, side, by = (640, 480), (320.0, 240.0, 200.0), _ROW_SIDE, 240.0
+    x_known = 330.0
+    pw = 0.34 * 200
+    det = BoxDetector(DetectionParams(**kw), arena_from_override(*arena, radius_m=1.5))
+    out, truth = [], []
+    for k, gap in enumerate([2.0, 2.0, 2.0, 0.6, 0.3, 0.0, 0.0]):
+        x_pushed = x_known - (1.0 + gap) * side
+        boxes = [("red", x_pushed, by, side, 0.0), ("red", x_known, by, side, 0.0)]
+        boxes += [("green", 250.0 + 60 * j, 130.0, side, 10.0 * j) for j in range(3)]
+        # Three frames with the person away, to learn the single-box area from, then behind the box.
+        person = (x_pushed - 0.5 * side + cover * side - 0.39 * pw, by, pw) if k >= 3 else None
+        dets = det.detect(draw(size, arena, boxes, person=person, seed=20 + k), frame=k, t_ns=k)
+        out.append(sorted((d for d in dets if d.color == "red"), key=lambda d: d.xy_px[0]))
+        truth.append((x_pushed, x_known))
+    return out, truth, side
+
+
+@pytest.mark.parametrize("cover", [0.25, 0.35])  # (deeper, the pair's area rounds to one box)
+def test_a_box_pushed_into_a_lone_box_keeps_that_box_s_pixels_and_shows_as_a_partial_view(cover):
+    """Touching, the two reds merge. The lone one was seen whole on its own and is still all there:
+    it keeps its pixels and centre, and the pushed one gets what shows of it, a partial view whose
+    square from where it was last (behind, where the person pushes from) lands on its centre.
+    Plain k-means shares the hidden part's loss between the two: the lone box's centre moves."""
+    dets, truth, side = red_pushed_into_a_lone_red(cover)
+    det_plain, _, _ = red_pushed_into_a_lone_red(cover, whole_split_sse_tol=-1.0)
+    m = 1.5 / 200.0
+    for k in (5, 6):
+        pushed, known = dets[k]
+        assert abs(known.xy_px[0] - truth[k][1]) < 0.03 * side
+        assert pushed.partial is not None
+        # Its centroid is off by about half the cover; the squares holding the view admit its centre,
+        # and from its place a frame before (0.3 sides behind) the least motion lands there, up to
+        # the extent's slack for the outline (1.5 work pixels, 0.11 sides here).
+        assert abs(pushed.xy_px[0] - truth[k][0]) > 0.3 * cover * side
+        true_m = ((truth[k][0] - 320.0) * m, 0.0)
+        assert math.dist(nearest_centre(pushed.partial, true_m), true_m) < 1e-9
+        behind = nearest_centre(pushed.partial, ((truth[4][0] - 320.0) * m, 0.0))
+        assert math.dist(behind, true_m) < 0.12 * side * m
+        plain_pushed, plain_known = det_plain[k]
+        assert abs(plain_known.xy_px[0] - truth[k][1]) > 0.04 * side
+        assert plain_pushed.partial is None
