@@ -40,7 +40,8 @@ UPSTREAM_SECTIONS = ("arena", "detection", "tracking", "push", "features", "inte
 # Keys added after logs were first written, with the value that reproduces how such a log was made
 # (a missing key would otherwise load as today's default and change the replayed outputs).
 KEYS_LOGGED_SINCE: dict[str, dict[str, object]] = {
-    "push": {"rest_radius_px": 0.0, "min_round_trip_m": 0.0},  # the rest radius's pixel floor; round trips
+    # the rest radius's pixel floor; round trips; arrivals inside a hidden spell
+    "push": {"rest_radius_px": 0.0, "min_round_trip_m": 0.0, "arrival_by_last_speed": False},
     # the likelihood of a hidden still box standing where it was; partial views' completed centres
     "tracking": {"hidden_rest_weight": 0.0, "use_partial_views": False},
     "detection": {

@@ -109,6 +109,9 @@ class PushParams:
     min_round_trip_m: float = 0.2  # ... unless the box went this far from its start and came back; 0: never
     speed_window_s: float = 1.0  # positions are smoothed over this window before the tests
     rest_radius_px: float = 2.0  # floor of rest_radius_m in image pixels (move_dist_m follows it); 0: none
+    # A box seen moving into a hidden spell and at rest right after it arrived inside the spell, where
+    # its last speed brings it to the rest position (`arrival_across_hidden_s`).
+    arrival_by_last_speed: bool = True  # date a push that ends hidden by the box's last speed; false: first view
 
     def __post_init__(self) -> None:
         for key in ("move_dist_m", "rest_radius_m", "min_rest_s", "min_push_dist_m", "speed_window_s"):
@@ -119,6 +122,8 @@ class PushParams:
             value = getattr(self, key)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ConfigError(f"push.{key} must be a finite number >= 0, got {value!r}")
+        if not isinstance(self.arrival_by_last_speed, bool):
+            raise ConfigError(f"push.arrival_by_last_speed must be true or false, got {self.arrival_by_last_speed!r}")
         f = self.rest_outlier_frac
         if not (isinstance(f, (int, float)) and 0.0 <= f < 0.5):
             raise ConfigError(f"push.rest_outlier_frac must be in [0, 0.5), got {f!r}")
@@ -870,7 +875,8 @@ class PushHysteresis:
                                   max_excursion_s=self.params.min_rest_s)
         t_end = rest.t_since_s
         if k_raw is not None:
-            t_raw = arrival_across_hidden_s(raw_t, raw_xy, k_raw, rest.xy_m, self.params.speed_window_s)
+            t_raw = (arrival_across_hidden_s(raw_t, raw_xy, k_raw, rest.xy_m, self.params.speed_window_s)
+                     if self.params.arrival_by_last_speed else float(raw_t[k_raw]))
             t_end = min(t_end, t_raw)
         self.moving = False
         self._start = None

@@ -273,6 +273,13 @@ def test_a_box_that_stops_while_hidden_ends_its_push_when_it_stopped(moving_hidd
     assert np.hypot(*(np.array(ev.end_xy_m) - xy[-1, 0])) < 0.01
 
 
+def test_arrival_by_last_speed_off_dates_the_arrival_at_the_first_view():
+    # As logs made before the rule are replayed.
+    t, xy, vis, t_stop = stop_while_hidden(hidden_s=4.0, moving_hidden_s=1.0)
+    (ev,) = events_for(t, xy, vis, params=PushParams(arrival_by_last_speed=False))
+    assert ev.t_end_ns / NS_PER_S == pytest.approx(t_stop + 3.0, abs=0.1)
+
+
 def test_a_box_at_rest_before_a_hidden_spell_ends_its_push_when_seen_again():
     # Not seen moving before the spell: nothing says when in it the box stopped.
     t, xy = profile([(3.0, 0.0), (2.0, 0.25), (4.0, 0.0)])
@@ -378,6 +385,7 @@ def test_detect_pushes_checks_shapes():
         ({"min_push_dist_m": float("nan")}, "min_push_dist_m"),
         ({"speed_window_s": 0.0}, "speed_window_s"),
         ({"min_round_trip_m": -0.1}, "min_round_trip_m"),
+        ({"arrival_by_last_speed": 1}, "arrival_by_last_speed"),
     ],
 )
 def test_params_are_validated(kwargs, key):
@@ -524,7 +532,8 @@ class PlainPushes:
         far = np.linalg.norm(raw_xy - np.array(xy), axis=1) > self.p.rest_radius_m
         if len(far) and not far[-1]:
             k = settled(raw_t, far, self.p.min_rest_s)
-            t_since = min(t_since, self._across_hidden(b, k, xy))
+            t_arrival = self._across_hidden(b, k, xy) if self.p.arrival_by_last_speed else float(raw_t[k])
+            t_since = min(t_since, t_arrival)
         b.update(moving=False, start=None, anchor=xy, near_t=None)
         reach = max(self.p.min_round_trip_m, self.p.min_push_dist_m)
         round_trip = self.p.min_round_trip_m > 0 and b["excursion"] >= reach and t_since > b["excursion_t"]
