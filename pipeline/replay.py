@@ -42,8 +42,9 @@ UPSTREAM_SECTIONS = ("arena", "detection", "tracking", "push", "features", "inte
 KEYS_LOGGED_SINCE: dict[str, dict[str, object]] = {
     # the rest radius's pixel floor; round trips; arrivals inside a hidden spell
     "push": {"rest_radius_px": 0.0, "min_round_trip_m": 0.0, "arrival_by_last_speed": False},
-    # the likelihood of a hidden still box standing where it was; partial views' completed centres
-    "tracking": {"hidden_rest_weight": 0.0, "use_partial_views": False},
+    # the likelihood of a hidden still box standing where it was; partial views' completed centres;
+    # coasts stopped at contact
+    "tracking": {"hidden_rest_weight": 0.0, "use_partial_views": False, "coast_contact_sides": 0.0},
     "detection": {
         "white_balance": False, "warm_split_sse_tol": -1.0, "cap_split_at_counts": False, "partial_below_area": 0.0,
         "whole_split_sse_tol": -1.0,

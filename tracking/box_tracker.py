@@ -75,6 +75,12 @@ Rules, in the order they are applied each frame:
    Its position stays the held one, so a box pushed into a group of its colour comes to rest
    where its coast ends after merging, instead of staying hidden for as long as the group
    stays merged. The track itself keeps counting as unseen (gates keep growing).
+   Boxes are solid: an unseen track faster than `still_speed_sides_per_s` whose coast (its filter
+   carries the last velocity on, decaying over `kalman.coast_velocity_tau_s`) brings it nearer
+   than `coast_contact_sides` box sides to a track seen this frame or at rest stops where it
+   first reached that distance, its velocity zeroed. A box the person pushes into a group while
+   hiding it stops against the group, not its speed times the decay time (up to a side and more)
+   farther, inside it, where a merged group would then hold it.
 3. A colour with fewer tracks than its count gets a track from an unmatched detection
    that lies at least `min_birth_sep_sides` box sides away from its other tracks.
 4. Other unmatched detections far from every same-colour track feed tentative
@@ -157,6 +163,10 @@ class TrackerParams:
     hold_release_s: float = 0.2  # a hold ends after partial views beyond the bound for this long
     hold_break_sides: float = 0.2  # ... or at once when one lies this far beyond it, in box sides
     hidden_rest_weight: float = 0.5  # a box hidden while still: weight of "still there" beside the motion model
+    # Boxes are solid: a hidden box's coast (the filter carries its last velocity on, decaying) ends
+    # where it would reach a box seen this frame or at rest, whose centre a square can come no nearer
+    # to than one side, and its velocity is zeroed: it was pushed against that box.
+    coast_contact_sides: float = 1.0  # a coasting box stops this many box sides from another box's centre; 0: never
     # A partial view (`Detection.partial`) updates its track with the centre a square holding it can
     # have nearest to the last measured position (`tracking.partial_view`), not with the visible
     # part's centroid: a box half hidden while the person pushes, stands over or walks across it
@@ -205,9 +215,10 @@ class TrackerParams:
             v = getattr(self, key)
             if not (isinstance(v, (int, float)) and 0.0 < v <= 1.0):
                 raise ConfigError(f"tracking.{key} must be in (0, 1], got {v!r}")
-        v = self.hidden_rest_weight
-        if not (isinstance(v, (int, float)) and not isinstance(v, bool) and 0.0 <= v < math.inf):
-            raise ConfigError(f"tracking.hidden_rest_weight must be a number >= 0, got {v!r}")
+        for key in ("hidden_rest_weight", "coast_contact_sides"):
+            v = getattr(self, key)
+            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and 0.0 <= v < math.inf):
+                raise ConfigError(f"tracking.{key} must be a number >= 0, got {v!r}")
         if self.max_gate_sides < self.gate_cap_sides:
             raise ConfigError(
                 f"tracking.max_gate_sides must be >= gate_cap_sides ({self.gate_cap_sides}), got {self.max_gate_sides}"
@@ -623,11 +634,57 @@ class BoxTracker:
             if not tr.visible:
                 # Unseen, the box may be pushed away: a hold starts afresh when it is seen.
                 tr.hold_xy = None
+        if self.params.coast_contact_sides > 0.0:
+            self._stop_coasts_at_contact(last_xy, self.params.coast_contact_sides * side, side)
         unmatched = self._birth(dets, unmatched, frame, t_ns, side)
         self._feed_candidates(dets, unmatched, t_ns, side)
         self._promote_candidates(t_ns)
 
         return self._records(frame, t_ns)
+
+    def _stop_coasts_at_contact(self, last_xy: np.ndarray, contact_m: float, side: float) -> None:
+        """Unseen tracks (not held in a merged blob) faster than `still_speed_sides_per_s` whose step
+        since the last frame, from last_xy (N,2), brought them nearer than contact_m to a track seen
+        this frame or slower than that, are put back where the step first reached that distance, at
+        rest."""
+        tracks = self._tracks
+        n = len(tracks)
+        if n < 2:
+            return
+        X = self._bank.X
+        xy, v = X[:n, :2], X[:n, 2:]
+        still_mps = self.params.still_speed_sides_per_s * side
+        speed = np.hypot(v[:, 0], v[:, 1])
+        solid = np.array([tr.visible or tr.in_blob for tr in tracks]) | (speed <= still_mps)
+        c2 = contact_m * contact_m
+        for i, tr in enumerate(tracks):
+            # A box coasting slower than that drifts by millimetres: no overshoot to stop.
+            if tr.visible or tr.in_blob or speed[i] <= still_mps:
+                continue
+            p0, step = last_xy[i], xy[i] - last_xy[i]
+            others = solid.copy()
+            others[i] = False
+            q = xy[others]
+            d1 = q - xy[i]
+            near = (d1 * d1).sum(axis=1) < c2
+            if not near.any():
+                continue
+            # Solve |p0 + s step - q| = contact for the first s in [0, 1], per box reached; a box
+            # already nearer than contact before the step (overlapping views) does not stop it.
+            q = q[near]
+            w = p0 - q  # (K,2)
+            a = float(step @ step)
+            b = 2.0 * (w @ step)
+            c = (w * w).sum(axis=1) - c2
+            if a <= 0.0 or (c < 0.0).all():
+                continue
+            disc = np.maximum(b * b - 4.0 * a * c, 0.0)
+            s = (-b - np.sqrt(disc)) / (2.0 * a)
+            s = s[(c >= 0.0) & (s >= 0.0) & (s <= 1.0)]
+            if not len(s):
+                continue
+            X[i, :2] = p0 + float(s.min()) * step
+            X[i, 2:] = 0.0
 
     def _records(self, frame: int, t_ns: int) -> list[Track]:
         """Every track's `BoxTrack.record`, sorted by id, from the bank's stacked states."""

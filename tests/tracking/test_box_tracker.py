@@ -309,6 +309,7 @@ def test_id_counter_counts_from_zero():
         ({"candidate_hit_frac": 0.0}, "candidate_hit_frac"),
         ({"hidden_rest_weight": -0.5}, "hidden_rest_weight"),
         ({"hidden_rest_weight": True}, "hidden_rest_weight"),
+        ({"coast_contact_sides": -1.0}, "coast_contact_sides"),
     ],
 )
 def test_params_are_validated(kwargs, key):

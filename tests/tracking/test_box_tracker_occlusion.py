@@ -148,3 +148,57 @@ def test_box_at_rest_that_the_person_walks_over_stays_where_it_was_seen_whole():
     late = np.flatnonzero((t >= 5.0) & (t < 8.0))
     err = np.hypot(*(got[late] - xy[late]).T)
     assert err.max() < 0.05 * SIDE_M
+
+
+def pushed_into_a_box_while_hidden(*, speed_mps: float, hidden_from_gap_sides: float, offset_sides: float = 0.0):
+    """A red box pushed along +x at `speed_mps` into a still blue box (face to face, centres one side
+    apart at the end), hidden from when `hidden_from_gap_sides` sides of floor are left between them
+    until 2 s after it stopped; the blue box stays in view. `offset_sides`: the red box's path lies
+    that far beside the blue box's centre. -> (per-frame detections, (T,) true red x, (T,) red
+    visible, blue x)."""
+    blue_x, y = 0.5, 0.2
+    stop_x = blue_x - SIDE_M
+    start_x = stop_x - 0.6
+    t_start = 1.0
+    t_stop = t_start + (stop_x - start_x) / speed_mps
+    t = np.arange(0.0, t_stop + 4.0, 1.0 / FPS)
+    x = np.clip(start_x + speed_mps * (t - t_start), start_x, stop_x)
+    hidden = (x >= stop_x - hidden_from_gap_sides * SIDE_M) & (t < t_stop + 2.0)
+    frames = []
+    for f in range(len(t)):
+        t_ns = s_to_ns(t[f])
+        dets = [Detection(frame=f, t_ns=t_ns, color="blue", xy_px=(blue_x / M_PER_PX, y / M_PER_PX), xy_m=(blue_x, y),
+                          area_px=FULL_AREA_PX)]
+        if not hidden[f]:
+            ry = y + offset_sides * SIDE_M
+            dets.append(Detection(frame=f, t_ns=t_ns, color="red", xy_px=(x[f] / M_PER_PX, ry / M_PER_PX),
+                                  xy_m=(float(x[f]), ry), area_px=FULL_AREA_PX))
+        frames.append(dets)
+    return frames, x, ~hidden, blue_x
+
+
+def red_track_x(frames, **kw) -> np.ndarray:
+    tracker = BoxTracker(TrackerParams(counts_per_color={"red": 1, "blue": 1}, box_side_m=SIDE_M, **kw))
+    out = []
+    for f, dets in enumerate(frames):
+        (red,) = [tr for tr in tracker.update(dets, frame=f, t_ns=dets[0].t_ns) if tr.color == "red"]
+        out.append(red.xy_m[0])
+    return np.array(out)
+
+
+@pytest.mark.parametrize("speed_mps", [0.3, 0.5])
+def test_a_box_hidden_as_it_is_pushed_into_another_stops_against_it(speed_mps):
+    """Coasting on, the hidden red box would pass through the blue one (half a second's decay of its
+    speed, 1-1.7 sides); boxes are solid, so its coast ends one side short of the blue box's centre."""
+    frames, x, seen, blue_x = pushed_into_a_box_while_hidden(speed_mps=speed_mps, hidden_from_gap_sides=0.5)
+    got = red_track_x(frames)
+    coast = red_track_x(frames, coast_contact_sides=0.0)
+    hidden = ~seen & (np.arange(len(x)) > np.argmax(~seen))
+    assert np.max(coast[hidden]) > blue_x - 0.5 * SIDE_M  # the plain coast runs into the blue box
+    assert np.max(got[hidden]) <= blue_x - SIDE_M + 1e-9
+    assert np.abs(got[hidden][-5:] - x[hidden][-5:]).max() < 0.15 * SIDE_M
+
+
+def test_a_hidden_box_passing_beside_another_coasts_on():
+    frames, _, _, _ = pushed_into_a_box_while_hidden(speed_mps=0.4, hidden_from_gap_sides=0.5, offset_sides=1.05)
+    np.testing.assert_array_equal(red_track_x(frames), red_track_x(frames, coast_contact_sides=0.0))
