@@ -280,15 +280,6 @@ def test_arrival_by_last_speed_off_dates_the_arrival_at_the_first_view():
     assert ev.t_end_ns / NS_PER_S == pytest.approx(t_stop + 3.0, abs=0.1)
 
 
-def test_a_box_at_rest_before_a_hidden_spell_ends_its_push_when_seen_again():
-    # Not seen moving before the spell: nothing says when in it the box stopped.
-    t, xy = profile([(3.0, 0.0), (2.0, 0.25), (4.0, 0.0)])
-    vis = np.ones((t.shape[0], 1), dtype=bool)
-    vis[(t >= 2.5) & (t < 5.5), 0] = False
-    (ev,) = events_for(t, xy, vis)
-    assert ev.t_end_ns / NS_PER_S == pytest.approx(5.5, abs=0.1)
-
-
 def out_and_back(out_m: float, *, hidden_s: float):
     """(T,) times, (T,1,2) positions, (T,1) visibility and the time the box is back: a box at rest,
     pushed `out_m` out at 0.3 m/s, still for 0.5 s, hidden `hidden_s` (the person walks over it),
@@ -328,6 +319,8 @@ def test_box_pushed_while_hidden_gives_a_push_from_its_last_visible_place():
     (ev,) = events_for(t, xy, vis)
     assert ev.t_start_ns / NS_PER_S == pytest.approx(2.5, abs=0.1)
     assert np.hypot(*(np.array(ev.end_xy_m) - xy[-1, 0])) < 0.05
+    # Not seen moving before the spell: nothing says when in it the box stopped.
+    assert ev.t_end_ns / NS_PER_S == pytest.approx(5.5, abs=0.1)
 
 
 def test_active_push_is_reported_while_moving_and_cleared_after():
