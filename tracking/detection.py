@@ -1035,13 +1035,9 @@ class _PixelSet:
         out = _min_d2(self.edge, centres, reach)
         if not len(centres) or not len(self.pts):
             return out
-        h, w = self.mask.shape
         gx = np.floor(centres[:, 0] + 0.5).astype(np.int64)
         gy = np.floor(centres[:, 1] + 0.5).astype(np.int64)
-        u, v = gx - self.origin[0], gy - self.origin[1]
-        on = (u >= 0) & (u < w) & (v >= 0) & (v < h)
-        on[on] = self.mask[v[on], u[on]] != 0
-        on &= np.isfinite(out)  # measured at all: within reach of the bounding box
+        on = self.contains(gx, gy) & np.isfinite(out)  # measured at all: within reach of the bounding box
         for m in np.flatnonzero(on).tolist():
             dx = float(gx[m]) - centres[m, 0]
             dy = float(gy[m]) - centres[m, 1]
