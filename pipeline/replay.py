@@ -40,8 +40,9 @@ UPSTREAM_SECTIONS = ("arena", "detection", "tracking", "push", "features", "inte
 # Keys added after logs were first written, with the value that reproduces how such a log was made
 # (a missing key would otherwise load as today's default and change the replayed outputs).
 KEYS_LOGGED_SINCE: dict[str, dict[str, object]] = {
-    # the rest radius's pixel floor; round trips; arrivals inside a hidden spell
-    "push": {"rest_radius_px": 0.0, "min_round_trip_m": 0.0, "arrival_by_last_speed": False},
+    # the rest radius's pixel floor; round trips; arrivals inside a hidden spell; hidden spells as rest
+    "push": {"rest_radius_px": 0.0, "min_round_trip_m": 0.0, "arrival_by_last_speed": False,
+             "hidden_rest_max_s": 0.0},
     # the likelihood of a hidden still box standing where it was; partial views' completed centres;
     # coasts stopped at contact
     "tracking": {"hidden_rest_weight": 0.0, "use_partial_views": False, "coast_contact_sides": 0.0},

@@ -47,8 +47,14 @@ positions of the last `speed_window_s` seconds (`WindowSpeed`): the line passes 
 mean position at the mean time, so each estimate is attributed to that time.
 
 Occlusion. Hidden samples (track.visible False) are ignored: they neither start nor end a
-push, and rest time counts visible time only, so a box hidden by the person never comes to
-rest while hidden. Positions are kept for a span of visible time too: a person who stops a box
+push, and rest time counts visible time, so a box hidden by the person never comes to rest
+while hidden. One exception: a moving box that shows again where it hid (within
+`rest_radius_m`, raw positions) after a spell of at most `hidden_rest_max_s` rested meanwhile,
+and the spell counts toward `min_rest_s`, as if seen: the person who stops a box and walks over
+it to push it on from another side hides it for a second or so, and a rest of 2.8 s with 1 s of it
+hidden would otherwise not split two pushes. It still takes views after the spell to confirm the
+rest; a box at rest is not credited (a box the tracker holds still under cover may be starting to
+move there). Positions are kept for a span of visible time too: a person who stops a box
 and then walks over it hides it for seconds, and the positions from before, which date the
 arrival, must outlast that. A box that reappears more than `move_dist_m` from where it was last
 seen, while at rest, was pushed while hidden: the push starts at its last visible time and
@@ -112,13 +118,15 @@ class PushParams:
     # A box seen moving into a hidden spell and at rest right after it arrived inside the spell, where
     # its last speed brings it to the rest position (`arrival_across_hidden_s`).
     arrival_by_last_speed: bool = True  # date a push that ends hidden by the box's last speed; false: first view
+    # The person who stopped a box and steps over it hides its rest: such a spell counts toward min_rest_s.
+    hidden_rest_max_s: float = 2.0  # a moving box hidden this long at most, seen again where it hid, rested; 0: never
 
     def __post_init__(self) -> None:
         for key in ("move_dist_m", "rest_radius_m", "min_rest_s", "min_push_dist_m", "speed_window_s"):
             value = getattr(self, key)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ConfigError(f"push.{key} must be a finite number > 0, got {value!r}")
-        for key in ("rest_radius_px", "min_round_trip_m"):
+        for key in ("rest_radius_px", "min_round_trip_m", "hidden_rest_max_s"):
             value = getattr(self, key)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ConfigError(f"push.{key} must be a finite number >= 0, got {value!r}")
@@ -336,8 +344,9 @@ class RestWindow:
     """Recent visible positions of one box and the at-rest test over `min_rest_s` of visible time.
 
     Positions are kept for `horizon_s` seconds of visible time: the gap across a hidden spell
-    counts neither as rest time nor toward the horizon, so a box that stopped, was then walked
-    over, and shows again keeps the positions that date its arrival.
+    counts neither as rest time (unless `add` is told the box rested meanwhile) nor toward the
+    horizon, so a box that stopped, was then walked over, and shows again keeps the positions that
+    date its arrival.
 
     The test (`rest`) takes the median of the window's n positions and the `1 - outlier_frac`
     quantile of their distances d to it, and the drift between the medians of its first and last
@@ -387,11 +396,13 @@ class RestWindow:
         self._rest_span: tuple[int, int] | None = None
         self._rest_xy: tuple[float, float] | None = None
 
-    def add(self, t_s: float, xy_m: tuple[float, float], *, after_gap: bool) -> None:
+    def add(self, t_s: float, xy_m: tuple[float, float], *, after_gap: bool, gap_is_rest: bool = False) -> None:
+        """Add a position; `after_gap`: a hidden spell precedes it, which counts as rest time only with
+        `gap_is_rest` (the horizon counts visible time either way)."""
         x, y = xy_m
         t, dts = self._t, self._dt
         index = self._first + len(t)
-        dt = 0.0 if after_gap or not t else t_s - t[-1]
+        dt = 0.0 if (after_gap and not gap_is_rest) or not t else t_s - t[-1]
         if after_gap and t:
             self._hidden_s += max(t_s - t[-1], 0.0)
         clock = t_s - self._hidden_s
@@ -733,6 +744,7 @@ class PushHysteresis:
         self._raw_hidden_s = 0.0
         self._hidden = False
         self._gap_pending = False
+        self._gap_is_rest = False  # the pending gap counts as rest time (`hidden_rest_max_s`)
         self.xy_m: tuple[float, float] = (0.0, 0.0)
 
     @property
@@ -753,12 +765,15 @@ class PushHysteresis:
             self._hidden = True
             return None
         if self._hidden:
-            self._gap_pending = True
             self._hidden = False
             if self._last_visible is not None:
                 t_prev, xy_prev = self._last_visible
                 self._raw_hidden_s += max(t_s - t_prev, 0.0)
                 jump = math.hypot(xy_m[0] - xy_prev[0], xy_m[1] - xy_prev[1])
+                # Only a moving box: one at rest that shows where it hid may be starting to move under
+                # cover (the tracker holds a covered box still), and its rest needs no credit.
+                rested = self.moving and jump <= p.rest_radius_m and t_s - t_prev <= p.hidden_rest_max_s
+                self._gap_is_rest = rested and (self._gap_is_rest or not self._gap_pending)
                 if jump > p.move_dist_m:
                     if not self.moving:
                         anchor = self._anchor_xy()
@@ -769,6 +784,7 @@ class PushHysteresis:
                     self._jump_t = t_s
                 if t_s - t_prev > p.speed_window_s:
                     self._speed.clear()
+            self._gap_pending = True
         self._last_visible = (t_s, xy_m)
         raw, raw_clock = self._raw, self._raw_clock
         raw.append(self._last_visible)
@@ -784,8 +800,8 @@ class PushHysteresis:
         xy_s = (speed.x_m, speed.y_m)
         # The rest test runs on the smoothed positions: raw detections of a still box scatter by
         # up to ~1 cm, their window means by a few mm.
-        self._window.add(speed.t_s, xy_s, after_gap=self._gap_pending)
-        self._gap_pending = False
+        self._window.add(speed.t_s, xy_s, after_gap=self._gap_pending, gap_is_rest=self._gap_is_rest)
+        self._gap_pending = self._gap_is_rest = False
         if self.moving:
             x0, y0 = self._start[1]
             off = math.hypot(xy_s[0] - x0, xy_s[1] - y0)

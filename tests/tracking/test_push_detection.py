@@ -296,15 +296,47 @@ def out_and_back(out_m: float, *, hidden_s: float):
     return t, xy, vis, keys_t[4]
 
 
-def test_a_box_pushed_out_and_back_without_a_visible_rest_is_one_push():
-    # The box rests at the far end only while hidden: the push is not split there, and it ends
+@pytest.mark.parametrize("hidden_s", [1.2, 2.5])
+def test_a_box_pushed_out_and_back_without_a_visible_rest_is_one_push(hidden_s):
+    # The box rests at the far end mostly while hidden: 2.2 s in all (< min_rest_s, spell included),
+    # or 3.5 s with a spell longer than hidden_rest_max_s. The push is not split there, and it ends
     # where it started, yet it took the box 0.6 m away.
-    t, xy, vis, t_back = out_and_back(0.6, hidden_s=2.0)
+    t, xy, vis, t_back = out_and_back(0.6, hidden_s=hidden_s)
     (ev,) = events_for(t, xy, vis)
     assert np.hypot(*np.subtract(ev.end_xy_m, ev.start_xy_m)) < PushParams().min_push_dist_m
     assert ev.t_start_ns / NS_PER_S == pytest.approx(2.0, abs=0.3)
     assert ev.t_end_ns / NS_PER_S == pytest.approx(t_back, abs=0.4)
     assert events_for(t, xy, vis, params=PushParams(min_round_trip_m=0.0)) == []
+
+
+def walked_over(hidden_s: float):
+    """(T,) times, (T,1,2) positions, (T,1) visibility and the two stop times of a box pushed 0.6 m
+    at 0.3 m/s, still for 1 s, hidden `hidden_s` (the person walks over it), still for 0.8 s in view,
+    then pushed 0.6 m on and left at rest."""
+    t, xy = profile([(2.0, 0.0), (2.0, 0.3), (1.8 + hidden_s, 0.0), (2.0, 0.3), (3.0, 0.0)])
+    vis = np.ones((t.shape[0], 1), dtype=bool)
+    vis[(t >= 5.0) & (t < 5.0 + hidden_s), 0] = False
+    return t, xy, vis, (4.0, 7.8 + hidden_s)
+
+
+@pytest.mark.parametrize("hidden_s", [1.0, 1.4, 1.8])
+def test_a_rest_the_person_hides_by_walking_over_the_box_ends_the_push(hidden_s):
+    # 1.8 s of the rest is in view, less than min_rest_s: counted without the spell, the two pushes
+    # would be one of 1.2 m ending at the second stop.
+    t, xy, vis, stops = walked_over(hidden_s)
+    events = events_for(t, xy, vis)
+    assert [round(e.t_end_ns / NS_PER_S, 1) for e in events] == pytest.approx(stops, abs=0.3)
+    for ev in events:
+        assert np.hypot(*np.subtract(ev.end_xy_m, ev.start_xy_m)) == pytest.approx(0.6, abs=0.05)
+    (merged,) = events_for(t, xy, vis, params=PushParams(hidden_rest_max_s=0.0))
+    assert merged.t_end_ns / NS_PER_S == pytest.approx(stops[1], abs=0.3)
+
+
+def test_a_spell_longer_than_hidden_rest_max_s_is_no_rest_time():
+    t, xy, vis, stops = walked_over(2.5)
+    (ev,) = events_for(t, xy, vis)
+    assert ev.t_end_ns / NS_PER_S == pytest.approx(stops[1], abs=0.3)
+    assert len(events_for(t, xy, vis, params=PushParams(hidden_rest_max_s=3.0))) == 2
 
 
 def test_a_short_out_and_back_wobble_is_still_jitter():
@@ -431,7 +463,7 @@ class PlainPushes:
         p = self.p
         b = self.boxes.setdefault(tr.track_id, dict(
             id=tr.track_id, color=tr.color, moving=False, speed=[], rest=[], raw=[], anchor=None, near_t=None,
-            start=None, last=None, hidden=False, gap=False, xy=(0.0, 0.0), v=(0.0, 0.0),
+            start=None, last=None, hidden=False, gap=False, gap_rest=False, xy=(0.0, 0.0), v=(0.0, 0.0),
             excursion=0.0, excursion_t=0.0, blind=False, unseen_jump=False, jump_t=0.0,
             raw_clock=[], raw_hidden=0.0, rest_clock=[], rest_hidden=0.0))
         t = tr.t_ns / NS_PER_S
@@ -440,11 +472,15 @@ class PlainPushes:
             b["hidden"] = True
             return None
         if b["hidden"]:
-            b["hidden"], b["gap"] = False, True
             if b["last"] is not None:
                 t_prev, xy_prev = b["last"]
                 b["raw_hidden"] += max(t - t_prev, 0.0)
-                if np.hypot(*np.subtract(tr.xy_m, xy_prev)) > p.move_dist_m:
+                jump = np.hypot(*np.subtract(tr.xy_m, xy_prev))
+                # A moving box shown again where it hid, soon enough, rested meanwhile: every spell
+                # since the last rest sample must be such for the gap to count as rest time.
+                rested = b["moving"] and jump <= p.rest_radius_m and t - t_prev <= p.hidden_rest_max_s
+                b["gap_rest"] = rested and (b["gap_rest"] or not b["gap"])
+                if jump > p.move_dist_m:
                     if not b["moving"]:
                         b["moving"], b["start"] = True, (t_prev, b["anchor"] if b["anchor"] is not None else xy_prev)
                         b["excursion"] = b["excursion_t"] = 0.0
@@ -452,6 +488,7 @@ class PlainPushes:
                     b["jump_t"] = t
                 if t - t_prev > p.speed_window_s:
                     b["speed"] = []
+            b["hidden"], b["gap"] = False, True
         b["last"] = (t, tr.xy_m)
         # The horizons count visible time: hidden spells are taken out of each sample's clock.
         b["raw"], b["raw_clock"] = drop_by_clock(b["raw"] + [(t, tr.xy_m)], b["raw_clock"] + [t - b["raw_hidden"]],
@@ -467,9 +504,9 @@ class PlainPushes:
         sample = (float(xym[0]), float(xym[1]))
         if b["gap"] and b["rest"]:
             b["rest_hidden"] += max(tm - b["rest"][-1][0], 0.0)
-        b["rest"], b["rest_clock"] = drop_by_clock(b["rest"] + [(tm, sample, b["gap"])],
+        b["rest"], b["rest_clock"] = drop_by_clock(b["rest"] + [(tm, sample, b["gap"] and not b["gap_rest"])],
                                                    b["rest_clock"] + [tm - b["rest_hidden"]], self.horizon_s)
-        b["gap"] = False
+        b["gap"] = b["gap_rest"] = False
         rest = self._rest(b, p.min_rest_s)
         if b["moving"]:
             x0, y0 = b["start"][1]
