@@ -119,7 +119,8 @@ class PushParams:
     # its last speed brings it to the rest position (`arrival_across_hidden_s`).
     arrival_by_last_speed: bool = True  # date a push that ends hidden by the box's last speed; false: first view
     # The person who stopped a box and steps over it hides its rest: such a spell counts toward min_rest_s.
-    hidden_rest_max_s: float = 2.0  # a moving box hidden this long at most, seen again where it hid, rested; 0: never
+    # Bounded as a guard: pushing a box away and back onto its spot unseen takes two pushes and a walk.
+    hidden_rest_max_s: float = 4.0  # a moving box hidden this long at most, seen again where it hid, rested; 0: never
 
     def __post_init__(self) -> None:
         for key in ("move_dist_m", "rest_radius_m", "min_rest_s", "min_push_dist_m", "speed_window_s"):

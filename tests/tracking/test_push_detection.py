@@ -296,10 +296,10 @@ def out_and_back(out_m: float, *, hidden_s: float):
     return t, xy, vis, keys_t[4]
 
 
-@pytest.mark.parametrize("hidden_s", [1.2, 2.5])
+@pytest.mark.parametrize("hidden_s", [1.2, 4.5])
 def test_a_box_pushed_out_and_back_without_a_visible_rest_is_one_push(hidden_s):
     # The box rests at the far end mostly while hidden: 2.2 s in all (< min_rest_s, spell included),
-    # or 3.5 s with a spell longer than hidden_rest_max_s. The push is not split there, and it ends
+    # or 5.5 s with a spell longer than hidden_rest_max_s. The push is not split there, and it ends
     # where it started, yet it took the box 0.6 m away.
     t, xy, vis, t_back = out_and_back(0.6, hidden_s=hidden_s)
     (ev,) = events_for(t, xy, vis)
@@ -319,7 +319,7 @@ def walked_over(hidden_s: float):
     return t, xy, vis, (4.0, 7.8 + hidden_s)
 
 
-@pytest.mark.parametrize("hidden_s", [1.0, 1.4, 1.8])
+@pytest.mark.parametrize("hidden_s", [1.0, 1.8, 3.5])
 def test_a_rest_the_person_hides_by_walking_over_the_box_ends_the_push(hidden_s):
     # 1.8 s of the rest is in view, less than min_rest_s: counted without the spell, the two pushes
     # would be one of 1.2 m ending at the second stop.
@@ -333,14 +333,15 @@ def test_a_rest_the_person_hides_by_walking_over_the_box_ends_the_push(hidden_s)
 
 
 def test_a_spell_longer_than_hidden_rest_max_s_is_no_rest_time():
-    t, xy, vis, stops = walked_over(2.5)
+    t, xy, vis, stops = walked_over(4.5)
     (ev,) = events_for(t, xy, vis)
     assert ev.t_end_ns / NS_PER_S == pytest.approx(stops[1], abs=0.3)
-    assert len(events_for(t, xy, vis, params=PushParams(hidden_rest_max_s=3.0))) == 2
+    assert len(events_for(t, xy, vis, params=PushParams(hidden_rest_max_s=5.0))) == 2
 
 
 def test_a_short_out_and_back_wobble_is_still_jitter():
-    t, xy, vis, _ = out_and_back(0.12, hidden_s=2.0)
+    # No rest at the far end long enough to split it (2.2 s, spell included), and too short a trip.
+    t, xy, vis, _ = out_and_back(0.12, hidden_s=1.2)
     assert events_for(t, xy, vis) == []
 
 
@@ -876,7 +877,7 @@ def test_a_box_pushed_while_hidden_is_one_push_not_also_a_round_trip_back_to_its
 
 def test_a_round_trip_must_also_reach_min_push_dist():
     # min_round_trip_m below min_push_dist_m does not admit a trip shorter than a push must be.
-    t, xy, vis, _ = out_and_back(0.3, hidden_s=2.0)
+    t, xy, vis, _ = out_and_back(0.3, hidden_s=1.2)
     assert len(events_for(t, xy, vis, params=PushParams(min_round_trip_m=0.1))) == 1
     assert events_for(t, xy, vis, params=PushParams(min_round_trip_m=0.1, min_push_dist_m=0.4)) == []
 
