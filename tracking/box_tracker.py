@@ -655,16 +655,13 @@ class BoxTracker:
         xy, v = X[:n, :2], X[:n, 2:]
         still_mps = self.params.still_speed_sides_per_s * side
         speed = np.hypot(v[:, 0], v[:, 1])
+        # Seen, held in a blob, or slower than that (a box coasting that slowly drifts by millimetres:
+        # no overshoot to stop): what the others stop against, and never moved here.
         solid = np.array([tr.visible or tr.in_blob for tr in tracks]) | (speed <= still_mps)
         c2 = contact_m * contact_m
-        for i, tr in enumerate(tracks):
-            # A box coasting slower than that drifts by millimetres: no overshoot to stop.
-            if tr.visible or tr.in_blob or speed[i] <= still_mps:
-                continue
+        for i in np.flatnonzero(~solid).tolist():
             p0, step = last_xy[i], xy[i] - last_xy[i]
-            others = solid.copy()
-            others[i] = False
-            q = xy[others]
+            q = xy[solid]
             d1 = q - xy[i]
             near = (d1 * d1).sum(axis=1) < c2
             if not near.any():
