@@ -383,7 +383,7 @@ def _calibration_error_r(scene_dir: Path, truth, config) -> float:
     from pipeline.video import probe_video
     from tracking.evaluation import scene_video
 
-    info = probe_video(scene_video(scene_dir))
+    info = probe_video(scene_video(scene_dir, truth))
     arena = calibrate(info, arena_px=None, arena_radius_m=truth.arena_radius_m, config=config)
     cx, cy, r = truth.video.arena_px
     return (float(np.hypot(arena.cx_px - cx, arena.cy_px - cy)) + abs(arena.r_px - r)) / r

@@ -175,11 +175,16 @@ def _push_length_m(q) -> float:
     return float(np.hypot(q.end_xy_m[0] - q.start_xy_m[0], q.end_xy_m[1] - q.start_xy_m[1]))
 
 
-def scene_video(scene_dir: Path) -> Path:
-    for name in ("scene.mp4", "scene.avi"):
+def scene_video(scene_dir: Path, truth: SceneTruth | None = None) -> Path:
+    """The scene folder's video: the file its truth names (`video.file`) when that is in the folder,
+    else scene.mp4 or scene.avi (what `boxintent synth` writes)."""
+    named = truth.video.file if truth is not None and truth.video is not None else None
+    candidates = ([named] if named else []) + ["scene.mp4", "scene.avi"]
+    for name in candidates:
         if (Path(scene_dir) / name).is_file():
             return Path(scene_dir) / name
-    raise InputError(f"{scene_dir}: no scene.mp4 or scene.avi (make one with `boxintent synth`)")
+    looked = " or ".join(dict.fromkeys(candidates))
+    raise InputError(f"{scene_dir}: no {looked} (make a scene with `boxintent synth`)")
 
 
 def scene_steps(
@@ -196,8 +201,7 @@ def scene_steps(
 
     truth_path = Path(scene_dir) / "truth.json"
     truth = load_truth(truth_path)
-    named = Path(scene_dir) / truth.video.file if truth.video is not None else None
-    info = probe_video(named if named is not None and named.is_file() else scene_video(scene_dir))
+    info = probe_video(scene_video(scene_dir, truth))
     warn_if_another_videos_truth(truth, info, truth_path)
     arena = calibrate(info, arena_px=None, arena_radius_m=truth.arena_radius_m, config=config)
     detector, box_side_m = scene_detector(info, arena, config, grouping_warning=grouping_warning)
@@ -258,12 +262,14 @@ def eval_tracking(
     # Every input and the output are checked before the first (long) scene runs.
     read = list(inputs)
     for scene_dir in scene_dirs:
-        truth_path = Path(scene_dir) / "truth.json"
         if not Path(scene_dir).is_dir():
             raise InputError(f"{scene_dir}: no such scene folder")
-        if not truth_path.is_file():
+        if not (Path(scene_dir) / "truth.json").is_file():
             raise InputError(f"{scene_dir}: no truth.json (make a scene with `boxintent synth`)")
-        video = scene_video(scene_dir)
+    # Then what takes longer: each truth read (it names the video) and each video opened.
+    for scene_dir in scene_dirs:
+        truth_path = Path(scene_dir) / "truth.json"
+        video = scene_video(scene_dir, load_truth(truth_path))
         probe_video(video)
         read += [truth_path, video]
     if out_csv is not None:

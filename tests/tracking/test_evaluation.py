@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import dataclasses
+import shutil
+
 import numpy as np
 import pytest
 
 from pipeline.config import PipelineConfig
 from pipeline.records import PushEvent, Track, s_to_ns
-from recordings.truth import BoxSpec, GoalSegment, SceneTruth, TruePush
+from recordings.truth import BoxSpec, GoalSegment, SceneTruth, TruePush, load_truth, save_truth
+from tests.conftest import assert_user_error, run_cli
 from tracking.evaluation import PUSH_MATCH_S, majority_box, score_pushes, score_tracks
 
 SIDE = 0.15
@@ -99,10 +103,7 @@ def test_true_pushes_shorter_than_the_jitter_floor_are_dont_care():
 
 
 def test_a_truth_of_another_video_is_warned_about_before_it_is_scored(short_scene, tmp_path):
-    import shutil
-
     from recordings.simulator import simulate_scene
-    from recordings.truth import save_truth
     from tracking.evaluation import perceive_scene
 
     scene = tmp_path / "mismatched"
@@ -130,3 +131,28 @@ def test_the_table_names_scenes_as_the_csv_does_and_totals_the_frames():
     long = replace(one, scene="/some/long/path/to/the/recordings/scene_0042")
     label = format_scores([long]).splitlines()[1].split()[0]
     assert len(label) == 28 and label == "…" + long.scene[-27:]
+
+
+def _scene_with_video_named(short_scene, folder, name: str):
+    """A copy of `short_scene` whose video is `name`, as its truth.json says."""
+    folder.mkdir()
+    shutil.copy(short_scene / "scene.mp4", folder / name)
+    truth = load_truth(short_scene / "truth.json")
+    truth.video = dataclasses.replace(truth.video, file=name)
+    save_truth(truth, folder / "truth.json")
+    return folder
+
+
+def test_a_scene_folder_is_scored_on_the_video_its_truth_names(short_scene, tmp_path):
+    scene = _scene_with_video_named(short_scene, tmp_path / "take1", "my_take.mp4")
+    result = run_cli("eval-tracking", str(scene), "--quiet", "--out-csv", str(tmp_path / "scores.csv"))
+    assert result.returncode == 0, result.stderr
+    rows = (tmp_path / "scores.csv").read_text().splitlines()
+    assert len(rows) == 2 and "take1" in rows[1]
+
+
+def test_a_scene_whose_named_video_is_missing_is_refused_naming_it(short_scene, tmp_path):
+    scene = _scene_with_video_named(short_scene, tmp_path / "take2", "my_take.mp4")
+    (scene / "my_take.mp4").unlink()
+    result = run_cli("eval-tracking", str(scene), "--quiet")
+    assert_user_error(result, "eval-tracking", "take2", "my_take.mp4")
