@@ -340,13 +340,13 @@ def _nearest_d2_of(i: int, xs: Sequence[float], ys: Sequence[float], cs: Sequenc
     return like, unlike
 
 
-def _nearest_like(x: float, y: float, skip: int, xs, ys, cs, c: int) -> float:
-    """Distance from (x, y) to the nearest box of colour c (box `skip` left out), _NO_BOX_DIST_R if none."""
+def _nearest_like(x: float, y: float, skip: int, xs, ys, members: Sequence[int]) -> float:
+    """Distance from (x, y) to the nearest of the boxes `members` (box `skip` left out), _NO_BOX_DIST_R if none."""
     like = _NO_BOX_DIST_R
     hypot = math.hypot
-    for i, (bx, by, bc) in enumerate(zip(xs, ys, cs, strict=True)):
-        if bc == c and i != skip:
-            d = hypot(bx - x, by - y)
+    for i in members:
+        if i != skip:
+            d = hypot(xs[i] - x, ys[i] - y)
             if d < like:
                 like = d
     return like
@@ -513,6 +513,8 @@ class GoalEvidence:
         self._near: list[tuple[float, float]] = []
         self._scatter_now: Scatter | None = None
         self._flags_now: list[float] | None = None
+        self._colours: list[int] | None = None
+        self._members: dict[int, list[int]] = {}
 
     @property
     def complete_now(self) -> list[float]:
@@ -587,7 +589,8 @@ class GoalEvidence:
         like, unlike = _capped(like_d2), _capped(unlike_d2)
         start_key = (k, sx, sy)
         if start_key != self._start_key or not self._nb.others_still(k):
-            self._start_key, self._like_start = start_key, _nearest_like(sx, sy, k, xs, ys, cs, c)
+            like_boxes = self._colour_boxes(cs)[c]
+            self._start_key, self._like_start = start_key, _nearest_like(sx, sy, k, xs, ys, like_boxes)
         like_start = self._like_start
         out[12] = like_start - like if like < _NO_BOX_DIST_R else 0.0
         out[13] = 1.0 if w_now <= th.eps_wall_r else 0.0
@@ -636,7 +639,7 @@ class GoalEvidence:
         since = self._since_boxes
         if since:
             self._started = 1.0
-        out = [*self._done, self._started, *(d * self._started for d in self._done)]
+        out = [*self._done, self._started, *[d * self._started for d in self._done]]
         if not since:
             return out + [0.0, 0.0, 0.0, 0.0]
         wall = grouped = 0
@@ -690,6 +693,12 @@ class GoalEvidence:
             self._episode_from = len(self._records) - 1
             self._left_goal = broken
             self._left_index = len(self._records) - 1
+
+    def _colour_boxes(self, cs: Sequence[int]) -> dict[int, list[int]]:
+        """`_by_colour(cs)`, rebuilt only when the colours change (with the track set)."""
+        if cs != self._colours:
+            self._colours, self._members = list(cs), _by_colour(cs)
+        return self._members
 
     def _complete_flags_now(self, xs, ys, cs) -> list[float]:
         """`complete_flags` of this step's positions, tested at most once per step."""
