@@ -266,10 +266,15 @@ def eval_tracking(
             raise InputError(f"{scene_dir}: no such scene folder")
         if not (Path(scene_dir) / "truth.json").is_file():
             raise InputError(f"{scene_dir}: no truth.json (make a scene with `boxintent synth`)")
-    # Then what takes longer: each truth read (it names the video) and each video opened.
+    # Then what takes longer: each truth read (it names the video) and each video opened. A truth that
+    # does not load is reported when its scene is scored, after the checks of the outputs.
     for scene_dir in scene_dirs:
         truth_path = Path(scene_dir) / "truth.json"
-        video = scene_video(scene_dir, load_truth(truth_path))
+        try:
+            truth = load_truth(truth_path)
+        except InputError:
+            truth = None
+        video = scene_video(scene_dir, truth)
         probe_video(video)
         read += [truth_path, video]
     if out_csv is not None:
