@@ -845,7 +845,8 @@ class FeatureExtractor:
             if self._use_p:
                 values += _progress(xs, ys, cs, resid, wall, fit, like, n_mixed, moving, v, start, ends, p)
         if self._use_e:
-            values += self._evidence.step(snapshot, xs, ys, cs, fit)  # fit: the boxes' scatter, or None
+            # fit: the boxes' scatter, or None; groups: each colour's boxes, the moving extra one included
+            values += self._evidence.step(snapshot, xs, ys, cs, fit, groups)
         return Observation(t_ns=snapshot.t_ns, values=np.array(values))
 
 

@@ -513,8 +513,6 @@ class GoalEvidence:
         self._near: list[tuple[float, float]] = []
         self._scatter_now: Scatter | None = None
         self._flags_now: list[float] | None = None
-        self._colours: list[int] | None = None
-        self._members: dict[int, list[int]] = {}
 
     @property
     def complete_now(self) -> list[float]:
@@ -528,10 +526,12 @@ class GoalEvidence:
         ys: Sequence[float],
         cs: Sequence[int],
         scatter: Scatter | None = None,
+        by_colour: Sequence[Sequence[int]] | None = None,
     ) -> list[float]:
         """Evidence (len(EVIDENCE_NAMES),) from one snapshot; xs, ys (N,) the boxes in arena radii,
         cs (N,) colour indices, in the snapshot's track order; `scatter` optionally the boxes'
-        (centroid x, y, Sxx, Syy, Sxy) about their centroid, when the caller has computed it."""
+        (centroid x, y, Sxx, Syy, Sxy) about their centroid and `by_colour` each colour index's box
+        indices, ascending, when the caller has computed them."""
         if self._last_t is not None and snapshot.t_ns <= self._last_t:
             self.reset()
         self._last_t = snapshot.t_ns
@@ -589,7 +589,7 @@ class GoalEvidence:
         like, unlike = _capped(like_d2), _capped(unlike_d2)
         start_key = (k, sx, sy)
         if start_key != self._start_key or not self._nb.others_still(k):
-            like_boxes = self._colour_boxes(cs)[c]
+            like_boxes = (by_colour if by_colour is not None else _by_colour(cs))[c]
             self._start_key, self._like_start = start_key, _nearest_like(sx, sy, k, xs, ys, like_boxes)
         like_start = self._like_start
         out[12] = like_start - like if like < _NO_BOX_DIST_R else 0.0
@@ -693,12 +693,6 @@ class GoalEvidence:
             self._episode_from = len(self._records) - 1
             self._left_goal = broken
             self._left_index = len(self._records) - 1
-
-    def _colour_boxes(self, cs: Sequence[int]) -> dict[int, list[int]]:
-        """`_by_colour(cs)`, rebuilt only when the colours change (with the track set)."""
-        if cs != self._colours:
-            self._colours, self._members = list(cs), _by_colour(cs)
-        return self._members
 
     def _complete_flags_now(self, xs, ys, cs) -> list[float]:
         """`complete_flags` of this step's positions, tested at most once per step."""
