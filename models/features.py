@@ -31,11 +31,11 @@ from types import MappingProxyType
 
 import numpy as np
 
-from models.goal_evidence import EVIDENCE_NAMES, GoalEvidence, Thresholds
+from models.goal_evidence import EVIDENCE_NAMES, GROUP_SEPARATION, GoalEvidence, Thresholds
 from pipeline.errors import ConfigError
 from pipeline.records import COLORS, NS_PER_S, ActivePush, Observation, PushEvent, SceneSnapshot
 
-FEATURES_VERSION = 2
+FEATURES_VERSION = 3
 
 COLOR_INDEX: Mapping[str, int] = MappingProxyType({c: i for i, c in enumerate(COLORS)})
 
@@ -117,12 +117,21 @@ PROGRESS_NAMES: tuple[str, ...] = (
 #   a to-wall layout of such boxes was complete only with every box square to the wall. On six
 #   simulated scenes of six boxes of 12.5-13.5 % (the shipped model, true positions) on-line
 #   accuracy 0.597 -> 0.748, mean TTCC 46.2 -> 24.9.
+# loose_group_factor 1.4, loose_group_separation 3: people who leave gaps in their groups (centres
+#   1.5 sides apart and more) fail the 1.3-side test in every box, so their groups were never seen;
+#   links up to 1.4 x eps_group (1.8 sides) count when the nearest other colour is three times as far
+#   as the like neighbour. Finished groups are set apart (other colours 3-8 sides away in both
+#   renderers' groups, ratio >= 2.7 at 1.0-1.3 sides, >= 3.3 at 1.5), while on a line or along the
+#   wall the nearest other colour is usually the next slot. Trained with people drawn to leave
+#   such gaps (`models.training`); see the README for what it changed.
 DEFAULT_EPS_GROUP_R = 0.30
 DEFAULT_EPS_GROUP_SIDES = 1.3
 DEFAULT_EPS_WALL_R = 0.15
 DEFAULT_EPS_LINE_R = 0.09
 DEFAULT_EPS_WALL_SIDES = 0.8
 DEFAULT_EPS_LINE_SIDES = 0.5
+DEFAULT_LOOSE_GROUP_FACTOR = 1.4
+DEFAULT_LOOSE_GROUP_SEPARATION = 3.0
 
 # A heading needs a direction: below this speed (arena radii per second) the displacement
 # since the push started is used instead of the velocity.
@@ -148,6 +157,8 @@ class FeatureParams:
     eps_line_r: float = DEFAULT_EPS_LINE_R  # at least eps_line_sides box sides when the side is known
     eps_wall_sides: float = DEFAULT_EPS_WALL_SIDES  # 0: always eps_wall_r
     eps_line_sides: float = DEFAULT_EPS_LINE_SIDES  # 0: always eps_line_r
+    loose_group_factor: float = DEFAULT_LOOSE_GROUP_FACTOR  # loose grouping link, x eps_group; 1: off
+    loose_group_separation: float = DEFAULT_LOOSE_GROUP_SEPARATION  # other colours this many times farther
     max_boxes_per_color: int = 5  # f4 cluster sizes k = 2..this, fixed vector length
     last_pushes: int = 4  # f5/f6 for the last this-many pushes, f7 for the last 3..this
 
@@ -165,6 +176,15 @@ class FeatureParams:
         if not (self.eps_group_sides == 0.0 or 1.0 <= self.eps_group_sides <= 10.0):
             raise ConfigError(
                 f"features.eps_group_sides must be 0 (off) or in [1, 10] box sides, got {self.eps_group_sides}"
+            )
+        if not 1.0 <= self.loose_group_factor <= 5.0:
+            raise ConfigError(
+                f"features.loose_group_factor must be in [1, 5] (1: off), got {self.loose_group_factor}"
+            )
+        if not GROUP_SEPARATION <= self.loose_group_separation <= 20.0:
+            raise ConfigError(
+                f"features.loose_group_separation must be in [{GROUP_SEPARATION}, 20], "
+                f"got {self.loose_group_separation}"
             )
         for key in ("eps_wall_sides", "eps_line_sides"):
             value = getattr(self, key)
@@ -753,7 +773,13 @@ class FeatureExtractor:
         self._use_p = "P" in blocks
         self._use_e = "E" in blocks
         self._evidence = GoalEvidence(
-            Thresholds(self.params.eps_group_r, self.params.eps_wall_r, self.params.eps_line_r)
+            Thresholds(
+                self.params.eps_group_r,
+                self.params.eps_wall_r,
+                self.params.eps_line_r,
+                eps_loose_group_r=self.params.loose_group_factor * self.params.eps_group_r,
+                loose_separation=self.params.loose_group_separation,
+            )
         )
         self._w_ns = int(round(self.params.delta_w_s * NS_PER_S))
         # Bound on memory even if stepped faster than rate_hz: 4x the entries w needs at rate_hz.

@@ -20,7 +20,9 @@ Three kinds of evidence, all causal (they use the snapshots up to now only):
 Completion tests, in arena radii (the thresholds are the study's, see `models.features`):
 to-wall: every box within eps_wall of the wall; to-line: every box within eps_line of the
 total-least-squares line of all boxes (N >= 3); to-groups: every colour's boxes connected by
-same-colour neighbours at most eps_group apart.
+same-colour neighbours at most eps_group apart, each box's nearest other colour GROUP_SEPARATION
+times farther than its nearest like box, or, for people who leave gaps in their groups, connected by
+neighbours up to eps_loose_group apart with the other colours `loose_separation` times farther.
 """
 
 from __future__ import annotations
@@ -72,11 +74,21 @@ _TINY = 1e-12
 
 @dataclass(frozen=True, slots=True)
 class Thresholds:
-    """The completion and closeness thresholds, arena radii."""
+    """The completion and closeness thresholds, arena radii (`loose_separation` a ratio)."""
 
     eps_group_r: float
     eps_wall_r: float
     eps_line_r: float
+    # The loose tier of the grouping test: like neighbours up to eps_loose_group_r apart count as
+    # grouped when the nearest other colour is `loose_separation` times farther. At or below
+    # eps_group_r it adds nothing (off).
+    eps_loose_group_r: float = 0.0
+    loose_separation: float = 3.0
+
+    @property
+    def group_link_r(self) -> float:
+        """The longest same-colour link either tier of the grouping test admits."""
+        return max(self.eps_group_r, self.eps_loose_group_r)
 
 
 # --- pure geometry ----------------------------------------------------------------------------------
@@ -151,6 +163,33 @@ def line_fraction(xs: Sequence[float], ys: Sequence[float], eps_r: float) -> flo
 GROUP_SEPARATION = 1.5
 
 
+GroupLimits = tuple[float, float, float, float, float]
+
+
+def _group_limits(th: Thresholds) -> GroupLimits:
+    """The grouping test's squared limits: (tight link, tight ratio, loose link, loose ratio, longest link)."""
+    return (
+        th.eps_group_r * th.eps_group_r,
+        GROUP_SEPARATION * GROUP_SEPARATION,
+        th.eps_loose_group_r * th.eps_loose_group_r,
+        th.loose_separation * th.loose_separation,
+        th.group_link_r * th.group_link_r,
+    )
+
+
+def _separated(like_d2: float, unlike_d2: float, limits: GroupLimits) -> bool:
+    """A box with squared distances `like_d2` / `unlike_d2` to its nearest like / unlike box has the
+    other colours far enough: GROUP_SEPARATION times its like neighbour, or `loose_separation` times
+    when that neighbour is past the tight link but within the loose one."""
+    e2, s2, e2_loose, s2_loose, _ = limits
+    return unlike_d2 >= (s2_loose if e2 < like_d2 <= e2_loose else s2) * like_d2
+
+
+def _grouped(like_d2: float, unlike_d2: float, limits: GroupLimits) -> bool:
+    """The box sits in a colour group: a like neighbour within either link, and `_separated`."""
+    return like_d2 <= limits[4] and _separated(like_d2, unlike_d2, limits)
+
+
 def _clusters(xs: Sequence[float], ys: Sequence[float], members: Sequence[int], e2: float) -> Iterator[list[int]]:
     """One colour's boxes (indices, ascending) -> its clusters (single linkage, neighbours with squared
     distance <= e2), lazily, in the order of their lowest box; each grown from that box, so a box is
@@ -187,12 +226,11 @@ def group_fraction(
     xs: Sequence[float],
     ys: Sequence[float],
     cs: Sequence[int],
-    eps_r: float,
+    th: Thresholds,
     near: Sequence[tuple[float, float]] | None = None,
 ) -> float:
     """Fraction of boxes that are grouped: in their colour's largest same-colour cluster (neighbours
-    <= eps_r apart; of equally large ones, the one with the lowest box) and with no box of another
-    colour within GROUP_SEPARATION x their nearest like box.
+    within `th.group_link_r`; of equally large ones, the one with the lowest box) and `_separated`.
 
     1.0 exactly when every colour forms one connected cluster set apart from the others (a colour
     with one box counts as one cluster). `near` (N,) optionally gives each box's squared distances
@@ -203,17 +241,17 @@ def group_fraction(
         return 0.0
     if near is None:
         near = _nearest_d2(xs, ys, cs)
-    e2 = eps_r * eps_r
-    s2 = GROUP_SEPARATION * GROUP_SEPARATION
+    limits = _group_limits(th)
+    link2 = limits[4]
     good = 0
     for members in _by_colour(cs).values():
         largest: list[int] = []
-        for cluster in _clusters(xs, ys, members, e2):
+        for cluster in _clusters(xs, ys, members, link2):
             if len(cluster) > len(largest):
                 largest = cluster
         for i in largest:
             like_d2, unlike_d2 = near[i]
-            if like_d2 < math.inf and unlike_d2 < s2 * like_d2:
+            if like_d2 < math.inf and not _separated(like_d2, unlike_d2, limits):
                 continue
             good += 1
     return good / n
@@ -232,7 +270,7 @@ def completion(
     if n == 0:
         return [0.0, 0.0, 0.0]
     wall = sum(1 for x, y in zip(xs, ys, strict=True) if wall_dist(x, y) <= th.eps_wall_r) / n
-    return [line_fraction(xs, ys, th.eps_line_r), wall, group_fraction(xs, ys, cs, th.eps_group_r, near)]
+    return [line_fraction(xs, ys, th.eps_line_r), wall, group_fraction(xs, ys, cs, th, near)]
 
 
 def complete_goals(frac: Sequence[float]) -> list[float]:
@@ -269,19 +307,17 @@ def complete_flags(
     eps_l = th.eps_line_r
     on_line = n >= 3 and _may_be_on_line(xs, ys, eps_l, scatter) and line_fraction(xs, ys, eps_l) >= 1.0 - 1e-9
     line = 1.0 if on_line else 0.0
-    # group_fraction == 1: no box has an unlike box within GROUP_SEPARATION x its nearest like box,
-    # every box of a colour with more boxes has a like box within eps_group, and each colour is one cluster.
-    # Without `near`, each box's row is measured only when the test reaches it: the test usually
-    # fails within the first few boxes.
+    # group_fraction == 1: every box of a colour with more boxes is `_grouped`, and each colour is one
+    # cluster. Without `near`, each box's row is measured only when the test reaches it: the test
+    # usually fails within the first few boxes.
     rows = near if near is not None else (_nearest_d2_of(i, xs, ys, cs) for i in range(n))
-    s2 = GROUP_SEPARATION * GROUP_SEPARATION
-    e2 = th.eps_group_r * th.eps_group_r
+    limits = _group_limits(th)
     groups = 1.0
     for like_d2, unlike_d2 in rows:
-        if like_d2 < math.inf and (unlike_d2 < s2 * like_d2 or like_d2 > e2):
+        if like_d2 < math.inf and not _grouped(like_d2, unlike_d2, limits):
             groups = 0.0
             break
-    if groups and not _colours_connected(xs, ys, cs, th.eps_group_r):
+    if groups and not _colours_connected(xs, ys, cs, th.group_link_r):
         groups = 0.0
     return [line, wall, groups]
 
@@ -477,6 +513,7 @@ class GoalEvidence:
 
     def __init__(self, thresholds: Thresholds) -> None:
         self.th = thresholds
+        self._group_limits = _group_limits(thresholds)
         self.reset()
 
     def reset(self) -> None:
@@ -645,20 +682,21 @@ class GoalEvidence:
         wall = grouped = 0
         near = self._near
         # In squared distances: wall_dist <= eps_wall  <=>  |p| >= 1 - eps_wall. The capped distances
-        # of the grouping test matter only when GROUP_SEPARATION * eps_group reaches the cap.
+        # of the grouping test matter only when a separation times its link reaches the cap.
         r2_in = max(1.0 - th.eps_wall_r, 0.0) ** 2
-        if GROUP_SEPARATION * th.eps_group_r < _NO_BOX_DIST_R:
-            e2, s2 = th.eps_group_r * th.eps_group_r, GROUP_SEPARATION * GROUP_SEPARATION
+        limits = self._group_limits
+        reach = max(GROUP_SEPARATION * th.eps_group_r, th.loose_separation * th.eps_loose_group_r)
+        if reach < _NO_BOX_DIST_R:
             for k in since:
                 x, y = xs[k], ys[k]
                 wall += x * x + y * y >= r2_in
                 like_d2, unlike_d2 = near[k]
-                grouped += like_d2 <= e2 and unlike_d2 > s2 * like_d2
+                grouped += _grouped(like_d2, unlike_d2, limits)
         else:
             for k in since:
                 wall += wall_dist(xs[k], ys[k]) <= th.eps_wall_r
                 like, unlike = _capped(near[k][0]), _capped(near[k][1])
-                grouped += like <= th.eps_group_r and unlike > GROUP_SEPARATION * like
+                grouped += _grouped(like * like, unlike * unlike, limits)
         m = len(since)
         return out + [wall / m, grouped / m, m / max(len(xs), 1), 1.0]
 

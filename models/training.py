@@ -3,8 +3,8 @@
 The training scenes vary what the model must not depend on: arena radius (0.8-2.0 m), the
 number of boxes of each colour (2-5, drawn per colour) and the person (`vary_person`,
 `draw_person`): how fast they walk and push, how often and how long they pause, how
-whimsically they pick the next box and how much their pushes curve, one person per trial
-around the simulator's default person. The shipped model is trained on `DEFAULT_TRIALS` = 27
+whimsically they pick the next box and how much their pushes curve, and how far apart they set
+the boxes of a colour group, one person per trial around the simulator's default person. The shipped model is trained on `DEFAULT_TRIALS` = 27
 such trials. Measured on 16 held-out scenes x 6 goals for each of eight pushing styles, against
 the earlier recipe (9 trials, all with the simulator's default person): mean TTCC 40.6 -> 28.9
 observations, lower in every style (slow pushes 58.5 -> 31.9, frequent pauses 59.5 -> 31.7),
@@ -70,6 +70,11 @@ PAUSE_PROB_RANGE = (0.0, 0.6)  # chance that a push pauses midway (default 0.25)
 CHOICE_NOISE_RANGE = (0.1, 1.5)  # log-normal whim when picking the next box (default 0.35)
 CURVE_PROB_RANGE = (0.1, 0.8)  # chance that a clear push still curves (default 0.4)
 CURVE_DEV_FACTOR_RANGE = (1 / 2.5, 2.5)  # its largest bulge (default 6% of the push length)
+# The gap a person leaves between the boxes of a colour group, in box sides, drawn log-uniformly:
+# from the default's 0.04 (boxes face to face) to 0.6 (centres 1.6 sides apart). A model trained only
+# on tight groups learned that a group is one whose boxes touch, and read a person who leaves gaps
+# (another renderer's person, 1.5 sides centre to centre) as anything but to-groups.
+GROUP_GAP_SIDE_RANGE = (0.04, 0.6)
 # The person is drawn from a stream of its own, so the scenes' seeds, radii and counts do not
 # depend on whether the person varies.
 _PERSON_STREAM = 1
@@ -123,6 +128,7 @@ def draw_person(rng: np.random.Generator) -> SimParams:
         choice_noise=float(rng.uniform(*CHOICE_NOISE_RANGE)),
         curve_prob=float(rng.uniform(*CURVE_PROB_RANGE)),
         curve_dev_frac=min(base.curve_dev_frac * _log_uniform(rng, CURVE_DEV_FACTOR_RANGE), 0.3),
+        group_gap_side=_log_uniform(rng, GROUP_GAP_SIDE_RANGE),
     )
 
 

@@ -49,7 +49,8 @@ class SimParams:
     `box_side_diam` is the box side as a fraction of the arena diameter; a scene draws one
     nominal side in that range (capped so that all boxes fit on one chord) and each box varies
     from it by up to `box_side_spread` (fraction). `slot_gap_side` is the gap left between
-    neighbouring slots (and kept while passing other boxes, halved) in nominal box sides.
+    neighbouring slots (and kept while passing other boxes, halved) in nominal box sides;
+    `group_gap_side` the gap between neighbours of a colour group.
     """
 
     walk_speed_mps: tuple[float, float] = (0.6, 1.2)
@@ -64,6 +65,7 @@ class SimParams:
     box_side_diam: tuple[float, float] = (0.05, 0.09)
     box_side_spread: float = 0.05
     slot_gap_side: float = 0.04
+    group_gap_side: float = 0.04
     start_min_gap_side: float = 0.6  # free space between boxes at the start, in nominal sides
     curve_prob: float = 0.4  # chance that a clear push still follows a slight curve
     curve_dev_frac: float = 0.06  # largest sideways bulge of such a curve, fraction of its length
@@ -98,6 +100,7 @@ class SimParams:
             "pause_prob": (0.0, 1.0),
             "box_side_spread": (0.0, 0.2),
             "slot_gap_side": (0.005, 0.5),
+            "group_gap_side": (0.005, 1.0),
             "start_min_gap_side": (0.05, 3.0),
             "curve_prob": (0.0, 1.0),
             "curve_dev_frac": (0.0, 0.3),
@@ -416,6 +419,7 @@ class _SceneBuilder:
         self.side = np.minimum(self.side, nominal * (1 + p.box_side_spread))
         self.nominal_m = float(nominal)
         self.gap_m = p.slot_gap_side * nominal
+        self.group_gap_m = p.group_gap_side * nominal
         self.clear_m = 0.5 * self.gap_m
         self.wall_clear_m = 0.25 * self.gap_m
         # The separating-axis gap changes at most ~1.5x as fast as the pose along the path, so
@@ -746,7 +750,9 @@ class _SceneBuilder:
     def _draw_targets(self, label: str) -> Targets:
         n = len(self.side)
         for _ in range(20):
-            tg = goal_targets(label, self.rng, self.arena, self.xy, self.ang, self.side, self.colors, self.gap_m)
+            tg = goal_targets(
+                label, self.rng, self.arena, self.xy, self.ang, self.side, self.colors, self.gap_m, self.group_gap_m
+            )
             if any(not self._in_place(i, tg) for i in range(n)):
                 break
         return tg

@@ -367,12 +367,15 @@ def goal_targets(
     side_m: np.ndarray,
     colors: list[str],
     gap_m: float,
+    group_gap_m: float | None = None,
 ) -> Targets:
-    """Target poses for goal `label` (one of LABELS), boxes matched to slots by distance."""
+    """Target poses for goal `label` (one of LABELS), boxes matched to slots by distance; a colour
+    group's neighbours are `group_gap_m` apart (default `gap_m`)."""
     if label == "to-line":
         return line_targets(rng, arena, box_xy, box_angle, side_m, gap_m)
     if label == "to-wall":
         return wall_targets(rng, arena, box_xy, box_angle, side_m, gap_m)
     if label == "to-groups":
-        return group_targets(rng, arena, box_xy, box_angle, side_m, colors, gap_m)
+        group_gap = gap_m if group_gap_m is None else group_gap_m
+        return group_targets(rng, arena, box_xy, box_angle, side_m, colors, group_gap)
     raise ValueError(f"unknown goal {label!r}; expected one of {LABELS}")

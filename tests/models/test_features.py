@@ -714,6 +714,19 @@ def test_grouping_threshold_follows_the_box_side():
         FeatureParams(eps_group_sides=0.5)
 
 
+def test_loose_grouping_tier_scales_with_the_grouping_threshold():
+    p = FeatureParams().for_box_side(0.15, 1.5)
+    th = FeatureExtractor(p)._evidence.th
+    assert th.eps_group_r == p.eps_group_r
+    assert th.eps_loose_group_r == pytest.approx(p.loose_group_factor * p.eps_group_r)
+    assert th.loose_separation == p.loose_group_separation
+    off = FeatureExtractor(FeatureParams(loose_group_factor=1.0))._evidence.th
+    assert off.group_link_r == off.eps_group_r  # the loose tier admits nothing the tight one does not
+    for key, bad in (("loose_group_factor", 0.9), ("loose_group_factor", 6.0), ("loose_group_separation", 1.0)):
+        with pytest.raises(ConfigError, match=key):
+            FeatureParams(**{key: bad})
+
+
 def test_wall_and_line_thresholds_grow_only_for_large_boxes():
     p = FeatureParams()
     # Boxes under 9 % of the diameter (here 8.7 %, 0.173 r): the thresholds in arena radii hold.

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -34,14 +35,15 @@ def _line(n: int, spacing: float = 1.08 * SIDE_R, angle: float = 0.7, offset: fl
     return offset * normal + t[:, None] * u
 
 
-def _groups():
-    """Three 2x2 grids of one colour each, 120 degrees apart at half the radius."""
+def _groups(pitch_sides: float = 1.04, radius: float = 0.5):
+    """Three 2x2 grids of one colour each, 120 degrees apart at `radius`, neighbours' centres
+    `pitch_sides` box sides apart."""
     xy, cs = [], []
     for c in range(3):
         phi = 2 * math.pi * c / 3
-        centre = 0.5 * np.array([math.cos(phi), math.sin(phi)])
+        centre = radius * np.array([math.cos(phi), math.sin(phi)])
         for dx, dy in ((0, 0), (1, 0), (0, 1), (1, 1)):
-            xy.append(centre + 1.04 * SIDE_R * np.array([dx - 0.5, dy - 0.5]))
+            xy.append(centre + pitch_sides * SIDE_R * np.array([dx - 0.5, dy - 0.5]))
             cs.append(c)
     return np.array(xy), cs
 
@@ -71,7 +73,41 @@ def test_line_with_colours_in_runs_is_not_read_as_groups():
     # close as their nearest like box: not a set-apart group.
     xy = _line(9)
     cs = [0, 0, 0, 1, 1, 1, 2, 2, 2]
-    assert group_fraction(xy[:, 0].tolist(), xy[:, 1].tolist(), cs, TH.eps_group_r) < 1.0
+    assert group_fraction(xy[:, 0].tolist(), xy[:, 1].tolist(), cs, TH) < 1.0
+
+
+# The thresholds in box sides as the features size them: tight 1.3 sides, loose 1.4 x that with the other
+# colours three times as far as the like neighbour.
+TH_SIDES = Thresholds(eps_group_r=1.3 * SIDE_R, eps_wall_r=0.15, eps_line_r=0.09)
+TH_LOOSE = dataclasses.replace(TH_SIDES, eps_loose_group_r=1.4 * 1.3 * SIDE_R, loose_separation=3.0)
+
+
+def _groups_complete(xy, cs, th) -> bool:
+    xs, ys = xy[:, 0].tolist(), xy[:, 1].tolist()
+    flags = complete_flags(xs, ys, cs, th)
+    assert complete_goals(completion(xs, ys, cs, th)) == flags
+    return flags[GOALS.index("to-groups")] == 1.0
+
+
+def test_groups_with_gaps_between_their_boxes_complete_only_with_the_loose_tier():
+    gapped = _groups(pitch_sides=1.5, radius=0.6)  # other colours 3.5 times as far as the like neighbour
+    assert not _groups_complete(*gapped, TH_SIDES)
+    assert _groups_complete(*gapped, TH_LOOSE)
+    assert _groups_complete(*_groups(), TH_SIDES) and _groups_complete(*_groups(), TH_LOOSE)
+    # Past the loose link (1.82 sides) the colours fall apart again.
+    assert not _groups_complete(*_groups(pitch_sides=1.9, radius=0.6), TH_LOOSE)
+
+
+def test_loose_tier_needs_the_other_colours_far_away():
+    # A line sorted by colour, 1.5 sides between centres: the run ends have a box of another colour
+    # one slot away, so it is no group however loose the link.
+    xy = _line(12, spacing=1.5 * SIDE_R)
+    cs = [0] * 4 + [1] * 4 + [2] * 4
+    assert not _groups_complete(xy, cs, TH_LOOSE)
+    # Loose groups closer together: the nearest other colour 2.4 times as far as the like neighbour
+    # (3.6 at radius 0.6 above).
+    assert not _groups_complete(*_groups(pitch_sides=1.5, radius=0.45), TH_LOOSE)
+    assert _groups_complete(*_groups(pitch_sides=1.04, radius=0.45), TH_LOOSE)  # tight groups there still are
 
 
 def test_line_fraction_is_robust_to_one_box_off_the_line():
@@ -196,13 +232,30 @@ def test_boxes_pushed_since_onset_count_as_grouped_only_beside_their_own_colour(
     assert ev.complete_now[GOALS.index("to-wall")] == 1.0 and out["e_started"] == 0.0 and out["e_since_any"] == 0.0
 
 
+def test_a_box_left_a_gap_from_its_own_colour_counts_as_grouped_with_the_loose_tier():
+    colors = ["red", "green", "blue"] * 3
+    wall = _wall(9)
+    inward = -wall[3] / np.linalg.norm(wall[3])
+    near_red = wall.copy()
+    near_red[0] = wall[3] + 1.4 * SIDE_R * inward  # a gap of 0.4 side from red box 3
+    push = PushEvent(0, "red", int(0.5 * NS_PER_S), int(1.5 * NS_PER_S), tuple(wall[0]), tuple(near_red[0]))
+    grouped = {}
+    for name, th in (("tight", TH_SIDES), ("loose", TH_LOOSE)):
+        ev = GoalEvidence(th)
+        _step(ev, _snap(0.0, wall, colors))
+        grouped[name] = _step(ev, _snap(2.0, near_red, colors, pushes=[push]))["e_since_grouped"]
+    assert grouped == {"tight": 0.0, "loose": 1.0}
+
+
 def _layouts(rng: np.random.Generator):
     """Finished and nearly finished layouts (each goal, with one box nudged) and random scatters."""
     g_xy, g_cs = _groups()
+    gapped = _groups(pitch_sides=1.5, radius=0.6)
     yield g_xy, g_cs
+    yield gapped
     yield _line(7), [0, 1, 2, 0, 1, 2, 0]
     yield _wall(9), [k % 3 for k in range(9)]
-    for xy, cs in ((g_xy, g_cs), (_line(7), [0, 1, 2, 0, 1, 2, 0]), (_wall(9), [k % 3 for k in range(9)])):
+    for xy, cs in ((g_xy, g_cs), gapped, (_line(7), [0, 1, 2, 0, 1, 2, 0]), (_wall(9), [k % 3 for k in range(9)])):
         for scale in (0.05, 0.15, 0.4):
             nudged = xy.copy()
             nudged[rng.integers(len(xy))] += rng.normal(0.0, scale, 2)
@@ -213,14 +266,15 @@ def _layouts(rng: np.random.Generator):
         yield np.stack([r * np.cos(phi), r * np.sin(phi)], axis=1), rng.integers(0, 3, n).tolist()
 
 
-def test_complete_flags_agree_with_the_completion_fractions():
+@pytest.mark.parametrize("th", [TH, TH_LOOSE], ids=["tight", "loose"])
+def test_complete_flags_agree_with_the_completion_fractions(th):
     rng = np.random.default_rng(5)
     seen = set()
     for xy, cs in _layouts(rng):
         xs, ys = xy[:, 0].tolist(), xy[:, 1].tolist()
-        expected = complete_goals(completion(xs, ys, cs, TH))
-        assert complete_flags(xs, ys, cs, TH) == expected
-        assert complete_flags(xs, ys, cs, TH, _nearest_d2(xs, ys, cs)) == expected
+        expected = complete_goals(completion(xs, ys, cs, th))
+        assert complete_flags(xs, ys, cs, th) == expected
+        assert complete_flags(xs, ys, cs, th, _nearest_d2(xs, ys, cs)) == expected
         seen.add(tuple(expected))
     assert len(seen) >= 3  # complete and incomplete layouts were both exercised
 
@@ -263,6 +317,7 @@ def test_of_two_equally_large_clusters_the_one_with_the_lowest_box_counts():
     xs = [0.0, 0.1, 0.6, 0.7, 0.05]
     ys = [0.0, 0.0, 0.0, 0.0, 0.05]
     cs = [0, 0, 0, 0, 1]
-    assert group_fraction(xs, ys, cs, 0.15) == pytest.approx(1 / 5)  # the lone colour-1 box only
+    th = dataclasses.replace(TH, eps_group_r=0.15)
+    assert group_fraction(xs, ys, cs, th) == pytest.approx(1 / 5)  # the lone colour-1 box only
     order = [2, 3, 0, 1, 4]  # the same layout with the far pair first
-    assert group_fraction([xs[i] for i in order], [ys[i] for i in order], cs, 0.15) == pytest.approx(3 / 5)
+    assert group_fraction([xs[i] for i in order], [ys[i] for i in order], cs, th) == pytest.approx(3 / 5)

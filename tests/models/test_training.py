@@ -13,6 +13,7 @@ from models.features import FeatureExtractor, FeatureParams
 from models.training import (
     ARENA_RADIUS_RANGE_M,
     BOXES_PER_COLOR_RANGE,
+    GROUP_GAP_SIDE_RANGE,
     NOISE_STD_RANGE_R,
     PAUSE_PROB_RANGE,
     PUSH_SPEED_FACTOR_RANGE,
@@ -61,6 +62,12 @@ def test_drawn_people_stay_in_their_ranges_and_straddle_the_default_person():
     assert max(p.between_boxes_pause_s[1] for p in people) > base.between_boxes_pause_s[1]
     # What is not about the person stays the simulator's world.
     assert {p.box_side_diam for p in people} == {base.box_side_diam}
+    # Some pack their groups tight, some leave gaps; lines keep the default's slots.
+    gaps = np.array([p.group_gap_side for p in people])
+    lo, hi = GROUP_GAP_SIDE_RANGE
+    assert np.all((gaps >= lo * (1 - 1e-9)) & (gaps <= hi * (1 + 1e-9)))
+    assert gaps.min() < 0.06 and gaps.max() > 0.45
+    assert {p.slot_gap_side for p in people} == {base.slot_gap_side}
 
 
 def test_scene_specs_give_each_trial_its_own_person_without_changing_the_scenes():

@@ -383,3 +383,30 @@ def test_synth_force_writes_through_a_symlinked_video(tmp_path):
     assert (out / "scene.mp4").is_symlink()
     assert (store / "kept.mp4").stat().st_size > 1000 and truth.video.file == "scene.mp4"
     assert sorted(p.name for p in store.iterdir()) == ["kept.mp4"]
+
+
+def _like_pitch_at_group_ends(truth: SceneTruth) -> list[float]:
+    """At the end of each to-groups goal: each box's nearest same-colour centre, in its own sides."""
+    colors = np.array(truth.colors)
+    s = sides(truth)
+    out = []
+    for seg in truth.goal_segments:
+        if seg.label != "to-groups":
+            continue
+        k = int(np.searchsorted(truth.t_s, seg.t_end_s)) - 1
+        xy = truth.box_xy_m[k]
+        for i in range(len(xy)):
+            like = np.flatnonzero((colors == colors[i]) & (np.arange(len(xy)) != i))
+            out.append(float(np.linalg.norm(xy[like] - xy[i], axis=1).min() / s[i]))
+    return out
+
+
+def test_group_gap_sets_the_spacing_of_a_colour_group_only():
+    loose = SimParams(group_gap_side=0.5)
+    truth = simulate_scene(seed=21, goals=6, rate_hz=5.0, boxes_per_color=3, params=loose)
+    pitch = _like_pitch_at_group_ends(truth)
+    assert pitch, "no to-groups goal in the scene"
+    # Grid neighbours one side plus the gap apart (the box-size spread and placing slack on top).
+    assert 1.35 <= np.median(pitch) <= 1.65
+    tight = _like_pitch_at_group_ends(simulate_scene(seed=21, goals=6, rate_hz=5.0, boxes_per_color=3))
+    assert np.median(tight) < 1.2
