@@ -158,7 +158,7 @@ class FeatureParams:
     eps_wall_sides: float = DEFAULT_EPS_WALL_SIDES  # 0: always eps_wall_r
     eps_line_sides: float = DEFAULT_EPS_LINE_SIDES  # 0: always eps_line_r
     loose_group_factor: float = DEFAULT_LOOSE_GROUP_FACTOR  # loose grouping link, x eps_group; 1: off
-    loose_group_separation: float = DEFAULT_LOOSE_GROUP_SEPARATION  # other colours this many times farther
+    loose_group_separation: float = DEFAULT_LOOSE_GROUP_SEPARATION  # a loose link needs other colours this x farther
     max_boxes_per_color: int = 5  # f4 cluster sizes k = 2..this, fixed vector length
     last_pushes: int = 4  # f5/f6 for the last this-many pushes, f7 for the last 3..this
 
