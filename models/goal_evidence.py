@@ -190,10 +190,21 @@ def _grouped(like_d2: float, unlike_d2: float, limits: GroupLimits) -> bool:
     return like_d2 <= limits[4] and _separated(like_d2, unlike_d2, limits)
 
 
-def _clusters(xs: Sequence[float], ys: Sequence[float], members: Sequence[int], e2: float) -> Iterator[list[int]]:
+def _clusters(
+    xs: Sequence[float],
+    ys: Sequence[float],
+    members: Sequence[int],
+    e2: float,
+    loose: tuple[float, float, Sequence[tuple[float, float]]] | None = None,
+) -> Iterator[list[int]]:
     """One colour's boxes (indices, ascending) -> its clusters (single linkage, neighbours with squared
     distance <= e2), lazily, in the order of their lowest box; each grown from that box, so a box is
-    measured against the cluster only until it joins."""
+    measured against the cluster only until it joins.
+
+    `loose` = (e2_loose, s2_loose, near) also links neighbours up to e2_loose apart whose nearest boxes
+    of another colour (`near`, as `_nearest_d2` gives them) are both s2_loose x that squared distance
+    away, so no other colour sits in the gap."""
+    e2_loose, s2_loose, near = loose if loose is not None and loose[0] > e2 else (e2, 0.0, ())
     outside = list(members)
     while outside:
         cluster = outside[:1]
@@ -205,7 +216,8 @@ def _clusters(xs: Sequence[float], ys: Sequence[float], members: Sequence[int], 
             still_out = []
             for j in outside:
                 dx, dy = xi - xs[j], yi - ys[j]
-                if dx * dx + dy * dy <= e2:
+                d2 = dx * dx + dy * dy
+                if d2 <= e2 or (d2 <= e2_loose and min(near[i][1], near[j][1]) >= s2_loose * d2):
                     frontier.append(j)
                     cluster.append(j)
                 else:
@@ -229,8 +241,8 @@ def group_fraction(
     th: Thresholds,
     near: Sequence[tuple[float, float]] | None = None,
 ) -> float:
-    """Fraction of boxes that are grouped: in their colour's largest same-colour cluster (neighbours
-    within `th.group_link_r`; of equally large ones, the one with the lowest box) and `_separated`.
+    """Fraction of boxes that are grouped: in their colour's largest same-colour cluster (`_clusters`
+    with the grouping test's links; of equally large ones, the one with the lowest box) and `_separated`.
 
     1.0 exactly when every colour forms one connected cluster set apart from the others (a colour
     with one box counts as one cluster). `near` (N,) optionally gives each box's squared distances
@@ -242,11 +254,11 @@ def group_fraction(
     if near is None:
         near = _nearest_d2(xs, ys, cs)
     limits = _group_limits(th)
-    link2 = limits[4]
+    loose = (limits[2], limits[3], near)
     good = 0
     for members in _by_colour(cs).values():
         largest: list[int] = []
-        for cluster in _clusters(xs, ys, members, link2):
+        for cluster in _clusters(xs, ys, members, limits[0], loose):
             if len(cluster) > len(largest):
                 largest = cluster
         for i in largest:
@@ -278,10 +290,20 @@ def complete_goals(frac: Sequence[float]) -> list[float]:
     return [1.0 if f >= 1.0 - 1e-9 else 0.0 for f in frac]
 
 
-def _colours_connected(xs: Sequence[float], ys: Sequence[float], cs: Sequence[int], eps_r: float) -> bool:
-    """True when every colour's boxes form one cluster of same-colour neighbours <= eps_r apart."""
-    e2 = eps_r * eps_r
-    return all(len(next(_clusters(xs, ys, m, e2))) == len(m) for m in _by_colour(cs).values())
+def _colours_connected(
+    xs: Sequence[float],
+    ys: Sequence[float],
+    cs: Sequence[int],
+    limits: GroupLimits,
+    near: Sequence[tuple[float, float]] | None,
+) -> bool:
+    """True when every colour's boxes form one cluster of `_clusters` with the grouping test's links;
+    `near` as in `group_fraction` (measured here when the loose tier needs it and it is None)."""
+    e2, _, e2_loose, s2_loose, _ = limits
+    loose = None
+    if e2_loose > e2:
+        loose = (e2_loose, s2_loose, near if near is not None else _nearest_d2(xs, ys, cs))
+    return all(len(next(_clusters(xs, ys, m, e2, loose))) == len(m) for m in _by_colour(cs).values())
 
 
 def complete_flags(
@@ -308,8 +330,9 @@ def complete_flags(
     on_line = n >= 3 and _may_be_on_line(xs, ys, eps_l, scatter) and line_fraction(xs, ys, eps_l) >= 1.0 - 1e-9
     line = 1.0 if on_line else 0.0
     # group_fraction == 1: every box of a colour with more boxes is `_grouped`, and each colour is one
-    # cluster. Without `near`, each box's row is measured only when the test reaches it: the test
-    # usually fails within the first few boxes.
+    # cluster (a box linked into its cluster has a like neighbour within a link). Without `near`, each
+    # box's row is measured only when the test reaches it: the test usually fails within the first
+    # few boxes.
     rows = near if near is not None else (_nearest_d2_of(i, xs, ys, cs) for i in range(n))
     limits = _group_limits(th)
     groups = 1.0
@@ -317,7 +340,7 @@ def complete_flags(
         if like_d2 < math.inf and not _grouped(like_d2, unlike_d2, limits):
             groups = 0.0
             break
-    if groups and not _colours_connected(xs, ys, cs, th.group_link_r):
+    if groups and not _colours_connected(xs, ys, cs, limits, near):
         groups = 0.0
     return [line, wall, groups]
 
@@ -685,7 +708,9 @@ class GoalEvidence:
         # of the grouping test matter only when a separation times its link reaches the cap.
         r2_in = max(1.0 - th.eps_wall_r, 0.0) ** 2
         limits = self._group_limits
-        reach = max(GROUP_SEPARATION * th.eps_group_r, th.loose_separation * th.eps_loose_group_r)
+        reach = GROUP_SEPARATION * th.eps_group_r
+        if th.eps_loose_group_r > th.eps_group_r:
+            reach = max(reach, th.loose_separation * th.eps_loose_group_r)
         if reach < _NO_BOX_DIST_R:
             for k in since:
                 x, y = xs[k], ys[k]

@@ -1,15 +1,15 @@
 """Training the intent CRF (`boxintent train`): simulated position-level trials -> a saved model.
 
-The training scenes vary what the model must not depend on: arena radius (0.8-2.0 m), the
-number of boxes of each colour (2-5, drawn per colour) and the person (`vary_person`,
-`draw_person`): how fast they walk and push, how often and how long they pause, how
-whimsically they pick the next box and how much their pushes curve, and how far apart they set
-the boxes of a colour group, one person per trial around the simulator's default person. The shipped model is trained on `DEFAULT_TRIALS` = 27
-such trials. Measured on 16 held-out scenes x 6 goals for each of eight pushing styles, against
-the earlier recipe (9 trials, all with the simulator's default person): mean TTCC 40.6 -> 28.9
-observations, lower in every style (slow pushes 58.5 -> 31.9, frequent pauses 59.5 -> 31.7),
-on-line accuracy 0.851 -> 0.846 (-0.005 +- 0.006); three training seeds gave 28.9-31.8 TTCC and
-0.840-0.855 accuracy, where the earlier recipe ranged over 0.823-0.865 and 40-53. A varied
+The training scenes vary what the model must not depend on: arena radius (0.8-2.0 m), the number of
+boxes of each colour (2-5, drawn per colour) and the person (`vary_person`, `draw_person`): how fast
+they walk and push, how often and how long they pause, how whimsically they pick the next box, how
+much their pushes curve and how far apart they set the boxes of a colour group, one person per trial
+around the simulator's default person. The shipped model is trained on `DEFAULT_TRIALS` = 27 such
+trials. Measured on 16 held-out scenes x 6 goals for each of eight pushing styles (before the group
+gaps were drawn), against the earlier recipe (9 trials, all with the simulator's default person):
+mean TTCC 40.6 -> 28.9 observations, lower in every style (slow pushes 58.5 -> 31.9, frequent pauses
+59.5 -> 31.7), on-line accuracy 0.851 -> 0.846 (-0.005 +- 0.006); three training seeds gave
+28.9-31.8 TTCC and 0.840-0.855 accuracy, where the earlier recipe ranged over 0.823-0.865 and 40-53. A varied
 person did not help on average with 9 trials (likely too few to cover the ranges).
 
 Every trial is used twice, once with the exact positions and once with Gaussian position noise of

@@ -720,8 +720,6 @@ def test_loose_grouping_tier_scales_with_the_grouping_threshold():
     assert th.eps_group_r == p.eps_group_r
     assert th.eps_loose_group_r == pytest.approx(p.loose_group_factor * p.eps_group_r)
     assert th.loose_separation == p.loose_group_separation
-    off = FeatureExtractor(FeatureParams(loose_group_factor=1.0))._evidence.th
-    assert off.group_link_r == off.eps_group_r  # the loose tier admits nothing the tight one does not
     for key, bad in (("loose_group_factor", 0.9), ("loose_group_factor", 6.0), ("loose_group_separation", 1.0)):
         with pytest.raises(ConfigError, match=key):
             FeatureParams(**{key: bad})

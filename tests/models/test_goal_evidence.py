@@ -90,24 +90,47 @@ def _groups_complete(xy, cs, th) -> bool:
 
 
 def test_groups_with_gaps_between_their_boxes_complete_only_with_the_loose_tier():
-    gapped = _groups(pitch_sides=1.5, radius=0.6)  # other colours 3.5 times as far as the like neighbour
+    gapped = _groups(pitch_sides=1.5, radius=0.6)  # other colours 3.6 times as far as the like neighbour
     assert not _groups_complete(*gapped, TH_SIDES)
     assert _groups_complete(*gapped, TH_LOOSE)
     assert _groups_complete(*_groups(), TH_SIDES) and _groups_complete(*_groups(), TH_LOOSE)
-    # Past the loose link (1.82 sides) the colours fall apart again.
-    assert not _groups_complete(*_groups(pitch_sides=1.9, radius=0.6), TH_LOOSE)
+    # Past the loose link (1.82 sides) the colours fall apart again (other colours 3.2 times as far).
+    assert not _groups_complete(*_groups(pitch_sides=1.9, radius=0.7), TH_LOOSE)
 
 
 def test_loose_tier_needs_the_other_colours_far_away():
     # A line sorted by colour, 1.5 sides between centres: the run ends have a box of another colour
     # one slot away, so it is no group however loose the link.
-    xy = _line(12, spacing=1.5 * SIDE_R)
-    cs = [0] * 4 + [1] * 4 + [2] * 4
+    xy = _line(9, spacing=1.5 * SIDE_R)
+    cs = [0] * 3 + [1] * 3 + [2] * 3
     assert not _groups_complete(xy, cs, TH_LOOSE)
     # Loose groups closer together: the nearest other colour 2.4 times as far as the like neighbour
     # (3.6 at radius 0.6 above).
     assert not _groups_complete(*_groups(pitch_sides=1.5, radius=0.45), TH_LOOSE)
     assert _groups_complete(*_groups(pitch_sides=1.04, radius=0.45), TH_LOOSE)  # tight groups there still are
+
+
+def test_a_loose_link_with_another_colour_in_its_gap_does_not_join():
+    # Two tight red pairs 1.6 sides apart (within the loose link), a blue pair over the gap 2.2 sides
+    # from both ends: every box passes its own test (own colour one side away, the other colour more
+    # than 1.5 times as far), yet red is two groups.
+    sides = [(0.0, 0.0), (1.0, 0.0), (2.6, 0.0), (3.6, 0.0), (1.8, 2.0), (1.8, 3.0)]
+    xy = np.array(sides) * SIDE_R - np.array([0.25, 0.0])
+    cs = [0, 0, 0, 0, 1, 1]
+    assert not _groups_complete(xy, cs, TH_LOOSE)
+    xy_clear = xy.copy()
+    xy_clear[4:] = (np.array([(1.3, -6.0), (2.3, -6.0)])) * SIDE_R - np.array([0.25, 0.0])  # 6 sides off
+    assert _groups_complete(xy_clear, cs, TH_LOOSE) and not _groups_complete(xy_clear, cs, TH_SIDES)
+
+
+def test_loose_tier_at_the_tight_link_changes_nothing():
+    rng = np.random.default_rng(9)
+    off = dataclasses.replace(TH_SIDES, eps_loose_group_r=0.0)
+    at_tight = dataclasses.replace(TH_SIDES, eps_loose_group_r=TH_SIDES.eps_group_r, loose_separation=3.0)
+    for xy, cs in _layouts(rng):
+        xs, ys = xy[:, 0].tolist(), xy[:, 1].tolist()
+        assert completion(xs, ys, cs, at_tight) == completion(xs, ys, cs, off)
+        assert complete_flags(xs, ys, cs, at_tight) == complete_flags(xs, ys, cs, off)
 
 
 def test_line_fraction_is_robust_to_one_box_off_the_line():
@@ -237,7 +260,7 @@ def test_a_box_left_a_gap_from_its_own_colour_counts_as_grouped_with_the_loose_t
     wall = _wall(9)
     inward = -wall[3] / np.linalg.norm(wall[3])
     near_red = wall.copy()
-    near_red[0] = wall[3] + 1.4 * SIDE_R * inward  # a gap of 0.4 side from red box 3
+    near_red[0] = wall[3] + 1.35 * SIDE_R * inward  # a gap of 0.35 side from red box 3; others 3.5x as far
     push = PushEvent(0, "red", int(0.5 * NS_PER_S), int(1.5 * NS_PER_S), tuple(wall[0]), tuple(near_red[0]))
     grouped = {}
     for name, th in (("tight", TH_SIDES), ("loose", TH_LOOSE)):

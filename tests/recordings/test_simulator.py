@@ -401,7 +401,7 @@ def _like_pitch_at_group_ends(truth: SceneTruth) -> list[float]:
     return out
 
 
-def test_group_gap_sets_the_spacing_of_a_colour_group_only():
+def test_group_gap_sets_the_spacing_within_colour_groups():
     loose = SimParams(group_gap_side=0.5)
     truth = simulate_scene(seed=21, goals=6, rate_hz=5.0, boxes_per_color=3, params=loose)
     pitch = _like_pitch_at_group_ends(truth)
