@@ -644,7 +644,10 @@ class LinearChainCRF:
             return
         for key in sorted(set(stored) | set(want)):
             if key not in stored:
-                raise ConfigError(f"feature configuration mismatch at key {key!r}: not stored in the model")
+                raise ConfigError(
+                    f"feature configuration mismatch at key {key!r}: not stored in the model (it was trained by an "
+                    "earlier version of the features; retrain it: boxintent train)"
+                )
             if key not in want:
                 raise ConfigError(f"feature configuration mismatch at key {key!r}: not in the pipeline's config")
             if stored[key] != want[key]:

@@ -296,7 +296,7 @@ def test_check_feature_config_names_first_differing_key() -> None:
     model.check_feature_config({"c": "x", "b": (1, 2), "a": 1})
     with pytest.raises(ConfigError, match="'b'"):
         model.check_feature_config({"a": 1, "b": [1, 3], "c": "y"})
-    with pytest.raises(ConfigError, match="'d'"):
+    with pytest.raises(ConfigError, match="'d': not stored in the model .*retrain it: boxintent train"):
         model.check_feature_config({"a": 1, "b": [1, 2], "c": "x", "d": 0})
     model.feature_config_ = None
     with pytest.raises(ConfigError):
