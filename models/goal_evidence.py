@@ -537,6 +537,12 @@ class GoalEvidence:
     def __init__(self, thresholds: Thresholds) -> None:
         self.th = thresholds
         self._group_limits = _group_limits(thresholds)
+        # How far the grouping test of `_since` looks (a separation times its link): past the capped
+        # distance it must use the capped distances.
+        reach = GROUP_SEPARATION * thresholds.eps_group_r
+        if thresholds.eps_loose_group_r > thresholds.eps_group_r:
+            reach = max(reach, thresholds.loose_separation * thresholds.eps_loose_group_r)
+        self._group_reach_r = reach
         self.reset()
 
     def reset(self) -> None:
@@ -708,10 +714,7 @@ class GoalEvidence:
         # of the grouping test matter only when a separation times its link reaches the cap.
         r2_in = max(1.0 - th.eps_wall_r, 0.0) ** 2
         limits = self._group_limits
-        reach = GROUP_SEPARATION * th.eps_group_r
-        if th.eps_loose_group_r > th.eps_group_r:
-            reach = max(reach, th.loose_separation * th.eps_loose_group_r)
-        if reach < _NO_BOX_DIST_R:
+        if self._group_reach_r < _NO_BOX_DIST_R:
             for k in since:
                 x, y = xs[k], ys[k]
                 wall += x * x + y * y >= r2_in

@@ -367,15 +367,14 @@ def goal_targets(
     side_m: np.ndarray,
     colors: list[str],
     gap_m: float,
-    group_gap_m: float | None = None,
+    group_gap_m: float,
 ) -> Targets:
-    """Target poses for goal `label` (one of LABELS), boxes matched to slots by distance; a colour
-    group's neighbours are `group_gap_m` apart (default `gap_m`)."""
+    """Target poses for goal `label` (one of LABELS), boxes matched to slots by distance; slots `gap_m`
+    apart, a colour group's neighbours `group_gap_m` apart."""
     if label == "to-line":
         return line_targets(rng, arena, box_xy, box_angle, side_m, gap_m)
     if label == "to-wall":
         return wall_targets(rng, arena, box_xy, box_angle, side_m, gap_m)
     if label == "to-groups":
-        group_gap = gap_m if group_gap_m is None else group_gap_m
-        return group_targets(rng, arena, box_xy, box_angle, side_m, colors, group_gap)
+        return group_targets(rng, arena, box_xy, box_angle, side_m, colors, group_gap_m)
     raise ValueError(f"unknown goal {label!r}; expected one of {LABELS}")
