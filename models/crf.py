@@ -627,6 +627,7 @@ class LinearChainCRF:
         finite = all(np.isfinite(a).all() for a in (model.W_, model.b_, model.A_, model.pi_, model.mean_))
         if not shapes_ok or not finite or not (model.scale_ > 0).all():
             raise InputError(f"{path}: {FORMAT} model has inconsistent or non-finite arrays")
+        _check_classes(model.classes_, path)
         return model
 
     def check_feature_config(self, expected: dict) -> None:
@@ -655,6 +656,19 @@ class LinearChainCRF:
                     f"feature configuration mismatch at key {key!r}: model {_brief(stored[key])} != pipeline "
                     f"{_brief(want[key])} (use the --config the model was trained with, or retrain: boxintent train)"
                 )
+
+
+def _check_classes(classes: np.ndarray, path: str | Path) -> None:
+    """InputError unless `classes` are integers, distinct and ascending, as `fit` writes them
+    (np.unique): a repeated class would split one label's probability over two rows, and
+    `log_likelihood` looks labels up by binary search."""
+    if classes.dtype.kind not in "iu":
+        raise InputError(f"{path}: {FORMAT} model classes must be integer labels, got {classes.dtype} values")
+    if classes.size > 1 and not (np.diff(classes) > 0).all():
+        raise InputError(
+            f"{path}: {FORMAT} model classes {classes.tolist()} must be distinct and ascending "
+            "(as training writes them)"
+        )
 
 
 def _brief(value: object, limit: int = 60) -> str:

@@ -5,6 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from pipeline.config import PipelineConfig
+from pipeline.errors import InputError
+from pipeline.records import LABELS
 
 DEFAULT_MODEL_PATH = Path(__file__).resolve().parent.parent / "models" / "default_model.npz"
 
@@ -21,9 +23,23 @@ def load_model(path: Path | None, config: PipelineConfig):
     this configuration computes; a mismatch is a ConfigError naming the differing key."""
     from models.crf import LinearChainCRF
 
-    model = LinearChainCRF.load(Path(path) if path else DEFAULT_MODEL_PATH)
+    model_path = Path(path) if path else DEFAULT_MODEL_PATH
+    model = LinearChainCRF.load(model_path)
+    check_label_classes(model.classes_, model_path)
     model.check_feature_config(features_config(config))
     return model
+
+
+def check_label_classes(classes, path: Path) -> None:
+    """InputError unless every model class is an index into LABELS. The CRF itself takes any
+    integer labels (its load checks only that they are distinct); the pipeline reads them as
+    goal indices, so a class outside LABELS would have no goal to stand for."""
+    outside = [int(c) for c in classes if not 0 <= int(c) < len(LABELS)]
+    if outside:
+        raise InputError(
+            f"{path}: model classes {[int(c) for c in classes]} include {outside}, not a goal label index "
+            f"(0..{len(LABELS) - 1}: {', '.join(LABELS)})"
+        )
 
 
 def model_identity(model, path: Path | None) -> dict:

@@ -304,6 +304,18 @@ def _model_other_features(p: Path) -> None:
         np.savez(fh, **arrays)
 
 
+def _model_with_classes(classes: list[int]):
+    """A maker of the shipped model with its `classes` array replaced (W keeps its rows)."""
+
+    def make(p: Path) -> None:
+        arrays = _default_model_arrays()
+        arrays["classes"] = np.array(classes)
+        with open(p, "wb") as fh:
+            np.savez(fh, **arrays)
+
+    return make
+
+
 def _model_truncated(p: Path) -> None:
     from pipeline.model_io import DEFAULT_MODEL_PATH
 
@@ -318,6 +330,9 @@ BAD_MODELS = {
     "other_version": (_model_other_version, ["version"]),
     "other_features": (_model_other_features, ["feature configuration", "rate_hz"]),
     "missing": (lambda p: None, ["not found"]),
+    "class_outside_labels": (_model_with_classes([0, 1, 7]), ["classes", "[7]", "0..2"]),
+    "repeated_class": (_model_with_classes([0, 1, 1]), ["classes", "distinct"]),
+    "fewer_classes_than_rows": (_model_with_classes([0, 1]), ["inconsistent"]),
 }
 
 
@@ -331,6 +346,14 @@ def test_bad_model_file(kind, tmp_path, clips, earlier_results):
                      "--force", "--quiet")
     assert_user_error(result, "process", *words)
     assert snapshot_files(earlier_results) == before
+
+
+def test_replay_with_a_model_whose_classes_are_no_labels(tmp_path, clip_run):
+    model = tmp_path / "model.npz"
+    _model_with_classes([0, 1, 7])(model)
+    result = run_cli("replay", str(clip_run / "run.mcap"), "--out", str(tmp_path / "replay"), "--model", str(model))
+    assert_user_error(result, "replay", "classes", "[7]")
+    assert not (tmp_path / "replay").exists()
 
 
 # --- configuration files ------------------------------------------------------------------------
