@@ -22,7 +22,7 @@ import numpy as np
 
 from pipeline.config import PipelineConfig, load_config
 from pipeline.downstream import DownstreamStages, StepOutput
-from pipeline.errors import BoxIntentError
+from pipeline.errors import BoxIntentError, ConfigError
 from pipeline.model_io import load_model, model_identity
 from pipeline.outputs import prepare_out_dir, prepare_out_file, run_writes
 from pipeline.records import NS_PER_S, ArenaCalibration, IntentEstimate
@@ -116,6 +116,21 @@ def calibrate(video_info, *, arena_px, arena_radius_m: float, config: PipelineCo
 # Box sides, as fractions of the floor diameter, that the second look for boxes of an unexpected
 # size covers: from a few pixels at 320x240 to boxes only a handful of which fit on a line.
 WIDE_BOX_SIDE_D = (0.02, 0.2)
+# The largest box side a user may give (tracking.box_side_m), in arena radii: half the radius, a
+# quarter of the floor's diameter, where four boxes fill a line across the floor. Twice the widest
+# side the second look searches; a larger one is a unit slip (centimetres for metres), not a box.
+MAX_BOX_SIDE_R = 0.5
+
+
+def check_box_side(side_m: float, arena_radius_m: float) -> None:
+    """ConfigError unless a given box side (tracking.box_side_m) fits the arena: at most
+    MAX_BOX_SIDE_R arena radii."""
+    limit_m = MAX_BOX_SIDE_R * arena_radius_m
+    if side_m > limit_m:
+        raise ConfigError(
+            f"tracking.box_side_m = {side_m:g} m is too large for an arena of radius {arena_radius_m:g} m: "
+            f"a box side is at most {MAX_BOX_SIDE_R:g} arena radii ({limit_m:g} m)"
+        )
 # The most boxes of one colour a side may imply for it to explain a frame: above the 2-5 a scene holds,
 # far below what a side taken from a scrap implies (every box split into tens).
 MAX_BOXES_PER_COLOR = 8
@@ -155,6 +170,7 @@ def _measured_side(
     prior splits it right."""
     if config.tracking.box_side_m is not None:  # the user's own measurement
         side_m = float(config.tracking.box_side_m)
+        check_box_side(side_m, arena.radius_m)
         own = BoxDetector(config.detection, arena)
         return side_m, not own.learns_side_px(side_m / arena.m_per_px)
     limit = max(1, config.detection.learn_max_frames)

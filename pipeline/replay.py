@@ -24,7 +24,7 @@ from pipeline.downstream import DownstreamStages, StepOutput
 from pipeline.errors import ConfigError, InputError
 from pipeline.model_io import load_model, model_identity
 from pipeline.outputs import prepare_out_dir, run_writes
-from pipeline.process import RunSummary, deferred_sigint, report_run
+from pipeline.process import RunSummary, check_box_side, deferred_sigint, report_run
 from pipeline.sinks import RunSinks
 
 STARTS = ("detections", "tracks", "features")
@@ -121,14 +121,16 @@ def replay_log(
     topics = [topic] + ([TOPIC_TRACKS, TOPIC_PUSHES] if start == "features" else [])
     # read_log checks the channels at once: a log without the start's channel fails before any output.
     messages = read_log(log_path, topics=topics, require=[topic])
+    radius_m = float(run.get("arena_radius_m", arena.radius_m))
+    given = config.tracking.box_side_m
+    if given is not None and start != "features":
+        check_box_side(float(given), radius_m)
     # The log itself was checked above, before it was read.
     out_dir = prepare_out_dir(
         out_dir, force=force, inputs=(model_path, config_path), writes=run_writes(write_mcap=write_mcap)
     )
-    radius_m = float(run.get("arena_radius_m", arena.radius_m))
     # As in `process`: a side given in the configuration is the user's own measurement and wins
     # over the one the source run measured.
-    given = config.tracking.box_side_m
     box_side_m = float(given) if given is not None and start != "features" else logged_box_side_m(run)
     if box_side_m is None and start != "features" and config.features.eps_group_sides > 0:
         warnings.warn(

@@ -339,8 +339,11 @@ class BoxDetector:
         # Power-of-two reductions (block sampling, or exact 2x2 INTER_AREA steps) are several times
         # faster than arbitrary-ratio resizes and keep the pixel-centre mapping exact; the crop
         # is a whole number of find blocks, each a whole number of work blocks.
-        g = 2 ** self._halvings(p.work_box_side_px)
-        f = max(g, 2 ** self._halvings(p.find_box_side_px))
+        # Never more halvings than the crop has rows or columns: a crop reduced to nothing has no
+        # blob to find (boxes as large as the crop, or an arena mostly outside the frame).
+        most = int(math.log2(min(x1 - x0, y1 - y0)))
+        g = 2 ** min(self._halvings(p.work_box_side_px), most)
+        f = max(g, 2 ** min(self._halvings(p.find_box_side_px), most))
         x0, x1 = _fit_multiple(x0, x1, f, w)
         y0, y1 = _fit_multiple(y0, y1, f, h)
         self._crop = (x0, x1, y0, y1)

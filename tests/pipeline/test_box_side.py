@@ -16,6 +16,7 @@ import pytest
 
 import pipeline.process as process
 from pipeline.config import PipelineConfig
+from pipeline.errors import ConfigError
 from pipeline.records import ArenaCalibration
 from tests.tracking.test_detection import draw
 from tracking.detection import BoxDetector
@@ -105,3 +106,23 @@ def test_a_given_side_outside_the_prior_sizes_the_detector(monkeypatch):
         given = config.replace(tracking=dataclasses.replace(config.tracking, box_side_m=side_m))
         found, _, measured, _ = _run(monkeypatch, boxes, given)
         assert measured == pytest.approx(side_m / ARENA.m_per_px) and found == 6
+
+
+def test_a_given_side_too_large_for_the_arena_is_refused_naming_key_and_radius(monkeypatch):
+    config = PipelineConfig.defaults()
+    for side_m in (100.0, 0.76):  # a unit slip; just above half the 1.5 m radius
+        given = config.replace(tracking=dataclasses.replace(config.tracking, box_side_m=side_m))
+        with pytest.raises(ConfigError, match=r"tracking\.box_side_m .* radius 1\.5 m.*\(0\.75 m\)"):
+            _run(monkeypatch, _pairs_apart(27.0), given)
+    at_limit = config.replace(tracking=dataclasses.replace(config.tracking, box_side_m=0.75))
+    _run(monkeypatch, _pairs_apart(27.0), at_limit)  # accepted, and detecting does not fail
+
+
+@pytest.mark.parametrize("side_m", [0.75, 3.0, 100.0])
+def test_a_detector_sized_for_boxes_as_large_as_the_frame_still_detects(side_m):
+    # Beyond what a user may give, too: the frame must never be reduced to nothing.
+    img = draw((320, 240), (160, 120, 100), _pairs_apart(27.0), seed=1)
+    arena = ArenaCalibration(cx_px=160.0, cy_px=120.0, r_px=100.0, radius_m=1.5)
+    detector = BoxDetector(PipelineConfig.defaults().detection, arena, box_side_m=side_m)
+    for k in range(3):
+        assert isinstance(detector.detect(img, frame=k, t_ns=k), list)

@@ -467,6 +467,15 @@ def test_replay_of_a_video_file(tmp_path, clips):
     assert_user_error(result, "replay", "not an MCAP file")
 
 
+def test_replay_with_a_box_side_larger_than_the_arena_allows_writes_nothing(tmp_path, clip_run):
+    config = tmp_path / "big.toml"
+    _write_config(config, "[tracking]\nbox_side_m = 100\n")
+    out = tmp_path / "replay"
+    result = run_cli("replay", str(clip_run / "run.mcap"), "--out", str(out), "--config", str(config))
+    assert_user_error(result, "replay", "tracking.box_side_m", "arena of radius 1.5 m")
+    assert not out.exists()
+
+
 def test_replay_log_without_detections_channel(tmp_path, clip_run):
     log = tmp_path / "nodet.mcap"
     rewrite_log(clip_run / "run.mcap", log, drop={"/detections"})
