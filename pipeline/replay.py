@@ -19,12 +19,15 @@ import sys
 import warnings
 from pathlib import Path
 
+import numpy as np
+
 from pipeline.config import PipelineConfig, config_from_dict
 from pipeline.downstream import DownstreamStages, StepOutput
 from pipeline.errors import ConfigError, InputError
 from pipeline.model_io import load_model, model_identity
 from pipeline.outputs import prepare_out_dir, run_writes
 from pipeline.process import RunSummary, check_box_side, deferred_sigint, report_run
+from pipeline.records import NS_PER_S
 from pipeline.sinks import RunSinks
 
 STARTS = ("detections", "tracks", "features")
@@ -172,6 +175,7 @@ def replay_log(
                 elif start == "tracks":
                     steps = [stages.on_tracks(msg.value, frame=msg.frame, t_ns=msg.t_ns)]
                 else:
+                    _check_logged_features(msg, n_features=model.n_features_, log_path=log_path)
                     steps = [_copy_step(stages, msg)]
                 for step in steps:
                     sinks.write_step(step)
@@ -232,6 +236,25 @@ def _refuse_overwriting_source(log_path: Path, out_dir: Path, *, write_mcap: boo
     target = out_dir / "run.mcap"
     if write_mcap and target.exists() and os.path.samefile(target, log_path):
         raise InputError(f"--out {out_dir} would overwrite the log being replayed ({log_path}); choose another folder")
+
+
+def _check_logged_features(msg, *, n_features: int, log_path: Path) -> None:
+    """InputError unless a logged /features vector is one the model can read: `n_features` finite
+    values. The model was checked against the log's [features] section, so another length means the
+    log's vectors do not match its own configuration (an edited or damaged log)."""
+    from pipeline.mcap_format import TOPIC_FEATURES
+
+    if msg.topic != TOPIC_FEATURES:
+        return
+    values = msg.value.observation.values
+    where = f"{log_path}: the {TOPIC_FEATURES} message at {msg.t_ns / NS_PER_S:.2f} s"
+    if values.shape != (n_features,):
+        raise InputError(
+            f"{where} holds {values.size} values, the model expects {n_features}: the log's feature vectors "
+            "do not match the model (nor the log's own [features] settings); replay --from tracks re-makes them"
+        )
+    if not np.isfinite(values).all():
+        raise InputError(f"{where} holds non-finite values; replay --from tracks re-makes the features")
 
 
 def _copy_step(stages: DownstreamStages, msg) -> StepOutput:

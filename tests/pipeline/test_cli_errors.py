@@ -476,6 +476,23 @@ def test_replay_with_a_box_side_larger_than_the_arena_allows_writes_nothing(tmp_
     assert not out.exists()
 
 
+def test_replay_from_features_of_vectors_the_model_cannot_read_keeps_the_rows_before(tmp_path, clip_run):
+    seen = []
+
+    def shorten_after_the_third(body: dict) -> None:
+        seen.append(1)
+        if len(seen) > 3:
+            body["values"], body["names"] = body["values"][:5], body["names"][:5]
+
+    log = rewrite_log(clip_run / "run.mcap", tmp_path / "short_features.mcap",
+                      edit={"/features": shorten_after_the_third})
+    out = tmp_path / "replay"
+    result = run_cli("replay", str(log), "--from", "features", "--out", str(out))
+    assert_user_error(result, "replay", "/features", "holds 5 values", "the model expects", "do not match")
+    _, rows = _csv_rows(out / "timeline.csv")
+    assert len(rows) == 3  # the observations decoded before the bad one are kept
+
+
 def test_replay_log_without_detections_channel(tmp_path, clip_run):
     log = tmp_path / "nodet.mcap"
     rewrite_log(clip_run / "run.mcap", log, drop={"/detections"})
