@@ -67,6 +67,9 @@ class PipelineConfig:
     features: Any
     intent: IntentParams
 
+    def __post_init__(self) -> None:
+        _check_counted_colors(self.tracking, self.detection)
+
     @classmethod
     def defaults(cls) -> PipelineConfig:
         return cls(**{name: section_type(name)() for name in SECTIONS})
@@ -76,6 +79,21 @@ class PipelineConfig:
 
     def replace(self, **sections: Any) -> PipelineConfig:
         return dataclasses.replace(self, **sections)
+
+
+def _check_counted_colors(tracking: Any, detection: Any) -> None:
+    """ConfigError naming a tracking.counts_per_color key that is no colour class of [detection]:
+    the detector reports only its classes' names, so such a count would follow no box at all."""
+    counts = getattr(tracking, "counts_per_color", None)
+    if not counts:
+        return
+    names = [c.name for c in detection.colors]
+    for color in counts:
+        if color not in names:
+            raise ConfigError(
+                f"tracking.counts_per_color.{color} names no colour of detection.colors "
+                f"(the colours are {', '.join(names)})"
+            )
 
 
 # --- dataclass <-> plain data --------------------------------------------------------------------

@@ -124,6 +124,11 @@ _AREA_HISTORY = 128
 _AREA_QUANTILE = 0.9
 
 
+# The longest learning of the box counts (s): ten minutes, longer than a whole recording of a few
+# goals; every frame until then is held back, so a larger value is a slip, not a choice.
+MAX_INIT_S = 600.0
+
+
 @dataclass(frozen=True)
 class TrackerParams:
     """Settings of `BoxTracker` (see the module docstring for the rules they drive).
@@ -207,6 +212,8 @@ class TrackerParams:
             "partial_view_std_sides",
         ):
             check_positive("tracking", key, getattr(self, key))
+        if self.init_s > MAX_INIT_S:
+            raise ConfigError(f"tracking.init_s = {self.init_s!r} is above the allowed {MAX_INIT_S:g} s")
         if not isinstance(self.use_partial_views, bool):
             raise ConfigError(f"tracking.use_partial_views must be true or false, got {self.use_partial_views!r}")
         if self.box_side_m is not None:

@@ -85,6 +85,13 @@ class ColorClass:
                 raise ConfigError(
                     f"detection.colors[{self.name}].hue_ranges_deg = ({lo}, {hi}) must lie in [0, 360] degrees"
                 )
+            # A range of no width, or one between two of OpenCV's 2-degree hue steps, matches no pixel:
+            # the colour would silently never be detected.
+            if _hue_width_deg(lo, hi) == 0.0 or not _hue_bounds(lo, hi):
+                raise ConfigError(
+                    f"detection.colors[{self.name}].hue_ranges_deg = ({lo}, {hi}) holds no hue: give lo and hi "
+                    "at least 2 degrees apart (lo > hi wraps through 0)"
+                )
         check_range("detection", f"colors[{self.name}].min_saturation", self.min_saturation, 0.0, 1.0)
         check_range("detection", f"colors[{self.name}].min_value", self.min_value, 0.0, 1.0)
 
@@ -92,15 +99,29 @@ class ColorClass:
         """inRange (lower, upper) bounds for 8-bit OpenCV HSV (H 0-179, S and V 0-255)."""
         s_lo = int(np.ceil(self.min_saturation * 255))
         v_lo = int(np.ceil(self.min_value * 255))
-        out = []
-        for lo, hi in self.hue_ranges_deg:
-            pieces = [(lo, hi)] if lo <= hi else [(lo, 360.0), (0.0, hi)]
-            for a, b in pieces:
-                h_lo = int(np.ceil(a / 2.0))
-                h_hi = min(179, int(np.floor(b / 2.0)))
-                if h_lo <= h_hi:
-                    out.append((np.array([h_lo, s_lo, v_lo], np.uint8), np.array([h_hi, 255, 255], np.uint8)))
-        return out
+        return [
+            (np.array([h_lo, s_lo, v_lo], np.uint8), np.array([h_hi, 255, 255], np.uint8))
+            for lo, hi in self.hue_ranges_deg
+            for h_lo, h_hi in _hue_bounds(lo, hi)
+        ]
+
+
+def _hue_width_deg(lo: float, hi: float) -> float:
+    """Degrees of hue from lo to hi, wrapping through 0 when lo > hi ((360, 0) is empty)."""
+    return hi - lo if lo <= hi else hi + 360.0 - lo
+
+
+def _hue_bounds(lo: float, hi: float) -> list[tuple[int, int]]:
+    """The (lo, hi) hue range in degrees as inclusive 8-bit OpenCV hue bounds (H 0-179, 2 degrees a
+    step), one pair per piece of the range that holds a step; empty when none does."""
+    pieces = [(lo, hi)] if lo <= hi else [(lo, 360.0), (0.0, hi)]
+    out = []
+    for a, b in pieces:
+        h_lo = int(np.ceil(a / 2.0))
+        h_hi = min(179, int(np.floor(b / 2.0)))
+        if h_lo <= h_hi:
+            out.append((h_lo, h_hi))
+    return out
 
 
 def default_colors() -> tuple[ColorClass, ...]:

@@ -102,6 +102,11 @@ MOVE_OVER_REST = 1.6
 HIDDEN_ARRIVAL_GAP_S = 0.25
 
 
+# Upper bounds (s) that no way of pushing comes near: a pause of a minute, a minute of smoothing.
+# A larger value is a slip of units or digits.
+MAX_WINDOWS_S = {"min_rest_s": 60.0, "speed_window_s": 60.0}
+
+
 @dataclass(frozen=True, slots=True)
 class PushParams:
     """Stop hysteresis of push detection: a box moves when it leaves its rest position by
@@ -127,6 +132,10 @@ class PushParams:
             value = getattr(self, key)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ConfigError(f"push.{key} must be a finite number > 0, got {value!r}")
+        for key, most_s in MAX_WINDOWS_S.items():
+            value = getattr(self, key)
+            if value > most_s:
+                raise ConfigError(f"push.{key} = {value!r} is above the allowed {most_s:g} s")
         for key in ("rest_radius_px", "min_round_trip_m", "hidden_rest_max_s"):
             value = getattr(self, key)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):

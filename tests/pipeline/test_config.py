@@ -1,0 +1,57 @@
+"""The real stages' configuration through the TOML loader: values a user could mistype are refused
+with one message naming the key, and the values at the edge of the allowed ranges load."""
+
+from __future__ import annotations
+
+import tomllib
+
+import pytest
+
+from pipeline.config import ConfigError, config_from_dict
+
+RED_ONLY = '[[detection.colors]]\nname = "red"\n'
+
+# (TOML, words the message holds) for values the loader must refuse
+REFUSED = {
+    "unknown counted colour": ("[tracking]\ncounts_per_color = { purple = 2 }", ["tracking.counts_per_color.purple",
+                                                                                "red, green, blue"]),
+    "counted colour of the defaults, not of this file's colours": (
+        RED_ONLY + 'hue_ranges_deg = [[345.0, 15.0]]\n[tracking]\ncounts_per_color = { blue = 2 }',
+        ["tracking.counts_per_color.blue", "the colours are red)"],
+    ),
+    "rest of a lifetime": ("[push]\nmin_rest_s = 1e300", ["push.min_rest_s", "60 s"]),
+    "smoothing over minutes": ("[push]\nspeed_window_s = 1000", ["push.speed_window_s", "60 s"]),
+    "counts learned for a day": ("[tracking]\ninit_s = 100000", ["tracking.init_s", "600 s"]),
+    "zero-width hue range": (RED_ONLY + "hue_ranges_deg = [[10.0, 10.0]]", ["colors[red].hue_ranges_deg", "no hue"]),
+    "zero-width range wrapping at 360": (RED_ONLY + "hue_ranges_deg = [[360.0, 0.0]]", ["no hue"]),
+    "range between two OpenCV hue steps": (RED_ONLY + "hue_ranges_deg = [[10.5, 11.0]]", ["no hue"]),
+}
+
+
+def _load(text: str):
+    return config_from_dict(tomllib.loads(text))
+
+
+@pytest.mark.parametrize("case", list(REFUSED))
+def test_refused_values_name_the_key(case):
+    text, words = REFUSED[case]
+    with pytest.raises(ConfigError) as caught:
+        _load(text)
+    message = str(caught.value)
+    assert "\n" not in message
+    for word in words:
+        assert word in message, (word, message)
+
+
+@pytest.mark.parametrize("text", [
+    "[tracking]\ncounts_per_color = { red = 3, blue = 0 }",
+    '[[detection.colors]]\nname = "purple"\nhue_ranges_deg = [[270.0, 300.0]]\n'
+    "[tracking]\ncounts_per_color = { purple = 2 }",
+    "[push]\nmin_rest_s = 60.0\nspeed_window_s = 60.0\n[tracking]\ninit_s = 600.0",
+    RED_ONLY + "hue_ranges_deg = [[10.0, 12.0]]",
+    RED_ONLY + "hue_ranges_deg = [[0.0, 360.0]]",
+    RED_ONLY + "hue_ranges_deg = [[359.0, 1.0]]",
+])
+def test_values_at_the_edges_load(text):
+    _load(text)
+
