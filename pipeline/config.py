@@ -189,7 +189,9 @@ def from_plain(cls: type, data: dict, where: str) -> Any:
         return cls(**kwargs)
     except ConfigError as exc:
         msg = str(exc)
-        raise ConfigError(msg if msg.startswith(where) else f"{where}: {msg}") from None
+        # A table of an array names itself (detection.colors[red]) better than by its index.
+        stem = where.split("[")[0]
+        raise ConfigError(msg if msg.startswith(stem) else f"{where}: {msg}") from None
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"{where}: {exc}") from None
 

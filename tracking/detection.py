@@ -77,7 +77,7 @@ class ColorClass:
 
     def __post_init__(self) -> None:
         if not self.name:
-            raise ConfigError("detection.colors[].name must be a non-empty string")
+            raise ConfigError("detection.colors: every colour class needs a non-empty name")
         if len(self.hue_ranges_deg) == 0:
             raise ConfigError(f"detection.colors[{self.name}].hue_ranges_deg needs at least one (lo, hi) pair")
         for lo, hi in self.hue_ranges_deg:

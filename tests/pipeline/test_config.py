@@ -55,3 +55,14 @@ def test_refused_values_name_the_key(case):
 def test_values_at_the_edges_load(text):
     _load(text)
 
+
+@pytest.mark.parametrize("body, message", [
+    ("hue_ranges_deg = [[345.0, 400.0]]",
+     "detection.colors[red].hue_ranges_deg = (345.0, 400.0) must lie in [0, 360] degrees"),
+    ("hue_ranges_deg = [[345.0, 15.0]]\nmin_saturation = 3",
+     "detection.colors[red].min_saturation = 3.0 is outside the allowed range [0.0, 1.0]"),
+])
+def test_a_colour_class_error_names_its_key_once(body, message):
+    with pytest.raises(ConfigError) as caught:
+        _load(RED_ONLY + body)
+    assert str(caught.value) == message
