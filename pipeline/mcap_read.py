@@ -14,6 +14,7 @@ import json
 import os
 import struct
 import warnings
+from collections import Counter
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -513,31 +514,46 @@ def repair_log(src: str | Path, dst: str | Path) -> int:
     """Rewrite a (possibly truncated) log as a finished, indexed MCAP at `dst`; returns the message count.
 
     Every complete chunk of `src` is kept, with its schemas, channels and message times; `dst` may
-    equal `src` (written to a temporary file, then renamed).
+    equal `src` (written to a temporary file, then renamed). A message that does not decode as its
+    channel's record (damage inside it) is left out, so that the repaired log reads; the count left
+    out, and a damaged record that ends the readable part of a finished log, are warned about.
     """
     p = checked_log_path(src)
+    # Asked now: `dst` may be `src`, which is finished once repaired.
+    finished = _is_complete(p)
     out = Path(dst)
     tmp = out.with_name(out.name + ".repair-tmp")
     compression = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
     count = 0
+    dropped: Counter[str] = Counter()
+    scan = _Scan(p)
+    decoders = _Decoders()
     with open(tmp, "wb") as f:
         writer = Writer(f, compression=compression[default_compression()])
         writer.start(profile="", library=f"boxintent {package_version()} (repaired)")
+        schemas: dict[int, Schema] = {}
         schema_ids: dict[int, int] = {}
-        channel_ids: dict[int, int] = {}
-        for record in _Scan(p).records():
+        channels: dict[int, tuple[int, str, Any]] = {}  # source id -> (written id, topic, decoder)
+        for record in scan.records():
             if isinstance(record, Schema) and record.id not in schema_ids:
+                schemas[record.id] = record
                 schema_ids[record.id] = writer.register_schema(record.name, record.encoding, record.data)
-            elif isinstance(record, Channel) and record.id not in channel_ids:
-                channel_ids[record.id] = writer.register_channel(
+            elif isinstance(record, Channel) and record.id not in channels:
+                written = writer.register_channel(
                     record.topic,
                     record.message_encoding,
                     schema_ids.get(record.schema_id, 0),
                     record.metadata,
                 )
-            elif isinstance(record, Message) and record.channel_id in channel_ids:
+                decode = decoders.decoder_for(record.message_encoding, schemas.get(record.schema_id))
+                channels[record.id] = (written, record.topic, decode)
+            elif isinstance(record, Message) and record.channel_id in channels:
+                written, topic, decode = channels[record.channel_id]
+                if not _decodes(topic, record, decode):
+                    dropped[topic] += 1
+                    continue
                 writer.add_message(
-                    channel_ids[record.channel_id],
+                    written,
                     log_time=record.log_time,
                     data=record.data,
                     publish_time=record.publish_time,
@@ -546,7 +562,33 @@ def repair_log(src: str | Path, dst: str | Path) -> int:
                 count += 1
         writer.finish()
     os.replace(tmp, out)
+    _warn_repair_losses(p, dropped, cut_short=scan.truncated and finished)
     return count
+
+
+def _decodes(topic: str, record: Message, decode: Any) -> bool:
+    """Whether a message reads back as its channel's record, as `read_log` would read it."""
+    try:
+        obj = decode(record.data) if decode is not None else record.data
+        _to_record(topic, record.log_time, record.sequence, obj)
+    except _corruption_errors():
+        return False
+    return True
+
+
+def _warn_repair_losses(p: Path, dropped: Counter[str], *, cut_short: bool) -> None:
+    """Say what a repair could not keep: messages damaged inside, and the part of a finished log
+    after a damaged chunk (a killed run's missing tail is expected and not warned about here)."""
+    if dropped:
+        by_topic = ", ".join(f"{n} {topic}" for topic, n in sorted(dropped.items()))
+        total = sum(dropped.values())
+        warnings.warn(
+            f"{p}: left out {total} message{'s' if total != 1 else ''} damaged beyond decoding ({by_topic})",
+            stacklevel=3,
+        )
+    if cut_short:
+        warnings.warn(f"{p}: a damaged record ends the readable part of the log; what follows it is lost",
+                      stacklevel=3)
 
 
 def log_info(path: str | Path) -> dict[str, Any]:
