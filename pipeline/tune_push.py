@@ -123,6 +123,7 @@ def load_scene(log_path: Path, truth_path: Path) -> tuple[TuneScene, dict]:
     mapping: dict[int, int] = {}
     if Path(truth_path).suffix.lower() == ".json":
         truth = load_truth(truth_path)
+        _warn_if_another_videos(truth, truth_path, run)
         mapping = track_to_box_map(truth, tracks_by_frame)
     else:
         hand = read_hand_labels(truth_path)
@@ -130,6 +131,34 @@ def load_scene(log_path: Path, truth_path: Path) -> tuple[TuneScene, dict]:
     radius = float(run.get("arena_radius_m", arena.radius_m))
     side = logged_box_side_m(run)
     return TuneScene(str(log_path), tracks_by_frame, truth, hand, mapping, radius, arena.m_per_px, side), config
+
+
+def _warn_if_another_videos(truth, truth_path: Path, run: dict) -> None:
+    """`process`'s warning for a truth of another video, against the video the log's run info names."""
+    from pipeline.process import warn_if_another_videos_truth
+
+    info = _logged_video_info(run, truth)
+    if info is not None:
+        warn_if_another_videos_truth(truth, info, truth_path)
+
+
+def _logged_video_info(run: dict, truth):
+    """The `VideoInfo` of the video a log was made from: probed when the file is still readable;
+    else from the frame rate the log records, the frame size and length taken as the truth's own
+    (so only the rate is compared); None when the log records neither."""
+    from pipeline.video import VideoInfo, probe_video
+
+    video, fps = run.get("video"), run.get("fps")
+    if isinstance(video, str) and Path(video).is_file():
+        try:
+            return probe_video(Path(video))
+        except InputError:
+            pass  # moved or replaced by something unreadable: fall back on the logged rate
+    if not (isinstance(fps, int | float) and fps > 0):
+        return None
+    rendered = truth.video
+    width, height = (rendered.width, rendered.height) if rendered is not None else (0, 0)
+    return VideoInfo(Path(str(video)), width, height, float(fps), frame_count=0)
 
 
 def _warn_if_truth_outlasts_log(truth_path: Path, truth, hand: list[HandPush] | None, tracks_by_frame) -> None:

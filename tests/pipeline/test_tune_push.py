@@ -14,6 +14,7 @@ import dataclasses
 import io
 import math
 import struct
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -629,3 +630,45 @@ def test_pushes_after_the_logs_end_are_warned_about(scene_files, tmp_path):
     labels.write_text("t_end_s\n3.0\n9999\n")
     with pytest.warns(UserWarning, match="1 of 2 pushes end after the log's last frame"):
         load_scene(log, labels)
+
+
+# --- a truth of another video ---------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def other_videos_truth(tmp_path_factory) -> Path:
+    """Ground truth of a 12 fps, 426x240 scene: not the video of `processed_short_scene` (15 fps, 640x480)."""
+    from recordings.synth import synth_scene
+
+    out = tmp_path_factory.mktemp("other_truth")
+    synth_scene(out, seed=4, goals=1, size=(426, 240), fps=12.0, boxes_per_color="2", video=False, progress=False)
+    return out / "truth.json"
+
+
+def _another_videos_warnings(caught) -> list[str]:
+    return [str(w.message) for w in caught if "looks like another video's truth" in str(w.message)]
+
+
+def test_a_truth_of_another_video_is_warned_about_as_process_does(scene_files, other_videos_truth):
+    log, own_truth = scene_files
+    with pytest.warns(UserWarning) as caught:
+        load_scene(log, other_videos_truth)
+    [message] = _another_videos_warnings(caught)
+    assert "12 Hz" in message and "the video: 15 fps" in message and "640x480" in message
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        load_scene(log, own_truth)
+    assert not _another_videos_warnings(caught)
+
+
+def test_without_its_video_the_logged_rate_is_compared(scene_files, other_videos_truth, tmp_path):
+    log, own_truth = scene_files
+
+    def video_moved(body: dict) -> None:
+        body["config"]["run"]["video"] = str(tmp_path / "moved.mp4")
+
+    moved = rewrite_log(log, tmp_path / "moved.mcap", edit={"/config": video_moved})
+    with pytest.warns(UserWarning) as caught:
+        load_scene(moved, other_videos_truth)
+    [message] = _another_videos_warnings(caught)
+    assert "12 Hz" in message and "the video: 15 fps" in message
