@@ -62,13 +62,18 @@ def _int_at_least(low: int, high: int | None = None):
     return parse
 
 
+# The frame rates `synth` renders (recordings.synth.FPS_RANGE, not imported here: it is slow to load).
+SYNTH_FPS_RANGE = (10.0, 30.0)
+
+
 def _fps(text: str) -> float:
     try:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a number of frames per second, got {text!r}") from None
-    if not 1.0 <= value <= 240.0:
-        raise argparse.ArgumentTypeError(f"must be in [1, 240] frames per second, got {text}")
+    lo, hi = SYNTH_FPS_RANGE
+    if not lo <= value <= hi:
+        raise argparse.ArgumentTypeError(f"must be in [{lo:g}, {hi:g}] frames per second, got {text}")
     return value
 
 
@@ -269,7 +274,8 @@ def _add_scene_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=_seed, default=0, help="random seed >= 0 (same seed, same scene)")
     p.add_argument("--goals", type=_count, default=9, help="goals per scene (default 9, as in the study)")
     p.add_argument("--size", type=_size, default=(640, 480), help="video size WxH (default 640x480)")
-    p.add_argument("--fps", type=_fps, default=15.0, help="video frame rate, 1-240 (default 15)")
+    lo, hi = SYNTH_FPS_RANGE
+    p.add_argument("--fps", type=_fps, default=15.0, help=f"video frame rate, {lo:g}-{hi:g} (default 15)")
     p.add_argument(
         "--boxes-per-color",
         type=_boxes_per_color,

@@ -655,6 +655,21 @@ def test_out_of_range_counts_and_seeds_are_usage_errors(args, tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+def test_synth_fps_help_and_check_say_the_same_range():
+    from pipeline.cli import SYNTH_FPS_RANGE
+    from recordings.synth import FPS_RANGE
+
+    assert SYNTH_FPS_RANGE == FPS_RANGE
+    assert "video frame rate, 10-30" in run_cli("synth", "--help").stdout
+
+
+@pytest.mark.parametrize("fps", ["5", "31"])
+def test_synth_fps_outside_the_rendered_range_is_refused_by_the_flag(fps, tmp_path):
+    result = run_cli("synth", str(tmp_path / "s"), "--fps", fps, "--no-video")
+    assert_user_error(result, "synth", "argument --fps", "[10, 30]")
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_tune_push_truth_before_the_logs_says_where_they_go(tmp_path, clip_run):
     log, truth = str(clip_run / "run.mcap"), str(tmp_path / "t.json")
     result = run_cli("tune-push", "--truth", truth, log, "--out", str(tmp_path / "t"))
