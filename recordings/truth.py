@@ -162,6 +162,12 @@ def save_truth(truth: SceneTruth, path: Path) -> None:
         partial.write_text(text + "\n")
 
 
+def _video_file(value: object) -> str:
+    """The `video.file` of a truth document; "" when it names none (null), so that no file called
+    "None" is looked for."""
+    return "" if value is None else str(value)
+
+
 def load_truth(path: Path) -> SceneTruth:
     """Read a `truth.json`; a malformed or foreign file raises InputError naming the problem."""
     path = Path(path)
@@ -222,7 +228,8 @@ def truth_from_dict(doc: dict) -> SceneTruth:
         None
         if v is None
         else VideoInfo(
-            str(v["file"]), int(v["width"]), int(v["height"]), float(v["fps"]), tuple(float(a) for a in v["arena_px"])
+            _video_file(v["file"]), int(v["width"]), int(v["height"]), float(v["fps"]),
+            tuple(float(a) for a in v["arena_px"]),
         )
     )
     return SceneTruth(

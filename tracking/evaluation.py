@@ -262,6 +262,10 @@ def eval_tracking(
     # Every input and the output are checked before the first (long) scene runs.
     read = list(inputs)
     for scene_dir in scene_dirs:
+        if Path(scene_dir).is_file():
+            raise InputError(
+                f"{scene_dir}: is a file, not a scene folder (give the folder holding truth.json and the video)"
+            )
         if not Path(scene_dir).is_dir():
             raise InputError(f"{scene_dir}: no such scene folder")
         if not (Path(scene_dir) / "truth.json").is_file():

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import shutil
 
 import numpy as np
@@ -156,3 +157,22 @@ def test_a_scene_whose_named_video_is_missing_is_refused_naming_it(short_scene, 
     (scene / "my_take.mp4").unlink()
     result = run_cli("eval-tracking", str(scene), "--quiet")
     assert_user_error(result, "eval-tracking", "take2", "my_take.mp4")
+
+
+def test_a_truth_naming_no_video_file_looks_for_the_scene_video_without_printing_none(tmp_path):
+    from recordings.synth import synth_scene
+
+    scene = tmp_path / "nameless"
+    synth_scene(scene, seed=2, goals=1, size=(320, 240), fps=10.0, boxes_per_color="2", video=False, progress=False)
+    doc = json.loads((scene / "truth.json").read_text())
+    doc["video"] = {"file": None, "width": 320, "height": 240, "fps": 10.0, "arena_px": [160.0, 120.0, 100.0]}
+    (scene / "truth.json").write_text(json.dumps(doc))
+    assert load_truth(scene / "truth.json").video.file == ""
+    result = run_cli("eval-tracking", str(scene), "--quiet")
+    line = assert_user_error(result, "eval-tracking", "no scene.mp4 or scene.avi")
+    assert "None" not in line
+
+
+def test_a_video_file_given_for_a_scene_folder_is_named_as_a_file(short_scene):
+    result = run_cli("eval-tracking", str(short_scene / "scene.mp4"), "--quiet")
+    assert_user_error(result, "eval-tracking", "scene.mp4", "is a file, not a scene folder")
