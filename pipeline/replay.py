@@ -14,7 +14,6 @@ holds a partly covered box) gives today's tracks.
 from __future__ import annotations
 
 import math
-import os
 import sys
 import warnings
 from pathlib import Path
@@ -119,7 +118,6 @@ def replay_log(
     else:
         config = _upstream_as_logged(config, logged_config, start, log_path)
     model = load_model(model_path, config)
-    _refuse_overwriting_source(Path(log_path), Path(out_dir), write_mcap=write_mcap)
     topic = {"detections": TOPIC_DETECTIONS, "tracks": TOPIC_TRACKS, "features": TOPIC_FEATURES}[start]
     topics = [topic] + ([TOPIC_TRACKS, TOPIC_PUSHES] if start == "features" else [])
     # read_log checks the channels at once: a log without the start's channel fails before any output.
@@ -128,9 +126,13 @@ def replay_log(
     given = config.tracking.box_side_m
     if given is not None and start != "features":
         check_box_side(float(given), radius_m)
-    # The log itself was checked above, before it was read.
+    # The log is an input like the others: with --force, any output named as it (run.mcap, or a log
+    # renamed tracks.csv) would be truncated before it is read.
     out_dir = prepare_out_dir(
-        out_dir, force=force, inputs=(model_path, config_path), writes=run_writes(write_mcap=write_mcap)
+        out_dir,
+        force=force,
+        inputs=(Path(log_path), model_path, config_path),
+        writes=run_writes(write_mcap=write_mcap),
     )
     # As in `process`: a side given in the configuration is the user's own measurement and wins
     # over the one the source run measured.
@@ -229,13 +231,6 @@ def _logged_views_every(run: dict) -> int | None:
     """The `views_every_frames` a log's run info records; None (the default rate) if it has none."""
     value = run.get("views_every_frames")
     return value if isinstance(value, int) and not isinstance(value, bool) and value >= 1 else None
-
-
-def _refuse_overwriting_source(log_path: Path, out_dir: Path, *, write_mcap: bool) -> None:
-    """The replay's own run.mcap must not be the log being read: with --force it would be truncated."""
-    target = out_dir / "run.mcap"
-    if write_mcap and target.exists() and os.path.samefile(target, log_path):
-        raise InputError(f"--out {out_dir} would overwrite the log being replayed ({log_path}); choose another folder")
 
 
 def _check_logged_features(msg, *, n_features: int, log_path: Path) -> None:

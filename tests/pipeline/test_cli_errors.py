@@ -540,14 +540,17 @@ def test_replay_truncated_log_replays_its_complete_part(tmp_path, clip_run):
     _check_outputs_valid(out)
 
 
-def test_replay_refuses_to_overwrite_the_log_it_reads(tmp_path, clip_run):
+@pytest.mark.parametrize("log_name", ["run.mcap", "tracks.csv", "pushes.csv", "timeline.csv", "timeline.png"])
+def test_replay_refuses_to_overwrite_the_log_it_reads(log_name, tmp_path, clip_run):
+    # Whichever of replay's outputs the log is named as, --force must not truncate it before it is read.
     run = tmp_path / "run"
     run.mkdir()
     for f in clip_run.iterdir():
         (run / f.name).write_bytes(f.read_bytes())
+    (run / log_name).write_bytes((clip_run / "run.mcap").read_bytes())
     before = snapshot_files(run)
-    result = run_cli("replay", str(run / "run.mcap"), "--out", str(run), "--force")
-    assert_user_error(result, "replay", "overwrite the log")
+    result = run_cli("replay", str(run / log_name), "--out", str(run), "--force")
+    assert_user_error(result, "replay", f"its {log_name} would overwrite the input")
     assert snapshot_files(run) == before
 
 
