@@ -77,6 +77,14 @@ def _fps(text: str) -> float:
     return value
 
 
+def _out_path(text: str) -> Path:
+    """An argparse type for every output file or folder: an empty string is refused, as Path("") is
+    the current folder and the outputs would land there unasked."""
+    if not text:
+        raise argparse.ArgumentTypeError("must be a non-empty path, got ''")
+    return Path(text)
+
+
 _seed = _int_at_least(0, 2**32 - 1)
 _jobs = _int_at_least(1, 64)  # pipeline.parallel.MAX_JOBS
 _count = _int_at_least(1)
@@ -297,19 +305,19 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
     p = sub.add_parser("synth", help="simulate one box-pushing scene and render its video + ground truth")
-    p.add_argument("out_dir", type=Path)
+    p.add_argument("out_dir", type=_out_path, metavar="OUT_DIR")
     _add_scene_args(p)
     p.set_defaults(func=cmd_synth)
 
     p = sub.add_parser("synth-dataset", help="simulate a set of trials (the study used 9 trials of 9 goals)")
-    p.add_argument("out_dir", type=Path)
+    p.add_argument("out_dir", type=_out_path, metavar="OUT_DIR")
     p.add_argument("--trials", type=_count, default=9, help="scenes to simulate (default 9)")
     _add_scene_args(p)
     p.set_defaults(func=cmd_synth_dataset)
 
     p = sub.add_parser("process", help="video file -> tracks, pushes, on-line intent timeline (+ MCAP log)")
     p.add_argument("video", type=Path)
-    p.add_argument("--out", type=Path, required=True, help="output directory")
+    p.add_argument("--out", type=_out_path, required=True, help="output directory")
     p.add_argument(
         "--arena-px",
         type=_arena_px,
@@ -341,7 +349,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-mcap", action="store_true", help="do not write run.mcap")
     p.add_argument("--rerun", action="store_true", help="stream live to a spawned rerun viewer")
     p.add_argument(
-        "--rrd", type=Path, default=None, help="save a rerun recording to this .rrd file (--force to overwrite one)"
+        "--rrd",
+        type=_out_path,
+        default=None,
+        help="save a rerun recording to this .rrd file (--force to overwrite one)",
     )
     p.add_argument("--max-frames", type=_count, default=None, help="stop after this many frames")
     p.add_argument("--force", action="store_true", help="overwrite results of an earlier run in --out (and --rrd)")
@@ -357,7 +368,7 @@ def build_parser() -> argparse.ArgumentParser:
         default="detections",
         help="first stage re-run: tracking (detections, the default), push detection (tracks) or the model (features)",
     )
-    p.add_argument("--out", type=Path, required=True, help="output directory (the same files as `process` writes)")
+    p.add_argument("--out", type=_out_path, required=True, help="output directory (the same files as `process` writes)")
     p.add_argument("--config", type=Path, default=None, help="TOML configuration (default: the one in the log)")
     p.add_argument("--model", type=Path, default=None, help="intent model (default: the shipped one)")
     p.add_argument("--force", action="store_true", help="overwrite results of an earlier run in --out")
@@ -365,14 +376,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("view", help="replay an MCAP log into rerun (live viewer, or --rrd FILE)")
     p.add_argument("log", type=Path, help="run.mcap from `boxintent process` or `replay`")
-    p.add_argument("--rrd", type=Path, default=None, help="save the recording to this .rrd file instead of a viewer")
+    p.add_argument(
+        "--rrd", type=_out_path, default=None, help="save the recording to this .rrd file instead of a viewer"
+    )
     p.add_argument("--force", action="store_true", help="overwrite an existing --rrd file")
     p.set_defaults(func=cmd_view)
 
     p = sub.add_parser("mcap-repair", help="rewrite a truncated MCAP log into a valid indexed file")
     p.add_argument("src", type=Path, metavar="IN", help="the truncated log")
     p.add_argument(
-        "dst", type=Path, metavar="OUT", help="where to write the repaired log (may be IN itself, with --force)"
+        "dst", type=_out_path, metavar="OUT", help="where to write the repaired log (may be IN itself, with --force)"
     )
     p.add_argument("--force", action="store_true", help="overwrite an existing OUT")
     p.set_defaults(func=cmd_mcap_repair)
@@ -386,7 +399,7 @@ def build_parser() -> argparse.ArgumentParser:
         required=True,
         help="one per log: truth.json from `boxintent synth` or a CSV of push end times",
     )
-    p.add_argument("--out", type=Path, required=True, help="folder for tune_push.csv, push.toml, tune_push.png")
+    p.add_argument("--out", type=_out_path, required=True, help="folder for tune_push.csv, push.toml, tune_push.png")
     p.add_argument(
         "--config", type=Path, default=None, help="TOML configuration to search around (default: the first log's)"
     )
@@ -400,14 +413,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("eval-tracking", help="score perception on rendered scenes (MOTA, IDF1, push F1)")
     p.add_argument("scene_dirs", type=Path, nargs="+", help="folders from `boxintent synth` (scene video + truth.json)")
     p.add_argument("--config", type=Path, default=None, help="TOML configuration (default: the defaults)")
-    p.add_argument("--out-csv", type=Path, default=None, help="also write the per-scene table as CSV")
+    p.add_argument("--out-csv", type=_out_path, default=None, help="also write the per-scene table as CSV")
     p.add_argument("--force", action="store_true", help="overwrite an existing --out-csv file")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_eval_tracking)
 
     p = sub.add_parser("train", help="rebuild the intent model from simulated position-level trials")
     p.add_argument(
-        "--out", type=Path, default=None, help="model file (default: the shipped model, which `process` uses)"
+        "--out", type=_out_path, default=None, help="model file (default: the shipped model, which `process` uses)"
     )
     p.add_argument("--trials", type=_count, default=None, help="simulated trials (default 27)")
     p.add_argument(
@@ -422,7 +435,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("evaluate", help="the study's experiments: LOOCV over trials, feature sets x windows")
-    p.add_argument("--out", type=Path, required=True, help="report folder (report.md, PNG figures, results.json)")
+    p.add_argument("--out", type=_out_path, required=True, help="report folder (report.md, PNG figures, results.json)")
     p.add_argument("--trials", type=_count, default=9, help="simulated trials, one fold each (default 9)")
     p.add_argument("--goals", type=_count, default=9, help="goals per trial (default 9)")
     p.add_argument("--seed", type=_seed, default=0, help="random seed >= 0 of the trials (default 0)")

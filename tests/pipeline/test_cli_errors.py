@@ -673,6 +673,31 @@ def test_synth_fps_outside_the_rendered_range_is_refused_by_the_flag(fps, tmp_pa
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.parametrize(
+    "args",
+    [
+        ("synth", "", "--no-video"),
+        ("synth-dataset", "", "--no-video"),
+        ("process", "v.avi", "--out", ""),
+        ("process", "v.avi", "--out", "o", "--rrd", ""),
+        ("replay", "run.mcap", "--out", ""),
+        ("view", "run.mcap", "--rrd", ""),
+        ("mcap-repair", "run.mcap", ""),
+        ("tune-push", "run.mcap", "--truth", "t.json", "--out", ""),
+        ("eval-tracking", "scene", "--out-csv", ""),
+        ("train", "--out", ""),
+        ("evaluate", "--out", ""),
+    ],
+    ids=["synth", "synth-dataset", "process-out", "process-rrd", "replay", "view", "mcap-repair", "tune-push",
+         "eval-tracking", "train", "evaluate"],
+)
+def test_an_empty_output_path_is_refused_before_anything_is_written(args, tmp_path):
+    # Path("") is the current folder: the outputs would land there unasked.
+    result = run_cli(*args, cwd=tmp_path)
+    assert_user_error(result, args[0], "must be a non-empty path")
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_tune_push_truth_before_the_logs_says_where_they_go(tmp_path, clip_run):
     log, truth = str(clip_run / "run.mcap"), str(tmp_path / "t.json")
     result = run_cli("tune-push", "--truth", truth, log, "--out", str(tmp_path / "t"))
