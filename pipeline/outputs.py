@@ -92,6 +92,19 @@ def prepare_out_file(path: Path, *, force: bool, inputs: tuple[Path, ...] = (), 
 
 
 @contextmanager
+def removed_if_left_empty(out_dir: Path, *, made: bool) -> Iterator[None]:
+    """Remove `out_dir` when the block fails while the folder is one this run `made` (it did not exist
+    before `prepare_out_dir`) and nothing has been written in it: an empty folder left by a run that
+    stopped on its inputs would only be in the way of the next one."""
+    try:
+        yield
+    except BaseException:
+        if made and out_dir.is_dir() and not any(out_dir.iterdir()):
+            out_dir.rmdir()
+        raise
+
+
+@contextmanager
 def written_whole(path: Path) -> Iterator[Path]:
     """A hidden partial file beside `path` to write into, renamed onto `path` when the block ends
     without an error and removed otherwise: a write stopped midway (Ctrl-C, a full disk) leaves no

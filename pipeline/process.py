@@ -24,7 +24,7 @@ from pipeline.config import PipelineConfig, load_config
 from pipeline.downstream import DownstreamStages, StepOutput
 from pipeline.errors import BoxIntentError, ConfigError
 from pipeline.model_io import load_model, model_identity
-from pipeline.outputs import prepare_out_dir, prepare_out_file, run_writes
+from pipeline.outputs import prepare_out_dir, prepare_out_file, removed_if_left_empty, run_writes
 from pipeline.records import NS_PER_S, ArenaCalibration, IntentEstimate
 from pipeline.report import format_box_counts, format_scene, format_segments, label_segments, plot_timeline
 from pipeline.sinks import RunSinks, views_every_for
@@ -337,7 +337,7 @@ def process_video(
     info = probe_video(Path(video))
     truth = _load_truth(truth_path, info)
     model = load_model(model_path, config)
-    created = not Path(out_dir).exists()
+    made = not Path(out_dir).exists()
     if rrd_path is not None:
         own = [Path(out_dir) / name for name in run_writes(write_mcap=True)]
         if any(Path(rrd_path).absolute() == p.absolute() for p in own):
@@ -349,14 +349,10 @@ def process_video(
         inputs=(Path(video), truth_path, model_path, config_path),
         writes=run_writes(write_mcap=write_mcap),
     )
-    try:
+    # A calibration that fails has written nothing: the folder made for this run goes with it.
+    with removed_if_left_empty(out_dir, made=made):
         arena = calibrate(info, arena_px=arena_px, arena_radius_m=arena_radius_m, config=config)
         detector, box_side_m = scene_detector(info, arena, config, max_frames=max_frames)
-    except BoxIntentError:
-        # Nothing was written: a folder made for this run would only be in the way of the next one.
-        if created and not any(out_dir.iterdir()):
-            out_dir.rmdir()
-        raise
     if progress:
         side_given = config.tracking.box_side_m is not None
         print(format_scene(arena, given=arena_px is not None, box_side_m=box_side_m, side_given=side_given,

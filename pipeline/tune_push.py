@@ -27,7 +27,7 @@ import numpy as np
 
 from pipeline.config import PipelineConfig, config_from_dict, section_to_toml
 from pipeline.errors import ConfigError, InputError
-from pipeline.outputs import prepare_out_dir
+from pipeline.outputs import prepare_out_dir, removed_if_left_empty
 from pipeline.parallel import check_jobs, ordered_map
 from pipeline.records import NS_PER_S, PushEvent, Track
 
@@ -315,19 +315,14 @@ def tune_push(
     if trials < 1:
         raise InputError("--trials must be >= 1")
     check_jobs(jobs, "--jobs")
-    scenes = []
-    logged_config = None
-    for log, truth in zip(logs, truth_paths, strict=True):
-        scene, scene_config = load_scene(Path(log), Path(truth))
-        logged_config = scene_config if logged_config is None else logged_config  # the first log's
-        scenes.append(scene)
-    if not any(s.hand_pushes if s.truth is None else s.truth.pushes for s in scenes):
-        # A scene without pushes still scores false detections, but with none anywhere every F1 is 0.
-        raise InputError("no truth file holds a push: push F1 cannot rank the parameter sets")
-    # After the inputs load, so that a bad log or truth leaves no empty output folder behind.
+    # The output folder first, before the logs are read (the search's first part of the work); a log
+    # or truth that then fails to load leaves no folder behind that this run made.
+    made = not Path(out_dir).exists()
     out_dir = prepare_out_dir(
         out_dir, force=force, files=TUNE_FILES, inputs=(*map(Path, logs), *map(Path, truth_paths), config_path)
     )
+    with removed_if_left_empty(out_dir, made=made):
+        scenes, logged_config = _load_scenes(logs, truth_paths)
     config = config if config is not None else config_from_dict(logged_config)
     rng = np.random.default_rng(seed)
     candidates = sample_candidates(config.push, trials, rng)
@@ -381,6 +376,20 @@ def tune_push(
         )
         raise KeyboardInterrupt
     return ranked
+
+
+def _load_scenes(logs: list[Path], truth_paths: list[Path]) -> tuple[list[TuneScene], dict]:
+    """Every log's tracks with its truth, and the first log's configuration."""
+    scenes = []
+    logged_config = None
+    for log, truth in zip(logs, truth_paths, strict=True):
+        scene, scene_config = load_scene(Path(log), Path(truth))
+        logged_config = scene_config if logged_config is None else logged_config
+        scenes.append(scene)
+    if not any(s.hand_pushes if s.truth is None else s.truth.pushes for s in scenes):
+        # A scene without pushes still scores false detections, but with none anywhere every F1 is 0.
+        raise InputError("no truth file holds a push: push F1 cannot rank the parameter sets")
+    return scenes, logged_config
 
 
 def _score_all(

@@ -553,6 +553,33 @@ def test_bad_inputs_are_one_line_errors(which, words, scene_files, tmp_path):
     assert not out.exists()  # not even an empty folder
 
 
+@pytest.mark.parametrize(
+    ("folder", "words"),
+    [("holds_results", ["already holds results", "--force"]), ("parent_is_a_file", ["cannot create"])],
+)
+def test_the_output_folder_is_checked_before_any_log_is_read(folder, words, scene_files, tmp_path, monkeypatch, capsys):
+    import pipeline.tune_push
+    from pipeline import cli
+
+    if folder == "holds_results":
+        out = tmp_path / "o"
+        out.mkdir()
+        (out / "push.toml").write_text("an earlier search\n")
+    else:
+        (tmp_path / "a_file").write_text("")
+        out = tmp_path / "a_file" / "o"  # root ignores permission bits; a file as the parent stops it too
+
+    def read_log_first(*args, **kwargs):
+        raise AssertionError("a log was read before the output folder was checked")
+
+    monkeypatch.setattr(pipeline.tune_push, "load_scene", read_log_first)
+    log, truth = scene_files
+    code = cli.main(["tune-push", str(log), "--truth", str(truth), "--out", str(out), "--quiet"])
+    line = capsys.readouterr().err.strip().splitlines()[-1]
+    assert code == 2 and line.startswith("boxintent tune-push: error: "), line
+    assert all(w in line for w in words), line
+
+
 def test_trials_must_be_positive(scene_files, tmp_path):
     result = _tune(*scene_files, tmp_path / "o", "--trials", "0", "--quiet")
     assert_user_error(result, "tune-push", "--trials")
