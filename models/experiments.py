@@ -385,7 +385,14 @@ def run_study(
     windows = tuple(float(w) for w in windows_s)
     n_trials = len(truths) if truths is not None else trials
     _check_args(feature_sets, windows, jobs, n_trials)
-    out_dir = prepare_out_dir(Path(out_dir), force=force, files=STUDY_FILES, inputs=(config_path,))
+    scene_files: list[Path] = []
+    if video_sequences is None and video_dirs:
+        from tracking.evaluation import checked_scene_files
+
+        # The scene folders are run only after the whole sweep: a bad one is refused now, before the
+        # report folder is made, rather than minutes later.
+        scene_files = checked_scene_files(video_dirs, truths_must_load=True)
+    out_dir = prepare_out_dir(Path(out_dir), force=force, files=STUDY_FILES, inputs=(config_path, *scene_files))
 
     if truths is None:
         trial_feats = simulate_trial_features(

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import sys
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -187,6 +187,37 @@ def scene_video(scene_dir: Path, truth: SceneTruth | None = None) -> Path:
     raise InputError(f"{scene_dir}: no {looked} (make a scene with `boxintent synth`)")
 
 
+def checked_scene_files(scene_dirs: Sequence[Path], *, truths_must_load: bool) -> list[Path]:
+    """Each scene folder's truth.json and video, checked before the first (long) scene runs: every
+    folder exists and holds a truth.json, then (what takes longer) its video is found and OpenCV
+    decodes a frame of it. With `truths_must_load` each truth must load too; otherwise one that does
+    not is left for its scene's run to report, and its video is looked for under the default names."""
+    from pipeline.video import probe_video
+
+    for scene_dir in scene_dirs:
+        if Path(scene_dir).is_file():
+            raise InputError(
+                f"{scene_dir}: is a file, not a scene folder (give the folder holding truth.json and the video)"
+            )
+        if not Path(scene_dir).is_dir():
+            raise InputError(f"{scene_dir}: no such scene folder")
+        if not (Path(scene_dir) / "truth.json").is_file():
+            raise InputError(f"{scene_dir}: no truth.json (make a scene with `boxintent synth`)")
+    files: list[Path] = []
+    for scene_dir in scene_dirs:
+        truth_path = Path(scene_dir) / "truth.json"
+        try:
+            truth = load_truth(truth_path)
+        except InputError:
+            if truths_must_load:
+                raise
+            truth = None
+        video = scene_video(scene_dir, truth)
+        probe_video(video)
+        files += [truth_path, video]
+    return files
+
+
 def scene_steps(
     scene_dir: Path, *, config, progress: bool = False, grouping_warning: bool = True
 ) -> tuple[SceneTruth, Iterator]:
@@ -257,30 +288,10 @@ def eval_tracking(
     """Score each scene; the table (and `out_csv`) keeps the scenes scored before a failure or Ctrl-C.
     `out_csv` may be none of the scenes' files nor of `inputs` (e.g. the config file)."""
     from pipeline.outputs import prepare_out_file
-    from pipeline.video import probe_video
 
-    # Every input and the output are checked before the first (long) scene runs.
-    read = list(inputs)
-    for scene_dir in scene_dirs:
-        if Path(scene_dir).is_file():
-            raise InputError(
-                f"{scene_dir}: is a file, not a scene folder (give the folder holding truth.json and the video)"
-            )
-        if not Path(scene_dir).is_dir():
-            raise InputError(f"{scene_dir}: no such scene folder")
-        if not (Path(scene_dir) / "truth.json").is_file():
-            raise InputError(f"{scene_dir}: no truth.json (make a scene with `boxintent synth`)")
-    # Then what takes longer: each truth read (it names the video) and each video opened. A truth that
-    # does not load is reported when its scene is scored, after the checks of the outputs.
-    for scene_dir in scene_dirs:
-        truth_path = Path(scene_dir) / "truth.json"
-        try:
-            truth = load_truth(truth_path)
-        except InputError:
-            truth = None
-        video = scene_video(scene_dir, truth)
-        probe_video(video)
-        read += [truth_path, video]
+    # Every input and the output are checked before the first (long) scene runs. A truth that does not
+    # load is reported when its scene is scored, after the checks of the outputs.
+    read = [*inputs, *checked_scene_files(scene_dirs, truths_must_load=False)]
     if out_csv is not None:
         prepare_out_file(out_csv, force=force, inputs=tuple(read), flag="--out-csv")
     rows: list[TrackingScores] = []

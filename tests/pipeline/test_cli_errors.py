@@ -629,6 +629,38 @@ def test_evaluate_refuses_a_folder_holding_a_report(tmp_path):
     assert (out / "report.md").read_text() == "an earlier study\n"
 
 
+def _scene_folder(folder: Path, video: bytes) -> Path:
+    """A scene folder: a truth that loads (a simulated scene's, rendered or not) and `video` as scene.mp4."""
+    from recordings.simulator import simulate_scene
+    from recordings.truth import save_truth
+
+    folder.mkdir()
+    save_truth(simulate_scene(seed=5, goals=1, rate_hz=FPS, boxes_per_color=(2, 2, 2)), folder / "truth.json")
+    (folder / "scene.mp4").write_bytes(video)
+    return folder
+
+
+@pytest.mark.parametrize("bad", ["junk_video", "missing_folder", "truth_that_does_not_load"])
+def test_evaluate_checks_every_video_folder_before_the_sweep(bad, tmp_path, clips):
+    good = _scene_folder(tmp_path / "good", clips["scene"].read_bytes())
+    if bad == "junk_video":
+        scene = _scene_folder(tmp_path / "bad", b"not a video\n" * 100)
+        words = [str(scene / "scene.mp4"), "decode"]
+    elif bad == "missing_folder":
+        scene = tmp_path / "bad"
+        words = [str(scene), "no such scene folder"]
+    else:
+        scene = _scene_folder(tmp_path / "bad", clips["scene"].read_bytes())
+        (scene / "truth.json").write_text("{}")
+        words = [str(scene / "truth.json")]
+    out = tmp_path / "study"
+    result = run_cli("evaluate", "--out", str(out), "--trials", "2", "--goals", "1", "--jobs", "1",
+                     "--videos", str(good), str(scene), timeout=120)
+    assert_user_error(result, "evaluate", *words)
+    assert "folds" not in result.stderr  # refused before the sweep's progress bar
+    assert not out.exists()  # not even an empty report folder
+
+
 def test_eval_tracking_checks_every_scene_before_the_first(tmp_path, clips):
     good = tmp_path / "good"
     good.mkdir()
