@@ -168,3 +168,10 @@ def read_timeline(path: Path) -> list[IntentEstimate]:
         raise InputError(f"{path}: cannot read ({exc.strerror})") from None
     except (ValueError, UnicodeDecodeError) as exc:
         raise InputError(f"{path}: malformed timeline ({exc})") from None
+
+
+def write_headers(out_dir: Path) -> None:
+    """tracks.csv, pushes.csv and timeline.csv in `out_dir` holding their header only: what a run
+    stopped before its first frame (during the arena calibration) keeps."""
+    for name, sink in zip(OUTPUT_FILES, (TracksCsv, PushesCsv, TimelineCsv), strict=True):
+        sink(Path(out_dir) / name).close()

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.config import PipelineConfig, load_config
+from pipeline.csv_sinks import write_headers
 from pipeline.downstream import DownstreamStages, StepOutput
 from pipeline.errors import BoxIntentError, ConfigError
 from pipeline.model_io import load_model, model_identity
@@ -351,8 +352,14 @@ def process_video(
     )
     # A calibration that fails has written nothing: the folder made for this run goes with it.
     with removed_if_left_empty(out_dir, made=made):
-        arena = calibrate(info, arena_px=arena_px, arena_radius_m=arena_radius_m, config=config)
-        detector, box_side_m = scene_detector(info, arena, config, max_frames=max_frames)
+        try:
+            arena = calibrate(info, arena_px=arena_px, arena_radius_m=arena_radius_m, config=config)
+            detector, box_side_m = scene_detector(info, arena, config, max_frames=max_frames)
+        except KeyboardInterrupt:
+            # Ctrl-C in the first seconds, before the outputs open (they log the calibration): a run
+            # stopped before its first frame keeps the CSV headers, as any stopped run keeps its CSVs.
+            write_headers(out_dir)
+            raise
     if progress:
         side_given = config.tracking.box_side_m is not None
         print(format_scene(arena, given=arena_px is not None, box_side_m=box_side_m, side_given=side_given,

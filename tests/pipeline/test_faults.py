@@ -170,6 +170,30 @@ def test_sigint_stops_cleanly_and_finalises_every_output(long_scene, tmp_path):
     _check_tracks_agree(tracks, out / "run.mcap")
 
 
+@pytest.mark.parametrize("stage", ["arena", "box_side"])
+def test_sigint_during_calibration_keeps_the_csv_headers(stage, long_scene, tmp_path, monkeypatch, capsys):
+    # The first seconds read frames to find the arena and the box side, before the outputs open.
+    import tracking.arena
+    from pipeline import process
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    if stage == "arena":
+        monkeypatch.setattr(tracking.arena, "calibrate_arena", interrupted)
+    else:
+        monkeypatch.setattr(process, "scene_detector", interrupted)
+    out = tmp_path / "out"
+    code = cli.main(["process", str(long_scene / "scene.mp4"), "--out", str(out), "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 130, err
+    assert "Traceback" not in err and "interrupted" in err
+    assert sorted(p.name for p in out.iterdir()) == ["pushes.csv", "timeline.csv", "tracks.csv"]
+    for name in ("tracks.csv", "pushes.csv", "timeline.csv"):
+        header, rows = _complete_csv(out / name)
+        assert header and rows == [], name
+
+
 # --- in-process edges of the video stream -------------------------------------------------------
 
 
