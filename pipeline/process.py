@@ -110,7 +110,8 @@ def calibrate(video_info, *, arena_px, arena_radius_m: float, config: PipelineCo
         return arena_from_override(cx, cy, r, radius_m=arena_radius_m)
     n = max(1, min(CALIBRATION_MAX_FRAMES, int(CALIBRATION_S * video_info.fps)))
     step = max(1, int(CALIBRATION_S * video_info.fps) // n)
-    frames = [f.image_bgr for i, f in enumerate(read_frames(video_info, max_frames=n * step)) if i % step == 0]
+    first = read_frames(video_info, max_frames=n * step, quiet=True)
+    frames = [f.image_bgr for i, f in enumerate(first) if i % step == 0]
     return calibrate_arena(frames, radius_m=arena_radius_m, params=config.arena)
 
 
@@ -218,7 +219,7 @@ def _learned_side_m(
     probe = BoxDetector(params, arena)
     seen = 0
     census: list[tuple[str, float, bool]] = []
-    for vf in read_frames(video_info, max_frames=limit):
+    for vf in read_frames(video_info, max_frames=limit, quiet=True):
         if not census:
             census = probe.blob_census(vf.image_bgr)
         probe.detect(vf.image_bgr, frame=vf.index, t_ns=vf.t_ns)
@@ -291,7 +292,7 @@ def scene_detector(
     # can say (and log) before its first frame whether it balances a tinted light.
     if config.detection.white_balance:
         limit = BALANCE_MAX_FRAMES if max_frames is None else max(1, min(BALANCE_MAX_FRAMES, max_frames))
-        for vf in read_frames(video_info, max_frames=limit):
+        for vf in read_frames(video_info, max_frames=limit, quiet=True):
             detector.learn_floor(vf.image_bgr)
             if detector.floor_bgr_ is not None:
                 break

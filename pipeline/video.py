@@ -77,12 +77,14 @@ def probe_video(path: Path, *, fps_override: float | None = None) -> VideoInfo:
 
 
 def read_frames(
-    info: VideoInfo, *, start_frame: int = 0, max_frames: int | None = None
+    info: VideoInfo, *, start_frame: int = 0, max_frames: int | None = None, quiet: bool = False
 ) -> Iterator[VideoFrame]:
     """Yield decoded frames in order. Call `probe_video` first.
 
     A stream that ends before the container's frame count warns (truncated file) and stops;
     a frame of another size raises `VideoFrameSizeChanged` after all earlier frames were yielded.
+    `quiet`: no warning about the stream (its end, its timestamps), for the looks at the first frames
+    made before a run (calibration), which leave them to the run's own read: said once, not per look.
     """
     cap = cv2.VideoCapture(str(info.path))
     if not cap.isOpened():
@@ -109,6 +111,8 @@ def read_frames(
             last_pos_ms = pos_ms
             yield VideoFrame(index=index, t_ns=int(round(index * NS_PER_S / info.fps)), image_bgr=image)
             index += 1
+        if quiet:
+            return
         decoded = index - start_frame
         expected = info.frame_count - start_frame
         # A --max-frames limit the stream did not reach still means the file ended early.

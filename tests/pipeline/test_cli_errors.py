@@ -166,6 +166,19 @@ def test_truncated_avi_processes_what_decodes_and_warns(tmp_path, clips):
         assert make_reader(fh).get_summary() is not None
 
 
+def test_a_video_ending_within_the_calibration_frames_is_warned_about_once(tmp_path, clips):
+    # The calibration's looks at the first frames (arena, box side, floor colour) reach the end too:
+    # the run's own read says it.
+    data = clips["scene"].read_bytes()
+    cut = tmp_path / "cut.avi"
+    cut.write_bytes(data[: len(data) // 8])  # about 10 of the 80 frames, fewer than the arena's 20
+    result = run_cli("process", str(cut), "--out", str(tmp_path / "out"), "--quiet")
+    assert result.returncode == 0, result.stderr
+    ended = [line for line in result.stderr.splitlines() if "video ended after" in line]
+    assert len(ended) == 1, result.stderr
+    assert ended[0].startswith("boxintent process: warning:") and "truncated file?" in ended[0]
+
+
 @pytest.mark.parametrize("clip", ["no_boxes", "yellow"])
 def test_no_configured_boxes_visible_finishes_with_a_clear_warning(clip, tmp_path, clips):
     """Boxes hidden, or of a colour no [detection] class describes: a valid, empty-handed run."""
