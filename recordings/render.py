@@ -510,6 +510,13 @@ def _check_size(size: tuple[int, int]) -> tuple[int, int]:
             f"render.size = {size!r} is not allowed; expected (width, height) integers from "
             f"{MIN_SIZE[0]}x{MIN_SIZE[1]} to {MAX_SIZE[0]}x{MAX_SIZE[1]}"
         )
+    if w % 2 or h % 2:
+        # OpenCV's writers (mp4v and MJPG alike) drop an odd last column or row: the file would not be
+        # the size its truth records.
+        raise ConfigError(
+            f"render.size = {w}x{h} is not allowed; the video encoders keep even sizes only "
+            f"(e.g. {w - w % 2}x{h - h % 2})"
+        )
     return w, h
 
 

@@ -363,7 +363,7 @@ def test_params_from_a_config_file_accept_lists():
     )
 
 
-@pytest.mark.parametrize("size", [(319, 240), (640, 239), (1921, 1080), (640.0, 480), (640,)])
+@pytest.mark.parametrize("size", [(319, 240), (640, 239), (1921, 1080), (640.0, 480), (640,), (333, 250), (640, 481)])
 def test_invalid_size_is_rejected(size):
     truth = make_truth([], np.zeros((1, 2)), np.zeros(1))
     with pytest.raises(ConfigError, match="size"):
@@ -376,3 +376,4 @@ def test_arena_that_does_not_fit_horizontally_is_rejected():
         SceneRenderer(truth, size=(400, 1080))
     with pytest.raises(ConfigError, match="arena_center_offset_frac"):
         SceneRenderer(truth, size=(640, 480), params=RenderParams(arena_center_offset_frac=(0.3, 0.0)))
+
