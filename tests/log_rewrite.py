@@ -1,4 +1,5 @@
-"""Test helper: copy an MCAP log record by record, leaving out channels or editing JSON messages."""
+"""Test helper: copy an MCAP log record by record, leaving out channels, editing JSON messages or
+replacing messages' bytes."""
 
 from __future__ import annotations
 
@@ -16,10 +17,14 @@ def rewrite_log(
     *,
     drop: Collection[str] = (),
     edit: dict[str, Callable[[dict], None]] | None = None,
+    replace: dict[str, dict[int, bytes]] | None = None,
 ) -> Path:
     """Copy `src` to `dst` without the channels in `drop`; `edit[topic]` changes each decoded JSON
-    message of that topic in place before it is written back."""
+    message of that topic in place before it is written back; `replace[topic][k]` is written in place
+    of the k-th message (0-based) of that topic, as it is (e.g. damaged bytes)."""
     edit = edit or {}
+    replace = replace or {}
+    seen = dict.fromkeys(replace, 0)
     with open(src, "rb") as fin, open(dst, "wb") as fout:
         reader = make_reader(fin)
         summary = reader.get_summary()
@@ -39,6 +44,9 @@ def rewrite_log(
                 body = json.loads(data)
                 edit[channel.topic](body)
                 data = json.dumps(body).encode()
+            if channel.topic in replace:
+                data = replace[channel.topic].get(seen[channel.topic], data)
+                seen[channel.topic] += 1
             writer.add_message(channels[channel.id], log_time=message.log_time, data=data,
                                publish_time=message.publish_time, sequence=message.sequence)
         writer.finish()

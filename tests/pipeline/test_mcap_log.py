@@ -55,6 +55,7 @@ from pipeline.records import (
     Track,
     s_to_ns,
 )
+from tests.log_rewrite import rewrite_log
 
 FPS = 15.0
 ARENA = ArenaCalibration(cx_px=330.5, cy_px=236.0, r_px=201.25, radius_m=1.5)
@@ -244,35 +245,11 @@ def _cut(src: Path, dst: Path, n_bytes: int) -> None:
     dst.write_bytes(src.read_bytes()[:n_bytes])
 
 
-def _with_damaged_messages(src: Path, dst: Path, topic: str, damage: dict[int, bytes]) -> Path:
-    """Copy `src` with the k-th message of `topic` (0-based) replaced by `damage[k]`."""
-    from mcap.writer import Writer
-
-    with open(src, "rb") as fin, open(dst, "wb") as fout:
-        reader = make_reader(fin)
-        summary = reader.get_summary()
-        writer = Writer(fout)
-        writer.start(profile="", library="damage")
-        schemas = {sid: writer.register_schema(s.name, s.encoding, s.data) for sid, s in summary.schemas.items()}
-        channels = {cid: writer.register_channel(c.topic, c.message_encoding, schemas.get(c.schema_id, 0), c.metadata)
-                    for cid, c in summary.channels.items()}
-        seen = 0
-        for _, channel, message in reader.iter_messages(log_time_order=False):
-            data = message.data
-            if channel.topic == topic:
-                data = damage.get(seen, data)
-                seen += 1
-            writer.add_message(channels[channel.id], log_time=message.log_time, data=data,
-                               publish_time=message.publish_time, sequence=message.sequence)
-        writer.finish()
-    return dst
-
-
 def test_repair_leaves_out_messages_damaged_inside_and_says_how_many(tmp_path: Path) -> None:
     full = tmp_path / "full.mcap"
     expect = write_scene(full, n_frames=30)
     damage = {4: b"not json", 9: b'{"frame": 9, "detections": [{"color": "red"}]}', 12: b"\xff\xfe{"}
-    damaged = _with_damaged_messages(full, tmp_path / "damaged.mcap", TOPIC_DETECTIONS, damage)
+    damaged = rewrite_log(full, tmp_path / "damaged.mcap", replace={TOPIC_DETECTIONS: damage})
     with pytest.raises(InputError, match="corrupted log after"):
         list(read_log(damaged, topics=[TOPIC_DETECTIONS]))
     fixed = tmp_path / "fixed.mcap"
