@@ -9,6 +9,7 @@ import argparse
 import errno
 import os
 import re
+import signal
 import sys
 import warnings
 from importlib.metadata import PackageNotFoundError, version
@@ -548,6 +549,11 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"boxintent {args.command}: interrupted", file=sys.stderr)
         return 130
+    finally:
+        if argv is None:
+            # Run as the program, only the interpreter's exit is left: a Ctrl-C now (a third press
+            # while it stops) would end it by SIGINT instead of with the status just decided.
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 if __name__ == "__main__":

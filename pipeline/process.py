@@ -70,14 +70,16 @@ class RunSummary:
 @contextmanager
 def deferred_sigint() -> Iterator[Callable[[], bool]]:
     """Yield `stop_requested()`: Ctrl-C only sets a flag the frame loop checks between frames, so
-    every output (CSVs, MCAP) stops after the same frame. A second Ctrl-C interrupts at once."""
-    requested = False
+    every output (CSVs, MCAP) stops after the same frame. A second Ctrl-C interrupts at once; any
+    later one is ignored, so that it cannot cut short the closing of the files the second one
+    started."""
+    presses = 0
 
     def handler(signum, frame) -> None:
-        nonlocal requested
-        if requested:
+        nonlocal presses
+        presses += 1
+        if presses == 2:
             raise KeyboardInterrupt
-        requested = True
 
     try:
         previous = signal.signal(signal.SIGINT, handler)
@@ -85,9 +87,38 @@ def deferred_sigint() -> Iterator[Callable[[], bool]]:
         yield lambda: False
         return
     try:
-        yield lambda: requested
+        yield lambda: presses > 0
     finally:
         signal.signal(signal.SIGINT, previous)
+
+
+# What the finishing step still does after the last frame, as a Ctrl-C there reports it skipped.
+SKIPPED_ENDING = "pushes open at the last frame not ended"
+SKIPPED_PLOT = "timeline.png not written"
+SKIPPED_TABLE = "segment table not printed"
+SKIPPED_SCORES = "scores against ground truth not printed"
+
+
+def say_skipped(skipped: list[str]) -> None:
+    """One line on stderr naming what a Ctrl-C during the finishing step left undone."""
+    print(f"interrupted while finishing: {', '.join(skipped)}", file=sys.stderr)
+
+
+def finish_outputs(stages: DownstreamStages, sinks: RunSinks, summary: RunSummary, *, last_t_ns: int | None) -> None:
+    """End what is still open at the last frame (`last_t_ns`; None: nothing to end) and close the sinks.
+
+    close() runs even when ending fails (disk full, a second Ctrl-C): the MCAP gets its footer if
+    at all possible."""
+    try:
+        if last_t_ns is not None:
+            for step in stages.finish(last_t_ns=last_t_ns):
+                sinks.write_step(step)
+                summary.add(step)
+    except KeyboardInterrupt:
+        say_skipped([SKIPPED_ENDING, SKIPPED_PLOT, SKIPPED_TABLE])
+        raise
+    finally:
+        sinks.close()
 
 
 def calibrate(video_info, *, arena_px, arena_radius_m: float, config: PipelineConfig) -> ArenaCalibration:
@@ -399,6 +430,7 @@ def process_video(
     )
     bar = _progress(info, progress, max_frames)
     last_t_ns = 0
+    # The report is part of the deferred region: a single Ctrl-C there lets the table and the plot finish.
     with deferred_sigint() as stop_requested:
         try:
             for vf in read_frames(info, max_frames=max_frames):
@@ -423,22 +455,15 @@ def process_video(
         finally:
             if bar is not None:
                 bar.close()
-            # close() even when finishing fails (disk full): the MCAP gets its footer if at all possible.
-            try:
-                if summary.frames:
-                    for step in stages.finish(last_t_ns=last_t_ns):
-                        sinks.write_step(step)
-                        summary.add(step)
-            finally:
-                sinks.close()
-    if summary.frames and not summary.detections:
-        names = ", ".join(c.name for c in config.detection.colors)
-        warnings.warn(
-            f"no boxes were detected in {summary.frames} frames (colours looked for: {names}); "
-            "outputs hold no tracks or pushes. Check the [detection] colour classes and --arena-px",
-            stacklevel=2,
-        )
-    report_run(summary, out_dir, truth)
+            finish_outputs(stages, sinks, summary, last_t_ns=last_t_ns if summary.frames else None)
+        if summary.frames and not summary.detections:
+            names = ", ".join(c.name for c in config.detection.colors)
+            warnings.warn(
+                f"no boxes were detected in {summary.frames} frames (colours looked for: {names}); "
+                "outputs hold no tracks or pushes. Check the [detection] colour classes and --arena-px",
+                stacklevel=2,
+            )
+        report_run(summary, out_dir, truth)
     if summary.stopped_early:
         raise BoxIntentError(summary.stopped_early + f"; outputs cover frames 0..{summary.frames - 1}")
     return summary
@@ -503,10 +528,19 @@ def report_run(summary: RunSummary, out_dir: Path, truth) -> None:
     truth_t = truth_y = None
     if truth is not None:
         truth_t, truth_y = truth.t_s, truth.labels()
-    plot_timeline(estimates, out_dir / "timeline.png", truth_t_s=truth_t, truth_labels=truth_y)
-    print(format_segments(label_segments(estimates)))
+    steps = [
+        (SKIPPED_PLOT, lambda: plot_timeline(estimates, out_dir / "timeline.png", truth_t_s=truth_t,
+                                             truth_labels=truth_y)),
+        (SKIPPED_TABLE, lambda: print(format_segments(label_segments(estimates)))),
+    ]
     if truth is not None:
-        _print_truth_scores(estimates, truth)
+        steps.append((SKIPPED_SCORES, lambda: _print_truth_scores(estimates, truth)))
+    for i, (_, step) in enumerate(steps):
+        try:
+            step()
+        except KeyboardInterrupt:
+            say_skipped([skipped for skipped, _ in steps[i:]])
+            raise
 
 
 def _print_truth_scores(estimates: list[IntentEstimate], truth) -> None:

@@ -25,7 +25,7 @@ from pipeline.downstream import DownstreamStages, StepOutput
 from pipeline.errors import ConfigError, InputError
 from pipeline.model_io import load_model, model_identity
 from pipeline.outputs import prepare_out_dir, run_writes
-from pipeline.process import RunSummary, check_box_side, deferred_sigint, report_run
+from pipeline.process import RunSummary, check_box_side, deferred_sigint, finish_outputs, report_run
 from pipeline.records import NS_PER_S
 from pipeline.sinks import RunSinks
 
@@ -191,17 +191,12 @@ def replay_log(
         except KeyboardInterrupt:
             summary.interrupted = True
         finally:
-            try:
-                if last_t_ns is not None and start != "features":
-                    for step in stages.finish(last_t_ns=last_t_ns):
-                        sinks.write_step(step)
-                        summary.add(step)
-            finally:
-                sinks.close()
-    if not quiet:
-        report_run(summary, out_dir, truth=None)
-    else:
-        print(f"replayed {summary.frames} frames from {start}", file=sys.stderr)
+            ending = last_t_ns if start != "features" else None
+            finish_outputs(stages, sinks, summary, last_t_ns=ending)
+        if not quiet:
+            report_run(summary, out_dir, truth=None)
+        else:
+            print(f"replayed {summary.frames} frames from {start}", file=sys.stderr)
     return summary
 
 

@@ -332,3 +332,54 @@ def test_raw_mjpeg_stream_changing_size_is_decoded_at_the_first_size(long_scene,
     _, tracks = _complete_csv(out / "tracks.csv")
     assert max(int(r[0]) for r in tracks) == n - 1
     assert np.isfinite([float(r[4]) for r in tracks]).all()
+
+
+# --- Ctrl-C during the finishing step -------------------------------------------------------------
+
+
+def _interrupted(*args, **kwargs):
+    raise KeyboardInterrupt
+
+
+@pytest.mark.parametrize("command", ["process", "replay"])
+def test_second_ctrl_c_while_finishing_names_what_it_skipped(command, long_scene, tmp_path, monkeypatch, capsys):
+    # A second Ctrl-C while the plot is drawn: the outputs closed stay, and one line says what did not happen.
+    from pipeline import process
+
+    source = long_scene / "scene.mp4"
+    if command == "replay":
+        run = tmp_path / "run"
+        assert cli.main(["process", str(source), "--out", str(run), "--quiet", "--max-frames", "60"]) == 0
+        source = run / "run.mcap"
+    monkeypatch.setattr(process, "plot_timeline", _interrupted)
+    capsys.readouterr()
+    out = tmp_path / "out"
+    argv = [command, str(source), "--out", str(out)]
+    code = cli.main([*argv, "--quiet", "--max-frames", "60"] if command == "process" else argv)
+    captured = capsys.readouterr()
+    assert code == 130, captured.err
+    assert "Traceback" not in captured.err
+    assert "interrupted while finishing: timeline.png not written, segment table not printed" in captured.err
+    assert "start_s" not in captured.out and not (out / "timeline.png").exists()
+    _, timeline = _complete_csv(out / "timeline.csv")
+    assert timeline
+    with open(out / "run.mcap", "rb") as fh:
+        assert make_reader(fh).get_summary() is not None
+
+
+def test_ctrl_c_after_the_second_is_ignored_until_the_files_are_closed():
+    # The second press interrupts; a third (the user keeps pressing) must not cut short the cleanup.
+    import os
+
+    from pipeline.process import deferred_sigint
+
+    with deferred_sigint() as stop_requested:
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.01)
+        assert stop_requested()
+        with pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.01)
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.01)
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
