@@ -72,7 +72,7 @@ def deferred_sigint() -> Iterator[Callable[[], bool]]:
     """Yield `stop_requested()`: Ctrl-C only sets a flag the frame loop checks between frames, so
     every output (CSVs, MCAP) stops after the same frame. A second Ctrl-C interrupts at once; any
     later one is ignored, so that it cannot cut short the closing of the files the second one
-    started."""
+    started. A program started with Ctrl-C ignored keeps ignoring it."""
     presses = 0
 
     def handler(signum, frame) -> None:
@@ -81,6 +81,10 @@ def deferred_sigint() -> Iterator[Callable[[], bool]]:
         if presses == 2:
             raise KeyboardInterrupt
 
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        # Started with Ctrl-C ignored (a background job of a script): the Ctrl-C is the script's.
+        yield lambda: False
+        return
     try:
         previous = signal.signal(signal.SIGINT, handler)
     except ValueError:  # not the main thread: Ctrl-C stays a plain KeyboardInterrupt

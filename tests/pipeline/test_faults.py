@@ -383,3 +383,35 @@ def test_ctrl_c_after_the_second_is_ignored_until_the_files_are_closed():
         os.kill(os.getpid(), signal.SIGINT)
         time.sleep(0.01)
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_started_with_ctrl_c_ignored_a_sigint_does_not_stop_it(long_scene, tmp_path):
+    # A background job of a non-interactive script starts with SIGINT ignored: the script's Ctrl-C is not ours.
+    out = tmp_path / "background"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "pipeline.cli", "process", str(long_scene / "scene.mp4"), "--out", str(out),
+         "--quiet", "--max-frames", "300"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=REPO,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
+    )
+    try:
+        tracks = out / "tracks.csv"
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and proc.poll() is None:
+            if tracks.exists() and tracks.read_bytes().count(b"\n") > 50:
+                break
+            time.sleep(0.01)
+        assert proc.poll() is None, "the run ended before it could be signalled"
+        proc.send_signal(signal.SIGINT)
+        _, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, stderr
+    assert "interrupted" not in stderr
+    _, rows = _complete_csv(out / "tracks.csv")
+    assert max(int(r[0]) for r in rows) == 299
