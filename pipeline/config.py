@@ -216,6 +216,9 @@ def load_config(path: Path | None) -> PipelineConfig:
     path = Path(path)
     if path.is_dir():
         raise ConfigError(f"{path}: is a directory, expected a TOML config file")
+    if path.exists() and not path.is_file():
+        # A named pipe or a device: reading it would block or never end.
+        raise ConfigError(f"{path}: not a regular file (a pipe or device), expected a TOML config file")
     if not path.is_file():
         raise ConfigError(f"{path}: config file not found")
     try:

@@ -220,6 +220,8 @@ def checked_log_path(path: str | Path) -> Path:
     p = Path(path)
     if p.is_dir():
         raise InputError(f"{p}: is a directory, expected an MCAP log (e.g. {p / 'run.mcap'})")
+    if p.exists() and not p.is_file():
+        raise InputError(f"{p}: not a regular file (a pipe or device), expected an MCAP log")
     if not p.is_file():
         raise InputError(f"no such MCAP log: {p}")
     try:

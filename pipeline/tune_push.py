@@ -71,6 +71,9 @@ HAND_LABEL_COLUMNS = ("t_end_s", "x_end_m", "y_end_m")
 def read_hand_labels(path: Path) -> list[HandPush]:
     """Hand-labelled push ends: header `t_end_s` (seconds of video time) and optional `x_end_m,y_end_m`
     (world metres; both or neither per row)."""
+    if Path(path).exists() and not Path(path).is_file():
+        # Reading a named pipe would wait for a writer that never comes.
+        raise InputError(f"{path}: not a regular file (a pipe or device), expected a hand-labelled push CSV")
     try:
         # utf-8-sig: spreadsheets often start their CSV exports with a byte-order mark.
         with Path(path).open(newline="", encoding="utf-8-sig") as fh:

@@ -173,6 +173,8 @@ def load_truth(path: Path) -> SceneTruth:
     path = Path(path)
     if path.is_dir():
         raise InputError(f"{path}: is a directory, expected a truth.json (e.g. {path / 'truth.json'})")
+    if path.exists() and not path.is_file():
+        raise InputError(f"{path}: not a regular file (a pipe or device), expected a truth.json")
     if not path.is_file():
         raise InputError(f"{path}: ground truth file not found")
     try:

@@ -788,6 +788,22 @@ def test_a_folder_given_for_an_input_file_is_named_as_one(args, tmp_path, clips)
     assert_user_error(result, args[0], str(folder), "is a directory")
 
 
+@pytest.mark.parametrize(
+    "args",
+    [("process", "{fifo}", "--out", "{tmp}/p"), ("process", "{video}", "--out", "{tmp}/p", "--config", "{fifo}"),
+     ("process", "{video}", "--out", "{tmp}/p", "--truth", "{fifo}"), ("replay", "{fifo}", "--out", "{tmp}/r"),
+     ("tune-push", "{log}", "--truth", "{fifo}", "--out", "{tmp}/t")],
+    ids=["video", "config", "truth", "log", "hand-labels"],
+)
+def test_a_named_pipe_given_for_an_input_file_is_named_as_not_a_regular_file(args, tmp_path, clips, clip_run):
+    # Not "not found" or "empty": the path exists. Reading it would wait for a writer (a hang).
+    fifo = tmp_path / "a_pipe"
+    os.mkfifo(fifo)
+    values = dict(fifo=fifo, tmp=tmp_path, video=clips["scene"], log=clip_run / "run.mcap")
+    result = run_cli(*(a.format(**values) for a in args), timeout=60)
+    assert_user_error(result, args[0], str(fifo), "not a regular file")
+
+
 def test_a_path_named_like_the_command_stays_in_the_message(tmp_path):
     (tmp_path / "config").mkdir()
     result = run_cli("config", "--config", "config", cwd=tmp_path)
