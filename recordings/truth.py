@@ -168,6 +168,26 @@ def _video_file(value: object) -> str:
     return "" if value is None else str(value)
 
 
+class MalformedTruthField(ValueError):
+    """A field of a truth document is missing or unreadable; the message names where, e.g.
+    `goal_segments[2] has no 't_start_s'`."""
+
+
+def _named(where: str, make, value):
+    """make(value), with a missing or unreadable field reported at `where` in the document."""
+    try:
+        return make(value)
+    except KeyError as exc:
+        raise MalformedTruthField(f"{where} has no {exc.args[0]!r}") from None
+    except (TypeError, ValueError, IndexError) as exc:
+        raise MalformedTruthField(f"{where}: {exc}") from None
+
+
+def _each(doc: dict, key: str, make) -> list:
+    """make(item) for every item of the list doc[key], a bad item named by its index."""
+    return [_named(f"{key}[{i}]", make, item) for i, item in enumerate(doc[key])]
+
+
 def load_truth(path: Path) -> SceneTruth:
     """Read a `truth.json`; a malformed or foreign file raises InputError naming the problem."""
     path = Path(path)
@@ -183,7 +203,11 @@ def load_truth(path: Path) -> SceneTruth:
         raise InputError(f"{path}: not a JSON ground truth file ({exc})") from None
     try:
         return truth_from_dict(doc)
-    except (KeyError, TypeError, ValueError, IndexError, OverflowError) as exc:
+    except MalformedTruthField as exc:
+        raise InputError(f"{path}: malformed ground truth: {exc}") from None
+    except KeyError as exc:  # the lists' items and `video` say where: this key is a top-level one
+        raise InputError(f"{path}: malformed ground truth: no {exc.args[0]!r} at the top level") from None
+    except (TypeError, ValueError, IndexError, OverflowError) as exc:
         raise InputError(f"{path}: malformed ground truth ({type(exc).__name__}: {exc})") from None
 
 
@@ -192,7 +216,7 @@ def truth_from_dict(doc: dict) -> SceneTruth:
         raise ValueError(f"format is not {FORMAT!r}")
     if doc.get("version") != VERSION:
         raise ValueError(f"version {doc.get('version')!r} is not supported (expected {VERSION})")
-    boxes = [BoxSpec(int(b["id"]), str(b["color"]), float(b["side_m"])) for b in doc["boxes"]]
+    boxes = _each(doc, "boxes", lambda b: BoxSpec(int(b["id"]), str(b["color"]), float(b["side_m"])))
     for b in boxes:
         if b.color not in COLORS:
             raise ValueError(f"box {b.id} has unknown colour {b.color!r}")
@@ -206,32 +230,38 @@ def truth_from_dict(doc: dict) -> SceneTruth:
     target = np.asarray(doc["person_target_box"], dtype=int).reshape(T)
     pushing = np.asarray(doc["pushing"], dtype=bool).reshape(T)
     goal_index = np.asarray(doc["goal_index"], dtype=int).reshape(T)
-    segments = [
-        GoalSegment(str(g["label"]), float(g["t_start_s"]), float(g["t_end_s"]), float(g["t_first_move_s"]))
-        for g in doc["goal_segments"]
-    ]
+    segments = _each(
+        doc,
+        "goal_segments",
+        lambda g: GoalSegment(str(g["label"]), float(g["t_start_s"]), float(g["t_end_s"]), float(g["t_first_move_s"])),
+    )
     for g in segments:
         if g.label not in LABELS:
             raise ValueError(f"goal label {g.label!r} not in {LABELS}")
     if T and (goal_index.min() < 0 or goal_index.max() >= len(segments)):
         raise ValueError("goal_index points outside goal_segments")
-    pushes = [
-        TruePush(
+    pushes = _each(
+        doc,
+        "pushes",
+        lambda p: TruePush(
             int(p["box_id"]),
             float(p["t_start_s"]),
             float(p["t_end_s"]),
             (float(p["start_xy_m"][0]), float(p["start_xy_m"][1])),
             (float(p["end_xy_m"][0]), float(p["end_xy_m"][1])),
-        )
-        for p in doc["pushes"]
-    ]
+        ),
+    )
     v = doc.get("video")
     video = (
         None
         if v is None
-        else VideoInfo(
-            _video_file(v["file"]), int(v["width"]), int(v["height"]), float(v["fps"]),
-            tuple(float(a) for a in v["arena_px"]),
+        else _named(
+            "video",
+            lambda v: VideoInfo(
+                _video_file(v["file"]), int(v["width"]), int(v["height"]), float(v["fps"]),
+                tuple(float(a) for a in v["arena_px"]),
+            ),
+            v,
         )
     )
     return SceneTruth(

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -68,6 +69,27 @@ def test_malformed_documents_raise_input_error(truth, tmp_path, corrupt):
     path = tmp_path / "bad.json"
     path.write_text(json.dumps(doc))
     with pytest.raises(InputError):
+        load_truth(path)
+
+
+@pytest.mark.parametrize(
+    ("corrupt", "where"),
+    [
+        (lambda d: d["goal_segments"][1].pop("t_start_s"), "goal_segments[1] has no 't_start_s'"),
+        (lambda d: d["boxes"][2].pop("side_m"), "boxes[2] has no 'side_m'"),
+        (lambda d: d["pushes"][0].update(end_xy_m=None), "pushes[0]: "),
+        (lambda d: d["video"].pop("fps"), "video has no 'fps'"),
+        (lambda d: d.pop("seed"), "no 'seed' at the top level"),
+    ],
+    ids=["segment-key", "box-key", "push-type", "video-key", "top-level-key"],
+)
+def test_a_missing_or_mistyped_field_is_named_by_its_place_in_the_document(truth, tmp_path, corrupt, where):
+    # "KeyError: 't_start_s'" alone leaves the user searching every goal segment and push for it.
+    doc = _doc(truth, tmp_path)
+    corrupt(doc)
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps(doc))
+    with pytest.raises(InputError, match=r"malformed ground truth: " + re.escape(where)):
         load_truth(path)
 
 
