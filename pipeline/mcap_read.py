@@ -62,7 +62,8 @@ from pipeline.records import (
 
 
 class TruncatedLogWarning(UserWarning):
-    """The log has no footer (the writer was killed): it was read up to its last complete chunk."""
+    """The log has no footer (the writer was killed), or its summary section is damaged: it was
+    read in file order up to its last complete chunk."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -249,6 +250,32 @@ def _complete_summary(path: Path) -> tuple[bool, Summary | None]:
             return True, make_reader(f).get_summary()
         except (*_truncation_errors(), OSError):  # OSError: shorter than a footer
             return False, None
+
+
+# A Footer record: opcode, length, then summary start, summary offset start (u64 each) and CRC (u32).
+FOOTER_OPCODE = 0x02
+FOOTER_RECORD_BYTES = 1 + 8 + 8 + 8 + 4
+
+
+def _ends_in_footer(path: Path) -> bool:
+    """True when the file ends in a Footer record and the magic: the writer finished it, whether or
+    not the summary section before the footer still reads."""
+    tail = len(MCAP_MAGIC) + FOOTER_RECORD_BYTES
+    with open(path, "rb") as f:
+        try:
+            f.seek(-tail, os.SEEK_END)
+        except OSError:
+            return False
+        end = f.read()
+    return end[0] == FOOTER_OPCODE and end[-len(MCAP_MAGIC):] == MCAP_MAGIC
+
+
+def _stream_read_reason(path: Path) -> str:
+    """Why a log is read in file order rather than through its index."""
+    if _ends_in_footer(path):
+        # Damage to the index at the end, not a killed writer: the data before it may all be there.
+        return "log's summary section is damaged (its footer is there)"
+    return "log is truncated (no footer)"
 
 
 def _is_complete(path: Path) -> bool:
@@ -507,7 +534,7 @@ def _iter_truncated(p: Path, wanted: set[str] | None, start_ns: int | None, end_
             yield LogMessage(channel.topic, t, frame, value, record.data)
     if scan.truncated:
         warnings.warn(
-            TruncatedLogWarning(f"{p}: log is truncated (no footer); read up to its last complete chunk"),
+            TruncatedLogWarning(f"{p}: {_stream_read_reason(p)}; read up to its last complete chunk"),
             stacklevel=2,
         )
 

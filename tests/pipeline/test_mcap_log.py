@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import struct
 import subprocess
 import sys
 import textwrap
@@ -294,6 +295,23 @@ def test_truncated_file_reads_prefix_and_repairs(tmp_path: Path) -> None:
     # later cuts keep at least as much
     counts = [log_info(tmp_path / f"fixed{frac}.mcap")["message_count"] for frac in (0.2, 0.5, 0.77, 0.97)]
     assert counts == sorted(counts) and counts[-1] > 0
+
+
+def test_a_damaged_summary_is_named_as_such_and_the_data_still_read(tmp_path: Path) -> None:
+    # The footer is there (the writer finished): "truncated (no footer)" would send the user after a killed run.
+    full = tmp_path / "full.mcap"
+    expect = write_scene(full, n_frames=40, chunk_size=4096)
+    data = bytearray(full.read_bytes())
+    footer = data[-8 - 29 : -8]  # opcode, length, summary_start, summary_offset_start, crc; then the magic
+    assert footer[0] == 0x02
+    (summary_start,) = struct.unpack_from("<Q", footer, 9)
+    data[summary_start : summary_start + 40] = bytes(b ^ 0xFF for b in data[summary_start : summary_start + 40])
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(bytes(data))
+    with pytest.warns(TruncatedLogWarning, match="summary section is damaged") as caught:
+        msgs = list(read_log(damaged, topics=[TOPIC_TRACKS]))
+    assert not any("no footer" in str(w.message) for w in caught)
+    assert [m.frame for m in msgs] == [f for _, f, _ in expect[TOPIC_TRACKS]]
 
 
 _KILLED_WRITER = textwrap.dedent(
