@@ -66,11 +66,16 @@ class Candidate:
 
 
 HAND_LABEL_COLUMNS = ("t_end_s", "x_end_m", "y_end_m")
+# How far beyond the arena radius a labelled end may lie, as a fraction of the radius: a centre read
+# off the video by hand may sit a little past the wall's inner face, a unit slip (99 for 0.99) or
+# a swapped column lies far beyond.
+HAND_LABEL_RADIUS_SLACK_FRAC = 0.1
 
 
-def read_hand_labels(path: Path) -> list[HandPush]:
+def read_hand_labels(path: Path, *, arena_radius_m: float) -> list[HandPush]:
     """Hand-labelled push ends: header `t_end_s` (seconds of video time) and optional `x_end_m,y_end_m`
-    (world metres; both or neither per row)."""
+    (world metres, origin at the arena centre; both or neither per row, within `arena_radius_m`
+    and its slack)."""
     if Path(path).exists() and not Path(path).is_file():
         # Reading a named pipe would wait for a writer that never comes.
         raise InputError(f"{path}: not a regular file (a pipe or device), expected a hand-labelled push CSV")
@@ -88,7 +93,14 @@ def read_hand_labels(path: Path) -> list[HandPush]:
                     "are x_end_m and y_end_m (world metres)"
                 )
             out = []
-            for line, row in enumerate(reader, start=2):
+            for row in reader:
+                line = reader.line_num  # the file's line, blank lines counted
+                if None in row:  # DictReader's key for the fields beyond the header's
+                    n = len(reader.fieldnames) + len(row[None])
+                    raise InputError(
+                        f"{path}: line {line}: {n} fields but the header has {len(reader.fieldnames)} "
+                        "(a comma in a note? quote the note)"
+                    )
                 has_x, has_y = (row.get(k) not in (None, "") for k in HAND_LABEL_COLUMNS[1:])
                 if has_x != has_y:
                     raise InputError(f"{path}: line {line}: give both x_end_m and y_end_m or neither")
@@ -102,12 +114,25 @@ def read_hand_labels(path: Path) -> list[HandPush]:
                     raise not_numbers
                 if t_end_s < 0:
                     raise InputError(f"{path}: line {line}: t_end_s must be >= 0 seconds of video time, got {t_end_s}")
+                _check_inside_arena(xy, arena_radius_m, where=f"{path}: line {line}")
                 out.append(HandPush(t_end_s, xy))
             return out
     except OSError as exc:
         raise InputError(f"{path}: cannot read ({exc.strerror})") from None
     except UnicodeDecodeError:
         raise InputError(f"{path}: not a text CSV file") from None
+
+
+def _check_inside_arena(xy_m: tuple[float, float] | None, arena_radius_m: float, *, where: str) -> None:
+    """InputError unless a labelled end position (world metres) lies within the arena radius and its slack."""
+    if xy_m is None:
+        return
+    distance_m = math.hypot(*xy_m)
+    if distance_m > (1 + HAND_LABEL_RADIUS_SLACK_FRAC) * arena_radius_m:
+        raise InputError(
+            f"{where}: end position ({xy_m[0]:g}, {xy_m[1]:g}) is {distance_m:.2f} m from the arena centre, "
+            f"outside the log's arena (radius {arena_radius_m:g} m); x_end_m and y_end_m are world metres"
+        )
 
 
 def load_scene(log_path: Path, truth_path: Path) -> tuple[TuneScene, dict]:
@@ -122,6 +147,7 @@ def load_scene(log_path: Path, truth_path: Path) -> tuple[TuneScene, dict]:
     if not any(tracks_by_frame):
         # Every candidate would score the same F1 of nothing found: the search would be meaningless.
         raise InputError(f"{log_path}: log has no tracks (no box was detected in any frame); nothing to tune")
+    radius = float(run.get("arena_radius_m", arena.radius_m))
     truth = hand = None
     mapping: dict[int, int] = {}
     if Path(truth_path).suffix.lower() == ".json":
@@ -129,9 +155,8 @@ def load_scene(log_path: Path, truth_path: Path) -> tuple[TuneScene, dict]:
         _warn_if_another_videos(truth, truth_path, run)
         mapping = track_to_box_map(truth, tracks_by_frame)
     else:
-        hand = read_hand_labels(truth_path)
+        hand = read_hand_labels(truth_path, arena_radius_m=radius)
     _warn_if_truth_outlasts_log(truth_path, truth, hand, tracks_by_frame)
-    radius = float(run.get("arena_radius_m", arena.radius_m))
     side = logged_box_side_m(run)
     return TuneScene(str(log_path), tracks_by_frame, truth, hand, mapping, radius, arena.m_per_px, side), config
 

@@ -296,15 +296,18 @@ def test_read_hand_labels_format(tmp_path):
     path = tmp_path / "l.csv"
     # A spreadsheet export: byte-order mark, CRLF line ends, empty position cells, a blank line.
     path.write_bytes(b"\xef\xbb\xbft_end_s,x_end_m,y_end_m\r\n12.5,0.81,-0.40\r\n19.0,,\r\n\r\n21,1e-1,0\r\n")
-    assert read_hand_labels(path) == [
+    assert read_hand_labels(path, arena_radius_m=1.5) == [
         HandPush(12.5, (0.81, -0.40)),
         HandPush(19.0, None),
         HandPush(21.0, (0.1, 0.0)),
     ]
     path.write_text("t_end_s\n3.25\n")
-    assert read_hand_labels(path) == [HandPush(3.25, None)]
+    assert read_hand_labels(path, arena_radius_m=1.5) == [HandPush(3.25, None)]
     path.write_text("note,t_end_s\nstart of goal 2,7\n")
-    assert read_hand_labels(path) == [HandPush(7.0, None)]
+    assert read_hand_labels(path, arena_radius_m=1.5) == [HandPush(7.0, None)]
+    # A centre read by hand a little past the wall (1.6 m in a 1.5 m arena) is within the slack.
+    path.write_text("t_end_s,x_end_m,y_end_m\n3.0,0,-1.6\n")
+    assert read_hand_labels(path, arena_radius_m=1.5) == [HandPush(3.0, (0.0, -1.6))]
 
 
 @pytest.mark.parametrize(
@@ -315,22 +318,28 @@ def test_read_hand_labels_format(tmp_path):
         ("t_end_s,x_end_m,y_end_m\n4.0,0,0\n4.2,abc,1\n", ["line 3", "numbers"]),
         ("t_end_s\n\n", None),  # a header and nothing else: no pushes, not an error
         ("t_end_s\nnan\n", ["line 2", "finite"]),
-        ("t_end_s\n,\n", ["line 2", "numbers"]),
+        ("t_end_s,note\n,\n", ["line 2", "numbers"]),
         ("t_end_s,x_end_m,y_end_m\n4.2,1.0,\n", ["line 2", "x_end_m", "y_end_m"]),
         ("t_end_s\n3.0\n-1.5\n", ["line 3", ">= 0"]),
         ("t_end_s,x_end,y_end\n3.0,0.1,0.2\n", ["x_end, y_end", "x_end_m and y_end_m"]),
+        # A note with an unquoted comma shifts nothing here, but says the row is not what the header says.
+        ("t_end_s,x_end_m,y_end_m,note\n3.0,0.1,0.2,left, then right\n", ["line 2", "5 fields", "header has 4"]),
+        ("t_end_s,x_end_m,y_end_m\n3.0,0.1,0.2\n\n4.0,0.5,0.5,7\n", ["line 4", "4 fields"]),
+        # 99 m in a 1.5 m arena: a unit or typing slip, which would match no push and lower every F1 alike.
+        ("t_end_s,x_end_m,y_end_m\n3.0,99,0.2\n", ["line 2", "(99, 0.2)", "radius 1.5 m"]),
+        ("t_end_s,x_end_m,y_end_m\n3.0,0,-1.7\n", ["line 2", "radius 1.5 m"]),
     ],
     ids=["no-header", "empty-file", "non-numeric", "header-only", "nan", "empty-time", "half-position", "negative",
-         "misspelt-position"],
+         "misspelt-position", "extra-field", "extra-field-after-blank-line", "far-outside-arena", "beyond-slack"],
 )
 def test_malformed_hand_labels(text, words, tmp_path):
     path = tmp_path / "labels.csv"
     path.write_text(text)
     if words is None:
-        assert read_hand_labels(path) == []
+        assert read_hand_labels(path, arena_radius_m=1.5) == []
         return
     with pytest.raises(InputError) as err:
-        read_hand_labels(path)
+        read_hand_labels(path, arena_radius_m=1.5)
     message = str(err.value)
     assert "\n" not in message and str(path) in message
     for word in words:
@@ -342,10 +351,12 @@ def test_malformed_hand_labels(text, words, tmp_path):
     [
         ("time\n1.0\n", ["labels.csv", "t_end_s"]),
         ("t_end_s,x_end_m,y_end_m\n4.2,abc,1\n", ["labels.csv", "line 2"]),
+        # The radius checked against is the one the log records.
+        ("t_end_s,x_end_m,y_end_m\n4.2,99,1\n", ["labels.csv", "line 2", "radius 1.5 m"]),
         # The only scene has no labelled push: every parameter set would score F1 0.
         ("t_end_s\n", ["no truth file holds a push"]),
     ],
-    ids=["no-header", "non-numeric", "no-push-anywhere"],
+    ids=["no-header", "non-numeric", "outside-the-arena", "no-push-anywhere"],
 )
 def test_malformed_hand_labels_through_the_cli(text, words, scene_files, tmp_path):
     labels = tmp_path / "labels.csv"
