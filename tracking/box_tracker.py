@@ -106,7 +106,7 @@ import numpy as np
 
 from pipeline.errors import ConfigError
 from pipeline.records import NS_PER_S, Detection, Track
-from pipeline.validation import check_positive
+from pipeline.validation import check_at_most_s, check_positive
 from tracking.association import (
     CHI2_2DOF_999,
     assign_per_color,
@@ -124,9 +124,18 @@ _AREA_HISTORY = 128
 _AREA_QUANTILE = 0.9
 
 
-# The longest learning of the box counts (s): ten minutes, longer than a whole recording of a few
-# goals; every frame until then is held back, so a larger value is a slip, not a choice.
-MAX_INIT_S = 600.0
+# Upper bounds (s) of the tracker's times; a larger value is a slip of units or digits, not a choice.
+# Ten minutes for the learning of the box counts (every frame until then is held back) and for the
+# confirmation of a new box (none is born before it): longer than a whole recording of a few goals.
+# A minute for the hysteresis of a candidate or a hold, which act within a second or two.
+MAX_TIMES_S = {
+    "init_s": 600.0,
+    "extra_confirm_s": 600.0,
+    "candidate_confirm_s": 60.0,
+    "candidate_max_gap_s": 60.0,
+    "hold_still_s": 60.0,
+    "hold_release_s": 60.0,
+}
 
 
 @dataclass(frozen=True)
@@ -212,8 +221,7 @@ class TrackerParams:
             "partial_view_std_sides",
         ):
             check_positive("tracking", key, getattr(self, key))
-        if self.init_s > MAX_INIT_S:
-            raise ConfigError(f"tracking.init_s = {self.init_s!r} is above the allowed {MAX_INIT_S:g} s")
+        check_at_most_s("tracking", self, MAX_TIMES_S)
         if not isinstance(self.use_partial_views, bool):
             raise ConfigError(f"tracking.use_partial_views must be true or false, got {self.use_partial_views!r}")
         if self.box_side_m is not None:

@@ -93,6 +93,7 @@ import numpy as np
 
 from pipeline.errors import ConfigError
 from pipeline.records import NS_PER_S, ActivePush, PushEvent, Track
+from pipeline.validation import check_at_most_s
 
 # Move distance over rest radius where the rest radius is raised to its pixel floor: the defaults'
 # ratio (4 cm over 2.5 cm); a box must leave its rest disc by well over the disc's own size.
@@ -102,9 +103,9 @@ MOVE_OVER_REST = 1.6
 HIDDEN_ARRIVAL_GAP_S = 0.25
 
 
-# Upper bounds (s) that no way of pushing comes near: a pause of a minute, a minute of smoothing.
-# A larger value is a slip of units or digits.
-MAX_WINDOWS_S = {"min_rest_s": 60.0, "speed_window_s": 60.0}
+# Upper bounds (s) that no way of pushing comes near: a pause of a minute, a minute of smoothing, a
+# box hidden for a minute and found on its spot. A larger value is a slip of units or digits.
+MAX_WINDOWS_S = {"min_rest_s": 60.0, "speed_window_s": 60.0, "hidden_rest_max_s": 60.0}
 
 
 @dataclass(frozen=True, slots=True)
@@ -132,14 +133,11 @@ class PushParams:
             value = getattr(self, key)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ConfigError(f"push.{key} must be a finite number > 0, got {value!r}")
-        for key, most_s in MAX_WINDOWS_S.items():
-            value = getattr(self, key)
-            if value > most_s:
-                raise ConfigError(f"push.{key} = {value!r} is above the allowed {most_s:g} s")
         for key in ("rest_radius_px", "min_round_trip_m", "hidden_rest_max_s"):
             value = getattr(self, key)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ConfigError(f"push.{key} must be a finite number >= 0, got {value!r}")
+        check_at_most_s("push", self, MAX_WINDOWS_S)
         if not isinstance(self.arrival_by_last_speed, bool):
             raise ConfigError(f"push.arrival_by_last_speed must be true or false, got {self.arrival_by_last_speed!r}")
         f = self.rest_outlier_frac

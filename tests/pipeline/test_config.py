@@ -22,6 +22,15 @@ REFUSED = {
     "rest of a lifetime": ("[push]\nmin_rest_s = 1e300", ["push.min_rest_s", "60 s"]),
     "smoothing over minutes": ("[push]\nspeed_window_s = 1000", ["push.speed_window_s", "60 s"]),
     "counts learned for a day": ("[tracking]\ninit_s = 100000", ["tracking.init_s", "600 s"]),
+    "hidden for an hour and still at rest": ("[push]\nhidden_rest_max_s = 3600", ["push.hidden_rest_max_s", "60 s"]),
+    "a candidate confirmed after a day": ("[tracking]\ncandidate_confirm_s = 86400\nextra_confirm_s = 86400",
+                                          ["tracking.extra_confirm_s", "600 s"]),
+    "a candidate confirmed after ten minutes": ("[tracking]\ncandidate_confirm_s = 600",
+                                                ["tracking.candidate_confirm_s", "60 s"]),
+    "a candidate kept while unseen for an hour": ("[tracking]\ncandidate_max_gap_s = 3600",
+                                                  ["tracking.candidate_max_gap_s", "60 s"]),
+    "at rest after an hour": ("[tracking]\nhold_still_s = 3600", ["tracking.hold_still_s", "60 s"]),
+    "a hold released after an hour": ("[tracking]\nhold_release_s = 3600", ["tracking.hold_release_s", "60 s"]),
     "zero-width hue range": (RED_ONLY + "hue_ranges_deg = [[10.0, 10.0]]", ["colors[red].hue_ranges_deg", "no hue"]),
     "zero-width range wrapping at 360": (RED_ONLY + "hue_ranges_deg = [[360.0, 0.0]]", ["no hue"]),
     "range between two OpenCV hue steps": (RED_ONLY + "hue_ranges_deg = [[10.5, 11.0]]", ["no hue"]),
@@ -47,7 +56,9 @@ def test_refused_values_name_the_key(case):
     "[tracking]\ncounts_per_color = { red = 3, blue = 0 }",
     '[[detection.colors]]\nname = "purple"\nhue_ranges_deg = [[270.0, 300.0]]\n'
     "[tracking]\ncounts_per_color = { purple = 2 }",
-    "[push]\nmin_rest_s = 60.0\nspeed_window_s = 60.0\n[tracking]\ninit_s = 600.0",
+    "[push]\nmin_rest_s = 60.0\nspeed_window_s = 60.0\nhidden_rest_max_s = 60.0\n[tracking]\ninit_s = 600.0\n"
+    "candidate_confirm_s = 60.0\nextra_confirm_s = 600.0\ncandidate_max_gap_s = 60.0\nhold_still_s = 60.0\n"
+    "hold_release_s = 60.0",
     RED_ONLY + "hue_ranges_deg = [[10.0, 12.0]]",
     RED_ONLY + "hue_ranges_deg = [[0.0, 360.0]]",
     RED_ONLY + "hue_ranges_deg = [[359.0, 1.0]]",
