@@ -363,23 +363,9 @@ def tune_push(
         model = load_model(None, config)
     except (InputError, ConfigError):
         model = None
+    downstream_stop = None
     if model is not None and not interrupted and any(s.truth is not None for s in scenes):
-        head = {id(c) for c in ranked[:top_k]} | {id(default)}
-        scored = [
-            dataclasses.replace(
-                c,
-                **dict(
-                    zip(
-                        ("accuracy", "mean_ttcc_obs"),
-                        downstream_scores(scenes, config.replace(push=c.params), model),
-                        strict=True,
-                    )
-                ),
-            )
-            if id(c) in head
-            else c
-            for c in scored
-        ]
+        scored, downstream_stop = _with_downstream_scores(scored, ranked[:top_k], scenes, config, model)
         default = scored[0]
         ranked = sorted(scored, key=lambda c: (-c.f1, scored.index(c)))
     best = ranked[0]
@@ -403,7 +389,35 @@ def tune_push(
             file=sys.stderr,
         )
         raise KeyboardInterrupt
+    if downstream_stop is not None:
+        print(
+            f"tune-push: stopped while scoring the leading sets downstream ({downstream_stop}); the table and "
+            f"push.toml rank all {len(scored)} parameter sets by push F1",
+            file=sys.stderr,
+        )
+        raise KeyboardInterrupt
     return ranked
+
+
+def _with_downstream_scores(
+    scored: list[Candidate], leading: list[Candidate], scenes: list[TuneScene], config: PipelineConfig, model
+) -> tuple[list[Candidate], str | None]:
+    """`scored` with the on-line accuracy and TTCC of the defaults (scored[0]) and the `leading` sets,
+    in that order, and None; or, when Ctrl-C stops it, with those done so far and how far it got. The
+    push F1 of every set is kept either way: it is what the search ranks by."""
+    wanted = [scored[0], *(c for c in leading if c is not scored[0])]
+    done: dict[int, tuple[float, float]] = {}
+    stop = None
+    try:
+        for c in wanted:
+            done[id(c)] = downstream_scores(scenes, config.replace(push=c.params), model)
+    except KeyboardInterrupt:
+        stop = f"{len(done)} of {len(wanted)} done"
+    out = [
+        dataclasses.replace(c, accuracy=done[id(c)][0], mean_ttcc_obs=done[id(c)][1]) if id(c) in done else c
+        for c in scored
+    ]
+    return out, stop
 
 
 def _load_scenes(logs: list[Path], truth_paths: list[Path]) -> tuple[list[TuneScene], dict]:

@@ -710,3 +710,29 @@ def test_without_its_video_the_logged_rate_is_compared(scene_files, other_videos
         load_scene(moved, other_videos_truth)
     [message] = _another_videos_warnings(caught)
     assert "12 Hz" in message and "the video: 15 fps" in message
+
+
+def test_ctrl_c_while_scoring_downstream_keeps_every_sets_push_f1(scene_files, tmp_path, monkeypatch, capsys):
+    import pipeline.tune_push as tp
+
+    real, calls = tp.downstream_scores, []
+
+    def stopped_at_the_second(scenes, config, model):
+        calls.append(config.push)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(scenes, config, model)
+
+    monkeypatch.setattr(tp, "downstream_scores", stopped_at_the_second)
+    out = tmp_path / "tune"
+    with pytest.raises(KeyboardInterrupt):
+        tp.tune_push([scene_files[0]], truth_paths=[scene_files[1]], config=None, out_dir=out,
+                     trials=6, top_k=3, jobs=1, progress=False)
+    rows = _csv(out / "tune_push.csv")
+    assert len(rows) == 6  # every set scored for push F1 is ranked
+    # The defaults were scored downstream first; the set stopped at has no downstream score.
+    defaults = [r for r in rows if r["is_default"] == "1"]
+    assert defaults and defaults[0]["accuracy"] != "nan"
+    assert sum(r["accuracy"] != "nan" for r in rows) == 1
+    assert (out / "push.toml").exists()
+    assert "stopped while scoring the leading sets downstream (1 of 3 done)" in capsys.readouterr().err
