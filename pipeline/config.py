@@ -25,7 +25,7 @@ from dataclasses import MISSING, dataclass, fields, is_dataclass
 from pathlib import Path
 from typing import Any
 
-from pipeline.errors import ConfigError
+from pipeline.errors import ConfigError, refuse_special_file
 
 ONLINE_METHODS = ("filter", "prefix-viterbi")
 
@@ -216,9 +216,7 @@ def load_config(path: Path | None) -> PipelineConfig:
     path = Path(path)
     if path.is_dir():
         raise ConfigError(f"{path}: is a directory, expected a TOML config file")
-    if path.exists() and not path.is_file():
-        # A named pipe or a device: reading it would block or never end.
-        raise ConfigError(f"{path}: not a regular file (a pipe or device), expected a TOML config file")
+    refuse_special_file(path, "a TOML config file", ConfigError)
     if not path.is_file():
         raise ConfigError(f"{path}: config file not found")
     try:

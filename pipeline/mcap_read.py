@@ -29,7 +29,7 @@ from mcap.stream_reader import StreamReader
 from mcap.summary import Summary
 from mcap.writer import CompressionType, Writer
 
-from pipeline.errors import InputError
+from pipeline.errors import InputError, refuse_special_file
 from pipeline.mcap_format import (
     LOG_FORMAT_VERSION,
     MCAP_MAGIC,
@@ -221,8 +221,7 @@ def checked_log_path(path: str | Path) -> Path:
     p = Path(path)
     if p.is_dir():
         raise InputError(f"{p}: is a directory, expected an MCAP log (e.g. {p / 'run.mcap'})")
-    if p.exists() and not p.is_file():
-        raise InputError(f"{p}: not a regular file (a pipe or device), expected an MCAP log")
+    refuse_special_file(p, "an MCAP log")
     if not p.is_file():
         raise InputError(f"no such MCAP log: {p}")
     try:

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.config import PipelineConfig, config_from_dict, section_to_toml
-from pipeline.errors import ConfigError, InputError
+from pipeline.errors import ConfigError, InputError, refuse_special_file
 from pipeline.outputs import prepare_out_dir, removed_if_left_empty
 from pipeline.parallel import check_jobs, ordered_map
 from pipeline.records import NS_PER_S, PushEvent, Track
@@ -76,9 +76,7 @@ def read_hand_labels(path: Path, *, arena_radius_m: float) -> list[HandPush]:
     """Hand-labelled push ends: header `t_end_s` (seconds of video time) and optional `x_end_m,y_end_m`
     (world metres, origin at the arena centre; both or neither per row, within `arena_radius_m`
     and its slack)."""
-    if Path(path).exists() and not Path(path).is_file():
-        # Reading a named pipe would wait for a writer that never comes.
-        raise InputError(f"{path}: not a regular file (a pipe or device), expected a hand-labelled push CSV")
+    refuse_special_file(path, "a hand-labelled push CSV")
     try:
         # utf-8-sig: spreadsheets often start their CSV exports with a byte-order mark.
         with Path(path).open(newline="", encoding="utf-8-sig") as fh:

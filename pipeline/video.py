@@ -16,7 +16,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from pipeline.errors import InputError
+from pipeline.errors import InputError, refuse_special_file
 from pipeline.records import NS_PER_S
 
 
@@ -47,9 +47,8 @@ def probe_video(path: Path, *, fps_override: float | None = None) -> VideoInfo:
         raise InputError(f"{path}: no such file")
     if path.is_dir():
         raise InputError(f"{path}: is a directory, expected a video file")
-    if not path.is_file():
-        # A named pipe or a device has no size to check and cannot be seeked, as decoding needs.
-        raise InputError(f"{path}: not a regular file (a pipe or device), expected a video file")
+    # A named pipe or a device has no size to check and cannot be seeked, as decoding needs.
+    refuse_special_file(path, "a video file")
     if path.stat().st_size == 0:
         raise InputError(f"{path}: file is empty (0 bytes)")
     try:

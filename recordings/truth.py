@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.errors import InputError
+from pipeline.errors import InputError, refuse_special_file
 from pipeline.outputs import written_whole
 from pipeline.records import COLORS, LABELS
 
@@ -193,8 +193,7 @@ def load_truth(path: Path) -> SceneTruth:
     path = Path(path)
     if path.is_dir():
         raise InputError(f"{path}: is a directory, expected a truth.json (e.g. {path / 'truth.json'})")
-    if path.exists() and not path.is_file():
-        raise InputError(f"{path}: not a regular file (a pipe or device), expected a truth.json")
+    refuse_special_file(path, "a truth.json")
     if not path.is_file():
         raise InputError(f"{path}: ground truth file not found")
     try:
