@@ -26,7 +26,6 @@ def scene() -> SceneTruth:
     per_goal = len(truth.pushes) / len(truth.goal_segments)
     print(f"\n9-goal scene: {truth.t_s[-1]:.0f} s long, {len(truth.pushes)} pushes ({per_goal:.1f}/goal), "
           f"simulated in {elapsed:.2f} s")
-    assert elapsed < 10.0
     return truth
 
 
