@@ -367,7 +367,7 @@ def tune_push(
         default = scored[0]
         ranked = sorted(scored, key=lambda c: (-c.f1, scored.index(c)))
     best = ranked[0]
-    _write_outputs(out_dir, ranked, default, best)
+    writing_stopped = _write_outputs_whole(out_dir, ranked, default, best)
     shown = max(top_k, 10)
     print(_format_table(ranked, default, shown=shown))
     if not all(math.isfinite(c.accuracy) for c in [*ranked[:shown], default]):
@@ -386,6 +386,9 @@ def tune_push(
             "push.toml rank those (no downstream scores)",
             file=sys.stderr,
         )
+        raise KeyboardInterrupt
+    if writing_stopped:
+        print("tune-push: interrupted while writing its files; they were finished first", file=sys.stderr)
         raise KeyboardInterrupt
     if downstream_stop is not None:
         print(
@@ -478,6 +481,20 @@ def _format_table(ranked: list[Candidate], default: Candidate, *, shown: int) ->
             + tag
         )
     return "\n".join(lines)
+
+
+def _write_outputs_whole(out_dir: Path, ranked: list[Candidate], default: Candidate, best: Candidate) -> bool:
+    """`_write_outputs` with a Ctrl-C held until the files are written (a second one stops at once, and
+    says which folder it left incomplete); returns whether a Ctrl-C came meanwhile."""
+    from pipeline.process import deferred_sigint
+
+    with deferred_sigint() as stop_requested:
+        try:
+            _write_outputs(out_dir, ranked, default, best)
+        except KeyboardInterrupt:
+            print(f"tune-push: interrupted while writing {out_dir}: its files may be incomplete", file=sys.stderr)
+            raise
+    return stop_requested()
 
 
 def _write_outputs(out_dir: Path, ranked: list[Candidate], default: Candidate, best: Candidate) -> None:

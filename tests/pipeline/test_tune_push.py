@@ -736,3 +736,25 @@ def test_ctrl_c_while_scoring_downstream_keeps_every_sets_push_f1(scene_files, t
     assert sum(r["accuracy"] != "nan" for r in rows) == 1
     assert (out / "push.toml").exists()
     assert "stopped while scoring the leading sets downstream (1 of 3 done)" in capsys.readouterr().err
+
+
+def test_ctrl_c_while_writing_lets_the_files_finish(scene_files, tmp_path, monkeypatch, capsys):
+    import os
+    import signal
+
+    import pipeline.tune_push as tp
+
+    real = tp._plot
+
+    def interrupted_plot(path, ranked, names):
+        os.kill(os.getpid(), signal.SIGINT)  # as a Ctrl-C while the plot is drawn
+        real(path, ranked, names)
+
+    monkeypatch.setattr(tp, "_plot", interrupted_plot)
+    out = tmp_path / "tune"
+    with pytest.raises(KeyboardInterrupt):
+        tp.tune_push([scene_files[0]], truth_paths=[scene_files[1]], config=None, out_dir=out,
+                     trials=3, jobs=1, progress=False)
+    assert (out / "tune_push.png").stat().st_size > 0
+    assert len(_csv(out / "tune_push.csv")) == 3 and (out / "push.toml").exists()
+    assert "interrupted while writing its files; they were finished first" in capsys.readouterr().err
