@@ -23,7 +23,7 @@ import numpy as np
 from pipeline.config import PipelineConfig, config_from_dict
 from pipeline.downstream import DownstreamStages, StepOutput
 from pipeline.errors import ConfigError, InputError
-from pipeline.model_io import load_model, model_identity
+from pipeline.model_io import changed_model_warning, load_model, model_identity
 from pipeline.outputs import prepare_out_dir, run_writes
 from pipeline.process import RunSummary, check_box_side, deferred_sigint, finish_outputs, report_run
 from pipeline.records import NS_PER_S
@@ -78,6 +78,17 @@ def logged_run(log_path: Path) -> tuple[dict, dict, object]:
     return config, run or {}, arena
 
 
+def logged_model(log_path: Path) -> dict:
+    """The model identity a log's /config message records (`model_identity`); {} when it has none."""
+    from pipeline.mcap_format import TOPIC_CONFIG
+    from pipeline.mcap_read import read_log
+
+    for msg in read_log(log_path, topics=[TOPIC_CONFIG]):
+        model = msg.value.get("model") if isinstance(msg.value, dict) else None
+        return model if isinstance(model, dict) else {}
+    return {}
+
+
 def logged_box_side_m(run: dict) -> float | None:
     """The box side a run measured (its run info), None in logs made before it was recorded, which
     then replay with the grouping threshold in arena radii, as they were made."""
@@ -118,6 +129,9 @@ def replay_log(
     else:
         config = _upstream_as_logged(config, logged_config, start, log_path)
     model = load_model(model_path, config)
+    changed = changed_model_warning(logged_model(Path(log_path)), model_path)
+    if changed is not None:
+        warnings.warn(f"{log_path}: {changed}; its intent outputs may differ from the run's", stacklevel=2)
     topic = {"detections": TOPIC_DETECTIONS, "tracks": TOPIC_TRACKS, "features": TOPIC_FEATURES}[start]
     topics = [topic] + ([TOPIC_TRACKS, TOPIC_PUSHES] if start == "features" else [])
     # read_log checks the channels at once: a log without the start's channel fails before any output.

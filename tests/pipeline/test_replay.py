@@ -231,3 +231,45 @@ def test_a_section_the_replay_does_not_rerun_keeps_the_logs_settings(
     written = next(read_log(tmp_path / "r" / "run.mcap", topics=[TOPIC_CONFIG])).value["config"]["pipeline"]
     used = original if warned else changed
     assert written[section] == config_from_dict(written).to_dict()[section] == used.to_dict()[section]
+
+
+def _model_warnings(caught) -> list[str]:
+    texts = [str(w.message) for w in caught]
+    return [t for t in texts if "the log was made with" in t or "model has changed" in t]
+
+
+def test_a_replay_says_when_its_model_is_not_the_one_the_log_was_made_with(processed_short_scene, tmp_path):
+    import shutil
+    import warnings
+
+    from pipeline.model_io import DEFAULT_MODEL_PATH
+    from tests.log_rewrite import rewrite_log
+
+    log = processed_short_scene / "run.mcap"
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        replay_log(log, start="features", out_dir=tmp_path / "same", quiet=True)
+    assert _model_warnings(caught) == []  # the shipped model, unchanged since the run
+
+    # The same weights under another name are the same model (judged on the file's contents).
+    copy = tmp_path / "copy.npz"
+    shutil.copyfile(DEFAULT_MODEL_PATH, copy)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        replay_log(log, start="features", out_dir=tmp_path / "copy", model_path=copy, quiet=True)
+    assert _model_warnings(caught) == []
+
+    def made_with_another(value):
+        value["model"].update(path="my_model.npz", sha256="0" * 64)
+
+    other = rewrite_log(log, tmp_path / "other.mcap", edit={"/config": made_with_another})
+    with pytest.warns(UserWarning, match=r"made with the model my_model.npz, this replay uses the shipped model "
+                                         r"\(pass --model my_model.npz"):
+        replay_log(other, start="features", out_dir=tmp_path / "other", quiet=True)
+
+    def shipped_model_since_retrained(value):
+        value["model"]["sha256"] = "0" * 64
+
+    retrained = rewrite_log(log, tmp_path / "retrained.mcap", edit={"/config": shipped_model_since_retrained})
+    with pytest.warns(UserWarning, match="the shipped model has changed since the log was made"):
+        replay_log(retrained, start="features", out_dir=tmp_path / "retrained", quiet=True)
