@@ -70,8 +70,8 @@ def changed_model_warning(logged: dict, model_path: Path | None) -> str | None:
             return None
     elif not isinstance(was, str) or was == now:
         return None
-    if was == now == "default":
-        return "the shipped model has changed since the log was made (retrained or upgraded)"
+    if was == now:
+        return f"{_model_name(now)} has changed since the log was made (retrained or upgraded)"
     hint = f" (pass --model {was} to replay with it)" if model_path is None and isinstance(was, str) else ""
     return f"the log was made with {_model_name(was)}, this replay uses {_model_name(now)}{hint}"
 

@@ -273,3 +273,10 @@ def test_a_replay_says_when_its_model_is_not_the_one_the_log_was_made_with(proce
     retrained = rewrite_log(log, tmp_path / "retrained.mcap", edit={"/config": shipped_model_since_retrained})
     with pytest.warns(UserWarning, match="the shipped model has changed since the log was made"):
         replay_log(retrained, start="features", out_dir=tmp_path / "retrained", quiet=True)
+
+    def made_with_the_copy_since_changed(value):
+        value["model"].update(path=str(copy), sha256="0" * 64)
+
+    changed = rewrite_log(log, tmp_path / "changed.mcap", edit={"/config": made_with_the_copy_since_changed})
+    with pytest.warns(UserWarning, match=f"the model {copy} has changed since the log was made"):
+        replay_log(changed, start="features", out_dir=tmp_path / "changed", model_path=copy, quiet=True)
