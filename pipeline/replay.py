@@ -55,17 +55,18 @@ KEYS_LOGGED_SINCE: dict[str, dict[str, object]] = {
 }
 
 
-def logged_run(log_path: Path) -> tuple[dict, dict, object]:
-    """(pipeline config dict, run info, arena calibration) recorded in a log; keys the log predates
-    are filled with the values it was made with (`KEYS_LOGGED_SINCE`)."""
+def logged_run(log_path: Path) -> tuple[dict, dict, object, dict]:
+    """(pipeline config dict, run info, arena calibration, model identity) recorded in a log; keys the
+    log predates are filled with the values it was made with (`KEYS_LOGGED_SINCE`); the model identity
+    (`model_identity`) is {} when the log has none."""
     from pipeline.mcap_format import TOPIC_ARENA, TOPIC_CONFIG
     from pipeline.mcap_read import read_log
 
-    config = run = arena = None
+    config = run = arena = model = None
     for msg in read_log(log_path, topics=[TOPIC_CONFIG, TOPIC_ARENA], require=[TOPIC_ARENA]):
         if msg.topic == TOPIC_CONFIG and config is None:
             body = msg.value.get("config", {})
-            config, run = body.get("pipeline"), body.get("run", {})
+            config, run, model = body.get("pipeline"), body.get("run", {}), msg.value.get("model")
         elif msg.topic == TOPIC_ARENA and arena is None:
             arena = msg.value
         if config is not None and arena is not None:
@@ -75,18 +76,7 @@ def logged_run(log_path: Path) -> tuple[dict, dict, object]:
     for section, keys in KEYS_LOGGED_SINCE.items():
         if isinstance(config.get(section), dict):
             config[section] = {**keys, **config[section]}
-    return config, run or {}, arena
-
-
-def logged_model(log_path: Path) -> dict:
-    """The model identity a log's /config message records (`model_identity`); {} when it has none."""
-    from pipeline.mcap_format import TOPIC_CONFIG
-    from pipeline.mcap_read import read_log
-
-    for msg in read_log(log_path, topics=[TOPIC_CONFIG]):
-        model = msg.value.get("model") if isinstance(msg.value, dict) else None
-        return model if isinstance(model, dict) else {}
-    return {}
+    return config, run or {}, arena, model if isinstance(model, dict) else {}
 
 
 def logged_box_side_m(run: dict) -> float | None:
@@ -116,7 +106,7 @@ def replay_log(
 
     if start not in STARTS:
         raise InputError(f"--from must be one of {STARTS}, got {start!r}")
-    logged_config, run, arena = logged_run(Path(log_path))
+    logged_config, run, arena, logged_model = logged_run(Path(log_path))
     if config is None:
         try:
             config = config_from_dict(logged_config)
@@ -129,7 +119,7 @@ def replay_log(
     else:
         config = _upstream_as_logged(config, logged_config, start, log_path)
     model = load_model(model_path, config)
-    changed = changed_model_warning(logged_model(Path(log_path)), model_path)
+    changed = changed_model_warning(logged_model, model_path)
     if changed is not None:
         warnings.warn(f"{log_path}: {changed}; its intent outputs may differ from the run's", stacklevel=2)
     topic = {"detections": TOPIC_DETECTIONS, "tracks": TOPIC_TRACKS, "features": TOPIC_FEATURES}[start]

@@ -140,7 +140,7 @@ def load_scene(log_path: Path, truth_path: Path) -> tuple[TuneScene, dict]:
     from recordings.truth import load_truth
     from tracking.evaluation import track_to_box_map
 
-    config, run, arena = logged_run(log_path)
+    config, run, arena, _ = logged_run(log_path)
     tracks_by_frame = [msg.value for msg in read_log(log_path, topics=[TOPIC_TRACKS], require=[TOPIC_TRACKS])]
     if not any(tracks_by_frame):
         # Every candidate would score the same F1 of nothing found: the search would be meaningless.
