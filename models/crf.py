@@ -9,7 +9,21 @@ Training maximises the L2-regularised conditional log-likelihood summed over all
 
     J(theta) = sum_n log p(y^n | x^n) - (l2 / 2) * ||theta||^2,   theta = (W, b, A, pi),
 
-with L-BFGS on the exact gradient from a log-space forward-backward.
+with L-BFGS on the exact gradient from a log-space forward-backward (``training="joint"``).
+
+``training="piecewise"`` (Sutton & McCallum's piecewise training) fits each factor on its own by
+maximum likelihood: the state factor as an L2-penalised multinomial logistic regression of y_t on z_t
+(penalty l2 on W), the transition and start factors as the observed label-transition and first-label
+frequencies (add-one smoothed). They are combined as
+
+    W z + b = evidence_scale * (W_lr z + b_lr - log prior),   A = log p(y_t | y_{t-1}),   pi = log p(y_0),
+
+the label prior divided out of the per-observation posterior so that it is not counted twice
+(once there, once in the transitions). Consecutive observations share most of their evidence (the
+features look back over seconds), so multiplying their per-observation likelihoods overcounts it;
+`evidence_scale` < 1 tempers that. Joint training learns transitions and state weights that fit
+the training person's habits together (e.g. a drift toward one goal while evidence is weak); the
+piecewise factors cannot, and read an unseen person's pushing better (README, Intent).
 
 Mapping to CRFsuite's ``c2``: CRFsuite minimises ``-sum_n log p(y^n | x^n) + c2 * ||w||^2``, so the
 same optimum is reached with ``c2 = l2 / 2`` when CRFsuite is given the same standardised features plus a
@@ -56,6 +70,7 @@ CHUNK_FACTOR = 1.5
 _SCAN_DIRECT = 16
 
 ONLINE_METHODS = ("filter", "prefix-viterbi")
+TRAINING_METHODS = ("joint", "piecewise")
 
 
 def _serial_blas() -> threadpool_limits:
@@ -386,14 +401,26 @@ class LinearChainCRF:
     l2: L2 penalty weight (l2/2 * ||theta||^2 against the log-likelihood summed over sequences; CRFsuite's
         c2 = l2/2). max_iter: L-BFGS iterations. tol: relative objective decrease at which L-BFGS stops
         (scipy's ``ftol``; the projected-gradient test uses tol per training step). standardize: learn
-        on z-scored features.
+        on z-scored features. training: "joint" (the whole chain's likelihood) or "piecewise" (each
+        factor's own, see the module's docstring; l2 then penalises the state factor's logistic
+        regression, summed over observations). evidence_scale: the piecewise state factor's weight.
     """
 
-    def __init__(self, l2: float = 1.0, max_iter: int = 200, tol: float = 1e-6, standardize: bool = True):
+    def __init__(
+        self,
+        l2: float = 1.0,
+        max_iter: int = 200,
+        tol: float = 1e-6,
+        standardize: bool = True,
+        training: str = "joint",
+        evidence_scale: float = 1.0,
+    ):
         self.l2 = l2
         self.max_iter = max_iter
         self.tol = tol
         self.standardize = standardize
+        self.training = training
+        self.evidence_scale = evidence_scale
 
     # ---- parameters -----------------------------------------------------------------------------------
 
@@ -404,9 +431,21 @@ class LinearChainCRF:
             raise ConfigError(f"max_iter must be an integer >= 1, got {self.max_iter!r}")
         if not (isinstance(self.tol, int | float) and math.isfinite(self.tol) and self.tol > 0):
             raise ConfigError(f"tol must be a finite number > 0, got {self.tol!r}")
+        if self.training not in TRAINING_METHODS:
+            raise ConfigError(f"training must be one of {TRAINING_METHODS}, got {self.training!r}")
+        scale = self.evidence_scale
+        if not (isinstance(scale, int | float) and math.isfinite(scale) and scale > 0):
+            raise ConfigError(f"evidence_scale must be a finite number > 0, got {scale!r}")
 
     def get_params(self, deep: bool = True) -> dict:
-        return {"l2": self.l2, "max_iter": self.max_iter, "tol": self.tol, "standardize": self.standardize}
+        return {
+            "l2": self.l2,
+            "max_iter": self.max_iter,
+            "tol": self.tol,
+            "standardize": self.standardize,
+            "training": self.training,
+            "evidence_scale": self.evidence_scale,
+        }
 
     def _check_fitted(self) -> None:
         if not hasattr(self, "W_"):
@@ -474,6 +513,11 @@ class LinearChainCRF:
         z = self._standardise(x_all)
         is_start = np.zeros(x_all.shape[0], dtype=bool)
         is_start[np.concatenate([[0], np.cumsum(lengths)[:-1]])] = True
+        if self.training == "piecewise":
+            if init is not None:
+                raise ValueError("fit: init applies to joint training only")
+            self._fit_piecewise(z, y_idx, is_start, m)
+            return self
 
         objective = _Objective(z, y_idx, is_start, m, float(self.l2))
         theta0 = np.zeros(objective.size)
@@ -492,6 +536,26 @@ class LinearChainCRF:
         self.n_iter_ = int(res.nit)
         self.converged_ = bool(res.success)
         return self
+
+    def _fit_piecewise(self, z: np.ndarray, y: np.ndarray, is_start: np.ndarray, m: int) -> None:
+        """W_, b_, A_, pi_ by piecewise training (module docstring) on standardised z (N,D), labels y (N,)."""
+        objective = _SoftmaxObjective(z, y, m, float(self.l2))
+        options = {"maxiter": int(self.max_iter), "ftol": float(self.tol), "gtol": float(self.tol) * z.shape[0]}
+        with _serial_blas():
+            res = minimize(objective, np.zeros(objective.size), jac=True, method="L-BFGS-B", options=options)
+        w, b = objective.unpack(res.x)
+        inside = ~is_start[1:]
+        transitions = np.ones((m, m))  # add-one: a transition never seen in training stays possible
+        np.add.at(transitions, (y[:-1][inside], y[1:][inside]), 1.0)
+        firsts = np.ones(m) + np.bincount(y[is_start], minlength=m)
+        prior = (np.bincount(y, minlength=m) + 1.0) / (y.shape[0] + m)
+        scale = float(self.evidence_scale)
+        self.W_ = scale * w
+        self.b_ = scale * (b - np.log(prior))
+        self.A_ = np.log(transitions / transitions.sum(axis=1, keepdims=True))
+        self.pi_ = np.log(firsts / firsts.sum())
+        self.n_iter_ = int(res.nit)
+        self.converged_ = bool(res.success)
 
     # ---- inference ------------------------------------------------------------------------------------
 
@@ -735,6 +799,33 @@ class _Objective:
         )
         value = -loglik + 0.5 * self.l2 * float(theta @ theta)
         return value, -grad + self.l2 * theta
+
+
+class _SoftmaxObjective:
+    """Negative L2-penalised log-likelihood of a multinomial logistic regression and its gradient.
+
+    z: (N,D) standardised features, y: (N,) label indices. Parameters: W (M*D), penalised, then b (M).
+    """
+
+    def __init__(self, z: np.ndarray, y: np.ndarray, m: int, l2: float):
+        self.z, self.y, self.m, self.l2 = z, y, m, l2
+        self.d = z.shape[1]
+        self.size = m * self.d + m
+        self.onehot = np.zeros((z.shape[0], m))
+        self.onehot[np.arange(z.shape[0]), y] = 1.0
+
+    def unpack(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        i = self.m * self.d
+        return theta[:i].reshape(self.m, self.d).copy(), theta[i:].copy()
+
+    def __call__(self, theta: np.ndarray) -> tuple[float, np.ndarray]:
+        w, b = self.unpack(theta)
+        u = self.z @ w.T + b
+        log_p = u - _lse(u, axis=1)[:, None]
+        resid = self.onehot - np.exp(log_p)
+        value = -float((log_p * self.onehot).sum()) + 0.5 * self.l2 * float((w * w).sum())
+        grad = np.concatenate([(-(resid.T @ self.z) + self.l2 * w).ravel(), -resid.sum(axis=0)])
+        return value, grad
 
 
 class OnlineDecoder:

@@ -6,6 +6,8 @@ trained on the other trials and scored on the held-out one:
 - `crf-online`: the CRF's forward filter, label_t = argmax p(y_t | x_1..t) (the study's on-line method);
 - `crf-prefix-viterbi`: the last label of the Viterbi path over x_1..t (reported for the best setting);
 - `crf-full`: Viterbi over the whole sequence (the study's full-observation method);
+- `crf-piecewise-online`: the forward filter of the same CRF trained piecewise (`models.crf`), as
+  `boxintent train` trains the shipped model;
 - `tree`: a decision tree on single observations (always on-line, Fig. 4).
 
 Metrics per fold: accuracy, the study's Time To Correct Classification per goal segment (observations
@@ -32,6 +34,7 @@ import numpy as np
 from models import metrics
 from models.dataset import TrialFeatures, trial_features_from_sequence, trial_features_from_truth
 from models.features import FEATURE_SETS, FeatureParams
+from models.training import EVIDENCE_SCALE, PIECEWISE_L2
 from pipeline.config import PipelineConfig
 from pipeline.errors import ConfigError, InputError
 from pipeline.outputs import prepare_out_dir
@@ -52,7 +55,7 @@ STUDY_FEATURE_SETS: tuple[str, ...] = ("S", "D", "S+D", "S+D+I", "D+I")
 OUR_FEATURE_SETS: tuple[str, ...] = ("S+E", "S+D+E", "S+D+I+P+E")
 DEFAULT_FEATURE_SETS: tuple[str, ...] = STUDY_FEATURE_SETS + OUR_FEATURE_SETS
 
-METHODS: tuple[str, ...] = ("crf-online", "crf-prefix-viterbi", "crf-full", "tree")
+METHODS: tuple[str, ...] = ("crf-online", "crf-prefix-viterbi", "crf-full", "crf-piecewise-online", "tree")
 
 # Table I of the study: the best human observers (subjects B and E).
 HUMAN_REFERENCE = {"accuracy": 0.76, "accuracy_std": 0.043, "ttcc_obs": 9.5, "ttcc_std_obs": 4.79}
@@ -201,12 +204,17 @@ def run_fold(task: FoldTask, trials: Sequence[TrialFeatures]) -> list[CellResult
         crf = LinearChainCRF(l2=task.l2, max_iter=task.max_iter, tol=task.tol).fit(X_train, y_train, init=init)
         filt, prefix = online_labels(crf, X_test)
         full = np.asarray(crf.predict(X_test))
+        piecewise = LinearChainCRF(
+            l2=PIECEWISE_L2, max_iter=task.max_iter, tol=task.tol, training="piecewise", evidence_scale=EVIDENCE_SCALE
+        ).fit(X_train, y_train)
+        piecewise_filt, _ = online_labels(piecewise, X_test)
         tree = DecisionTreeBaseline(**task.tree_params).fit(X_train, y_train)
         tree_pred = np.asarray(tree.predict(X_test))
         for method, y_pred in (
             ("crf-online", filt),
             ("crf-prefix-viterbi", prefix),
             ("crf-full", full),
+            ("crf-piecewise-online", piecewise_filt),
             ("tree", tree_pred),
         ):
             out.append(
@@ -802,6 +810,8 @@ def format_report(results: dict, figures: Sequence[str] = ()) -> str:
         ("Accuracy, decision tree", "tree", "accuracy_mean", "accuracy_std", 3),
         ("TTCC (observations), on-line CRF", "crf-online", "ttcc_mean_obs", "ttcc_std_obs", 1),
         ("TTCC (observations), on-line CRF, prefix Viterbi", "crf-prefix-viterbi", "ttcc_mean_obs", "ttcc_std_obs", 1),
+        ("Accuracy, on-line CRF, piecewise", "crf-piecewise-online", "accuracy_mean", "accuracy_std", 3),
+        ("TTCC (observations), on-line CRF, piecewise", "crf-piecewise-online", "ttcc_mean_obs", "ttcc_std_obs", 1),
         ("TTCC (observations), decision tree", "tree", "ttcc_mean_obs", "ttcc_std_obs", 1),
     ]
     for title, method, key, std_key, digits in sections:

@@ -46,6 +46,21 @@ DEFAULT_TRIALS = 27
 # 1.0 was again worse (style mean accuracy 0.833 against 0.846, TTCC 29.6 against 28.9).
 DEFAULT_L2 = 3.0
 DEFAULT_MAX_ITER = 1000  # L-BFGS stopped at 200 on the full training set before converging
+# The shipped model is trained piecewise (models.crf): each factor by its own likelihood. Against the
+# joint fit on the same 54 sequences, for each of three training seeds, it read an unseen person's 40
+# scenes 4-7 points more accurately and the suites' 95 other scenes 1-3 points more (README, Intent).
+DEFAULT_TRAINING = "piecewise"
+# Penalty of the piecewise state factor (a logistic regression summed over ~60,000 observations):
+# 100 is scikit-learn's C = 0.01; C = 0.1 read the unseen person's scenes a little worse.
+PIECEWISE_L2 = 100.0
+# Weight of the piecewise state factor. 1 (observations taken as independent) switched labels back
+# and forth: mean TTCC 5-11 observations longer on the suites; 0.3 was slower to switch to a new goal.
+EVIDENCE_SCALE = 0.5
+
+
+def default_l2(training: str) -> float:
+    """The L2 weight the shipped recipe uses for `training` ("joint" or "piecewise")."""
+    return PIECEWISE_L2 if training == "piecewise" else DEFAULT_L2
 ARENA_RADIUS_RANGE_M = (0.8, 2.0)
 BOXES_PER_COLOR_RANGE = (2, 5)
 # Position noise of the augmented copy, as a fraction of the arena radius (drawn per trial).
@@ -221,11 +236,14 @@ def training_sequences(
 def train_model(
     sequences: SequenceOf[Sequence],
     *,
-    l2: float = DEFAULT_L2,
+    l2: float | None = None,
     max_iter: int = DEFAULT_MAX_ITER,
     feature_config: dict | None = None,
+    training: str = DEFAULT_TRAINING,
+    evidence_scale: float = EVIDENCE_SCALE,
 ):
-    """Fit a LinearChainCRF on `sequences` (each X (T,D), y (T,) label indices); returns the model."""
+    """Fit a LinearChainCRF on `sequences` (each X (T,D), y (T,) label indices); returns the model.
+    `l2` None: `default_l2(training)`; `evidence_scale` applies to piecewise training."""
     from models.crf import LinearChainCRF
 
     if not sequences:
@@ -237,7 +255,10 @@ def train_model(
         raise ConfigError(
             f"train: feature_config names {len(feature_config['names'])} features, sequences have {widths.pop()}"
         )
-    model = LinearChainCRF(l2=l2, max_iter=max_iter).fit(
+    l2 = default_l2(training) if l2 is None else l2
+    model = LinearChainCRF(
+        l2=l2, max_iter=max_iter, training=training, evidence_scale=evidence_scale if training == "piecewise" else 1.0
+    ).fit(
         [s.X for s in sequences], [s.y for s in sequences], feature_config=feature_config
     )
     missing = [label for k, label in enumerate(LABELS) if k not in {int(c) for c in model.classes_}]
@@ -259,8 +280,9 @@ def train_default(
     feature_set: str | None = None,
     delta_w_s: float | None = None,
     config: PipelineConfig | None = None,
-    l2: float = DEFAULT_L2,
+    l2: float | None = None,
     max_iter: int = DEFAULT_MAX_ITER,
+    training: str = DEFAULT_TRAINING,
     augment: bool = True,
     vary_person: bool = True,
     force: bool = False,
@@ -295,7 +317,9 @@ def train_default(
         progress=progress,
         jobs=jobs,
     )
-    model = train_model(sequences, l2=l2, max_iter=max_iter, feature_config=FeatureExtractor(params).config())
+    model = train_model(
+        sequences, l2=l2, max_iter=max_iter, training=training, feature_config=FeatureExtractor(params).config()
+    )
     model.save(out_path)
     if progress:
         n_obs = sum(s.X.shape[0] for s in sequences)

@@ -201,6 +201,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         seed=args.seed,
         config=_config(args),
         vary_person=not args.default_person,
+        training=args.training,
         force=args.force,
     )
     return 0
@@ -431,6 +432,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--goals", type=_count, default=9, help="goals per trial (default 9)")
     p.add_argument("--seed", type=_seed, default=1000, help="random seed >= 0 of the trials (default 1000)")
+    p.add_argument(
+        "--training", choices=("piecewise", "joint"), default="piecewise",
+        help="CRF training: each factor by its own likelihood (default), or the whole chain's",
+    )
     p.add_argument("--config", type=Path, default=None, help="TOML configuration ([features], [push] used)")
     p.add_argument("--force", action="store_true", help="overwrite an existing model file")
     p.set_defaults(func=cmd_train)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import json
 
 import numpy as np
 import pytest
@@ -386,3 +387,74 @@ def test_fit_rejects_an_init_of_another_shape() -> None:
         LinearChainCRF().fit(wider, ys, init=model)
     with pytest.raises(ValueError, match="not fitted"):
         LinearChainCRF().fit(xs, ys, init=LinearChainCRF())
+
+
+# ---- piecewise training -----------------------------------------------------------------------------------
+
+
+def test_piecewise_state_factor_is_the_penalised_logistic_regression_optimum() -> None:
+    rng = np.random.default_rng(11)
+    means = rng.normal(size=(3, 4))
+    xs, ys = sticky_sequences(rng, means, n_sequences=5, n_steps=80, stay_prob=0.95, noise_std=1.5)
+    l2, scale = 2.0, 0.5
+    model = LinearChainCRF(l2=l2, max_iter=500, tol=1e-10, training="piecewise", evidence_scale=scale).fit(xs, ys)
+    y = np.concatenate(ys)
+    prior = (np.bincount(y, minlength=3) + 1.0) / (y.size + 3)
+    w, b = model.W_ / scale, model.b_ / scale + np.log(prior)  # undo the combination of the factors
+    z = model._standardise(np.vstack(xs))
+    u = z @ w.T + b
+    p = np.exp(u - u.max(axis=1, keepdims=True))
+    p /= p.sum(axis=1, keepdims=True)
+    resid = np.eye(3)[y] - p
+    # the penalised log-likelihood's gradient vanishes at its optimum (W penalised, b not)
+    np.testing.assert_allclose(resid.T @ z, l2 * w, atol=1e-3 * y.size)
+    np.testing.assert_allclose(resid.sum(axis=0), 0.0, atol=1e-3 * y.size)
+
+
+def test_piecewise_transitions_are_the_smoothed_label_frequencies() -> None:
+    ys = [np.array([0, 0, 0, 1, 1, 2]), np.array([2, 2, 2, 2]), np.array([1])]
+    xs = [np.arange(len(y), dtype=float)[:, None] for y in ys]
+    model = LinearChainCRF(training="piecewise").fit(xs, ys)
+    # inside sequences: 0->0 x2, 0->1, 1->1, 1->2, 2->2 x3 (no transition across sequence starts)
+    counts = np.ones((3, 3)) + np.array([[2, 1, 0], [0, 1, 1], [0, 0, 3]])
+    np.testing.assert_allclose(np.exp(model.A_), counts / counts.sum(axis=1, keepdims=True))
+    np.testing.assert_allclose(np.exp(model.pi_), np.array([2, 2, 2]) / 6.0)  # firsts 0, 2, 1 plus one each
+
+
+def test_piecewise_model_decodes_like_a_joint_one_and_round_trips(tmp_path) -> None:
+    rng = np.random.default_rng(3)
+    means = rng.normal(size=(3, 4)) * 1.5
+    xs, ys = sticky_sequences(rng, means, n_sequences=6, n_steps=80, stay_prob=0.95, noise_std=1.0)
+    test_x, test_y = sticky_sequences(rng, means, n_sequences=2, n_steps=200, stay_prob=0.95, noise_std=1.0)
+    model = LinearChainCRF(l2=1.0, training="piecewise", evidence_scale=0.5).fit(xs, ys)
+    joint = LinearChainCRF(l2=1.0).fit(xs, ys)
+    for x, y in zip(test_x, test_y, strict=True):
+        dec = model.online()
+        labels = np.array([dec.step(row).argmax() for row in x])
+        assert (labels == y).mean() > 0.9
+        assert abs((model.predict(x) == y).mean() - (joint.predict(x) == y).mean()) < 0.05
+    model.save(tmp_path / "pw.npz")
+    loaded = LinearChainCRF.load(tmp_path / "pw.npz")
+    assert loaded.get_params() == model.get_params()
+    np.testing.assert_array_equal(loaded.predict(test_x[0]), model.predict(test_x[0]))
+
+
+def test_a_model_saved_before_piecewise_training_loads_as_joint(tmp_path) -> None:
+    model, xs, _ = fitted_model(seed=2)
+    model.save(tmp_path / "m.npz")
+    fields = dict(np.load(tmp_path / "m.npz"))
+    old = {k: v for k, v in model.get_params().items() if k not in ("training", "evidence_scale")}
+    fields["hyperparameters"] = np.array(json.dumps(old, sort_keys=True))
+    np.savez(tmp_path / "old.npz", **fields)
+    loaded = LinearChainCRF.load(tmp_path / "old.npz")
+    assert loaded.training == "joint" and loaded.evidence_scale == 1.0
+    np.testing.assert_array_equal(loaded.predict(xs[0]), model.predict(xs[0]))
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [({"training": "pairwise"}, "training must be one of"), ({"evidence_scale": 0.0}, "evidence_scale")],
+)
+def test_piecewise_settings_are_checked(kwargs: dict, match: str) -> None:
+    with pytest.raises(ConfigError, match=match):
+        LinearChainCRF(**kwargs).fit([np.zeros((2, 1))], [np.zeros(2, dtype=int)])
