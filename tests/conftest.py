@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -24,6 +25,16 @@ def run_cli(*args: str, timeout: float = 600, env: dict | None = None, cwd: Path
         env=full_env,
         cwd=cwd or REPO,
     )
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _ctrl_c_delivered():
+    """A suite started in the background of a script inherits SIGINT ignored, which the CLI respects;
+    the Ctrl-C tests need it delivered, as in a terminal (the test of an ignored Ctrl-C sets that up in
+    its own child process). Children started from here then get the default disposition."""
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
 
 
 @pytest.fixture(scope="session")
