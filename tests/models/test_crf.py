@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.optimize import approx_fprime
 
-from models.crf import LinearChainCRF, OnlineDecoder, _Chain, _Objective, _viterbi
+from models.crf import LinearChainCRF, OnlineDecoder, _Chain, _Objective, _SoftmaxObjective, _viterbi
 from pipeline.errors import ConfigError, InputError
 
 
@@ -390,6 +390,16 @@ def test_fit_rejects_an_init_of_another_shape() -> None:
 
 
 # ---- piecewise training -----------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_logistic_regression_gradient_matches_central_differences(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    z = rng.normal(size=(12, 3))
+    obj = _SoftmaxObjective(z, rng.integers(0, 3, size=12), 3, l2=0.7)
+    theta = rng.normal(size=obj.size)
+    numeric = approx_fprime(theta, lambda t: obj(t)[0], 1e-6)
+    np.testing.assert_allclose(obj(theta)[1], numeric, rtol=1e-4, atol=1e-5)
 
 
 def test_piecewise_state_factor_is_the_penalised_logistic_regression_optimum() -> None:
