@@ -7,6 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+import models.training
 from models.crf import LinearChainCRF
 from models.dataset import Sequence
 from models.features import FeatureExtractor, FeatureParams
@@ -172,10 +173,13 @@ def test_training_sequences_in_worker_processes_equal_the_serial_ones():
 
 
 @pytest.mark.parametrize(
-    "argv, trials, vary_person",
-    [([], "default", True), (["--trials", "3", "--default-person"], 3, False)],
+    "argv, trials, vary_person, training",
+    [
+        ([], "default", True, "piecewise"),
+        (["--trials", "3", "--default-person", "--training", "joint"], 3, False, "joint"),
+    ],
 )
-def test_train_command_passes_the_recipe(monkeypatch, tmp_path, argv, trials, vary_person):
+def test_train_command_passes_the_recipe(monkeypatch, tmp_path, argv, trials, vary_person, training):
     import models.training
     from pipeline.cli import main
 
@@ -184,6 +188,23 @@ def test_train_command_passes_the_recipe(monkeypatch, tmp_path, argv, trials, va
     assert main(["train", "--out", str(tmp_path / "m.npz"), *argv]) == 0
     assert seen["trials"] == (models.training.DEFAULT_TRIALS if trials == "default" else trials)
     assert seen["vary_person"] is vary_person
+    assert seen["training"] == training
+
+
+def test_the_recipe_trains_piecewise_and_joint_on_request():
+    rng = np.random.default_rng(1)
+    seqs = [_toy_sequence(rng) for _ in range(4)]
+    piecewise = train_model(seqs, max_iter=100)
+    assert piecewise.get_params()["training"] == "piecewise"
+    assert piecewise.l2 == models.training.PIECEWISE_L2
+    assert piecewise.evidence_scale == models.training.EVIDENCE_SCALE
+    joint = train_model(seqs, max_iter=100, training="joint")
+    assert (joint.training, joint.l2, joint.evidence_scale) == ("joint", models.training.DEFAULT_L2, 1.0)
+    # the two recipes decode their training sequences about equally well, by different parameters
+    for model in (piecewise, joint):
+        acc = np.mean([(np.asarray(model.predict(s.X)) == s.y).mean() for s in seqs])
+        assert acc > 0.8
+    assert not np.allclose(piecewise.A_, joint.A_)
 
 
 def test_a_model_that_never_saw_a_goal_is_warned_about():
