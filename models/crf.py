@@ -436,6 +436,8 @@ class LinearChainCRF:
         scale = self.evidence_scale
         if not (isinstance(scale, int | float) and math.isfinite(scale) and scale > 0):
             raise ConfigError(f"evidence_scale must be a finite number > 0, got {scale!r}")
+        if self.training == "joint" and scale != 1.0:
+            raise ConfigError(f"evidence_scale applies to piecewise training only, got {scale!r} with joint")
 
     def get_params(self, deep: bool = True) -> dict:
         return {

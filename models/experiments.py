@@ -186,7 +186,8 @@ def online_labels(model, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def run_fold(task: FoldTask, trials: Sequence[TrialFeatures]) -> list[CellResult]:
-    """Every window of one (fold, feature set): CRF (on-line, prefix Viterbi, full) and decision tree."""
+    """Every window of one (fold, feature set): CRF (on-line, prefix Viterbi, full), the CRF trained
+    piecewise (on-line) and decision tree."""
     from models.baselines import DecisionTreeBaseline
     from models.crf import LinearChainCRF
 
@@ -445,6 +446,8 @@ def run_study(
             "windows_s": list(windows),
             "feature_sets": list(feature_sets),
             "l2": float(l2),
+            "piecewise_l2": PIECEWISE_L2,
+            "evidence_scale": EVIDENCE_SCALE,
             "max_iter": int(max_iter),
             "tol": float(tol),
             "tree": _tree_settings(),
@@ -742,7 +745,13 @@ def format_report(results: dict, figures: Sequence[str] = ()) -> str:
         "# Intent recognition study: leave-one-out over trials",
         "",
         f"{s['trials']} position-level trials ({s['observations']} observations at {rate:g} Hz), "
-        f"seed {s['seed']}; CRF l2 = {s['l2']:g}, at most {s['max_iter']} L-BFGS iterations. "
+        f"seed {s['seed']}; CRF l2 = {s['l2']:g}, at most {s['max_iter']} L-BFGS iterations"
+        + (
+            f" (trained piecewise: l2 = {s['piecewise_l2']:g}, evidence scale {s['evidence_scale']:g}). "
+            if "piecewise_l2" in s
+            else ". "
+        )
+        +
         "Each fold trains on every trial but one and tests on the one left out. Decision tree: "
         + ", ".join(f"{k} {v}" for k, v in s.get("tree", {}).items())
         + ".",
@@ -807,10 +816,10 @@ def format_report(results: dict, figures: Sequence[str] = ()) -> str:
     sections = [
         ("Accuracy, on-line CRF (filter)", "crf-online", "accuracy_mean", "accuracy_std", 3),
         ("Accuracy, full-sequence CRF (Viterbi)", "crf-full", "accuracy_mean", "accuracy_std", 3),
+        ("Accuracy, on-line CRF, piecewise", "crf-piecewise-online", "accuracy_mean", "accuracy_std", 3),
         ("Accuracy, decision tree", "tree", "accuracy_mean", "accuracy_std", 3),
         ("TTCC (observations), on-line CRF", "crf-online", "ttcc_mean_obs", "ttcc_std_obs", 1),
         ("TTCC (observations), on-line CRF, prefix Viterbi", "crf-prefix-viterbi", "ttcc_mean_obs", "ttcc_std_obs", 1),
-        ("Accuracy, on-line CRF, piecewise", "crf-piecewise-online", "accuracy_mean", "accuracy_std", 3),
         ("TTCC (observations), on-line CRF, piecewise", "crf-piecewise-online", "ttcc_mean_obs", "ttcc_std_obs", 1),
         ("TTCC (observations), decision tree", "tree", "ttcc_mean_obs", "ttcc_std_obs", 1),
     ]

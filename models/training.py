@@ -5,8 +5,8 @@ boxes of each colour (2-5, drawn per colour) and the person (`vary_person`, `dra
 they walk and push, how often and how long they pause, how whimsically they pick the next box, how
 much their pushes curve and how far apart they set the boxes of a colour group, one person per trial
 around the simulator's default person. The shipped model is trained on `DEFAULT_TRIALS` = 27 such
-trials. Measured on 16 held-out scenes x 6 goals for each of eight pushing styles (before the group
-gaps were drawn), against the earlier recipe (9 trials, all with the simulator's default person):
+trials. Measured with joint training, on 16 held-out scenes x 6 goals for each of eight pushing styles
+(before the group gaps were drawn), against the earlier recipe (9 trials, all with the simulator's default person):
 mean TTCC 40.6 -> 28.9 observations, lower in every style (slow pushes 58.5 -> 31.9, frequent pauses
 59.5 -> 31.7), on-line accuracy 0.851 -> 0.846 (-0.005 +- 0.006); three training seeds gave
 28.9-31.8 TTCC and 0.840-0.855 accuracy, where the earlier recipe ranged over 0.823-0.865 and 40-53. A varied
@@ -39,7 +39,8 @@ from recordings.simulator import SimParams
 
 DEFAULT_TRAIN_SEED = 1000
 DEFAULT_TRIALS = 27
-# L2 weight of the CRF fit. With 9 training trials, 1.0 let the model follow the draw of trials:
+# L2 weight of the joint CRF fit (`--training joint`). With 9 training trials, 1.0 let the model
+# follow the draw of trials:
 # 3.0 raised on-line accuracy on every one of eight pushing styles for each of three training seeds
 # (+0.007 to +0.015 averaged over the styles) at unchanged TTCC; 10 gained a little more accuracy
 # but switched ~3 observations later. With the 27 trials of drawn people of the shipped recipe,
@@ -50,7 +51,7 @@ DEFAULT_MAX_ITER = 1000  # L-BFGS stopped at 200 on the full training set before
 # joint fit on the same 54 sequences, for each of three training seeds, it read an unseen person's 40
 # scenes 4-7 points more accurately and the suites' 95 other scenes 1-3 points more (README, Intent).
 DEFAULT_TRAINING = "piecewise"
-# Penalty of the piecewise state factor (a logistic regression summed over ~60,000 observations):
+# Penalty of the piecewise state factor (a logistic regression summed over ~72,000 observations):
 # 100 is scikit-learn's C = 0.01; C = 0.1 read the unseen person's scenes a little worse.
 PIECEWISE_L2 = 100.0
 # Weight of the piecewise state factor. 1 (observations taken as independent) switched labels back
@@ -58,9 +59,13 @@ PIECEWISE_L2 = 100.0
 EVIDENCE_SCALE = 0.5
 
 
+
+
 def default_l2(training: str) -> float:
     """The L2 weight the shipped recipe uses for `training` ("joint" or "piecewise")."""
     return PIECEWISE_L2 if training == "piecewise" else DEFAULT_L2
+
+
 ARENA_RADIUS_RANGE_M = (0.8, 2.0)
 BOXES_PER_COLOR_RANGE = (2, 5)
 # Position noise of the augmented copy, as a fraction of the arena radius (drawn per trial).

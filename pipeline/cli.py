@@ -190,7 +190,7 @@ def cmd_eval_tracking(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from models.training import DEFAULT_TRIALS, train_default
+    from models.training import DEFAULT_TRAINING, DEFAULT_TRIALS, train_default
     from pipeline.model_io import DEFAULT_MODEL_PATH
 
     train_default(
@@ -201,7 +201,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         seed=args.seed,
         config=_config(args),
         vary_person=not args.default_person,
-        training=args.training,
+        training=DEFAULT_TRAINING if args.training is None else args.training,
         force=args.force,
     )
     return 0
@@ -433,8 +433,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--goals", type=_count, default=9, help="goals per trial (default 9)")
     p.add_argument("--seed", type=_seed, default=1000, help="random seed >= 0 of the trials (default 1000)")
     p.add_argument(
-        "--training", choices=("piecewise", "joint"), default="piecewise",
-        help="CRF training: each factor by its own likelihood (default), or the whole chain's",
+        "--training", choices=("piecewise", "joint"), default=None,
+        help="CRF training: piecewise, each factor by its own likelihood (default), or joint, the whole chain's",
     )
     p.add_argument("--config", type=Path, default=None, help="TOML configuration ([features], [push] used)")
     p.add_argument("--force", action="store_true", help="overwrite an existing model file")

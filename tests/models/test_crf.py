@@ -422,13 +422,13 @@ def test_piecewise_state_factor_is_the_penalised_logistic_regression_optimum() -
 
 
 def test_piecewise_transitions_are_the_smoothed_label_frequencies() -> None:
-    ys = [np.array([0, 0, 0, 1, 1, 2]), np.array([2, 2, 2, 2]), np.array([1])]
+    ys = [np.array([0, 0, 0, 1, 1, 2]), np.array([2, 2, 2, 2]), np.array([0]), np.array([0, 1])]
     xs = [np.arange(len(y), dtype=float)[:, None] for y in ys]
     model = LinearChainCRF(training="piecewise").fit(xs, ys)
-    # inside sequences: 0->0 x2, 0->1, 1->1, 1->2, 2->2 x3 (no transition across sequence starts)
-    counts = np.ones((3, 3)) + np.array([[2, 1, 0], [0, 1, 1], [0, 0, 3]])
+    # inside sequences: 0->0 x2, 0->1 x2, 1->1, 1->2, 2->2 x3 (no transition across sequence starts)
+    counts = np.ones((3, 3)) + np.array([[2, 2, 0], [0, 1, 1], [0, 0, 3]])
     np.testing.assert_allclose(np.exp(model.A_), counts / counts.sum(axis=1, keepdims=True))
-    np.testing.assert_allclose(np.exp(model.pi_), np.array([2, 2, 2]) / 6.0)  # firsts 0, 2, 1 plus one each
+    np.testing.assert_allclose(np.exp(model.pi_), np.array([4, 1, 2]) / 7.0)  # firsts 0, 2, 0, 0 plus one each
 
 
 def test_piecewise_model_decodes_like_a_joint_one_and_round_trips(tmp_path) -> None:
@@ -463,8 +463,18 @@ def test_a_model_saved_before_piecewise_training_loads_as_joint(tmp_path) -> Non
 
 @pytest.mark.parametrize(
     ("kwargs", "match"),
-    [({"training": "pairwise"}, "training must be one of"), ({"evidence_scale": 0.0}, "evidence_scale")],
+    [
+        ({"training": "pairwise"}, "training must be one of"),
+        ({"training": "piecewise", "evidence_scale": 0.0}, "evidence_scale"),
+        ({"evidence_scale": 0.5}, "evidence_scale applies to piecewise training"),
+    ],
 )
 def test_piecewise_settings_are_checked(kwargs: dict, match: str) -> None:
     with pytest.raises(ConfigError, match=match):
         LinearChainCRF(**kwargs).fit([np.zeros((2, 1))], [np.zeros(2, dtype=int)])
+
+
+def test_piecewise_training_takes_no_starting_point() -> None:
+    model, xs, ys = fitted_model()
+    with pytest.raises(ValueError, match="init applies to joint training only"):
+        LinearChainCRF(training="piecewise").fit(xs, ys, init=model)

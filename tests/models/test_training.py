@@ -136,9 +136,10 @@ def _toy_sequence(rng: np.random.Generator, n_segments: int = 8) -> Sequence:
     return Sequence(X=X, y=y, t_s=np.arange(y.size) * 0.5, first_move_index=np.zeros(0, dtype=int))
 
 
-def test_model_trained_on_separable_toy_data_beats_chance_on_line():
+@pytest.mark.parametrize("training", ["joint", "piecewise"])
+def test_model_trained_on_separable_toy_data_beats_chance_on_line(training):
     rng = np.random.default_rng(3)
-    model = train_model([_toy_sequence(rng) for _ in range(4)], l2=1.0, max_iter=100)
+    model = train_model([_toy_sequence(rng) for _ in range(4)], l2=1.0, max_iter=100, training=training)
     test = _toy_sequence(rng)
     decoder = model.online("filter")
     on_line = np.array([model.classes_[int(np.argmax(decoder.step(x)))] for x in test.X])
@@ -205,6 +206,7 @@ def test_the_recipe_trains_piecewise_and_joint_on_request():
         acc = np.mean([(np.asarray(model.predict(s.X)) == s.y).mean() for s in seqs])
         assert acc > 0.8
     assert not np.allclose(piecewise.A_, joint.A_)
+    assert train_model(seqs, max_iter=100, l2=7.0).l2 == 7.0  # an explicit penalty wins over the recipe's
 
 
 def test_a_model_that_never_saw_a_goal_is_warned_about():
