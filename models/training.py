@@ -4,10 +4,9 @@ The training scenes vary what the model must not depend on: arena radius (0.8-2.
 boxes of each colour (2-5, drawn per colour) and the person (`vary_person`, `draw_person`): how fast
 they walk and push, how often and how long they pause, how whimsically they pick the next box, how
 much their pushes curve and how far apart they set the boxes of a colour group, one person per trial
-around the simulator's default person. The shipped model is trained on `DEFAULT_TRIALS` = 81 such
-trials (27 until the CRF was trained piecewise, see `DEFAULT_TRIALS`). Measured with joint training
-and 27 trials, on 16 held-out scenes x 6 goals for each of eight pushing styles (before the group
-gaps were drawn), against the earlier recipe (9 trials, all with the simulator's default person):
+around the simulator's default person. The shipped model is trained on `DEFAULT_TRIALS` = 27 such
+trials. Measured with joint training, on 16 held-out scenes x 6 goals for each of eight pushing styles
+(before the group gaps were drawn), against the earlier recipe (9 trials, all with the simulator's default person):
 mean TTCC 40.6 -> 28.9 observations, lower in every style (slow pushes 58.5 -> 31.9, frequent pauses
 59.5 -> 31.7), on-line accuracy 0.851 -> 0.846 (-0.005 +- 0.006); three training seeds gave
 28.9-31.8 TTCC and 0.840-0.855 accuracy, where the earlier recipe ranged over 0.823-0.865 and 40-53. A varied
@@ -39,16 +38,12 @@ from pipeline.records import LABELS
 from recordings.simulator import SimParams
 
 DEFAULT_TRAIN_SEED = 1000
-# 81 trials against 27 (piecewise, seed 1000): an unseen person's 2 x 40 scenes 0.798 / 0.798 -> 0.810 /
-# 0.809, this project's 134 suite scenes 0.876 -> 0.879, mean TTCC shorter in 4 of 5 sets (README,
-# Intent); three 27-trial draws spread over 0.783-0.818 on one of those sets. A jointly trained CRF
-# gained nothing from 81 (it follows the training persons' habits more closely with more of them).
-DEFAULT_TRIALS = 81
+DEFAULT_TRIALS = 27
 # L2 weight of the joint CRF fit (`--training joint`). With 9 training trials, 1.0 let the model
 # follow the draw of trials:
 # 3.0 raised on-line accuracy on every one of eight pushing styles for each of three training seeds
 # (+0.007 to +0.015 averaged over the styles) at unchanged TTCC; 10 gained a little more accuracy
-# but switched ~3 observations later. With the 27 trials of drawn people of the joint recipe,
+# but switched ~3 observations later. With the 27 trials of drawn people of the shipped recipe,
 # 1.0 was again worse (style mean accuracy 0.833 against 0.846, TTCC 29.6 against 28.9).
 DEFAULT_L2 = 3.0
 DEFAULT_MAX_ITER = 1000  # L-BFGS stopped at 200 on the full training set before converging
@@ -56,12 +51,14 @@ DEFAULT_MAX_ITER = 1000  # L-BFGS stopped at 200 on the full training set before
 # joint fit on the same 54 sequences, for each of three training seeds, it read an unseen person's 40
 # scenes 4-7 points more accurately and the suites' 95 other scenes 1-3 points more (README, Intent).
 DEFAULT_TRAINING = "piecewise"
-# Penalty of the piecewise state factor (a logistic regression summed over ~225,000 observations):
+# Penalty of the piecewise state factor (a logistic regression summed over ~72,000 observations):
 # 100 is scikit-learn's C = 0.01; C = 0.1 read the unseen person's scenes a little worse.
 PIECEWISE_L2 = 100.0
 # Weight of the piecewise state factor. 1 (observations taken as independent) switched labels back
 # and forth: mean TTCC 5-11 observations longer on the suites; 0.3 was slower to switch to a new goal.
 EVIDENCE_SCALE = 0.5
+
+
 
 
 def default_l2(training: str) -> float:
@@ -129,7 +126,7 @@ def draw_person(rng: np.random.Generator) -> SimParams:
     """One simulated person: the default person's behaviour scaled by factors drawn from the ranges
     above (world parameters such as box sizes and the pause between goals stay the defaults).
 
-    With `DEFAULT_TRIALS` trials this is what the shipped model is trained on (the module docstring has the
+    With 27 trials this is what the shipped model is trained on (the module docstring has the
     measurements); with 9 it made the model less dependent on which trials were drawn but no
     better on average over pushing styles.
     """

@@ -424,7 +424,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--out", type=_out_path, default=None, help="model file (default: the shipped model, which `process` uses)"
     )
-    p.add_argument("--trials", type=_count, default=None, help="simulated trials (default 81)")
+    p.add_argument("--trials", type=_count, default=None, help="simulated trials (default 27)")
     p.add_argument(
         "--default-person",
         action="store_true",
