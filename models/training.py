@@ -43,7 +43,7 @@ DEFAULT_TRIALS = 27
 # follow the draw of trials:
 # 3.0 raised on-line accuracy on every one of eight pushing styles for each of three training seeds
 # (+0.007 to +0.015 averaged over the styles) at unchanged TTCC; 10 gained a little more accuracy
-# but switched ~3 observations later. With the 27 trials of drawn people of the shipped recipe,
+# but switched ~3 observations later. With the 27 trials of drawn people (joint recipe),
 # 1.0 was again worse (style mean accuracy 0.833 against 0.846, TTCC 29.6 against 28.9).
 DEFAULT_L2 = 3.0
 DEFAULT_MAX_ITER = 1000  # L-BFGS stopped at 200 on the full training set before converging
@@ -57,8 +57,6 @@ PIECEWISE_L2 = 100.0
 # Weight of the piecewise state factor. 1 (observations taken as independent) switched labels back
 # and forth: mean TTCC 5-11 observations longer on the suites; 0.3 was slower to switch to a new goal.
 EVIDENCE_SCALE = 0.5
-
-
 
 
 def default_l2(training: str) -> float:
