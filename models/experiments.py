@@ -747,12 +747,11 @@ def format_report(results: dict, figures: Sequence[str] = ()) -> str:
         f"{s['trials']} position-level trials ({s['observations']} observations at {rate:g} Hz), "
         f"seed {s['seed']}; CRF l2 = {s['l2']:g}, at most {s['max_iter']} L-BFGS iterations"
         + (
-            f" (trained piecewise: l2 = {s['piecewise_l2']:g}, evidence scale {s['evidence_scale']:g}). "
+            f" (trained piecewise: l2 = {s['piecewise_l2']:g}, evidence scale {s['evidence_scale']:g})"
             if "piecewise_l2" in s
-            else ". "
+            else ""
         )
-        +
-        "Each fold trains on every trial but one and tests on the one left out. Decision tree: "
+        + ". Each fold trains on every trial but one and tests on the one left out. Decision tree: "
         + ", ".join(f"{k} {v}" for k, v in s.get("tree", {}).items())
         + ".",
         "",
