@@ -668,6 +668,10 @@ class LinearChainCRF:
                 raise InputError(f"{path}: {FORMAT} version {version} is not supported (expected {VERSION})")
             hyper = json.loads(str(fields["hyperparameters"]))
             model = cls(**hyper)
+            try:
+                model._check_params()
+            except ConfigError as exc:
+                raise InputError(f"{path}: {FORMAT} model has invalid hyperparameters: {exc}") from None
             model.feature_config_ = json.loads(str(fields["feature_config"]))
             model.classes_ = np.asarray(fields["classes"])
             model.W_ = np.asarray(fields["W"], dtype=float)

@@ -478,3 +478,14 @@ def test_piecewise_training_takes_no_starting_point() -> None:
     model, xs, ys = fitted_model()
     with pytest.raises(ValueError, match="init applies to joint training only"):
         LinearChainCRF(training="piecewise").fit(xs, ys, init=model)
+
+
+@pytest.mark.parametrize("bad", [{"training": "pairwise"}, {"l2": -1.0}, {"training": "joint", "evidence_scale": 0.5}])
+def test_load_refuses_invalid_stored_hyperparameters(tmp_path, bad: dict) -> None:
+    model, _, _ = fitted_model(seed=1)
+    model.save(tmp_path / "m.npz")
+    fields = dict(np.load(tmp_path / "m.npz"))
+    fields["hyperparameters"] = np.array(json.dumps(model.get_params() | bad, sort_keys=True))
+    np.savez(tmp_path / "bad.npz", **fields)
+    with pytest.raises(InputError, match="bad.npz: boxintent-crf model has invalid hyperparameters"):
+        LinearChainCRF.load(tmp_path / "bad.npz")
