@@ -531,20 +531,22 @@ class LinearChainCRF:
                     f"the data {d} and {list(self.classes_)}"
                 )
             theta0 = np.concatenate([init.W_.ravel(), init.b_, init.A_.ravel(), init.pi_])
-        options = {"maxiter": int(self.max_iter), "ftol": float(self.tol), "gtol": float(self.tol) * z.shape[0]}
-        with _serial_blas():
-            res = minimize(objective, theta0, jac=True, method="L-BFGS-B", options=options)
+        res = self._minimise(objective, theta0, z.shape[0])
         self.W_, self.b_, self.A_, self.pi_ = objective.unpack(res.x)
         self.n_iter_ = int(res.nit)
         self.converged_ = bool(res.success)
         return self
 
+    def _minimise(self, objective: Callable, theta0: np.ndarray, n_obs: int):
+        """L-BFGS on `objective` (value and gradient) from theta0, stopped by max_iter and tol per observation."""
+        options = {"maxiter": int(self.max_iter), "ftol": float(self.tol), "gtol": float(self.tol) * n_obs}
+        with _serial_blas():
+            return minimize(objective, theta0, jac=True, method="L-BFGS-B", options=options)
+
     def _fit_piecewise(self, z: np.ndarray, y: np.ndarray, is_start: np.ndarray, m: int) -> None:
         """W_, b_, A_, pi_ by piecewise training (module docstring) on standardised z (N,D), labels y (N,)."""
         objective = _SoftmaxObjective(z, y, m, float(self.l2))
-        options = {"maxiter": int(self.max_iter), "ftol": float(self.tol), "gtol": float(self.tol) * z.shape[0]}
-        with _serial_blas():
-            res = minimize(objective, np.zeros(objective.size), jac=True, method="L-BFGS-B", options=options)
+        res = self._minimise(objective, np.zeros(objective.size), z.shape[0])
         w, b = objective.unpack(res.x)
         inside = ~is_start[1:]
         transitions = np.ones((m, m))  # add-one: a transition never seen in training stays possible
@@ -814,7 +816,7 @@ class _SoftmaxObjective:
     """
 
     def __init__(self, z: np.ndarray, y: np.ndarray, m: int, l2: float):
-        self.z, self.y, self.m, self.l2 = z, y, m, l2
+        self.z, self.m, self.l2 = z, m, l2
         self.d = z.shape[1]
         self.size = m * self.d + m
         self.onehot = np.zeros((z.shape[0], m))

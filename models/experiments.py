@@ -34,7 +34,7 @@ import numpy as np
 from models import metrics
 from models.dataset import TrialFeatures, trial_features_from_sequence, trial_features_from_truth
 from models.features import FEATURE_SETS, FeatureParams
-from models.training import EVIDENCE_SCALE, PIECEWISE_L2
+from models.training import EVIDENCE_SCALE, PIECEWISE_L2, recipe_crf
 from pipeline.config import PipelineConfig
 from pipeline.errors import ConfigError, InputError
 from pipeline.outputs import prepare_out_dir
@@ -205,9 +205,7 @@ def run_fold(task: FoldTask, trials: Sequence[TrialFeatures]) -> list[CellResult
         crf = LinearChainCRF(l2=task.l2, max_iter=task.max_iter, tol=task.tol).fit(X_train, y_train, init=init)
         filt, prefix = online_labels(crf, X_test)
         full = np.asarray(crf.predict(X_test))
-        piecewise = LinearChainCRF(
-            l2=PIECEWISE_L2, max_iter=task.max_iter, tol=task.tol, training="piecewise", evidence_scale=EVIDENCE_SCALE
-        ).fit(X_train, y_train)
+        piecewise = recipe_crf("piecewise", max_iter=task.max_iter, tol=task.tol).fit(X_train, y_train)
         piecewise_filt, _ = online_labels(piecewise, X_test)
         tree = DecisionTreeBaseline(**task.tree_params).fit(X_train, y_train)
         tree_pred = np.asarray(tree.predict(X_test))

@@ -59,9 +59,17 @@ PIECEWISE_L2 = 100.0
 EVIDENCE_SCALE = 0.5
 
 
-def default_l2(training: str) -> float:
-    """The L2 weight the shipped recipe uses for `training` ("joint" or "piecewise")."""
-    return PIECEWISE_L2 if training == "piecewise" else DEFAULT_L2
+def recipe_crf(
+    training: str = DEFAULT_TRAINING, *, l2: float | None = None, max_iter: int = DEFAULT_MAX_ITER, tol: float = 1e-6
+):
+    """An unfitted LinearChainCRF trained as the shipped recipe trains `training` ("joint" or "piecewise"):
+    its L2 weight unless `l2` is given, and the piecewise evidence scale."""
+    from models.crf import LinearChainCRF
+
+    if training == "piecewise":
+        l2 = PIECEWISE_L2 if l2 is None else l2
+        return LinearChainCRF(l2=l2, max_iter=max_iter, tol=tol, training=training, evidence_scale=EVIDENCE_SCALE)
+    return LinearChainCRF(l2=DEFAULT_L2 if l2 is None else l2, max_iter=max_iter, tol=tol, training=training)
 
 
 ARENA_RADIUS_RANGE_M = (0.8, 2.0)
@@ -243,12 +251,9 @@ def train_model(
     max_iter: int = DEFAULT_MAX_ITER,
     feature_config: dict | None = None,
     training: str = DEFAULT_TRAINING,
-    evidence_scale: float = EVIDENCE_SCALE,
 ):
-    """Fit a LinearChainCRF on `sequences` (each X (T,D), y (T,) label indices); returns the model.
-    `l2` None: `default_l2(training)`; `evidence_scale` applies to piecewise training."""
-    from models.crf import LinearChainCRF
-
+    """Fit a `recipe_crf` on `sequences` (each X (T,D), y (T,) label indices); returns the model.
+    `l2` None: the recipe's for `training`."""
     if not sequences:
         raise ConfigError("no training sequences")
     widths = {s.X.shape[1] for s in sequences}
@@ -258,10 +263,7 @@ def train_model(
         raise ConfigError(
             f"train: feature_config names {len(feature_config['names'])} features, sequences have {widths.pop()}"
         )
-    l2 = default_l2(training) if l2 is None else l2
-    model = LinearChainCRF(
-        l2=l2, max_iter=max_iter, training=training, evidence_scale=evidence_scale if training == "piecewise" else 1.0
-    ).fit(
+    model = recipe_crf(training, l2=l2, max_iter=max_iter).fit(
         [s.X for s in sequences], [s.y for s in sequences], feature_config=feature_config
     )
     missing = [label for k, label in enumerate(LABELS) if k not in {int(c) for c in model.classes_}]
