@@ -840,7 +840,12 @@ class PushHysteresis:
     def finish(self) -> PushEvent | None:
         """End of stream: a moving box that has been still for at least min(min_rest_s, half a
         speed window) ends its push now (the stream stopped before the full rest time could pass).
-        The smoothed positions decide first; failing them, the raw ones of the tail (`_tail_rest`)."""
+        The smoothed positions decide first; failing them, the raw ones of the tail (`_tail_rest`).
+
+        A recording may stop a fraction of a second after the last push, too soon for that. Its
+        raw tail over half that time then also ends the push, with the rest radius halved with
+        the time: the same bound on a creeping box's speed, so a box still pushed slowly at the
+        end is not taken for one at rest."""
         if not self.moving:
             return None
         p = self.params
@@ -848,10 +853,13 @@ class PushHysteresis:
         rest = self._window.rest(need_s)
         if rest is None:
             rest = self._tail_rest(need_s)
+        if rest is None:
+            rest = self._tail_rest(0.5 * need_s, radius_m=0.5 * p.rest_radius_m)
         return self._finish(rest) if rest is not None else None
 
-    def _tail_rest(self, need_s: float) -> Rest | None:
-        """The rest test on the raw visible positions of the stream's last `need_s` seconds.
+    def _tail_rest(self, need_s: float, radius_m: float | None = None) -> Rest | None:
+        """The rest test on the raw visible positions of the stream's last `need_s` seconds, within
+        `radius_m` (default `rest_radius_m`).
 
         The smoothed positions fall short at the end of a stream in two ways. Each is dated at
         its window's mean time, so they stop half a speed window before the last frame and their
@@ -870,7 +878,8 @@ class PushHysteresis:
         if sum(1 for t_s, _ in raw if t_s >= t_last - need_s - 1e-9) < 3:
             return None
         p = self.params
-        window = RestWindow(p.min_rest_s, p.rest_radius_m, p.rest_outlier_frac, horizon_s=math.inf)
+        radius_m = p.rest_radius_m if radius_m is None else radius_m
+        window = RestWindow(p.min_rest_s, radius_m, p.rest_outlier_frac, horizon_s=math.inf)
         t_prev = raw[0][0]
         for t_s, xy_m in raw:
             window.add(t_s, xy_m, after_gap=t_s - t_prev > need_s)

@@ -145,6 +145,24 @@ def test_push_ending_just_before_the_last_frame_is_reported():
     assert det.pushes == [ev] and det.finish() == []
 
 
+@pytest.mark.parametrize("fps", [10.0, 15.0, 30.0])
+def test_push_ending_a_fraction_of_a_second_before_the_last_frame_is_reported(fps):
+    # 0.35 s still at the end (0.3 s between the first and last still frames at 10 fps): less
+    # than the half speed window the end of a stream usually needs.
+    params = PushParams()
+    t, xy = profile([(2.0, 0.0), (2.0, 0.3), (0.35, 0.0)], fps=fps)
+    (ev,) = events_for(t, xy, params=params)
+    assert ev.t_end_ns / NS_PER_S == pytest.approx(4.0, abs=0.4)
+    assert np.hypot(*np.subtract(ev.end_xy_m, xy[-1, 0])) < 0.01
+
+
+@pytest.mark.parametrize("fps", [10.0, 15.0, 30.0])
+def test_box_still_creeping_in_the_last_fraction_of_a_second_gives_no_push(fps):
+    # 10 cm/s over the last 0.35 s: 2.5-3.5 cm, about the full rest radius, twice the halved one.
+    t, xy = profile([(2.0, 0.0), (2.0, 0.3), (0.35, 0.1)], fps=fps)
+    assert events_for(t, xy) == []
+
+
 def flickering_stop_near_the_end(*, tail_s: float, tail_speed_mps: float, seed: int):
     """(T,) times, (T,1,2) positions and (T,1) visibility at 10 fps: rest, a 0.9 m push, then
     `tail_s` seconds at `tail_speed_mps` before the stream ends, with the noise of a box a few
