@@ -45,6 +45,7 @@ class RunSummary:
     detections: int = 0
     interrupted: bool = False
     stopped_early: str = ""
+    last_t_ns: int | None = None  # time of the last frame the run ended at (None: none ended)
     arena: ArenaCalibration | None = None
     colors: tuple[str, ...] = ()  # the configured colour classes, the order boxes are counted in
     track_colors: dict[int, str] | None = field(default_factory=dict)  # id -> colour of every track
@@ -113,6 +114,7 @@ def finish_outputs(stages: DownstreamStages, sinks: RunSinks, summary: RunSummar
 
     close() runs even when ending fails (disk full, a second Ctrl-C): the MCAP gets its footer if
     at all possible."""
+    summary.last_t_ns = last_t_ns
     try:
         if last_t_ns is not None:
             for step in stages.finish(last_t_ns=last_t_ns):
@@ -373,6 +375,8 @@ def process_video(
     config = config if config is not None else load_config(config_path)
     info = probe_video(Path(video))
     truth = _load_truth(truth_path, info)
+    if truth is not None:
+        warn_if_other_arena_radius(truth, arena_radius_m, truth_path)
     model = load_model(model_path, config)
     made = not Path(out_dir).exists()
     if rrd_path is not None:
@@ -496,6 +500,19 @@ def _load_truth(truth_path: Path | None, info=None):
     return truth
 
 
+def warn_if_other_arena_radius(truth, arena_radius_m: float, truth_path: Path) -> None:
+    """A warning when the truth's arena radius is not the run's: every world distance of the run (tracks,
+    pushes, the box side) is then off by their ratio, and the push and intent thresholds with it."""
+    truth_r = truth.arena_radius_m
+    if truth_r and abs(truth_r - arena_radius_m) > 0.01 * truth_r:
+        warnings.warn(
+            f"{truth_path} gives an arena radius of {truth_r:g} m, this run uses {arena_radius_m:g} m "
+            f"(--arena-radius-m, default 1.5): its world distances are off by {arena_radius_m / truth_r:.2f}x; "
+            f"pass --arena-radius-m {truth_r:g}",
+            stacklevel=3,
+        )
+
+
 def warn_if_another_videos_truth(truth, info, truth_path: Path) -> None:
     """A warning when `truth` cannot be the video `info` describes: another rate, length or frame size."""
     video_s = info.frame_count / info.fps if info.frame_count else None
@@ -535,7 +552,7 @@ def report_run(summary: RunSummary, out_dir: Path, truth) -> None:
     steps = [
         (SKIPPED_PLOT, lambda: plot_timeline(estimates, out_dir / "timeline.png", truth_t_s=truth_t,
                                              truth_labels=truth_y)),
-        (SKIPPED_TABLE, lambda: print(format_segments(label_segments(estimates)))),
+        (SKIPPED_TABLE, lambda: print(format_segments(label_segments(estimates, end_ns=summary.last_t_ns)))),
     ]
     if truth is not None:
         steps.append((SKIPPED_SCORES, lambda: _print_truth_scores(estimates, truth)))

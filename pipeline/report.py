@@ -19,16 +19,21 @@ class LabelSegment:
     mean_confidence: float
 
 
-def label_segments(estimates: list[IntentEstimate]) -> list[LabelSegment]:
-    """Runs of equal on-line labels; a segment ends where the next one starts (or at the last row)."""
+def label_segments(estimates: list[IntentEstimate], *, end_ns: int | None = None) -> list[LabelSegment]:
+    """Runs of equal on-line labels; a segment ends where the next one starts, the last one where the
+    stream ended (`end_ns`, the last frame's time; the last row's time when None or earlier): a label
+    holds until the next observation, so a label first given at the last row has a span too."""
     out: list[LabelSegment] = []
     start = 0
     for i in range(1, len(estimates) + 1):
         if i == len(estimates) or estimates[i].label != estimates[start].label:
             label = estimates[start].label
             conf = float(np.mean([e.p[LABELS.index(label)] for e in estimates[start:i]]))
-            end_ns = estimates[i].t_ns if i < len(estimates) else estimates[i - 1].t_ns
-            out.append(LabelSegment(label, estimates[start].t_ns / NS_PER_S, end_ns / NS_PER_S, conf))
+            if i < len(estimates):
+                seg_end_ns = estimates[i].t_ns
+            else:
+                seg_end_ns = max(estimates[i - 1].t_ns, end_ns if end_ns is not None else 0)
+            out.append(LabelSegment(label, estimates[start].t_ns / NS_PER_S, seg_end_ns / NS_PER_S, conf))
             start = i
     return out
 

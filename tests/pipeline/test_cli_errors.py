@@ -775,6 +775,24 @@ def test_truth_of_another_video_is_warned_about(tmp_path, clips):
     assert (out / "timeline.csv").exists()
 
 
+def test_truth_of_another_arena_radius_is_warned_about(tmp_path, clips):
+    scene = tmp_path / "scene"
+    result = run_cli("synth", str(scene), "--seed", "3", "--goals", "1", "--arena-radius-m", "1.2", "--no-video")
+    assert result.returncode == 0, result.stderr
+    truth_path = scene / "truth.json"
+    radius_m = json.loads(truth_path.read_text())["arena_radius_m"]
+    other_m = 2.0 * radius_m
+    out = tmp_path / "out"
+    result = run_cli(
+        "process", str(clips["scene"]), "--out", str(out), "--truth", str(truth_path), "--quiet",
+        "--arena-radius-m", f"{other_m:g}",
+    )
+    assert result.returncode == 0, result.stderr
+    assert f"gives an arena radius of {radius_m:g} m, this run uses {other_m:g} m" in result.stderr
+    assert f"pass --arena-radius-m {radius_m:g}" in result.stderr
+    assert (out / "timeline.csv").exists()
+
+
 @pytest.mark.parametrize(
     "args",
     [("replay", "{dir}", "--out", "{tmp}/r"), ("process", "{video}", "--out", "{tmp}/p", "--config", "{dir}"),

@@ -119,6 +119,8 @@ def test_boxes_and_segment_table_printed(second_run, short_scene):
     assert segments and all(s[2] in LABELS for s in segments)
     starts, ends = [float(s[0]) for s in segments], [float(s[1]) for s in segments]
     assert starts[0] == 0.0 and starts[1:] == ends[:-1]
+    # The last one ends at the video's last frame, not at the last observation before it.
+    assert ends[-1] == pytest.approx(truth["t_s"][-1], abs=0.051)
     # Segments are the timeline's runs of one label.
     _, rows = _rows(out / "timeline.csv")
     runs = sum(1 for a, b in zip(rows, rows[1:], strict=False) if a[1] != b[1]) + 1

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from pipeline.records import ArenaCalibration
-from pipeline.report import format_box_counts, format_scene
+from pipeline.records import ArenaCalibration, IntentEstimate, s_to_ns
+from pipeline.report import format_box_counts, format_scene, label_segments
 
 
 def test_the_scene_line_gives_the_circle_its_scale_and_where_it_came_from():
@@ -35,3 +35,20 @@ def test_a_tinted_floor_adds_the_balance_line_and_a_white_lit_one_does_not():
         "light: the floor is tinted; colours partly balanced with gains B 1.50, G 0.79, R 1.10 "
         "(detection.white_balance, limited by detection.max_balance_gain)"
     )
+
+
+def _estimates(labels: str, period_s: float = 0.5) -> list[IntentEstimate]:
+    names = {"L": "to-line", "W": "to-wall", "G": "to-groups"}
+    p = {"L": (0.8, 0.1, 0.1), "W": (0.1, 0.8, 0.1), "G": (0.1, 0.1, 0.8)}
+    return [IntentEstimate(s_to_ns(k * period_s), names[c], p[c]) for k, c in enumerate(labels)]
+
+
+def test_label_segments_end_where_the_next_starts_and_the_last_where_the_stream_ended():
+    segments = label_segments(_estimates("LLWWWG"), end_ns=s_to_ns(2.9))
+    assert [(s.label, s.t_start_s, s.t_end_s) for s in segments] == [
+        ("to-line", 0.0, 1.0), ("to-wall", 1.0, 2.5), ("to-groups", 2.5, 2.9)
+    ]
+    assert segments[0].mean_confidence == 0.8
+    # Without the stream's end (or one before the last row) the last segment ends at the last row.
+    assert label_segments(_estimates("LW"))[-1].t_end_s == 0.5
+    assert label_segments(_estimates("LW"), end_ns=s_to_ns(0.2))[-1].t_end_s == 0.5
