@@ -380,12 +380,16 @@ def _iter_indexed(
             topic, log_time, sequence, obj, data = item
             frame, value = _to_record(topic, log_time, sequence, obj)
         except _corruption_errors() as exc:
-            raise InputError(
-                f"{p}: corrupted log after {count} messages ({type(exc).__name__}); "
-                "`boxintent mcap-repair` may recover the intact part"
-            ) from None
+            raise _corrupted_after(p, count, exc) from None
         count += 1
         yield LogMessage(topic, log_time, frame, value, data)
+
+
+def _corrupted_after(p: Path, count: int, exc: Exception) -> InputError:
+    return InputError(
+        f"{p}: corrupted log after {count} messages ({type(exc).__name__}); "
+        "`boxintent mcap-repair` may recover the intact part"
+    )
 
 
 # Record layouts of the MCAP format (little-endian): every record is opcode u8, length u64,
@@ -513,6 +517,7 @@ def _iter_truncated(p: Path, wanted: set[str] | None, start_ns: int | None, end_
     schemas: dict[int, Schema] = {}
     channels: dict[int, tuple[Channel, Any]] = {}
     scan = _Scan(p)
+    count = 0
     for record in scan.records():
         if isinstance(record, Schema):
             schemas[record.id] = record
@@ -528,8 +533,14 @@ def _iter_truncated(p: Path, wanted: set[str] | None, start_ns: int | None, end_
                 or (end_ns is not None and t >= end_ns)
             ):
                 continue
-            obj = decode(record.data) if decode is not None else record.data
-            frame, value = _to_record(channel.topic, t, record.sequence, obj)
+            # A killed run's log can be damaged inside its complete chunks too (a disk error):
+            # the same one-line error as a finished log's.
+            try:
+                obj = decode(record.data) if decode is not None else record.data
+                frame, value = _to_record(channel.topic, t, record.sequence, obj)
+            except _corruption_errors() as exc:
+                raise _corrupted_after(p, count, exc) from None
+            count += 1
             yield LogMessage(channel.topic, t, frame, value, record.data)
     if scan.truncated:
         warnings.warn(

@@ -18,17 +18,19 @@ def rewrite_log(
     drop: Collection[str] = (),
     edit: dict[str, Callable[[dict], None]] | None = None,
     replace: dict[str, dict[int, bytes]] | None = None,
+    chunk_size: int | None = None,
 ) -> Path:
     """Copy `src` to `dst` without the channels in `drop`; `edit[topic]` changes each decoded JSON
     message of that topic in place before it is written back; `replace[topic][k]` is written in place
-    of the k-th message (0-based) of that topic, as it is (e.g. damaged bytes)."""
+    of the k-th message (0-based) of that topic, as it is (e.g. damaged bytes); `chunk_size` (bytes)
+    as the mcap writer's (its default when None)."""
     edit = edit or {}
     replace = replace or {}
     seen = dict.fromkeys(replace, 0)
     with open(src, "rb") as fin, open(dst, "wb") as fout:
         reader = make_reader(fin)
         summary = reader.get_summary()
-        writer = Writer(fout)
+        writer = Writer(fout) if chunk_size is None else Writer(fout, chunk_size=chunk_size)
         writer.start(profile="", library="test rewrite")
         schemas = {sid: writer.register_schema(s.name, s.encoding, s.data) for sid, s in summary.schemas.items()}
         channels = {

@@ -265,6 +265,22 @@ def test_repair_leaves_out_messages_damaged_inside_and_says_how_many(tmp_path: P
         repair_log(full, tmp_path / "intact.mcap")
 
 
+def test_a_killed_runs_log_damaged_inside_is_a_one_line_error_too(tmp_path: Path) -> None:
+    full = tmp_path / "full.mcap"
+    write_scene(full, n_frames=30)
+    damage = {TOPIC_DETECTIONS: {4: b"\xff\xfe{"}}
+    damaged = rewrite_log(full, tmp_path / "damaged.mcap", replace=damage, chunk_size=2048)
+    cut = tmp_path / "cut.mcap"
+    _cut(damaged, cut, int(0.8 * damaged.stat().st_size))
+    assert log_info(cut)["truncated"] is True
+    with pytest.raises(InputError, match="corrupted log after 4 messages .*mcap-repair"):
+        list(read_log(cut, topics=[TOPIC_DETECTIONS]))
+    fixed = tmp_path / "fixed.mcap"
+    with pytest.warns(UserWarning, match=r"left out 1 message damaged beyond decoding"):
+        repair_log(cut, fixed)
+    assert 4 not in [m.frame for m in read_log(fixed, topics=[TOPIC_DETECTIONS])]
+
+
 def test_truncated_file_reads_prefix_and_repairs(tmp_path: Path) -> None:
     full = tmp_path / "full.mcap"
     expect = write_scene(full, n_frames=80, chunk_size=4096)
