@@ -367,7 +367,7 @@ def process_video(
     if rerun_spawn and rrd_path is not None:
         raise BoxIntentError("--rerun and --rrd exclude each other: stream live or save a recording")
     if rerun_spawn:
-        from pipeline.rerun_sink import live_viewer_problem
+        from pipeline.rerun_viewer import live_viewer_problem
 
         problem = live_viewer_problem()
         if problem:
@@ -378,6 +378,10 @@ def process_video(
     if truth is not None:
         warn_if_other_arena_radius(truth, arena_radius_m, truth_path)
     model = load_model(model_path, config)
+    if rerun_spawn:
+        from pipeline.rerun_viewer import ensure_viewer
+
+        ensure_viewer()  # before any output exists: a viewer that cannot start leaves nothing behind
     made = not Path(out_dir).exists()
     if rrd_path is not None:
         own = [Path(out_dir) / name for name in run_writes(write_mcap=True)]

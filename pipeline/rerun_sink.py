@@ -21,10 +21,8 @@ from __future__ import annotations
 
 import itertools
 import math
-import os
-import shutil
-import sys
 import uuid
+import warnings
 from collections import deque
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
@@ -34,7 +32,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from pipeline.errors import BoxIntentError, ConfigError, InputError
+from pipeline.errors import ConfigError, InputError
 from pipeline.records import (
     LABELS,
     ActivePush,
@@ -45,6 +43,7 @@ from pipeline.records import (
     Track,
     ns_to_s,
 )
+from pipeline.rerun_viewer import FLUSH_TIMEOUT_S, ensure_viewer
 
 TIMELINE_FRAME = "frame"
 TIMELINE_VIDEO = "video_time"
@@ -64,29 +63,6 @@ _DEFAULT_BOX_SIDE_R = 0.06
 
 def _rgb(color: str) -> tuple[int, int, int]:
     return _RGB.get(color, _GREY)
-
-
-def live_viewer_problem() -> str | None:
-    """Why a live viewer window cannot open here, or None when it can.
-
-    `rr.spawn()` on a machine without a display starts a viewer that cannot show anything and the
-    logged data is silently lost, so this is checked before spawning.
-    """
-    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-        return "no display for a live viewer; use --rrd FILE to save a recording"
-    bundled = _bundled_viewer()
-    if shutil.which("rerun") is None and (bundled is None or not bundled.is_file()):
-        return "no rerun viewer executable found; use --rrd FILE to save a recording"
-    return None
-
-
-def _bundled_viewer() -> Path | None:
-    """The viewer executable shipped inside the rerun-sdk wheel, if any."""
-    try:
-        import rerun_cli
-    except ImportError:
-        return None
-    return Path(rerun_cli.__file__).with_name("rerun.exe" if sys.platform == "win32" else "rerun")
 
 
 def make_blueprint() -> rrb.Blueprint:
@@ -133,15 +109,13 @@ class RerunSink:
             raise ConfigError("rerun sink needs exactly one of spawn=True or rrd_path")
         if trail_len < 0:
             raise ConfigError(f"rerun trail_len must be >= 0 positions, got {trail_len}")
-        if spawn:
-            problem = live_viewer_problem()
-            if problem is not None:
-                raise BoxIntentError(problem)
+        viewer_url = ensure_viewer() if spawn else None
         self.trail_len = trail_len
+        self._spawned = spawn
         self.rec = rr.RecordingStream(app_id, recording_id=uuid.uuid4())
         blueprint = make_blueprint()
-        if spawn:
-            self.rec.spawn()
+        if viewer_url is not None:
+            self.rec.connect_grpc(viewer_url)
         else:
             assert rrd_path is not None
             Path(rrd_path).parent.mkdir(parents=True, exist_ok=True)
@@ -353,8 +327,18 @@ class RerunSink:
         if self._closed:
             return
         self._closed = True
-        self.rec.flush()
-        self.rec.disconnect()
+        if not self._spawned:
+            self.rec.flush()
+            self.rec.disconnect()
+            return
+        # A viewer window closed during the run takes no more data: the run's end neither waits for
+        # it nor fails with it (its files are written apart from the viewer).
+        try:
+            self.rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
+        except RuntimeError as exc:
+            warnings.warn(f"the rerun viewer stopped taking data during the run ({exc})", stacklevel=2)
+        finally:
+            self.rec.disconnect()
 
     def __enter__(self) -> RerunSink:
         return self

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 import time
 from pathlib import Path
 
@@ -22,7 +23,8 @@ from pipeline.records import (
     Track,
     s_to_ns,
 )
-from pipeline.rerun_sink import RerunSink, live_viewer_problem, replay_log_to_rerun
+from pipeline.rerun_sink import RerunSink, replay_log_to_rerun
+from pipeline.rerun_viewer import live_viewer_problem, viewer_executable
 
 ARENA = ArenaCalibration(cx_px=300.0, cy_px=250.0, r_px=180.0, radius_m=1.2)
 N_FRAMES = 20
@@ -175,3 +177,42 @@ def test_logging_cost_per_frame(tmp_path: Path) -> None:
     n = len(frames)
     det_us, trk_us = 1e6 * (t1 - t0) / n, 1e6 * (t2 - t1) / n
     print(f"\nrerun: detections {det_us:.0f} us/frame, tracks {trk_us:.0f} us/frame (12 records each)")
+
+
+def _fake_viewer(tmp_path: Path, script: str) -> Path:
+    exe = tmp_path / "rerun"
+    exe.write_text("#!/bin/sh\n" + script)
+    exe.chmod(0o755)
+    return exe
+
+
+def test_a_viewer_that_cannot_open_its_window_is_an_error_not_a_hang(tmp_path, monkeypatch) -> None:
+    # What the real viewer does with a DISPLAY set but no X server behind it.
+    said = "Error: winit EventLoopError: Failed to open connection to X server"
+    exe = _fake_viewer(tmp_path, f"echo '{said}' >&2\nexit 1\n")
+    monkeypatch.setattr("pipeline.rerun_viewer.viewer_executable", lambda: exe)
+    monkeypatch.setattr("pipeline.rerun_viewer._listening", lambda port: False)
+    monkeypatch.setenv("DISPLAY", ":99")
+    t0 = time.monotonic()
+    with pytest.raises(BoxIntentError, match=r"exited at start, code 1: Error: winit .*X server; use --rrd FILE"):
+        RerunSink(spawn=True)
+    assert time.monotonic() - t0 < 5.0
+
+
+def test_a_viewer_that_never_listens_is_given_up_on(tmp_path, monkeypatch) -> None:
+    exe = _fake_viewer(tmp_path, "sleep 30\n")
+    monkeypatch.setattr("pipeline.rerun_viewer.viewer_executable", lambda: exe)
+    monkeypatch.setattr("pipeline.rerun_viewer._listening", lambda port: False)
+    monkeypatch.setattr("pipeline.rerun_viewer.START_TIMEOUT_S", 0.5)
+    monkeypatch.setenv("DISPLAY", ":99")
+    with pytest.raises(BoxIntentError, match=r"did not start within 0.5 s; use --rrd FILE"):
+        RerunSink(spawn=True)
+
+
+def test_the_viewer_beside_this_python_is_found_off_path(monkeypatch) -> None:
+    # A virtual environment's bin/ used without activating it: rerun is not on PATH.
+    beside = Path(sys.executable).with_name("rerun")
+    if not beside.is_file():
+        pytest.skip("rerun-sdk's viewer command is not installed beside this Python")
+    monkeypatch.setenv("PATH", "")
+    assert viewer_executable() == beside
