@@ -101,7 +101,14 @@ def replay_log(
     config_path: Path | None = None,
 ) -> RunSummary:
     """`config_path`: the file `config` came from, which the outputs must not overwrite."""
-    from pipeline.mcap_format import TOPIC_DETECTIONS, TOPIC_FEATURES, TOPIC_PUSHES, TOPIC_TRACKS
+    from pipeline.mcap_format import (
+        TOPIC_ACTIVE,
+        TOPIC_DETECTIONS,
+        TOPIC_FEATURES,
+        TOPIC_IMAGE,
+        TOPIC_PUSHES,
+        TOPIC_TRACKS,
+    )
     from pipeline.mcap_read import read_log
 
     if start not in STARTS:
@@ -123,7 +130,11 @@ def replay_log(
     if changed is not None:
         warnings.warn(f"{log_path}: {changed}; its intent outputs may differ from the run's", stacklevel=2)
     topic = {"detections": TOPIC_DETECTIONS, "tracks": TOPIC_TRACKS, "features": TOPIC_FEATURES}[start]
-    topics = [topic] + ([TOPIC_TRACKS, TOPIC_PUSHES] if start == "features" else [])
+    # Besides what the replay starts from, what it does not re-make is copied into the new log, so
+    # that the log shows what the source run's did: its images, and its detections, tracks and
+    # pushes (active and finished) when the replay starts after them.
+    copied = [TOPIC_IMAGE] + ([TOPIC_DETECTIONS] if start != "detections" else [])
+    topics = [topic, *copied] + ([TOPIC_TRACKS, TOPIC_PUSHES, TOPIC_ACTIVE] if start == "features" else [])
     # read_log checks the channels at once: a log without the start's channel fails before any output.
     messages = read_log(log_path, topics=topics, require=[topic])
     radius_m = float(run.get("arena_radius_m", arena.radius_m))
@@ -172,9 +183,17 @@ def replay_log(
         track_colors=None if start == "features" else {},
     )
     last_t_ns = None
+    # --from features: a frame's tracks wait for its active pushes, logged right after them.
+    held: StepOutput | None = None
     with deferred_sigint() as stop_requested:
         try:
             for msg in messages:
+                if msg.topic == TOPIC_IMAGE:
+                    sinks.write_image(msg.frame, msg.t_ns, msg.value)
+                    continue
+                if msg.topic == TOPIC_DETECTIONS and start != "detections":
+                    sinks.write_detections(msg.frame, msg.t_ns, msg.value, encoded=msg.data)
+                    continue
                 if start == "detections":
                     sinks.write_detections(msg.frame, msg.t_ns, msg.value, encoded=msg.data)
                     steps = stages.on_detections(msg.value, frame=msg.frame, t_ns=msg.t_ns)
@@ -182,7 +201,17 @@ def replay_log(
                     steps = [stages.on_tracks(msg.value, frame=msg.frame, t_ns=msg.t_ns)]
                 else:
                     _check_logged_features(msg, n_features=model.n_features_, log_path=log_path)
-                    steps = [_copy_step(stages, msg)]
+                    if msg.topic == TOPIC_ACTIVE:
+                        if held is not None and held.t_ns == msg.t_ns:
+                            held.active = list(msg.value)
+                        steps = []
+                    else:
+                        steps = [_copy_step(stages, msg)]
+                    if held is not None:
+                        steps.insert(0, held)  # older than this message: out first
+                        held = None
+                    if msg.topic == TOPIC_TRACKS:
+                        held = steps.pop()
                 for step in steps:
                     sinks.write_step(step)
                     summary.add(step)
@@ -195,6 +224,9 @@ def replay_log(
         except KeyboardInterrupt:
             summary.interrupted = True
         finally:
+            if held is not None:
+                sinks.write_step(held)
+                summary.add(held)
             ending = last_t_ns if start != "features" else None
             finish_outputs(stages, sinks, summary, last_t_ns=ending)
         if not quiet:
@@ -218,9 +250,12 @@ def _upstream_as_logged(config: PipelineConfig, logged_config: dict, start: str,
     differing = [name for name in kept if getattr(config, name) != getattr(logged, name)]
     if differing:
         sections = ", ".join(f"[{name}]" for name in differing)
+        # Detection runs on the video's frames: no log holds what it would start from.
+        where_applied = "process the video again" if "detection" in differing else "replay from an earlier stage"
         warnings.warn(
             f"replay --from {start} does not re-run {sections}: the log's settings are kept for "
-            f"{'it' if len(differing) == 1 else 'them'} (replay from an earlier stage to apply them)",
+            f"{'it' if len(differing) == 1 else 'them'} ({where_applied} to apply "
+            f"{'it' if len(differing) == 1 else 'them'})",
             stacklevel=3,
         )
     return config.replace(**{name: getattr(logged, name) for name in kept})

@@ -95,6 +95,15 @@ class RunSinks:
             jpeg = buf.tobytes() if ok else None
         self.write_detections(vf.index, vf.t_ns, detections, jpeg)
 
+    def write_image(self, frame: int, t_ns: int, jpeg: bytes) -> None:
+        """A frame's JPEG on its own (a replay copying the source log's images)."""
+        if self.mcap is not None:
+            with self._writing():
+                self.mcap.log_image(t_ns, jpeg, frame)
+        if self.rerun is not None:
+            self.rerun.set_time(frame, t_ns)
+            self.rerun.log_image(jpeg)
+
     def write_detections(
         self,
         frame: int,

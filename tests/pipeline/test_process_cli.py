@@ -177,6 +177,26 @@ def test_replay_writes_a_finished_log_naming_its_source(replayed, processed_shor
     assert config["config"]["run"]["command"].startswith("replay --from ")
 
 
+def test_replay_log_holds_what_the_runs_did_image_for_image(replayed, processed_short_scene):
+    # Each start re-makes its own stage on; the images, and the records before the start (the active
+    # pushes with the tracks), are the source log's, so that a view of the replay shows the run.
+    from mcap.reader import make_reader
+
+    from pipeline.mcap_format import TOPIC_ACTIVE, TOPIC_DETECTIONS, TOPIC_IMAGE, TOPIC_TRACKS
+
+    def messages(path: Path) -> dict[str, list[tuple[int, bytes]]]:
+        out: dict[str, list[tuple[int, bytes]]] = {}
+        with open(path, "rb") as fh:
+            for _, channel, message in make_reader(fh).iter_messages(log_time_order=False):
+                out.setdefault(channel.topic, []).append((message.log_time, message.data))
+        return out
+
+    source, replay = messages(processed_short_scene / "run.mcap"), messages(replayed / "run.mcap")
+    assert source[TOPIC_IMAGE] and any(data != b'{"active":[]}' for _, data in source[TOPIC_ACTIVE])
+    for topic in (TOPIC_IMAGE, TOPIC_DETECTIONS, TOPIC_TRACKS, TOPIC_ACTIVE):
+        assert replay[topic] == source[topic], topic
+
+
 def test_replay_with_a_changed_config_changes_the_outputs(processed_short_scene, tmp_path):
     """The byte-identity above is not vacuous: other push thresholds give other pushes."""
     from pipeline.config import config_to_toml, load_config
