@@ -242,21 +242,29 @@ def cmd_replay(args: argparse.Namespace) -> int:
 def cmd_view(args: argparse.Namespace) -> int:
     from pipeline.rerun_sink import replay_log_to_rerun
 
-    replay_log_to_rerun(args.log, rrd_path=args.rrd, spawn=args.rrd is None, force=args.force)
+    n = replay_log_to_rerun(args.log, rrd_path=args.rrd, spawn=args.rrd is None, force=args.force)
+    where = f"wrote {args.rrd}" if args.rrd is not None else "streamed to the viewer"
+    print(f"{where}: {n} messages of {args.log}", file=sys.stderr)
     return 0
 
 
 def cmd_mcap_repair(args: argparse.Namespace) -> int:
-    from pipeline.mcap_read import checked_log_path, repair_log
+    from pipeline.mcap_read import checked_log_path, is_complete_log, log_info, repair_log
     from pipeline.outputs import prepare_out_file
 
     checked_log_path(args.src)
     # The log itself may be the destination (repaired in place), with --force as for any existing file.
     prepare_out_file(args.dst, force=args.force, flag="OUT")
+    cut_short = not is_complete_log(args.src)
     n = repair_log(args.src, args.dst)
     if n == 0:
         warnings.warn(f"{args.src} holds no message (the run was stopped before logging any)", stacklevel=1)
-    print(f"wrote {args.dst}: {n} messages", file=sys.stderr)
+    kept = f"{n} messages"
+    if cut_short:
+        span = log_info(args.dst).get("end_ns")
+        until = f" up to {span / 1e9:.1f} s of video" if span is not None else ""
+        kept += f"{until} (the log had no footer: kept up to its last complete chunk)"
+    print(f"wrote {args.dst}: {kept}", file=sys.stderr)
     return 0
 
 

@@ -154,23 +154,34 @@ def _convert(value: Any, tp: Any, key: str) -> Any:
         return {_convert(k, kt, key): _convert(v, vt, f"{key}.{k}") for k, v in value.items()}
     if tp is bool:
         if not isinstance(value, bool):
-            raise ConfigError(f"{key} must be true or false, got {value!r}")
+            raise ConfigError(f"{key} must be true or false, got {_as_toml(value)}")
         return value
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{key} must be an integer, got {value!r}")
+            raise ConfigError(f"{key} must be an integer, got {_as_toml(value)}")
         return value
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ConfigError(f"{key} must be a number, got {value!r}")
+            raise ConfigError(f"{key} must be a number, got {_as_toml(value)}")
         if not math.isfinite(value):
-            raise ConfigError(f"{key} must be finite, got {value!r}")
+            raise ConfigError(f"{key} must be finite, got {_as_toml(value)}")
         return float(value)
     if tp is str:
         if not isinstance(value, str):
-            raise ConfigError(f"{key} must be a string, got {value!r}")
+            raise ConfigError(f"{key} must be a string, got {_as_toml(value)}")
         return value
     return value
+
+
+def _as_toml(value: Any) -> str:
+    """A value as a TOML file spells it (true, "2", inf), for messages about it."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, float) and math.isinf(value):
+        return f"{'-' if value < 0 else ''}inf (so reads a number too large to hold, e.g. 1e400)"
+    return repr(value)
 
 
 def from_plain(cls: type, data: dict, where: str) -> Any:
@@ -199,7 +210,14 @@ def from_plain(cls: type, data: dict, where: str) -> Any:
 def config_from_dict(data: dict) -> PipelineConfig:
     unknown = sorted(set(data) - set(SECTIONS))
     if unknown:
-        raise ConfigError(f"unknown section [{unknown[0]}] (allowed: {', '.join(SECTIONS)})")
+        name = unknown[0]
+        if not isinstance(data[name], dict):
+            # `foo = 1` above every [section] header: a key, not a section.
+            raise ConfigError(
+                f"{name}: a key outside any section; every setting belongs to a section "
+                f"({', '.join(f'[{s}]' for s in SECTIONS)})"
+            )
+        raise ConfigError(f"unknown section [{name}] (allowed: {', '.join(SECTIONS)})")
     sections = {}
     for name in SECTIONS:
         raw = data.get(name, {})

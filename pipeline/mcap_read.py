@@ -630,6 +630,11 @@ def _warn_repair_losses(p: Path, dropped: Counter[str], *, cut_short: bool) -> N
                       stacklevel=3)
 
 
+def is_complete_log(path: str | Path) -> bool:
+    """Whether a log was finished (it has its footer and summary), i.e. its run was not killed."""
+    return _is_complete(checked_log_path(path))
+
+
 def log_info(path: str | Path) -> dict[str, Any]:
     """Summary of a log: channels with schema and message counts, time span, truncated flag, config."""
     p = checked_log_path(path)

@@ -366,6 +366,17 @@ def process_video(
         raise BoxIntentError(f"--log-views must be >= 1, got {log_views_every}")
     if rerun_spawn and rrd_path is not None:
         raise BoxIntentError("--rerun and --rrd exclude each other: stream live or save a recording")
+    if not write_mcap:
+        # The views are drawn into the MCAP log only; images go to rerun too.
+        ignored = ["--log-views"] if log_views_every is not None else []
+        if log_images_every is not None and not rerun_spawn and rrd_path is None:
+            ignored.insert(0, "--log-images")
+        if ignored:
+            warnings.warn(
+                f"{' and '.join(ignored)} ignored: nothing logs {'them' if len(ignored) > 1 else 'it'} with "
+                f"--no-mcap{'' if '--log-images' not in ignored else ' and neither --rrd nor --rerun'}",
+                stacklevel=2,
+            )
     if rerun_spawn:
         from pipeline.rerun_viewer import live_viewer_problem
 
@@ -529,7 +540,7 @@ def warn_if_another_videos_truth(truth, info, truth_path: Path) -> None:
         size = f", {rendered.width}x{rendered.height}" if rendered is not None else ""
         warnings.warn(
             f"{truth_path} looks like another video's truth ({truth.rate_hz:g} Hz, {truth_s or 0:.1f} s{size}; "
-            f"the video: {info.fps:g} fps, {video_s or 0:.1f} s, {info.width}x{info.height}): "
+            f"the video: {info.fps:g} fps, {f'{video_s:.1f} s, ' if video_s else ''}{info.width}x{info.height}): "
             "scores against it may mean nothing",
             stacklevel=3,
         )

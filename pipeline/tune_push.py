@@ -81,6 +81,9 @@ def read_hand_labels(path: Path, *, arena_radius_m: float) -> list[HandPush]:
         # utf-8-sig: spreadsheets often start their CSV exports with a byte-order mark.
         with Path(path).open(newline="", encoding="utf-8-sig") as fh:
             reader = csv.DictReader(fh)
+            if reader.fieldnames:
+                # "t_end_s, x_end_m, y_end_m" as typed by hand: the names without their spaces.
+                reader.fieldnames = [name.strip() for name in reader.fieldnames]
             if not reader.fieldnames or "t_end_s" not in reader.fieldnames:
                 raise InputError(f"{path}: hand-labelled push CSV needs a header with t_end_s")
             # Other columns (a note) are ignored, but a misspelt x_end_m would drop every position silently.
@@ -99,7 +102,7 @@ def read_hand_labels(path: Path, *, arena_radius_m: float) -> list[HandPush]:
                         f"{path}: line {line}: {n} fields but the header has {len(reader.fieldnames)} "
                         "(a comma in a note? quote the note)"
                     )
-                has_x, has_y = (row.get(k) not in (None, "") for k in HAND_LABEL_COLUMNS[1:])
+                has_x, has_y = ((row.get(k) or "").strip() != "" for k in HAND_LABEL_COLUMNS[1:])
                 if has_x != has_y:
                     raise InputError(f"{path}: line {line}: give both x_end_m and y_end_m or neither")
                 not_numbers = InputError(f"{path}: line {line}: t_end_s/x_end_m/y_end_m must be finite numbers")
@@ -369,15 +372,18 @@ def tune_push(
     best = ranked[0]
     writing_stopped = _write_outputs_whole(out_dir, ranked, default, best)
     shown = max(top_k, 10)
-    print(_format_table(ranked, default, shown=shown))
+    # The search starts from the configured settings (--config, else the log's): "defaults" only
+    # when they are the defaults.
+    start = "defaults" if config.push == PipelineConfig.defaults().push else "starting settings"
+    print(_format_table(ranked, default, shown=shown, start=start))
     if not all(math.isfinite(c.accuracy) for c in [*ranked[:shown], default]):
         print(
             "acc, TTCC: on-line accuracy and mean TTCC (observations) through the features and the CRF, for the "
-            f"best {top_k} and the defaults; '-' where not run (a lower rank, truths without goal labels such "
+            f"best {top_k} and the {start}; '-' where not run (a lower rank, truths without goal labels such "
             "as hand-labelled push ends, no model, or a search stopped early)"
         )
     print(
-        f"best push F1 {best.f1:.3f} vs defaults {default.f1:.3f} ({best.f1 - default.f1:+.3f}); "
+        f"best push F1 {best.f1:.3f} vs {start} {default.f1:.3f} ({best.f1 - default.f1:+.3f}); "
         f"best section written to {out_dir / 'push.toml'}"
     )
     if interrupted:
@@ -459,9 +465,9 @@ def _score_all(
     return [Candidate(p, *r) for p, r in zip(candidates, results, strict=False)], interrupted
 
 
-def _format_table(ranked: list[Candidate], default: Candidate, *, shown: int) -> str:
-    """The first `shown` of `ranked`, and the defaults' row after them wherever it ranks, so the
-    table always holds the reference the best is compared with."""
+def _format_table(ranked: list[Candidate], default: Candidate, *, shown: int, start: str = "defaults") -> str:
+    """The first `shown` of `ranked`, and the starting set's row (`default`, tagged `start`) after them
+    wherever it ranks, so the table always holds the reference the best is compared with."""
     names = tunable_fields(default.params)
     head = f"{'rank':>4} {'F1':>6} {'P':>6} {'R':>6} {'acc':>6} {'TTCC':>6}  " + " ".join(f"{n:>14}" for n in names)
     lines = [head]
@@ -472,7 +478,7 @@ def _format_table(ranked: list[Candidate], default: Candidate, *, shown: int) ->
     for i, c in rows:
         if i > shown:
             lines.append(f"{'...':>4}")
-        tag = " (defaults)" if c is default else ""
+        tag = f" ({start})" if c is default else ""
         acc = f"{c.accuracy:6.3f}" if math.isfinite(c.accuracy) else f"{'-':>6}"
         ttcc = f"{c.mean_ttcc_obs:6.1f}" if math.isfinite(c.mean_ttcc_obs) else f"{'-':>6}"
         lines.append(

@@ -623,7 +623,34 @@ def test_mcap_repair_creates_the_destination_folder(tmp_path, clip_run):
     result = run_cli("mcap-repair", str(clip_run / "run.mcap"), str(dst))
     assert result.returncode == 0, result.stderr
     with dst.open("rb") as fh:
-        assert sum(1 for _ in make_reader(fh).iter_messages()) > 0
+        n = sum(1 for _ in make_reader(fh).iter_messages())
+    assert n > 0
+    assert result.stderr.strip().splitlines()[-1] == f"wrote {dst}: {n} messages"
+
+
+def test_mcap_repair_of_a_killed_runs_log_says_how_much_it_kept(tmp_path, clip_run):
+    log = clip_run / "run.mcap"
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(log.read_bytes()[: int(0.7 * log.stat().st_size)])
+    dst = tmp_path / "fixed.mcap"
+    result = run_cli("mcap-repair", str(cut), str(dst))
+    assert result.returncode == 0, result.stderr
+    with dst.open("rb") as fh:
+        messages = list(make_reader(fh).iter_messages())
+    last_s = max(m.log_time for _, _, m in messages) / 1e9
+    assert result.stderr.strip().splitlines()[-1] == (
+        f"wrote {dst}: {len(messages)} messages up to {last_s:.1f} s of video "
+        "(the log had no footer: kept up to its last complete chunk)"
+    )
+
+
+def test_view_to_a_file_says_what_it_wrote(tmp_path, clip_run):
+    rrd = tmp_path / "run.rrd"
+    result = run_cli("view", str(clip_run / "run.mcap"), "--rrd", str(rrd))
+    assert result.returncode == 0, result.stderr
+    line = result.stderr.strip().splitlines()[-1]
+    assert line.startswith(f"wrote {rrd}: ") and line.endswith(f" messages of {clip_run / 'run.mcap'}")
+    assert int(line.split(": ")[1].split()[0]) > 0 and rrd.stat().st_size > 0
 
 
 def test_view_of_a_log_cut_before_any_message(tmp_path, clip_run):
@@ -946,3 +973,16 @@ def test_arena_px_abbreviated_or_not_an_integer_is_read_as_argparse_would(tmp_pa
     result = run_cli("process", "v.mp4", "--out", str(tmp_path / "o"), "--arena-px", "-10,1,2.5")
     assert result.returncode == 2
     assert "CX,CY,R in integer pixels" in result.stderr.strip().splitlines()[-1]
+
+
+def test_image_and_view_rates_with_no_log_to_take_them_are_warned_about(tmp_path, clips):
+    out = tmp_path / "out"
+    base = ("process", str(clips["scene"]), "--out", str(out), "--quiet", "--no-mcap", "--max-frames", "10", "--force")
+    result = run_cli(*base, "--log-images", "3")
+    assert result.returncode == 0, result.stderr
+    assert "--log-images ignored: nothing logs it with --no-mcap and neither --rrd nor --rerun" in result.stderr
+    # Images also go to a rerun recording; the views only into the MCAP log.
+    result = run_cli(*base, "--log-images", "3", "--log-views", "2", "--rrd", str(tmp_path / "run.rrd"))
+    assert result.returncode == 0, result.stderr
+    assert "--log-views ignored: nothing logs it with --no-mcap" in result.stderr
+    assert "--log-images ignored" not in result.stderr

@@ -34,6 +34,13 @@ REFUSED = {
     "zero-width hue range": (RED_ONLY + "hue_ranges_deg = [[10.0, 10.0]]", ["colors[red].hue_ranges_deg", "no hue"]),
     "zero-width range wrapping at 360": (RED_ONLY + "hue_ranges_deg = [[360.0, 0.0]]", ["no hue"]),
     "range between two OpenCV hue steps": (RED_ONLY + "hue_ranges_deg = [[10.5, 11.0]]", ["no hue"]),
+    "a key above every section": ("min_rest_s = 2\n[push]\nmove_dist_m = 0.05", ["min_rest_s", "outside any section",
+                                                                                   "[push]"]),
+    "a number given as a boolean, in TOML's words": ("[push]\nmin_rest_s = true", ["push.min_rest_s",
+                                                                                 "number, got true"]),
+    "a number too large to hold": ("[push]\nmin_rest_s = 1e400", ["push.min_rest_s", "finite, got inf", "1e400"]),
+    "a number given as a string": ('[push]\nmin_rest_s = "2"', ['number, got "2"']),
+    "a section that does not exist": ("[pushes]\nmin_rest_s = 2", ["unknown section [pushes]", "push"]),
 }
 
 

@@ -303,6 +303,9 @@ def test_read_hand_labels_format(tmp_path):
     ]
     path.write_text("t_end_s\n3.25\n")
     assert read_hand_labels(path, arena_radius_m=1.5) == [HandPush(3.25, None)]
+    # Typed by hand, with a space after each comma.
+    path.write_text("t_end_s, x_end_m, y_end_m \n12.5, 0.81, -0.40\n19.0, , \n")
+    assert read_hand_labels(path, arena_radius_m=1.5) == [HandPush(12.5, (0.81, -0.40)), HandPush(19.0, None)]
     path.write_text("note,t_end_s\nstart of goal 2,7\n")
     assert read_hand_labels(path, arena_radius_m=1.5) == [HandPush(7.0, None)]
     # A centre read by hand a little past the wall (1.6 m in a 1.5 m arena) is within the slack.
@@ -647,6 +650,9 @@ def test_search_starts_from_the_logged_configuration(scene_files, tmp_path):
     result = _tune(run / "run.mcap", scene_files[1], out, "--trials", "1", "--quiet")
     assert result.returncode == 0, result.stderr
     assert load_config(out / "push.toml").push.min_rest_s == 3.5
+    # Those are not the defaults, and the table and summary do not call them so.
+    assert "(starting settings)" in result.stdout and " vs starting settings " in result.stdout
+    assert "defaults" not in result.stdout
 
 
 def test_the_config_read_is_never_overwritten_by_the_push_toml_written(tuned, scene_files, tmp_path):
