@@ -389,10 +389,6 @@ def process_video(
     if truth is not None:
         warn_if_other_arena_radius(truth, arena_radius_m, truth_path)
     model = load_model(model_path, config)
-    if rerun_spawn:
-        from pipeline.rerun_viewer import ensure_viewer
-
-        ensure_viewer()  # before any output exists: a viewer that cannot start leaves nothing behind
     made = not Path(out_dir).exists()
     if rrd_path is not None:
         own = [Path(out_dir) / name for name in run_writes(write_mcap=True)]
@@ -407,6 +403,11 @@ def process_video(
     )
     # A calibration that fails has written nothing: the folder made for this run goes with it.
     with removed_if_left_empty(out_dir, made=made):
+        if rerun_spawn:
+            from pipeline.rerun_viewer import ensure_viewer
+
+            # Before any output is written: a viewer that cannot start leaves nothing behind.
+            ensure_viewer()
         try:
             arena = calibrate(info, arena_px=arena_px, arena_radius_m=arena_radius_m, config=config)
             detector, box_side_m = scene_detector(info, arena, config, max_frames=max_frames)

@@ -218,17 +218,20 @@ def replay_log(
                 if msg.frame is not None:
                     summary.frames = msg.frame + 1
                     last_t_ns = msg.t_ns
-                if stop_requested():
+                # A frame's tracks held for its active pushes: stop after those, one message on.
+                if stop_requested() and not (held is not None and msg.topic == TOPIC_TRACKS):
                     summary.interrupted = True
                     break
         except KeyboardInterrupt:
             summary.interrupted = True
         finally:
-            if held is not None:
-                sinks.write_step(held)
-                summary.add(held)
-            ending = last_t_ns if start != "features" else None
-            finish_outputs(stages, sinks, summary, last_t_ns=ending)
+            try:
+                if held is not None:
+                    sinks.write_step(held)
+                    summary.add(held)
+            finally:
+                ending = last_t_ns if start != "features" else None
+                finish_outputs(stages, sinks, summary, last_t_ns=ending)
         if not quiet:
             report_run(summary, out_dir, truth=None)
         else:

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import threading
 import uuid
 import warnings
 from collections import deque
@@ -331,14 +332,28 @@ class RerunSink:
             self.rec.flush()
             self.rec.disconnect()
             return
-        # A viewer window closed during the run takes no more data: the run's end neither waits for
-        # it nor fails with it (its files are written apart from the viewer).
-        try:
-            self.rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
-        except RuntimeError as exc:
-            warnings.warn(f"the rerun viewer stopped taking data during the run ({exc})", stacklevel=2)
-        finally:
-            self.rec.disconnect()
+        # A viewer window closed (or frozen) during the run takes no more data: the run's end neither
+        # waits for it nor fails with it (its files are written apart from the viewer). Disconnecting
+        # waits for what is still queued without a bound, so it runs aside, given the same time.
+        problem: list[str] = []
+
+        def let_go() -> None:
+            try:
+                self.rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
+            except RuntimeError as exc:
+                problem.append(str(exc))
+            finally:
+                self.rec.disconnect()
+
+        worker = threading.Thread(target=let_go, name="rerun-disconnect", daemon=True)
+        worker.start()
+        worker.join(2.0 * FLUSH_TIMEOUT_S)
+        if worker.is_alive():
+            problem.append(f"it took none of the last data in {2.0 * FLUSH_TIMEOUT_S:g} s")
+            # rerun's own exit handler would wait on that connection too, and keep the process alive.
+            rr.unregister_shutdown()
+        if problem:
+            warnings.warn(f"the rerun viewer stopped taking data during the run ({problem[0]})", stacklevel=2)
 
     def __enter__(self) -> RerunSink:
         return self

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -65,20 +66,32 @@ def live_viewer_problem() -> str | None:
 def ensure_viewer() -> str:
     """A viewer listening on VIEWER_PORT (the one already open there, else a new one); returns the
     URL to stream to. Raises BoxIntentError when it exits or does not listen in time, with the
-    viewer's own last words."""
+    viewer's own last words, or when another program holds the port."""
     if _listening(VIEWER_PORT):
+        if not _answers_http(VIEWER_PORT):
+            # A viewer's server answers at once; a program that takes the connection and stays
+            # silent would take the stream too, and the run's end would wait on it for ever.
+            raise BoxIntentError(
+                f"port {VIEWER_PORT} is taken by a program that does not answer as a rerun viewer; "
+                "close it, or use --rrd FILE to save a recording"
+            )
         return VIEWER_URL
     problem = live_viewer_problem()
     exe = viewer_executable()
     if problem is not None or exe is None:
         raise BoxIntentError(problem or "no rerun viewer executable found; use --rrd FILE to save a recording")
     with tempfile.TemporaryFile() as err:
+        # The viewer outlives the run, and a Ctrl-C meant for the run: a session (process group) of its own.
+        own_group = (
+            {"creationflags": subprocess.CREATE_NEW_PROCESS_GROUP} if sys.platform == "win32"
+            else {"start_new_session": True}
+        )
         proc = subprocess.Popen(
             [str(exe), "--port", str(VIEWER_PORT), "--memory-limit", "75%", "--expect-data-soon"],
             stdin=subprocess.DEVNULL,
             stdout=subprocess.DEVNULL,
             stderr=err,
-            start_new_session=True,  # the viewer outlives the run, and a Ctrl-C meant for the run
+            **own_group,
         )
         deadline = time.monotonic() + START_TIMEOUT_S
         listening_since = None
@@ -95,12 +108,42 @@ def ensure_viewer() -> str:
             if listening_since is not None and now - listening_since >= WINDOW_GRACE_S:
                 return VIEWER_URL
             if now > deadline:
-                proc.kill()
+                _stop(proc)
                 raise BoxIntentError(
                     f"the rerun viewer ({exe}) did not start within {START_TIMEOUT_S:g} s{_last_error(err)}; "
                     "use --rrd FILE to save a recording"
                 )
             time.sleep(_POLL_S)
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    """Kill a viewer that did not come up, with what it started (`rerun` on PATH is often a Python
+    wrapper around the real executable)."""
+    if sys.platform != "win32":
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)  # its own session: the group's id is its pid
+        except ProcessLookupError:
+            pass
+    else:
+        proc.kill()
+    proc.wait()
+
+
+def _answers_http(port: int) -> bool:
+    """Whether the program listening on `port` answers an HTTP request within a second (a rerun
+    viewer's server answers any at once, if only with 400)."""
+    try:
+        with socket.create_connection(("127.0.0.1", port), timeout=1.0) as s:
+            s.sendall(b"GET / HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n")
+            head = b""
+            while len(head) < 4:
+                chunk = s.recv(4 - len(head))
+                if not chunk:
+                    break
+                head += chunk
+            return head == b"HTTP"
+    except OSError:
+        return False
 
 
 def _listening(port: int) -> bool:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from pathlib import Path
@@ -145,6 +146,7 @@ def test_replay_of_a_missing_log_raises_before_opening_a_sink(tmp_path: Path) ->
 
 
 def test_no_display_is_an_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr("pipeline.rerun_viewer._listening", lambda port: False)  # a viewer open here takes it
     monkeypatch.setattr("sys.platform", "linux")
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
@@ -216,3 +218,77 @@ def test_the_viewer_beside_this_python_is_found_off_path(monkeypatch) -> None:
         pytest.skip("rerun-sdk's viewer command is not installed beside this Python")
     monkeypatch.setenv("PATH", "")
     assert viewer_executable() == beside
+
+
+def test_a_viewer_given_up_on_is_stopped_with_what_it_started(tmp_path, monkeypatch) -> None:
+    # `rerun` on PATH is often a wrapper that starts the real viewer: neither may outlive the error.
+    pid_file = tmp_path / "child.pid"
+    exe = _fake_viewer(tmp_path, f"sleep 60 &\necho $! > {pid_file}\nwait\n")
+    monkeypatch.setattr("pipeline.rerun_viewer.viewer_executable", lambda: exe)
+    monkeypatch.setattr("pipeline.rerun_viewer._listening", lambda port: False)
+    monkeypatch.setattr("pipeline.rerun_viewer.START_TIMEOUT_S", 1.0)
+    monkeypatch.setenv("DISPLAY", ":99")
+    with pytest.raises(BoxIntentError, match="did not start within"):
+        RerunSink(spawn=True)
+    child = int(pid_file.read_text())
+    deadline = time.monotonic() + 5.0
+    while time.monotonic() < deadline and Path(f"/proc/{child}").exists():
+        status = Path(f"/proc/{child}/status").read_text() if Path(f"/proc/{child}/status").exists() else ""
+        if "zombie" in status:
+            break
+        time.sleep(0.05)
+    assert not Path(f"/proc/{child}").exists() or "zombie" in Path(f"/proc/{child}/status").read_text()
+
+
+_FROZEN_VIEWER_RUN = """
+import socket, sys, threading, warnings
+import pipeline.rerun_viewer, pipeline.rerun_sink
+from pipeline.rerun_sink import RerunSink
+
+server = socket.socket()
+server.bind(("127.0.0.1", 0))
+server.listen(50)
+port = server.getsockname()[1]
+taken = []
+
+def answer(c):
+    # HTTP gets its answer, as from a viewer's server; the stream is taken and never answered.
+    c.settimeout(0.5)
+    try:
+        head = c.recv(4)
+    except OSError:
+        head = b""
+    if head == b"GET ":
+        c.sendall(b"HTTP/1.1 400 Bad Request\\r\\ncontent-length: 0\\r\\n\\r\\n")
+        c.close()
+    else:
+        taken.append(c)
+
+def serve():
+    while True:
+        c, _ = server.accept()
+        threading.Thread(target=answer, args=(c,), daemon=True).start()
+
+threading.Thread(target=serve, daemon=True).start()
+pipeline.rerun_viewer.VIEWER_PORT = port
+pipeline.rerun_viewer.VIEWER_URL = f"rerun+http://127.0.0.1:{port}/proxy"
+pipeline.rerun_sink.FLUSH_TIMEOUT_S = 0.5
+sink = RerunSink(spawn=True)
+sink.set_time(0, 0)
+sink.rec.log("events", __import__("rerun").TextLog("x" * 100000))
+with warnings.catch_warnings(record=True) as caught:
+    warnings.simplefilter("always")
+    sink.close()
+print("|".join(str(w.message) for w in caught))
+"""
+
+
+def test_a_viewer_that_freezes_neither_hangs_the_end_of_the_run_nor_its_exit(tmp_path) -> None:
+    import subprocess
+
+    script = tmp_path / "frozen.py"
+    script.write_text(_FROZEN_VIEWER_RUN)
+    env = {**os.environ, "DISPLAY": ":99", "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
+    result = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=60, env=env)
+    assert result.returncode == 0, result.stderr
+    assert "the rerun viewer stopped taking data during the run" in result.stdout

@@ -157,9 +157,11 @@ def test_push_ending_a_fraction_of_a_second_before_the_last_frame_is_reported(fp
 
 
 @pytest.mark.parametrize("fps", [10.0, 15.0, 30.0])
-def test_box_still_creeping_in_the_last_fraction_of_a_second_gives_no_push(fps):
-    # 10 cm/s over the last 0.35 s: 2.5-3.5 cm, about the full rest radius, twice the halved one.
-    t, xy = profile([(2.0, 0.0), (2.0, 0.3), (0.35, 0.1)], fps=fps)
+@pytest.mark.parametrize("creep_mps", [0.07, 0.1])
+def test_box_still_creeping_in_the_last_fraction_of_a_second_gives_no_push(fps, creep_mps):
+    # The short tail test bounds a creep at about half the rest radius per quarter speed window
+    # (1.25 cm in 0.25 s, 5 cm/s with the defaults): 1.4 and 2 times that is still a push under way.
+    t, xy = profile([(2.0, 0.0), (2.0, 0.3), (0.35, creep_mps)], fps=fps)
     assert events_for(t, xy) == []
 
 
