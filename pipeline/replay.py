@@ -255,10 +255,10 @@ def _upstream_as_logged(config: PipelineConfig, logged_config: dict, start: str,
         sections = ", ".join(f"[{name}]" for name in differing)
         # Detection runs on the video's frames: no log holds what it would start from.
         where_applied = "process the video again" if "detection" in differing else "replay from an earlier stage"
+        them = "it" if len(differing) == 1 else "them"
         warnings.warn(
-            f"replay --from {start} does not re-run {sections}: the log's settings are kept for "
-            f"{'it' if len(differing) == 1 else 'them'} ({where_applied} to apply "
-            f"{'it' if len(differing) == 1 else 'them'})",
+            f"replay --from {start} does not re-run {sections}: the log's settings are kept for {them} "
+            f"({where_applied} to apply {them})",
             stacklevel=3,
         )
     return config.replace(**{name: getattr(logged, name) for name in kept})
