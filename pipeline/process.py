@@ -366,17 +366,13 @@ def process_video(
         raise BoxIntentError(f"--log-views must be >= 1, got {log_views_every}")
     if rerun_spawn and rrd_path is not None:
         raise BoxIntentError("--rerun and --rrd exclude each other: stream live or save a recording")
-    if not write_mcap:
-        # The views are drawn into the MCAP log only; images go to rerun too.
-        ignored = ["--log-views"] if log_views_every is not None else []
-        if log_images_every is not None and not rerun_spawn and rrd_path is None:
-            ignored.insert(0, "--log-images")
-        if ignored:
-            warnings.warn(
-                f"{' and '.join(ignored)} ignored: nothing logs {'them' if len(ignored) > 1 else 'it'} with "
-                f"--no-mcap{'' if '--log-images' not in ignored else ' and neither --rrd nor --rerun'}",
-                stacklevel=2,
-            )
+    # The views are drawn into the MCAP log only; images go to a rerun recording too.
+    if not write_mcap and log_views_every is not None:
+        warnings.warn("--log-views ignored: nothing logs it with --no-mcap", stacklevel=2)
+    if not write_mcap and log_images_every is not None and not rerun_spawn and rrd_path is None:
+        warnings.warn(
+            "--log-images ignored: nothing logs it with --no-mcap and neither --rrd nor --rerun", stacklevel=2
+        )
     if rerun_spawn:
         from pipeline.rerun_viewer import live_viewer_problem
 

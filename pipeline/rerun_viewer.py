@@ -31,6 +31,7 @@ WINDOW_GRACE_S = 1.0
 # A viewer closed during a run no longer takes data: the end of the run waits this long for it.
 FLUSH_TIMEOUT_S = 10.0
 _POLL_S = 0.05
+_NO_EXECUTABLE = "no rerun viewer executable found; use --rrd FILE to save a recording"
 _RERUN_ERROR_CHARS = 300
 
 
@@ -59,7 +60,7 @@ def live_viewer_problem() -> str | None:
     if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
         return "no display for a live viewer; use --rrd FILE to save a recording"
     if viewer_executable() is None:
-        return "no rerun viewer executable found; use --rrd FILE to save a recording"
+        return _NO_EXECUTABLE
     return None
 
 
@@ -78,8 +79,8 @@ def ensure_viewer() -> str:
         return VIEWER_URL
     problem = live_viewer_problem()
     exe = viewer_executable()
-    if problem is not None or exe is None:
-        raise BoxIntentError(problem or "no rerun viewer executable found; use --rrd FILE to save a recording")
+    if problem is not None or exe is None:  # exe: none since the check, or a viewer now listening
+        raise BoxIntentError(problem or _NO_EXECUTABLE)
     with tempfile.TemporaryFile() as err:
         # The viewer outlives the run, and a Ctrl-C meant for the run: a session (process group) of its own.
         own_group = (
