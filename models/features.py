@@ -117,15 +117,13 @@ PROGRESS_NAMES: tuple[str, ...] = (
 #   a to-wall layout of such boxes was complete only with every box square to the wall. On six
 #   simulated scenes of six boxes of 12.5-13.5 % (the shipped model, true positions) on-line
 #   accuracy 0.597 -> 0.748, mean TTCC 46.2 -> 24.9.
-# loose_group_factor 1.4, loose_group_separation 2.5: people who leave gaps in their groups (centres
+# loose_group_factor 1.4, loose_group_separation 3: people who leave gaps in their groups (centres
 #   1.5 sides apart and more) fail the 1.3-side test in every box, so their groups were never seen;
-#   links up to 1.4 x eps_group (1.8 sides) count when the nearest other colour is 2.5 times as far
-#   as the like neighbour. Finished groups are set apart (other colours 3-8 sides away), while on a
-#   line or along the wall the nearest other colour is usually the next slot (a ratio near 1). At the
-#   ends of 87 finished to-groups goals of the third renderer's person (the truths of its 22 videos and
-#   of 80 scenes of its simulator), 5 had a loosely linked box whose ratio was 2.34-2.93, so 3 (the
-#   value before) left them incomplete; 2.5 completes 4 of them and no line or wall end more. Trained with
-#   people drawn to leave such gaps (`models.training`); see the README for what it changed.
+#   links up to 1.4 x eps_group (1.8 sides) count when the nearest other colour is three times as far
+#   as the like neighbour. Finished groups are set apart (other colours 3-8 sides away in both
+#   renderers' groups, ratio >= 2.7 at 1.0-1.3 sides, >= 3.3 at 1.5), while on a line or along the
+#   wall the nearest other colour is usually the next slot. Trained with people drawn to leave
+#   such gaps (`models.training`); see the README for what it changed.
 DEFAULT_EPS_GROUP_R = 0.30
 DEFAULT_EPS_GROUP_SIDES = 1.3
 DEFAULT_EPS_WALL_R = 0.15
@@ -133,7 +131,7 @@ DEFAULT_EPS_LINE_R = 0.09
 DEFAULT_EPS_WALL_SIDES = 0.8
 DEFAULT_EPS_LINE_SIDES = 0.5
 DEFAULT_LOOSE_GROUP_FACTOR = 1.4
-DEFAULT_LOOSE_GROUP_SEPARATION = 2.5
+DEFAULT_LOOSE_GROUP_SEPARATION = 3.0
 
 # A heading needs a direction: below this speed (arena radii per second) the displacement
 # since the push started is used instead of the velocity.

@@ -110,20 +110,6 @@ def test_loose_tier_needs_the_other_colours_far_away():
     assert _groups_complete(*_groups(pitch_sides=1.04, radius=0.45), TH_LOOSE)  # tight groups there still are
 
 
-def test_default_loose_tier_completes_gapped_groups_set_apart_by_under_three_links():
-    # The third renderer's person leaves half a side between a group's boxes, and with ten boxes in a
-    # small arena the other colours can be under three links away: such groups must complete with the
-    # shipped thresholds, while a line sorted by colour at the same pitch still does not.
-    from models.features import FeatureExtractor, FeatureParams
-
-    th = FeatureExtractor(FeatureParams().for_box_side(SIDE_R, 1.0))._evidence.th
-    xy, cs = _groups(pitch_sides=1.5, radius=0.49)
-    ratio = min(math.sqrt(u / v) for v, u in _nearest_d2(xy[:, 0].tolist(), xy[:, 1].tolist(), cs))
-    assert 2.5 < ratio < 3.0
-    assert _groups_complete(xy, cs, th)
-    assert not _groups_complete(_line(9, spacing=1.5 * SIDE_R), [0] * 3 + [1] * 3 + [2] * 3, th)
-
-
 def test_a_loose_link_with_another_colour_in_its_gap_does_not_join():
     # Two tight red pairs 1.6 sides apart (within the loose link), a blue pair over the gap 2.2 sides
     # from both ends: every box passes its own test (own colour one side away, the other colour more
