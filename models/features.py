@@ -120,10 +120,12 @@ PROGRESS_NAMES: tuple[str, ...] = (
 # loose_group_factor 1.4, loose_group_separation 3: people who leave gaps in their groups (centres
 #   1.5 sides apart and more) fail the 1.3-side test in every box, so their groups were never seen;
 #   links up to 1.4 x eps_group (1.8 sides) count when the nearest other colour is three times as far
-#   as the like neighbour. Finished groups are set apart (other colours 3-8 sides away in both
-#   renderers' groups, ratio >= 2.7 at 1.0-1.3 sides, >= 3.3 at 1.5), while on a line or along the
-#   wall the nearest other colour is usually the next slot. Trained with people drawn to leave
-#   such gaps (`models.training`); see the README for what it changed.
+#   as the like neighbour. Finished groups are set apart (other colours 3-8 sides away), while on a
+#   line or along the wall the nearest other colour is usually the next slot. Not every finished
+#   group passes: of 87 finished to-groups goals of the third renderer's person, 5 had a loosely
+#   linked box at a ratio of 2.34-2.93 (2.5, tried, completes 4 of them but cost this project's own
+#   scenes about as much as it gained on that person's; see the README). Trained with people drawn
+#   to leave such gaps (`models.training`); see the README for what it changed.
 DEFAULT_EPS_GROUP_R = 0.30
 DEFAULT_EPS_GROUP_SIDES = 1.3
 DEFAULT_EPS_WALL_R = 0.15
