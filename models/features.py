@@ -123,9 +123,10 @@ PROGRESS_NAMES: tuple[str, ...] = (
 #   as the like neighbour. Finished groups are set apart (other colours 3-8 sides away), while on a
 #   line or along the wall the nearest other colour is usually the next slot. Not every finished
 #   group passes: of 87 finished to-groups goals of the third renderer's person, 5 had a loosely
-#   linked box at a ratio of 2.34-2.93 (2.5, tried, completes 4 of them but cost this project's own
-#   scenes about as much as it gained on that person's; see the README). Trained with people drawn
-#   to leave such gaps (`models.training`); see the README for what it changed.
+#   linked box at a ratio of 2.34-2.93. 2.5, tried, completes 4 of them and gained on that person,
+#   but lengthened the leave-one-out's mean TTCC on this project's own person (23.3 -> 27.6
+#   observations); see the README. Trained with people drawn to leave such gaps
+#   (`models.training`); see the README for what it changed.
 DEFAULT_EPS_GROUP_R = 0.30
 DEFAULT_EPS_GROUP_SIDES = 1.3
 DEFAULT_EPS_WALL_R = 0.15
