@@ -761,7 +761,9 @@ class FeatureExtractor:
 
     The only state that changes the output is the delta block's history of simple features: a
     time-ordered buffer that keeps just enough entries to reach `delta_w_s` back. A snapshot whose
-    time is not after the previous one starts a new history (as after `.reset()`). Two caches
+    time is not after the previous one starts a new history (as after `.reset()`), and so does one
+    with another set of track ids: a delta compares the same boxes (a video that starts on a dark
+    frame has no boxes at its first observation, and a box found late changes every mean). Two caches
     save work without changing any value: the colour indices of the last track set, and the
     quantities of the last `last_pushes` finished pushes (recomputed when a push is added).
     """
@@ -792,6 +794,7 @@ class FeatureExtractor:
 
     def reset(self) -> None:
         self._history.clear()
+        self._history_ids: tuple[int, ...] = ()
         self._evidence.reset()
         self._colors_key: tuple[str, ...] | None = None
         self._by_color: tuple[list[int], list[list[int]]] = ([], [])
@@ -804,10 +807,11 @@ class FeatureExtractor:
         """JSON-able feature configuration to store with a model (see `params_from_config`)."""
         return {"version": FEATURES_VERSION, **_params_dict(self.params), "names": list(self.names)}
 
-    def _delta(self, t_ns: int, simple: list[float]) -> list[float]:
+    def _delta(self, t_ns: int, simple: list[float], track_ids: tuple[int, ...]) -> list[float]:
         hist = self._history
-        if hist and t_ns <= hist[-1][0]:
+        if hist and (t_ns <= hist[-1][0] or track_ids != self._history_ids):
             hist.clear()
+        self._history_ids = track_ids
         hist.append((t_ns, simple))
         cutoff = t_ns - self._w_ns
         # Keep the newest entry at or before t - w at the front; before w of history, the oldest.
@@ -865,7 +869,7 @@ class FeatureExtractor:
         if self._use_s:
             values += simple
         if self._use_d:
-            values += self._delta(snapshot.t_ns, simple)
+            values += self._delta(snapshot.t_ns, simple, snapshot.track_ids)
         if self._use_i or self._use_p:
             like, n_mixed = _close_pairs(xs, ys, cs, p.eps_group_r)
             ends = self._recent_ends(snapshot.pushes, scale)

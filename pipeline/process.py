@@ -23,7 +23,7 @@ import numpy as np
 from pipeline.config import PipelineConfig, load_config
 from pipeline.csv_sinks import write_headers
 from pipeline.downstream import DownstreamStages, StepOutput
-from pipeline.errors import BoxIntentError, ConfigError
+from pipeline.errors import BoxIntentError, ConfigError, InputError
 from pipeline.model_io import load_model, model_identity
 from pipeline.outputs import prepare_out_dir, prepare_out_file, removed_if_left_empty, run_writes
 from pipeline.records import NS_PER_S, ArenaCalibration, IntentEstimate
@@ -34,6 +34,9 @@ from tracking.detection import BALANCE_MAX_FRAMES, BoxDetector
 
 CALIBRATION_S = 2.0
 CALIBRATION_MAX_FRAMES = 24
+# How far into the video the calibration looks for its first frame that shows a scene: a recording
+# may start on black or grey frames (the camera starting, a cut-in).
+CALIBRATION_LEAD_S = 10.0
 
 
 @dataclass(slots=True)
@@ -128,7 +131,7 @@ def finish_outputs(stages: DownstreamStages, sinks: RunSinks, summary: RunSummar
 
 
 def calibrate(video_info, *, arena_px, arena_radius_m: float, config: PipelineConfig) -> ArenaCalibration:
-    from tracking.arena import arena_from_override, calibrate_arena
+    from tracking.arena import NO_ARENA_HINT, arena_from_override, calibrate_arena, is_blank_frame
 
     if arena_px is not None:
         cx, cy, r = arena_px
@@ -147,8 +150,27 @@ def calibrate(video_info, *, arena_px, arena_radius_m: float, config: PipelineCo
         return arena_from_override(cx, cy, r, radius_m=arena_radius_m)
     n = max(1, min(CALIBRATION_MAX_FRAMES, int(CALIBRATION_S * video_info.fps)))
     step = max(1, int(CALIBRATION_S * video_info.fps) // n)
-    first = read_frames(video_info, max_frames=n * step, quiet=True)
-    frames = [f.image_bgr for i, f in enumerate(first) if i % step == 0]
+    lead = int(math.ceil(CALIBRATION_LEAD_S * video_info.fps))
+    frames: list[np.ndarray] = []
+    start = None  # the first frame that shows a scene; the frames looked at are spread from there
+    looked = 0
+    for i, f in enumerate(read_frames(video_info, max_frames=lead + n * step, quiet=True)):
+        looked = i + 1
+        if start is None:
+            if i >= lead:
+                break
+            if is_blank_frame(f.image_bgr):
+                continue
+            start = i
+        if (i - start) % step == 0 and not is_blank_frame(f.image_bgr):
+            frames.append(f.image_bgr)
+            if len(frames) == n:
+                break
+    if not frames:
+        raise InputError(
+            f"no arena circle found: the video's first {looked} frame{'s' if looked != 1 else ''} "
+            f"({looked / video_info.fps:.1f} s) are blank, uniform with no scene; {NO_ARENA_HINT}"
+        )
     return calibrate_arena(frames, radius_m=arena_radius_m, params=config.arena)
 
 

@@ -20,7 +20,7 @@ from pipeline.errors import InputError
 from pipeline.records import ArenaCalibration
 from pipeline.validation import check_range
 
-_NO_ARENA_HINT = "pass --arena-px CX,CY,R"
+NO_ARENA_HINT = "pass --arena-px CX,CY,R"
 
 
 @dataclass(frozen=True, slots=True)
@@ -75,6 +75,21 @@ def arena_from_override(cx: float, cy: float, r: float, *, radius_m: float) -> A
     return ArenaCalibration(cx_px=float(cx), cy_px=float(cy), r_px=float(r), radius_m=float(radius_m))
 
 
+# A frame shows no scene (a black or grey lead-in: the camera starting, a cut) when its grey levels,
+# averaged over blocks of about a fiftieth of its width, vary by less than this: an arena's wall ring,
+# floor and background differ by tens of levels even in a dark exposure, and sensor noise averages out.
+BLANK_MAX_STD = 2.0
+_BLANK_WORK_WIDTH_PX = 48
+
+
+def is_blank_frame(frame_bgr: np.ndarray) -> bool:
+    """Whether an (H,W,3) BGR frame is uniform (shows no scene), by `BLANK_MAX_STD`."""
+    h, w = frame_bgr.shape[:2]
+    size = (min(w, _BLANK_WORK_WIDTH_PX), max(1, round(h * min(w, _BLANK_WORK_WIDTH_PX) / w)))
+    small = cv2.resize(frame_bgr, size, interpolation=cv2.INTER_AREA)
+    return float(cv2.cvtColor(small, cv2.COLOR_BGR2GRAY).std()) < BLANK_MAX_STD
+
+
 def calibrate_arena(
     frames: list[np.ndarray], *, radius_m: float, params: ArenaParams | None = None
 ) -> ArenaCalibration:
@@ -96,7 +111,7 @@ def calibrate_arena(
     if best is None:
         raise InputError(
             f"no arena circle found in {len(frames)} frame{'s' if len(frames) != 1 else ''} of the video's start; "
-            f"{_NO_ARENA_HINT}"
+            f"{NO_ARENA_HINT}"
         )
     cx, cy, r = best[1]
     # Work pixel centres map back through (x + 0.5) / s - 0.5; the radius scales by the mean factor.
@@ -112,7 +127,7 @@ def _background(frames: list[np.ndarray], max_frames: int, work_height_px: int) 
     """Per-pixel median of up to `max_frames` evenly spaced frames, each first downscaled to at
     most `work_height_px` rows -> (h,w,3) uint8."""
     if len(frames) == 0:
-        raise InputError(f"no frames to calibrate the arena from; {_NO_ARENA_HINT}")
+        raise InputError(f"no frames to calibrate the arena from; {NO_ARENA_HINT}")
     shapes = {np.asarray(f).shape for f in frames}
     if len(shapes) != 1:
         raise InputError(f"frames differ in size {sorted(shapes)}; cannot calibrate the arena")

@@ -229,12 +229,18 @@ def scene_steps(
     from pipeline.downstream import DownstreamStages
     from pipeline.process import calibrate, scene_detector, warn_if_another_videos_truth
     from pipeline.video import probe_video, read_frames
+    from tracking.arena import NO_ARENA_HINT
 
     truth_path = Path(scene_dir) / "truth.json"
     truth = load_truth(truth_path)
     info = probe_video(scene_video(scene_dir, truth))
     warn_if_another_videos_truth(truth, info, truth_path)
-    arena = calibrate(info, arena_px=None, arena_radius_m=truth.arena_radius_m, config=config)
+    try:
+        arena = calibrate(info, arena_px=None, arena_radius_m=truth.arena_radius_m, config=config)
+    except InputError as exc:
+        # Scenes are scored on the circle found in their video: there is no --arena-px to suggest here.
+        reason = str(exc).removesuffix(f"; {NO_ARENA_HINT}")
+        raise InputError(f"{scene_dir}: {reason} (a scene's video must show its arena in its first seconds)") from None
     detector, box_side_m = scene_detector(info, arena, config, grouping_warning=grouping_warning)
     stages = DownstreamStages(
         config, arena_radius_m=truth.arena_radius_m, m_per_px=arena.m_per_px, box_side_m=box_side_m

@@ -137,6 +137,22 @@ def test_delta_history_resets_and_restarts_when_time_goes_back():
     assert np.all(fe.step(snap(b, COLORS, t_s=0.0)).values == 0.0)  # time went back: new history
 
 
+def test_delta_history_restarts_when_the_track_set_changes():
+    # A video that starts on a dark frame: no boxes at the first observation. Measured against that
+    # empty set, every delta would be the whole value for w seconds.
+    fe = FeatureExtractor(FeatureParams(feature_set="D", delta_w_s=8.0))
+    a = np.array([[0.1, 0.1], [0.5, 0.5], [-0.3, 0.2]])
+    b = np.array([[0.6, 0.1], [-0.5, 0.5], [-0.3, -0.7]])
+    fe.step(snap(np.zeros((0, 2)), (), t_s=0.0))
+    assert np.all(fe.step(snap(a, COLORS, t_s=0.5)).values == 0.0)
+    moved = fe.step(snap(b, COLORS, t_s=1.0)).values
+    np.testing.assert_allclose(moved, simple_features(b, ci(COLORS)) - simple_features(a, ci(COLORS)), atol=1e-12)
+    # A box found late (a fourth track) starts another history; the same ids keep theirs.
+    late = np.vstack([b, [[0.2, -0.4]]])
+    assert np.all(fe.step(snap(late, [*COLORS, "red"], t_s=1.5)).values == 0.0)
+    assert np.any(fe.step(snap(late * 0.5, [*COLORS, "red"], t_s=2.0)).values != 0.0)
+
+
 def test_delta_buffer_is_bounded():
     fe = FeatureExtractor(FeatureParams(feature_set="D", delta_w_s=1.0, rate_hz=2.0))
     xy = np.array([[0.1, 0.1], [0.5, 0.5], [-0.3, 0.2]])
@@ -598,8 +614,10 @@ class ReferenceExtractor:
         end_ci = color_indices([e.color for e in recent])
         end_ids = np.array([e.track_id for e in recent], dtype=int)
         simple = ref_simple(xy, ci_)
-        if self.history and s.t_ns <= self.history[-1][0]:
+        # A new history when time goes back or the boxes are others: a delta compares the same boxes.
+        if self.history and (s.t_ns <= self.history[-1][0] or s.track_ids != self.history_ids):
             self.history = []
+        self.history_ids = s.track_ids
         self.history.append((s.t_ns, simple))
         before = [f for t, f in self.history if t <= s.t_ns - round(p.delta_w_s * NS_PER_S)]
         blocks = {

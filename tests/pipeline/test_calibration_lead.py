@@ -1,0 +1,73 @@
+"""Arena calibration of a recording that starts on blank frames (the camera starting, a cut-in)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from pipeline.config import PipelineConfig
+from pipeline.errors import InputError
+from pipeline.process import calibrate
+from pipeline.video import probe_video
+from tests.tracking.test_arena import draw_arena
+from tracking.arena import is_blank_frame
+
+SIZE = (320, 240)
+CIRCLE = (166.0, 118.0, 92.0)
+FPS = 10.0
+
+
+def _write(path: Path, frames: list[np.ndarray]) -> Path:
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), FPS, SIZE)
+    assert writer.isOpened()
+    for f in frames:
+        writer.write(f)
+    writer.release()
+    return path
+
+
+def _blank(level: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    noisy = level + rng.normal(0.0, 3.0, (SIZE[1], SIZE[0], 3))
+    return np.clip(noisy, 0, 255).astype(np.uint8)
+
+
+def test_blank_frames_are_told_from_a_dark_scene():
+    assert is_blank_frame(np.zeros((SIZE[1], SIZE[0], 3), np.uint8))
+    assert is_blank_frame(_blank(128, 1))  # grey with sensor noise
+    scene = draw_arena(SIZE, CIRCLE)
+    assert not is_blank_frame(scene)
+    assert not is_blank_frame((scene * 0.4).astype(np.uint8))  # a dark exposure still shows the arena
+
+
+@pytest.mark.parametrize("level", [0, 128])
+def test_calibration_skips_a_blank_lead_in(tmp_path, level):
+    # 1.5 s of black or grey, then the scene: the first two seconds' median is the blank frame.
+    lead = [_blank(level, k) for k in range(15)]
+    scene = [draw_arena(SIZE, CIRCLE, seed=k) for k in range(25)]
+    info = probe_video(_write(tmp_path / "lead.avi", lead + scene))
+    cal = calibrate(info, arena_px=None, arena_radius_m=1.5, config=PipelineConfig.defaults())
+    assert abs(cal.cx_px - CIRCLE[0]) < 2 and abs(cal.cy_px - CIRCLE[1]) < 2 and abs(cal.r_px - CIRCLE[2]) < 2
+
+
+def test_a_video_of_blank_frames_is_refused_with_the_reason(tmp_path):
+    info = probe_video(_write(tmp_path / "black.avi", [_blank(0, k) for k in range(30)]))
+    with pytest.raises(InputError, match=r"first 30 frames \(3\.0 s\) are blank.*--arena-px"):
+        calibrate(info, arena_px=None, arena_radius_m=1.5, config=PipelineConfig.defaults())
+
+
+def test_eval_tracking_names_the_scene_whose_arena_is_not_found(tmp_path, short_scene):
+    from tests.conftest import assert_user_error, run_cli
+
+    scene = tmp_path / "blank scene"
+    scene.mkdir()
+    (scene / "truth.json").write_bytes((short_scene / "truth.json").read_bytes())
+    writer = cv2.VideoWriter(str(scene / "scene.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), 15.0, (640, 480))
+    for k in range(20):
+        writer.write(np.zeros((480, 640, 3), np.uint8))
+    writer.release()
+    last = assert_user_error(run_cli("eval-tracking", str(scene), "--quiet"), "eval-tracking", "blank scene", "blank")
+    assert "--arena-px" not in last  # eval-tracking has no such flag
