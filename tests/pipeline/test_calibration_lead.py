@@ -66,7 +66,7 @@ def test_eval_tracking_names_the_scene_whose_arena_is_not_found(tmp_path, short_
     scene.mkdir()
     (scene / "truth.json").write_bytes((short_scene / "truth.json").read_bytes())
     writer = cv2.VideoWriter(str(scene / "scene.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), 15.0, (640, 480))
-    for k in range(20):
+    for _ in range(20):
         writer.write(np.zeros((480, 640, 3), np.uint8))
     writer.release()
     last = assert_user_error(run_cli("eval-tracking", str(scene), "--quiet"), "eval-tracking", "blank scene", "blank")
