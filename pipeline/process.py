@@ -162,10 +162,11 @@ def calibrate(video_info, *, arena_px, arena_radius_m: float, config: PipelineCo
             if is_blank_frame(f.image_bgr):
                 continue
             start = i
-        if (i - start) % step == 0 and not is_blank_frame(f.image_bgr):
-            frames.append(f.image_bgr)
-            if len(frames) == n:
-                break
+        elif (i - start) % step or is_blank_frame(f.image_bgr):
+            continue
+        frames.append(f.image_bgr)
+        if len(frames) == n:
+            break
     if not frames:
         raise InputError(
             f"no arena circle found: the video's first {looked} frame{'s' if looked != 1 else ''} "
