@@ -85,8 +85,8 @@ _BLANK_WORK_WIDTH_PX = 48
 def is_blank_frame(frame_bgr: np.ndarray) -> bool:
     """Whether an (H,W,3) BGR frame is uniform (shows no scene), by `BLANK_MAX_STD`."""
     h, w = frame_bgr.shape[:2]
-    size = (min(w, _BLANK_WORK_WIDTH_PX), max(1, round(h * min(w, _BLANK_WORK_WIDTH_PX) / w)))
-    small = cv2.resize(frame_bgr, size, interpolation=cv2.INTER_AREA)
+    work_w = min(w, _BLANK_WORK_WIDTH_PX)
+    small = cv2.resize(frame_bgr, (work_w, max(1, round(h * work_w / w))), interpolation=cv2.INTER_AREA)
     return float(cv2.cvtColor(small, cv2.COLOR_BGR2GRAY).std()) < BLANK_MAX_STD
 
 
