@@ -130,6 +130,18 @@ def finish_outputs(stages: DownstreamStages, sinks: RunSinks, summary: RunSummar
         sinks.close()
 
 
+def lead_in_limit(video_info) -> int:
+    """Frames of a blank lead-in read past before a video counts as showing no scene (`CALIBRATION_LEAD_S`)."""
+    return int(math.ceil(CALIBRATION_LEAD_S * video_info.fps))
+
+
+def _first_frames(video_info, limit: int, max_frames: int | None) -> int:
+    """How many frames a learner of the first `limit` frames of the scene reads: past a blank lead-in,
+    never past the run's own `max_frames`."""
+    n = lead_in_limit(video_info) + limit
+    return n if max_frames is None else min(n, max(1, max_frames))
+
+
 def calibrate(video_info, *, arena_px, arena_radius_m: float, config: PipelineConfig) -> ArenaCalibration:
     from tracking.arena import NO_ARENA_HINT, arena_from_override, calibrate_arena, is_blank_frame
 
@@ -150,7 +162,7 @@ def calibrate(video_info, *, arena_px, arena_radius_m: float, config: PipelineCo
         return arena_from_override(cx, cy, r, radius_m=arena_radius_m)
     n = max(1, min(CALIBRATION_MAX_FRAMES, int(CALIBRATION_S * video_info.fps)))
     step = max(1, int(CALIBRATION_S * video_info.fps) // n)
-    lead = int(math.ceil(CALIBRATION_LEAD_S * video_info.fps))
+    lead = lead_in_limit(video_info)
     frames: list[np.ndarray] = []
     start = None  # the first frame that shows a scene; the frames looked at are spread from there
     looked = 0
@@ -239,7 +251,7 @@ def _measured_side(
     if max_frames is not None:
         limit = max(1, min(limit, max_frames))
     d = config.detection
-    side_m, seen, _, prior_px = _learned_side_m(video_info, arena, d, limit)
+    side_m, seen, _, prior_px = _learned_side_m(video_info, arena, d, limit, max_frames)
     second = False
     min_area = d.min_visible_area
     if side_m is None:
@@ -250,7 +262,7 @@ def _measured_side(
                 continue
             wide = replace(d, box_side_min_d=lo, box_side_max_d=hi)
             # Judged on that look's own census: the blobs the prior drops as scraps are the small boxes.
-            found_m, _, census, _ = _learned_side_m(video_info, arena, wide, limit)
+            found_m, _, census, _ = _learned_side_m(video_info, arena, wide, limit, max_frames)
             if found_m is not None and _side_beats_prior(census, found_m / arena.m_per_px, prior_px, min_area):
                 side_m, second = found_m, True
                 warnings.warn(
@@ -272,20 +284,26 @@ def _measured_side(
 
 
 def _learned_side_m(
-    video_info, arena: ArenaCalibration, params, limit: int
+    video_info, arena: ArenaCalibration, params, limit: int, max_frames: int | None
 ) -> tuple[float | None, int, list[tuple[str, float, bool]], float]:
-    """What a detector with `params` learns in the first `limit` frames: (side in metres or None, frames
-    read, the blob census of the first frame holding a blob, the detector's prior side in pixels)."""
+    """What a detector with `params` learns in the scene's first `limit` frames: (side in metres or None,
+    frames of the scene read, the blob census of the first frame holding a blob, the detector's prior
+    side in pixels)."""
     probe = BoxDetector(params, arena)
     seen = 0
     census: list[tuple[str, float, bool]] = []
-    for vf in read_frames(video_info, max_frames=limit, quiet=True):
+    # Frames of a blank lead-in are read past (the run's detector skips them too) and not counted.
+    for vf in read_frames(video_info, max_frames=_first_frames(video_info, limit, max_frames), quiet=True):
         if not census:
             census = probe.blob_census(vf.image_bgr)
         probe.detect(vf.image_bgr, frame=vf.index, t_ns=vf.t_ns)
+        if not probe.scene_started:
+            continue
         seen += 1
         if probe.single_box_area_px_ is not None:
             return math.sqrt(probe.single_box_area_px_) * arena.m_per_px, seen, census, probe.prior_side_px
+        if seen >= limit:
+            break
     return None, seen, census, probe.prior_side_px
 
 
@@ -352,9 +370,11 @@ def scene_detector(
     # can say (and log) before its first frame whether it balances a tinted light.
     if config.detection.white_balance:
         limit = BALANCE_MAX_FRAMES if max_frames is None else max(1, min(BALANCE_MAX_FRAMES, max_frames))
-        for vf in read_frames(video_info, max_frames=limit, quiet=True):
-            detector.learn_floor(vf.image_bgr)
-            if detector.floor_bgr_ is not None:
+        looked = 0
+        for vf in read_frames(video_info, max_frames=_first_frames(video_info, limit, max_frames), quiet=True):
+            # As the detector's own wait for a lit floor, counted from the end of a blank lead-in.
+            looked += detector.learn_floor(vf.image_bgr)
+            if detector.floor_bgr_ is not None or looked >= limit:
                 break
     return detector, side_m
 

@@ -143,7 +143,8 @@ class TrackerParams:
     """Settings of `BoxTracker` (see the module docstring for the rules they drive).
 
     counts_per_color: boxes per colour, e.g. {"red": 3, "green": 2}; None learns them as
-        the `count_quantile` quantile of per-frame detection counts over `init_s` seconds.
+        the `count_quantile` quantile of per-frame detection counts over `init_s` seconds from the
+        first frame with a detection (frames before it, a blank lead-in, are not counted).
     box_side_m: box side in metres; None estimates it from the detections (pixel area and
         the pixel-to-metre scale implied by pairs of detections), else `default_box_side_m`.
     gate_d2: squared-Mahalanobis gate (chi-square, 2 dof).
@@ -562,8 +563,8 @@ class BoxTracker:
 
         Call every frame, even with no detections: hidden boxes are coasted and keep their
         ids, and the returned list has one entry per box (visible=False when predicted).
-        Until the counts per colour are known (first `init_s` seconds when learned) the
-        frames are buffered and an empty list is returned; the buffer is then replayed.
+        Until the counts per colour are known (when learned: `init_s` seconds from the first frame
+        with a detection) the frames are buffered and an empty list is returned; the buffer is then replayed.
         Use `update_frames` to also receive the tracks of the buffered frames.
         """
         done = self.update_frames(detections, frame=frame, t_ns=t_ns)
@@ -574,11 +575,13 @@ class BoxTracker:
         completed: none while the first `init_s` seconds are buffered, all buffered frames (in
         order) once the counts are learned, one per call after that."""
         dets = list(detections)
-        if self._t0_ns is None:
+        if self._t0_ns is None and dets:
+            # The counts' seconds start with the first box seen: frames before it (a blank lead-in)
+            # show no scene to count.
             self._t0_ns = t_ns
         if self._counts is None:
             self._buffer.append((dets, frame, t_ns))
-            if (t_ns - self._t0_ns) / NS_PER_S < self.params.init_s:
+            if self._t0_ns is None or (t_ns - self._t0_ns) / NS_PER_S < self.params.init_s:
                 return []
             return self.flush()
         if self._side_m is None:
@@ -599,7 +602,8 @@ class BoxTracker:
     # -- initialisation -----------------------------------------------------------------------
 
     def _learn_from_buffer(self) -> None:
-        frames = [b[0] for b in self._buffer]
+        since = [b for b in self._buffer if self._t0_ns is None or b[2] >= self._t0_ns]
+        frames = [b[0] for b in since]
         colors = sorted({d.color for dets in frames for d in dets})
         counts: dict[str, int] = {}
         for color in colors:
@@ -607,7 +611,7 @@ class BoxTracker:
             n = int(np.quantile(per_frame, self.params.count_quantile, method="inverted_cdf"))
             counts[color] = n
             hit = np.flatnonzero(per_frame == n)
-            self._birth_from_frame[color] = self._buffer[int(hit[0])][1] if len(hit) else self._buffer[0][1]
+            self._birth_from_frame[color] = since[int(hit[0])][1] if len(hit) else since[0][1]
         self._counts = counts
         if self._side_m is None:
             m_per_px = _estimate_m_per_px(frames)

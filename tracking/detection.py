@@ -52,6 +52,7 @@ import numpy as np
 from pipeline.errors import ConfigError
 from pipeline.records import ArenaCalibration, Detection, PartialView
 from pipeline.validation import check_range
+from tracking.arena import is_blank_frame
 from tracking.white_balance import MIN_FLOOR_LEVEL, balance, floor_gains, floor_median_bgr
 
 # The learning window's areas, relative to the side prior's squares: slightly wider than the
@@ -295,6 +296,8 @@ class BoxDetector:
 
     Learned attributes (work pixels converted to original image pixels):
     `single_box_area_px_` the area of one unoccluded box (None while only the prior is known);
+    `lead_in_frames_` the uniform frames (a black or grey lead-in, `is_blank_frame`) that came before
+    the first frame showing a scene: they hold no boxes and none of the learning above counts them;
     `floor_bgr_` the floor's median colour in the first frame lit enough (None with balance off or
     before such a frame) and `balance_gains_` the (B, G, R) gains applied to every frame since
     (None also when that colour is neutral).
@@ -320,6 +323,8 @@ class BoxDetector:
         self.single_box_area_px_: float | None = None
         self._learn_samples: list[float] = []
         self._frames_seen = 0
+        self.lead_in_frames_ = 0
+        self._scene_seen = False
         # Centres (work pixels) of the last frame's split blobs per colour, and that frame's index.
         self._split_centres: dict[str, list[tuple[float, float]]] = {}
         self._split_frame: int | None = None
@@ -444,6 +449,9 @@ class BoxDetector:
     def detect(self, frame_bgr: np.ndarray, *, frame: int, t_ns: int) -> list[Detection]:
         """Boxes in one (H,W,3) uint8 BGR frame; xy_px in image pixels, xy_m via the calibration."""
         p = self.params
+        if self._in_lead_in(frame_bgr):
+            self.lead_in_frames_ += 1
+            return []
         blobs, x0, y0 = self._blobs(frame_bgr)
         self._frames_seen += 1
         if self.single_box_area_px_ is None and self._frames_seen <= p.learn_max_frames:
@@ -453,10 +461,26 @@ class BoxDetector:
     def blob_census(self, frame_bgr: np.ndarray) -> list[tuple[str, float, bool]]:
         """The colour blobs of one frame before any split: (colour, area in image pixels, whether it
         looks like one square) each. What a side must explain before it sizes a detector. Learns no
-        box side; the floor's balance it learns as `detect` would, so that its blobs are `detect`'s."""
+        box side; the floor's balance it learns as `detect` would, so that its blobs are `detect`'s. A
+        frame of the lead-in (see `lead_in_frames_`) has none."""
+        if self._in_lead_in(frame_bgr):
+            return []
         blobs, _, _ = self._blobs(frame_bgr)
         inv = 1.0 / (self._sx * self._sy)
         return [(b.color, b.area_work * inv, self._looks_square(b)) for b in blobs]
+
+    @property
+    def scene_started(self) -> bool:
+        """Whether a frame showing a scene has been detected, measured or censused."""
+        return self._scene_seen
+
+    def _in_lead_in(self, frame_bgr: np.ndarray) -> bool:
+        # Only until the first frame with a scene: later a uniform frame (a dropout) is detected as
+        # any other, with no boxes, and the tracker coasts through it.
+        if not self._scene_seen:
+            self._arena_crop(frame_bgr)  # the frame's shape checked and the geometry set up, as for any frame
+            self._scene_seen = not is_blank_frame(frame_bgr)
+        return not self._scene_seen
 
     def _blobs(self, frame_bgr: np.ndarray) -> tuple[list[_Blob], int, int]:
         """The frame's colour blobs in work pixels, and the crop's origin (x0, y0) in the image."""
@@ -843,15 +867,20 @@ class BoxDetector:
         if len(self._learn_samples) >= p.learn_min_samples:
             self.single_box_area_px_ = float(np.median(self._learn_samples))
 
-    def learn_floor(self, frame_bgr: np.ndarray) -> None:
+    def learn_floor(self, frame_bgr: np.ndarray) -> bool:
         """Measure the floor's colour (and the balance) on this (H,W,3) BGR frame now, rather than on
         the first frame detected: for a run that reports it before its first frame. Does nothing
-        once measured, or with `white_balance` off; a dark frame leaves it to the frames detected."""
+        once measured, or with `white_balance` off; a dark frame leaves it to the frames detected.
+        Returns whether the frame shows a scene: False for a uniform frame before the first detected
+        (a blank lead-in, see `lead_in_frames_`), which is not measured either."""
+        if not self._scene_seen and is_blank_frame(frame_bgr):
+            return False
         if not self.params.white_balance or self.floor_bgr_ is not None:
-            return
+            return True
         crop = self._arena_crop(frame_bgr)
         f = self._find_block
         self._learn_balance(self._reduce(crop, f, exact=f == self._work_block))
+        return True
 
     def _arena_crop(self, frame_bgr: np.ndarray) -> np.ndarray:
         """The arena's bounding square of a (H,W,3) BGR frame (geometry set up for its size)."""

@@ -52,7 +52,7 @@ def _run(monkeypatch, boxes: list[tuple], config: PipelineConfig | None = None):
     config = config or PipelineConfig.defaults()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        detector, side_m = process.scene_detector(SimpleNamespace(path=Path("drawn.mp4")), ARENA, config)
+        detector, side_m = process.scene_detector(SimpleNamespace(path=Path("drawn.mp4"), fps=15.0), ARENA, config)
     configured = BoxDetector(config.detection, ARENA)
     for _ in range(3):  # past the learning of the first frames
         found, plain = detector.detect(img, frame=0, t_ns=0), configured.detect(img, frame=0, t_ns=0)

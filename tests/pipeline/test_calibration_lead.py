@@ -71,3 +71,60 @@ def test_eval_tracking_names_the_scene_whose_arena_is_not_found(tmp_path, short_
     writer.release()
     last = assert_user_error(run_cli("eval-tracking", str(scene), "--quiet"), "eval-tracking", "blank scene", "blank")
     assert "--arena-px" not in last  # eval-tracking has no such flag
+
+
+def _copy_with_lead_in(src: Path, dst: Path, lead_frames: int, level: int) -> Path:
+    """`src` re-encoded as MJPG by OpenCV's own encoder after `lead_frames` uniform frames of `level`:
+    each frame is coded on its own at one quality (FFmpeg's MJPG rate control would code the scene's first
+    frame after a lead-in differently), so the scene's frames decode the same in every copy."""
+    cap = cv2.VideoCapture(str(src))
+    fps = cap.get(cv2.CAP_PROP_FPS)
+    size = (int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
+    writer = cv2.VideoWriter(str(dst), cv2.CAP_OPENCV_MJPEG, cv2.VideoWriter_fourcc(*"MJPG"), fps, size)
+    assert writer.isOpened()
+    for _ in range(lead_frames):
+        writer.write(np.full((size[1], size[0], 3), level, np.uint8))
+    while True:
+        ok, frame = cap.read()
+        if not ok:
+            break
+        writer.write(frame)
+    cap.release()
+    writer.release()
+    return dst
+
+
+def _csv_rows(path: Path) -> list[dict[str, str]]:
+    import csv
+
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_a_long_blank_lead_in_changes_nothing_but_the_times(tmp_path, short_scene):
+    # Longer than the frames the box side, the floor's colour and the box counts are learned from: each
+    # learner must start where the scene does, so the run is the plain video's, later by the lead-in.
+    from pipeline.process import process_video, scene_detector
+
+    lead, level = 75, 128  # 5 s at 15 fps of grey: lit, as a floor would be
+    plain = _copy_with_lead_in(short_scene / "scene.mp4", tmp_path / "plain.avi", 0, level)
+    late = _copy_with_lead_in(short_scene / "scene.mp4", tmp_path / "late.avi", lead, level)
+    config = PipelineConfig.defaults()
+    fitted = []
+    for video in (plain, late):
+        info = probe_video(video)
+        arena = calibrate(info, arena_px=None, arena_radius_m=1.5, config=config)
+        detector, side_m = scene_detector(info, arena, config)
+        fitted.append((side_m, detector.floor_bgr_))
+        process_video(video, out_dir=tmp_path / video.stem, progress=False, write_mcap=False)
+    assert fitted[0][0] is not None and fitted[1] == fitted[0]
+    dt = lead / probe_video(late).fps
+    plain_pushes, late_pushes = (_csv_rows(tmp_path / name / "pushes.csv") for name in ("plain", "late"))
+    assert len(plain_pushes) >= 2 and len(late_pushes) == len(plain_pushes)
+    for a, b in zip(plain_pushes, late_pushes, strict=True):
+        assert (a["track_id"], a["x_end_m"], a["y_end_m"]) == (b["track_id"], b["x_end_m"], b["y_end_m"])
+        assert float(b["t_end_s"]) - float(a["t_end_s"]) == pytest.approx(dt, abs=2e-3)
+    plain_tracks, late_tracks = (_csv_rows(tmp_path / name / "tracks.csv") for name in ("plain", "late"))
+    assert all(int(r["frame"]) >= lead for r in late_tracks)
+    key = ("track_id", "color", "x_m", "y_m")
+    assert [tuple(r[k] for k in key) for r in late_tracks] == [tuple(r[k] for k in key) for r in plain_tracks]

@@ -142,6 +142,28 @@ def test_counts_learned_despite_a_box_hidden_at_the_start():
     assert identity_errors(out, colors, xy)[0] == 0
 
 
+def test_counts_are_learned_from_the_first_frame_with_a_box():
+    # 3 s of frames with nothing in them (a blank lead-in) before the boxes show: the counts' seconds
+    # start at the first detection, so the empty frames do not pull the learned counts down.
+    colors = ["red", "red", "green", "blue", "blue", "blue"]
+    T, lead = int(7 * FPS), int(3 * FPS)
+    t_s = np.arange(T) / FPS
+    xy = bouncing_paths(len(colors), T, 1 / FPS, 0.0, seed=2)
+    vis = np.ones((T, len(colors)))
+    vis[:lead] = 0.0
+    tracker = BoxTracker(TrackerParams(init_s=2.0))
+    done = [
+        step
+        for f, d in enumerate(detections(t_s, colors, xy, visible_frac=vis, seed=2))
+        for step in tracker.update_frames(d, frame=f, t_ns=s_to_ns(t_s[f]))
+    ]
+    assert tracker.counts_per_color == {"red": 2, "green": 1, "blue": 3}
+    out = [tracks for _, _, tracks in done]
+    assert [f for f, _, _ in done] == list(range(T))
+    assert not any(out[:lead]) and all(len(tr) == 6 for tr in out[lead:])
+    assert identity_errors(out, colors, xy)[0] == 0
+
+
 def test_no_output_before_counts_are_known_then_exact_counts():
     colors = ["red", "green"]
     T = int(4 * FPS)

@@ -147,8 +147,10 @@ def test_the_census_balances_as_detect_does_and_a_detector_gives_up_on_a_dark_vi
     assert census_first.balance_gains_ == detect_first.balance_gains_ is not None
     assert sorted(c for c, _, _ in census) == sorted(b[0] for b in boxes)
     dark = detector()
+    # An underexposed scene, not a uniform frame: those before the first scene are a lead-in, not counted.
+    underexposed = (lit * 0.1).astype(np.uint8)
     for k in range(BALANCE_MAX_FRAMES):
-        dark.detect(np.full_like(lit, 12), frame=k, t_ns=k)
+        dark.detect(underexposed, frame=k, t_ns=k)
     dark.detect(lit, frame=BALANCE_MAX_FRAMES, t_ns=BALANCE_MAX_FRAMES)
     assert dark.floor_bgr_ is None and dark.balance_gains_ is None
 
