@@ -245,7 +245,7 @@ def _ray_edges_of(lab: np.ndarray, cx: float, cy: float, r: float, p: ArenaParam
     floor_lab = np.nanmedian(samples[:, :n_inner], axis=1)  # (K, 3)
     dist = np.linalg.norm(samples - floor_lab[:, None, :], axis=2)  # (K, M); NaN outside the image
     # Boxes are a small part of the floor, so the 80th percentile measures texture and noise.
-    noise = float(np.nanmedian(np.nanpercentile(dist[:, :n_inner], 80, axis=1)))
+    noise = float(np.nanmedian(nan_quantile_rows(dist[:, :n_inner], 0.8)))
     t_low = max(p.min_step_lab, 3.0 * noise)
     above = np.nan_to_num(dist, nan=0.0) > t_low
     has = above.any(axis=1)
@@ -287,6 +287,23 @@ def _ray_edges_of(lab: np.ndarray, cx: float, cy: float, r: float, p: ArenaParam
     good = np.isfinite(rho_edge)
     rows, rho_edge = rows[good], rho_edge[good]
     return np.column_stack((cx + np.cos(ang[rows]) * rho_edge, cy + np.sin(ang[rows]) * rho_edge))
+
+
+def nan_quantile_rows(a: np.ndarray, q: float) -> np.ndarray:
+    """`np.nanquantile(a, q, axis=1)` (linear method) of a (K,M) float array, value for value, without
+    numpy's row-by-row Python loop for arrays holding NaN (tens of times slower on a ray fan); NaN for
+    a row of NaNs only."""
+    ordered = np.sort(a, axis=1)  # NaNs last
+    n = np.maximum(np.count_nonzero(~np.isnan(a), axis=1), 1)
+    h = (n - 1) * q
+    lo = np.floor(h).astype(np.int64)
+    hi = np.minimum(lo + 1, n - 1)
+    gamma = h - lo
+    a_lo = np.take_along_axis(ordered, lo[:, None], axis=1)[:, 0]
+    a_hi = np.take_along_axis(ordered, hi[:, None], axis=1)[:, 0]
+    diff = a_hi - a_lo
+    # numpy's lerp, from the nearer end, its weight rounded to the data's dtype as a Python float is
+    return np.where(gamma >= 0.5, a_hi - diff * (1.0 - gamma).astype(a.dtype), a_lo + diff * gamma.astype(a.dtype))
 
 
 def _run_lengths(flags: np.ndarray) -> np.ndarray:

@@ -182,3 +182,21 @@ def test_candidate_with_rays_wholly_outside_the_frame_warns_nothing():
         warnings.simplefilter("error")
         pts = _ray_edges(lab, 692.0, 212.0, 378.0, ArenaParams())
     assert pts.ndim == 2 and pts.shape[1] == 2
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_row_quantiles_equal_numpys_value_for_value(dtype):
+    from tracking.arena import nan_quantile_rows
+
+    rng = np.random.default_rng(5)
+    for _ in range(100):
+        a = (rng.normal(size=(int(rng.integers(1, 40)), int(rng.integers(1, 30)))) * 10).astype(dtype)
+        a[rng.random(a.shape) < rng.random()] = np.nan
+        a[0] = np.nan  # a row with no value
+        for q in (0.8, 0.5, 0.1, 1.0, 0.0):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                want = np.nanquantile(a, q, axis=1)
+            got = nan_quantile_rows(a, q)
+            assert got.dtype == want.dtype
+            np.testing.assert_array_equal(got, want)
