@@ -13,7 +13,8 @@ Three kinds of evidence, all causal (they use the snapshots up to now only):
   colour, and how far it is from the line through the other boxes placed since the last goal change.
 - What the boxes do now: the goals complete at the latest completion onset (a goal is finished when
   its last box arrives), whether a push started after it (the person is on another goal, so not
-  those), and where the boxes pushed since then are (at the wall, grouped by colour). Per-episode
+  those), and where the boxes pushed since then are (at the wall, grouped by colour). A short push
+  that leaves those goals complete tidies the finished layout and moves the onset to its end. Per-episode
   consistency fractions and the completion flags themselves were dropped from the vector: on-line
   (leave-one-scene-out) they delayed the switch to the next goal without adding accuracy.
 
@@ -33,7 +34,7 @@ from dataclasses import dataclass
 from itertools import compress
 from operator import mul
 
-from pipeline.records import LABELS, SceneSnapshot
+from pipeline.records import LABELS, PushEvent, SceneSnapshot
 
 GOALS: tuple[str, ...] = LABELS  # ("to-line", "to-wall", "to-groups")
 _LINE, _WALL, _GROUPS = 0, 1, 2
@@ -559,6 +560,7 @@ class GoalEvidence:
         self._done: list[float] = [0.0, 0.0, 0.0]
         self._done_t: int | None = None
         self._started = 0.0
+        self._tidied_upto = 0  # finished pushes looked at by `_renew_after_tidying`
         self._nb = _Neighbours()
         self._ids: tuple[int, ...] | None = None
         self._index: dict[int, int] = {}
@@ -634,7 +636,7 @@ class GoalEvidence:
         out[3:6] = self._left_goal
         if self._left_index >= 0:
             out[6] = 1.0 / (1.0 + len(self._records) - 1 - self._left_index)
-        out[-_N_SINCE:] = self._since(snapshot.t_ns, pushes, xs, ys, cs, index)
+        out[-_N_SINCE:] = self._since(snapshot.t_ns, pushes, xs, ys, cs, index, snapshot.pushes, scale)
         if not pushes:
             self._start_key = self._line_key = None  # the boxes may move before the tail runs again
             return out
@@ -679,9 +681,29 @@ class GoalEvidence:
 
     # -- internals -------------------------------------------------------------------------------
 
-    def _since(self, t_ns: int, pushes, xs, ys, cs, index: dict[int, int]) -> list[float]:
+    def _renew_after_tidying(self, finished: Sequence[PushEvent], scale: float) -> None:
+        """Finished pushes not looked at before: one that began after the latest completion onset, moved
+        its box no farther than `eps_group_r` and left every goal of that onset complete tidied the
+        finished layout (a box nudged against the wall, into its group, onto the line). The person has not
+        begun another goal, so the onset moves to the push's end and the push is not counted since."""
+        if len(finished) <= self._tidied_upto:
+            return
+        new, self._tidied_upto = finished[self._tidied_upto :], len(finished)
+        if self._done_t is None or not all(n >= d for n, d in zip(self._now, self._done, strict=True)):
+            return
+        reach2 = (self.th.eps_group_r / scale) ** 2  # in metres, as the events are
+        for e in new:
+            dx, dy = e.end_xy_m[0] - e.start_xy_m[0], e.end_xy_m[1] - e.start_xy_m[1]
+            if e.t_start_ns > self._done_t and dx * dx + dy * dy <= reach2:
+                self._done_t = e.t_end_ns
+                self._started = 0.0
+
+    def _since(
+        self, t_ns: int, pushes, xs, ys, cs, index: dict[int, int], finished: Sequence[PushEvent], scale: float
+    ) -> list[float]:
         """The current-position entries: completion now, the latest completion onset, and the boxes
-        pushed since (a goal is finished when its last box arrives; the next push starts another)."""
+        pushed since (a goal is finished when its last box arrives; the next push starts another; a push
+        that only tidies the finished layout is not a new goal's, `_renew_after_tidying`)."""
         th = self.th
         if self._nb.moved and _moved_since(xs, ys, self._now_xy, _RETEST_MOVE_R):
             now = self._complete_flags_now(xs, ys, cs)
@@ -691,6 +713,7 @@ class GoalEvidence:
                 self._started = 0.0
             self._now = now
             self._now_xy = (list(xs), list(ys))
+        self._renew_after_tidying(finished, scale)
         key = (self._pushes_version, self._done_t, self._ids)
         if key != self._since_key:
             since: list[int] = []

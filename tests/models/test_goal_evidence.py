@@ -344,3 +344,33 @@ def test_of_two_equally_large_clusters_the_one_with_the_lowest_box_counts():
     assert group_fraction(xs, ys, cs, th) == pytest.approx(1 / 5)  # the lone colour-1 box only
     order = [2, 3, 0, 1, 4]  # the same layout with the far pair first
     assert group_fraction([xs[i] for i in order], [ys[i] for i in order], cs, th) == pytest.approx(3 / 5)
+
+
+def test_a_short_push_that_keeps_the_finished_layout_is_tidying_not_a_new_goal():
+    colors = ["red", "green", "blue"] * 3
+    wall = _wall(9)
+    phi = np.arctan2(wall[:, 1], wall[:, 0])
+    rho = np.hypot(wall[:, 0], wall[:, 1])
+
+    def along_wall(i: int, sides: float) -> np.ndarray:
+        moved = wall.copy()
+        a = phi[i] + sides * SIDE_R / rho[i]
+        moved[i] = rho[i] * np.array([np.cos(a), np.sin(a)])
+        return moved
+
+    for sides, tidying in ((0.5, True), (3.0, False)):
+        ev = GoalEvidence(TH)
+        _step(ev, _snap(0.0, wall, colors))  # the wall layout finished: onset
+        moved = along_wall(2, sides)
+        push = PushEvent(2, "blue", int(1.0 * NS_PER_S), int(2.0 * NS_PER_S), tuple(wall[2]), tuple(moved[2]))
+        out = _step(ev, _snap(3.0, moved, colors, pushes=[push]))
+        assert ev.complete_now[GOALS.index("to-wall")] == 1.0  # still against the wall either way
+        # Nudged half a side: the finished goal tidied, nothing pushed since. Three sides: a new goal's push.
+        assert out["e_started"] == (0.0 if tidying else 1.0) and out["e_since_any"] == (0.0 if tidying else 1.0)
+        assert out["e_gone_to-wall"] == (0.0 if tidying else 1.0) and out["e_done_to-wall"] == 1.0
+        if tidying:  # the next push, far or not, is the next goal's
+            away = moved.copy()
+            away[5] = 0.5 * moved[5]
+            push2 = PushEvent(5, "blue", int(4.0 * NS_PER_S), int(5.0 * NS_PER_S), tuple(moved[5]), tuple(away[5]))
+            out = _step(ev, _snap(6.0, away, colors, pushes=[push, push2]))
+            assert out["e_started"] == 1.0 and out["e_since_count"] == 1.0 / 9 and out["e_since_wall"] == 0.0
