@@ -681,22 +681,31 @@ class GoalEvidence:
 
     # -- internals -------------------------------------------------------------------------------
 
-    def _renew_after_tidying(self, finished: Sequence[PushEvent], scale: float) -> None:
-        """Finished pushes not looked at before: one that began after the latest completion onset, moved
-        its box no farther than `eps_group_r` and left every goal of that onset complete tidied the
-        finished layout (a box nudged against the wall, into its group, onto the line). The person has not
-        begun another goal, so the onset moves to the push's end and the push is not counted since."""
+    def _renew_after_tidying(self, finished: Sequence[PushEvent], pushes, scale: float) -> None:
+        """When a push has finished since the last look: if every push begun after the latest completion
+        onset (`pushes`, finished or in progress) has finished, each moving its box no farther than
+        `eps_group_r`, and every goal of that onset is still complete, those pushes tidied the finished
+        layout (boxes nudged against the wall, into their group, onto the line). The person has not
+        begun another goal, so the onset moves to their end and they are not counted since. One of them
+        still in progress defers the decision to its end; one that moved its box farther is the next
+        goal's, and so are the others with it."""
         if len(finished) <= self._tidied_upto:
             return
-        new, self._tidied_upto = finished[self._tidied_upto :], len(finished)
-        if self._done_t is None or not all(n >= d for n, d in zip(self._now, self._done, strict=True)):
+        self._tidied_upto = len(finished)
+        done_t = self._done_t
+        if done_t is None or not all(n >= d for n, d in zip(self._now, self._done, strict=True)):
             return
+        n_since = sum(1 for _, t0, _ in pushes if t0 > done_t)
+        since = [e for e in finished if e.t_start_ns > done_t]
+        if not since or len(since) < n_since:
+            return  # nothing since, or a push still under way
         reach2 = (self.th.eps_group_r / scale) ** 2  # in metres, as the events are
-        for e in new:
+        for e in since:
             dx, dy = e.end_xy_m[0] - e.start_xy_m[0], e.end_xy_m[1] - e.start_xy_m[1]
-            if e.t_start_ns > self._done_t and dx * dx + dy * dy <= reach2:
-                self._done_t = e.t_end_ns
-                self._started = 0.0
+            if dx * dx + dy * dy > reach2:
+                return
+        self._done_t = max(e.t_end_ns for e in since)
+        self._started = 0.0
 
     def _since(
         self, t_ns: int, pushes, xs, ys, cs, index: dict[int, int], finished: Sequence[PushEvent], scale: float
@@ -713,7 +722,7 @@ class GoalEvidence:
                 self._started = 0.0
             self._now = now
             self._now_xy = (list(xs), list(ys))
-        self._renew_after_tidying(finished, scale)
+        self._renew_after_tidying(finished, pushes, scale)
         key = (self._pushes_version, self._done_t, self._ids)
         if key != self._since_key:
             since: list[int] = []

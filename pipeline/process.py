@@ -274,9 +274,11 @@ def _measured_side(
                 )
                 break
     if side_m is None and grouping_warning and config.features.eps_group_sides > 0:
+        # No frame of the scene read: every frame looked at was blank (a lead-in past the frames read).
+        where = (f"in the first {seen} frame{'s' if seen != 1 else ''} (no box looked whole)" if seen
+                 else "(every frame read before it gave up was blank)")
         warnings.warn(
-            f"the box side was not learned in the first {seen} frame{'s' if seen != 1 else ''} (no box "
-            f"looked whole); the grouping threshold falls back to features.eps_group_r = "
+            f"the box side was not learned {where}; the grouping threshold falls back to features.eps_group_r = "
             f"{config.features.eps_group_r} arena radii (set tracking.box_side_m to give the side)",
             stacklevel=3,
         )

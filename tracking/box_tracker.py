@@ -121,6 +121,8 @@ from tracking.partial_view import nearest_centre
 # Bounded per-track area history; the usual area is a high quantile of it so that spells of
 # partial occlusion do not shrink it.
 _AREA_HISTORY = 128
+# Seconds of frames without a detection (a blank lead-in) before the box counts' `init_s` start anyway.
+MAX_LEAD_IN_S = 10.0
 _AREA_QUANTILE = 0.9
 
 
@@ -537,6 +539,7 @@ class BoxTracker:
         self._side_m: float | None = self.params.box_side_m
         self._buffer: list[tuple[list[Detection], int, int]] = []
         self._t0_ns: int | None = None
+        self._first_ns: int | None = None
         self._last_t_ns: int | None = None
         self._birth_from_frame: dict[str, int] = {}
         self._model = CvModel(self.params.kalman)
@@ -572,12 +575,16 @@ class BoxTracker:
 
     def update_frames(self, detections: list[Detection], *, frame: int, t_ns: int) -> list[FrameTracks]:
         """Consume one frame's detections; return (frame, t_ns, tracks) for every frame this call
-        completed: none while the first `init_s` seconds are buffered, all buffered frames (in
-        order) once the counts are learned, one per call after that."""
+        completed: none while the first `init_s` seconds (from the first frame with a detection, or
+        `MAX_LEAD_IN_S` into a stream with none) are buffered, all buffered frames (in order) once the
+        counts are learned, one per call after that."""
         dets = list(detections)
-        if self._t0_ns is None and dets:
+        if self._first_ns is None:
+            self._first_ns = t_ns
+        if self._t0_ns is None and (dets or (t_ns - self._first_ns) / NS_PER_S >= MAX_LEAD_IN_S):
             # The counts' seconds start with the first box seen: frames before it (a blank lead-in)
-            # show no scene to count.
+            # show no scene to count. A stream that shows none for MAX_LEAD_IN_S starts them anyway,
+            # so that it is not held back to its end.
             self._t0_ns = t_ns
         if self._counts is None:
             self._buffer.append((dets, frame, t_ns))

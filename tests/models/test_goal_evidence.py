@@ -374,3 +374,47 @@ def test_a_short_push_that_keeps_the_finished_layout_is_tidying_not_a_new_goal()
             push2 = PushEvent(5, "blue", int(4.0 * NS_PER_S), int(5.0 * NS_PER_S), tuple(moved[5]), tuple(away[5]))
             out = _step(ev, _snap(6.0, away, colors, pushes=[push, push2]))
             assert out["e_started"] == 1.0 and out["e_since_count"] == 1.0 / 9 and out["e_since_wall"] == 0.0
+
+
+def test_a_tidying_push_after_a_push_of_the_next_goal_does_not_undo_it():
+    colors = ["red", "green", "blue"] * 3
+    wall = _wall(9)
+    phi = np.arctan2(wall[:, 1], wall[:, 0])
+    rho = np.hypot(wall[:, 0], wall[:, 1])
+    far = wall.copy()  # box 2 three sides along the wall: still a wall layout, but the next goal's push
+    a = phi[2] + 3.0 * SIDE_R / rho[2]
+    far[2] = rho[2] * np.array([np.cos(a), np.sin(a)])
+    both = far.copy()  # then box 5 nudged half a side
+    b = phi[5] + 0.5 * SIDE_R / rho[5]
+    both[5] = rho[5] * np.array([np.cos(b), np.sin(b)])
+    push_a = PushEvent(2, "blue", int(1.0 * NS_PER_S), int(2.0 * NS_PER_S), tuple(wall[2]), tuple(far[2]))
+    nudge = PushEvent(5, "blue", int(4.0 * NS_PER_S), int(5.0 * NS_PER_S), tuple(wall[5]), tuple(both[5]))
+    # The far push finished before the nudge, or still under way when the nudge ends.
+    active_a = ActivePush(2, "blue", int(3.5 * NS_PER_S), tuple(wall[2]), tuple(far[2]), (0.1, 0.0))
+    for finished, active in (([push_a, nudge], []), ([nudge], [active_a])):
+        ev = GoalEvidence(TH)
+        _step(ev, _snap(0.0, wall, colors))  # the wall layout finished: onset
+        out = _step(ev, _snap(6.0, both, colors, pushes=finished, active=active))
+        assert ev.complete_now[GOALS.index("to-wall")] == 1.0
+        assert out["e_started"] == 1.0 and out["e_since_count"] == 2.0 / 9 and out["e_gone_to-wall"] == 1.0
+
+
+def test_nudges_in_quick_succession_are_tidying_once_all_have_ended():
+    # A push is reported only after its rest time, so the next nudge may be under way by then.
+    colors = ["red", "green", "blue"] * 3
+    wall = _wall(9)
+    phi = np.arctan2(wall[:, 1], wall[:, 0])
+    rho = np.hypot(wall[:, 0], wall[:, 1])
+    moved = wall.copy()
+    for i in (2, 5):
+        a = phi[i] + 0.5 * SIDE_R / rho[i]
+        moved[i] = rho[i] * np.array([np.cos(a), np.sin(a)])
+    first = PushEvent(2, "blue", int(1.0 * NS_PER_S), int(2.0 * NS_PER_S), tuple(wall[2]), tuple(moved[2]))
+    second_on = ActivePush(5, "blue", int(3.0 * NS_PER_S), tuple(wall[5]), tuple(moved[5]), (0.05, 0.0))
+    second = PushEvent(5, "blue", int(3.0 * NS_PER_S), int(4.0 * NS_PER_S), tuple(wall[5]), tuple(moved[5]))
+    ev = GoalEvidence(TH)
+    _step(ev, _snap(0.0, wall, colors))  # the wall layout finished: onset
+    during = _step(ev, _snap(3.5, moved, colors, pushes=[first], active=[second_on]))
+    assert during["e_started"] == 1.0  # undecided while the second nudge is under way
+    after = _step(ev, _snap(6.0, moved, colors, pushes=[first, second]))
+    assert after["e_started"] == 0.0 and after["e_since_any"] == 0.0 and after["e_done_to-wall"] == 1.0

@@ -101,7 +101,7 @@ def _csv_rows(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(fh))
 
 
-def test_a_long_blank_lead_in_changes_nothing_but_the_times(tmp_path, short_scene):
+def test_a_long_blank_lead_in_gives_the_same_side_floor_tracks_and_pushes_later(tmp_path, short_scene):
     # Longer than the frames the box side, the floor's colour and the box counts are learned from: each
     # learner must start where the scene does, so the run is the plain video's, later by the lead-in.
     from pipeline.process import process_video, scene_detector

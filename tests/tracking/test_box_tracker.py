@@ -164,6 +164,16 @@ def test_counts_are_learned_from_the_first_frame_with_a_box():
     assert identity_errors(out, colors, xy)[0] == 0
 
 
+def test_a_stream_without_boxes_is_not_held_back_to_its_end():
+    from tracking.box_tracker import MAX_LEAD_IN_S
+
+    tracker = BoxTracker(TrackerParams(init_s=2.0))
+    n = int((MAX_LEAD_IN_S + 2.0 + 1.0) * FPS)
+    done = [len(tracker.update_frames([], frame=f, t_ns=s_to_ns(f / FPS))) for f in range(n)]
+    assert sum(done) == n and tracker.counts_per_color == {}
+    assert sum(done[: int((MAX_LEAD_IN_S + 2.5) * FPS)]) > 0  # handed back before the stream ends
+
+
 def test_no_output_before_counts_are_known_then_exact_counts():
     colors = ["red", "green"]
     T = int(4 * FPS)
