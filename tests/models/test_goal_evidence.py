@@ -346,22 +346,23 @@ def test_of_two_equally_large_clusters_the_one_with_the_lowest_box_counts():
     assert group_fraction([xs[i] for i in order], [ys[i] for i in order], cs, th) == pytest.approx(3 / 5)
 
 
+def _along_wall(xy: np.ndarray, moves: dict[int, float]) -> np.ndarray:
+    """`xy` with box i slid `moves[i]` box sides along the wall (same distance from the centre)."""
+    out = xy.copy()
+    for i, sides in moves.items():
+        rho = float(np.hypot(*xy[i]))
+        a = float(np.arctan2(xy[i, 1], xy[i, 0])) + sides * SIDE_R / rho
+        out[i] = rho * np.array([np.cos(a), np.sin(a)])
+    return out
+
+
 def test_a_short_push_that_keeps_the_finished_layout_is_tidying_not_a_new_goal():
     colors = ["red", "green", "blue"] * 3
     wall = _wall(9)
-    phi = np.arctan2(wall[:, 1], wall[:, 0])
-    rho = np.hypot(wall[:, 0], wall[:, 1])
-
-    def along_wall(i: int, sides: float) -> np.ndarray:
-        moved = wall.copy()
-        a = phi[i] + sides * SIDE_R / rho[i]
-        moved[i] = rho[i] * np.array([np.cos(a), np.sin(a)])
-        return moved
-
     for sides, tidying in ((0.5, True), (3.0, False)):
         ev = GoalEvidence(TH)
         _step(ev, _snap(0.0, wall, colors))  # the wall layout finished: onset
-        moved = along_wall(2, sides)
+        moved = _along_wall(wall, {2: sides})
         push = PushEvent(2, "blue", int(1.0 * NS_PER_S), int(2.0 * NS_PER_S), tuple(wall[2]), tuple(moved[2]))
         out = _step(ev, _snap(3.0, moved, colors, pushes=[push]))
         assert ev.complete_now[GOALS.index("to-wall")] == 1.0  # still against the wall either way
@@ -379,14 +380,8 @@ def test_a_short_push_that_keeps_the_finished_layout_is_tidying_not_a_new_goal()
 def test_a_tidying_push_after_a_push_of_the_next_goal_does_not_undo_it():
     colors = ["red", "green", "blue"] * 3
     wall = _wall(9)
-    phi = np.arctan2(wall[:, 1], wall[:, 0])
-    rho = np.hypot(wall[:, 0], wall[:, 1])
-    far = wall.copy()  # box 2 three sides along the wall: still a wall layout, but the next goal's push
-    a = phi[2] + 3.0 * SIDE_R / rho[2]
-    far[2] = rho[2] * np.array([np.cos(a), np.sin(a)])
-    both = far.copy()  # then box 5 nudged half a side
-    b = phi[5] + 0.5 * SIDE_R / rho[5]
-    both[5] = rho[5] * np.array([np.cos(b), np.sin(b)])
+    far = _along_wall(wall, {2: 3.0})  # box 2 three sides along the wall: a wall layout, the next goal's push
+    both = _along_wall(far, {5: 0.5})  # then box 5 nudged half a side
     push_a = PushEvent(2, "blue", int(1.0 * NS_PER_S), int(2.0 * NS_PER_S), tuple(wall[2]), tuple(far[2]))
     nudge = PushEvent(5, "blue", int(4.0 * NS_PER_S), int(5.0 * NS_PER_S), tuple(wall[5]), tuple(both[5]))
     # The far push finished before the nudge, or still under way when the nudge ends.
@@ -403,12 +398,7 @@ def test_nudges_in_quick_succession_are_tidying_once_all_have_ended():
     # A push is reported only after its rest time, so the next nudge may be under way by then.
     colors = ["red", "green", "blue"] * 3
     wall = _wall(9)
-    phi = np.arctan2(wall[:, 1], wall[:, 0])
-    rho = np.hypot(wall[:, 0], wall[:, 1])
-    moved = wall.copy()
-    for i in (2, 5):
-        a = phi[i] + 0.5 * SIDE_R / rho[i]
-        moved[i] = rho[i] * np.array([np.cos(a), np.sin(a)])
+    moved = _along_wall(wall, {2: 0.5, 5: 0.5})
     first = PushEvent(2, "blue", int(1.0 * NS_PER_S), int(2.0 * NS_PER_S), tuple(wall[2]), tuple(moved[2]))
     second_on = ActivePush(5, "blue", int(3.0 * NS_PER_S), tuple(wall[5]), tuple(moved[5]), (0.05, 0.0))
     second = PushEvent(5, "blue", int(3.0 * NS_PER_S), int(4.0 * NS_PER_S), tuple(wall[5]), tuple(moved[5]))
