@@ -77,19 +77,17 @@ def _copy_with_lead_in(src: Path, dst: Path, lead_frames: int, level: int) -> Pa
     """`src` re-encoded as MJPG by OpenCV's own encoder after `lead_frames` uniform frames of `level`:
     each frame is coded on its own at one quality (FFmpeg's MJPG rate control would code the scene's first
     frame after a lead-in differently), so the scene's frames decode the same in every copy."""
-    cap = cv2.VideoCapture(str(src))
-    fps = cap.get(cv2.CAP_PROP_FPS)
-    size = (int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
-    writer = cv2.VideoWriter(str(dst), cv2.CAP_OPENCV_MJPEG, cv2.VideoWriter_fourcc(*"MJPG"), fps, size)
+    from pipeline.video import read_frames
+
+    info = probe_video(src)
+    writer = cv2.VideoWriter(
+        str(dst), cv2.CAP_OPENCV_MJPEG, cv2.VideoWriter_fourcc(*"MJPG"), info.fps, (info.width, info.height)
+    )
     assert writer.isOpened()
     for _ in range(lead_frames):
-        writer.write(np.full((size[1], size[0], 3), level, np.uint8))
-    while True:
-        ok, frame = cap.read()
-        if not ok:
-            break
-        writer.write(frame)
-    cap.release()
+        writer.write(np.full((info.height, info.width, 3), level, np.uint8))
+    for vf in read_frames(info, quiet=True):
+        writer.write(vf.image_bgr)
     writer.release()
     return dst
 
