@@ -880,6 +880,24 @@ class OnlineDecoder:
         self._prev_p: list[float] = []  # proba as floats
         self.label = None
 
+    def step_unobserved(self) -> np.ndarray:
+        """One time step without an observation (nothing was in view) -> (M,) belief in classes_ order.
+
+        Before the first observation the chain has not started: the belief is its start distribution
+        softmax(pi), the state is left as it was, and the first `step` starts the chain as if this had
+        not been called. After it, the filter predicts one step through the transitions alone,
+        p(y_t | x_1..t-1) = sum_i p(y_{t-1} = i | x_1..t-1) exp(A_ij) / Z; so does the prefix Viterbi.
+        """
+        if self._log_alpha_un is None:
+            mx = max(self._pi_list)
+            e = [math.exp(v - mx) for v in self._pi_list]
+            tot = sum(e)
+            p = np.array([v / tot for v in e])
+            self.proba = p
+            self.label = self._labels[e.index(max(e))]
+            return p
+        return self._advance([0.0] * len(self._labels))
+
     def step(self, x: np.ndarray) -> np.ndarray:
         """One observation x (D,) raw features -> (M,) p(y_t | x_1..t) in classes_ order."""
         x = np.asarray(x, dtype=float)
@@ -896,6 +914,10 @@ class OnlineDecoder:
         # M is a handful of labels: from the products on, plain floats (numpy's per-call overhead
         # would dominate the M x M work).
         u = list(map(add, (self._w @ xc).tolist(), self._b_list))
+        return self._advance(u)
+
+    def _advance(self, u: list[float]) -> np.ndarray:
+        """One step of the recursions with state scores u (M,) -> the filtered posterior (M,)."""
         exp = math.exp
         if self._log_alpha_un is None:
             la = list(map(add, self._pi_list, u))

@@ -880,7 +880,7 @@ class FeatureExtractor:
         if self._use_e:
             # fit: the boxes' scatter, or None; groups: each colour's boxes, the moving extra one included
             values += self._evidence.step(snapshot, xs, ys, cs, fit, groups)
-        return Observation(t_ns=snapshot.t_ns, values=np.array(values))
+        return Observation(t_ns=snapshot.t_ns, values=np.array(values), n_boxes=len(xs))
 
 
 def _moving_box(

@@ -71,7 +71,11 @@ class DownstreamStages:
     def on_observation(self, observation: Observation) -> IntentEstimate | None:
         if self.decoder is None:
             return None
-        p_model = np.asarray(self.decoder.step(observation.values), dtype=float)
+        if observation.n_boxes == 0:
+            # Nothing in view (a recording that starts before the scene): no evidence to weigh.
+            p_model = np.asarray(self.decoder.step_unobserved(), dtype=float)
+        else:
+            p_model = np.asarray(self.decoder.step(observation.values), dtype=float)
         # The model's classes are label indices; order the probabilities as LABELS.
         p = np.zeros(len(LABELS))
         for j, c in enumerate(self._model_classes):

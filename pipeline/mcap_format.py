@@ -167,7 +167,15 @@ def json_schemas() -> dict[str, tuple[str, dict[str, Any]]]:
         TOPIC_ACTIVE: ("boxintent.ActivePushes", _obj({"active": {**lst, "items": active}}, "ActivePushes")),
         TOPIC_FEATURES: (
             "boxintent.Features",
-            _obj({"values": {**lst, "items": num}, "names": {**lst, "items": string}}, "Features"),
+            {
+                **_obj({"values": {**lst, "items": num}, "names": {**lst, "items": string}}, "Features"),
+                # Not in logs written before it was logged; 0: no box was in view.
+                "properties": {
+                    "values": {**lst, "items": num},
+                    "names": {**lst, "items": string},
+                    "n_boxes": {**integer, "description": "boxes the features were computed from"},
+                },
+            },
         ),
         TOPIC_INTENT: (
             "boxintent.IntentEstimate",

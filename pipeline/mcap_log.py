@@ -484,7 +484,10 @@ class McapLogger:
         names = list(names)
         if len(names) != values.size:
             raise ValueError(f"log_features: {values.size} values but {len(names)} names")
-        self._json(TOPIC_FEATURES, t_ns, {"values": values.tolist(), "names": names})
+        record: dict = {"values": values.tolist(), "names": names}
+        if observation.n_boxes is not None:
+            record["n_boxes"] = int(observation.n_boxes)
+        self._json(TOPIC_FEATURES, t_ns, record)
 
     def log_intent(self, t_ns: int, estimate: IntentEstimate) -> None:
         self._json(TOPIC_INTENT, t_ns, {"label": estimate.label, "p": list(estimate.p), "labels": LABELS})

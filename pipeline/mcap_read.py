@@ -169,7 +169,8 @@ def _to_record(topic: str, t_ns: int, frame: int, obj: Any) -> tuple[int | None,
             for d in obj["active"]
         ]
     if topic == TOPIC_FEATURES:
-        return None, FeatureVector(Observation(t_ns, np.asarray(obj["values"], dtype=float)), tuple(obj["names"]))
+        observation = Observation(t_ns, np.asarray(obj["values"], dtype=float), obj.get("n_boxes"))
+        return None, FeatureVector(observation, tuple(obj["names"]))
     if topic == TOPIC_INTENT:
         p = obj["p"]
         return None, IntentEstimate(t_ns, obj["label"], (p[0], p[1], p[2]))

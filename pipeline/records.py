@@ -132,10 +132,13 @@ class SceneSnapshot:
 
 @dataclass(frozen=True, slots=True)
 class Observation:
-    """One feature vector at the observation rate."""
+    """One feature vector at the observation rate, and how many boxes it was computed from (None: not
+    known, as in logs written before the count was logged). Without boxes there is nothing to observe:
+    the decoder carries its belief over such an observation instead of weighing its values."""
 
     t_ns: int
     values: np.ndarray  # (D,)
+    n_boxes: int | None = None
 
 
 @dataclass(frozen=True, slots=True)

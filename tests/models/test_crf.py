@@ -239,6 +239,39 @@ def test_online_prefix_viterbi_is_last_label_of_prefix_viterbi_path() -> None:
         model.online("smoother")
 
 
+@pytest.mark.parametrize("method", ["filter", "prefix-viterbi"])
+def test_an_unobserved_step_before_the_first_observation_leaves_the_chain_unstarted(method) -> None:
+    model, xs, _ = fitted_model(seed=1)
+    x = xs[0][:20]
+    start = np.exp(model.pi_ - model.pi_.max())
+    start /= start.sum()
+    dec, fresh = model.online(method), model.online(method)
+    for _ in range(3):
+        np.testing.assert_allclose(dec.step_unobserved(), start, atol=1e-12)
+        assert dec.label == model.classes_[int(np.argmax(start))]
+    for t in range(x.shape[0]):
+        np.testing.assert_allclose(dec.step(x[t]), fresh.step(x[t]), atol=1e-12)
+        assert dec.label == fresh.label
+
+
+def test_an_unobserved_step_after_observations_predicts_through_the_transitions() -> None:
+    model, xs, _ = fitted_model(seed=3)
+    x = xs[0][:12]
+    dec = model.online("filter")
+    for t in range(x.shape[0]):
+        dec.step(x[t])
+    before = model.predict_marginals(x)[-1]
+    predicted = before @ np.exp(model.A_)
+    predicted /= predicted.sum()
+    np.testing.assert_allclose(dec.step_unobserved(), predicted, atol=1e-10)
+    # A second one predicts from the first; an observation afterwards is weighed as usual.
+    twice = predicted @ np.exp(model.A_)
+    np.testing.assert_allclose(dec.step_unobserved(), twice / twice.sum(), atol=1e-10)
+    z = (x[0] - model.mean_) / model.scale_
+    after = (twice / twice.sum()) @ np.exp(model.A_) * np.exp(model.W_ @ z + model.b_)
+    np.testing.assert_allclose(dec.step(x[0]), after / after.sum(), atol=1e-10)
+
+
 def test_online_step_rejects_bad_observations() -> None:
     model, xs, _ = fitted_model()
     dec = model.online()

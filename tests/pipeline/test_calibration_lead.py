@@ -126,3 +126,18 @@ def test_a_long_blank_lead_in_gives_the_same_side_floor_tracks_and_pushes_later(
     assert all(int(r["frame"]) >= lead for r in late_tracks)
     key = ("track_id", "color", "x_m", "y_m")
     assert [tuple(r[k] for k in key) for r in late_tracks] == [tuple(r[k] for k in key) for r in plain_tracks]
+    # With no box in view the model has nothing to weigh: the lead-in reads the chain's start distribution,
+    # and the goal is read from the first boxes on exactly as in the plain video.
+    from pipeline.model_io import load_model
+
+    probs = ("p_to_line", "p_to_wall", "p_to_groups")
+    plain_tl, late_tl = (_csv_rows(tmp_path / name / "timeline.csv") for name in ("plain", "late"))
+    n_lead = round(dt * config.features.rate_hz)
+    assert len(late_tl) == len(plain_tl) + n_lead
+    pi = load_model(None, config).pi_
+    start = np.exp(pi - pi.max()) / np.exp(pi - pi.max()).sum()
+    for row in late_tl[:n_lead]:
+        assert [float(row[k]) for k in probs] == pytest.approx(start.tolist(), abs=1e-6)
+    for a, b in zip(plain_tl, late_tl[n_lead:], strict=True):
+        assert (a["label"], *(a[k] for k in probs)) == (b["label"], *(b[k] for k in probs))
+        assert float(b["t_s"]) - float(a["t_s"]) == pytest.approx(dt, abs=1e-6)

@@ -106,7 +106,8 @@ def write_scene(path: Path, n_frames: int = 60, **kwargs) -> dict[str, list]:
             if f % 10 == 9:
                 push = PushEvent(12, "blue", t - 2 * 10**9, t, (0.5, -0.25), (1.0, 0.125))
                 log.log_pushes(t, [push])
-                obs = Observation(t, rng.normal(size=len(FEATURE_NAMES)))
+                # The box count is logged when known; older logs have none (read back as None).
+                obs = Observation(t, rng.normal(size=len(FEATURE_NAMES)), (None, 0, 12)[(f // 10) % 3])
                 log.log_features(t, obs, FEATURE_NAMES)
                 p = rng.dirichlet(np.ones(3))
                 est = IntentEstimate(t, ("to-line", "to-wall", "to-groups")[int(np.argmax(p))], tuple(map(float, p)))
@@ -135,6 +136,7 @@ def test_round_trip_every_record_type(scene) -> None:
     for m, (t, _, obs) in zip(feats, expect[TOPIC_FEATURES], strict=True):
         assert m.t_ns == t == m.value.observation.t_ns
         np.testing.assert_array_equal(m.value.observation.values, obs.values)
+        assert m.value.observation.n_boxes == obs.n_boxes
         assert m.value.names == FEATURE_NAMES
     (arena,) = got[TOPIC_ARENA]
     assert arena.value == ARENA
