@@ -841,7 +841,8 @@ class OnlineDecoder:
 
     method "filter": `label` is argmax of the filtered posterior p(y_t | x_1..t).
     method "prefix-viterbi": `label` is the last label of the Viterbi path over x_1..t (max-product
-    forward recursion); `proba` is still the filtered posterior. Both are None before the first step.
+    forward recursion); `proba` is still the filtered posterior. Both are None before the first step
+    (after `step_unobserved` alone: the start distribution and its most likely label).
     Call `step` once per observation, in order; `reset` starts a new sequence.
     """
 

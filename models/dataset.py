@@ -30,6 +30,7 @@ class Sequence:
     t_s: np.ndarray  # (T,) observation times
     first_move_index: np.ndarray  # (S,) per goal segment: observation index of its first box motion
     name: str = ""
+    observed: np.ndarray | None = None  # (T,) bool: a box was in view (None: at every observation)
 
 
 def truth_tracks(truth: SceneTruth, *, noise_std_r: float = 0.0, seed: int = 0) -> list[list[Track]]:
@@ -129,6 +130,7 @@ class TrialFeatures:
     segment_start_index: np.ndarray  # (S,) per goal segment: first observation at or after its start
     params: FeatureParams  # thresholds and sizes the blocks were computed with
     name: str = ""
+    observed: np.ndarray | None = None  # (T,) bool: a box was in view (None: at every observation)
 
     @property
     def n_obs(self) -> int:
@@ -168,6 +170,7 @@ class TrialFeatures:
             t_s=self.t_s,
             first_move_index=self.first_move_index,
             name=self.name,
+            observed=self.observed,
         )
 
 
@@ -217,6 +220,7 @@ def trial_features_from_sequence(
         segment_start_index=np.asarray(segment_start_index, dtype=int),
         params=params,
         name=seq.name,
+        observed=seq.observed,
     )
 
 

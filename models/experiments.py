@@ -172,14 +172,16 @@ def train_indices(n_trials: int, test: int) -> list[int]:
     return [i for i in range(n_trials) if i != test]
 
 
-def online_labels(model, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(T,D) -> ((T,) filter labels argmax p(y_t|x_1..t), (T,) prefix-Viterbi labels), in class values."""
+def online_labels(model, X: np.ndarray, observed: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(T,D) -> ((T,) filter labels argmax p(y_t|x_1..t), (T,) prefix-Viterbi labels), in class values.
+    `observed` (T,) bool: False where no box was in view, a step the decoder does not weigh, as in
+    `process` (None: every row is weighed)."""
     decoder = model.online("prefix-viterbi")
     classes = np.asarray(model.classes_)
     filt = np.empty(X.shape[0], dtype=classes.dtype)
     prefix = np.empty(X.shape[0], dtype=classes.dtype)
     for t in range(X.shape[0]):
-        p = decoder.step(X[t])
+        p = decoder.step(X[t]) if observed is None or observed[t] else decoder.step_unobserved()
         filt[t] = classes[int(np.argmax(p))]
         prefix[t] = decoder.label
     return filt, prefix
@@ -203,10 +205,10 @@ def run_fold(task: FoldTask, trials: Sequence[TrialFeatures]) -> list[CellResult
         # (w = 0 drops the D block: a different width starts from zeros.)
         init = crf if crf is not None and crf.n_features_ == X_test.shape[1] else None
         crf = LinearChainCRF(l2=task.l2, max_iter=task.max_iter, tol=task.tol).fit(X_train, y_train, init=init)
-        filt, prefix = online_labels(crf, X_test)
+        filt, prefix = online_labels(crf, X_test, test.observed)
         full = np.asarray(crf.predict(X_test))
         piecewise = recipe_crf("piecewise", max_iter=task.max_iter, tol=task.tol).fit(X_train, y_train)
-        piecewise_filt, _ = online_labels(piecewise, X_test)
+        piecewise_filt, _ = online_labels(piecewise, X_test, test.observed)
         tree = DecisionTreeBaseline(**task.tree_params).fit(X_train, y_train)
         tree_pred = np.asarray(tree.predict(X_test))
         for method, y_pred in (
@@ -627,6 +629,7 @@ def sequences_from_videos(
             t_s=t_s,
             first_move_index=first_move_indices(truth, t_s),
             name=scene.name,
+            observed=np.array([o.n_boxes != 0 for o in observations]),
         )
         out.append(trial_features_from_sequence(seq, params, segment_start_index=segment_start_indices(truth, t_s)))
         if progress:
@@ -662,7 +665,7 @@ def video_comparison(
     def score_all(trials: Sequence[TrialFeatures]) -> dict:
         scores = []
         for t in trials:
-            filt, _ = online_labels(model, t.matrix(feature_set, w_s))
+            filt, _ = online_labels(model, t.matrix(feature_set, w_s), t.observed)
             scores.append(score_sequence(t.y, filt, t.segment_start_index))
         ttcc = [v for s in scores for v in s.ttcc_obs]
         return {

@@ -137,6 +137,9 @@ def json_schemas() -> dict[str, tuple[str, dict[str, Any]]]:
         "ActivePush",
     )
     lst = {"type": "array"}
+    features = _obj({"values": {**lst, "items": num}, "names": {**lst, "items": string}}, "Features")
+    # Optional: not in logs written before it was logged. 0: no box was in view.
+    features["properties"]["n_boxes"] = {**integer, "description": "boxes the features were computed from"}
     return {
         TOPIC_CONFIG: (
             "boxintent.Config",
@@ -167,15 +170,7 @@ def json_schemas() -> dict[str, tuple[str, dict[str, Any]]]:
         TOPIC_ACTIVE: ("boxintent.ActivePushes", _obj({"active": {**lst, "items": active}}, "ActivePushes")),
         TOPIC_FEATURES: (
             "boxintent.Features",
-            {
-                **_obj({"values": {**lst, "items": num}, "names": {**lst, "items": string}}, "Features"),
-                # Not in logs written before it was logged; 0: no box was in view.
-                "properties": {
-                    "values": {**lst, "items": num},
-                    "names": {**lst, "items": string},
-                    "n_boxes": {**integer, "description": "boxes the features were computed from"},
-                },
-            },
+            features,
         ),
         TOPIC_INTENT: (
             "boxintent.IntentEstimate",

@@ -13,6 +13,7 @@ from models.dataset import TrialFeatures, sequence_from_truth, trial_features_fr
 from models.experiments import (
     FoldTask,
     applicable,
+    online_labels,
     run_fold,
     run_study,
     score_sequence,
@@ -288,8 +289,28 @@ def perceived(rendered_scene):
     return video, trial_features_from_truth(truth, PipelineConfig.defaults())
 
 
+def test_rows_with_no_box_in_view_are_not_weighed(tiny_blocks):
+    from models.crf import LinearChainCRF
+
+    trial = tiny_blocks
+    X = trial.matrix("S+D+E", 2.0)
+    model = LinearChainCRF(l2=1.0, max_iter=30).fit([X], [trial.y])
+    # A lead-in of rows from the trial's last goal (another label than its first), marked not observed.
+    lead = 12
+    padded = np.concatenate([X[-lead:], X])
+    observed = np.arange(len(padded)) >= lead
+    filt, prefix = online_labels(model, padded, observed)
+    plain_filt, plain_prefix = online_labels(model, X)
+    np.testing.assert_array_equal(filt[lead:], plain_filt)
+    np.testing.assert_array_equal(prefix[lead:], plain_prefix)
+    assert set(filt[:lead].tolist()) == {model.classes_[int(np.argmax(model.pi_))]}
+    weighed, _ = online_labels(model, padded)
+    assert not np.array_equal(weighed, filt)
+
+
 def test_sequences_from_videos_match_the_position_level_features(perceived):
     video, position = perceived
+    assert video.observed is not None and video.observed.all()  # the rendered scene opens on its boxes
     assert video.n_obs == position.n_obs
     np.testing.assert_array_equal(video.y, position.y)
     np.testing.assert_array_equal(video.segment_start_index, position.segment_start_index)

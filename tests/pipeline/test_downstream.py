@@ -26,6 +26,22 @@ def _model_and_sequence(seed: int) -> tuple[LinearChainCRF, np.ndarray]:
     return model, sequence(300)[0]
 
 
+def test_an_observation_with_no_box_in_view_is_not_weighed():
+    model, x = _model_and_sequence(seed=2)
+    stages = DownstreamStages(PipelineConfig.defaults(), arena_radius_m=1.5, model=model)
+    start = np.exp(model.pi_ - model.pi_.max())
+    start /= start.sum()
+    for t in range(4):
+        empty = stages.on_observation(Observation(t_ns=t * NS_PER_S // 2, values=x[t], n_boxes=0))
+        np.testing.assert_allclose(empty.p, start, atol=1e-12)
+    reference = model.online()
+    for t in range(4, 30):
+        # Counted boxes and an unknown count (a log written before the count was kept) are both weighed.
+        n_boxes = 12 if t % 2 else None
+        estimate = stages.on_observation(Observation(t_ns=t * NS_PER_S // 2, values=x[t], n_boxes=n_boxes))
+        np.testing.assert_allclose(estimate.p, reference.step(x[t]), atol=1e-12)
+
+
 @pytest.mark.parametrize("method", ["filter", "prefix-viterbi"])
 def test_the_timeline_label_is_the_configured_decoder_s(method):
     """With the prefix Viterbi the label is the last label of the best path so far, which the
