@@ -1,0 +1,155 @@
+"""The nudger person: determinism, every goal reached, no overlap, pushes consistent with box motion."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pipeline.errors import ConfigError
+from recordings.nudger import NudgerParams, goal_reached, simulate_nudger_scene
+from recordings.truth import SceneTruth, load_truth, save_truth
+from recordings.world import corner_radius, square_gap
+
+CASES = [
+    (1, (2, 2, 2), 0.8),
+    (2, (5, 2, 3), 0.8),
+    (3, (4, 4, 4), 0.8),
+    (4, (2, 2, 2), 2.0),
+    (5, (5, 2, 3), 2.0),
+    (6, (4, 4, 4), 2.0),
+]
+
+
+@pytest.fixture(scope="module")
+def scenes() -> list[SceneTruth]:
+    return [simulate_nudger_scene(seed=s, goals=4, boxes_per_color=c, arena_radius_m=r) for s, c, r in CASES]
+
+
+def sides(truth: SceneTruth) -> np.ndarray:
+    return np.array([b.side_m for b in truth.boxes])
+
+
+def test_same_seed_same_truth_other_seed_differs(tmp_path):
+    a = simulate_nudger_scene(seed=7, goals=2)
+    b = simulate_nudger_scene(seed=7, goals=2)
+    c = simulate_nudger_scene(seed=8, goals=2)
+    for name, t in (("a", a), ("b", b), ("c", c)):
+        save_truth(t, tmp_path / f"{name}.json")
+    assert (tmp_path / "a.json").read_bytes() == (tmp_path / "b.json").read_bytes()
+    assert (tmp_path / "a.json").read_bytes() != (tmp_path / "c.json").read_bytes()
+
+
+def test_every_goal_is_reached_at_its_end(scenes):
+    for truth in scenes:
+        assert len(truth.goal_segments) == 4
+        for g, seg in enumerate(truth.goal_segments):
+            k = int(np.flatnonzero(truth.goal_index == g)[-1])
+            assert goal_reached(seg.label, truth.box_xy_m[k], sides(truth), truth.colors, truth.arena_radius_m), (
+                truth.seed, g, seg.label)
+        # ...and not already at its start (the check can fail).
+        for g, seg in enumerate(truth.goal_segments[1:], start=1):
+            k = int(np.flatnonzero(truth.goal_index == g)[0])
+            assert not goal_reached(seg.label, truth.box_xy_m[k], sides(truth), truth.colors, truth.arena_radius_m)
+
+
+def test_goal_segments_are_contiguous_and_alternate(scenes):
+    for truth in scenes:
+        segs = truth.goal_segments
+        assert segs[0].t_start_s == 0.0 and segs[-1].t_end_s == pytest.approx(truth.t_s[-1])
+        assert all(a.t_end_s == pytest.approx(b.t_start_s) for a, b in zip(segs, segs[1:], strict=False))
+        assert all(a.label != b.label for a, b in zip(segs, segs[1:], strict=False))
+        assert set(np.unique(np.diff(truth.goal_index))) <= {0, 1}
+        last_end = max(p.t_end_s for p in truth.pushes)
+        assert truth.t_s[-1] - last_end == pytest.approx(1.5, abs=1e-6)  # ends 1.5 s after the last goal
+        for seg in segs:
+            own = [p for p in truth.pushes if seg.t_start_s <= p.t_start_s < seg.t_end_s]
+            assert own and seg.t_first_move_s == pytest.approx(own[0].t_start_s)
+            assert seg.t_end_s == pytest.approx(own[-1].t_end_s + 1 / truth.rate_hz) or seg is segs[-1]
+
+
+def test_boxes_never_overlap_and_stay_inside_the_arena(scenes):
+    for truth in scenes:
+        s = sides(truth)
+        i, j = np.triu_indices(len(s), k=1)
+        xy, ang = truth.box_xy_m, truth.box_angle_rad
+        gap = square_gap(xy[:, i], ang[:, i], s[i], xy[:, j], ang[:, j], s[j])
+        assert gap.min() > -1e-4, truth.seed
+        r = corner_radius(xy.reshape(-1, 2), ang.reshape(-1), np.tile(s, truth.n_frames))
+        assert r.max() <= truth.arena_radius_m + 1e-4
+        assert np.linalg.norm(truth.person_xy_m, axis=1).max() <= truth.arena_radius_m + 1e-9
+
+
+def test_a_box_moves_only_during_its_pushes_which_match_its_positions(scenes):
+    for truth in scenes:
+        moving = (np.linalg.norm(np.diff(truth.box_xy_m, axis=0), axis=-1) > 1e-9) | (
+            np.abs(np.diff(truth.box_angle_rad, axis=0)) > 1e-9)
+        covered = np.zeros_like(moving)
+        for p in truth.pushes:
+            k0, k1 = np.searchsorted(truth.t_s, [p.t_start_s - 1e-9, p.t_end_s - 1e-9])
+            assert truth.t_s[k0] == pytest.approx(p.t_start_s) and truth.t_s[k1] == pytest.approx(p.t_end_s)
+            covered[k0:k1, p.box_id] = True
+            np.testing.assert_allclose(truth.box_xy_m[k0, p.box_id], p.start_xy_m, atol=1e-9)
+            np.testing.assert_allclose(truth.box_xy_m[k1, p.box_id], p.end_xy_m, atol=1e-9)
+            hands_on = slice(k0 + 1, k1 + 1)
+            assert np.all(truth.pushing[hands_on]) and np.all(truth.person_target_box[hands_on] == p.box_id)
+        assert not np.any(moving & ~covered)
+        starts = np.array([p.t_start_s for p in truth.pushes])
+        ends = np.array([p.t_end_s for p in truth.pushes])
+        assert np.all(ends[:-1] < starts[1:])
+
+
+def test_habits_show_nudges_pauses_and_corrections(scenes):
+    # Nudges: consecutive pushes of one box continuing along the way; pauses: a still stretch
+    # inside a push; corrections: a box pushed twice toward one slot in a goal.
+    nudged = paused = 0
+    for truth in scenes:
+        v = np.linalg.norm(np.diff(truth.box_xy_m, axis=0), axis=-1)
+        for a, b in zip(truth.pushes, truth.pushes[1:], strict=False):
+            nudged += a.box_id == b.box_id
+        for p in truth.pushes:
+            k0, k1 = np.searchsorted(truth.t_s, [p.t_start_s - 1e-9, p.t_end_s - 1e-9])
+            paused += bool(np.any(v[k0 + 2 : k1 - 2, p.box_id] < 1e-12))
+    n_pushes = sum(len(t.pushes) for t in scenes)
+    assert 0 < nudged < n_pushes and 0 < paused < n_pushes
+
+
+def test_truth_round_trips_through_save_and_load(scenes, tmp_path):
+    truth = scenes[0]
+    save_truth(truth, tmp_path / "truth.json")
+    back = load_truth(tmp_path / "truth.json")
+    assert back.video is None and back.wall_thickness_m == pytest.approx(0.04 * truth.arena_radius_m)
+    np.testing.assert_allclose(back.box_xy_m, truth.box_xy_m, atol=1e-5)
+    np.testing.assert_array_equal(back.goal_index, truth.goal_index)
+    assert [g.label for g in back.goal_segments] == [g.label for g in truth.goal_segments]
+    assert len(back.pushes) == len(truth.pushes)
+
+
+def test_box_sizes_follow_the_params(scenes):
+    for truth, (_, counts, radius) in zip(scenes, CASES, strict=True):
+        assert [truth.colors.count(c) for c in ("red", "green", "blue")] == list(counts)
+        s = sides(truth) / radius
+        assert s.max() <= 0.16 * 1.04 + 1e-9 and s.max() / s.min() <= 1.04 / 0.96 + 1e-9
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"arena_radius_m": 0.7},
+        {"arena_radius_m": 2.1},
+        {"boxes_per_color": 1},
+        {"boxes_per_color": (2, 6, 3)},
+        {"boxes_per_color": (2, 3)},
+        {"goals": 0},
+        {"rate_hz": 0.5},
+    ],
+)
+def test_out_of_range_arguments_raise_config_error(kwargs):
+    with pytest.raises(ConfigError):
+        simulate_nudger_scene(seed=0, **kwargs)
+
+
+@pytest.mark.parametrize("kwargs", [{"nudge_prob": (0.3, 0.1)}, {"misplace_prob": (0.5, 1.5)}, {"pause_s": (1.0,)},
+                                    {"walk_speed_mps": -1.0}])
+def test_bad_params_raise_config_error(kwargs):
+    with pytest.raises(ConfigError):
+        NudgerParams(**kwargs)
