@@ -12,6 +12,12 @@ mean TTCC 40.6 -> 28.9 observations, lower in every style (slow pushes 58.5 -> 3
 28.9-31.8 TTCC and 0.840-0.855 accuracy, where the earlier recipe ranged over 0.823-0.865 and 40-53. A varied
 person did not help on average with 9 trials (likely too few to cover the ranges).
 
+A second simulated person (`recordings.nudger`, written independently of `recordings.simulator`:
+compact lines, hexagonal colour clusters, pushes in nudges, boxes misplaced and corrected later)
+can add trials of 3-5 goals (`nudger_trials`, `boxintent train --nudger-trials N`), so that the
+model does not learn one simulator's habits as the task's; the shipped model has none (see
+`DEFAULT_NUDGER_TRIALS` for what 54 of them changed).
+
 Every trial is used twice, once with the exact positions and once with Gaussian position noise of
 a few tenths of a percent to one percent of the arena radius, roughly what detection and tracking
 add, so the push detector and the features see perception-like jitter during training too.
@@ -35,6 +41,7 @@ from pipeline.config import PipelineConfig
 from pipeline.errors import BoxIntentError, ConfigError
 from pipeline.parallel import check_jobs, ordered_map
 from pipeline.records import LABELS
+from recordings.nudger import NudgerParams
 from recordings.simulator import SimParams
 
 DEFAULT_TRAIN_SEED = 1000
@@ -104,18 +111,32 @@ GROUP_GAP_SIDE_RANGE = (0.04, 0.6)
 # The person is drawn from a stream of its own, so the scenes' seeds, radii and counts do not
 # depend on whether the person varies.
 _PERSON_STREAM = 1
+# The second person's trials: scenes drawn from a stream of their own (adding them leaves the
+# planner's trials as they were), each of NUDGER_GOALS_RANGE goals (its scenes are longer per goal
+# than the planner's, whose trials hold 9). 54 of them beside the shipped recipe's 27 (true
+# positions unless said): a third, independently written person's 20 scenes (not in this project)
+# 0.636 -> 0.694 on-line accuracy, mean TTCC 65.7 -> 62.2 observations; the nudger's own renderer's
+# 10 videos through perception 0.711 -> 0.724, 31.6 -> 32.4; but this simulator's people read
+# later: 16 held-out scenes with drawn persons 0.850 -> 0.848, 24.6 -> 30.2 (never correct 1 -> 7 of
+# 80 goals), the 32 random-suite videos 0.902 -> 0.904, 21.8 -> 28.8 (0 -> 6 of 64). A flip to
+# the next goal as soon as a layout is complete costs a whole segment here, where the pause after a
+# finished goal still belongs to it; the nudger's goal ends with its last push. Not the default.
+DEFAULT_NUDGER_TRIALS = 0
+NUDGER_GOALS_RANGE = (3, 5)
+_NUDGER_STREAM = 2
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
 class SceneSpec:
     """One training scene: simulator seed, arena radius (m), box counts (R, G, B), the augmented
-    copy's noise (arena radii) and the simulated person."""
+    copy's noise (arena radii), the simulated person and, when it is fixed, the number of goals."""
 
     seed: int
     arena_radius_m: float
     boxes_per_color: tuple[int, int, int]
     noise_std_r: float
-    person: SimParams = SimParams()
+    person: SimParams | NudgerParams = SimParams()  # a NudgerParams: the scene is `recordings.nudger`'s
+    goals: int | None = None  # None: as many as the caller asks for
 
 
 def _log_uniform(rng: np.random.Generator, bounds: tuple[float, float]) -> float:
@@ -158,42 +179,65 @@ def draw_person(rng: np.random.Generator) -> SimParams:
     )
 
 
-def scene_specs(*, trials: int, seed: int, vary_person: bool = False) -> list[SceneSpec]:
-    """`trials` scene descriptions drawn from `seed`; same seed, same list.
+def scene_specs(*, trials: int, seed: int, vary_person: bool = False, nudger_trials: int = 0) -> list[SceneSpec]:
+    """`trials` scene descriptions drawn from `seed`, then `nudger_trials` of the second person
+    (`recordings.nudger`); same arguments, same list.
 
-    With `vary_person` each scene has its own person (`draw_person`), else the simulator's default
-    person; the other fields do not depend on it.
+    With `vary_person` each of the first `trials` scenes has its own person (`draw_person`), else the
+    simulator's default person; the other fields do not depend on it, nor on `nudger_trials`.
     """
     if not isinstance(trials, int) or trials < 1:
         raise ConfigError(f"trials must be an integer >= 1, got {trials!r}")
+    if not isinstance(nudger_trials, int) or nudger_trials < 0:
+        raise ConfigError(f"nudger_trials must be an integer >= 0, got {nudger_trials!r}")
     rng = np.random.default_rng(seed)
     person_rng = np.random.default_rng((int(seed), _PERSON_STREAM))
+    specs = [
+        _drawn_spec(rng, int(seed) * 1000 + i, person=draw_person(person_rng) if vary_person else SimParams())
+        for i in range(trials)
+    ]
+    return specs + _nudger_specs(nudger_trials, seed)
+
+
+def _drawn_spec(rng: np.random.Generator, scene_seed: int, **fixed) -> SceneSpec:
+    """A scene with box counts, arena radius and noise drawn from `rng`, in that order; `fixed` the
+    other SceneSpec fields."""
     lo, hi = BOXES_PER_COLOR_RANGE
+    counts = rng.integers(lo, hi + 1, size=3)
+    return SceneSpec(
+        seed=scene_seed,
+        arena_radius_m=float(rng.uniform(*ARENA_RADIUS_RANGE_M)),
+        boxes_per_color=(int(counts[0]), int(counts[1]), int(counts[2])),
+        noise_std_r=float(rng.uniform(*NOISE_STD_RANGE_R)),
+        **fixed,
+    )
+
+
+def _nudger_specs(trials: int, seed: int) -> list[SceneSpec]:
+    """The second person's scenes, from the same ranges as the planner's, each with its number of goals.
+    Their seeds are the planner's: another simulator makes other scenes of them."""
+    rng = np.random.default_rng((int(seed), _NUDGER_STREAM))
     specs = []
     for i in range(trials):
-        counts = rng.integers(lo, hi + 1, size=3)
-        specs.append(
-            SceneSpec(
-                seed=int(seed) * 1000 + i,
-                arena_radius_m=float(rng.uniform(*ARENA_RADIUS_RANGE_M)),
-                boxes_per_color=(int(counts[0]), int(counts[1]), int(counts[2])),
-                noise_std_r=float(rng.uniform(*NOISE_STD_RANGE_R)),
-                person=draw_person(person_rng) if vary_person else SimParams(),
-            )
-        )
+        spec = _drawn_spec(rng, int(seed) * 1000 + i, person=NudgerParams())
+        goals = int(rng.integers(NUDGER_GOALS_RANGE[0], NUDGER_GOALS_RANGE[1] + 1))
+        specs.append(dataclasses.replace(spec, goals=goals))
     return specs
 
 
 def simulate_spec(spec: SceneSpec, *, goals: int):
-    """Simulate one training scene; a scene the planner gives up on is redrawn with a nearby seed."""
+    """Simulate one training scene (`goals` goals unless the spec fixes them); a scene the simulator
+    gives up on is redrawn with a nearby seed."""
+    from recordings.nudger import simulate_nudger_scene
     from recordings.simulator import simulate_scene
 
+    simulate = simulate_nudger_scene if isinstance(spec.person, NudgerParams) else simulate_scene
     last: Exception | None = None
     for attempt in range(MAX_SCENE_ATTEMPTS):
         try:
-            return simulate_scene(
+            return simulate(
                 seed=spec.seed + 100_000 * attempt,
-                goals=goals,
+                goals=goals if spec.goals is None else spec.goals,
                 boxes_per_color=spec.boxes_per_color,
                 arena_radius_m=spec.arena_radius_m,
                 params=spec.person,
@@ -225,18 +269,20 @@ def training_sequences(
     config: PipelineConfig,
     augment: bool = True,
     vary_person: bool = False,
+    nudger_trials: int = 0,
     progress: bool = False,
     jobs: int = 1,
 ) -> list[Sequence]:
     """Simulated trials -> sequences with `config`'s features: each clean, plus a noisy copy if `augment`.
 
     `vary_person`: each trial's person drawn by `draw_person` (else the simulator's default person).
+    `nudger_trials`: that many trials of the second person (`recordings.nudger`) after them.
 
     jobs > 1 simulates and builds the scenes in that many worker processes; the result (and its
     order) is the same as with one.
     """
     check_jobs(jobs)
-    specs = scene_specs(trials=trials, seed=seed, vary_person=vary_person)
+    specs = scene_specs(trials=trials, seed=seed, vary_person=vary_person, nudger_trials=nudger_trials)
     items = [(spec, goals, config, augment) for spec in specs]
     out: list[Sequence] = []
     for seqs in ordered_map(_spec_sequences, items, jobs, desc="train scenes", progress=progress):
@@ -290,6 +336,7 @@ def train_default(
     training: str = DEFAULT_TRAINING,
     augment: bool = True,
     vary_person: bool = True,
+    nudger_trials: int = DEFAULT_NUDGER_TRIALS,
     force: bool = False,
     progress: bool = True,
     jobs: int = 2,
@@ -319,6 +366,7 @@ def train_default(
         config=config,
         augment=augment,
         vary_person=vary_person,
+        nudger_trials=nudger_trials,
         progress=progress,
         jobs=jobs,
     )

@@ -190,7 +190,7 @@ def cmd_eval_tracking(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from models.training import DEFAULT_TRAINING, DEFAULT_TRIALS, train_default
+    from models.training import DEFAULT_NUDGER_TRIALS, DEFAULT_TRAINING, DEFAULT_TRIALS, train_default
     from pipeline.model_io import DEFAULT_MODEL_PATH
 
     train_default(
@@ -201,6 +201,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         seed=args.seed,
         config=_config(args),
         vary_person=not args.default_person,
+        nudger_trials=DEFAULT_NUDGER_TRIALS if args.nudger_trials is None else args.nudger_trials,
         training=DEFAULT_TRAINING if args.training is None else args.training,
         force=args.force,
     )
@@ -439,6 +440,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="every trial with the simulator's default person (default: one person drawn per trial)",
     )
     p.add_argument("--goals", type=_count, default=9, help="goals per trial (default 9)")
+    p.add_argument(
+        "--nudger-trials",
+        type=_int_at_least(0),
+        default=None,
+        help="add this many trials of 3-5 goals of a second simulated person, recordings.nudger (default 0)",
+    )
     p.add_argument("--seed", type=_seed, default=1000, help="random seed >= 0 of the trials (default 1000)")
     p.add_argument(
         "--training", choices=("piecewise", "joint"), default=None,

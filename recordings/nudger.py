@@ -426,8 +426,8 @@ class _Nudger:
         """Two arcs for box i: to a spot a side or two in front of `goal` (turning it there), then
         straight in; the nearest such spot first. [] when none is clear.
 
-        r4's person pushed through other boxes when no arc was clear; a tight slot (between
-        neighbours on a line or in a cluster) can only be entered straight."""
+        The script this was ported from pushed through other boxes when no arc was clear; a tight
+        slot (between neighbours on a line or in a cluster) can only be entered straight."""
         a = self.xy[i].copy()
         spots = [goal + _polar(k * self.side[i], a1 + m * math.pi / 4) for k in (1.2, 2.0) for m in range(8)]
         spots.sort(key=lambda q: float(np.linalg.norm(q - a) + np.linalg.norm(goal - q)))
@@ -518,7 +518,8 @@ class _Nudger:
 
     def _skew_that_fits(self, slots: np.ndarray, base: np.ndarray, skew: np.ndarray, pairs: np.ndarray) -> np.ndarray:
         """The boxes' skew from `base` (N,), shrunk until the slot pairs (2,M) clear each other:
-        in a tight layout the person squares the boxes up more (r4 let them overlap there)."""
+        in a tight layout the person squares the boxes up more (the original script let them
+        overlap there)."""
         a, b, s = pairs[0], pairs[1], self.side
         for _ in range(12):
             ang = base + skew
@@ -554,8 +555,8 @@ class _Nudger:
     def group_slots(self) -> tuple[np.ndarray, np.ndarray]:
         """One hexagonal cluster per colour, the clusters 120 degrees apart: (N,2), angles (N,).
 
-        The boxes of a cluster are squared to its lattice (r4 left them at any angle, which
-        leaves no room to push a box in between its neighbours without touching them)."""
+        The boxes of a cluster are squared to its lattice (the original script left them at any
+        angle, which leaves no room to push a box in between its neighbours without touching them)."""
         R, n, rng, p = self.R, self.n, self.rng, self.p
         smax = self.side.max()
         sp = p.group_spacing_side * smax

@@ -83,6 +83,35 @@ def test_scene_specs_give_each_trial_its_own_person_without_changing_the_scenes(
     assert scene_specs(trials=6, seed=1000, vary_person=True) == varied
 
 
+def test_second_person_trials_follow_the_planner_trials_without_changing_them():
+    from recordings.nudger import NudgerParams
+
+    plain = scene_specs(trials=5, seed=1000, vary_person=True)
+    both = scene_specs(trials=5, seed=1000, vary_person=True, nudger_trials=7)
+    assert both[:5] == plain
+    second = both[5:]
+    assert len(second) == 7 and all(isinstance(s.person, NudgerParams) for s in second)
+    lo, hi = models.training.NUDGER_GOALS_RANGE
+    assert all(lo <= s.goals <= hi for s in second) and len({s.goals for s in second}) > 1
+    assert all(ARENA_RADIUS_RANGE_M[0] <= s.arena_radius_m <= ARENA_RADIUS_RANGE_M[1] for s in second)
+    assert len({s.boxes_per_color for s in second}) > 1
+    assert scene_specs(trials=5, seed=1000, vary_person=True, nudger_trials=7) == both
+    with pytest.raises(ConfigError, match="nudger_trials"):
+        scene_specs(trials=5, seed=1000, nudger_trials=-1)
+
+
+def test_a_second_person_spec_is_simulated_by_that_person_with_its_own_goal_count():
+    from recordings.nudger import NudgerParams
+
+    spec = SceneSpec(
+        seed=77, arena_radius_m=1.3, boxes_per_color=(2, 3, 2), noise_std_r=0.005, person=NudgerParams(), goals=3
+    )
+    truth = simulate_spec(spec, goals=9)
+    assert len(truth.goal_segments) == 3
+    assert truth.arena_radius_m == 1.3 and [b.color for b in truth.boxes].count("green") == 3
+    assert simulate_spec(spec, goals=9).box_xy_m.tobytes() == truth.box_xy_m.tobytes()
+
+
 def test_simulated_trial_follows_the_spec_person():
     from recordings.simulator import SimParams
 
@@ -110,7 +139,7 @@ def test_train_default_writes_a_model_matching_its_features(tmp_path):
     out = tmp_path / "model.npz"
     params = FeatureParams(feature_set="S+D+I", delta_w_s=1.0)
     config = PipelineConfig.defaults().replace(features=params)
-    path = train_default(out, trials=2, goals=2, seed=5, config=config, max_iter=30, progress=False)
+    path = train_default(out, trials=2, goals=2, seed=5, config=config, max_iter=30, nudger_trials=1, progress=False)
     assert path == out and out.is_file()
     model = LinearChainCRF.load(out)
     assert model.feature_config_ == FeatureExtractor(params).config()
@@ -174,13 +203,13 @@ def test_training_sequences_in_worker_processes_equal_the_serial_ones():
 
 
 @pytest.mark.parametrize(
-    "argv, trials, vary_person, training",
+    "argv, trials, vary_person, training, nudger_trials",
     [
-        ([], "default", True, "piecewise"),
-        (["--trials", "3", "--default-person", "--training", "joint"], 3, False, "joint"),
+        ([], "default", True, "piecewise", "default"),
+        (["--trials", "3", "--default-person", "--training", "joint", "--nudger-trials", "0"], 3, False, "joint", 0),
     ],
 )
-def test_train_command_passes_the_recipe(monkeypatch, tmp_path, argv, trials, vary_person, training):
+def test_train_command_passes_the_recipe(monkeypatch, tmp_path, argv, trials, vary_person, training, nudger_trials):
     import models.training
     from pipeline.cli import main
 
@@ -190,6 +219,9 @@ def test_train_command_passes_the_recipe(monkeypatch, tmp_path, argv, trials, va
     assert seen["trials"] == (models.training.DEFAULT_TRIALS if trials == "default" else trials)
     assert seen["vary_person"] is vary_person
     assert seen["training"] == training
+    assert seen["nudger_trials"] == (
+        models.training.DEFAULT_NUDGER_TRIALS if nudger_trials == "default" else nudger_trials
+    )
 
 
 def test_the_recipe_trains_piecewise_and_joint_on_request():
