@@ -83,7 +83,9 @@ class DownstreamStages:
         # The decoder's own label: the filter's is the argmax of p, the prefix Viterbi's the last label
         # of the best path so far, which p (still the filtered posterior) need not peak at.
         label = LABELS[int(self.decoder.label)]
-        return IntentEstimate(t_ns=observation.t_ns, label=label, p=tuple(float(v) for v in p))
+        return IntentEstimate(
+            t_ns=observation.t_ns, label=label, p=tuple(float(v) for v in p), observed=observation.n_boxes != 0
+        )
 
     def finish(self, *, last_t_ns: int) -> list[StepOutput]:
         """End of stream: frames still held by the tracker, observations up to the last frame's time,

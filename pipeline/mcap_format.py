@@ -140,6 +140,9 @@ def json_schemas() -> dict[str, tuple[str, dict[str, Any]]]:
     features = _obj({"values": {**lst, "items": num}, "names": {**lst, "items": string}}, "Features")
     # Optional: not in logs written before it was logged. 0: no box was in view.
     features["properties"]["n_boxes"] = {**integer, "description": "boxes the features were computed from"}
+    intent = _obj({"label": string, "p": {**lst, "items": num}, "labels": {**lst, "items": string}}, "IntentEstimate")
+    # Optional, written only when false: a belief without evidence (no box in view).
+    intent["properties"]["observed"] = {"type": "boolean", "description": "false: no box was in view"}
     return {
         TOPIC_CONFIG: (
             "boxintent.Config",
@@ -172,13 +175,7 @@ def json_schemas() -> dict[str, tuple[str, dict[str, Any]]]:
             "boxintent.Features",
             features,
         ),
-        TOPIC_INTENT: (
-            "boxintent.IntentEstimate",
-            _obj(
-                {"label": string, "p": {**lst, "items": num}, "labels": {**lst, "items": string}},
-                "IntentEstimate",
-            ),
-        ),
+        TOPIC_INTENT: ("boxintent.IntentEstimate", intent),
     }
 
 

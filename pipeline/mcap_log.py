@@ -490,4 +490,7 @@ class McapLogger:
         self._json(TOPIC_FEATURES, t_ns, record)
 
     def log_intent(self, t_ns: int, estimate: IntentEstimate) -> None:
-        self._json(TOPIC_INTENT, t_ns, {"label": estimate.label, "p": list(estimate.p), "labels": LABELS})
+        record = {"label": estimate.label, "p": list(estimate.p), "labels": LABELS}
+        if not estimate.observed:
+            record["observed"] = False
+        self._json(TOPIC_INTENT, t_ns, record)

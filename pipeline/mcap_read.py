@@ -173,7 +173,7 @@ def _to_record(topic: str, t_ns: int, frame: int, obj: Any) -> tuple[int | None,
         return None, FeatureVector(observation, tuple(obj["names"]))
     if topic == TOPIC_INTENT:
         p = obj["p"]
-        return None, IntentEstimate(t_ns, obj["label"], (p[0], p[1], p[2]))
+        return None, IntentEstimate(t_ns, obj["label"], (p[0], p[1], p[2]), obj.get("observed") is not False)
     if topic == TOPIC_ARENA:
         return None, ArenaCalibration(obj["cx_px"], obj["cy_px"], obj["r_px"], obj["radius_m"])
     return None, obj

@@ -148,3 +148,4 @@ class IntentEstimate:
     t_ns: int
     label: str
     p: tuple[float, float, float]  # in LABELS order
+    observed: bool = True  # False: no box was in view, so p is the chain's prediction without evidence

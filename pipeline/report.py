@@ -10,25 +10,39 @@ import numpy as np
 from pipeline.records import LABELS, NS_PER_S, ArenaCalibration, IntentEstimate
 from tracking.white_balance import gains_limited
 
+# The segment table's label for a run of observations with no box in view (their timeline rows
+# keep the model's label, a goal, as the file's contract has it).
+NO_BOXES_LABEL = "no boxes"
+
 
 @dataclass(frozen=True, slots=True)
 class LabelSegment:
-    label: str
+    label: str  # a goal, or NO_BOXES_LABEL
     t_start_s: float
     t_end_s: float
-    mean_confidence: float
+    mean_confidence: float  # NaN for NO_BOXES_LABEL
+
+
+def _shown_label(e: IntentEstimate) -> str:
+    return e.label if e.observed else NO_BOXES_LABEL
 
 
 def label_segments(estimates: list[IntentEstimate], *, end_ns: int | None = None) -> list[LabelSegment]:
     """Runs of equal on-line labels; a segment ends where the next one starts, the last one where the
     stream ended (`end_ns`, the last frame's time; the last row's time when None or earlier): a label
-    holds until the next observation, so a label first given at the last row has a span too."""
+    holds until the next observation, so a label first given at the last row has a span too.
+    Observations made with no box in view form runs of their own, labelled NO_BOXES_LABEL: the
+    model's label there says only which goal it would bet on before seeing anything."""
     out: list[LabelSegment] = []
     start = 0
     for i in range(1, len(estimates) + 1):
-        if i == len(estimates) or estimates[i].label != estimates[start].label:
-            label = estimates[start].label
-            conf = float(np.mean([e.p[LABELS.index(label)] for e in estimates[start:i]]))
+        if i == len(estimates) or _shown_label(estimates[i]) != _shown_label(estimates[start]):
+            label = _shown_label(estimates[start])
+            conf = (
+                float(np.mean([e.p[LABELS.index(label)] for e in estimates[start:i]]))
+                if label in LABELS
+                else float("nan")
+            )
             if i < len(estimates):
                 seg_end_ns = estimates[i].t_ns
             else:
@@ -79,7 +93,11 @@ def format_box_counts(counts: dict[str, int] | None, pushes: int) -> str:
 
 def format_segments(segments: list[LabelSegment]) -> str:
     lines = [f"{'start_s':>8} {'end_s':>8}  {'label':<10} {'confidence':>10}"]
-    lines += [f"{s.t_start_s:8.1f} {s.t_end_s:8.1f}  {s.label:<10} {s.mean_confidence:10.2f}" for s in segments]
+    lines += [
+        f"{s.t_start_s:8.1f} {s.t_end_s:8.1f}  {s.label:<10} "
+        + (f"{s.mean_confidence:10.2f}" if s.label in LABELS else f"{'-':>10}")
+        for s in segments
+    ]
     return "\n".join(lines)
 
 

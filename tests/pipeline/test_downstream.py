@@ -34,12 +34,14 @@ def test_an_observation_with_no_box_in_view_is_not_weighed():
     for t in range(4):
         empty = stages.on_observation(Observation(t_ns=t * NS_PER_S // 2, values=x[t], n_boxes=0))
         np.testing.assert_allclose(empty.p, start, atol=1e-12)
+        assert not empty.observed
     reference = model.online()
     for t in range(4, 30):
         # Counted boxes and an unknown count (a log written before the count was kept) are both weighed.
         n_boxes = 12 if t % 2 else None
         estimate = stages.on_observation(Observation(t_ns=t * NS_PER_S // 2, values=x[t], n_boxes=n_boxes))
         np.testing.assert_allclose(estimate.p, reference.step(x[t]), atol=1e-12)
+        assert estimate.observed
 
 
 @pytest.mark.parametrize("method", ["filter", "prefix-viterbi"])

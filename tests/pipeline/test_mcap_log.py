@@ -110,7 +110,10 @@ def write_scene(path: Path, n_frames: int = 60, **kwargs) -> dict[str, list]:
                 obs = Observation(t, rng.normal(size=len(FEATURE_NAMES)), (None, 0, 12)[(f // 10) % 3])
                 log.log_features(t, obs, FEATURE_NAMES)
                 p = rng.dirichlet(np.ones(3))
-                est = IntentEstimate(t, ("to-line", "to-wall", "to-groups")[int(np.argmax(p))], tuple(map(float, p)))
+                # A belief made with no box in view is marked so; the flag is read back (default True).
+                est = IntentEstimate(
+                    t, ("to-line", "to-wall", "to-groups")[int(np.argmax(p))], tuple(map(float, p)), obs.n_boxes != 0
+                )
                 log.log_intent(t, est)
                 expect[TOPIC_PUSHES].append((t, None, [push]))
                 expect[TOPIC_FEATURES].append((t, None, obs))

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 from pipeline.records import ArenaCalibration, IntentEstimate, s_to_ns
-from pipeline.report import format_box_counts, format_scene, label_segments
+from pipeline.report import NO_BOXES_LABEL, format_box_counts, format_scene, format_segments, label_segments
 
 
 def test_the_scene_line_gives_the_circle_its_scale_and_where_it_came_from():
@@ -52,3 +54,17 @@ def test_label_segments_end_where_the_next_starts_and_the_last_where_the_stream_
     # Without the stream's end (or one before the last row) the last segment ends at the last row.
     assert label_segments(_estimates("LW"))[-1].t_end_s == 0.5
     assert label_segments(_estimates("LW"), end_ns=s_to_ns(0.2))[-1].t_end_s == 0.5
+
+
+def test_observations_with_no_box_in_view_are_a_segment_of_their_own():
+    lead = [IntentEstimate(s_to_ns(0.5 * k), "to-groups", (0.26, 0.3, 0.44), observed=False) for k in range(4)]
+    rest = [IntentEstimate(e.t_ns + s_to_ns(2.0), e.label, e.p) for e in _estimates("GGLL")]
+    segments = label_segments(lead + rest, end_ns=s_to_ns(4.0))
+    # The model's bet before any box was seen is not a reading of the scene: to-groups begins at 2.0 s.
+    assert [(s.label, s.t_start_s, s.t_end_s) for s in segments] == [
+        (NO_BOXES_LABEL, 0.0, 2.0), ("to-groups", 2.0, 3.0), ("to-line", 3.0, 4.0)
+    ]
+    assert np.isnan(segments[0].mean_confidence) and segments[1].mean_confidence == 0.8
+    table = format_segments(segments).splitlines()
+    assert table[1].split() == ["0.0", "2.0", "no", "boxes", "-"]
+    assert table[2].split() == ["2.0", "3.0", "to-groups", "0.80"]
