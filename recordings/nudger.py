@@ -108,6 +108,10 @@ class NudgerParams:
     clearance_side: float = 0.03  # gap kept between boxes during pushes, in nominal sides
     end_hold_s: float = 1.5  # the scene ends this long after the last goal is reached
     max_steps_per_goal: int = 200  # boxes placed or moved aside
+    # A box moved aside this often within one goal means the blockers are being shuffled in a loop
+    # (a crowded cluster can trade the same boxes back and forth): the goal is given up at once
+    # rather than after max_steps_per_goal pushes.
+    max_asides_per_box: int = 6
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -664,6 +668,15 @@ class _Nudger:
                    if np.linalg.norm(slots[i] - self.xy[i]) > p.in_place_m or (label == "to-wall" and not at_wall(i))]
         to_correct: list[int] = []
         correcting = False
+        asides = [0] * self.n
+
+        def moved_aside(j: int) -> None:
+            asides[j] += 1
+            if asides[j] > p.max_asides_per_box:
+                raise PlanningError(f"{label}: box {j} moved aside {asides[j]} times, the blockers go round in a loop")
+            if j not in pending:
+                pending.append(j)
+
         for _ in range(p.max_steps_per_goal):
             if not pending:
                 if not to_correct:
@@ -676,8 +689,7 @@ class _Nudger:
                 blocker = self._slot_blockers(i, slots[i], angle_of(i))[0]
                 if not self.move_aside(blocker, slots):
                     raise PlanningError(f"{label}: cannot move box {blocker} out of box {i}'s slot")
-                if blocker not in pending:
-                    pending.append(blocker)
+                moved_aside(blocker)
                 continue
             near_first = rng.random() < p.nearest_first_prob
             by_whim = [free[k] for k in rng.permutation(len(free))]
@@ -697,8 +709,7 @@ class _Nudger:
                 if freed is None:
                     raise PlanningError(f"{label}: no clear push for any of boxes {order[:3]}")
                 i, moved = freed
-                if moved not in pending:
-                    pending.append(moved)
+                moved_aside(moved)
                 if not self.push(i, slots[i], angle_of(i), allow_nudge=not correcting):
                     continue
             pending.remove(i)

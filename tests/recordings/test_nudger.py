@@ -7,6 +7,7 @@ import pytest
 
 from pipeline.errors import ConfigError
 from recordings.nudger import NudgerParams, goal_reached, simulate_nudger_scene
+from recordings.simulator import PlanningError
 from recordings.truth import SceneTruth, load_truth, save_truth
 from recordings.world import corner_radius, square_gap
 
@@ -153,3 +154,13 @@ def test_out_of_range_arguments_raise_config_error(kwargs):
 def test_bad_params_raise_config_error(kwargs):
     with pytest.raises(ConfigError):
         NudgerParams(**kwargs)
+
+
+def test_blockers_moved_aside_too_often_give_up_the_goal_at_once():
+    # Seed 4 of this crowded arena moves a box aside during a goal; with no move aside allowed the
+    # goal is given up there (a PlanningError, which training answers with another seed), where
+    # blockers going round in a loop used to run to max_steps_per_goal pushes.
+    kwargs = {"seed": 4, "goals": 3, "boxes_per_color": (4, 4, 4), "arena_radius_m": 1.0}
+    with pytest.raises(PlanningError, match="moved aside 1 times"):
+        simulate_nudger_scene(**kwargs, params=NudgerParams(max_asides_per_box=0))
+    assert len(simulate_nudger_scene(**kwargs).goal_segments) == 3
