@@ -132,21 +132,7 @@ def test_box_sizes_follow_the_params(scenes):
         assert s.max() <= 0.16 * 1.04 + 1e-9 and s.max() / s.min() <= 1.04 / 0.96 + 1e-9
 
 
-@pytest.mark.parametrize(
-    "kwargs",
-    [
-        {"arena_radius_m": 0.7},
-        {"arena_radius_m": 2.1},
-        {"boxes_per_color": 1},
-        {"boxes_per_color": (2, 6, 3)},
-        {"boxes_per_color": (2, 3)},
-        {"goals": 0},
-        {"rate_hz": 0.5},
-    ],
-)
-def test_out_of_range_arguments_raise_config_error(kwargs):
-    with pytest.raises(ConfigError):
-        simulate_nudger_scene(seed=0, **kwargs)
+# Out-of-range scene arguments: tests/recordings/test_simulator.py, for both persons.
 
 
 @pytest.mark.parametrize("kwargs", [{"nudge_prob": (0.3, 0.1)}, {"misplace_prob": (0.5, 1.5)}, {"pause_s": (1.0,)},

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from pipeline.errors import BoxIntentError, ConfigError
+from recordings.nudger import simulate_nudger_scene
 from recordings.simulator import SimParams, position_trials, simulate_scene
 from recordings.synth import parse_boxes_per_color, synth_dataset, synth_scene
 from recordings.truth import SceneTruth, load_truth, save_truth
@@ -247,11 +248,13 @@ def test_position_trials_use_distinct_documented_seeds():
         {"boxes_per_color": (2, 6, 3)},
         {"boxes_per_color": (2, 3)},
         {"goals": 0},
+        {"rate_hz": 0.5},
     ],
 )
-def test_out_of_range_arguments_raise_config_error(kwargs):
+@pytest.mark.parametrize("simulate", [simulate_scene, simulate_nudger_scene], ids=["planner", "nudger"])
+def test_out_of_range_arguments_raise_config_error(simulate, kwargs):
     with pytest.raises(ConfigError):
-        simulate_scene(seed=0, **kwargs)
+        simulate(seed=0, **kwargs)
 
 
 @pytest.mark.parametrize(
