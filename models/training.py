@@ -114,9 +114,10 @@ _PERSON_STREAM = 1
 # The second person's trials: scenes drawn from a stream of their own (adding them leaves the
 # planner's trials as they were), each of NUDGER_GOALS_RANGE goals (its scenes are longer per goal
 # than the planner's, whose trials hold 9). 54 of them beside the shipped recipe's 27 (true
-# positions unless said): a third, independently written person's 20 scenes (not in this project)
-# 0.636 -> 0.694 on-line accuracy, mean TTCC 65.7 -> 62.2 observations; the nudger's own renderer's
-# 10 videos through perception 0.711 -> 0.724, 31.6 -> 32.4; but this simulator's people read
+# positions unless said): another independently written person's 20 scenes (the README's fifth
+# person, not in this project) 0.636 -> 0.694 on-line accuracy, mean TTCC 65.7 -> 62.2
+# observations; the fourth renderer's 10 videos (the nudger's origin) through perception
+# 0.711 -> 0.724, 31.6 -> 32.4; but this simulator's people read
 # later: 16 held-out scenes with drawn persons 0.850 -> 0.848, 24.6 -> 30.2 (never correct 1 -> 7 of
 # 80 goals), the 32 random-suite videos 0.902 -> 0.904, 21.8 -> 28.8 (0 -> 6 of 64). A flip to
 # the next goal as soon as a layout is complete costs a whole segment here, where the pause after a
