@@ -30,14 +30,7 @@ def sides(truth: SceneTruth) -> np.ndarray:
     return np.array([b.side_m for b in truth.boxes])
 
 
-def test_same_seed_same_truth_other_seed_differs(tmp_path):
-    a = simulate_nudger_scene(seed=7, goals=2)
-    b = simulate_nudger_scene(seed=7, goals=2)
-    c = simulate_nudger_scene(seed=8, goals=2)
-    for name, t in (("a", a), ("b", b), ("c", c)):
-        save_truth(t, tmp_path / f"{name}.json")
-    assert (tmp_path / "a.json").read_bytes() == (tmp_path / "b.json").read_bytes()
-    assert (tmp_path / "a.json").read_bytes() != (tmp_path / "c.json").read_bytes()
+# Same seed, same truth: tests/recordings/test_simulator.py, for both persons.
 
 
 def test_every_goal_is_reached_at_its_end(scenes):

@@ -205,10 +205,13 @@ def test_boxes_turn_a_little_while_pushed(scene):
     assert step.max() < np.pi / 8  # never a turn that makes a square ambiguous between frames
 
 
-def test_same_seed_same_bytes_different_seed_differs(tmp_path):
-    a = simulate_scene(seed=5, goals=2)
-    b = simulate_scene(seed=5, goals=2)
-    c = simulate_scene(seed=6, goals=2)
+@pytest.mark.parametrize(
+    "simulate, seed", [(simulate_scene, 5), (simulate_nudger_scene, 7)], ids=["planner", "nudger"]
+)
+def test_same_seed_same_bytes_different_seed_differs(tmp_path, simulate, seed):
+    a = simulate(seed=seed, goals=2)
+    b = simulate(seed=seed, goals=2)
+    c = simulate(seed=seed + 1, goals=2)
     for name, t in (("a", a), ("b", b), ("c", c)):
         save_truth(t, tmp_path / f"{name}.json")
     assert (tmp_path / "a.json").read_bytes() == (tmp_path / "b.json").read_bytes()
