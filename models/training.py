@@ -83,8 +83,11 @@ ARENA_RADIUS_RANGE_M = (0.8, 2.0)
 BOXES_PER_COLOR_RANGE = (2, 5)
 # Position noise of the augmented copy, as a fraction of the arena radius (drawn per trial).
 NOISE_STD_RANGE_R = (0.003, 0.01)
-# A scene the simulator cannot plan is redrawn with the next sub-seed, at most this many times.
-MAX_SCENE_ATTEMPTS = 5
+# A scene the simulator cannot plan is redrawn with the next sub-seed, at most this many times. The
+# second person gives up on a third of its crowded five-goal scenes (14 boxes of up to 0.16 r: a box
+# moved aside more than `max_asides_per_box` times), so five attempts could all fail: one of the 54
+# such scenes of the default seed did.
+MAX_SCENE_ATTEMPTS = 12
 
 # The simulated person, drawn per trial (`draw_person`) around the simulator's default person
 # (pushes at 0.2-0.5 m/s, walks at 0.6-1.2 m/s, pauses mid-push in a quarter of the pushes for

@@ -112,6 +112,38 @@ def test_a_second_person_spec_is_simulated_by_that_person_with_its_own_goal_coun
     assert simulate_spec(spec, goals=9).box_xy_m.tobytes() == truth.box_xy_m.tobytes()
 
 
+def test_a_scene_the_person_gives_up_on_is_redrawn_with_the_next_seeds(monkeypatch):
+    import recordings.nudger
+    from recordings.nudger import NudgerParams
+    from recordings.simulator import PlanningError
+
+    real = recordings.nudger.simulate_nudger_scene
+    seeds: list[int] = []
+
+    def gives_up_until(n_failures: int):
+        def simulate(*, seed, **kwargs):
+            seeds.append(seed)
+            if len(seeds) <= n_failures:
+                raise PlanningError("to-groups: box 1 moved aside 7 times, the blockers go round in a loop")
+            return real(seed=seed, **kwargs)
+
+        return simulate
+
+    spec = SceneSpec(
+        seed=77, arena_radius_m=1.3, boxes_per_color=(2, 2, 2), noise_std_r=0.005, person=NudgerParams(), goals=1
+    )
+    # Five failures in a row happened in the default recipe's second-person scenes: the sixth seed is tried.
+    monkeypatch.setattr(recordings.nudger, "simulate_nudger_scene", gives_up_until(5))
+    truth = simulate_spec(spec, goals=9)
+    assert seeds == [77 + 100_000 * k for k in range(6)]
+    assert truth.seed == seeds[-1]
+    seeds.clear()
+    monkeypatch.setattr(recordings.nudger, "simulate_nudger_scene", gives_up_until(10**6))
+    with pytest.raises(BoxIntentError, match="could not simulate a scene.*go round in a loop"):
+        simulate_spec(spec, goals=9)
+    assert len(seeds) == models.training.MAX_SCENE_ATTEMPTS
+
+
 def test_simulated_trial_follows_the_spec_person():
     from recordings.simulator import SimParams
 
