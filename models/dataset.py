@@ -15,6 +15,7 @@ import numpy as np
 
 from models.features import PROGRESS_NAMES, SIMPLE_NAMES, FeatureParams, indicator_names
 from models.goal_evidence import EVIDENCE_NAMES
+from models.push_gains import GAIN_NAMES
 from pipeline.config import PipelineConfig
 from pipeline.downstream import DownstreamStages
 from pipeline.records import LABELS, NS_PER_S, Track
@@ -106,13 +107,13 @@ def label_names(y: np.ndarray) -> list[str]:
 
 # --- every feature block once per trial -----------------------------------------------------------
 
-# A set computing every block, so one pass over a trial yields S, I, P and E (D is rebuilt per window).
-ALL_BLOCKS_SET = "S+D+I+P+E"
+# A set computing every block, so one pass over a trial yields S, I, P, E and G (D is rebuilt per window).
+ALL_BLOCKS_SET = "S+D+I+P+E+G"
 
 
 @dataclass(frozen=True, slots=True)
 class TrialFeatures:
-    """One trial's S, I, P and E blocks at the observation rate, computed once.
+    """One trial's S, I, P, E and G blocks at the observation rate, computed once.
 
     Any (feature set, delta window w) sequence is assembled from these arrays without rerunning
     push detection: the D block is rebuilt from the stored simple-feature series exactly as
@@ -124,6 +125,7 @@ class TrialFeatures:
     indicator: np.ndarray  # (T, K) I block
     progress: np.ndarray  # (T, 19) P block
     evidence: np.ndarray  # (T, len(EVIDENCE_NAMES)) E block
+    gains: np.ndarray  # (T, len(GAIN_NAMES)) G block
     t_ns: np.ndarray  # (T,) int64 observation times
     y: np.ndarray  # (T,) label index into LABELS
     first_move_index: np.ndarray  # (S,) per goal segment
@@ -155,6 +157,7 @@ class TrialFeatures:
         parts["I"] = lambda: self.indicator
         parts["P"] = lambda: self.progress
         parts["E"] = lambda: self.evidence
+        parts["G"] = lambda: self.gains
         blocks = [parts[b]() for b in params.blocks]
         if not blocks:
             return np.zeros((self.n_obs, 0))
@@ -187,6 +190,7 @@ def split_blocks(X: np.ndarray, params: FeatureParams) -> dict[str, np.ndarray]:
         "I": len(indicator_names(params)),
         "P": len(PROGRESS_NAMES),
         "E": len(EVIDENCE_NAMES),
+        "G": len(GAIN_NAMES),
     }
     out: dict[str, np.ndarray] = {}
     start = 0
@@ -201,9 +205,9 @@ def split_blocks(X: np.ndarray, params: FeatureParams) -> dict[str, np.ndarray]:
 def trial_features_from_sequence(
     seq: Sequence, params: FeatureParams, *, segment_start_index: np.ndarray | None = None
 ) -> TrialFeatures:
-    """Blocks of a sequence computed with a set holding S, I, P and E (e.g. `ALL_BLOCKS_SET`)."""
+    """Blocks of a sequence computed with a set holding S, I, P, E and G (e.g. `ALL_BLOCKS_SET`)."""
     blocks = split_blocks(seq.X, params)
-    missing = [b for b in ("S", "I", "P", "E") if b not in blocks]
+    missing = [b for b in ("S", "I", "P", "E", "G") if b not in blocks]
     if missing:
         raise ValueError(f"feature set {params.feature_set!r} lacks blocks {missing}")
     if segment_start_index is None:
@@ -214,6 +218,7 @@ def trial_features_from_sequence(
         indicator=np.ascontiguousarray(blocks["I"]),
         progress=np.ascontiguousarray(blocks["P"]),
         evidence=np.ascontiguousarray(blocks["E"]),
+        gains=np.ascontiguousarray(blocks["G"]),
         t_ns=np.round(np.asarray(seq.t_s) * NS_PER_S).astype(np.int64),
         y=np.asarray(seq.y, dtype=int),
         first_move_index=np.asarray(seq.first_move_index, dtype=int),

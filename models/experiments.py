@@ -52,7 +52,7 @@ STUDY_FILES = (
     "fig6_timing.png",
 )
 STUDY_FEATURE_SETS: tuple[str, ...] = ("S", "D", "S+D", "S+D+I", "D+I")
-OUR_FEATURE_SETS: tuple[str, ...] = ("S+E", "S+D+E", "S+D+I+P+E")
+OUR_FEATURE_SETS: tuple[str, ...] = ("S+E", "S+D+E", "S+D+I+P+E", "S+D+E+G")
 DEFAULT_FEATURE_SETS: tuple[str, ...] = STUDY_FEATURE_SETS + OUR_FEATURE_SETS
 
 METHODS: tuple[str, ...] = ("crf-online", "crf-prefix-viterbi", "crf-full", "crf-piecewise-online", "tree")

@@ -14,6 +14,9 @@ The study's features (Section III.C) plus an in-progress block:
 - E (goal evidence, `models.goal_evidence`): which finished configuration the person just left (the
   new goal is never that one), what the latest push did (kept between pushes), and how consistent
   the boxes placed since then are with each goal.
+- G (push gains, `models.push_gains`): how much of each goal's distance the latest and the recent
+  pushes removed per distance pushed (toward the wall, a like box, a line with the boxes pushed
+  before, a box of another colour): free of the arena's, the boxes' and the strokes' sizes.
 
 Every distance is in arena radii (`_r`), so one model serves arenas of any size. Box positions
 are box centres in the world frame (origin at the arena centre).
@@ -32,6 +35,7 @@ from types import MappingProxyType
 import numpy as np
 
 from models.goal_evidence import EVIDENCE_NAMES, GROUP_SEPARATION, GoalEvidence, Thresholds
+from models.push_gains import GAIN_NAMES, PushGains
 from pipeline.errors import ConfigError
 from pipeline.records import COLORS, NS_PER_S, ActivePush, Observation, PushEvent, SceneSnapshot
 
@@ -39,7 +43,7 @@ FEATURES_VERSION = 3
 
 COLOR_INDEX: Mapping[str, int] = MappingProxyType({c: i for i, c in enumerate(COLORS)})
 
-BLOCKS: tuple[str, ...] = ("S", "D", "I", "P", "E")
+BLOCKS: tuple[str, ...] = ("S", "D", "I", "P", "E", "G")
 
 FEATURE_SETS: Mapping[str, tuple[str, ...]] = MappingProxyType(
     {
@@ -61,6 +65,9 @@ FEATURE_SETS: Mapping[str, tuple[str, ...]] = MappingProxyType(
         "S+D+I+E": ("S", "D", "I", "E"),
         "S+D+P+E": ("S", "D", "P", "E"),
         "S+D+I+P+E": ("S", "D", "I", "P", "E"),
+        # With the push-gain block.
+        "S+D+E+G": ("S", "D", "E", "G"),
+        "S+D+I+P+E+G": ("S", "D", "I", "P", "E", "G"),
     }
 )
 
@@ -151,7 +158,9 @@ class FeatureParams:
     # against 32.3 / 0.871 for S+E. With the grouping threshold in box sides it reads 24.5 / 0.890 and the
     # sweep's lowest is w = 15 s (24.1 / 0.880), within the spread; S+E 24.9 / 0.876. Short windows
     # (w = 0.5 s) won on simulated positions but follow the tracker's jitter on video.
-    feature_set: str = "S+D+E"
+    # S+D+E+G (the push gains added): restricted leave-one-out (piecewise on-line, w = 8 s) 0.888 / 23.3
+    # -> 0.904 / 20.7 observations against S+D+E; see the README for the other persons.
+    feature_set: str = "S+D+E+G"
     rate_hz: float = 2.0  # observation rate
     delta_w_s: float = 8.0  # delta window; 0 disables the D block
     eps_group_r: float = DEFAULT_EPS_GROUP_R  # used when the box side is unknown
@@ -251,6 +260,7 @@ def feature_names(params: FeatureParams, feature_set: str | None = None) -> list
         "I": indicator_names(params),
         "P": list(PROGRESS_NAMES),
         "E": list(EVIDENCE_NAMES),
+        "G": list(GAIN_NAMES),
     }
     return [n for b in params.blocks for n in block_names[b]]
 
@@ -777,6 +787,8 @@ class FeatureExtractor:
         self._use_i = "I" in blocks
         self._use_p = "P" in blocks
         self._use_e = "E" in blocks
+        self._use_g = "G" in blocks
+        self._gains = PushGains()
         self._evidence = GoalEvidence(
             Thresholds(
                 self.params.eps_group_r,
@@ -796,6 +808,7 @@ class FeatureExtractor:
         self._history.clear()
         self._history_ids: tuple[int, ...] = ()
         self._evidence.reset()
+        self._gains.reset()
         self._colors_key: tuple[str, ...] | None = None
         self._by_color: tuple[list[int], list[list[int]]] = ([], [])
         self._ends_key: tuple | None = None
@@ -880,6 +893,8 @@ class FeatureExtractor:
         if self._use_e:
             # fit: the boxes' scatter, or None; groups: each colour's boxes, the moving extra one included
             values += self._evidence.step(snapshot, xs, ys, cs, fit, groups)
+        if self._use_g:
+            values += self._gains.step(snapshot, xs, ys, cs)
         return Observation(t_ns=snapshot.t_ns, values=np.array(values), n_boxes=len(xs))
 
 

@@ -22,6 +22,7 @@ from models.experiments import (
 )
 from models.features import FeatureParams
 from models.goal_evidence import EVIDENCE_NAMES
+from models.push_gains import GAIN_NAMES
 from pipeline.config import PipelineConfig
 from pipeline.errors import ConfigError
 
@@ -132,6 +133,7 @@ def _tagged_trial(tag: int, n_obs: int, rng: np.random.Generator) -> TrialFeatur
         indicator=np.zeros((n_obs, 22)),
         progress=np.zeros((n_obs, 19)),
         evidence=np.zeros((n_obs, len(EVIDENCE_NAMES))),
+        gains=np.zeros((n_obs, len(GAIN_NAMES))),
         t_ns=(np.arange(n_obs) * 500_000_000).astype(np.int64),
         y=y,
         first_move_index=np.array([0, n_obs // 3, 2 * n_obs // 3]),

@@ -21,6 +21,7 @@ from models.features import (
     tls_residuals,
 )
 from models.goal_evidence import EVIDENCE_NAMES
+from models.push_gains import GAIN_NAMES
 from pipeline.errors import ConfigError
 from pipeline.records import COLORS, NS_PER_S, ActivePush, PushEvent, SceneSnapshot
 
@@ -431,6 +432,7 @@ def test_feature_set_names_and_lengths():
     n_p, n_e = len(PROGRESS_NAMES), len(EVIDENCE_NAMES)
     expected = {"S": 5, "D": 5, "S+D": 10, "S+D+I": 10 + n_i, "D+I": 5 + n_i, "S+D+I+P": 10 + n_i + n_p}
     expected |= {"S+D+E": 10 + n_e, "S+D+I+P+E": 10 + n_i + n_p + n_e}
+    expected |= {"S+D+E+G": 10 + n_e + len(GAIN_NAMES), "S+D+I+P+E+G": 10 + n_i + n_p + n_e + len(GAIN_NAMES)}
     for name, length in expected.items():
         assert len(feature_names(p, name)) == length
         assert len(set(feature_names(p, name))) == length
