@@ -572,6 +572,7 @@ def _task_cost(task: FoldTask, trials: Sequence[TrialFeatures]) -> float:
             "I": trials[0].indicator.shape[1],
             "P": trials[0].progress.shape[1],
             "E": trials[0].evidence.shape[1],
+            "G": trials[0].gains.shape[1],
         }[b]
         for b in FEATURE_SETS[task.feature_set]
     )

@@ -376,3 +376,15 @@ def test_the_printed_summary_gives_the_through_video_result_when_there_is_one():
     last = _summary_line(results).splitlines()[-1]
     assert last == ("evaluate: through perception (2 videos): on-line accuracy 0.812, TTCC 20.5 obs; "
                     "same scenes on true positions 0.825")
+
+
+def test_every_feature_set_has_a_cost_for_scheduling_its_folds():
+    from models.experiments import _task_cost, windows_for
+    from models.features import FEATURE_SETS
+
+    trial = _tagged_trial(0, 30, np.random.default_rng(0))
+    widths = {name: len(trial.matrix(name, 2.0)[0]) for name in FEATURE_SETS}
+    for name in FEATURE_SETS:
+        task = FoldTask(test=0, feature_set=name, windows_s=(0.0, 2.0), l2=1.0, max_iter=5)
+        # The matrix's width times the windows the set runs at.
+        assert _task_cost(task, [trial]) == widths[name] * len(windows_for(name, task.windows_s)) > 0
