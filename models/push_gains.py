@@ -35,11 +35,10 @@ from pipeline.records import COLORS, SceneSnapshot
 GAIN_KINDS: tuple[str, ...] = ("wall", "like", "line", "unlike")
 GAIN_NAMES: tuple[str, ...] = tuple(f"gain_{scope}_{kind}" for scope in ("last", "recent") for kind in GAIN_KINDS)
 
-# The latest push alone flips with every push; three say what the person has lately been doing
-# while still following a change of goal within two pushes.
+# The latest push alone says less than it with the mean of the last three (README, push gains).
 RECENT_PUSHES = 3
 # The line entry's reference: the boxes of this many latest finished pushes (the study's f7 looks at
-# the last 3-4 pushed boxes; one more, as the measured push's own box is left out of it).
+# the last 3-4 pushed boxes; one more, as the measured push's own box may be among them).
 LINE_REFERENCE_PUSHES = 5
 MIN_PUSH_R = 1e-3  # arena radii
 _TINY = 1e-12
@@ -52,30 +51,38 @@ def wall_distance(x: float, y: float) -> float:
     return 1.0 - h if h < 1.0 else 0.0
 
 
-def spread_ratio(xs: Sequence[float], ys: Sequence[float]) -> float:
-    """sqrt(minor / major) spread of points (N >= 2): 0 when they lie on a line, 1 for a round
-    cloud (or all points equal)."""
-    n = len(xs)
-    mx, my = sum(xs) / n, sum(ys) / n
-    sxx = syy = sxy = 0.0
-    for x, y in zip(xs, ys, strict=True):
-        dx, dy = x - mx, y - my
-        sxx += dx * dx
-        syy += dy * dy
-        sxy += dx * dy
-    half_trace = 0.5 * (sxx + syy)
-    disc = math.sqrt(max(half_trace * half_trace - (sxx * syy - sxy * sxy), 0.0))
+Moments = tuple[int, float, float, float, float, float]  # n, sum x, sum y, sum xx, sum yy, sum xy
+
+
+def moments(xs: Sequence[float], ys: Sequence[float], members: Sequence[int]) -> Moments:
+    """Raw moments of the points `members` of xs, ys."""
+    sx = sy = sxx = syy = sxy = 0.0
+    for i in members:
+        x, y = xs[i], ys[i]
+        sx += x
+        sy += y
+        sxx += x * x
+        syy += y * y
+        sxy += x * y
+    return len(members), sx, sy, sxx, syy, sxy
+
+
+def with_point(m: Moments, x: float, y: float, sign: int = 1) -> Moments:
+    """The moments with the point (x, y) added (sign 1) or taken out (sign -1)."""
+    n, sx, sy, sxx, syy, sxy = m
+    return n + sign, sx + sign * x, sy + sign * y, sxx + sign * x * x, syy + sign * y * y, sxy + sign * x * y
+
+
+def spread_ratio(m: Moments) -> float:
+    """sqrt(minor / major) spread of the points of raw moments `m` (n >= 2): 0 when they lie on a
+    line, 1 for a round cloud (or all points equal). Points within the arena (|p| <= ~1), so the
+    raw moments lose nothing that matters."""
+    n, sx, sy, sxx, syy, sxy = m
+    cxx, cyy, cxy = sxx - sx * sx / n, syy - sy * sy / n, sxy - sx * sy / n
+    half_trace = 0.5 * (cxx + cyy)
+    disc = math.sqrt(max(half_trace * half_trace - (cxx * cyy - cxy * cxy), 0.0))
     major, minor = half_trace + disc, max(half_trace - disc, 0.0)
     return math.sqrt(minor / major) if major > _TINY else 1.0
-
-
-def _nearest(x: float, y: float, xs: Sequence[float], ys: Sequence[float], members: Sequence[int]) -> float | None:
-    best = None
-    for i in members:
-        d = math.hypot(xs[i] - x, ys[i] - y)
-        if best is None or d < best:
-            best = d
-    return best
 
 
 def push_gain(
@@ -85,29 +92,47 @@ def push_gain(
     xs: Sequence[float],
     ys: Sequence[float],
     cs: Sequence[int],
-    others: Sequence[int],
-    line_reference: Sequence[int],
+    line_reference: Moments | None,
+    *,
+    skip: int = -1,
+    n: int | None = None,
 ) -> tuple[float, list[float]] | None:
     """(length, gains (len(GAIN_KINDS),)) of one push from `start` to `end` (arena radii) of a box
-    of colour index `color`, against the boxes `others` (indices into xs, ys, cs; the pushed box
-    left out) and the boxes `line_reference` for the line entry (at least 2 for it to count);
-    None for a push shorter than MIN_PUSH_R."""
+    of colour index `color`, against the first `n` boxes (default all) of xs, ys, cs but box `skip`
+    (the pushed box, when it is among them), and the boxes of moments `line_reference` for the line
+    entry (at least 2 for it to count); None for a push shorter than MIN_PUSH_R."""
     sx, sy = start
     ex, ey = end
     length = math.hypot(ex - sx, ey - sy)
     if length < MIN_PUSH_R:
         return None
-    like = [i for i in others if cs[i] == color]
-    unlike = [i for i in others if cs[i] != color]
+    # Squared distances to the nearest like and unlike box from both ends, in one pass.
+    inf = math.inf
+    like_s = like_e = unlike_s = unlike_e = inf
+    whole = n is None or n == len(xs)
+    boxes = zip(xs, ys, cs, strict=True) if whole else zip(xs[:n], ys[:n], cs[:n], strict=True)
+    for i, (x, y, c) in enumerate(boxes):
+        if i == skip:
+            continue
+        ax, ay, bx, by = x - sx, y - sy, x - ex, y - ey
+        d_s, d_e = ax * ax + ay * ay, bx * bx + by * by
+        if c == color:
+            if d_s < like_s:
+                like_s = d_s
+            if d_e < like_e:
+                like_e = d_e
+        else:
+            if d_s < unlike_s:
+                unlike_s = d_s
+            if d_e < unlike_e:
+                unlike_e = d_e
     gains = [(wall_distance(sx, sy) - wall_distance(ex, ey)) / length, 0.0, 0.0, 0.0]
-    if like:
-        gains[1] = (_nearest(sx, sy, xs, ys, like) - _nearest(ex, ey, xs, ys, like)) / length
-    if len(line_reference) >= 2:
-        rx = [xs[i] for i in line_reference]
-        ry = [ys[i] for i in line_reference]
-        gains[2] = spread_ratio([*rx, sx], [*ry, sy]) - spread_ratio([*rx, ex], [*ry, ey])
-    if unlike:
-        gains[3] = (_nearest(sx, sy, xs, ys, unlike) - _nearest(ex, ey, xs, ys, unlike)) / length
+    if like_s < inf:
+        gains[1] = (math.sqrt(like_s) - math.sqrt(like_e)) / length
+    if line_reference is not None and line_reference[0] >= 2:
+        gains[2] = spread_ratio(with_point(line_reference, sx, sy)) - spread_ratio(with_point(line_reference, ex, ey))
+    if unlike_s < inf:
+        gains[3] = (math.sqrt(unlike_s) - math.sqrt(unlike_e)) / length
     return length, gains
 
 
@@ -133,6 +158,7 @@ class PushGains:
         scale = 1.0 / snapshot.arena_radius_m
         index = {tid: i for i, tid in enumerate(snapshot.track_ids)}
         latest_boxes = list(dict.fromkeys(index[e.track_id] for e in latest if e.track_id in index))
+        reference = moments(xs, ys, latest_boxes)
         pushes = [(e.t_start_ns, e.track_id, e.color, e.start_xy_m, e.end_xy_m) for e in finished[-RECENT_PUSHES:]]
         pushes += [(a.t_start_ns, a.track_id, a.color, a.start_xy_m, a.xy_m) for a in snapshot.active]
         pushes.sort(key=lambda q: q[0])
@@ -146,15 +172,20 @@ class PushGains:
                 xs,
                 ys,
                 cs,
-                [i for i in range(n) if i != k],
-                [i for i in latest_boxes if i != k],
+                with_point(reference, xs[k], ys[k], -1) if k in latest_boxes else reference,
+                skip=k,
+                n=n,
             )
             if gain is not None:
                 recent.append(gain)
         if recent:
-            total = sum(length for length, _ in recent)
-            mean = [sum(length * g[j] for length, g in recent) / total for j in range(len(GAIN_KINDS))]
-            out = [*recent[-1][1], *mean]
+            total = 0.0
+            mean = [0.0] * len(GAIN_KINDS)
+            for length, g in recent:
+                total += length
+                for j, v in enumerate(g):
+                    mean[j] += length * v
+            out = [*recent[-1][1], *(v / total for v in mean)]
         else:
             out = [0.0] * len(GAIN_NAMES)
         self._key, self._out = key, out

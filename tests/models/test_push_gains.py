@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from models.features import FeatureExtractor, FeatureParams
-from models.push_gains import GAIN_KINDS, GAIN_NAMES, RECENT_PUSHES, PushGains, push_gain, spread_ratio
+from models.push_gains import GAIN_KINDS, GAIN_NAMES, RECENT_PUSHES, PushGains, moments, push_gain, spread_ratio
 from pipeline.records import COLORS, NS_PER_S, ActivePush, PushEvent, SceneSnapshot
 
 WALL, LIKE, LINE, UNLIKE = (GAIN_KINDS.index(k) for k in ("wall", "like", "line", "unlike"))
@@ -37,15 +37,26 @@ def _gains(snapshot):
     return dict(zip(GAIN_NAMES, PushGains().step(snapshot, xy[:, 0].tolist(), xy[:, 1].tolist(), cs), strict=True))
 
 
+def _ratio(xs, ys):
+    return spread_ratio(moments(xs, ys, range(len(xs))))
+
+
 def test_spread_ratio_is_zero_on_a_line_and_one_for_a_square():
-    assert spread_ratio([0.0, 0.1, 0.2, 0.3], [0.0, 0.1, 0.2, 0.3]) == pytest.approx(0.0, abs=1e-6)
-    assert spread_ratio([0.0, 1.0, 1.0, 0.0], [0.0, 0.0, 1.0, 1.0]) == pytest.approx(1.0)
-    assert spread_ratio([0.5, 0.5], [0.2, 0.2]) == 1.0  # equal points: no direction
+    assert _ratio([0.0, 0.1, 0.2, 0.3], [0.0, 0.1, 0.2, 0.3]) == pytest.approx(0.0, abs=1e-6)
+    assert _ratio([0.0, 1.0, 1.0, 0.0], [0.0, 0.0, 1.0, 1.0]) == pytest.approx(1.0)
+    assert _ratio([0.5, 0.5], [0.2, 0.2]) == 1.0  # equal points: no direction
+    # An elongated cloud: the ratio of the principal axes' spreads.
+    rng = np.random.default_rng(0)
+    pts = rng.normal(size=(50, 2)) * [0.4, 0.1]
+    c, s = np.cos(0.7), np.sin(0.7)
+    pts = pts @ np.array([[c, s], [-s, c]]) + [0.2, -0.1]
+    eig = np.linalg.eigvalsh(np.cov(pts.T))
+    assert _ratio(pts[:, 0].tolist(), pts[:, 1].tolist()) == pytest.approx(np.sqrt(eig[0] / eig[1]))
 
 
 def test_a_push_straight_to_the_wall_gains_one_toward_the_wall():
     xs, ys, cs = [0.0, -0.5], [0.5, -0.5], [0, 1]
-    length, g = push_gain((0.2, 0.0), (0.9, 0.0), 0, xs, ys, cs, others=[0, 1], line_reference=[])
+    length, g = push_gain((0.2, 0.0), (0.9, 0.0), 0, xs, ys, cs, line_reference=None)
     assert length == pytest.approx(0.7)
     assert g[WALL] == pytest.approx(1.0)
     assert g[LINE] == 0.0  # no reference boxes
@@ -54,7 +65,7 @@ def test_a_push_straight_to_the_wall_gains_one_toward_the_wall():
 def test_a_push_onto_a_like_box_away_from_another_colour_gains_toward_like_only():
     # Box 0 (red) at the origin, box 1 (green) behind the pushed red box, which comes straight at box 0.
     xs, ys, cs = [0.0, 0.9], [0.0, 0.3], [0, 1]
-    _, g = push_gain((0.6, 0.0), (0.15, 0.0), 0, xs, ys, cs, others=[0, 1], line_reference=[])
+    _, g = push_gain((0.6, 0.0), (0.15, 0.0), 0, xs, ys, cs, line_reference=None)
     assert g[LIKE] == pytest.approx(1.0)
     assert g[UNLIKE] < -0.5
 
@@ -63,11 +74,11 @@ def test_joining_a_cluster_is_no_line_gain_but_extending_a_row_is():
     row = [0, 1, 2]
     xs, ys, cs = [0.0, 0.15, 0.30], [0.0, 0.0, 0.0], [0, 1, 2]
     # From off the row to its end, in line: the four boxes then lie on one line.
-    _, extend = push_gain((0.45, 0.5), (0.45, 0.0), 0, xs, ys, cs, others=row, line_reference=row)
+    _, extend = push_gain((0.45, 0.5), (0.45, 0.0), 0, xs, ys, cs, line_reference=moments(xs, ys, row))
     assert extend[LINE] > 0.3
     # A round cluster: a box pushed into it comes closer to any line through it, not to a line of them all.
     cx, cy = [0.0, 0.15, 0.075], [0.0, 0.0, 0.13]
-    _, join = push_gain((0.075, 0.7), (0.075, -0.13), 0, cx, cy, cs, others=row, line_reference=row)
+    _, join = push_gain((0.075, 0.7), (0.075, -0.13), 0, cx, cy, cs, line_reference=moments(cx, cy, row))
     assert join[LIKE] > 0.5
     assert join[LINE] <= 0.0
 
@@ -82,7 +93,7 @@ def test_joining_a_cluster_is_no_line_gain_but_extending_a_row_is():
 def test_every_gain_lies_in_minus_one_to_one(boxes, start, end, color):
     xs, ys, cs = ([b[k] for b in boxes] for k in range(3))
     idx = list(range(len(boxes)))
-    out = push_gain(start, end, color, xs, ys, cs, others=idx, line_reference=idx[:4])
+    out = push_gain(start, end, color, xs, ys, cs, line_reference=moments(xs, ys, idx[:4]))
     if math.hypot(end[0] - start[0], end[1] - start[1]) < 1e-3:
         assert out is None
         return
