@@ -1,12 +1,12 @@
 """Block G: what each recent push did toward each goal, per distance pushed.
 
-A push moves one box from s to e while the others stand. Each goal drives a distance of that box
-toward zero, and the block holds how much of that distance the push removed:
+A push moves one box from s to e while the others stand. A goal drives a distance of that box
+toward zero, and the block holds how much of each distance the push removed:
 
 - wall: the box's distance to the wall;
 - like: its distance to the nearest box of its colour (groups);
-- unlike: its distance to the nearest box of another colour (a line or a wall of mixed colours
-  brings other colours together, groups keep them apart);
+- unlike: its distance to the nearest box of another colour (no goal's own distance, but a line
+  or a wall of mixed colours brings other colours together where groups keep them apart);
 - line: how far the box and the boxes of the latest finished pushes are from one line, as the
   square root of the minor over the major spread of their scatter (0 on a line, 1 a round cloud).
   A box that joins a cluster comes closer to any line drawn through the cluster, so the distance
