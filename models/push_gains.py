@@ -30,6 +30,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+from models.goal_evidence import wall_dist
 from pipeline.records import COLORS, SceneSnapshot
 
 GAIN_KINDS: tuple[str, ...] = ("wall", "like", "line", "unlike")
@@ -43,12 +44,6 @@ LINE_REFERENCE_PUSHES = 5
 MIN_PUSH_R = 1e-3  # arena radii
 _TINY = 1e-12
 _COLOR_INDEX = {c: i for i, c in enumerate(COLORS)}
-
-
-def wall_distance(x: float, y: float) -> float:
-    """Distance (arena radii) from a point inside the unit disk to its edge, 0 outside."""
-    h = math.hypot(x, y)
-    return 1.0 - h if h < 1.0 else 0.0
 
 
 Moments = tuple[int, float, float, float, float, float]  # n, sum x, sum y, sum xx, sum yy, sum xy
@@ -126,7 +121,7 @@ def push_gain(
                 unlike_s = d_s
             if d_e < unlike_e:
                 unlike_e = d_e
-    gains = [(wall_distance(sx, sy) - wall_distance(ex, ey)) / length, 0.0, 0.0, 0.0]
+    gains = [(wall_dist(sx, sy) - wall_dist(ex, ey)) / length, 0.0, 0.0, 0.0]
     if like_s < inf:
         gains[1] = (math.sqrt(like_s) - math.sqrt(like_e)) / length
     if line_reference is not None and line_reference[0] >= 2:
