@@ -124,7 +124,11 @@ _PERSON_STREAM = 1
 # later: 16 held-out scenes with drawn persons 0.850 -> 0.848, 24.6 -> 30.2 (never correct 1 -> 7 of
 # 80 goals), the 32 random-suite videos 0.902 -> 0.904, 21.8 -> 28.8 (0 -> 6 of 64). A flip to
 # the next goal as soon as a layout is complete costs a whole segment here, where the pause after a
-# finished goal still belongs to it; the nudger's goal ends with its last push. Not the default.
+# finished goal still belongs to it; the nudger's goal ended with its last push. Its goals now keep
+# the planner's pause (`nudger_person`); at the S+D+E+G features the same command reads the fifth
+# person 0.706 / 58.4, the fourth renderer's videos 0.734 / 27.6, the held-out scenes 0.855 / 26.5
+# (4 never correct), the random suite 0.892 / 24.1 (1 never), against 0.680 / 64.9, 0.705 / 33.4,
+# 0.864 / 24.2 and 0.907 / 15.1 without nudger trials. Not the default.
 DEFAULT_NUDGER_TRIALS = 0
 NUDGER_GOALS_RANGE = (3, 5)
 _NUDGER_STREAM = 2
@@ -217,13 +221,20 @@ def _drawn_spec(rng: np.random.Generator, scene_seed: int, **fixed) -> SceneSpec
     )
 
 
+def nudger_person() -> NudgerParams:
+    """The second person as training draws it: its goals keep the planner's pause after their last
+    push (`SimParams.between_goals_pause_s`), so that both persons' goals end alike."""
+    return NudgerParams(finished_goal_tail_s=SimParams().between_goals_pause_s)
+
+
 def _nudger_specs(trials: int, seed: int) -> list[SceneSpec]:
     """The second person's scenes, from the same ranges as the planner's, each with its number of goals.
     Their seeds are the planner's: another simulator makes other scenes of them."""
     rng = np.random.default_rng((int(seed), _NUDGER_STREAM))
+    person = nudger_person()
     specs = []
     for i in range(trials):
-        spec = _drawn_spec(rng, int(seed) * 1000 + i, person=NudgerParams())
+        spec = _drawn_spec(rng, int(seed) * 1000 + i, person=person)
         goals = int(rng.integers(NUDGER_GOALS_RANGE[0], NUDGER_GOALS_RANGE[1] + 1))
         specs.append(dataclasses.replace(spec, goals=goals))
     return specs

@@ -27,6 +27,9 @@ Truth conventions (as `recordings.simulator`): a push runs from the last frame i
 still at its start to the first frame it is at its end; a mid-push pause stays inside the
 push, nudges are pushes of their own. A goal starts the frame after the previous goal's last
 push ends (its idle wander belongs to it); `t_first_move_s` is its first push's start.
+`NudgerParams.finished_goal_tail_s` moves each goal change later by a drawn pause, never past the
+next goal's first push: `recordings.simulator` counts the pause after a finished layout to the
+finished goal, and training on both persons wants one convention (`models.training`).
 """
 
 from __future__ import annotations
@@ -107,6 +110,10 @@ class NudgerParams:
     group_spacing_side: float = 1.45
     clearance_side: float = 0.03  # gap kept between boxes during pushes, in nominal sides
     end_hold_s: float = 1.5  # the scene ends this long after the last goal is reached
+    # Seconds after a goal's last push that still count to it, drawn per goal change (capped at the
+    # next goal's first push; the person's motion is the same either way). (0, 0): a goal ends
+    # with its last push, as in the script this person was ported from.
+    finished_goal_tail_s: tuple[float, float] = (0.0, 0.0)
     max_steps_per_goal: int = 200  # boxes placed or moved aside
     # A box moved aside this often within one goal means the blockers are being shuffled in a loop
     # (a crowded cluster can trade the same boxes back and forth): the goal is given up at once
@@ -810,4 +817,24 @@ def simulate_nudger_scene(
         # The frame after the goal's last push ends is the next goal's first.
         first_move, end = (done[0][1], done[-1][2] + 1) if done else (frame0, sim.frame)
         segments.append((label, frame0, first_move, end))
-    return sim.truth(seed, float(rate_hz), segments)
+    return sim.truth(seed, float(rate_hz), _with_tails(segments, p.finished_goal_tail_s, seed, float(rate_hz)))
+
+
+_TAIL_STREAM = 1  # the tails' draws: a stream of their own, so the scene is the same with or without them
+
+
+def _with_tails(
+    segments: list[tuple[str, int, int, int]], tail_s: tuple[float, float], seed: int, rate_hz: float
+) -> list[tuple[str, int, int, int]]:
+    """Segments (label, frame0, first_move, end) with each end but the last moved `tail_s` later
+    (drawn), at most to the next goal's first push."""
+    if tail_s[1] <= 0.0:
+        return segments
+    rng = np.random.default_rng((int(seed), _TAIL_STREAM))
+    out = list(segments)
+    for k in range(len(out) - 1):
+        label, frame0, first_move, end = out[k]
+        next_first_move = out[k + 1][2]
+        end = max(end, min(end + int(round(rng.uniform(*tail_s) * rate_hz)), next_first_move))
+        out[k] = (label, frame0, first_move, end)
+    return out

@@ -91,6 +91,11 @@ def test_second_person_trials_follow_the_planner_trials_without_changing_them():
     assert both[:5] == plain
     second = both[5:]
     assert len(second) == 7 and all(isinstance(s.person, NudgerParams) for s in second)
+    # Its goals end as the planner's do: the pause after a finished layout belongs to that goal.
+    from recordings.simulator import SimParams
+
+    assert all(s.person == models.training.nudger_person() for s in second)
+    assert second[0].person.finished_goal_tail_s == SimParams().between_goals_pause_s != (0.0, 0.0)
     lo, hi = models.training.NUDGER_GOALS_RANGE
     assert all(lo <= s.goals <= hi for s in second) and len({s.goals for s in second}) > 1
     assert all(ARENA_RADIUS_RANGE_M[0] <= s.arena_radius_m <= ARENA_RADIUS_RANGE_M[1] for s in second)

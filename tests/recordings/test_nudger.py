@@ -61,6 +61,34 @@ def test_goal_segments_are_contiguous_and_alternate(scenes):
             assert seg.t_end_s == pytest.approx(own[-1].t_end_s + 1 / truth.rate_hz) or seg is segs[-1]
 
 
+def test_finished_goal_tails_move_the_goal_changes_only(scenes):
+    # The same person and motion; each change of goal comes 1-3 s after the last push of the goal
+    # before, or at the next goal's first push when that comes sooner.
+    seed, counts, radius = CASES[1]
+    plain = scenes[1]
+    tailed = simulate_nudger_scene(seed=seed, goals=4, boxes_per_color=counts, arena_radius_m=radius,
+                                   params=NudgerParams(finished_goal_tail_s=(1.0, 3.0)))
+    assert tailed.box_xy_m.tobytes() == plain.box_xy_m.tobytes() and tailed.pushes == plain.pushes
+    assert tailed.person_xy_m.tobytes() == plain.person_xy_m.tobytes()
+    assert [g.label for g in tailed.goal_segments] == [g.label for g in plain.goal_segments]
+    shifts = []
+    for a, b, nxt in zip(plain.goal_segments, tailed.goal_segments, plain.goal_segments[1:], strict=False):
+        assert b.t_first_move_s == a.t_first_move_s
+        assert a.t_end_s < b.t_end_s <= nxt.t_first_move_s + 1e-9
+        assert b.t_end_s - a.t_end_s <= 3.0 + 1e-9
+        shifts.append(b.t_end_s - a.t_end_s)
+    assert len(set(np.round(shifts, 6))) > 1  # drawn per goal change
+    segs = tailed.goal_segments
+    assert segs[0].t_start_s == 0.0 and segs[-1].t_end_s == plain.goal_segments[-1].t_end_s
+    assert all(a.t_end_s == b.t_start_s for a, b in zip(segs, segs[1:], strict=False))
+    starts = np.array([g.t_start_s for g in tailed.goal_segments])
+    np.testing.assert_array_equal(tailed.goal_index, np.searchsorted(starts, tailed.t_s + 1e-9, side="right") - 1)
+    # The layout stays complete through the tail: each goal is still reached at its (later) end.
+    for g, seg in enumerate(tailed.goal_segments):
+        k = int(np.flatnonzero(tailed.goal_index == g)[-1])
+        assert goal_reached(seg.label, tailed.box_xy_m[k], sides(tailed), tailed.colors, tailed.arena_radius_m)
+
+
 def test_boxes_never_overlap_and_stay_inside_the_arena(scenes):
     for truth in scenes:
         s = sides(truth)
