@@ -15,8 +15,8 @@ person did not help on average with 9 trials (likely too few to cover the ranges
 A second simulated person (`recordings.nudger`, written independently of `recordings.simulator`:
 compact lines, hexagonal colour clusters, pushes in nudges, boxes misplaced and corrected later)
 can add trials of 3-5 goals (`nudger_trials`, `boxintent train --nudger-trials N`), so that the
-model does not learn one simulator's habits as the task's; the shipped model has none (see
-`DEFAULT_NUDGER_TRIALS` for what 54 of them changed).
+model does not learn one simulator's habits as the task's; the shipped model is trained with
+`DEFAULT_NUDGER_TRIALS` = 54 of them (what they changed is measured there).
 
 Every trial is used twice, once with the exact positions and once with Gaussian position noise of
 a few tenths of a percent to one percent of the arena radius, roughly what detection and tracking
@@ -128,8 +128,13 @@ _PERSON_STREAM = 1
 # the planner's pause (`nudger_person`); at the S+D+E+G features the same command reads the fifth
 # person 0.706 / 58.4, the fourth renderer's videos 0.734 / 27.6, the held-out scenes 0.855 / 26.5
 # (4 never correct), the random suite 0.892 / 24.1 (1 never), against 0.680 / 64.9, 0.705 / 33.4,
-# 0.864 / 24.2 and 0.907 / 15.1 without nudger trials. Not the default.
-DEFAULT_NUDGER_TRIALS = 0
+# 0.864 / 24.2 and 0.907 / 15.1 without nudger trials. Two more people written apart from this
+# project from the task's description only (kept outside it, positions only) decide it: the fifth
+# person 0.680 -> 0.706 (training seed 1000) and 0.678 -> 0.724 (seed 1001), a sixth person's 20
+# scenes 0.788 / 60.1 -> 0.810 / 52.0 and 0.804 / 59.4 -> 0.830 / 50.0; this simulator's own scenes
+# lose 1-1.5 points and read later (above). A model meant for people it has not seen should not
+# learn one simulated person's habits, so the shipped recipe adds them.
+DEFAULT_NUDGER_TRIALS = 54
 NUDGER_GOALS_RANGE = (3, 5)
 _NUDGER_STREAM = 2
 

@@ -444,7 +444,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--nudger-trials",
         type=_int_at_least(0),
         default=None,
-        help="add this many trials of 3-5 goals of a second simulated person, recordings.nudger (default 0)",
+        help="trials of 3-5 goals of a second simulated person, recordings.nudger, added to the others (default 54)",
     )
     p.add_argument("--seed", type=_seed, default=1000, help="random seed >= 0 of the trials (default 1000)")
     p.add_argument(
