@@ -8,7 +8,7 @@ The study's features (Section III.C) plus an in-progress block:
 - I (indicator, binary): f4 a connected same-colour cluster of >= k boxes (k = 2..max_boxes_per_color,
   per colour), f5 / f6 the p-th last pushed box ended near the wall / near a like-coloured box
   (p = 1..last_pushes, 1 = most recent, B_p in the study), f7 the last b pushes' end positions lie
-  on a line (b = 3..last_pushes).
+  on a line (b = 3..last_pushes). A box pushed in strokes is one push here (`join_strokes`).
 - P (present): what the person is doing now (the moving box's heading against each goal, how much
   closer the current push brought it to each goal) and how far each goal has progressed.
 - E (goal evidence, `models.goal_evidence`): which finished configuration the person just left (the
@@ -36,6 +36,7 @@ import numpy as np
 
 from models.goal_evidence import EVIDENCE_NAMES, GROUP_SEPARATION, GoalEvidence, Thresholds
 from models.push_gains import GAIN_NAMES, PushGains
+from models.strokes import StrokeJoiner
 from pipeline.errors import ConfigError
 from pipeline.records import COLORS, NS_PER_S, ActivePush, Observation, PushEvent, SceneSnapshot
 
@@ -173,6 +174,7 @@ class FeatureParams:
     loose_group_separation: float = DEFAULT_LOOSE_GROUP_SEPARATION  # a loose link needs other colours this x farther
     max_boxes_per_color: int = 5  # f4 cluster sizes k = 2..this, fixed vector length
     last_pushes: int = 4  # f5/f6 for the last this-many pushes, f7 for the last 3..this
+    join_strokes: bool = True  # I, P, G read one box's consecutive pushes as one move; false: every push
 
     def __post_init__(self) -> None:
         if self.feature_set not in FEATURE_SETS:
@@ -209,6 +211,8 @@ class FeatureParams:
             raise ConfigError(f"features.max_boxes_per_color must be in [2, 32], got {self.max_boxes_per_color}")
         if not 3 <= self.last_pushes <= 16:
             raise ConfigError(f"features.last_pushes must be in [3, 16], got {self.last_pushes}")
+        if not isinstance(self.join_strokes, bool):
+            raise ConfigError(f"features.join_strokes must be true or false, got {self.join_strokes!r}")
         if self.delta_w_s == 0.0 and FEATURE_SETS[self.feature_set] == ("D",):
             raise ConfigError("features.delta_w_s must be > 0 for feature_set 'D' (0 disables the D block)")
 
@@ -775,7 +779,8 @@ class FeatureExtractor:
     with another set of track ids: a delta compares the same boxes (a video that starts on a dark
     frame has no boxes at its first observation, and a box found late changes every mean). Two caches
     save work without changing any value: the colour indices of the last track set, and the
-    quantities of the last `last_pushes` finished pushes (recomputed when a push is added).
+    quantities of the last `last_pushes` finished pushes (recomputed when a push is added). With
+    `join_strokes` the I, P and G blocks read the snapshot's pushes as moves (`models.strokes`).
     """
 
     def __init__(self, params: FeatureParams | None = None) -> None:
@@ -789,6 +794,7 @@ class FeatureExtractor:
         self._use_e = "E" in blocks
         self._use_g = "G" in blocks
         self._gains = PushGains()
+        self._strokes = StrokeJoiner() if self.params.join_strokes else None
         self._evidence = GoalEvidence(
             Thresholds(
                 self.params.eps_group_r,
@@ -809,6 +815,8 @@ class FeatureExtractor:
         self._history_ids: tuple[int, ...] = ()
         self._evidence.reset()
         self._gains.reset()
+        if self._strokes is not None:
+            self._strokes.reset()
         self._colors_key: tuple[str, ...] | None = None
         self._by_color: tuple[list[int], list[list[int]]] = ([], [])
         self._ends_key: tuple | None = None
@@ -855,6 +863,11 @@ class FeatureExtractor:
     def step(self, snapshot: SceneSnapshot) -> Observation:
         """One observation from one snapshot: values (len(self.names),), finite for any input."""
         p = self.params
+        # The E block keeps the detector's pushes: a goal's completion can fall between two pushes
+        # of one box (its last push, then the next goal's first), and E dates completions by them.
+        detected = snapshot
+        if self._strokes is not None:
+            snapshot = self._strokes.step(snapshot)
         scale = 1.0 / snapshot.arena_radius_m
         xy = snapshot.xy_m
         if not (isinstance(xy, np.ndarray) and xy.ndim == 2 and xy.shape[1] == 2 and xy.dtype == np.float64):
@@ -892,7 +905,7 @@ class FeatureExtractor:
                 values += _progress(xs, ys, cs, resid, wall, fit, like, n_mixed, moving, v, start, ends, p)
         if self._use_e:
             # fit: the boxes' scatter, or None; groups: each colour's boxes, the moving extra one included
-            values += self._evidence.step(snapshot, xs, ys, cs, fit, groups)
+            values += self._evidence.step(detected, xs, ys, cs, fit, groups)
         if self._use_g:
             values += self._gains.step(snapshot, xs, ys, cs)
         return Observation(t_ns=snapshot.t_ns, values=np.array(values), n_boxes=len(xs))

@@ -1,3 +1,5 @@
+import dataclasses
+import itertools
 import json
 import math
 
@@ -584,6 +586,23 @@ def ref_progress(xy, ci, moving, v, start, ends, p):
     return np.array(list(out.values()))
 
 
+def ref_moves(s):
+    """The snapshot with each run of one box's consecutive pushes as one push (first start, last
+    end), and an active push of the last run's box continuing that run."""
+    moves = []
+    for track_id, run in itertools.groupby(s.pushes, key=lambda e: e.track_id):
+        run = list(run)
+        moves.append(PushEvent(track_id, run[0].color, run[0].t_start_ns, run[-1].t_end_ns,
+                               run[0].start_xy_m, run[-1].end_xy_m))  # fmt: skip
+    active = list(s.active)
+    for k, a in enumerate(active):
+        if moves and a.track_id == moves[-1].track_id:
+            last = moves.pop()
+            active[k] = ActivePush(a.track_id, a.color, last.t_start_ns, last.start_xy_m, a.xy_m, a.v_mps)
+            break
+    return dataclasses.replace(s, pushes=tuple(moves), active=tuple(active))
+
+
 class ReferenceExtractor:
     """Every block from its definition for each snapshot; the delta history kept as a plain list."""
 
@@ -593,6 +612,8 @@ class ReferenceExtractor:
 
     def step(self, s):
         p = self.params
+        if p.join_strokes:
+            s = ref_moves(s)
         scale = 1.0 / s.arena_radius_m
         xy = np.asarray(s.xy_m, dtype=float).reshape(-1, 2) * scale
         ci = ci_ = color_indices(s.colors)
@@ -663,6 +684,8 @@ def random_scene_sequence(rng, length):
                 active.append(ActivePush(999, COLORS[k % 3], 0, (0.0, 0.0), pos, (2.0, -1.0)))
         if rng.random() < 0.3:
             j = int(rng.integers(len(ids)))
+            if pushes and pushes[-1].track_id in ids and rng.random() < 0.4:  # another stroke of the last box
+                j = ids.index(pushes[-1].track_id)
             pushes.append(PushEvent(ids[j], cols[j], 0, 1, (0.0, 0.0), tuple(float(c) for c in xy[j])))
         v_tracks = rng.normal(0, 0.2, xy.shape)
         out.append(snap(xy, cols, pushes=pushes, active=active, t_s=t_s, radius_m=radius, v=v_tracks, ids=ids))
@@ -674,10 +697,11 @@ REFERENCE_PARAMS = [
     FeatureParams(feature_set="S+D+I", delta_w_s=1.0, last_pushes=6, max_boxes_per_color=3),
     FeatureParams(feature_set="D+I+P", eps_group_r=0.5, eps_wall_r=0.3, eps_line_r=0.2, last_pushes=3),
     FeatureParams(feature_set="P", delta_w_s=0.0),
+    FeatureParams(feature_set="S+D+I+P", join_strokes=False),
 ]
 
 
-@pytest.mark.parametrize("params", REFERENCE_PARAMS, ids=lambda p: p.feature_set)
+@pytest.mark.parametrize("params", REFERENCE_PARAMS, ids=lambda p: f"{p.feature_set}-join{int(p.join_strokes)}")
 def test_step_matches_reference_on_random_sequences(params):
     rng = np.random.default_rng(11)
     for _ in range(8):
