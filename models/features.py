@@ -135,6 +135,13 @@ PROGRESS_NAMES: tuple[str, ...] = (
 #   but lengthened the leave-one-out's mean TTCC on this project's own person (23.3 -> 27.6
 #   observations); see the README. Trained with people drawn to leave such gaps
 #   (`models.training`); see the README for what it changed.
+# even_group_separation 2.5, even_group_spread 1.25: a person who leaves gaps leaves them alike (the
+#   fifth person's finished groups: like neighbours 1.4-1.8 sides apart, other colours 2.4-3.9 times
+#   as far; 24 of its 26 were not seen complete at 3), while a box still on its way into a tight
+#   group (like neighbours ~1.05 sides) sits past 1.3 sides, over 1.25 times the group's spacing. So
+#   the loose ratio is 2.5 in a layout whose nearest like boxes all lie within 1.25 times their
+#   median, and 3 otherwise. 2.5 everywhere lengthened the leave-one-out's TTCC (19.8 -> 24.6 at
+#   w = 8 s); see the README (Groups with even gaps).
 DEFAULT_EPS_GROUP_R = 0.30
 DEFAULT_EPS_GROUP_SIDES = 1.3
 DEFAULT_EPS_WALL_R = 0.15
@@ -143,6 +150,8 @@ DEFAULT_EPS_WALL_SIDES = 0.8
 DEFAULT_EPS_LINE_SIDES = 0.5
 DEFAULT_LOOSE_GROUP_FACTOR = 1.4
 DEFAULT_LOOSE_GROUP_SEPARATION = 3.0
+DEFAULT_EVEN_GROUP_SEPARATION = 2.5
+DEFAULT_EVEN_GROUP_SPREAD = 1.25
 
 # A heading needs a direction: below this speed (arena radii per second) the displacement
 # since the push started is used instead of the velocity.
@@ -172,6 +181,8 @@ class FeatureParams:
     eps_line_sides: float = DEFAULT_EPS_LINE_SIDES  # 0: always eps_line_r
     loose_group_factor: float = DEFAULT_LOOSE_GROUP_FACTOR  # loose grouping link, x eps_group; 1: off
     loose_group_separation: float = DEFAULT_LOOSE_GROUP_SEPARATION  # a loose link needs other colours this x farther
+    even_group_separation: float = DEFAULT_EVEN_GROUP_SEPARATION  # ... this x in an evenly spaced layout; 0: off
+    even_group_spread: float = DEFAULT_EVEN_GROUP_SPREAD  # even: every nearest like box within this x the median
     max_boxes_per_color: int = 5  # f4 cluster sizes k = 2..this, fixed vector length
     last_pushes: int = 4  # f5/f6 for the last this-many pushes, f7 for the last 3..this
     join_strokes: bool = True  # I, P, G read one box's consecutive pushes as one move; false: every push
@@ -200,6 +211,15 @@ class FeatureParams:
                 f"features.loose_group_separation must be in [{GROUP_SEPARATION}, 20], "
                 f"got {self.loose_group_separation}"
             )
+        even = self.even_group_separation
+        if not (even == 0.0 or GROUP_SEPARATION <= even <= self.loose_group_separation):
+            raise ConfigError(
+                "features.even_group_separation must be 0 (off) or in "
+                f"[{GROUP_SEPARATION}, loose_group_separation = {self.loose_group_separation}], "
+                f"got {self.even_group_separation}"
+            )
+        if not 1.0 <= self.even_group_spread <= 3.0:
+            raise ConfigError(f"features.even_group_spread must be in [1, 3], got {self.even_group_spread}")
         for key in ("eps_wall_sides", "eps_line_sides"):
             value = getattr(self, key)
             if not 0.0 <= value <= 5.0:
@@ -802,6 +822,8 @@ class FeatureExtractor:
                 self.params.eps_line_r,
                 eps_loose_group_r=self.params.loose_group_factor * self.params.eps_group_r,
                 loose_separation=self.params.loose_group_separation,
+                even_separation=self.params.even_group_separation,
+                even_spread=self.params.even_group_spread,
             )
         )
         self._w_ns = int(round(self.params.delta_w_s * NS_PER_S))

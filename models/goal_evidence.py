@@ -23,7 +23,8 @@ to-wall: every box within eps_wall of the wall; to-line: every box within eps_li
 total-least-squares line of all boxes (N >= 3); to-groups: every colour's boxes connected by
 same-colour neighbours at most eps_group apart, each box's nearest other colour GROUP_SEPARATION
 times farther than its nearest like box, or, for people who leave gaps in their groups, connected by
-neighbours up to eps_loose_group apart with the other colours `loose_separation` times farther.
+neighbours up to eps_loose_group apart with the other colours `loose_separation` times farther
+(`even_separation` times when the layout's like neighbours are evenly spaced).
 """
 
 from __future__ import annotations
@@ -85,6 +86,10 @@ class Thresholds:
     # eps_group_r it adds nothing (off).
     eps_loose_group_r: float = 0.0
     loose_separation: float = 3.0
+    # In an evenly spaced layout, where every box's nearest like box is within `even_spread` times the
+    # median such distance, a loose link needs only `even_separation` (0: off; see `_scene_limits`).
+    even_separation: float = 0.0
+    even_spread: float = 1.25
 
     @property
     def group_link_r(self) -> float:
@@ -178,6 +183,20 @@ def _group_limits(th: Thresholds) -> GroupLimits:
     )
 
 
+def _scene_limits(limits: GroupLimits, th: Thresholds, near: Sequence[tuple[float, float]]) -> GroupLimits:
+    """`limits` for one layout: the loose tier's ratio lowered to `th.even_separation` when the
+    layout is evenly spaced (each box's nearest like box within `th.even_spread` x the median of
+    those distances). A person who leaves gaps in their groups leaves them alike, while a box still
+    on its way into a tight group stands out from the group's own spacing; the lower ratio admits
+    the first and not the second. `near` as `_nearest_d2` gives it."""
+    if th.even_separation <= 0.0:
+        return limits
+    like = sorted(d2 for d2, _ in near if d2 < math.inf)
+    if not like or like[-1] > th.even_spread * th.even_spread * like[len(like) // 2]:
+        return limits
+    return limits[0], limits[1], limits[2], th.even_separation * th.even_separation, limits[4]
+
+
 def _separated(like_d2: float, unlike_d2: float, limits: GroupLimits) -> bool:
     """A box with squared distances `like_d2` / `unlike_d2` to its nearest like / unlike box has the
     other colours far enough: GROUP_SEPARATION times its like neighbour, or `loose_separation` times
@@ -254,7 +273,7 @@ def group_fraction(
         return 0.0
     if near is None:
         near = _nearest_d2(xs, ys, cs)
-    limits = _group_limits(th)
+    limits = _scene_limits(_group_limits(th), th, near)
     loose = (limits[2], limits[3], near)
     good = 0
     for members in _by_colour(cs).values():
@@ -334,8 +353,10 @@ def complete_flags(
     # cluster (a box linked into its cluster has a like neighbour within a link). Without `near`, each
     # box's row is measured only when the test reaches it: the test usually fails within the first
     # few boxes.
+    if near is None and th.even_separation > 0.0:  # the layout's spacing needs every box's row
+        near = _nearest_d2(xs, ys, cs)
     rows = near if near is not None else (_nearest_d2_of(i, xs, ys, cs) for i in range(n))
-    limits = _group_limits(th)
+    limits = _group_limits(th) if near is None else _scene_limits(_group_limits(th), th, near)
     groups = 1.0
     for like_d2, unlike_d2 in rows:
         if like_d2 < math.inf and not _grouped(like_d2, unlike_d2, limits):
@@ -745,7 +766,7 @@ class GoalEvidence:
         # In squared distances: wall_dist <= eps_wall  <=>  |p| >= 1 - eps_wall. The capped distances
         # of the grouping test matter only when a separation times its link reaches the cap.
         r2_in = max(1.0 - th.eps_wall_r, 0.0) ** 2
-        limits = self._group_limits
+        limits = _scene_limits(self._group_limits, th, near)
         if self._group_reach_r < _NO_BOX_DIST_R:
             for k in since:
                 x, y = xs[k], ys[k]

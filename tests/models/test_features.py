@@ -764,9 +764,19 @@ def test_loose_grouping_tier_scales_with_the_grouping_threshold():
     assert th.eps_group_r == p.eps_group_r
     assert th.eps_loose_group_r == pytest.approx(p.loose_group_factor * p.eps_group_r)
     assert th.loose_separation == p.loose_group_separation
-    for key, bad in (("loose_group_factor", 0.9), ("loose_group_factor", 6.0), ("loose_group_separation", 1.0)):
+    assert (th.even_separation, th.even_spread) == (p.even_group_separation, p.even_group_spread)
+    bad_values = (
+        ("loose_group_factor", 0.9),
+        ("loose_group_factor", 6.0),
+        ("loose_group_separation", 1.0),
+        ("even_group_separation", 1.0),
+        ("even_group_separation", p.loose_group_separation + 0.5),  # looser than the uneven tier
+        ("even_group_spread", 0.9),
+    )
+    for key, bad in bad_values:
         with pytest.raises(ConfigError, match=key):
             FeatureParams(**{key: bad})
+    assert FeatureParams(even_group_separation=0.0).even_group_separation == 0.0  # off
 
 
 def test_wall_and_line_thresholds_grow_only_for_large_boxes():

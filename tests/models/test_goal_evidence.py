@@ -110,6 +110,52 @@ def test_loose_tier_needs_the_other_colours_far_away():
     assert _groups_complete(*_groups(pitch_sides=1.04, radius=0.45), TH_LOOSE)  # tight groups there still are
 
 
+TH_EVEN = dataclasses.replace(TH_LOOSE, even_separation=2.5, even_spread=1.25)
+
+
+def _unlike_over_like(xy, cs):
+    """Smallest ratio over boxes of the nearest unlike to the nearest like distance."""
+    d = np.hypot(*(xy[:, None] - xy[None]).transpose(2, 0, 1))
+    np.fill_diagonal(d, np.inf)
+    cs = np.asarray(cs)
+    return min(d[i, cs != cs[i]].min() / d[i, cs == cs[i]].min() for i in range(len(cs)))
+
+
+def test_evenly_gapped_groups_complete_with_the_even_ratio():
+    # Groups with even 1.5-side gaps, the other colours 2.7 times as far: under the loose tier's 3,
+    # over the even layout's 2.5.
+    xy, cs = _groups(pitch_sides=1.5, radius=0.49)
+    assert 2.5 < _unlike_over_like(xy, cs) < 3.0
+    assert not _groups_complete(xy, cs, TH_LOOSE)
+    assert _groups_complete(xy, cs, TH_EVEN)
+    assert group_fraction(xy[:, 0].tolist(), xy[:, 1].tolist(), cs, TH_EVEN) == 1.0
+    # Closer still (2.4 times): no group at either ratio.
+    assert not _groups_complete(*_groups(pitch_sides=1.5, radius=0.45), TH_EVEN)
+
+
+def test_a_box_on_its_way_into_a_tight_group_needs_the_uneven_ratio():
+    # Tight groups (1.04 sides), one box still 1.6 sides from its group's nearest box: the layout is
+    # uneven (1.6 > 1.25 x 1.04), so its loose link needs the other colours 3 times as far.
+    xy, cs = _groups(pitch_sides=1.04, radius=0.36)
+    out = np.array([0.49, 0.49]) * SIDE_R
+    xy[3] += out  # the top right box of the first grid, 1.6 sides from its nearest like box
+    assert 2.5 < _unlike_over_like(xy, cs) < 3.0
+    assert not _groups_complete(xy, cs, TH_EVEN) and not _groups_complete(xy, cs, TH_LOOSE)
+    assert _groups_complete(xy, cs, dataclasses.replace(TH_LOOSE, loose_separation=2.5))  # 2.5 for any layout
+    xy[3] -= out  # pushed home: complete at every tier
+    assert _groups_complete(xy, cs, TH_EVEN) and _groups_complete(xy, cs, TH_SIDES)
+
+
+def test_the_even_ratio_off_changes_nothing():
+    rng = np.random.default_rng(10)
+    off = dataclasses.replace(TH_LOOSE, even_separation=0.0)
+    at_loose = dataclasses.replace(TH_LOOSE, even_separation=TH_LOOSE.loose_separation)
+    for xy, cs in _layouts(rng):
+        xs, ys = xy[:, 0].tolist(), xy[:, 1].tolist()
+        assert completion(xs, ys, cs, at_loose) == completion(xs, ys, cs, off) == completion(xs, ys, cs, TH_LOOSE)
+        assert complete_flags(xs, ys, cs, at_loose) == complete_flags(xs, ys, cs, off)
+
+
 def test_a_loose_link_with_another_colour_in_its_gap_does_not_join():
     # Two tight red pairs 1.6 sides apart (within the loose link), a blue pair over the gap 2.2 sides
     # from both ends: every box passes its own test (own colour one side away, the other colour more
