@@ -559,6 +559,8 @@ class GoalEvidence:
     def __init__(self, thresholds: Thresholds) -> None:
         self.th = thresholds
         self._group_limits = _group_limits(thresholds)
+        self._limits: GroupLimits = self._group_limits  # `_scene_limits` of the rows `_limits_near`
+        self._limits_near: list[tuple[float, float]] | None = None
         # How far the grouping test of `_since` looks (a separation times its link): past the capped
         # distance it must use the capped distances.
         reach = GROUP_SEPARATION * thresholds.eps_group_r
@@ -766,7 +768,9 @@ class GoalEvidence:
         # In squared distances: wall_dist <= eps_wall  <=>  |p| >= 1 - eps_wall. The capped distances
         # of the grouping test matter only when a separation times its link reaches the cap.
         r2_in = max(1.0 - th.eps_wall_r, 0.0) ** 2
-        limits = _scene_limits(self._group_limits, th, near)
+        if self._nb.moved or self._limits_near is not near:
+            self._limits_near, self._limits = near, _scene_limits(self._group_limits, th, near)
+        limits = self._limits
         if self._group_reach_r < _NO_BOX_DIST_R:
             for k in since:
                 x, y = xs[k], ys[k]

@@ -66,18 +66,22 @@ class StrokeJoiner:
         self._joined: tuple[PushEvent, ...] = ()
 
     def _finished_moves(self, pushes: tuple[PushEvent, ...]) -> tuple[PushEvent, ...]:
+        # The same moves object while the pushes stay the same: the features' caches compare it.
         if pushes is self._pushes:
             return self._joined
         n = len(self._pushes)
         if pushes[:n] != self._pushes:
             self._moves, n = [], 0
-        for push in pushes[n:]:
-            _extend(self._moves, push)
-        self._pushes, self._joined = pushes, tuple(self._moves)
+        if n < len(pushes) or not self._moves:
+            for push in pushes[n:]:
+                _extend(self._moves, push)
+            self._joined = tuple(self._moves)
+        self._pushes = pushes
         return self._joined
 
     def step(self, snapshot: SceneSnapshot) -> SceneSnapshot:
         moves, active = continue_move(self._finished_moves(snapshot.pushes), snapshot.active)
         if len(moves) == len(snapshot.pushes):  # joining only ever shortens the list: nothing joined
             return snapshot
-        return replace(snapshot, pushes=moves, active=active)
+        s = snapshot
+        return SceneSnapshot(s.t_ns, s.track_ids, s.colors, s.xy_m, s.v_mps, moves, active, s.arena_radius_m)
