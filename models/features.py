@@ -137,7 +137,7 @@ PROGRESS_NAMES: tuple[str, ...] = (
 #   (`models.training`); see the README for what it changed.
 # even_group_separation 2.5, even_group_spread 1.25: a person who leaves gaps leaves them alike (the
 #   fifth person's finished groups: like neighbours 1.4-1.8 sides apart, other colours 2.4-3.9 times
-#   as far; 24 of its 26 were not seen complete at 3), while a box still on its way into a tight
+#   as far; 22 of its 26 were not seen complete at 3), while a box still on its way into a tight
 #   group (like neighbours ~1.05 sides) sits past 1.3 sides, over 1.25 times the group's spacing. So
 #   the loose ratio is 2.5 in a layout whose nearest like boxes all lie within 1.25 times their
 #   median, and 3 otherwise. 2.5 everywhere lengthened the leave-one-out's TTCC (19.8 -> 24.6 at
