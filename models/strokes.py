@@ -71,8 +71,8 @@ class StrokeJoiner:
             return self._joined
         n = len(self._pushes)
         if pushes[:n] != self._pushes:
-            self._moves, n = [], 0
-        if n < len(pushes) or not self._moves:
+            self._moves, self._joined, n = [], (), 0
+        if n < len(pushes):
             for push in pushes[n:]:
                 _extend(self._moves, push)
             self._joined = tuple(self._moves)
