@@ -186,6 +186,7 @@ class FeatureParams:
     max_boxes_per_color: int = 5  # f4 cluster sizes k = 2..this, fixed vector length
     last_pushes: int = 4  # f5/f6 for the last this-many pushes, f7 for the last 3..this
     join_strokes: bool = True  # I, P, G read one box's consecutive pushes as one move; false: every push
+    fade_done: bool = True  # e_done_*, e_gone_* x the share of boxes not pushed since that completion
 
     def __post_init__(self) -> None:
         if self.feature_set not in FEATURE_SETS:
@@ -231,8 +232,9 @@ class FeatureParams:
             raise ConfigError(f"features.max_boxes_per_color must be in [2, 32], got {self.max_boxes_per_color}")
         if not 3 <= self.last_pushes <= 16:
             raise ConfigError(f"features.last_pushes must be in [3, 16], got {self.last_pushes}")
-        if not isinstance(self.join_strokes, bool):
-            raise ConfigError(f"features.join_strokes must be true or false, got {self.join_strokes!r}")
+        for key in ("join_strokes", "fade_done"):
+            if not isinstance(getattr(self, key), bool):
+                raise ConfigError(f"features.{key} must be true or false, got {getattr(self, key)!r}")
         if self.delta_w_s == 0.0 and FEATURE_SETS[self.feature_set] == ("D",):
             raise ConfigError("features.delta_w_s must be > 0 for feature_set 'D' (0 disables the D block)")
 
@@ -824,7 +826,8 @@ class FeatureExtractor:
                 loose_separation=self.params.loose_group_separation,
                 even_separation=self.params.even_group_separation,
                 even_spread=self.params.even_group_spread,
-            )
+            ),
+            fade_done=self.params.fade_done,
         )
         self._w_ns = int(round(self.params.delta_w_s * NS_PER_S))
         # Bound on memory even if stepped faster than rate_hz: 4x the entries w needs at rate_hz.

@@ -14,7 +14,10 @@ Three kinds of evidence, all causal (they use the snapshots up to now only):
 - What the boxes do now: the goals complete at the latest completion onset (a goal is finished when
   its last box arrives), whether a push started after it (the person is on another goal, so not
   those), and where the boxes pushed since then are (at the wall, grouped by colour). A short push
-  that leaves those goals complete tidies the finished layout and moves the onset to its end. Per-episode
+  that leaves those goals complete tidies the finished layout and moves the onset to its end. With
+  `fade_done` the goals of that onset (and "not those") weigh the share of boxes not pushed since
+  it: a layout the tests missed (the next goal's, finished unseen) does not leave the goal before
+  it "just left" for the goal after. Per-episode
   consistency fractions and the completion flags themselves were dropped from the vector: on-line
   (leave-one-scene-out) they delayed the switch to the next goal without adding accuracy.
 
@@ -556,8 +559,9 @@ class GoalEvidence:
     or as a finished push, from that snapshot (see the module docstring).
     """
 
-    def __init__(self, thresholds: Thresholds) -> None:
+    def __init__(self, thresholds: Thresholds, *, fade_done: bool = False) -> None:
         self.th = thresholds
+        self.fade_done = fade_done
         self._group_limits = _group_limits(thresholds)
         self._limits: GroupLimits = self._group_limits  # `_scene_limits` of the rows `_limits_near`
         self._limits_near: list[tuple[float, float]] | None = None
@@ -760,9 +764,14 @@ class GoalEvidence:
         since = self._since_boxes
         if since:
             self._started = 1.0
-        out = [*self._done, self._started, *[d * self._started for d in self._done]]
         if not since:
-            return out + [0.0, 0.0, 0.0, 0.0]
+            return [*self._done, self._started, *[d * self._started for d in self._done], 0.0, 0.0, 0.0, 0.0]
+        # A completion seen long ago says less about the goal now, once the person has moved the
+        # boxes again; most of all when a later goal finished unseen (its layout missed by the
+        # tests), which would otherwise leave its predecessor's goal "just left" for the goal after.
+        fade = 1.0 - len(since) / max(len(xs), 1) if self.fade_done else 1.0
+        done = [d * fade for d in self._done]
+        out = [*done, self._started, *[d * self._started for d in done]]
         wall = grouped = 0
         near = self._near
         # In squared distances: wall_dist <= eps_wall  <=>  |p| >= 1 - eps_wall. The capped distances

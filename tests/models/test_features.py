@@ -459,7 +459,8 @@ def test_evidence_block_is_in_the_vector_and_follows_the_scene():
     push = PushEvent(0, colors[0], NS_PER_S // 2, NS_PER_S, tuple(xy[0]), tuple(moved[0]))
     later = dict(zip(names, fe.step(snap(2.0, moved, (push,))).values, strict=True))
     assert first["e_done_to-wall"] == 1.0 and first["e_left_to-wall"] == 0.0 and first["e_gone_to-wall"] == 0.0
-    assert later["e_left_to-wall"] == 1.0 and later["e_gone_to-wall"] == 1.0
+    # One box of nine pushed since the wall layout was finished: that completion fades by a ninth.
+    assert later["e_left_to-wall"] == 1.0 and later["e_gone_to-wall"] == pytest.approx(1.0 - 1.0 / n)
 
 
 def test_config_round_trip_through_json():

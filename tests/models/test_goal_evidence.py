@@ -277,6 +277,36 @@ def test_completion_onset_then_a_new_push_marks_the_finished_goal_gone():
     assert after["e_since_wall"] == 0.0  # the one box pushed since left the wall
 
 
+def test_a_completion_fades_as_boxes_are_pushed_after_it():
+    # The wall layout finished, then boxes pushed inside one by one (a goal whose end the tests may
+    # miss): "wall done, and left" weighs the share of boxes not pushed since; one box pushed twice
+    # counts once; every box pushed since leaves nothing of it. Without the fade it stays whole.
+    colors = ["red", "green", "blue"] * 3
+    wall = _wall(9)
+    faded, whole = GoalEvidence(TH, fade_done=True), GoalEvidence(TH)
+    for ev in (faded, whole):
+        _step(ev, _snap(0.0, wall, colors))
+    xy = wall.copy()
+    pushes: list[PushEvent] = []
+    t = 1.0
+    for k in [0, 1, 1, *range(2, 9)]:
+        start = tuple(xy[k])
+        xy[k] = xy[k] * (0.6 if k not in [p.track_id for p in pushes] else 0.9)
+        pushes.append(PushEvent(k, colors[k], int(t * NS_PER_S), int((t + 0.5) * NS_PER_S), start, tuple(xy[k])))
+        t += 1.0
+        out, plain = (_step(ev, _snap(t, xy, colors, pushes=pushes)) for ev in (faded, whole))
+        pushed = len({p.track_id for p in pushes})
+        assert out["e_since_count"] == pushed / 9 and out["e_started"] == 1.0
+        assert out["e_done_to-wall"] == pytest.approx(1.0 - pushed / 9)
+        assert out["e_gone_to-wall"] == pytest.approx(1.0 - pushed / 9)
+        assert out["e_gone_to-line"] == 0.0 and out["e_gone_to-groups"] == 0.0
+        assert plain["e_done_to-wall"] == 1.0 and plain["e_gone_to-wall"] == 1.0
+        # Only those entries differ.
+        changed = {name for name in EVIDENCE_NAMES if out[name] != plain[name]}
+        assert changed <= {"e_done_to-wall", "e_gone_to-wall"}
+    assert out["e_done_to-wall"] == 0.0 and out["e_gone_to-wall"] == 0.0
+
+
 def test_boxes_pushed_since_onset_count_as_grouped_only_beside_their_own_colour():
     colors = ["red", "green", "blue"] * 3
     wall = _wall(9)
