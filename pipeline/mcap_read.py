@@ -196,6 +196,44 @@ def _truncation_errors() -> tuple[type[BaseException], ...]:
     return tuple(errors)
 
 
+class _BoundedReads:
+    """A log opened for reading whose `read(n)` asks for no more than the bytes left in the file.
+
+    The readers take record and chunk lengths from the file itself; one damaged length field would
+    otherwise ask for exabytes (a MemoryError, not a readable error). Read short, the record ends
+    early and reads as a truncated log."""
+
+    def __init__(self, path: Path) -> None:
+        self._f = open(path, "rb")  # noqa: SIM115 (closed by __exit__ / close)
+        self._size = os.fstat(self._f.fileno()).st_size
+
+    def read(self, n: int | None = -1) -> bytes:
+        if n is None or n < 0:
+            return self._f.read()
+        return self._f.read(min(n, max(self._size - self._f.tell(), 0)))
+
+    def seek(self, offset: int, whence: int = os.SEEK_SET) -> int:
+        return self._f.seek(offset, whence)
+
+    def tell(self) -> int:
+        return self._f.tell()
+
+    def seekable(self) -> bool:
+        return True
+
+    def readable(self) -> bool:
+        return True
+
+    def close(self) -> None:
+        self._f.close()
+
+    def __enter__(self) -> _BoundedReads:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._f.close()
+
+
 @dataclass(slots=True)
 class _Scan:
     """Sequential scan of a possibly truncated MCAP file; `truncated` is set when the stream ends early."""
@@ -205,7 +243,7 @@ class _Scan:
 
     def records(self) -> Iterator[Any]:
         errors = _truncation_errors()
-        with open(self.path, "rb") as f:
+        with _BoundedReads(self.path) as f:
             it = StreamReader(f, skip_magic=False).records
             while True:
                 try:
@@ -226,7 +264,7 @@ def checked_log_path(path: str | Path) -> Path:
     if not p.is_file():
         raise InputError(f"no such MCAP log: {p}")
     try:
-        with open(p, "rb") as f:
+        with _BoundedReads(p) as f:
             head = f.read(len(MCAP_MAGIC))
     except OSError as exc:
         raise InputError(f"{p}: cannot read ({exc.strerror})") from None
@@ -238,7 +276,7 @@ def checked_log_path(path: str | Path) -> Path:
 def _complete_summary(path: Path) -> tuple[bool, Summary | None]:
     """(complete, summary): complete when the file ends in a footer and magic and its summary
     section reads, i.e. the writer finished it; summary None when a finished file has none."""
-    with open(path, "rb") as f:
+    with _BoundedReads(path) as f:
         try:
             f.seek(-len(MCAP_MAGIC), os.SEEK_END)
         except OSError:
@@ -261,7 +299,7 @@ def _ends_in_footer(path: Path) -> bool:
     """True when the file ends in a Footer record and the magic: the writer finished it, whether or
     not the summary section before the footer still reads."""
     tail = len(MCAP_MAGIC) + FOOTER_RECORD_BYTES
-    with open(path, "rb") as f:
+    with _BoundedReads(path) as f:
         try:
             f.seek(-tail, os.SEEK_END)
         except OSError:
@@ -318,9 +356,19 @@ def _header_scan(path: Path) -> tuple[set[str], dict[str, Any] | None, bool]:
     return set(channels.values()), config, scan.truncated
 
 
+def _read_config_checked(path: Path, summary: Summary) -> dict[str, Any] | None:
+    """`_read_config_indexed`, a damaged chunk on the way refused with a one-line InputError."""
+    try:
+        return _read_config_indexed(path, summary)
+    except _corruption_errors() as exc:
+        raise InputError(
+            f"{path}: corrupted log ({type(exc).__name__}); `boxintent mcap-repair` may recover it"
+        ) from None
+
+
 def _read_config_indexed(path: Path, summary: Summary | None = None) -> dict[str, Any] | None:
     if summary is None:
-        with open(path, "rb") as f:
+        with _BoundedReads(path) as f:
             summary = make_reader(f).get_summary()
     if summary is None:
         return None
@@ -349,13 +397,8 @@ def read_log(
     require = tuple(require)
     complete, summary = _complete_summary(p)
     if complete:
-        try:
-            present = {c.topic for c in summary.channels.values()} if summary else set()
-            config = _read_config_indexed(p, summary) if summary else None
-        except _corruption_errors() as exc:
-            raise InputError(
-                f"{p}: corrupted log ({type(exc).__name__}); `boxintent mcap-repair` may recover it"
-            ) from None
+        present = {c.topic for c in summary.channels.values()} if summary else set()
+        config = _read_config_checked(p, summary) if summary else None
         _check_channels(p, present, require, truncated=False)
         _check_config(p, config)
         assert summary is not None  # _check_channels found the /config channel in it
@@ -437,7 +480,7 @@ def _indexed_messages(
         (ci.message_start_time, ci.chunk_start_offset, -1, i) for i, ci in enumerate(chunks)
     ]
     heapq.heapify(heap)
-    with open(p, "rb") as f:
+    with _BoundedReads(p) as f:
         while heap:
             log_time, offset, position, item = heapq.heappop(heap)
             if position < 0:
@@ -487,7 +530,14 @@ def _chunk_messages(
     return out
 
 
+# Far past any chunk a writer makes (this one's are 64 KiB): a larger claimed size is a damaged field,
+# and zstandard would allocate all of it before finding out.
+_MAX_CHUNK_BYTES = 1 << 30
+
+
 def _decompress(compression: str, data: bytes, size: int) -> bytes:
+    if size > _MAX_CHUNK_BYTES:
+        raise McapError(f"a chunk claims {size} bytes uncompressed: the log is damaged")
     if compression == "zstd":
         import zstandard
 
@@ -505,7 +555,7 @@ def _library_messages(
     p: Path, wanted: set[str] | None, start_ns: int | None, end_ns: int | None
 ) -> Iterator[tuple[str, int, int, Any, bytes]]:
     """`_indexed_messages` through the mcap library, for finished files without chunk indexes."""
-    with open(p, "rb") as f:
+    with _BoundedReads(p) as f:
         reader = make_reader(f, decoder_factories=[_Decoders()])
         for _, channel, message, obj in reader.iter_decoded_messages(
             topics=None if wanted is None else sorted(wanted), starting_at=start_ns, ending_before=end_ns
@@ -645,7 +695,7 @@ def log_info(path: str | Path) -> dict[str, Any]:
     total = 0
     config = None
     if not truncated:
-        with open(p, "rb") as f:
+        with _BoundedReads(p) as f:
             summary = make_reader(f).get_summary()
         if summary is not None:
             stats = summary.statistics
@@ -659,7 +709,7 @@ def log_info(path: str | Path) -> dict[str, Any]:
                 }
             if stats is not None and stats.message_count:
                 total, start, end = stats.message_count, stats.message_start_time, stats.message_end_time
-        config = _read_config_indexed(p, summary) if TOPIC_CONFIG in channels else None
+        config = _read_config_checked(p, summary) if TOPIC_CONFIG in channels else None
     else:
         schemas: dict[int, Schema] = {}
         by_id: dict[int, str] = {}

@@ -286,6 +286,40 @@ def test_a_killed_runs_log_damaged_inside_is_a_one_line_error_too(tmp_path: Path
     assert 4 not in [m.frame for m in read_log(fixed, topics=[TOPIC_DETECTIONS])]
 
 
+def _first_chunk_fields(data: bytes) -> dict[str, int]:
+    """Offsets of the first chunk record's length fields (MCAP spec: opcode u8, record length u64,
+    then start and end time u64, uncompressed size u64, crc u32, compression string, records u64)."""
+    o = 8  # magic
+    while data[o] != 0x06:
+        (length,) = struct.unpack_from("<Q", data, o + 1)
+        o += 9 + length
+    (name_len,) = struct.unpack_from("<I", data, o + 9 + 28)
+    return {"record": o + 1, "uncompressed": o + 9 + 16, "records": o + 9 + 28 + 4 + name_len}
+
+
+@pytest.mark.parametrize("field", ["record", "uncompressed", "records"])
+@pytest.mark.parametrize("footer", [True, False], ids=["indexed", "no-footer"])
+def test_a_damaged_length_field_reads_as_a_damaged_log_not_a_memory_error(
+    tmp_path: Path, field: str, footer: bool
+) -> None:
+    # A length read from the file is what the readers allocate: one flipped high byte asks for
+    # exabytes. The log reads as far as it can, with a warning, or is refused with a one-line error.
+    # Without its footer the log is read in file order (the chunks' own lengths), else by its index.
+    full = tmp_path / "full.mcap"
+    write_scene(full, n_frames=30)
+    data = bytearray(full.read_bytes())
+    struct.pack_into("<Q", data, _first_chunk_fields(bytes(data))[field], 2**62 + 12345)
+    path = tmp_path / "damaged.mcap"
+    path.write_bytes(bytes(data) if footer else bytes(data[:-40]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", TruncatedLogWarning)
+        for read in (lambda: list(read_log(path)), lambda: log_info(path)):
+            try:
+                read()
+            except InputError as exc:
+                assert "\n" not in str(exc)
+
+
 def test_truncated_file_reads_prefix_and_repairs(tmp_path: Path) -> None:
     full = tmp_path / "full.mcap"
     expect = write_scene(full, n_frames=80, chunk_size=4096)
