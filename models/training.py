@@ -16,7 +16,10 @@ A second simulated person (`recordings.nudger`, written independently of `record
 compact lines, hexagonal colour clusters, pushes in nudges, boxes misplaced and corrected later)
 can add trials of 3-5 goals (`nudger_trials`, `boxintent train --nudger-trials N`), so that the
 model does not learn one simulator's habits as the task's; the shipped model is trained with
-`DEFAULT_NUDGER_TRIALS` = 54 of them (what they changed is measured there).
+`DEFAULT_NUDGER_TRIALS` = 54 of them (what they changed is measured there). A third
+(`recordings.improviser`, written apart from both: layouts invented where the boxes stand, moves in
+strokes, pulls and overshoots, loose groups) adds `DEFAULT_IMPROVISER_TRIALS` = 54 more
+(`improviser_trials`, `boxintent train --improviser-trials N`).
 
 Every trial is used twice, once with the exact positions and once with Gaussian position noise of
 a few tenths of a percent to one percent of the arena radius, roughly what detection and tracking
@@ -41,6 +44,7 @@ from pipeline.config import PipelineConfig
 from pipeline.errors import BoxIntentError, ConfigError
 from pipeline.parallel import check_jobs, ordered_map
 from pipeline.records import LABELS
+from recordings.improviser import ImproviserParams
 from recordings.nudger import NudgerParams
 from recordings.simulator import SimParams
 
@@ -137,6 +141,17 @@ _PERSON_STREAM = 1
 DEFAULT_NUDGER_TRIALS = 54
 NUDGER_GOALS_RANGE = (3, 5)
 _NUDGER_STREAM = 2
+# A third person (`recordings.improviser`, written apart from both: layouts invented where the boxes
+# are, moves in strokes, pulls, overshoots, loose groups), drawn like the second: scenes from a stream
+# of their own, IMPROVISER_GOALS_RANGE goals each. 54 of them beside the recipe's 27 + 54 (training
+# seeds 1000 / 1001, true positions, acc / TTCC in observations): the fifth person 0.733 / 50.8 ->
+# 0.757 / 47.1 and 0.739 / 49.1 -> 0.742 / 46.7; the sixth 0.834 / 44.4 -> 0.843 / 43.0 and
+# 0.849 / 40.5 -> 0.857 / 40.6; the fourth renderer's scenes 0.755 -> 0.771 and 0.704 -> 0.749; 27
+# instead of 54 gained about half as much. This simulator's 16 held-out scenes lose: 0.851 / 25.8 ->
+# 0.838 / 28.8 and 0.840 / 27.7 -> 0.822 / 34.7 (see the README).
+DEFAULT_IMPROVISER_TRIALS = 54
+IMPROVISER_GOALS_RANGE = (3, 5)
+_IMPROVISER_STREAM = 3
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -148,7 +163,8 @@ class SceneSpec:
     arena_radius_m: float
     boxes_per_color: tuple[int, int, int]
     noise_std_r: float
-    person: SimParams | NudgerParams = SimParams()  # a NudgerParams: the scene is `recordings.nudger`'s
+    # A NudgerParams: the scene is `recordings.nudger`'s; an ImproviserParams, `recordings.improviser`'s.
+    person: SimParams | NudgerParams | ImproviserParams = SimParams()
     goals: int | None = None  # None: as many as the caller asks for
 
 
@@ -192,24 +208,33 @@ def draw_person(rng: np.random.Generator) -> SimParams:
     )
 
 
-def scene_specs(*, trials: int, seed: int, vary_person: bool = False, nudger_trials: int = 0) -> list[SceneSpec]:
+def scene_specs(
+    *, trials: int, seed: int, vary_person: bool = False, nudger_trials: int = 0, improviser_trials: int = 0
+) -> list[SceneSpec]:
     """`trials` scene descriptions drawn from `seed`, then `nudger_trials` of the second person
-    (`recordings.nudger`); same arguments, same list.
+    (`recordings.nudger`), then `improviser_trials` of the third (`recordings.improviser`); same
+    arguments, same list.
 
     With `vary_person` each of the first `trials` scenes has its own person (`draw_person`), else the
-    simulator's default person; the other fields do not depend on it, nor on `nudger_trials`.
+    simulator's default person; the other fields do not depend on it, and no person's scenes depend
+    on how many of the others' there are.
     """
     if not isinstance(trials, int) or trials < 1:
         raise ConfigError(f"trials must be an integer >= 1, got {trials!r}")
-    if not isinstance(nudger_trials, int) or nudger_trials < 0:
-        raise ConfigError(f"nudger_trials must be an integer >= 0, got {nudger_trials!r}")
+    for name, value in (("nudger_trials", nudger_trials), ("improviser_trials", improviser_trials)):
+        if not isinstance(value, int) or value < 0:
+            raise ConfigError(f"{name} must be an integer >= 0, got {value!r}")
     rng = np.random.default_rng(seed)
     person_rng = np.random.default_rng((int(seed), _PERSON_STREAM))
     specs = [
         _drawn_spec(rng, int(seed) * 1000 + i, person=draw_person(person_rng) if vary_person else SimParams())
         for i in range(trials)
     ]
-    return specs + _nudger_specs(nudger_trials, seed)
+    return (
+        specs
+        + _person_specs(nudger_trials, seed, nudger_person(), _NUDGER_STREAM, NUDGER_GOALS_RANGE)
+        + _person_specs(improviser_trials, seed, ImproviserParams(), _IMPROVISER_STREAM, IMPROVISER_GOALS_RANGE)
+    )
 
 
 def _drawn_spec(rng: np.random.Generator, scene_seed: int, **fixed) -> SceneSpec:
@@ -232,15 +257,17 @@ def nudger_person() -> NudgerParams:
     return NudgerParams(finished_goal_tail_s=SimParams().between_goals_pause_s)
 
 
-def _nudger_specs(trials: int, seed: int) -> list[SceneSpec]:
-    """The second person's scenes, from the same ranges as the planner's, each with its number of goals.
-    Their seeds are the planner's: another simulator makes other scenes of them."""
-    rng = np.random.default_rng((int(seed), _NUDGER_STREAM))
-    person = nudger_person()
+def _person_specs(
+    trials: int, seed: int, person: NudgerParams | ImproviserParams, stream: int, goals_range: tuple[int, int]
+) -> list[SceneSpec]:
+    """Another person's scenes, from the same ranges as the planner's, each with its number of goals
+    drawn from `goals_range`, from random stream `stream`. Their seeds are the planner's: another
+    simulator makes other scenes of them."""
+    rng = np.random.default_rng((int(seed), stream))
     specs = []
     for i in range(trials):
         spec = _drawn_spec(rng, int(seed) * 1000 + i, person=person)
-        goals = int(rng.integers(NUDGER_GOALS_RANGE[0], NUDGER_GOALS_RANGE[1] + 1))
+        goals = int(rng.integers(goals_range[0], goals_range[1] + 1))
         specs.append(dataclasses.replace(spec, goals=goals))
     return specs
 
@@ -248,10 +275,16 @@ def _nudger_specs(trials: int, seed: int) -> list[SceneSpec]:
 def simulate_spec(spec: SceneSpec, *, goals: int):
     """Simulate one training scene (`goals` goals unless the spec fixes them); a scene the simulator
     gives up on is redrawn with a nearby seed."""
+    from recordings.improviser import simulate_improviser_scene
     from recordings.nudger import simulate_nudger_scene
     from recordings.simulator import simulate_scene
 
-    simulate = simulate_nudger_scene if isinstance(spec.person, NudgerParams) else simulate_scene
+    if isinstance(spec.person, NudgerParams):
+        simulate = simulate_nudger_scene
+    elif isinstance(spec.person, ImproviserParams):
+        simulate = simulate_improviser_scene
+    else:
+        simulate = simulate_scene
     last: Exception | None = None
     for attempt in range(MAX_SCENE_ATTEMPTS):
         try:
@@ -290,19 +323,24 @@ def training_sequences(
     augment: bool = True,
     vary_person: bool = False,
     nudger_trials: int = 0,
+    improviser_trials: int = 0,
     progress: bool = False,
     jobs: int = 1,
 ) -> list[Sequence]:
     """Simulated trials -> sequences with `config`'s features: each clean, plus a noisy copy if `augment`.
 
     `vary_person`: each trial's person drawn by `draw_person` (else the simulator's default person).
-    `nudger_trials`: that many trials of the second person (`recordings.nudger`) after them.
+    `nudger_trials`, `improviser_trials`: that many trials of the second person (`recordings.nudger`)
+    and of the third (`recordings.improviser`) after them.
 
     jobs > 1 simulates and builds the scenes in that many worker processes; the result (and its
     order) is the same as with one.
     """
     check_jobs(jobs)
-    specs = scene_specs(trials=trials, seed=seed, vary_person=vary_person, nudger_trials=nudger_trials)
+    specs = scene_specs(
+        trials=trials, seed=seed, vary_person=vary_person, nudger_trials=nudger_trials,
+        improviser_trials=improviser_trials,
+    )
     items = [(spec, goals, config, augment) for spec in specs]
     out: list[Sequence] = []
     for seqs in ordered_map(_spec_sequences, items, jobs, desc="train scenes", progress=progress):
@@ -357,6 +395,7 @@ def train_default(
     augment: bool = True,
     vary_person: bool = True,
     nudger_trials: int = DEFAULT_NUDGER_TRIALS,
+    improviser_trials: int = DEFAULT_IMPROVISER_TRIALS,
     force: bool = False,
     progress: bool = True,
     jobs: int = 2,
@@ -387,6 +426,7 @@ def train_default(
         augment=augment,
         vary_person=vary_person,
         nudger_trials=nudger_trials,
+        improviser_trials=improviser_trials,
         progress=progress,
         jobs=jobs,
     )

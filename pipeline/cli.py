@@ -190,7 +190,13 @@ def cmd_eval_tracking(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from models.training import DEFAULT_NUDGER_TRIALS, DEFAULT_TRAINING, DEFAULT_TRIALS, train_default
+    from models.training import (
+        DEFAULT_IMPROVISER_TRIALS,
+        DEFAULT_NUDGER_TRIALS,
+        DEFAULT_TRAINING,
+        DEFAULT_TRIALS,
+        train_default,
+    )
     from pipeline.model_io import DEFAULT_MODEL_PATH
 
     train_default(
@@ -202,6 +208,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         config=_config(args),
         vary_person=not args.default_person,
         nudger_trials=DEFAULT_NUDGER_TRIALS if args.nudger_trials is None else args.nudger_trials,
+        improviser_trials=DEFAULT_IMPROVISER_TRIALS if args.improviser_trials is None else args.improviser_trials,
         training=DEFAULT_TRAINING if args.training is None else args.training,
         force=args.force,
     )
@@ -445,6 +452,12 @@ def build_parser() -> argparse.ArgumentParser:
         type=_int_at_least(0),
         default=None,
         help="trials of 3-5 goals of a second simulated person, recordings.nudger, added to the others (default 54)",
+    )
+    p.add_argument(
+        "--improviser-trials",
+        type=_int_at_least(0),
+        default=None,
+        help="trials of 3-5 goals of a third simulated person, recordings.improviser, added to the others (default 54)",
     )
     p.add_argument("--seed", type=_seed, default=1000, help="random seed >= 0 of the trials (default 1000)")
     p.add_argument(

@@ -117,6 +117,33 @@ def test_a_second_person_spec_is_simulated_by_that_person_with_its_own_goal_coun
     assert simulate_spec(spec, goals=9).box_xy_m.tobytes() == truth.box_xy_m.tobytes()
 
 
+def test_third_person_trials_follow_the_others_without_changing_them():
+    from recordings.improviser import ImproviserParams
+
+    two = scene_specs(trials=5, seed=1000, vary_person=True, nudger_trials=7)
+    three = scene_specs(trials=5, seed=1000, vary_person=True, nudger_trials=7, improviser_trials=4)
+    assert three[:12] == two
+    third = three[12:]
+    assert len(third) == 4 and all(isinstance(s.person, ImproviserParams) for s in third)
+    lo, hi = models.training.IMPROVISER_GOALS_RANGE
+    assert all(lo <= s.goals <= hi for s in third)
+    # Its scenes do not depend on how many of the second person's there are.
+    assert scene_specs(trials=5, seed=1000, improviser_trials=4)[5:] == third
+    with pytest.raises(ConfigError, match="improviser_trials"):
+        scene_specs(trials=5, seed=1000, improviser_trials=-1)
+
+
+def test_a_third_person_spec_is_simulated_by_that_person():
+    from recordings.improviser import ImproviserParams, simulate_improviser_scene
+
+    spec = SceneSpec(
+        seed=78, arena_radius_m=1.1, boxes_per_color=(3, 2, 2), noise_std_r=0.005, person=ImproviserParams(), goals=3
+    )
+    truth = simulate_spec(spec, goals=9)
+    direct = simulate_improviser_scene(seed=78, goals=3, boxes_per_color=(3, 2, 2), arena_radius_m=1.1)
+    assert len(truth.goal_segments) == 3 and truth.box_xy_m.tobytes() == direct.box_xy_m.tobytes()
+
+
 def test_a_scene_the_person_gives_up_on_is_redrawn_with_the_next_seeds(monkeypatch):
     import recordings.nudger
     from recordings.nudger import NudgerParams
@@ -176,7 +203,10 @@ def test_train_default_writes_a_model_matching_its_features(tmp_path):
     out = tmp_path / "model.npz"
     params = FeatureParams(feature_set="S+D+I", delta_w_s=1.0)
     config = PipelineConfig.defaults().replace(features=params)
-    path = train_default(out, trials=2, goals=2, seed=5, config=config, max_iter=30, nudger_trials=1, progress=False)
+    path = train_default(
+        out, trials=2, goals=2, seed=5, config=config, max_iter=30, nudger_trials=1, improviser_trials=1,
+        progress=False,
+    )
     assert path == out and out.is_file()
     model = LinearChainCRF.load(out)
     assert model.feature_config_ == FeatureExtractor(params).config()
@@ -240,13 +270,19 @@ def test_training_sequences_in_worker_processes_equal_the_serial_ones():
 
 
 @pytest.mark.parametrize(
-    "argv, trials, vary_person, training, nudger_trials",
+    "argv, trials, vary_person, training, nudger_trials, improviser_trials",
     [
-        ([], "default", True, "piecewise", "default"),
-        (["--trials", "3", "--default-person", "--training", "joint", "--nudger-trials", "0"], 3, False, "joint", 0),
+        ([], "default", True, "piecewise", "default", "default"),
+        (
+            ["--trials", "3", "--default-person", "--training", "joint", "--nudger-trials", "0",
+             "--improviser-trials", "2"],
+            3, False, "joint", 0, 2,
+        ),
     ],
 )
-def test_train_command_passes_the_recipe(monkeypatch, tmp_path, argv, trials, vary_person, training, nudger_trials):
+def test_train_command_passes_the_recipe(
+    monkeypatch, tmp_path, argv, trials, vary_person, training, nudger_trials, improviser_trials
+):
     import models.training
     from pipeline.cli import main
 
@@ -258,6 +294,9 @@ def test_train_command_passes_the_recipe(monkeypatch, tmp_path, argv, trials, va
     assert seen["training"] == training
     assert seen["nudger_trials"] == (
         models.training.DEFAULT_NUDGER_TRIALS if nudger_trials == "default" else nudger_trials
+    )
+    assert seen["improviser_trials"] == (
+        models.training.DEFAULT_IMPROVISER_TRIALS if improviser_trials == "default" else improviser_trials
     )
 
 
