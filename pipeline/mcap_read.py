@@ -196,8 +196,13 @@ def _truncation_errors() -> tuple[type[BaseException], ...]:
     return tuple(errors)
 
 
+# Reads up to this size go straight to the file: the stream reader reads field by field, and a
+# position lookup on each of those reads doubled the time of a file-order scan.
+_UNBOUNDED_READ_BYTES = 1 << 16
+
+
 class _BoundedReads:
-    """A log opened for reading whose `read(n)` asks for no more than the bytes left in the file.
+    """A log opened for reading whose large reads ask for no more than the bytes left in the file.
 
     The readers take record and chunk lengths from the file itself; one damaged length field would
     otherwise ask for exabytes (a MemoryError, not a readable error). Read short, the record ends
@@ -210,6 +215,8 @@ class _BoundedReads:
     def read(self, n: int | None = -1) -> bytes:
         if n is None or n < 0:
             return self._f.read()
+        if n <= _UNBOUNDED_READ_BYTES:
+            return self._f.read(n)
         return self._f.read(min(n, max(self._size - self._f.tell(), 0)))
 
     def seek(self, offset: int, whence: int = os.SEEK_SET) -> int:
@@ -530,14 +537,7 @@ def _chunk_messages(
     return out
 
 
-# Far past any chunk a writer makes (this one's are 64 KiB): a larger claimed size is a damaged field,
-# and zstandard would allocate all of it before finding out.
-_MAX_CHUNK_BYTES = 1 << 30
-
-
 def _decompress(compression: str, data: bytes, size: int) -> bytes:
-    if size > _MAX_CHUNK_BYTES:
-        raise McapError(f"a chunk claims {size} bytes uncompressed: the log is damaged")
     if compression == "zstd":
         import zstandard
 

@@ -72,9 +72,11 @@ WALL_MODES = ("radial", "tangent", "nearest")
 
 @dataclass(frozen=True, slots=True)
 class ImproviserParams:
-    """Habit ranges of the improviser. A pair (lo, hi) is drawn uniformly once per scene (a `_prob`
-    pair gives the scene's probability for a per-push or per-goal event); the mode tuples list the
-    habits a scene may pick one of."""
+    """Habit ranges of the improviser. A pair (lo, hi) is a range drawn uniformly: once per scene for
+    the person's habits (speeds, idling, the `_prob` pairs, which give the scene's probability of a
+    per-move or per-goal event, gaps in lines and groups), per event for the durations and sizes of
+    single actions (grab, hold, regrip, overshoot, misplacement, wall margin and tangent, line offset,
+    cluster spread, the pause after a goal); the mode tuples list the habits a scene may pick one of."""
 
     box_side_r: tuple[float, float] = (0.10, 0.16)  # nominal box side, arena radii (capped so a line fits)
     box_side_spread_frac: float = 0.03  # each box's side within +- this fraction of the nominal side
@@ -93,7 +95,7 @@ class ImproviserParams:
     hold_s: tuple[float, float] = (0.3, 2.0)
     stroke_prob: tuple[float, float] = (0.0, 0.6)  # per move: split into several strokes
     strokes_n: tuple[int, int] = (2, 4)
-    stroke_min_m: float = 0.06  # shortest stroke
+    stroke_min_m: float = 0.06  # a move splits into at most its length / this many strokes
     regrip_back_m: tuple[float, float] = (0.08, 0.25)  # step back between strokes
     regrip_pause_s: tuple[float, float] = (0.1, 0.8)
     pull_prob: tuple[float, float] = (0.0, 0.2)  # per move: a short pull instead of a push

@@ -305,19 +305,28 @@ def test_a_damaged_length_field_reads_as_a_damaged_log_not_a_memory_error(
     # A length read from the file is what the readers allocate: one flipped high byte asks for
     # exabytes. The log reads as far as it can, with a warning, or is refused with a one-line error.
     # Without its footer the log is read in file order (the chunks' own lengths), else by its index.
+    # A reader that does not use the damaged field (the index gives chunk lengths) reads it all.
     full = tmp_path / "full.mcap"
     write_scene(full, n_frames=30)
+    intact = len(list(read_log(full)))
     data = bytearray(full.read_bytes())
     struct.pack_into("<Q", data, _first_chunk_fields(bytes(data))[field], 2**62 + 12345)
     path = tmp_path / "damaged.mcap"
     path.write_bytes(bytes(data) if footer else bytes(data[:-40]))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", TruncatedLogWarning)
-        for read in (lambda: list(read_log(path)), lambda: log_info(path)):
-            try:
-                read()
-            except InputError as exc:
-                assert "\n" not in str(exc)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            n = len(list(read_log(path)))
+        except InputError as exc:
+            assert "\n" not in str(exc)
+        else:
+            assert n == intact or any(issubclass(w.category, TruncatedLogWarning) for w in caught)
+    try:
+        info = log_info(path)
+    except InputError as exc:
+        assert "\n" not in str(exc)
+    else:
+        assert info["message_count"] == intact or info["truncated"]
 
 
 def test_truncated_file_reads_prefix_and_repairs(tmp_path: Path) -> None:
