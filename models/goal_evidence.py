@@ -559,7 +559,7 @@ class GoalEvidence:
     or as a finished push, from that snapshot (see the module docstring).
     """
 
-    def __init__(self, thresholds: Thresholds, *, fade_done: bool = False) -> None:
+    def __init__(self, thresholds: Thresholds, *, fade_done: bool) -> None:
         self.th = thresholds
         self.fade_done = fade_done
         self._group_limits = _group_limits(thresholds)

@@ -214,7 +214,7 @@ def _step(ev: GoalEvidence, snap: SceneSnapshot) -> dict[str, float]:
 def test_pushing_a_box_off_the_wall_records_leaving_to_wall_and_it_persists():
     colors = ["red", "green", "blue"] * 3
     xy = _wall(9)
-    ev = GoalEvidence(TH)
+    ev = GoalEvidence(TH, fade_done=False)
     before = _step(ev, _snap(0.0, xy, colors))
     assert before["e_frac_to-wall"] == 1.0 and before["e_left_to-wall"] == 0.0
     moved = xy.copy()
@@ -234,7 +234,7 @@ def test_an_adjustment_that_keeps_the_goal_finished_leaves_nothing():
     xy = _wall(9)
     nudged = xy.copy()
     nudged[0] = 1.02 * xy[0]  # still by the wall
-    ev = GoalEvidence(TH)
+    ev = GoalEvidence(TH, fade_done=False)
     _step(ev, _snap(0.0, xy, colors))
     done = PushEvent(0, "red", int(0.2 * NS_PER_S), int(0.4 * NS_PER_S), tuple(xy[0]), tuple(nudged[0]))
     out = _step(ev, _snap(1.0, nudged, colors, pushes=[done]))
@@ -246,7 +246,7 @@ def test_time_going_back_resets_the_record():
     xy = _wall(9)
     moved = xy.copy()
     moved[0] = 0.4 * xy[0]
-    ev = GoalEvidence(TH)
+    ev = GoalEvidence(TH, fade_done=False)
     _step(ev, _snap(0.0, xy, colors))
     done = PushEvent(0, "red", int(0.5 * NS_PER_S), int(1.2 * NS_PER_S), tuple(xy[0]), tuple(moved[0]))
     assert _step(ev, _snap(2.0, moved, colors, pushes=[done]))["e_left_to-wall"] == 1.0
@@ -258,7 +258,7 @@ def test_completion_onset_then_a_new_push_marks_the_finished_goal_gone():
     wall = _wall(9)
     inside = wall.copy()
     inside[0] = 0.5 * wall[0]  # one box short of the wall layout
-    ev = GoalEvidence(TH)
+    ev = GoalEvidence(TH, fade_done=False)
     before = _step(ev, _snap(0.0, inside, colors))
     assert ev.complete_now[GOALS.index("to-wall")] == 0.0 and before["e_done_to-wall"] == 0.0
     arrive = PushEvent(0, "red", int(0.5 * NS_PER_S), int(1.5 * NS_PER_S), tuple(inside[0]), tuple(wall[0]))
@@ -283,7 +283,7 @@ def test_a_completion_fades_as_boxes_are_pushed_after_it():
     # counts once; every box pushed since leaves nothing of it. Without the fade it stays whole.
     colors = ["red", "green", "blue"] * 3
     wall = _wall(9)
-    faded, whole = GoalEvidence(TH, fade_done=True), GoalEvidence(TH)
+    faded, whole = GoalEvidence(TH, fade_done=True), GoalEvidence(TH, fade_done=False)
     for ev in (faded, whole):
         _step(ev, _snap(0.0, wall, colors))
     xy = wall.copy()
@@ -310,7 +310,7 @@ def test_a_completion_fades_as_boxes_are_pushed_after_it():
 def test_boxes_pushed_since_onset_count_as_grouped_only_beside_their_own_colour():
     colors = ["red", "green", "blue"] * 3
     wall = _wall(9)
-    ev = GoalEvidence(TH)
+    ev = GoalEvidence(TH, fade_done=False)
     _step(ev, _snap(0.0, wall, colors))  # the wall layout finished: onset
     inward = -wall[3] / np.linalg.norm(wall[3])
     by_red = wall.copy()
@@ -321,7 +321,7 @@ def test_boxes_pushed_since_onset_count_as_grouped_only_beside_their_own_colour(
     by_green = wall.copy()
     by_green[0] = wall[4] + 1.05 * SIDE_R * inward  # ... or beside green box 4 instead
     push = PushEvent(0, "red", int(0.5 * NS_PER_S), int(1.5 * NS_PER_S), tuple(wall[0]), tuple(by_green[0]))
-    ev = GoalEvidence(TH)
+    ev = GoalEvidence(TH, fade_done=False)
     _step(ev, _snap(0.0, wall, colors))
     out = _step(ev, _snap(2.0, by_green, colors, pushes=[push]))
     assert out["e_gone_to-wall"] == 1.0 and out["e_since_grouped"] == 0.0
@@ -340,7 +340,7 @@ def test_a_box_left_a_gap_from_its_own_colour_counts_as_grouped_with_the_loose_t
     push = PushEvent(0, "red", int(0.5 * NS_PER_S), int(1.5 * NS_PER_S), tuple(wall[0]), tuple(near_red[0]))
     grouped = {}
     for name, th in (("tight", TH_SIDES), ("loose", TH_LOOSE)):
-        ev = GoalEvidence(th)
+        ev = GoalEvidence(th, fade_done=False)
         _step(ev, _snap(0.0, wall, colors))
         grouped[name] = _step(ev, _snap(2.0, near_red, colors, pushes=[push]))["e_since_grouped"]
     assert grouped == {"tight": 0.0, "loose": 1.0}
@@ -436,7 +436,7 @@ def test_a_short_push_that_keeps_the_finished_layout_is_tidying_not_a_new_goal()
     colors = ["red", "green", "blue"] * 3
     wall = _wall(9)
     for sides, tidying in ((0.5, True), (3.0, False)):
-        ev = GoalEvidence(TH)
+        ev = GoalEvidence(TH, fade_done=False)
         _step(ev, _snap(0.0, wall, colors))  # the wall layout finished: onset
         moved = _along_wall(wall, {2: sides})
         push = PushEvent(2, "blue", int(1.0 * NS_PER_S), int(2.0 * NS_PER_S), tuple(wall[2]), tuple(moved[2]))
@@ -463,7 +463,7 @@ def test_a_tidying_push_after_a_push_of_the_next_goal_does_not_undo_it():
     # The far push finished before the nudge, or still under way when the nudge ends.
     active_a = ActivePush(2, "blue", int(3.5 * NS_PER_S), tuple(wall[2]), tuple(far[2]), (0.1, 0.0))
     for finished, active in (([push_a, nudge], []), ([nudge], [active_a])):
-        ev = GoalEvidence(TH)
+        ev = GoalEvidence(TH, fade_done=False)
         _step(ev, _snap(0.0, wall, colors))  # the wall layout finished: onset
         out = _step(ev, _snap(6.0, both, colors, pushes=finished, active=active))
         assert ev.complete_now[GOALS.index("to-wall")] == 1.0
@@ -478,7 +478,7 @@ def test_nudges_in_quick_succession_are_tidying_once_all_have_ended():
     first = PushEvent(2, "blue", int(1.0 * NS_PER_S), int(2.0 * NS_PER_S), tuple(wall[2]), tuple(moved[2]))
     second_on = ActivePush(5, "blue", int(3.0 * NS_PER_S), tuple(wall[5]), tuple(moved[5]), (0.05, 0.0))
     second = PushEvent(5, "blue", int(3.0 * NS_PER_S), int(4.0 * NS_PER_S), tuple(wall[5]), tuple(moved[5]))
-    ev = GoalEvidence(TH)
+    ev = GoalEvidence(TH, fade_done=False)
     _step(ev, _snap(0.0, wall, colors))  # the wall layout finished: onset
     during = _step(ev, _snap(3.5, moved, colors, pushes=[first], active=[second_on]))
     assert during["e_started"] == 1.0  # undecided while the second nudge is under way
