@@ -83,5 +83,4 @@ class StrokeJoiner:
         moves, active = continue_move(self._finished_moves(snapshot.pushes), snapshot.active)
         if len(moves) == len(snapshot.pushes):  # joining only ever shortens the list: nothing joined
             return snapshot
-        s = snapshot
-        return SceneSnapshot(s.t_ns, s.track_ids, s.colors, s.xy_m, s.v_mps, moves, active, s.arena_radius_m)
+        return replace(snapshot, pushes=moves, active=active)
