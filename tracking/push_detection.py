@@ -14,8 +14,11 @@ position, reached by motion seen (positions after a jump across a hidden spell d
 the box has been seen at rest on views all taken since: such a view may be another box's): a box
 pushed out and back, with no rest long enough to split the two (the person walked over it at the
 far end), was pushed, and a partial view of a box at rest shifts
-its centroid by at most half a side. A far spell shorter than `min_rest_s` is still dated to the
-old rest (the arrival skips such excursions), so a quick out-and-back without a pause stays jitter.
+its centroid by at most half a side. A far spell shorter than `max_excursion_s` (at most
+`min_rest_s`) is still dated to the old rest (the arrival skips such excursions), so a quick
+out-and-back without a pause stays jitter. The bound is below `min_rest_s` because a box can be
+pushed past its place and pulled back in a couple of seconds (an overshoot): dated from before it,
+such a push ends when the box first passed its place, seconds early.
 
 Why positions rather than a speed threshold. Pushes that turn a box are slowed to a few
 cm/s, and mid-push pauses last up to ~1.5 s. A speed threshold low enough for slow pushes
@@ -105,7 +108,7 @@ HIDDEN_ARRIVAL_GAP_S = 0.25
 
 # Upper bounds (s) that no way of pushing comes near: a pause of a minute, a minute of smoothing, a
 # box hidden for a minute and found on its spot. A larger value is a slip of units or digits.
-MAX_WINDOWS_S = {"min_rest_s": 60.0, "speed_window_s": 60.0, "hidden_rest_max_s": 60.0}
+MAX_WINDOWS_S = {"min_rest_s": 60.0, "speed_window_s": 60.0, "hidden_rest_max_s": 60.0, "max_excursion_s": 60.0}
 
 
 @dataclass(frozen=True, slots=True)
@@ -117,6 +120,9 @@ class PushParams:
     rest_radius_m: float = 0.025  # ... and is at rest again while it stays within this of one place
     min_rest_s: float = 2.5  # ... for this long (a shorter pause does not end the push)
     rest_outlier_frac: float = 0.1  # positions of the rest window allowed outside rest_radius_m
+    # A person walking past a box that has just stopped shifts the centroid of its visible part for a
+    # second or so; a box pushed past its place and pulled back is away for longer (see the module).
+    max_excursion_s: float = 1.5  # a far spell this short (and within min_rest_s) before a rest is no departure
     min_push_dist_m: float = 0.05  # a move shorter than this, start to end, is jitter, not a push ...
     min_round_trip_m: float = 0.2  # ... unless the box went this far from its start and came back; 0: never
     speed_window_s: float = 1.0  # positions are smoothed over this window before the tests
@@ -133,7 +139,7 @@ class PushParams:
             value = getattr(self, key)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ConfigError(f"push.{key} must be a finite number > 0, got {value!r}")
-        for key in ("rest_radius_px", "min_round_trip_m", "hidden_rest_max_s"):
+        for key in ("rest_radius_px", "min_round_trip_m", "hidden_rest_max_s", "max_excursion_s"):
             value = getattr(self, key)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ConfigError(f"push.{key} must be a finite number >= 0, got {value!r}")
@@ -147,6 +153,11 @@ class PushParams:
             raise ConfigError(
                 f"push.rest_radius_m must be < move_dist_m ({self.move_dist_m}), got {self.rest_radius_m}"
             )
+
+    @property
+    def excursion_s(self) -> float:
+        """The longest far spell the arrival skips (s): `max_excursion_s`, never past `min_rest_s`."""
+        return min(self.max_excursion_s, self.min_rest_s)
 
     def at_scale(self, m_per_px: float | None) -> PushParams:
         """These parameters for a camera view of `m_per_px` metres per pixel (None: positions not
@@ -376,8 +387,11 @@ class RestWindow:
       box moved.
     """
 
-    def __init__(self, min_rest_s: float, radius_m: float, outlier_frac: float, horizon_s: float) -> None:
+    def __init__(
+        self, min_rest_s: float, radius_m: float, outlier_frac: float, horizon_s: float, *, excursion_s: float
+    ) -> None:
         self.min_rest_s = min_rest_s
+        self.excursion_s = excursion_s  # far spells this short before the rest window are no departure
         self.radius_m = radius_m
         self.outlier_frac = outlier_frac
         self.horizon_s = horizon_s
@@ -563,7 +577,7 @@ class RestWindow:
             return Rest(math.nan, med_xy)
         d = [math.sqrt((x - mx) * (x - mx) + (y - my) * (y - my)) for x, y in zip(xs[:k], ys[:k], strict=True)]
         t = list(self._t)
-        return Rest(t[_arrival_index(d + d_win, k, self.radius_m, t, self.min_rest_s)], med_xy)
+        return Rest(t[_arrival_index(d + d_win, k, self.radius_m, t, self.excursion_s)], med_xy)
 
     def _quantile_within(self, d: list[float]) -> bool:
         """quantile(d, 1 - outlier_frac) <= radius_m, d (n,); counts decide unless a neighbour is at the radius."""
@@ -597,7 +611,7 @@ class RestWindow:
             return None
         if window_drift_m(xy[k0:]) > self.radius_m:
             return None
-        arrival = _arrival_index(d, k0, self.radius_m, t, self.min_rest_s)
+        arrival = _arrival_index(d, k0, self.radius_m, t, self.excursion_s)
         return Rest(float(t[arrival]), (float(med[0]), float(med[1])))
 
 
@@ -736,7 +750,8 @@ class PushHysteresis:
         self.moving = False
         self._speed = WindowSpeed(params.speed_window_s, time_means=time_means)
         self._window = RestWindow(params.min_rest_s, params.rest_radius_m, params.rest_outlier_frac,
-                                  horizon_s=2.0 * params.min_rest_s + params.speed_window_s)
+                                  horizon_s=2.0 * params.min_rest_s + params.speed_window_s,
+                                  excursion_s=params.excursion_s)
         self._anchor: tuple[float, float] | None = None  # where the box rests (before a push starts)
         self._anchor_in_window = False  # the anchor is the rest window's median, computed when read
         self._near_anchor_t: float | None = None  # last time the smoothed position was near it
@@ -879,7 +894,7 @@ class PushHysteresis:
             return None
         p = self.params
         radius_m = p.rest_radius_m if radius_m is None else radius_m
-        window = RestWindow(p.min_rest_s, radius_m, p.rest_outlier_frac, horizon_s=math.inf)
+        window = RestWindow(p.min_rest_s, radius_m, p.rest_outlier_frac, horizon_s=math.inf, excursion_s=p.excursion_s)
         t_prev = raw[0][0]
         for t_s, xy_m in raw:
             window.add(t_s, xy_m, after_gap=t_s - t_prev > need_s)
@@ -905,7 +920,7 @@ class PushHysteresis:
         raw_t = np.fromiter((r[0] for r in self._raw), dtype=float, count=len(self._raw))
         raw_xy = np.array([r[1] for r in self._raw], dtype=float).reshape(-1, 2)
         k_raw = raw_arrival_index(raw_t, raw_xy, rest.xy_m, self.params.rest_radius_m,
-                                  max_excursion_s=self.params.min_rest_s)
+                                  max_excursion_s=self.params.excursion_s)
         t_end = rest.t_since_s
         if k_raw is not None:
             t_raw = (arrival_across_hidden_s(raw_t, raw_xy, k_raw, rest.xy_m, self.params.speed_window_s)

@@ -120,7 +120,7 @@ def test_slow_push_around_a_short_pause_is_one_push(length_m):
 def test_a_steady_creep_is_at_rest_only_while_its_window_moves_less_than_the_radius(v_mps, at_rest):
     # Window ends (medians of its thirds) lie 2/3 v min_rest_s apart; the spread alone
     # (0.45 v min_rest_s) passes up to 2.2 cm/s.
-    w = RestWindow(2.5, 0.025, 0.1, horizon_s=6.0)
+    w = RestWindow(2.5, 0.025, 0.1, horizon_s=6.0, excursion_s=2.5)
     samples = []
     for k in range(90):
         t = k / 15.0
@@ -559,7 +559,7 @@ class PlainPushes:
             return None
         t, k0, med = test.t, test.k0, test.med
         d = np.linalg.norm(test.xy - med, axis=1)
-        k = settled(t[:k0], d[:k0] > self.p.rest_radius_m, self.p.min_rest_s)
+        k = settled(t[:k0], d[:k0] > self.p.rest_radius_m, self.p.excursion_s)
         k += int(np.argmax(d[k:] <= self.p.rest_radius_m))
         return float(t[k]), (float(med[0]), float(med[1]))
 
@@ -582,7 +582,7 @@ class PlainPushes:
                                      raw_xy[-1:]))
         far = np.linalg.norm(raw_xy - np.array(xy), axis=1) > self.p.rest_radius_m
         if len(far) and not far[-1]:
-            k = settled(raw_t, far, self.p.min_rest_s)
+            k = settled(raw_t, far, self.p.excursion_s)
             t_arrival = self._across_hidden(b, k, xy) if self.p.arrival_by_last_speed else float(raw_t[k])
             t_since = min(t_since, t_arrival)
         b.update(moving=False, start=None, anchor=xy, near_t=None)
@@ -751,7 +751,7 @@ def assert_same(got: list, want: list) -> None:
 def test_rest_window_check_and_rest_agree_with_the_plain_test(outlier_frac):
     # Three windows fed alike: `check` and `rest()` (bounds) against `rest(min_rest_s)` (computed directly).
     rng = np.random.default_rng(int(outlier_frac * 10))
-    windows = [RestWindow(2.5, 0.025, outlier_frac, horizon_s=6.0) for _ in range(3)]
+    windows = [RestWindow(2.5, 0.025, outlier_frac, horizon_s=6.0, excursion_s=2.5) for _ in range(3)]
     checked, rested, plain = windows
     xy, t, verdicts, samples, drift_decided = np.zeros(2), 0.0, set(), [], 0
     clocks, hidden_s = [], 0.0
@@ -789,7 +789,7 @@ def test_rest_window_check_and_rest_agree_with_the_plain_test(outlier_frac):
 
 def test_still_box_is_found_at_rest_without_its_median():
     # AT_REST_NEAR: the bound decided, no median taken.
-    w = RestWindow(2.5, 0.025, 0.1, horizon_s=6.0)
+    w = RestWindow(2.5, 0.025, 0.1, horizon_s=6.0, excursion_s=2.5)
     rng = np.random.default_rng(3)
     verdicts = []
     for k in range(300):
@@ -824,6 +824,40 @@ def test_disturbed_positions_after_a_stop_do_not_postpone_the_end(excursion_s, s
     pushes = detect_pushes_from_positions(t, [1], ["red"], xy[:, None, :])
     assert len(pushes) == 1
     assert pushes[0].t_end_ns / NS_PER_S == pytest.approx(4.0, abs=0.5)
+
+
+@pytest.mark.parametrize("back_s", [2.2, 2.5])
+def test_a_push_past_its_place_and_pulled_back_ends_when_the_box_settles(back_s):
+    """A box pushed 0.5 m overshoots its place by 8 cm and is pulled back onto it, `back_s` after it
+    first passed it (1.7-2 s outside the rest radius, longer than `max_excursion_s`): it was moving all
+    that time, so the push ends after the pull-back. Dated from the first pass of its place (an
+    excursion skipped as a centroid shift), it would end that much early."""
+    fps = 15.0
+    t = np.arange(int(16 * fps)) / fps
+    x = np.clip((t - 2.0) * 0.25, 0.0, 0.58)  # 2.0-4.32 s, passing its place (0.5) at 4.0 s
+    back = (t > 4.32) & (t <= 4.0 + back_s)
+    x[back] = 0.58 - 0.08 * (t[back] - 4.32) / (back_s - 0.32)
+    x[t > 4.0 + back_s] = 0.5
+    xy = np.stack((x, np.zeros_like(x)), axis=1)
+    pushes = detect_pushes_from_positions(t, [1], ["red"], xy[:, None, :])
+    assert len(pushes) == 1
+    # An arrival is the first position within the rest radius that stays there: on the way back.
+    arrived_s = t[np.flatnonzero(np.abs(x - 0.5) > PushParams().rest_radius_m)[-1] + 1]
+    assert arrived_s > 5.0
+    assert pushes[0].t_end_ns / NS_PER_S == pytest.approx(arrived_s, abs=0.3)
+    # Tolerating excursions as long as a rest (the bound before), the end is the first pass (3.9 s).
+    old = detect_pushes_from_positions(
+        t, [1], ["red"], xy[:, None, :], params=PushParams(max_excursion_s=PushParams().min_rest_s)
+    )
+    assert old[0].t_end_ns / NS_PER_S < arrived_s - 1.0
+
+
+def test_excursion_bound_is_validated_and_capped_by_the_rest():
+    assert PushParams(max_excursion_s=4.0).excursion_s == PushParams().min_rest_s
+    assert PushParams(max_excursion_s=0.0).excursion_s == 0.0
+    for bad in (-1.0, float("nan"), 61.0):
+        with pytest.raises(ConfigError, match="max_excursion_s"):
+            PushParams(max_excursion_s=bad)
 
 
 def test_a_box_that_moves_away_and_stays_is_a_second_push():
