@@ -8,6 +8,8 @@ trained on the other trials and scored on the held-out one:
 - `crf-full`: Viterbi over the whole sequence (the study's full-observation method);
 - `crf-piecewise-online`: the forward filter of the same CRF trained piecewise (`models.crf`), as
   `boxintent train` trains the shipped model;
+- `crf-piecewise-held`: its labels held from a goal's completion until a push starts after it
+  (`models.completion_hold`), as `process` reports them by default;
 - `tree`: a decision tree on single observations (always on-line, Fig. 4).
 
 Metrics per fold: accuracy, the study's Time To Correct Classification per goal segment (observations
@@ -32,8 +34,9 @@ from pathlib import Path
 import numpy as np
 
 from models import metrics
+from models.completion_hold import CompletionHold
 from models.dataset import TrialFeatures, trial_features_from_sequence, trial_features_from_truth
-from models.features import FEATURE_SETS, FeatureParams
+from models.features import FEATURE_SETS, FeatureParams, feature_names
 from models.training import EVIDENCE_SCALE, PIECEWISE_L2, recipe_crf
 from pipeline.config import PipelineConfig
 from pipeline.errors import ConfigError, InputError
@@ -55,7 +58,9 @@ STUDY_FEATURE_SETS: tuple[str, ...] = ("S", "D", "S+D", "S+D+I", "D+I")
 OUR_FEATURE_SETS: tuple[str, ...] = ("S+E", "S+D+E", "S+D+I+P+E", "S+D+E+G")
 DEFAULT_FEATURE_SETS: tuple[str, ...] = STUDY_FEATURE_SETS + OUR_FEATURE_SETS
 
-METHODS: tuple[str, ...] = ("crf-online", "crf-prefix-viterbi", "crf-full", "crf-piecewise-online", "tree")
+METHODS: tuple[str, ...] = (
+    "crf-online", "crf-prefix-viterbi", "crf-full", "crf-piecewise-online", "crf-piecewise-held", "tree"
+)
 
 # Table I of the study: the best human observers (subjects B and E).
 HUMAN_REFERENCE = {"accuracy": 0.76, "accuracy_std": 0.043, "ttcc_obs": 9.5, "ttcc_std_obs": 4.79}
@@ -209,6 +214,8 @@ def run_fold(task: FoldTask, trials: Sequence[TrialFeatures]) -> list[CellResult
         full = np.asarray(crf.predict(X_test))
         piecewise = recipe_crf("piecewise", max_iter=task.max_iter, tol=task.tol).fit(X_train, y_train)
         piecewise_filt, _ = online_labels(piecewise, X_test, test.observed)
+        hold = CompletionHold.for_features(feature_names(test.feature_params(task.feature_set, w)))
+        piecewise_held = piecewise_filt if hold is None else hold.labels(piecewise_filt, X_test, test.observed)
         tree = DecisionTreeBaseline(**task.tree_params).fit(X_train, y_train)
         tree_pred = np.asarray(tree.predict(X_test))
         for method, y_pred in (
@@ -216,6 +223,7 @@ def run_fold(task: FoldTask, trials: Sequence[TrialFeatures]) -> list[CellResult
             ("crf-prefix-viterbi", prefix),
             ("crf-full", full),
             ("crf-piecewise-online", piecewise_filt),
+            ("crf-piecewise-held", piecewise_held),
             ("tree", tree_pred),
         ):
             out.append(

@@ -35,10 +35,15 @@ class IntentParams:
     """How the on-line intent decoder runs."""
 
     online_method: str = "filter"  # forward filtering p(y_t | x_1..t), or the study's prefix Viterbi
+    hold_after_completion: bool = True  # keep the belief from a goal's completion until a push starts after it
 
     def __post_init__(self) -> None:
         if self.online_method not in ONLINE_METHODS:
             raise ConfigError(f"intent.online_method must be one of {ONLINE_METHODS}, got {self.online_method!r}")
+        if not isinstance(self.hold_after_completion, bool):
+            raise ConfigError(
+                f"intent.hold_after_completion must be true or false, got {self.hold_after_completion!r}"
+            )
 
 
 SECTIONS: dict[str, str] = {

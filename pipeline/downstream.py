@@ -36,6 +36,7 @@ class DownstreamStages:
 
     def __init__(self, config: PipelineConfig, *, arena_radius_m: float, model=None,
                  m_per_px: float | None = None, box_side_m: float | None = None) -> None:
+        from models.completion_hold import CompletionHold
         from models.features import FeatureExtractor
         from tracking.box_tracker import BoxTracker
         from tracking.push_detection import PushDetector
@@ -48,6 +49,13 @@ class DownstreamStages:
         self.clock = ObservationClock(config.features.rate_hz)
         self.decoder = model.online(config.intent.online_method) if model is not None else None
         self._model_classes = None if model is None else [int(c) for c in model.classes_]
+        # A model of other features than these (a test's toy model) has no E block to hold by.
+        self.hold = (
+            CompletionHold.for_features(self.features.names)
+            if model is not None and config.intent.hold_after_completion
+            and model.n_features_ == len(self.features.names)
+            else None
+        )
         self._tracks: list[Track] = []
 
     # -- entry points ------------------------------------------------------------------------
@@ -71,7 +79,8 @@ class DownstreamStages:
     def on_observation(self, observation: Observation) -> IntentEstimate | None:
         if self.decoder is None:
             return None
-        if observation.n_boxes == 0:
+        observed = observation.n_boxes != 0
+        if not observed:
             # Nothing in view (a recording that starts before the scene): no evidence to weigh.
             p_model = np.asarray(self.decoder.step_unobserved(), dtype=float)
         else:
@@ -82,9 +91,11 @@ class DownstreamStages:
             p[c] = p_model[j]
         # The decoder's own label: the filter's is the argmax of p, the prefix Viterbi's the last label
         # of the best path so far, which p (still the filtered posterior) need not peak at.
-        label = LABELS[int(self.decoder.label)]
+        label = int(self.decoder.label)
+        if self.hold is not None:
+            p, label = self.hold.step(np.asarray(observation.values) if observed else None, p, label)
         return IntentEstimate(
-            t_ns=observation.t_ns, label=label, p=tuple(float(v) for v in p), observed=observation.n_boxes != 0
+            t_ns=observation.t_ns, label=LABELS[label], p=tuple(float(v) for v in p), observed=observed
         )
 
     def finish(self, *, last_t_ns: int) -> list[StepOutput]:

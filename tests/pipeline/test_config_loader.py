@@ -60,4 +60,6 @@ def test_bad_values_name_the_key(data, message):
 def test_intent_params_validated():
     with pytest.raises(ConfigError, match="online_method"):
         IntentParams(online_method="smooth")
-    assert to_plain(IntentParams()) == {"online_method": "filter"}
+    with pytest.raises(ConfigError, match="hold_after_completion"):
+        IntentParams(hold_after_completion="yes")
+    assert to_plain(IntentParams()) == {"online_method": "filter", "hold_after_completion": True}
