@@ -46,6 +46,7 @@ from pipeline.parallel import check_jobs, ordered_map
 from pipeline.records import LABELS
 from recordings.improviser import ImproviserParams
 from recordings.nudger import NudgerParams
+from recordings.organizer import OrganizerParams
 from recordings.simulator import SimParams
 
 DEFAULT_TRAIN_SEED = 1000
@@ -152,6 +153,16 @@ _NUDGER_STREAM = 2
 DEFAULT_IMPROVISER_TRIALS = 54
 IMPROVISER_GOALS_RANGE = (3, 5)
 _IMPROVISER_STREAM = 3
+# A fourth person (`recordings.organizer`, written apart from the three: hesitates before a goal,
+# builds layouts region by region in an order that keeps early pushes ambiguous, clears boxes out of
+# the way, pushes along a box's faces, slows down as the layout fills, tidies finished layouts),
+# drawn like the second and third; none in the shipped recipe. 54 of them (seed 1000, true positions,
+# acc / TTCC in observations) read the sixth person 0.843 / 43.0 -> 0.823 / 44.5, this simulator's
+# 16 held-out scenes 0.838 / 28.8 -> 0.825 / 28.6, the fifth and the fourth renderer's alike
+# (0.757 / 47.1 -> 0.757 / 46.6, 0.771 / 25.7 -> 0.773 / 26.0); see the README.
+DEFAULT_ORGANIZER_TRIALS = 0
+ORGANIZER_GOALS_RANGE = (3, 5)
+_ORGANIZER_STREAM = 4
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -163,8 +174,9 @@ class SceneSpec:
     arena_radius_m: float
     boxes_per_color: tuple[int, int, int]
     noise_std_r: float
-    # A NudgerParams: the scene is `recordings.nudger`'s; an ImproviserParams, `recordings.improviser`'s.
-    person: SimParams | NudgerParams | ImproviserParams = SimParams()
+    # A NudgerParams: the scene is `recordings.nudger`'s; an ImproviserParams, `recordings.improviser`'s;
+    # an OrganizerParams, `recordings.organizer`'s.
+    person: SimParams | NudgerParams | ImproviserParams | OrganizerParams = SimParams()
     goals: int | None = None  # None: as many as the caller asks for
 
 
@@ -209,11 +221,17 @@ def draw_person(rng: np.random.Generator) -> SimParams:
 
 
 def scene_specs(
-    *, trials: int, seed: int, vary_person: bool = False, nudger_trials: int = 0, improviser_trials: int = 0
+    *,
+    trials: int,
+    seed: int,
+    vary_person: bool = False,
+    nudger_trials: int = 0,
+    improviser_trials: int = 0,
+    organizer_trials: int = 0,
 ) -> list[SceneSpec]:
     """`trials` scene descriptions drawn from `seed`, then `nudger_trials` of the second person
-    (`recordings.nudger`), then `improviser_trials` of the third (`recordings.improviser`); same
-    arguments, same list.
+    (`recordings.nudger`), then `improviser_trials` of the third (`recordings.improviser`), then
+    `organizer_trials` of the fourth (`recordings.organizer`); same arguments, same list.
 
     With `vary_person` each of the first `trials` scenes has its own person (`draw_person`), else the
     simulator's default person; the other fields do not depend on it, and no person's scenes depend
@@ -221,7 +239,9 @@ def scene_specs(
     """
     if not isinstance(trials, int) or trials < 1:
         raise ConfigError(f"trials must be an integer >= 1, got {trials!r}")
-    for name, value in (("nudger_trials", nudger_trials), ("improviser_trials", improviser_trials)):
+    others = (("nudger_trials", nudger_trials), ("improviser_trials", improviser_trials),
+              ("organizer_trials", organizer_trials))
+    for name, value in others:
         if not isinstance(value, int) or value < 0:
             raise ConfigError(f"{name} must be an integer >= 0, got {value!r}")
     rng = np.random.default_rng(seed)
@@ -234,6 +254,7 @@ def scene_specs(
         specs
         + _person_specs(nudger_trials, seed, nudger_person(), _NUDGER_STREAM, NUDGER_GOALS_RANGE)
         + _person_specs(improviser_trials, seed, ImproviserParams(), _IMPROVISER_STREAM, IMPROVISER_GOALS_RANGE)
+        + _person_specs(organizer_trials, seed, OrganizerParams(), _ORGANIZER_STREAM, ORGANIZER_GOALS_RANGE)
     )
 
 
@@ -258,7 +279,11 @@ def nudger_person() -> NudgerParams:
 
 
 def _person_specs(
-    trials: int, seed: int, person: NudgerParams | ImproviserParams, stream: int, goals_range: tuple[int, int]
+    trials: int,
+    seed: int,
+    person: NudgerParams | ImproviserParams | OrganizerParams,
+    stream: int,
+    goals_range: tuple[int, int],
 ) -> list[SceneSpec]:
     """Another person's scenes, from the same ranges as the planner's, each with its number of goals
     drawn from `goals_range`, from random stream `stream`. Their seeds are the planner's: another
@@ -277,12 +302,15 @@ def simulate_spec(spec: SceneSpec, *, goals: int):
     gives up on is redrawn with a nearby seed."""
     from recordings.improviser import simulate_improviser_scene
     from recordings.nudger import simulate_nudger_scene
+    from recordings.organizer import simulate_organizer_scene
     from recordings.simulator import simulate_scene
 
     if isinstance(spec.person, NudgerParams):
         simulate = simulate_nudger_scene
     elif isinstance(spec.person, ImproviserParams):
         simulate = simulate_improviser_scene
+    elif isinstance(spec.person, OrganizerParams):
+        simulate = simulate_organizer_scene
     else:
         simulate = simulate_scene
     last: Exception | None = None
@@ -324,14 +352,16 @@ def training_sequences(
     vary_person: bool = False,
     nudger_trials: int = 0,
     improviser_trials: int = 0,
+    organizer_trials: int = 0,
     progress: bool = False,
     jobs: int = 1,
 ) -> list[Sequence]:
     """Simulated trials -> sequences with `config`'s features: each clean, plus a noisy copy if `augment`.
 
     `vary_person`: each trial's person drawn by `draw_person` (else the simulator's default person).
-    `nudger_trials`, `improviser_trials`: that many trials of the second person (`recordings.nudger`)
-    and of the third (`recordings.improviser`) after them.
+    `nudger_trials`, `improviser_trials`, `organizer_trials`: that many trials of the second person
+    (`recordings.nudger`), the third (`recordings.improviser`) and the fourth (`recordings.organizer`)
+    after them.
 
     jobs > 1 simulates and builds the scenes in that many worker processes; the result (and its
     order) is the same as with one.
@@ -339,7 +369,7 @@ def training_sequences(
     check_jobs(jobs)
     specs = scene_specs(
         trials=trials, seed=seed, vary_person=vary_person, nudger_trials=nudger_trials,
-        improviser_trials=improviser_trials,
+        improviser_trials=improviser_trials, organizer_trials=organizer_trials,
     )
     items = [(spec, goals, config, augment) for spec in specs]
     out: list[Sequence] = []
@@ -396,6 +426,7 @@ def train_default(
     vary_person: bool = True,
     nudger_trials: int = DEFAULT_NUDGER_TRIALS,
     improviser_trials: int = DEFAULT_IMPROVISER_TRIALS,
+    organizer_trials: int = DEFAULT_ORGANIZER_TRIALS,
     force: bool = False,
     progress: bool = True,
     jobs: int = 2,
@@ -427,6 +458,7 @@ def train_default(
         vary_person=vary_person,
         nudger_trials=nudger_trials,
         improviser_trials=improviser_trials,
+        organizer_trials=organizer_trials,
         progress=progress,
         jobs=jobs,
     )

@@ -193,6 +193,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     from models.training import (
         DEFAULT_IMPROVISER_TRIALS,
         DEFAULT_NUDGER_TRIALS,
+        DEFAULT_ORGANIZER_TRIALS,
         DEFAULT_TRAINING,
         DEFAULT_TRIALS,
         train_default,
@@ -209,6 +210,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         vary_person=not args.default_person,
         nudger_trials=DEFAULT_NUDGER_TRIALS if args.nudger_trials is None else args.nudger_trials,
         improviser_trials=DEFAULT_IMPROVISER_TRIALS if args.improviser_trials is None else args.improviser_trials,
+        organizer_trials=DEFAULT_ORGANIZER_TRIALS if args.organizer_trials is None else args.organizer_trials,
         training=DEFAULT_TRAINING if args.training is None else args.training,
         force=args.force,
     )
@@ -458,6 +460,12 @@ def build_parser() -> argparse.ArgumentParser:
         type=_int_at_least(0),
         default=None,
         help="trials of 3-5 goals of a third simulated person, recordings.improviser, added to the others (default 54)",
+    )
+    p.add_argument(
+        "--organizer-trials",
+        type=_int_at_least(0),
+        default=None,
+        help="trials of 3-5 goals of a fourth simulated person, recordings.organizer, added to the others (default 0)",
     )
     p.add_argument("--seed", type=_seed, default=1000, help="random seed >= 0 of the trials (default 1000)")
     p.add_argument(

@@ -133,6 +133,34 @@ def test_third_person_trials_follow_the_others_without_changing_them():
         scene_specs(trials=5, seed=1000, improviser_trials=-1)
 
 
+def test_fourth_person_trials_follow_the_others_without_changing_them():
+    from recordings.organizer import OrganizerParams
+
+    three = scene_specs(trials=5, seed=1000, vary_person=True, nudger_trials=7, improviser_trials=4)
+    four = scene_specs(trials=5, seed=1000, vary_person=True, nudger_trials=7, improviser_trials=4, organizer_trials=3)
+    assert four[:16] == three
+    fourth = four[16:]
+    assert len(fourth) == 3 and all(isinstance(s.person, OrganizerParams) for s in fourth)
+    lo, hi = models.training.ORGANIZER_GOALS_RANGE
+    assert all(lo <= s.goals <= hi for s in fourth)
+    assert scene_specs(trials=5, seed=1000, organizer_trials=3)[5:] == fourth
+    with pytest.raises(ConfigError, match="organizer_trials"):
+        scene_specs(trials=5, seed=1000, organizer_trials=-1)
+
+
+def test_a_fourth_person_spec_is_simulated_by_that_person():
+    from recordings.organizer import OrganizerParams, simulate_organizer_scene
+
+    spec = SceneSpec(
+        seed=41, arena_radius_m=1.2, boxes_per_color=(2, 3, 2), noise_std_r=0.005, person=OrganizerParams(), goals=3
+    )
+    truth = simulate_spec(spec, goals=9)
+    expected = simulate_organizer_scene(
+        seed=41, goals=3, boxes_per_color=(2, 3, 2), arena_radius_m=1.2, params=OrganizerParams()
+    )
+    assert truth.box_xy_m.tobytes() == expected.box_xy_m.tobytes()
+
+
 def test_a_third_person_spec_is_simulated_by_that_person():
     from recordings.improviser import ImproviserParams, simulate_improviser_scene
 
@@ -205,7 +233,7 @@ def test_train_default_writes_a_model_matching_its_features(tmp_path):
     config = PipelineConfig.defaults().replace(features=params)
     path = train_default(
         out, trials=2, goals=2, seed=5, config=config, max_iter=30, nudger_trials=1, improviser_trials=1,
-        progress=False,
+        organizer_trials=1, progress=False,
     )
     assert path == out and out.is_file()
     model = LinearChainCRF.load(out)
@@ -270,18 +298,18 @@ def test_training_sequences_in_worker_processes_equal_the_serial_ones():
 
 
 @pytest.mark.parametrize(
-    "argv, trials, vary_person, training, nudger_trials, improviser_trials",
+    "argv, trials, vary_person, training, nudger_trials, improviser_trials, organizer_trials",
     [
-        ([], "default", True, "piecewise", "default", "default"),
+        ([], "default", True, "piecewise", "default", "default", "default"),
         (
             ["--trials", "3", "--default-person", "--training", "joint", "--nudger-trials", "0",
-             "--improviser-trials", "2"],
-            3, False, "joint", 0, 2,
+             "--improviser-trials", "2", "--organizer-trials", "1"],
+            3, False, "joint", 0, 2, 1,
         ),
     ],
 )
 def test_train_command_passes_the_recipe(
-    monkeypatch, tmp_path, argv, trials, vary_person, training, nudger_trials, improviser_trials
+    monkeypatch, tmp_path, argv, trials, vary_person, training, nudger_trials, improviser_trials, organizer_trials
 ):
     import models.training
     from pipeline.cli import main
@@ -297,6 +325,9 @@ def test_train_command_passes_the_recipe(
     )
     assert seen["improviser_trials"] == (
         models.training.DEFAULT_IMPROVISER_TRIALS if improviser_trials == "default" else improviser_trials
+    )
+    assert seen["organizer_trials"] == (
+        models.training.DEFAULT_ORGANIZER_TRIALS if organizer_trials == "default" else organizer_trials
     )
 
 
