@@ -43,9 +43,22 @@ import numpy as np
 
 from pipeline.errors import ConfigError
 from pipeline.records import COLORS, LABELS
+from recordings.block_scene import (
+    FrameBlocks,
+    arc_table,
+    blocks_truth,
+    clip_disc,
+    draw_start_layout,
+    quadratic_bezier,
+    run_goals,
+    scene_start,
+    smoothstep,
+    unit,
+    wrap_angle,
+)
 from recordings.simulator import PlanningError, box_counts, check_scene_args
-from recordings.truth import BoxSpec, GoalSegment, SceneTruth, TruePush
-from recordings.world import WALL_THICKNESS_R, corner_radius, equivalent_angle, square_gap, wall_slot_xy
+from recordings.truth import GoalSegment, SceneTruth, TruePush
+from recordings.world import corner_radius, equivalent_angle, square_gap, wall_slot_xy
 
 # --- goal checks (also the person's own idea of "done") ------------------------------------------
 
@@ -231,17 +244,10 @@ def goal_reached(
 # --- small helpers -------------------------------------------------------------------------------
 
 
-def _wrap(a):
-    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
 
-def _smoothstep(x: np.ndarray) -> np.ndarray:
-    x = np.clip(x, 0.0, 1.0)
-    return x * x * (3.0 - 2.0 * x)
 
 
-def _unit(angle: float) -> np.ndarray:
-    return np.array([math.cos(angle), math.sin(angle)])
 
 
 def _rot(theta: float) -> np.ndarray:
@@ -249,31 +255,19 @@ def _rot(theta: float) -> np.ndarray:
     return np.array([[c, -s], [s, c]])
 
 
-def _clip_disc(xy: np.ndarray, radius: float) -> np.ndarray:
-    xy = np.array(xy, dtype=float)
-    r = np.linalg.norm(xy, axis=-1, keepdims=True)
-    scale = np.where(r > radius, radius / np.maximum(r, 1e-12), 1.0)
-    return xy * scale
 
 
-def _bezier(p0: np.ndarray, c: np.ndarray, p1: np.ndarray, spacing_m: float) -> np.ndarray:
-    est = float(np.linalg.norm(c - p0) + np.linalg.norm(p1 - c))
-    m = max(8, int(est / spacing_m) + 2)
-    t = np.linspace(0.0, 1.0, m)[:, None]
-    return (1 - t) ** 2 * p0 + 2 * (1 - t) * t * c + t**2 * p1
 
 
-def _arc_table(pts: np.ndarray) -> np.ndarray:
-    return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
 
 
 class _Path:
     """A box's path: quadratic Bezier p0 -> p1 (control c), its angle turning a0 -> a1 smoothly."""
 
     def __init__(self, p0: np.ndarray, c: np.ndarray, p1: np.ndarray, a0: float, a1: float):
-        self.pts = _bezier(p0, c, p1, 0.005)
+        self.pts = quadratic_bezier(p0, c, p1, 0.005)
         self.pts[0], self.pts[-1] = p0, p1
-        self.cum = _arc_table(self.pts)
+        self.cum = arc_table(self.pts)
         self.length = float(self.cum[-1])
         self.a0, self.a1 = float(a0), float(a1)
         self.p1 = np.array(p1, dtype=float)
@@ -283,7 +277,7 @@ class _Path:
         s = np.clip(np.asarray(s, dtype=float), 0.0, self.length)
         xy = np.stack([np.interp(s, self.cum, self.pts[:, 0]), np.interp(s, self.cum, self.pts[:, 1])], -1)
         frac = s / self.length if self.length > 0 else np.ones_like(s)
-        ang = self.a0 + (self.a1 - self.a0) * _smoothstep(frac)
+        ang = self.a0 + (self.a1 - self.a0) * smoothstep(frac)
         i = np.clip(np.searchsorted(self.cum, s), 1, len(self.pts) - 1)
         d = self.pts[i] - self.pts[i - 1]
         return xy, ang, np.arctan2(d[:, 1], d[:, 0])
@@ -317,7 +311,7 @@ class _Habits:
     park_prob: float
 
 
-class _Builder:
+class _Builder(FrameBlocks):
     def __init__(self, rng: np.random.Generator, p: ImproviserParams, rate_hz: float, radius_m: float, counts):
         self.rng, self.p, self.rate, self.R = rng, p, float(rate_hz), float(radius_m)
         self.colors = [c for c, k in zip(COLORS, counts, strict=True) for _ in range(k)]
@@ -326,8 +320,8 @@ class _Builder:
         self.hab = self._draw_habits()
         self.side = self._draw_sides()
         self.h = 0.5 * self.side
-        self.xy, self.ang = self._start_layout()
-        self.pxy = _clip_disc(rng.uniform(-0.7, 0.7, 2) * self.R, 0.7 * self.R)
+        self.xy, self.ang = draw_start_layout(rng, self.side, self.R, p.start_gap_m, self._reached)
+        self.pxy = clip_disc(rng.uniform(-0.7, 0.7, 2) * self.R, 0.7 * self.R)
         self.phead = float(rng.uniform(-np.pi, np.pi))
         self.blocks: list[tuple[np.ndarray, ...]] = []
         self.k = 0  # frames emitted so far
@@ -374,49 +368,12 @@ class _Builder:
         spread = self.p.box_side_spread_frac
         return nominal * (1.0 + self.rng.uniform(-spread, spread, self.n))
 
-    def _start_layout(self) -> tuple[np.ndarray, np.ndarray]:
-        gap = self.p.start_gap_m
-        for _ in range(50):
-            xy, ang = np.zeros((self.n, 2)), np.zeros(self.n)
-            placed = 0
-            for _ in range(5000):
-                if placed == self.n:
-                    break
-                q = self.rng.uniform(-self.R, self.R, 2)
-                a = float(self.rng.uniform(0.0, np.pi / 2))
-                s = self.side[placed]
-                if corner_radius(q[None], np.array([a]), np.array([s]))[0] > self.R - gap:
-                    continue
-                if placed and square_gap(q, a, s, xy[:placed], ang[:placed], self.side[:placed]).min() < gap:
-                    continue
-                xy[placed], ang[placed] = q, a
-                placed += 1
-            if placed == self.n and not any(self._reached(lab, xy, ang) for lab in LABELS):
-                return xy, ang
-        raise PlanningError("could not draw a start layout")
-
     def _reached(self, label: str, xy: np.ndarray | None = None, ang: np.ndarray | None = None) -> bool:
         xy = self.xy if xy is None else xy
         ang = self.ang if ang is None else ang
         return goal_reached(label, xy, self.side, self.colors, self.R, angle_rad=ang)
 
     # --- frames --------------------------------------------------------------------------------
-
-    def _nframes(self, duration_s: float) -> int:
-        return max(1, int(round(duration_s * self.rate)))
-
-    def _emit(self, pxy, phead, target: int, pushing: bool, box: int | None = None, bxy=None, bang=None) -> None:
-        m = len(pxy)
-        xy = np.repeat(self.xy[None], m, axis=0)
-        ang = np.repeat(self.ang[None], m, axis=0)
-        if box is not None:
-            xy[:, box], ang[:, box] = bxy, bang
-            self.xy[box], self.ang[box] = bxy[-1], bang[-1]
-        self.blocks.append((xy, ang, np.asarray(pxy, float), np.asarray(phead, float),
-                            np.full(m, target, dtype=int), np.full(m, pushing, dtype=bool)))
-        self.pxy = np.array(pxy[-1], dtype=float)
-        self.phead = float(phead[-1])
-        self.k += m
 
     def _idle(self, duration_s: float, target: int = -1, *, allow_empty: bool = False) -> None:
         if allow_empty and duration_s * self.rate < 0.5:
@@ -453,10 +410,10 @@ class _Builder:
         d = dest - p0
         length = float(np.linalg.norm(d))
         if length < 0.03:
-            m = self._nframes(0.3 + 0.5 * abs(float(_wrap(face_rad - self.phead))) / np.pi)
-            w = _smoothstep(np.arange(1, m + 1) / m)
+            m = self._nframes(0.3 + 0.5 * abs(float(wrap_angle(face_rad - self.phead))) / np.pi)
+            w = smoothstep(np.arange(1, m + 1) / m)
             xy = p0 + w[:, None] * d
-            head = self.phead + w * _wrap(face_rad - self.phead)
+            head = self.phead + w * wrap_angle(face_rad - self.phead)
             self._emit(xy, head, target, False)
             return
         mid = 0.5 * (p0 + dest)
@@ -469,11 +426,11 @@ class _Builder:
             if np.linalg.norm(p0 + t * d - c) < clear:
                 sign = 1.0 if np.dot(mid - c, nrm) >= 0 else -1.0
                 ctrl = c + sign * nrm * 2.0 * clear
-        pts = _bezier(p0, ctrl, dest, 0.01)
-        cum = _arc_table(pts)
+        pts = quadratic_bezier(p0, ctrl, dest, 0.01)
+        cum = arc_table(pts)
         s = self._profile(float(cum[-1]), self.hab.walk_speed_mps, self.hab.walk_accel_mps2)
         xy = np.stack([np.interp(s, cum, pts[:, 0]), np.interp(s, cum, pts[:, 1])], -1)
-        xy = _clip_disc(xy, PERSON_REACH_R * self.R)
+        xy = clip_disc(xy, PERSON_REACH_R * self.R)
         xy[-1] = dest
         if backwards:
             head = np.full(len(s), face_rad)
@@ -482,11 +439,11 @@ class _Builder:
             tang = pts[i] - pts[i - 1]
             travel = np.arctan2(tang[:, 1], tang[:, 0])
             u = np.arange(1, len(s) + 1) / len(s)
-            want = travel + _smoothstep((u - 0.7) / 0.3) * _wrap(face_rad - travel)
+            want = travel + smoothstep((u - 0.7) / 0.3) * wrap_angle(face_rad - travel)
             head = np.empty(len(s))
             step, h = self.p.walk_turn_radps / self.rate, self.phead
             for i in range(len(s)):
-                h += float(np.clip(_wrap(want[i] - h), -step, step))
+                h += float(np.clip(wrap_angle(want[i] - h), -step, step))
                 head[i] = h
         self._emit(xy, head, target, False)
 
@@ -495,7 +452,7 @@ class _Builder:
     def _stance(self, b: int, xy: np.ndarray, tangent: np.ndarray, pull: bool) -> np.ndarray:
         u = np.stack([np.cos(tangent), np.sin(tangent)], -1)
         off = (self.h[b] + self.hab.standoff_m) * u
-        return _clip_disc(xy + off if pull else xy - off, PERSON_REACH_R * self.R)
+        return clip_disc(xy + off if pull else xy - off, PERSON_REACH_R * self.R)
 
     def _clear(self, b: int, path: _Path) -> bool:
         """Whether box b can travel `path` with the other boxes where they are now (a coarse pass
@@ -555,13 +512,13 @@ class _Builder:
         bend = self.rng.normal(0.0, 0.08) * length  # a slightly curved push, the person's way
         ctrls += [mid + bend * nrm, mid]
         # slide in along one of the place's own axes (the way into a row or a gap), facing ones first
-        axes = [_unit(a1 + q * np.pi / 2) for q in range(4)]
+        axes = [unit(a1 + q * np.pi / 2) for q in range(4)]
         axes.sort(key=lambda u: -float(u @ (p0 - goal_xy)))
         reach = max(0.5 * length, 2.0 * float(self.side[b]))
         ctrls += [goal_xy + reach * u for u in axes[:3]]
         ctrls += [mid + f * length * nrm for f in (0.35, -0.35, 0.7, -0.7, 1.1, -1.1)]
         for c in ctrls:
-            path = _Path(p0, _clip_disc(c, 0.9 * self.R), goal_xy, self.ang[b], a1)
+            path = _Path(p0, clip_disc(c, 0.9 * self.R), goal_xy, self.ang[b], a1)
             if self._clear(b, path):
                 return path
         return None
@@ -594,7 +551,7 @@ class _Builder:
             if i == 0:
                 self._walk(stance, face, b, around=b)
             else:
-                back = _clip_disc(self.pxy - _unit(self.phead) * self._u(p.regrip_back_m), PERSON_REACH_R * self.R)
+                back = clip_disc(self.pxy - unit(self.phead) * self._u(p.regrip_back_m), PERSON_REACH_R * self.R)
                 self._walk(back, self.phead, b, backwards=True)
                 self._idle(self._u(p.regrip_pause_s), b)
                 self._walk(stance, face, b)
@@ -605,7 +562,7 @@ class _Builder:
         facing = float(path.at(np.array([s0]))[2][0])  # the way the box goes; the person stands behind (ahead)
         face = facing + (np.pi if pull else 0.0)
         m = self._nframes(self._u(p.grab_s))
-        turn = self.phead + _smoothstep(np.arange(1, m + 1) / m) * _wrap(face - self.phead)
+        turn = self.phead + smoothstep(np.arange(1, m + 1) / m) * wrap_angle(face - self.phead)
         self._emit(np.repeat(self.pxy[None], m, 0), turn, b, True)
         k_start = self.k - 1
         start = tuple(float(v) for v in self.xy[b])
@@ -628,7 +585,7 @@ class _Builder:
             # the person walks round the box only so fast where the path bends
             step = p.push_turn_radps / self.rate
             for i in range(len(tan)):
-                facing += float(np.clip(_wrap(tan[i] - facing), -step, step))
+                facing += float(np.clip(wrap_angle(tan[i] - facing), -step, step))
                 tan[i] = facing
             person = self._stance(b, xy, tan, pull)
             head = tan + (np.pi if pull else 0.0)
@@ -681,11 +638,11 @@ class _Builder:
                     theta = math.atan2(vt[0, 1], vt[0, 0]) + rng.normal(0.0, 0.2)
                 else:
                     theta = rng.uniform(0.0, np.pi)
-                u, nrm = _unit(theta), _unit(theta + np.pi / 2)
+                u, nrm = unit(theta), unit(theta + np.pi / 2)
                 tc, off = float(centre @ u), float(centre @ nrm)
             else:
                 theta = rng.uniform(0.0, np.pi)
-                u, nrm = _unit(theta), _unit(theta + np.pi / 2)
+                u, nrm = unit(theta), unit(theta + np.pi / 2)
                 off = self._u(self.p.line_offset_r) * R * rng.choice([-1.0, 1.0]) * (0.8 ** (attempt // 5))
                 tc = None
             proj = self.xy @ u
@@ -933,14 +890,14 @@ class _Builder:
         prefer = None
         if label == "to-wall" and hab.wall_mode == "tangent":
             phi = math.atan2(goal_xy[1], goal_xy[0])
-            prefer = float(np.linalg.norm(self.xy[b])) * _unit(phi)
+            prefer = float(np.linalg.norm(self.xy[b])) * unit(phi)
         if b not in misplaced and rng.random() < hab.misplace_prob:
             misplaced.add(b)
             off = self._u(self.p.misplace_side) * self.side[b]
             if label == "to-wall":
                 miss = goal_xy - off * goal_xy / np.linalg.norm(goal_xy)
             else:
-                miss = goal_xy + off * _unit(rng.uniform(0.0, 2 * np.pi))
+                miss = goal_xy + off * unit(rng.uniform(0.0, 2 * np.pi))
             if self._spot_free(b, miss, goal_ang, tgt_xy, tgt_ang, pending):
                 path = self._find_path(b, miss, goal_ang)
                 if path is not None:
@@ -952,7 +909,7 @@ class _Builder:
             return False
         if label != "to-wall" and rng.random() < hab.overshoot_prob:
             _, _, tan = path.at(np.array([path.length]))
-            over = goal_xy + self._u(self.p.overshoot_side) * self.side[b] * _unit(float(tan[0]))
+            over = goal_xy + self._u(self.p.overshoot_side) * self.side[b] * unit(float(tan[0]))
             ctrl = path.pts[len(path.pts) // 2] * 2 - 0.5 * (path.pts[0] + path.pts[-1])  # same bend
             p_over = _Path(self.xy[b], ctrl, over, self.ang[b], path.a1)
             if self._clear(b, p_over):
@@ -1050,29 +1007,7 @@ class _Builder:
     def run(self, goals: int) -> tuple[list[GoalSegment], np.ndarray]:
         m = self._nframes(self._u(self.p.start_stand_s))
         self._emit(np.repeat(self.pxy[None], m, 0), np.full(m, self.phead), -1, False)
-        starts, labels, first = [], [], []
-        prev = None
-        for _ in range(goals):
-            options = [lab for lab in LABELS if lab != prev and not self._reached(lab)]
-            if not options:
-                raise PlanningError("every other goal is already reached")
-            label = str(self.rng.choice(options))
-            starts.append(0 if not starts else self.k)
-            labels.append(label)
-            n_push = len(self.pushes)
-            self.goal(label)
-            if len(self.pushes) == n_push:
-                raise PlanningError(f"{label}: no box was moved")
-            first.append(self.pushes[n_push].t_start_s)
-            self._idle(self._u(self.p.goal_pause_s))
-            prev = label
-        ends = starts[1:] + [self.k]
-        segs = [GoalSegment(lab, a / self.rate, z / self.rate, f)
-                for lab, a, z, f in zip(labels, starts, ends, first, strict=True)]
-        index = np.zeros(self.k, dtype=int)
-        for g, (a, z) in enumerate(zip(starts, ends, strict=True)):
-            index[a:z] = g
-        return segs, index
+        return run_goals(self, goals, lambda: self._idle(self._u(self.p.goal_pause_s)))
 
 
 def simulate_improviser_scene(
@@ -1087,31 +1022,9 @@ def simulate_improviser_scene(
     """Simulate the improviser working through `goals` goals; same arguments, same truth."""
     check_scene_args(goals=goals, rate_hz=rate_hz, arena_radius_m=arena_radius_m)
     counts = box_counts(boxes_per_color)
-    if params is None:
-        params = ImproviserParams()
-    elif not isinstance(params, ImproviserParams):
-        raise ConfigError(f"params must be an ImproviserParams, got {type(params).__name__}")
-    if not isinstance(seed, int | np.integer) or isinstance(seed, bool) or seed < 0:
-        raise ConfigError(f"seed must be an integer >= 0, got {seed!r}")
-    rng = np.random.default_rng(int(seed))
+    rng, params = scene_start(seed, params, ImproviserParams)
     b = _Builder(rng, params, float(rate_hz), float(arena_radius_m), counts)
-    boxes = [BoxSpec(i, c, float(s)) for i, (c, s) in enumerate(zip(b.colors, b.side, strict=True))]
     segments, goal_index = b.run(int(goals))
-    xy, ang, pxy, head, target, pushing = (np.concatenate(parts) for parts in zip(*b.blocks, strict=True))
-    return SceneTruth(
-        seed=int(seed),
-        rate_hz=float(rate_hz),
-        arena_radius_m=float(arena_radius_m),
-        wall_thickness_m=WALL_THICKNESS_R * float(arena_radius_m),
-        boxes=boxes,
-        t_s=np.arange(b.k) / float(rate_hz),
-        box_xy_m=xy,
-        box_angle_rad=ang,
-        person_xy_m=pxy,
-        person_heading_rad=np.asarray(_wrap(head), dtype=float),
-        person_target_box=target,
-        pushing=pushing,
-        goal_index=goal_index,
-        goal_segments=segments,
-        pushes=b.pushes,
+    return blocks_truth(
+        b, seed=int(seed), rate_hz=rate_hz, arena_radius_m=arena_radius_m, segments=segments, goal_index=goal_index
     )

@@ -57,11 +57,24 @@ from itertools import permutations
 import numpy as np
 
 from pipeline.errors import ConfigError
-from pipeline.records import COLORS, LABELS
+from pipeline.records import COLORS
+from recordings.block_scene import (
+    FrameBlocks,
+    arc_table,
+    blocks_truth,
+    clip_disc,
+    draw_start_layout,
+    quadratic_bezier,
+    run_goals,
+    scene_start,
+    smoothstep,
+    unit,
+    wrap_angle,
+)
 from recordings.improviser import GROUP_APART_SIDE, LINE_STEP_SIDE, WALL_TOL_M, goal_reached
 from recordings.simulator import PlanningError, box_counts, check_scene_args
-from recordings.truth import BoxSpec, GoalSegment, SceneTruth, TruePush
-from recordings.world import WALL_THICKNESS_R, corner_radius, equivalent_angle, square_gap, wall_slot_xy
+from recordings.truth import GoalSegment, SceneTruth, TruePush
+from recordings.world import corner_radius, equivalent_angle, square_gap, wall_slot_xy
 
 CLEARANCE_M = 0.003  # smallest gap kept between a moving box and any other box
 FLOOR_MARGIN_M = 0.0015  # a moving box's corners stay this far inside the floor edge
@@ -195,34 +208,16 @@ def _is_number(v: object) -> bool:
 # --- small helpers -------------------------------------------------------------------------------
 
 
-def _wrap(a):
-    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
 
-def _smoothstep(x: np.ndarray) -> np.ndarray:
-    x = np.clip(x, 0.0, 1.0)
-    return x * x * (3.0 - 2.0 * x)
 
 
-def _unit(angle: float) -> np.ndarray:
-    return np.array([math.cos(angle), math.sin(angle)])
 
 
-def _clip_disc(xy: np.ndarray, radius: float) -> np.ndarray:
-    xy = np.array(xy, dtype=float)
-    r = np.linalg.norm(xy, axis=-1, keepdims=True)
-    return xy * np.where(r > radius, radius / np.maximum(r, 1e-12), 1.0)
 
 
-def _quadratic(p0: np.ndarray, c: np.ndarray, p1: np.ndarray, spacing_m: float) -> np.ndarray:
-    """Points (M,2) of the quadratic Bezier p0 -> p1 with control c, about `spacing_m` apart or closer."""
-    est = float(np.linalg.norm(c - p0) + np.linalg.norm(p1 - c))
-    t = np.linspace(0.0, 1.0, max(8, int(est / spacing_m) + 2))[:, None]
-    return (1 - t) ** 2 * p0 + 2 * (1 - t) * t * c + t**2 * p1
 
 
-def _arc_table(pts: np.ndarray) -> np.ndarray:
-    return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
 
 
 def _segment_distance(q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -239,15 +234,15 @@ class _BoxPath:
 
     def __init__(self, p0: np.ndarray, c: np.ndarray, p1: np.ndarray, a0: float, a1: float, turn_frac: float = 0.8):
         p0, p1 = np.asarray(p0, dtype=float), np.asarray(p1, dtype=float)
-        pts = _quadratic(p0, np.asarray(c, dtype=float), p1, 0.25 * CHECK_STEP_M)
-        cum = _arc_table(pts)
+        pts = quadratic_bezier(p0, np.asarray(c, dtype=float), p1, 0.25 * CHECK_STEP_M)
+        cum = arc_table(pts)
         self.length = float(cum[-1])
         self.s = np.linspace(0.0, self.length, max(2, math.ceil(self.length / CHECK_STEP_M) + 1))
         self.xy = np.stack([np.interp(self.s, cum, pts[:, 0]), np.interp(self.s, cum, pts[:, 1])], -1)
         self.xy[0], self.xy[-1] = p0, p1
         self.a1 = float(a1)
         frac = self.s / max(turn_frac * self.length, 1e-12)
-        self.ang = a0 + (self.a1 - a0) * _smoothstep(frac)
+        self.ang = a0 + (self.a1 - a0) * smoothstep(frac)
         d = np.gradient(self.xy, axis=0)
         self.heading = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
 
@@ -304,7 +299,7 @@ class _Layout:
     stops: dict[int, tuple[np.ndarray, float]]
 
 
-class _Organizer:
+class _Organizer(FrameBlocks):
     def __init__(self, rng: np.random.Generator, p: OrganizerParams, rate_hz: float, radius_m: float, counts):
         self.rng, self.p, self.rate, self.R = rng, p, float(rate_hz), float(radius_m)
         self.colors = [c for c, k in zip(COLORS, counts, strict=True) for _ in range(k)]
@@ -314,8 +309,10 @@ class _Organizer:
         self.side = self._draw_sides()
         self.h = 0.5 * self.side
         self.s_mean = float(self.side.mean())
-        self.xy, self.ang = self._start_layout()
-        self.pxy = _clip_disc(rng.uniform(-0.6, 0.6, 2) * self.R, 0.6 * self.R)
+        self.xy, self.ang = draw_start_layout(
+            rng, self.side, self.R, p.start_gap_side * float(self.side.mean()), self._reached
+        )
+        self.pxy = clip_disc(rng.uniform(-0.6, 0.6, 2) * self.R, 0.6 * self.R)
         self.phead = float(rng.uniform(-np.pi, np.pi))
         self.blocks: list[tuple[np.ndarray, ...]] = []
         self.k = 0  # frames emitted so far
@@ -360,27 +357,6 @@ class _Organizer:
         spread = self.p.box_side_spread_frac
         return min(nominal, cap) * (1.0 + self.rng.uniform(-spread, spread, self.n))
 
-    def _start_layout(self) -> tuple[np.ndarray, np.ndarray]:
-        gap = self.p.start_gap_side * float(self.side.mean())
-        for _ in range(50):
-            xy, ang = np.zeros((self.n, 2)), np.zeros(self.n)
-            placed = 0
-            for _ in range(5000):
-                if placed == self.n:
-                    break
-                q = self.rng.uniform(-self.R, self.R, 2)
-                a = float(self.rng.uniform(0.0, np.pi / 2))
-                s = self.side[placed]
-                if corner_radius(q[None], np.array([a]), np.array([s]))[0] > self.R - gap:
-                    continue
-                if placed and square_gap(q, a, s, xy[:placed], ang[:placed], self.side[:placed]).min() < gap:
-                    continue
-                xy[placed], ang[placed] = q, a
-                placed += 1
-            if placed == self.n and not any(self._reached(lab, xy, ang) for lab in LABELS):
-                return xy, ang
-        raise PlanningError("could not draw a start layout")
-
     def _reached(self, label: str, xy: np.ndarray | None = None, ang: np.ndarray | None = None) -> bool:
         xy = self.xy if xy is None else xy
         ang = self.ang if ang is None else ang
@@ -388,33 +364,17 @@ class _Organizer:
 
     # --- frames ------------------------------------------------------------------------------------
 
-    def _nframes(self, duration_s: float) -> int:
-        return max(1, int(round(duration_s * self.rate)))
-
-    def _emit(self, pxy, phead, target: int, pushing: bool, box: int | None = None, bxy=None, bang=None) -> None:
-        m = len(pxy)
-        xy = np.repeat(self.xy[None], m, axis=0)
-        ang = np.repeat(self.ang[None], m, axis=0)
-        if box is not None:
-            xy[:, box], ang[:, box] = bxy, bang
-            self.xy[box], self.ang[box] = bxy[-1], bang[-1]
-        self.blocks.append((xy, ang, np.asarray(pxy, float), np.asarray(phead, float),
-                            np.full(m, target, dtype=int), np.full(m, pushing, dtype=bool)))
-        self.pxy = np.array(pxy[-1], dtype=float)
-        self.phead = float(phead[-1])
-        self.k += m
-
     def _stand(self, duration_s: float, target: int = -1, pushing: bool = False) -> None:
         m = self._nframes(duration_s)
         self._emit(np.repeat(self.pxy[None], m, 0), np.full(m, self.phead), target, pushing)
 
     def _turn_to(self, face_rad: float, target: int = -1, pushing: bool = False) -> None:
         """Turn on the spot to `face_rad` at the turning rate (no frames if already facing it)."""
-        delta = float(_wrap(face_rad - self.phead))
+        delta = float(wrap_angle(face_rad - self.phead))
         m = math.ceil(abs(delta) / (self.p.turn_radps / self.rate))
         if m == 0:
             return
-        head = self.phead + delta * _smoothstep(np.arange(1, m + 1) / m)
+        head = self.phead + delta * smoothstep(np.arange(1, m + 1) / m)
         self._emit(np.repeat(self.pxy[None], m, 0), head, target, pushing)
 
     def _trapezoid(self, length_m: float, v_mps: float, a_mps2: float) -> np.ndarray:
@@ -439,12 +399,12 @@ class _Organizer:
     def _walk_along(self, pts: np.ndarray, target: int, *, backwards: bool = False) -> None:
         """Walk the polyline `pts` (M,2) from the person's place, facing the way (or keeping the
         heading, stepping backwards)."""
-        cum = _arc_table(pts)
+        cum = arc_table(pts)
         if cum[-1] < 1e-3:
             return
         s = self._trapezoid(float(cum[-1]), self.hab.walk_speed_mps, self.hab.walk_accel_mps2)
         xy = np.stack([np.interp(s, cum, pts[:, 0]), np.interp(s, cum, pts[:, 1])], -1)
-        xy = _clip_disc(xy, PERSON_REACH_R * self.R)
+        xy = clip_disc(xy, PERSON_REACH_R * self.R)
         if backwards:
             head = np.full(len(s), self.phead)
         else:
@@ -455,7 +415,7 @@ class _Organizer:
             h, turn = self.phead, self.p.turn_radps * 2.0 / self.rate
             for i in range(len(s)):
                 if np.linalg.norm(step[i]) > 1e-9:
-                    h += float(np.clip(_wrap(travel[i] - h), -turn, turn))
+                    h += float(np.clip(wrap_angle(travel[i] - h), -turn, turn))
                 head[i] = h
         self._emit(xy, head, target, False)
 
@@ -473,7 +433,7 @@ class _Organizer:
                     nrm = np.array([-d[1], d[0]]) / length
                     sign = 1.0 if float((ctrl - c) @ nrm) >= 0 else -1.0
                     ctrl = c + sign * nrm * 2.0 * clear
-            self._walk_along(_quadratic(p0, _clip_disc(ctrl, PERSON_REACH_R * self.R), dest, 0.01), target)
+            self._walk_along(quadratic_bezier(p0, clip_disc(ctrl, PERSON_REACH_R * self.R), dest, 0.01), target)
         if face is not None:
             self._turn_to(face, target)
 
@@ -570,11 +530,11 @@ class _Organizer:
         mid = 0.5 * (p0 + dest)
         ctrls = [mid]
         ctrls += [mid + f * length * nrm for f in (0.25, -0.25, 0.5, -0.5)]
-        axes = sorted((_unit(a1 + q * np.pi / 2) for q in range(4)), key=lambda u: -float(u @ (p0 - dest)))
+        axes = sorted((unit(a1 + q * np.pi / 2) for q in range(4)), key=lambda u: -float(u @ (p0 - dest)))
         reach = max(0.5 * length, 2.0 * float(self.side[b]))
         ctrls += [dest + reach * u for u in axes[:3]]
         for c in ctrls:
-            path = _BoxPath(p0, _clip_disc(c, 0.9 * self.R), dest, a0, a1)
+            path = _BoxPath(p0, clip_disc(c, 0.9 * self.R), dest, a0, a1)
             if self._clear(b, path):
                 return [path]
         for k in (1.5, 2.5):
@@ -584,7 +544,7 @@ class _Organizer:
                 if not self._clear(b, last):
                     continue
                 for c in (0.5 * (p0 + stop), 0.5 * (p0 + stop) + 0.4 * (stop - p0) @ np.array([[0, 1], [-1, 0]])):
-                    first = _BoxPath(p0, _clip_disc(c, 0.9 * self.R), stop, a0, a1)
+                    first = _BoxPath(p0, clip_disc(c, 0.9 * self.R), stop, a0, a1)
                     if first.length >= MIN_PUSH_M and self._clear(b, first):
                         return [first, last]
         return None
@@ -597,7 +557,7 @@ class _Organizer:
         d = dest - p0
         if np.linalg.norm(d) < 2.5 * self.side[b]:
             return None
-        normals = [_unit(a0 + q * np.pi / 2) for q in range(2)]
+        normals = [unit(a0 + q * np.pi / 2) for q in range(2)]
         along = [float(d @ e) for e in normals]
         off = math.atan2(min(abs(v) for v in along), max(abs(v) for v in along))
         if off < self.p.legs_min_rad:
@@ -613,7 +573,7 @@ class _Organizer:
 
     def _stance(self, b: int, xy: np.ndarray, heading: np.ndarray) -> np.ndarray:
         u = np.stack([np.cos(heading), np.sin(heading)], -1)
-        return _clip_disc(xy - (self.h[b] + self.hab.standoff_m) * u, PERSON_REACH_R * self.R)
+        return clip_disc(xy - (self.h[b] + self.hab.standoff_m) * u, PERSON_REACH_R * self.R)
 
     def _speed_profile(self, length_m: float, cruise_mps: float, dock_m: float) -> np.ndarray:
         """Distance covered at each frame of a push: accelerate, cruise, brake; with `dock_m` > 0 the
@@ -646,13 +606,13 @@ class _Organizer:
         xy[-1], ang[-1] = path.xy[-1], path.a1
         facing, step = self.phead, p.push_turn_radps / self.rate
         for i in range(len(tan)):
-            facing += float(np.clip(_wrap(tan[i] - facing), -step, step))
+            facing += float(np.clip(wrap_angle(tan[i] - facing), -step, step))
             tan[i] = facing
         self._emit(self._stance(b, xy, tan), tan, b, True, box=b, bxy=xy, bang=ang)
         self.pushes.append(TruePush(b, k_start / self.rate, (self.k - 1) / self.rate, start,
                                     tuple(float(v) for v in self.xy[b])))
         self._stand(self._u(p.release_s), b)
-        back = _clip_disc(self.pxy - _unit(self.phead) * self._u(p.step_back_m), PERSON_REACH_R * self.R)
+        back = clip_disc(self.pxy - unit(self.phead) * self._u(p.step_back_m), PERSON_REACH_R * self.R)
         self._walk_along(np.vstack([self.pxy[None], back[None]]), -1, backwards=True)
         if rng.random() < 0.5:  # a glance at the layout before the next box
             self._stand(self._u(p.short_pause_s))
@@ -680,7 +640,7 @@ class _Organizer:
         tries = 0
         for k in (1.2, 1.8, 2.5, 3.5, 5.0):
             for phi in dirs:
-                q = self.xy[o] + k * float(self.side[o]) * _unit(phi)
+                q = self.xy[o] + k * float(self.side[o]) * unit(phi)
                 if _segment_distance(q[None], way_from, way_to)[0] < need or not self._spot_free(o, q, a, places):
                     continue
                 route = self._route(o, q, a, legs=False)
@@ -718,7 +678,7 @@ class _Organizer:
             if room < 0:
                 continue
             theta = rng.uniform(0.0, np.pi)
-            u, nrm = _unit(theta), _unit(theta + np.pi / 2)
+            u, nrm = unit(theta), unit(theta + np.pi / 2)
             slots = (t + rng.uniform(-room, room))[:, None] * u + off * nrm
             if np.linalg.norm(slots[0] - self.pxy) > np.linalg.norm(slots[-1] - self.pxy):
                 slots = slots[::-1]  # the line grows from the end nearest the person
@@ -744,7 +704,7 @@ class _Organizer:
         box's own side of it, off every place of the line."""
         rng, R = self.rng, self.R
         centre = xy.mean(axis=0)
-        nrm = _unit(theta + np.pi / 2)
+        nrm = unit(theta + np.pi / 2)
         places = [(xy[i], float(ang[i]), float(self.side[i])) for i in range(self.n)]
         stops: dict[int, tuple[np.ndarray, float]] = {}
         far = np.argsort(-np.linalg.norm(self.xy - centre, axis=1))
@@ -792,7 +752,7 @@ class _Organizer:
             cells = [self._cluster_cells(len(m), float(self.side[m].max()) + gap, mode == "row") @ rot.T
                      for m in members]
             if mode == "row":
-                u = _unit(theta)
+                u = unit(theta)
                 reach = [float(np.abs(c @ u).max()) for c in cells]
                 ranks = np.argsort(cents @ u)  # colours along the row as they lie along it
                 t = [0.0]
@@ -800,7 +760,7 @@ class _Organizer:
                     t.append(t[-1] + reach[a] + reach[b] + apart * rng.uniform(1.0, 1.15))
                 t = np.asarray(t) - 0.5 * t[-1] + rng.uniform(-0.15, 0.15) * R
                 sites = np.zeros((len(members), 2))
-                sites[ranks] = t[:, None] * u + rng.uniform(-0.3, 0.3) * R * _unit(theta + np.pi / 2)
+                sites[ranks] = t[:, None] * u + rng.uniform(-0.3, 0.3) * R * unit(theta + np.pi / 2)
             else:
                 bearings = rng.uniform(0.0, 2 * np.pi) + 2 * np.pi * np.arange(len(members)) / len(members)
                 bearings = bearings + rng.uniform(-0.25, 0.25, len(members))
@@ -914,7 +874,7 @@ class _Organizer:
         s = self.side
         edge = self.R - FLOOR_MARGIN_M - 0.0005  # a wall place may sit this close to the floor edge
         if label == "to-line":  # room along the line: neighbours must not touch, nor drift too far apart
-            u, nrm = _unit(theta), _unit(theta + np.pi / 2)
+            u, nrm = unit(theta), unit(theta + np.pi / 2)
             step = np.diff(np.sort(exact_xy @ u))
             room = min(float(step.min()) - float(s.max()) - SLOT_GAP_MIN_M,
                        LINE_STEP_SIDE * self.s_mean - float(step.max()) - SLOT_GAP_MIN_M)
@@ -1009,7 +969,7 @@ class _Organizer:
 
     def _in_place(self, b: int, layout: _Layout) -> bool:
         near = np.linalg.norm(self.xy[b] - layout.xy[b]) < MIN_PUSH_M
-        return bool(near and abs(float(_wrap(self.ang[b] - equivalent_angle(self.ang[b], layout.ang[b])))) < 0.02)
+        return bool(near and abs(float(wrap_angle(self.ang[b] - equivalent_angle(self.ang[b], layout.ang[b])))) < 0.02)
 
     def _clear_near_way(self, b: int, layout: _Layout, pending: list[int]) -> int:
         """Shove aside a not yet placed box standing near box b's straight way to its place (or on it);
@@ -1058,29 +1018,7 @@ class _Organizer:
 
     def run(self, goals: int) -> tuple[list[GoalSegment], np.ndarray]:
         self._stand(self._u(self.p.start_stand_s))
-        starts, labels, first = [], [], []
-        prev = None
-        for _ in range(goals):
-            options = [lab for lab in LABELS if lab != prev and not self._reached(lab)]
-            if not options:
-                raise PlanningError("every other goal is already reached")
-            label = str(self.rng.choice(options))
-            starts.append(0 if not starts else self.k)
-            labels.append(label)
-            n_push = len(self.pushes)
-            self.goal(label)
-            if len(self.pushes) == n_push:
-                raise PlanningError(f"{label}: no box was moved")
-            first.append(self.pushes[n_push].t_start_s)
-            self._stand(self._u(self.p.goal_pause_s))
-            prev = label
-        ends = starts[1:] + [self.k]
-        segs = [GoalSegment(lab, a / self.rate, z / self.rate, f)
-                for lab, a, z, f in zip(labels, starts, ends, first, strict=True)]
-        index = np.zeros(self.k, dtype=int)
-        for g, (a, z) in enumerate(zip(starts, ends, strict=True)):
-            index[a:z] = g
-        return segs, index
+        return run_goals(self, goals, lambda: self._stand(self._u(self.p.goal_pause_s)))
 
 
 def simulate_organizer_scene(
@@ -1099,31 +1037,9 @@ def simulate_organizer_scene(
     callers redraw with another seed)."""
     check_scene_args(goals=goals, rate_hz=rate_hz, arena_radius_m=arena_radius_m)
     counts = box_counts(boxes_per_color)
-    if params is None:
-        params = OrganizerParams()
-    elif not isinstance(params, OrganizerParams):
-        raise ConfigError(f"params must be an OrganizerParams, got {type(params).__name__}")
-    if not isinstance(seed, int | np.integer) or isinstance(seed, bool) or seed < 0:
-        raise ConfigError(f"seed must be an integer >= 0, got {seed!r}")
-    rng = np.random.default_rng(int(seed))
+    rng, params = scene_start(seed, params, OrganizerParams)
     b = _Organizer(rng, params, float(rate_hz), float(arena_radius_m), counts)
-    boxes = [BoxSpec(i, c, float(s)) for i, (c, s) in enumerate(zip(b.colors, b.side, strict=True))]
     segments, goal_index = b.run(int(goals))
-    xy, ang, pxy, head, target, pushing = (np.concatenate(parts) for parts in zip(*b.blocks, strict=True))
-    return SceneTruth(
-        seed=int(seed),
-        rate_hz=float(rate_hz),
-        arena_radius_m=float(arena_radius_m),
-        wall_thickness_m=WALL_THICKNESS_R * float(arena_radius_m),
-        boxes=boxes,
-        t_s=np.arange(b.k) / float(rate_hz),
-        box_xy_m=xy,
-        box_angle_rad=ang,
-        person_xy_m=pxy,
-        person_heading_rad=np.asarray(_wrap(head), dtype=float),
-        person_target_box=target,
-        pushing=pushing,
-        goal_index=goal_index,
-        goal_segments=segments,
-        pushes=b.pushes,
+    return blocks_truth(
+        b, seed=int(seed), rate_hz=rate_hz, arena_radius_m=arena_radius_m, segments=segments, goal_index=goal_index
     )
