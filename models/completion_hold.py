@@ -4,11 +4,11 @@ The E block says when the boxes complete a goal (`e_done_*`, set at the completi
 whether a push has started since (`e_started`). A completion says that the goal is over, not which
 goal comes next: until the person pushes a box there is no evidence of the next one. A filter
 trained on people who start their next goal at once learns to leave the finished goal as soon as
-it is complete; a person who lingers after finishing (looks the layout over, touches it up with
-nudges too short to be pushes, pauses) then sees the label leave their goal before it ends, and the
-whole goal counts as never steadily correct. Holding the last reported belief while a completion
-stands with nothing pushed since reads those people right, and costs the others at most the time
-from the goal change to its first push, which no observer can beat (the earliest-evidence bound).
+it is complete; a person who lingers after finishing (looks the layout over, touches it up,
+pauses) then sees the label leave their goal before it ends, and the whole goal counts as never
+steadily correct. Holding the last reported belief while a completion stands with nothing pushed
+since reads those people right, and costs the others at most the time from the goal change to its
+first push, which no observer can beat (the earliest-evidence bound).
 """
 
 from __future__ import annotations
