@@ -244,21 +244,9 @@ def goal_reached(
 # --- small helpers -------------------------------------------------------------------------------
 
 
-
-
-
-
-
-
 def _rot(theta: float) -> np.ndarray:
     c, s = math.cos(theta), math.sin(theta)
     return np.array([[c, -s], [s, c]])
-
-
-
-
-
-
 
 
 class _Path:

@@ -208,18 +208,6 @@ def _is_number(v: object) -> bool:
 # --- small helpers -------------------------------------------------------------------------------
 
 
-
-
-
-
-
-
-
-
-
-
-
-
 def _segment_distance(q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Distance of points q (M,2) from the segment a-b: -> (M,)."""
     d = b - a
@@ -309,9 +297,7 @@ class _Organizer(FrameBlocks):
         self.side = self._draw_sides()
         self.h = 0.5 * self.side
         self.s_mean = float(self.side.mean())
-        self.xy, self.ang = draw_start_layout(
-            rng, self.side, self.R, p.start_gap_side * float(self.side.mean()), self._reached
-        )
+        self.xy, self.ang = draw_start_layout(rng, self.side, self.R, p.start_gap_side * self.s_mean, self._reached)
         self.pxy = clip_disc(rng.uniform(-0.6, 0.6, 2) * self.R, 0.6 * self.R)
         self.phead = float(rng.uniform(-np.pi, np.pi))
         self.blocks: list[tuple[np.ndarray, ...]] = []
