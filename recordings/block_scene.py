@@ -19,6 +19,12 @@ from recordings.simulator import PlanningError
 from recordings.truth import BoxSpec, GoalSegment, SceneTruth
 from recordings.world import WALL_THICKNESS_R, corner_radius, square_gap
 
+
+def is_number(v: object) -> bool:
+    """An int or a float, not a bool (the persons' params validation)."""
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
 # --- geometry --------------------------------------------------------------------------------------
 
 

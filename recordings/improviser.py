@@ -49,6 +49,7 @@ from recordings.block_scene import (
     blocks_truth,
     clip_disc,
     draw_start_layout,
+    is_number,
     quadratic_bezier,
     run_goals,
     scene_start,
@@ -152,12 +153,12 @@ class ImproviserParams:
                 if not isinstance(value, tuple) or not value or any(v not in known for v in value):
                     raise ConfigError(f"ImproviserParams.{name} must be a non-empty tuple of {known}, got {value!r}")
             elif isinstance(value, tuple):
-                ok = len(value) == 2 and all(_is_number(v) and math.isfinite(v) for v in value)
+                ok = len(value) == 2 and all(is_number(v) and math.isfinite(v) for v in value)
                 if not ok or not 0.0 <= value[0] <= value[1]:
                     raise ConfigError(f"ImproviserParams.{name} must be a pair 0 <= lo <= hi, got {value!r}")
                 if name.endswith("_prob") and value[1] > 1.0:
                     raise ConfigError(f"ImproviserParams.{name} is a probability range within [0, 1], got {value!r}")
-            elif not (_is_number(value) and math.isfinite(value) and value >= 0):
+            elif not (is_number(value) and math.isfinite(value) and value >= 0):
                 raise ConfigError(f"ImproviserParams.{name} must be a finite number >= 0, got {value!r}")
         positive = ("walk_speed_mps", "walk_accel_mps2", "push_speed_mps", "push_accel_mps2", "box_side_r")
         for name in positive:
@@ -181,10 +182,6 @@ class ImproviserParams:
         for name in ("stroke_min_m", "walk_turn_radps", "push_turn_radps"):
             if getattr(self, name) <= 0:
                 raise ConfigError(f"ImproviserParams.{name} must be > 0, got {getattr(self, name)}")
-
-
-def _is_number(v: object) -> bool:
-    return isinstance(v, int | float) and not isinstance(v, bool)
 
 
 # --- goal check ------------------------------------------------------------------------------------

@@ -64,6 +64,7 @@ from recordings.block_scene import (
     blocks_truth,
     clip_disc,
     draw_start_layout,
+    is_number,
     quadratic_bezier,
     run_goals,
     scene_start,
@@ -148,18 +149,18 @@ class OrganizerParams:
             name, value = f.name, getattr(self, f.name)
             if name == "group_site_weights":
                 ok = isinstance(value, tuple) and len(value) == len(GROUP_SITES)
-                if not ok or not all(_is_number(v) and math.isfinite(v) and v >= 0 for v in value) or sum(value) <= 0:
+                if not ok or not all(is_number(v) and math.isfinite(v) and v >= 0 for v in value) or sum(value) <= 0:
                     raise ConfigError(
                         f"OrganizerParams.{name} must be {len(GROUP_SITES)} weights >= 0 (for {GROUP_SITES}) with a "
                         f"positive sum, got {value!r}"
                     )
             elif isinstance(value, tuple):
-                ok = len(value) == 2 and all(_is_number(v) and math.isfinite(v) for v in value)
+                ok = len(value) == 2 and all(is_number(v) and math.isfinite(v) for v in value)
                 if not ok or not 0.0 <= value[0] <= value[1]:
                     raise ConfigError(f"OrganizerParams.{name} must be a pair 0 <= lo <= hi, got {value!r}")
                 if (name.endswith("_prob") or name == "slack_frac") and value[1] > 1.0:
                     raise ConfigError(f"OrganizerParams.{name} is a fraction range within [0, 1], got {value!r}")
-            elif not (_is_number(value) and math.isfinite(value) and value >= 0):
+            elif not (is_number(value) and math.isfinite(value) and value >= 0):
                 raise ConfigError(f"OrganizerParams.{name} must be a finite number >= 0, got {value!r}")
         positive = ("walk_speed_mps", "walk_accel_mps2", "push_fast_mps", "push_slow_mps", "creep_mps",
                     "push_accel_mps2", "box_side_r")
@@ -199,10 +200,6 @@ class OrganizerParams:
                 raise ConfigError(f"OrganizerParams.{name} must be > 0, got {getattr(self, name)}")
         if self.legs_min_rad >= math.pi / 4:
             raise ConfigError(f"OrganizerParams.legs_min_rad must be < pi/4, got {self.legs_min_rad}")
-
-
-def _is_number(v: object) -> bool:
-    return isinstance(v, int | float) and not isinstance(v, bool)
 
 
 # --- small helpers -------------------------------------------------------------------------------
