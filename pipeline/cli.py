@@ -300,17 +300,17 @@ def cmd_tune_push(args: argparse.Namespace) -> int:
 
 def _add_scene_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=_seed, default=0, help="random seed >= 0 (same seed, same scene)")
-    p.add_argument("--goals", type=_count, default=9, help="goals per scene (default 9, as in the study)")
+    p.add_argument("--goals", type=_count, default=9, help="goals per scene (default %(default)s, as in the study)")
     p.add_argument("--size", type=_size, default=(640, 480), help="video size WxH (default 640x480)")
     lo, hi = SYNTH_FPS_RANGE
-    p.add_argument("--fps", type=_fps, default=15.0, help=f"video frame rate, {lo:g}-{hi:g} (default 15)")
+    p.add_argument("--fps", type=_fps, default=15.0, help=f"video frame rate, {lo:g}-{hi:g} (default %(default)g)")
     p.add_argument(
         "--boxes-per-color",
         type=_boxes_per_color,
         default="4",
-        help="boxes of each colour: one number, or R,G,B counts such as 3,2,5 (default 4)",
+        help="boxes of each colour: one number, or R,G,B counts such as 3,2,5 (default %(default)s)",
     )
-    p.add_argument("--arena-radius-m", type=float, default=1.5, help="arena floor radius in metres (default 1.5)")
+    p.add_argument("--arena-radius-m", type=float, default=1.5, help="arena floor radius, metres (default %(default)g)")
     p.add_argument("--no-video", action="store_true", help="positions only (no rendering)")
     p.add_argument("--format", choices=("mp4", "avi"), default="mp4", help="mp4 (mp4v) or avi (MJPG)")
     p.add_argument("--force", action="store_true", help="overwrite files this tool wrote before")
@@ -331,7 +331,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("synth-dataset", help="simulate a set of trials (the study used 9 trials of 9 goals)")
     p.add_argument("out_dir", type=_out_path, metavar="OUT_DIR")
-    p.add_argument("--trials", type=_count, default=9, help="scenes to simulate (default 9)")
+    p.add_argument("--trials", type=_count, default=9, help="scenes to simulate (default %(default)s)")
     _add_scene_args(p)
     p.set_defaults(func=cmd_synth_dataset)
 
@@ -345,7 +345,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="CX,CY,R",
         help="arena floor edge in pixels (skips automatic calibration)",
     )
-    p.add_argument("--arena-radius-m", type=float, default=1.5, help="arena floor radius in metres (default 1.5)")
+    p.add_argument("--arena-radius-m", type=float, default=1.5, help="arena floor radius, metres (default %(default)g)")
     p.add_argument("--model", type=Path, default=None, help="intent model (default: the shipped one)")
     p.add_argument("--config", type=Path, default=None, help="TOML configuration (see `boxintent config --defaults`)")
     p.add_argument(
@@ -423,9 +423,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--config", type=Path, default=None, help="TOML configuration to search around (default: the first log's)"
     )
-    p.add_argument("--trials", type=_count, default=60, help="parameter sets to try (default 60)")
-    p.add_argument("--jobs", type=_jobs, default=2, help="worker processes, 1-64 (default 2)")
-    p.add_argument("--seed", type=_seed, default=0, help="random seed >= 0 of the search (default 0)")
+    p.add_argument("--trials", type=_count, default=60, help="parameter sets to try (default %(default)s)")
+    p.add_argument("--jobs", type=_jobs, default=2, help="worker processes, 1-64 (default %(default)s)")
+    p.add_argument("--seed", type=_seed, default=0, help="random seed >= 0 of the search (default %(default)s)")
     p.add_argument("--force", action="store_true", help="overwrite an earlier search's files in --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_tune_push)
@@ -448,7 +448,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="every trial with the simulator's default person (default: one person drawn per trial)",
     )
-    p.add_argument("--goals", type=_count, default=9, help="goals per trial (default 9)")
+    p.add_argument("--goals", type=_count, default=9, help="goals per trial (default %(default)s)")
     p.add_argument(
         "--nudger-trials",
         type=_int_at_least(0),
@@ -467,7 +467,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="trials of 3-5 goals of a fourth simulated person, recordings.organizer, added to the others (default 0)",
     )
-    p.add_argument("--seed", type=_seed, default=1000, help="random seed >= 0 of the trials (default 1000)")
+    p.add_argument("--seed", type=_seed, default=1000, help="random seed >= 0 of the trials (default %(default)s)")
     p.add_argument(
         "--training", choices=("piecewise", "joint"), default=None,
         help="CRF training: piecewise, each factor by its own likelihood (default), or joint, the whole chain's",
@@ -478,10 +478,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("evaluate", help="the study's experiments: LOOCV over trials, feature sets x windows")
     p.add_argument("--out", type=_out_path, required=True, help="report folder (report.md, PNG figures, results.json)")
-    p.add_argument("--trials", type=_count, default=9, help="simulated trials, one fold each (default 9)")
-    p.add_argument("--goals", type=_count, default=9, help="goals per trial (default 9)")
-    p.add_argument("--seed", type=_seed, default=0, help="random seed >= 0 of the trials (default 0)")
-    p.add_argument("--jobs", type=_jobs, default=2, help="worker processes, 1-64 (default 2)")
+    p.add_argument("--trials", type=_count, default=9, help="simulated trials, one fold each (default %(default)s)")
+    p.add_argument("--goals", type=_count, default=9, help="goals per trial (default %(default)s)")
+    p.add_argument("--seed", type=_seed, default=0, help="random seed >= 0 of the trials (default %(default)s)")
+    p.add_argument("--jobs", type=_jobs, default=2, help="worker processes, 1-64 (default %(default)s)")
     p.add_argument("--force", action="store_true", help="overwrite an earlier report in --out")
     p.add_argument(
         "--videos",

@@ -986,3 +986,44 @@ def test_image_and_view_rates_with_no_log_to_take_them_are_warned_about(tmp_path
     assert result.returncode == 0, result.stderr
     assert "--log-views ignored: nothing logs it with --no-mcap" in result.stderr
     assert "--log-images ignored" not in result.stderr
+
+
+def _subparsers(parser):
+    import argparse
+
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            return action.choices
+    return {}
+
+
+def test_the_defaults_the_help_states_are_the_defaults_used():
+    """A number in a help text's '(default N)' is the argument's own default, or for the `train`
+    options whose default is left to the recipe (None), the recipe's constant."""
+    import re
+
+    import models.training as training
+    from pipeline.cli import build_parser
+
+    recipe = {
+        "trials": training.DEFAULT_TRIALS,
+        "nudger_trials": training.DEFAULT_NUDGER_TRIALS,
+        "improviser_trials": training.DEFAULT_IMPROVISER_TRIALS,
+        "organizer_trials": training.DEFAULT_ORGANIZER_TRIALS,
+    }
+    checked = 0
+    for name, sub in _subparsers(build_parser()).items():
+        formatter = sub._get_formatter()
+        for action in sub._actions:
+            if not action.help:
+                continue
+            text = formatter._expand_help(action)
+            stated = re.search(r"\(default (-?[0-9][0-9.]*)[,)]", text)
+            if stated is None:
+                continue
+            default = action.default
+            if default is None and name == "train":
+                default = recipe[action.dest]
+            assert float(stated.group(1)) == float(default), f"{name} {action.option_strings}: {text!r}"
+            checked += 1
+    assert checked >= 15
