@@ -394,6 +394,18 @@ def _looks_like_npz(path: str | Path) -> bool:
         return False
 
 
+def is_model_file(path: str | Path) -> bool:
+    """True when `path` is an .npz archive that `save` wrote (any version): a file that training may
+    replace, unlike any other file a mistyped --out names."""
+    if not _looks_like_npz(path):
+        return False
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return "format" in data.files and str(data["format"]) == FORMAT
+    except Exception:  # a damaged archive: not one to replace unasked either
+        return False
+
+
 class LinearChainCRF:
     """Linear-chain CRF with dense real-valued state features (estimator contract: parameters in
     ``__init__``, learned attributes ending in ``_``).

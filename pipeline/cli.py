@@ -486,8 +486,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--videos",
         type=Path,
-        nargs="*",
+        nargs="+",
         default=None,
+        metavar="SCENE_DIR",
         help="also evaluate through perception on these rendered scene folders",
     )
     p.add_argument(
@@ -580,6 +581,13 @@ def main(argv: list[str] | None = None) -> int:
     except BoxIntentError as exc:
         print(f"{prefix}{exc}", file=sys.stderr)
         return exc.exit_code
+    except BrokenPipeError:
+        # The program reading the printout stopped reading (`| head`): the run's files are written
+        # before the printout ends, so there is nothing to report; the status is a SIGPIPE exit's, as
+        # other tools in such a pipe give. Python's own flush at exit would fail again: stdout goes
+        # nowhere now.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 128 + signal.SIGPIPE
     except OSError as exc:
         # The file system refused (permissions, a full disk, a folder where a file should be):
         # the user's environment, not a bug, so one line naming the path.

@@ -18,6 +18,16 @@ def _same_file(src: Path | None, target: Path) -> bool:
     return src is not None and Path(src).exists() and target.exists() and os.path.samefile(src, target)
 
 
+def check_folder_path(folder: Path, name: str) -> None:
+    """InputError, naming the output as `name`, when `folder` cannot become a folder because it, or
+    a folder it would sit in, is a file."""
+    for p in (folder, *folder.parents):
+        if p.exists() or p.is_symlink():
+            if not p.is_dir():
+                raise InputError(f"{name}: {'' if p == folder else f'{p} '}is a file, not a folder")
+            return
+
+
 def run_writes(*, write_mcap: bool) -> tuple[str, ...]:
     """The RESULT_FILES a `process` or `replay` run writes into its folder itself (run.rrd goes
     where --rrd says and is checked there)."""
@@ -34,14 +44,16 @@ def prepare_out_dir(
 ) -> Path:
     """Create `out_dir` if needed and check it is writable.
 
-    Without `force`, a folder that already holds any of `files` is refused; with `force`, those
-    files are overwritten when the new run writes them. Other files are never deleted. Any of
+    Without `force`, a folder that already holds any of `files` is refused; with `force`, they are
+    replaced: the run removes them when it starts writing (`clear_earlier_results`), so a run that
+    stops early or writes fewer files leaves none of an earlier run's beside its own. Other files
+    are never deleted. Nothing is removed here: a run refused on a later check keeps the earlier
+    results. Any of
     `inputs` (files the run reads; None entries are skipped) that is one of the files this run
     `writes` (default: all of `files`) is refused, `force` or not.
     """
     out_dir = Path(out_dir)
-    if out_dir.exists() and not out_dir.is_dir():
-        raise InputError(f"{out_dir}: exists and is not a directory")
+    check_folder_path(out_dir, str(out_dir))
     for name in files if writes is None else writes:
         target = out_dir / name
         for src in inputs:
@@ -61,6 +73,21 @@ def prepare_out_dir(
     return out_dir
 
 
+def clear_earlier_results(
+    out_dir: Path, files: tuple[str, ...] = RESULT_FILES, *, inputs: tuple[Path | None, ...] = ()
+) -> None:
+    """Remove those of `files` in `out_dir` that an earlier run left, when a run has passed every
+    check and starts writing there (the folder `prepare_out_dir` accepted with `force`). A file
+    that is one of the run's `inputs` (a log replayed without a log of its own from its folder)
+    stays, and so does a symbolic link: the user made it, and the run writes through it."""
+    for name in files:
+        target = Path(out_dir) / name
+        if target.is_symlink() or any(_same_file(src, target) for src in inputs):
+            continue
+        if target.is_file():
+            target.unlink()
+
+
 def prepare_out_file(path: Path, *, force: bool, inputs: tuple[Path, ...] = (), flag: str = "") -> Path:
     """Check, before any work, that the output file `path` can be written.
 
@@ -78,6 +105,7 @@ def prepare_out_file(path: Path, *, force: bool, inputs: tuple[Path, ...] = (), 
     if path.exists() and not force:
         raise BoxIntentError(f"{name}: exists; pass --force to overwrite it")
     parent = path.parent
+    check_folder_path(parent, name)
     try:
         parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

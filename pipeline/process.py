@@ -25,7 +25,13 @@ from pipeline.csv_sinks import write_headers
 from pipeline.downstream import DownstreamStages, StepOutput
 from pipeline.errors import BoxIntentError, ConfigError, InputError
 from pipeline.model_io import load_model, model_identity
-from pipeline.outputs import prepare_out_dir, prepare_out_file, removed_if_left_empty, run_writes
+from pipeline.outputs import (
+    clear_earlier_results,
+    prepare_out_dir,
+    prepare_out_file,
+    removed_if_left_empty,
+    run_writes,
+)
 from pipeline.records import NS_PER_S, ArenaCalibration, IntentEstimate
 from pipeline.report import format_box_counts, format_scene, format_segments, label_segments, plot_timeline
 from pipeline.sinks import RunSinks, views_every_for
@@ -431,15 +437,19 @@ def process_video(
         warn_if_other_arena_radius(truth, arena_radius_m, truth_path)
     model = load_model(model_path, config)
     made = not Path(out_dir).exists()
+    inputs = (Path(video), truth_path, model_path, config_path)
     if rrd_path is not None:
         own = [Path(out_dir) / name for name in run_writes(write_mcap=True)]
         if any(Path(rrd_path).absolute() == p.absolute() for p in own):
             raise BoxIntentError(f"--rrd {rrd_path}: is one of the run's own outputs; name it e.g. run.rrd")
-        prepare_out_file(rrd_path, force=force, inputs=(Path(video), truth_path, model_path, config_path), flag="--rrd")
+        prepare_out_file(rrd_path, force=force, inputs=inputs, flag="--rrd")
+    # An earlier run's files in the folder, whichever this run writes (a run log left beside CSVs of
+    # a run with --no-mcap would not be theirs); run.rrd is where --rrd says and checked there.
+    run_files = run_writes(write_mcap=True)
     out_dir = prepare_out_dir(
         out_dir,
         force=force,
-        inputs=(Path(video), truth_path, model_path, config_path),
+        inputs=inputs,
         writes=run_writes(write_mcap=write_mcap),
     )
     # A calibration that fails has written nothing: the folder made for this run goes with it.
@@ -455,6 +465,7 @@ def process_video(
         except KeyboardInterrupt:
             # Ctrl-C in the first seconds, before the outputs open (they log the calibration): a run
             # stopped before its first frame keeps the CSV headers, as any stopped run keeps its CSVs.
+            clear_earlier_results(out_dir, run_files, inputs=inputs)
             write_headers(out_dir)
             raise
     if progress:
@@ -472,6 +483,7 @@ def process_video(
         # Annotations are drawn on the logged images; with images off, once per observation.
         log_views_every = log_images_every or per_observation
     summary = RunSummary(fps=info.fps, arena=arena, colors=tuple(c.name for c in config.detection.colors))
+    clear_earlier_results(out_dir, run_files, inputs=inputs)
     sinks = RunSinks(
         out_dir,
         write_mcap=write_mcap,
@@ -598,18 +610,27 @@ def report_run(summary: RunSummary, out_dir: Path, truth) -> None:
             file=sys.stderr,
         )
     counts = summary.box_counts
-    if counts is not None:
-        print(format_box_counts(counts, summary.pushes))
+
+    def print_counts() -> None:
+        if counts is not None:
+            print(format_box_counts(counts, summary.pushes))
+
+    def print_table() -> None:
+        print_counts()
+        print(format_segments(label_segments(estimates, end_ns=summary.last_t_ns)))
+
     if not estimates:
+        print_counts()
         warnings.warn("no observations were made (video too short?)", stacklevel=2)
         return
     truth_t = truth_y = None
     if truth is not None:
         truth_t, truth_y = truth.t_s, truth.labels()
+    # The file first: a printout that fails (Ctrl-C, a reader that has gone: `| head`) leaves it written.
     steps = [
         (SKIPPED_PLOT, lambda: plot_timeline(estimates, out_dir / "timeline.png", truth_t_s=truth_t,
                                              truth_labels=truth_y)),
-        (SKIPPED_TABLE, lambda: print(format_segments(label_segments(estimates, end_ns=summary.last_t_ns)))),
+        (SKIPPED_TABLE, print_table),
     ]
     if truth is not None:
         steps.append((SKIPPED_SCORES, lambda: _print_truth_scores(estimates, truth)))

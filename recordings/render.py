@@ -249,7 +249,7 @@ class SceneRenderer:
         self.truth = truth
         self.params = params if params is not None else RenderParams()
         self.seed = int(seed)
-        self.width, self.height = _check_size(size)
+        self.width, self.height = check_size(size)
         p = self.params
         w, h = self.width, self.height
 
@@ -496,7 +496,7 @@ class SceneRenderer:
         return shoulders + arm * scale[:, None]
 
 
-def _check_size(size: tuple[int, int]) -> tuple[int, int]:
+def check_size(size: tuple[int, int]) -> tuple[int, int]:
     ok = (
         isinstance(size, tuple | list)
         and len(size) == 2

@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 from pipeline.errors import BoxIntentError, ConfigError
-from pipeline.outputs import written_whole
+from pipeline.outputs import check_folder_path, written_whole
 from recordings.simulator import box_counts, check_scene_args, simulate_scene, trial_seed
 from recordings.truth import SceneTruth, save_truth
 
@@ -42,7 +42,9 @@ def parse_boxes_per_color(value: str | int | tuple[int, ...] | list[int]) -> tup
     return box_counts(value)
 
 
-def _check_video_args(size: tuple[int, int], fps: float, video_format: str) -> None:
+def _check_video_args(size: tuple[int, int], fps: float, video_format: str, *, video: bool = True) -> None:
+    """Before any file or folder is made: the size, rate and format, and with `video` what the
+    renderer asks of the size besides (even sides)."""
     try:
         w, h = (int(v) for v in size)
     except (TypeError, ValueError):
@@ -55,6 +57,10 @@ def _check_video_args(size: tuple[int, int], fps: float, video_format: str) -> N
         raise ConfigError(f"fps must be in [{FPS_RANGE[0]:g}, {FPS_RANGE[1]:g}], got {fps!r}")
     if video_format not in VIDEO_SUFFIX:
         raise ConfigError(f"video_format must be one of {sorted(VIDEO_SUFFIX)}, got {video_format!r}")
+    if video:
+        from recordings.render import check_size
+
+        check_size((w, h))
 
 
 def _outputs(out_dir: Path, video: bool, video_format: str) -> tuple[Path, Path | None]:
@@ -136,7 +142,8 @@ def synth_scene(
     counts = parse_boxes_per_color(boxes_per_color)
     check_scene_args(goals=goals, rate_hz=float(fps) if isinstance(fps, int | float) else fps,
                      arena_radius_m=arena_radius_m)
-    _check_video_args(size, fps, video_format)
+    _check_video_args(size, fps, video_format, video=video)
+    check_folder_path(out_dir, str(out_dir))
     truth_path, video_path = _outputs(out_dir, video, video_format)
     files = [truth_path] + ([video_path] if video_path is not None else [])
     _refuse_overwrite(files, force)
@@ -174,7 +181,8 @@ def synth_dataset(
     counts = parse_boxes_per_color(boxes_per_color)
     check_scene_args(goals=goals, rate_hz=float(fps) if isinstance(fps, int | float) else fps,
                      arena_radius_m=arena_radius_m)
-    _check_video_args(size, fps, video_format)
+    _check_video_args(size, fps, video_format, video=video)
+    check_folder_path(out_dir, str(out_dir))
     dirs = [out_dir / f"trial_{i:02d}" for i in range(trials)]
     files: list[Path] = []
     for d in dirs:

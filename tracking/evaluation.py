@@ -307,11 +307,12 @@ def eval_tracking(
             rows.append(score_tracks(truth, tracks, pushes, scene=str(scene_dir)))
     finally:
         if rows:
+            # The file first: a printout that fails (a reader that has gone: `| head`) leaves it written.
+            if out_csv is not None:
+                _write_scores_csv(rows, Path(out_csv))
             if len(rows) < len(scene_dirs):
                 print(f"scored {len(rows)} of {len(scene_dirs)} scenes before stopping:", file=sys.stderr)
             print(format_scores(rows))
-            if out_csv is not None:
-                _write_scores_csv(rows, Path(out_csv))
     return rows
 
 

@@ -253,6 +253,28 @@ def test_train_default_refuses_to_overwrite_without_force(tmp_path):
     assert out.read_bytes() == b"not a model"
 
 
+def test_train_default_with_force_replaces_a_model_and_no_other_file(tmp_path):
+    import shutil
+
+    from models.crf import LinearChainCRF
+    from pipeline.model_io import DEFAULT_MODEL_PATH
+
+    log = tmp_path / "run.mcap"
+    log.write_bytes(b"\x89MCAP0\r\n a run log")
+    other_npz = tmp_path / "arrays.npz"
+    np.savez(other_npz, a=np.arange(3))
+    for path in (log, other_npz):
+        before = path.read_bytes()
+        with pytest.raises(BoxIntentError, match="not a boxintent model"):
+            train_default(path, trials=1, goals=2, seed=5, progress=False, force=True)
+        assert path.read_bytes() == before
+    model = tmp_path / "model.npz"
+    shutil.copyfile(DEFAULT_MODEL_PATH, model)
+    train_default(model, trials=1, goals=2, seed=5, progress=False, force=True, nudger_trials=0, improviser_trials=0)
+    assert model.read_bytes() != DEFAULT_MODEL_PATH.read_bytes()
+    LinearChainCRF.load(model)
+
+
 def _toy_sequence(rng: np.random.Generator, n_segments: int = 8) -> Sequence:
     """Labels in runs of 15-40 observations; feature j is high while label j holds (plus noise)."""
     y = np.concatenate([np.full(rng.integers(15, 40), rng.integers(3)) for _ in range(n_segments)])

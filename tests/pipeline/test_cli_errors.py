@@ -248,11 +248,48 @@ def test_force_overwrites_only_the_tools_files(clips, earlier_results):
     assert (earlier_results / "run.mcap").read_bytes()[:8] == b"\x89MCAP0\r\n"
 
 
+def test_force_leaves_no_earlier_result_beside_a_run_that_writes_fewer(clips, earlier_results):
+    """With --force and --no-mcap the earlier run's log and plot would sit beside CSVs they do not
+    belong to: a run that starts writing removes them (and nothing of the user's)."""
+    (earlier_results / "timeline.png").write_text("earlier plot\n")
+    result = run_cli("process", str(clips["scene"]), "--out", str(earlier_results), "--quiet", "--force",
+                     "--max-frames", "20", "--no-mcap")
+    assert result.returncode == 0, result.stderr
+    assert not (earlier_results / "run.mcap").exists()
+    assert (earlier_results / "timeline.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert _csv_rows(earlier_results / "timeline.csv")[0][0] == "t_s"
+    assert (earlier_results / "notes.txt").read_text() == "the user's own file\n"
+
+
+def test_a_refused_forced_run_keeps_the_earlier_results(clips, earlier_results, tmp_path):
+    before = snapshot_files(earlier_results)
+    result = run_cli("process", str(clips["scene"]), "--out", str(earlier_results), "--quiet", "--force",
+                     "--model", str(tmp_path / "missing.npz"))
+    assert_user_error(result, "process", "missing.npz")
+    assert snapshot_files(earlier_results) == before
+
+
+def test_replay_without_a_log_into_the_logs_folder_keeps_the_log(tmp_path, clip_run):
+    """A replay that writes no log (`write_mcap=False`) may write beside the log it reads: that file
+    is an input and stays; the earlier run's files that are not inputs are replaced."""
+    from pipeline.replay import replay_log
+
+    run = tmp_path / "run"
+    run.mkdir()
+    for f in clip_run.iterdir():
+        (run / f.name).write_bytes(f.read_bytes())
+    log = (run / "run.mcap").read_bytes()
+    (run / "tracks.csv").write_text("earlier tracks\n")
+    replay_log(run / "run.mcap", start="detections", out_dir=run, force=True, write_mcap=False, quiet=True)
+    assert (run / "run.mcap").read_bytes() == log
+    assert (run / "tracks.csv").read_bytes() == (clip_run / "tracks.csv").read_bytes()
+
+
 def test_out_whose_parent_is_a_file(tmp_path, clips):
     parent = tmp_path / "a_file"
     parent.write_text("x\n")
     result = run_cli("process", str(clips["scene"]), "--out", str(parent / "out"), "--quiet")
-    assert_user_error(result, "process", str(parent / "out"), "cannot create")
+    assert_user_error(result, "process", str(parent / "out"), f"{parent} is a file, not a folder")
     assert parent.read_text() == "x\n"
 
 
@@ -260,7 +297,7 @@ def test_out_that_is_a_file(tmp_path, clips):
     target = tmp_path / "a_file"
     target.write_text("x\n")
     result = run_cli("process", str(clips["scene"]), "--out", str(target), "--quiet", "--force")
-    assert_user_error(result, "process", "not a directory")
+    assert_user_error(result, "process", f"{target}: is a file, not a folder")
     assert target.read_text() == "x\n"
 
 
@@ -730,6 +767,13 @@ def test_out_of_range_counts_and_seeds_are_usage_errors(args, tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.parametrize("command", ["synth", "synth-dataset"])
+def test_an_odd_video_size_is_refused_before_any_folder_is_made(command, tmp_path):
+    result = run_cli(command, str(tmp_path / "s"), "--goals", "1", "--size", "641x480")
+    assert_user_error(result, command, "641x480", "even")
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_synth_fps_help_and_check_say_the_same_range():
     from pipeline.cli import SYNTH_FPS_RANGE
     from recordings.synth import FPS_RANGE
@@ -1027,3 +1071,35 @@ def test_the_defaults_the_help_states_are_the_defaults_used():
             assert float(stated.group(1)) == float(default), f"{name} {action.option_strings}: {text!r}"
             checked += 1
     assert checked >= 15
+
+
+def test_a_printout_nobody_reads_ends_quietly_with_the_outputs_written(tmp_path, clips):
+    """`boxintent process ... | head -1`: the reader has gone before the table is printed. Not an
+    error of the run: no message, a SIGPIPE exit's status, every output written."""
+    import signal
+    import subprocess
+    import sys
+
+    from tests.conftest import REPO
+
+    out = tmp_path / "out"
+    child = subprocess.Popen(
+        [sys.executable, "-m", "pipeline.cli", "process", str(clips["scene"]), "--out", str(out), "--quiet"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        cwd=REPO,
+    )
+    child.stdout.close()  # nobody reads: the first print fails
+    stderr = child.stderr.read().decode()
+    assert child.wait(timeout=300) == 128 + signal.SIGPIPE, stderr
+    assert stderr == ""
+    _check_outputs_valid(out)
+    assert (out / "timeline.png").exists()
+
+
+def test_evaluate_videos_needs_a_scene_folder(tmp_path):
+    out = tmp_path / "study"
+    result = run_cli("evaluate", "--out", str(out), "--trials", "2", "--goals", "1", "--videos", timeout=60)
+    assert result.returncode == 2
+    assert "--videos" in result.stderr.strip().splitlines()[-1]
+    assert not out.exists()

@@ -569,7 +569,7 @@ def test_bad_inputs_are_one_line_errors(which, words, scene_files, tmp_path):
 
 @pytest.mark.parametrize(
     ("folder", "words"),
-    [("holds_results", ["already holds results", "--force"]), ("parent_is_a_file", ["cannot create"])],
+    [("holds_results", ["already holds results", "--force"]), ("parent_is_a_file", ["a_file is a file, not a folder"])],
 )
 def test_the_output_folder_is_checked_before_any_log_is_read(folder, words, scene_files, tmp_path, monkeypatch, capsys):
     import pipeline.tune_push
