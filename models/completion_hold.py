@@ -7,8 +7,10 @@ trained on people who start their next goal at once learns to leave the finished
 it is complete; a person who lingers after finishing (looks the layout over, touches it up,
 pauses) then sees the label leave their goal before it ends, and the whole goal counts as never
 steadily correct. Holding the last reported belief while a completion stands with nothing pushed
-since reads those people right, and costs the others at most the time from the goal change to its
-first push, which no observer can beat (the earliest-evidence bound).
+since reads those people right. It costs in two ways: at a goal change, the time until the next
+goal's first push is established (`e_started` is set once the box has moved `min_push_dist_m`), which
+an observer beats only by a lucky guess; and a layout that completes a goal by accident in the middle
+of another holds whatever the label was then, right or wrong, until the next push is established.
 """
 
 from __future__ import annotations

@@ -24,7 +24,7 @@ from pipeline.config import PipelineConfig, config_from_dict
 from pipeline.downstream import DownstreamStages, StepOutput
 from pipeline.errors import ConfigError, InputError
 from pipeline.model_io import changed_model_warning, load_model, model_identity
-from pipeline.outputs import prepare_out_dir, run_writes
+from pipeline.outputs import clear_earlier_results, prepare_out_dir, run_writes
 from pipeline.process import RunSummary, check_box_side, deferred_sigint, finish_outputs, report_run
 from pipeline.records import NS_PER_S
 from pipeline.sinks import RunSinks
@@ -42,9 +42,12 @@ UPSTREAM_SECTIONS = ("arena", "detection", "tracking", "push", "features", "inte
 # Keys added after logs were first written, with the value that reproduces how such a log was made
 # (a missing key would otherwise load as today's default and change the replayed outputs).
 KEYS_LOGGED_SINCE: dict[str, dict[str, object]] = {
-    # the rest radius's pixel floor; round trips; arrivals inside a hidden spell; hidden spells as rest
+    # the rest radius's pixel floor; round trips; arrivals inside a hidden spell; hidden spells as rest;
+    # far spells skipped before a rest up to min_rest_s (what excursion_s gives for any min_rest_s)
     "push": {"rest_radius_px": 0.0, "min_round_trip_m": 0.0, "arrival_by_last_speed": False,
-             "hidden_rest_max_s": 0.0},
+             "hidden_rest_max_s": 0.0, "max_excursion_s": 60.0},
+    # the reported belief followed the decoder through completions
+    "intent": {"hold_after_completion": False},
     # the likelihood of a hidden still box standing where it was; partial views' completed centres;
     # coasts stopped at contact
     "tracking": {"hidden_rest_weight": 0.0, "use_partial_views": False, "coast_contact_sides": 0.0},
@@ -161,6 +164,7 @@ def replay_log(
     stages = DownstreamStages(
         config, arena_radius_m=radius_m, model=model, m_per_px=arena.m_per_px, box_side_m=box_side_m
     )
+    clear_earlier_results(out_dir, run_writes(write_mcap=True), inputs=(Path(log_path), model_path, config_path))
     sinks = RunSinks(
         out_dir,
         write_mcap=write_mcap,

@@ -258,7 +258,9 @@ def f1_of(scenes: list[TuneScene], params) -> tuple[float, float, float]:
 # Not searched: the pixel floor of the rest radius is a property of the camera view, not of how people
 # push; in views finer than 1.25 cm a pixel it has no effect, so a searched value would only drift.
 # Guards against what the view does to centroids (pixel jitter, partial views), not pushing habits.
-NOT_SEARCHED = ("rest_radius_px", "min_round_trip_m")
+# The far spell skipped before a rest (`max_excursion_s`) is bounded by min_rest_s, which is searched:
+# draws above it would repeat sets already scored.
+NOT_SEARCHED = ("rest_radius_px", "min_round_trip_m", "max_excursion_s")
 
 
 def tunable_fields(params) -> list[str]:
@@ -441,6 +443,12 @@ def _load_scenes(logs: list[Path], truth_paths: list[Path]) -> tuple[list[TuneSc
     return scenes, logged_config
 
 
+# Parameter sets per task sent to a worker. A set costs a worker about 0.1 s on a two-minute log (the
+# sample's: 2000 sets in 150 s with two), so a task is a few seconds of work: a Ctrl-C keeps all but
+# the sets in flight, and the scenes sent with each task (a few MB) cost a few per cent.
+MAX_SETS_PER_CHUNK = 16
+
+
 def _score_all(
     scenes: list[TuneScene], candidates: list, *, jobs: int, progress: bool
 ) -> tuple[list[Candidate], bool]:
@@ -457,7 +465,7 @@ def _score_all(
             desc="tune-push",
             progress=progress,
             unit="set",
-            chunksize=max(1, len(candidates) // (4 * jobs)),
+            chunksize=max(1, min(len(candidates) // (4 * jobs), MAX_SETS_PER_CHUNK)),
             done=results,
         )
     except KeyboardInterrupt:

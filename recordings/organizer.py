@@ -162,8 +162,9 @@ class OrganizerParams:
                     raise ConfigError(f"OrganizerParams.{name} is a fraction range within [0, 1], got {value!r}")
             elif not (is_number(value) and math.isfinite(value) and value >= 0):
                 raise ConfigError(f"OrganizerParams.{name} must be a finite number >= 0, got {value!r}")
+        # glance_s too: the hesitation loop looks from box to box until its time is used up.
         positive = ("walk_speed_mps", "walk_accel_mps2", "push_fast_mps", "push_slow_mps", "creep_mps",
-                    "push_accel_mps2", "box_side_r")
+                    "push_accel_mps2", "box_side_r", "glance_s")
         for name in positive:
             if getattr(self, name)[0] <= 0:
                 raise ConfigError(f"OrganizerParams.{name} must be > 0, got {getattr(self, name)!r}")

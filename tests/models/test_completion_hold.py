@@ -32,7 +32,7 @@ def test_the_belief_stays_from_a_completion_until_a_push_starts():
     assert hold.step(_x(done=(0.0, 1.0, 0.0)), p2, 2) == (p0, 0)  # still nothing pushed since
     assert hold.step(None, p2, 2)[1] == 2  # not observed: nothing to hold by
     assert hold.step(_x(done=(0.0, 1.0, 0.0), started=1.0), p1, 1)[1] == 1  # a push started: released
-    assert hold.step(_x(done=(0.0, 0.5, 0.0)), p2, 2)[1] == 1  # a faded completion still holds
+    assert hold.step(_x(done=(1.0, 0.0, 0.0)), p2, 2) == (p1, 1)  # the next completion: the belief before it
     hold.reset()
     assert hold.step(_x(done=(1.0, 0.0, 0.0)), p2, 2)[1] == 2  # the first observation has nothing before it
 

@@ -65,3 +65,34 @@ def test_the_timeline_label_is_the_configured_decoder_s(method):
         assert labels == argmax_p
     else:
         assert sum(a != b for a, b in zip(labels, argmax_p, strict=True)) >= 3
+
+
+@pytest.mark.parametrize("hold", [True, False])
+def test_the_timeline_holds_the_belief_through_a_completion_when_configured(hold):
+    """The shipped model on a simulated scene's features: with `intent.hold_after_completion` each
+    row the completion hold keeps repeats the row before it, p and label; off, every row is the
+    decoder's own."""
+    from models.completion_hold import CompletionHold
+    from models.dataset import sequence_from_truth
+    from pipeline.model_io import load_model
+    from recordings.simulator import simulate_scene
+
+    config = PipelineConfig.defaults().replace(intent=IntentParams(hold_after_completion=hold))
+    model = load_model(None, config)
+    seq = sequence_from_truth(simulate_scene(seed=1, goals=3), config)
+    stages = DownstreamStages(config, arena_radius_m=1.5, model=model)
+    rule = CompletionHold.for_features(stages.features.names)
+    reference = model.online("filter")
+    held_rows = 0
+    previous = None
+    for t, values in enumerate(seq.X):
+        estimate = stages.on_observation(Observation(t_ns=t * NS_PER_S // 2, values=values, n_boxes=12))
+        own = reference.step(values)
+        if hold and previous is not None and rule.holds(values):
+            assert (estimate.p, estimate.label) == (previous.p, previous.label)
+            held_rows += 1
+        else:
+            np.testing.assert_allclose(estimate.p, own, atol=1e-12)
+        previous = estimate
+    if hold:
+        assert held_rows >= 3  # the scene completes three goals

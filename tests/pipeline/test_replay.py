@@ -84,6 +84,8 @@ def test_a_log_made_before_the_hidden_rest_likelihood_replays_as_it_was_made(pro
     ("detection", "partial_below_area", 0.0, 0.9),  # no partial views' hulls in the log
     ("detection", "whole_split_sse_tol", -1.0, 0.15),  # covered merged blobs split by k-means alone
     ("tracking", "use_partial_views", False, True),  # partial views measured at their centroids
+    ("push", "max_excursion_s", 60.0, 1.5),  # far spells skipped up to min_rest_s (what 60 s gives)
+    ("intent", "hold_after_completion", False, True),  # the belief followed the decoder through completions
 ])
 def test_a_log_made_before_a_later_key_loads_with_the_value_it_was_made_with(
         processed_short_scene, tmp_path, section, key, then, now):

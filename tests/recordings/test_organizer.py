@@ -397,6 +397,7 @@ def test_bad_scene_arguments_raise_config_error(kwargs):
         ("turn_radps", 0.0),
         ("wall_margin_m", (0.002, 0.05)),
         ("max_moves_per_box", 1),
+        ("glance_s", (0.0, 0.0)),  # the hesitation would look from box to box for ever
     ],
 )
 def test_bad_params_raise_config_error_naming_the_field(field, value):
