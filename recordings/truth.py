@@ -184,8 +184,19 @@ def _named(where: str, make, value):
 
 
 def _each(doc: dict, key: str, make) -> list:
-    """make(item) for every item of the list doc[key], a bad item named by its index."""
-    return [_named(f"{key}[{i}]", make, item) for i, item in enumerate(doc[key])]
+    """make(item) for every item of the list doc[key] (objects), a bad item named by its index."""
+    items = doc[key]
+    if not isinstance(items, list):
+        raise MalformedTruthField(f"{key} is not a list")
+    for i, item in enumerate(items):
+        if not isinstance(item, dict):
+            raise MalformedTruthField(f"{key}[{i}] is not an object with fields")
+    return [_named(f"{key}[{i}]", make, item) for i, item in enumerate(items)]
+
+
+def _field(doc: dict, key: str, make):
+    """make(doc[key]) for a top-level field, an unreadable value named by its key."""
+    return _named(key, make, doc[key])
 
 
 def load_truth(path: Path) -> SceneTruth:
@@ -220,15 +231,19 @@ def truth_from_dict(doc: dict) -> SceneTruth:
         if b.color not in COLORS:
             raise ValueError(f"box {b.id} has unknown colour {b.color!r}")
     n = len(boxes)
-    t_s = np.asarray(doc["t_s"], dtype=float).reshape(-1)
+    t_s = _field(doc, "t_s", lambda v: np.asarray(v, dtype=float).reshape(-1))
     T = t_s.shape[0]
-    box_xy = np.asarray(doc["box_xy_m"], dtype=float).reshape(T, n, 2)
-    box_angle = np.asarray(doc["box_angle_rad"], dtype=float).reshape(T, n)
-    person_xy = np.asarray(doc["person_xy_m"], dtype=float).reshape(T, 2)
-    heading = np.asarray(doc["person_heading_rad"], dtype=float).reshape(T)
-    target = np.asarray(doc["person_target_box"], dtype=int).reshape(T)
-    pushing = np.asarray(doc["pushing"], dtype=bool).reshape(T)
-    goal_index = np.asarray(doc["goal_index"], dtype=int).reshape(T)
+
+    def per_frame(key: str, dtype, *shape: int) -> np.ndarray:
+        return _field(doc, key, lambda v: np.asarray(v, dtype=dtype).reshape(T, *shape))
+
+    box_xy = per_frame("box_xy_m", float, n, 2)
+    box_angle = per_frame("box_angle_rad", float, n)
+    person_xy = per_frame("person_xy_m", float, 2)
+    heading = per_frame("person_heading_rad", float)
+    target = per_frame("person_target_box", int)
+    pushing = per_frame("pushing", bool)
+    goal_index = per_frame("goal_index", int)
     segments = _each(
         doc,
         "goal_segments",
@@ -264,10 +279,10 @@ def truth_from_dict(doc: dict) -> SceneTruth:
         )
     )
     return SceneTruth(
-        seed=int(doc["seed"]),
-        rate_hz=float(doc["rate_hz"]),
-        arena_radius_m=float(doc["arena_radius_m"]),
-        wall_thickness_m=float(doc["wall_thickness_m"]),
+        seed=_field(doc, "seed", int),
+        rate_hz=_field(doc, "rate_hz", float),
+        arena_radius_m=_field(doc, "arena_radius_m", float),
+        wall_thickness_m=_field(doc, "wall_thickness_m", float),
         boxes=boxes,
         t_s=t_s,
         box_xy_m=box_xy,
