@@ -16,6 +16,10 @@ Each call is timed on its own, every repeat; a call's cost is its fastest repeat
 when nothing else holds the core), and the reported figure is the mean of those over the
 observations. The time of the fastest whole pass is printed beside it.
 
+Those passes call the features back to back, with their code and data hot in the CPU's caches. A
+run calls them twice a second between frames of tracking and push detection, so the noisy scene is
+also timed that way (the "between frames" line: the push detector takes every frame, untimed).
+
     python -m tools.bench_online [--feature-set S+E] [--delta-w-s 2] [--repeats 15] [--noise-std-r 0.005]
 
 Without --feature-set / --delta-w-s the shipped defaults (`FeatureParams()`) are timed.
@@ -67,6 +71,48 @@ def scene_snapshots(*, seed: int, goals: int, params, noise_std_r: float = 0.0) 
         detector.update(tracks)
         current = tracks
     return snapshots
+
+
+def in_pipeline_us(*, seed: int, goals: int, params, model, noise_std_r: float, repeats: int) -> float:
+    """features.step + decoder.step per observation as a run makes them: between observations the push
+    detector takes every frame (untimed), so the features' code and data are no longer in the CPU's
+    caches when the next observation comes, unlike in the back-to-back passes. Tracks with position
+    noise of `noise_std_r`; each call's fastest repeat, mean over the observations (microseconds)."""
+    from models.dataset import truth_tracks
+    from models.features import FeatureExtractor
+    from pipeline.config import PipelineConfig
+    from pipeline.observation import ObservationClock, established_pushes, make_snapshot
+    from recordings.simulator import simulate_scene
+    from tracking.push_detection import PushDetector
+
+    truth = simulate_scene(seed=seed, goals=goals)
+    frames = list(truth_tracks(truth, noise_std_r=noise_std_r, seed=seed))
+    clock_ns = time.perf_counter_ns
+    best: np.ndarray | None = None
+    for _ in range(repeats):
+        detector = PushDetector(PipelineConfig.defaults().push)
+        extractor = FeatureExtractor(params)
+        decoder = model.online("filter")
+        obs_clock = ObservationClock(params.rate_hz)
+        current: list = []
+        costs = []
+        for tracks in frames:
+            for t_obs in obs_clock.due_before(tracks[0].t_ns):
+                snapshot = make_snapshot(
+                    t_obs,
+                    current,
+                    list(detector.pushes),
+                    established_pushes(detector.active(), detector.params.min_push_dist_m),
+                    arena_radius_m=truth.arena_radius_m,
+                )
+                t0 = clock_ns()
+                decoder.step(extractor.step(snapshot).values)
+                costs.append(clock_ns() - t0)
+            detector.update(tracks)
+            current = tracks
+        cost = np.array(costs, dtype=float)
+        best = cost if best is None else np.minimum(best, cost)
+    return float(best.mean()) / 1e3
 
 
 def per_call_us(
@@ -132,6 +178,9 @@ def bench(
     )
     (feat, feat_pass), (dec, dec_pass), (base, _), (dot, _) = timed[:4]
     (feat_n, feat_n_pass), (dec_n, dec_n_pass), (base_n, _) = timed[4:]
+    pipeline = in_pipeline_us(
+        seed=seed, goals=goals, params=params, model=model, noise_std_r=noise_std_r, repeats=max(1, repeats // 5)
+    )
     return {
         "observations": len(snapshots),
         "features": X.shape[1],
@@ -148,6 +197,7 @@ def bench(
         "noisy_total_us": feat_n + dec_n,
         "noisy_total_pass_us": feat_n_pass + dec_n_pass,
         "noisy_baseline_s_us": base_n,
+        "pipeline_total_us": pipeline,
     }
 
 
@@ -173,6 +223,10 @@ def report(r: dict, *, feature_set: str, delta_w_s: float) -> str:
             f" fastest whole pass {r['noisy_total_pass_us']:.1f})",
             f"baseline '{BASELINE_SET}' features {r['noisy_baseline_s_us']:6.1f} us/obs on these snapshots -> total is"
             f" {noisy / r['noisy_baseline_s_us']:.1f}x the simple features",
+            "between frames, as in a run (push detection on every frame in between, caches cold):",
+            f"total           {r['pipeline_total_us']:8.1f} us/obs  "
+            f"({'meets' if r['pipeline_total_us'] <= TARGET_US else 'misses'} the target of {TARGET_US:g};"
+            f" {r['pipeline_total_us'] / noisy:.1f}x the back-to-back figure)",
         ]
     )
 
