@@ -253,6 +253,7 @@ def test_train_default_refuses_to_overwrite_without_force(tmp_path):
     assert out.read_bytes() == b"not a model"
 
 
+@pytest.mark.filterwarnings("ignore:the training trials hold no")  # one short trial: a goal may be missing
 def test_train_default_with_force_replaces_a_model_and_no_other_file(tmp_path):
     import shutil
 
