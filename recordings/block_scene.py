@@ -2,8 +2,10 @@
 
 `recordings.improviser` and `recordings.organizer` sample each activity (stand, walk, push) straight
 into frames at the scene's rate and record them as blocks; this module holds the geometry helpers
-they both use, the draw of a start layout, the block recorder (`FrameBlocks`), the goal loop's
-bookkeeping (`run_goals`) and the assembly of the blocks into a `SceneTruth` (`blocks_truth`).
+they both use, the goal checks that are both persons' idea of "done" (`goal_reached`), the draw of a
+start layout, the block recorder (`FrameBlocks`, and `SceneBuilder` with the draws and goal tests on
+top), the goal loop's bookkeeping (`run_goals`) and the assembly of the blocks into a `SceneTruth`
+(`blocks_truth`).
 """
 
 from __future__ import annotations
@@ -23,6 +25,67 @@ from recordings.world import WALL_THICKNESS_R, corner_radius, square_gap
 def is_number(v: object) -> bool:
     """An int or a float, not a bool (the persons' params validation)."""
     return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+# --- goal checks (the persons' own idea of "done") -----------------------------------------------
+
+WALL_TOL_M = 0.03  # to-wall: every box's farthest corner within this of the floor edge
+LINE_RESIDUAL_SIDE = 0.25  # to-line: centres within this many box sides of one straight line
+LINE_STEP_SIDE = 2.2  # to-line: neighbours along the line at most this many box sides apart (centres)
+GROUP_LINK_SIDE = 2.2  # to-groups: a colour's boxes chained by centre distances up to this
+GROUP_APART_SIDE = 2.5  # to-groups: boxes of different colours at least this far apart (centres)
+_SQRT2 = math.sqrt(2.0)
+
+
+def goal_reached(
+    label: str,
+    xy_m: np.ndarray,
+    side_m: np.ndarray,
+    colors: list[str],
+    radius_m: float,
+    angle_rad: np.ndarray | None = None,
+) -> bool:
+    """Whether boxes at centres `xy_m` (N,2) with sides `side_m` (N,) satisfy goal `label`.
+
+    to-line: every centre within LINE_RESIDUAL_SIDE box sides of the best-fit line, neighbours along
+    it at most LINE_STEP_SIDE sides apart. to-groups: each colour's boxes chained by centre distances
+    <= GROUP_LINK_SIDE sides, different colours >= GROUP_APART_SIDE sides apart. to-wall: every
+    box's farthest corner within WALL_TOL_M of the floor edge (with `angle_rad`; without it, the
+    bound for the most favourable angle: centre + side/sqrt(2) reaches that far).
+    """
+    xy = np.asarray(xy_m, dtype=float).reshape(-1, 2)
+    side = np.broadcast_to(np.asarray(side_m, dtype=float), xy.shape[:1])
+    s = float(side.mean())
+    if label == "to-line":
+        centred = xy - xy.mean(axis=0)
+        _, _, vt = np.linalg.svd(centred, full_matrices=False)
+        along, across = centred @ vt[0], centred @ vt[1]
+        if np.abs(across).max() > LINE_RESIDUAL_SIDE * s:
+            return False
+        return bool(np.diff(np.sort(along)).max() <= LINE_STEP_SIDE * s) if len(xy) > 1 else True
+    if label == "to-wall":
+        if angle_rad is None:
+            reach = np.linalg.norm(xy, axis=1) + side / _SQRT2
+        else:
+            reach = corner_radius(xy, np.asarray(angle_rad, dtype=float), side)
+        return bool(reach.min() >= radius_m - WALL_TOL_M)
+    if label == "to-groups":
+        cols = np.asarray(colors)
+        dist = np.linalg.norm(xy[:, None] - xy[None], axis=-1)
+        same = cols[:, None] == cols[None]
+        if np.any(dist[~same] < GROUP_APART_SIDE * s):
+            return False
+        for c in set(colors):
+            idx = np.flatnonzero(cols == c)
+            link = dist[np.ix_(idx, idx)] <= GROUP_LINK_SIDE * s
+            reached = np.zeros(len(idx), dtype=bool)
+            reached[0] = True
+            for _ in range(len(idx)):
+                reached = reached | link[reached].any(axis=0)
+            if not reached.all():
+                return False
+        return True
+    raise ValueError(f"unknown goal {label!r}; expected one of {LABELS}")
 
 
 # --- geometry --------------------------------------------------------------------------------------
@@ -137,6 +200,25 @@ class FrameBlocks:
         self.pxy = np.array(pxy[-1], dtype=float)
         self.phead = float(phead[-1])
         self.k += m
+
+
+class SceneBuilder(FrameBlocks):
+    """`FrameBlocks` with what both persons' builders draw and test by: `rng` (numpy Generator), the
+    boxes' `side` (N,) and `colors`, and `R` the floor radius (m)."""
+
+    rng: np.random.Generator
+    side: np.ndarray
+    colors: list[str]
+    R: float
+
+    def _u(self, pair) -> float:
+        return float(self.rng.uniform(pair[0], pair[1]))
+
+    def _reached(self, label: str, xy: np.ndarray | None = None, ang: np.ndarray | None = None) -> bool:
+        """`goal_reached` by the boxes now, or at poses `xy` (N,2), `ang` (N,)."""
+        xy = self.xy if xy is None else xy
+        ang = self.ang if ang is None else ang
+        return goal_reached(label, xy, self.side, self.colors, self.R, angle_rad=ang)
 
 
 def run_goals(builder, goals: int, pause: Callable[[], None]) -> tuple[list[GoalSegment], np.ndarray]:

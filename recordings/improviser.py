@@ -42,13 +42,16 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from pipeline.errors import ConfigError
-from pipeline.records import COLORS, LABELS
+from pipeline.records import COLORS
 from recordings.block_scene import (
-    FrameBlocks,
+    GROUP_APART_SIDE,
+    WALL_TOL_M,
+    SceneBuilder,
     arc_table,
     blocks_truth,
     clip_disc,
     draw_start_layout,
+    goal_reached,
     is_number,
     quadratic_bezier,
     run_goals,
@@ -60,14 +63,6 @@ from recordings.block_scene import (
 from recordings.simulator import PlanningError, box_counts, check_scene_args
 from recordings.truth import GoalSegment, SceneTruth, TruePush
 from recordings.world import corner_radius, equivalent_angle, square_gap, wall_slot_xy
-
-# --- goal checks (also the person's own idea of "done") ------------------------------------------
-
-WALL_TOL_M = 0.03  # to-wall: every box's farthest corner within this of the floor edge
-LINE_RESIDUAL_SIDE = 0.25  # to-line: centres within this many box sides of one straight line
-LINE_STEP_SIDE = 2.2  # to-line: neighbours along the line at most this many box sides apart (centres)
-GROUP_LINK_SIDE = 2.2  # to-groups: a colour's boxes chained by centre distances up to this
-GROUP_APART_SIDE = 2.5  # to-groups: boxes of different colours at least this far apart (centres)
 
 # --- geometry constants of the simulation ---------------------------------------------------------
 
@@ -184,60 +179,6 @@ class ImproviserParams:
                 raise ConfigError(f"ImproviserParams.{name} must be > 0, got {getattr(self, name)}")
 
 
-# --- goal check ------------------------------------------------------------------------------------
-
-
-def goal_reached(
-    label: str,
-    xy_m: np.ndarray,
-    side_m: np.ndarray,
-    colors: list[str],
-    radius_m: float,
-    angle_rad: np.ndarray | None = None,
-) -> bool:
-    """Whether boxes at centres `xy_m` (N,2) with sides `side_m` (N,) satisfy goal `label`.
-
-    to-line: every centre within LINE_RESIDUAL_SIDE box sides of the best-fit line, neighbours along
-    it at most LINE_STEP_SIDE sides apart. to-groups: each colour's boxes chained by centre distances
-    <= GROUP_LINK_SIDE sides, different colours >= GROUP_APART_SIDE sides apart. to-wall: every
-    box's farthest corner within WALL_TOL_M of the floor edge (with `angle_rad`; without it, the
-    bound for the most favourable angle: centre + side/sqrt(2) reaches that far).
-    """
-    xy = np.asarray(xy_m, dtype=float).reshape(-1, 2)
-    side = np.broadcast_to(np.asarray(side_m, dtype=float), xy.shape[:1])
-    s = float(side.mean())
-    if label == "to-line":
-        centred = xy - xy.mean(axis=0)
-        _, _, vt = np.linalg.svd(centred, full_matrices=False)
-        along, across = centred @ vt[0], centred @ vt[1]
-        if np.abs(across).max() > LINE_RESIDUAL_SIDE * s:
-            return False
-        return bool(np.diff(np.sort(along)).max() <= LINE_STEP_SIDE * s) if len(xy) > 1 else True
-    if label == "to-wall":
-        if angle_rad is None:
-            reach = np.linalg.norm(xy, axis=1) + side / SQRT2
-        else:
-            reach = corner_radius(xy, np.asarray(angle_rad, dtype=float), side)
-        return bool(reach.min() >= radius_m - WALL_TOL_M)
-    if label == "to-groups":
-        cols = np.asarray(colors)
-        dist = np.linalg.norm(xy[:, None] - xy[None], axis=-1)
-        same = cols[:, None] == cols[None]
-        if np.any(dist[~same] < GROUP_APART_SIDE * s):
-            return False
-        for c in set(colors):
-            idx = np.flatnonzero(cols == c)
-            link = dist[np.ix_(idx, idx)] <= GROUP_LINK_SIDE * s
-            reached = np.zeros(len(idx), dtype=bool)
-            reached[0] = True
-            for _ in range(len(idx)):
-                reached = reached | link[reached].any(axis=0)
-            if not reached.all():
-                return False
-        return True
-    raise ValueError(f"unknown goal {label!r}; expected one of {LABELS}")
-
-
 # --- small helpers -------------------------------------------------------------------------------
 
 
@@ -296,7 +237,7 @@ class _Habits:
     park_prob: float
 
 
-class _Builder(FrameBlocks):
+class _Builder(SceneBuilder):
     def __init__(self, rng: np.random.Generator, p: ImproviserParams, rate_hz: float, radius_m: float, counts):
         self.rng, self.p, self.rate, self.R = rng, p, float(rate_hz), float(radius_m)
         self.colors = [c for c, k in zip(COLORS, counts, strict=True) for _ in range(k)]
@@ -313,9 +254,6 @@ class _Builder(FrameBlocks):
         self.pushes: list[TruePush] = []
 
     # --- habits and the start ----------------------------------------------------------------
-
-    def _u(self, pair) -> float:
-        return float(self.rng.uniform(pair[0], pair[1]))
 
     def _draw_habits(self) -> _Habits:
         p, rng = self.p, self.rng
@@ -352,11 +290,6 @@ class _Builder(FrameBlocks):
         nominal = min(nominal, cap)
         spread = self.p.box_side_spread_frac
         return nominal * (1.0 + self.rng.uniform(-spread, spread, self.n))
-
-    def _reached(self, label: str, xy: np.ndarray | None = None, ang: np.ndarray | None = None) -> bool:
-        xy = self.xy if xy is None else xy
-        ang = self.ang if ang is None else ang
-        return goal_reached(label, xy, self.side, self.colors, self.R, angle_rad=ang)
 
     # --- frames --------------------------------------------------------------------------------
 

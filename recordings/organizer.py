@@ -43,7 +43,7 @@ convention is that only the person's target box moves.
 The scene is built as a sequence of activities (stand, look, walk, push) sampled directly into
 frames at `rate_hz`. Box paths are sampled every 2 mm of travel and checked for clearance against
 the other (standing) boxes and the floor edge at every sample, so no two boxes ever overlap and
-every corner stays inside the floor. The goals are checked with `recordings.improviser.goal_reached`
+every corner stays inside the floor. The goals are checked with `recordings.block_scene.goal_reached`
 (its line, wall and group definitions fit this person's layouts); a goal that cannot be completed
 raises `PlanningError` (callers redraw with another seed).
 """
@@ -59,7 +59,10 @@ import numpy as np
 from pipeline.errors import ConfigError
 from pipeline.records import COLORS
 from recordings.block_scene import (
-    FrameBlocks,
+    GROUP_APART_SIDE,
+    LINE_STEP_SIDE,
+    WALL_TOL_M,
+    SceneBuilder,
     arc_table,
     blocks_truth,
     clip_disc,
@@ -72,7 +75,6 @@ from recordings.block_scene import (
     unit,
     wrap_angle,
 )
-from recordings.improviser import GROUP_APART_SIDE, LINE_STEP_SIDE, WALL_TOL_M, goal_reached
 from recordings.simulator import PlanningError, box_counts, check_scene_args
 from recordings.truth import GoalSegment, SceneTruth, TruePush
 from recordings.world import corner_radius, equivalent_angle, square_gap, wall_slot_xy
@@ -285,7 +287,7 @@ class _Layout:
     stops: dict[int, tuple[np.ndarray, float]]
 
 
-class _Organizer(FrameBlocks):
+class _Organizer(SceneBuilder):
     def __init__(self, rng: np.random.Generator, p: OrganizerParams, rate_hz: float, radius_m: float, counts):
         self.rng, self.p, self.rate, self.R = rng, p, float(rate_hz), float(radius_m)
         self.colors = [c for c, k in zip(COLORS, counts, strict=True) for _ in range(k)]
@@ -303,9 +305,6 @@ class _Organizer(FrameBlocks):
         self.pushes: list[TruePush] = []
 
     # --- habits and the start ----------------------------------------------------------------------
-
-    def _u(self, pair) -> float:
-        return float(self.rng.uniform(pair[0], pair[1]))
 
     def _draw_habits(self) -> _Habits:
         p = self.p
@@ -340,11 +339,6 @@ class _Organizer(FrameBlocks):
         cap = 1.8 * self.R / (1.05 * self.n + 1.0)  # all boxes fit, nearly touching, on a diameter
         spread = self.p.box_side_spread_frac
         return min(nominal, cap) * (1.0 + self.rng.uniform(-spread, spread, self.n))
-
-    def _reached(self, label: str, xy: np.ndarray | None = None, ang: np.ndarray | None = None) -> bool:
-        xy = self.xy if xy is None else xy
-        ang = self.ang if ang is None else ang
-        return goal_reached(label, xy, self.side, self.colors, self.R, angle_rad=ang)
 
     # --- frames ------------------------------------------------------------------------------------
 

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from pipeline.errors import ConfigError
-from recordings.improviser import ImproviserParams, goal_reached, simulate_improviser_scene
+from recordings.block_scene import goal_reached
+from recordings.improviser import ImproviserParams, simulate_improviser_scene
 from recordings.truth import SceneTruth, load_truth, save_truth
 from recordings.world import corner_radius, square_gap
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from pipeline.errors import ConfigError
-from recordings.improviser import goal_reached
+from recordings.block_scene import goal_reached
 from recordings.organizer import OrganizerParams, simulate_organizer_scene
 from recordings.render import write_video
 from recordings.truth import SceneTruth, load_truth, save_truth
