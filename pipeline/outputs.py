@@ -48,9 +48,8 @@ def prepare_out_dir(
     replaced: the run removes them when it starts writing (`clear_earlier_results`), so a run that
     stops early or writes fewer files leaves none of an earlier run's beside its own. Other files
     are never deleted. Nothing is removed here: a run refused on a later check keeps the earlier
-    results. Any of
-    `inputs` (files the run reads; None entries are skipped) that is one of the files this run
-    `writes` (default: all of `files`) is refused, `force` or not.
+    results. Any of `inputs` (files the run reads; None entries are skipped) that is one of the
+    files this run `writes` (default: all of `files`) is refused, `force` or not.
     """
     out_dir = Path(out_dir)
     check_folder_path(out_dir, str(out_dir))
