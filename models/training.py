@@ -442,11 +442,12 @@ def train_default(
     from models.crf import is_model_file
     from pipeline.outputs import prepare_out_file
 
-    # Checked before the minutes of simulation and training, not when saving.
-    out_path = prepare_out_file(Path(out_path), force=force, inputs=tuple(inputs), flag="--out")
-    if out_path.exists() and not is_model_file(out_path):
-        # --force replaces a model, not whatever file a mistyped path names (a run log, a video).
-        raise BoxIntentError(f"--out {out_path}: exists and is not a boxintent model; it is kept (choose another path)")
+    # Checked before the minutes of simulation and training, not when saving. --force replaces a
+    # model, not whatever file a mistyped path names (a run log, a video).
+    out_path = prepare_out_file(
+        Path(out_path), force=force, inputs=tuple(inputs), flag="--out", replaceable=is_model_file,
+        kind="a boxintent model",
+    )
     config = config if config is not None else PipelineConfig.defaults()
     params: FeatureParams = config.features
     overrides = {k: v for k, v in (("feature_set", feature_set), ("delta_w_s", delta_w_s)) if v is not None}

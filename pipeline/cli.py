@@ -577,15 +577,19 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with warnings.catch_warnings():
             warnings.showwarning = show_warning
-            return int(args.func(args) or 0)
+            code = int(args.func(args) or 0)
+            # A piped stdout holds the printout in its buffer: written now, a reader that has gone
+            # shows here, not in the interpreter's flush at exit.
+            sys.stdout.flush()
+            return code
     except BoxIntentError as exc:
         print(f"{prefix}{exc}", file=sys.stderr)
         return exc.exit_code
     except BrokenPipeError:
         # The program reading the printout stopped reading (`| head`): the run's files are written
-        # before the printout ends, so there is nothing to report; the status is a SIGPIPE exit's, as
-        # other tools in such a pipe give. Python's own flush at exit would fail again: stdout goes
-        # nowhere now.
+        # before the printout, so there is nothing to report; the status is a SIGPIPE exit's, as
+        # other tools in such a pipe give. What is left in stdout's buffer would fail again at exit:
+        # stdout goes nowhere now.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 128 + signal.SIGPIPE
     except OSError as exc:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -64,6 +64,8 @@ def prepare_out_dir(
         raise InputError(f"{out_dir}: cannot create output directory ({exc.strerror})") from None
     if not os.access(out_dir, os.W_OK | os.X_OK):
         raise InputError(f"{out_dir}: output directory is not writable")
+    for name in files if writes is None else writes:
+        _check_result_slot(out_dir / name)
     existing = [name for name in files if (out_dir / name).exists()]
     if existing and not force:
         raise BoxIntentError(
@@ -72,13 +74,25 @@ def prepare_out_dir(
     return out_dir
 
 
+def _check_result_slot(target: Path) -> None:
+    """InputError when the result file `target` could not be written: a folder stands there, or a
+    symbolic link to a folder or into a folder that does not exist. Checked before a forced run
+    removes anything, so that such a run fails with the earlier results kept."""
+    if target.is_symlink():
+        real = target.resolve()
+        if real.is_dir() or not real.parent.is_dir():
+            raise InputError(f"{target}: is a link to {real}, where no file can be written")
+    elif target.exists() and not target.is_file():
+        raise InputError(f"{target}: is a folder (or another non-file) where the run writes a file; move it away")
+
+
 def clear_earlier_results(
     out_dir: Path, files: tuple[str, ...] = RESULT_FILES, *, inputs: tuple[Path | None, ...] = ()
 ) -> None:
     """Remove those of `files` in `out_dir` that an earlier run left, when a run has passed every
     check and starts writing there (the folder `prepare_out_dir` accepted with `force`). A file
-    that is one of the run's `inputs` (a log replayed without a log of its own from its folder)
-    stays, and so does a symbolic link: the user made it, and the run writes through it."""
+    that is one of the run's `inputs` (`replay_log(..., write_mcap=False)` into the log's own
+    folder) stays, and so does a symbolic link: the user made it, and the run writes through it."""
     for name in files:
         target = Path(out_dir) / name
         if target.is_symlink() or any(_same_file(src, target) for src in inputs):
@@ -87,12 +101,22 @@ def clear_earlier_results(
             target.unlink()
 
 
-def prepare_out_file(path: Path, *, force: bool, inputs: tuple[Path, ...] = (), flag: str = "") -> Path:
+def prepare_out_file(
+    path: Path,
+    *,
+    force: bool,
+    inputs: tuple[Path, ...] = (),
+    flag: str = "",
+    replaceable: Callable[[Path], bool] | None = None,
+    kind: str = "",
+) -> Path:
     """Check, before any work, that the output file `path` can be written.
 
     Its folder is created if needed and must accept a new file; an existing file is kept unless
     `force`, a folder at `path` is refused, and so is any of `inputs` (a typo that would overwrite the
-    video or log being read). `flag` names the option in messages (e.g. "--rrd").
+    video or log being read). With `replaceable`, an existing file it rejects is kept even with
+    `force`, and the message says it is not `kind` (e.g. "a boxintent model"). `flag` names the option
+    in messages (e.g. "--rrd").
     """
     path = Path(path)
     name = f"{flag} {path}" if flag else str(path)
@@ -101,6 +125,8 @@ def prepare_out_file(path: Path, *, force: bool, inputs: tuple[Path, ...] = (), 
     for src in inputs:
         if _same_file(src, path):
             raise InputError(f"{name}: would overwrite the input {src}")
+    if replaceable is not None and path.is_file() and not replaceable(path):
+        raise BoxIntentError(f"{name}: exists and is not {kind}; it is kept (choose another path)")
     if path.exists() and not force:
         raise BoxIntentError(f"{name}: exists; pass --force to overwrite it")
     parent = path.parent

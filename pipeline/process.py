@@ -446,6 +446,7 @@ def process_video(
     # An earlier run's files in the folder, whichever this run writes (a run log left beside CSVs of
     # a run with --no-mcap would not be theirs); run.rrd is where --rrd says and checked there.
     run_files = run_writes(write_mcap=True)
+    had_results = any((Path(out_dir) / name).exists() for name in run_files)
     out_dir = prepare_out_dir(
         out_dir,
         force=force,
@@ -464,9 +465,11 @@ def process_video(
             detector, box_side_m = scene_detector(info, arena, config, max_frames=max_frames)
         except KeyboardInterrupt:
             # Ctrl-C in the first seconds, before the outputs open (they log the calibration): a run
-            # stopped before its first frame keeps the CSV headers, as any stopped run keeps its CSVs.
-            clear_earlier_results(out_dir, run_files, inputs=inputs)
-            write_headers(out_dir)
+            # stopped before its first frame keeps the CSV headers, as any stopped run keeps its CSVs;
+            # in a folder of an earlier run it has written nothing, and the earlier run stays whole
+            # (a Ctrl-C that soon is often "wrong folder").
+            if not had_results:
+                write_headers(out_dir)
             raise
     if progress:
         side_given = config.tracking.box_side_m is not None

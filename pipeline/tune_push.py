@@ -258,8 +258,8 @@ def f1_of(scenes: list[TuneScene], params) -> tuple[float, float, float]:
 # Not searched: the pixel floor of the rest radius is a property of the camera view, not of how people
 # push; in views finer than 1.25 cm a pixel it has no effect, so a searched value would only drift.
 # Guards against what the view does to centroids (pixel jitter, partial views), not pushing habits.
-# The far spell skipped before a rest (`max_excursion_s`) is bounded by min_rest_s, which is searched:
-# draws above it would repeat sets already scored.
+# Nor the far spell skipped before a rest (`max_excursion_s`): a bound on what an overshoot may look
+# like rather than a push threshold, left as configured (and min_rest_s, which is searched, caps it).
 NOT_SEARCHED = ("rest_radius_px", "min_round_trip_m", "max_excursion_s")
 
 

@@ -533,8 +533,8 @@ def main(argv: list[str] | None = None) -> int:
     start = time.perf_counter()
     rows = run_suite(args.cache_dir, conditions=conditions, scenes=args.scenes, jobs=args.jobs,
                      save_failures=args.save_failures, seed_base=seed_base, positions=positions)
-    print(format_table(rows))
-    print(f"{len(rows)} scenes, {sum(r.frames for r in rows)} frames, {time.perf_counter() - start:.0f} s wall")
+    wall_s = time.perf_counter() - start
+    # The files first: a printout that fails (a reader that has gone: `| head`) leaves them written.
     out_csv = args.out_csv or args.cache_dir / "perception.csv"
     out_md = args.out_md or args.cache_dir / "perception.md"
     with out_csv.open("w", newline="") as fh:
@@ -542,6 +542,8 @@ def main(argv: list[str] | None = None) -> int:
         writer.writeheader()
         writer.writerows(asdict(r) for r in rows)
     out_md.write_text(format_markdown(rows))
+    print(format_table(rows))
+    print(f"{len(rows)} scenes, {sum(r.frames for r in rows)} frames, {wall_s:.0f} s wall")
     return 0
 
 

@@ -246,11 +246,15 @@ def test_train_default_writes_a_model_matching_its_features(tmp_path):
 
 
 def test_train_default_refuses_to_overwrite_without_force(tmp_path):
+    import shutil
+
+    from pipeline.model_io import DEFAULT_MODEL_PATH
+
     out = tmp_path / "model.npz"
-    out.write_bytes(b"not a model")
+    shutil.copyfile(DEFAULT_MODEL_PATH, out)
     with pytest.raises(BoxIntentError, match="force"):
         train_default(out, trials=1, goals=2, seed=5, progress=False)
-    assert out.read_bytes() == b"not a model"
+    assert out.read_bytes() == DEFAULT_MODEL_PATH.read_bytes()
 
 
 @pytest.mark.filterwarnings("ignore:the training trials hold no")  # one short trial: a goal may be missing

@@ -249,23 +249,32 @@ def test_force_overwrites_only_the_tools_files(clips, earlier_results):
 
 
 def test_force_leaves_no_earlier_result_beside_a_run_that_writes_fewer(clips, earlier_results):
-    """With --force and --no-mcap the earlier run's log and plot would sit beside CSVs they do not
-    belong to: a run that starts writing removes them (and nothing of the user's)."""
-    (earlier_results / "timeline.png").write_text("earlier plot\n")
+    """With --force and --no-mcap the earlier run's log would sit beside CSVs it does not belong to:
+    a run that starts writing removes it (and nothing of the user's)."""
     result = run_cli("process", str(clips["scene"]), "--out", str(earlier_results), "--quiet", "--force",
                      "--max-frames", "20", "--no-mcap")
     assert result.returncode == 0, result.stderr
     assert not (earlier_results / "run.mcap").exists()
-    assert (earlier_results / "timeline.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert _csv_rows(earlier_results / "timeline.csv")[0][0] == "t_s"
     assert (earlier_results / "notes.txt").read_text() == "the user's own file\n"
 
 
-def test_a_refused_forced_run_keeps_the_earlier_results(clips, earlier_results, tmp_path):
+@pytest.mark.parametrize("why", ["arena", "result_is_a_folder", "broken_link"])
+def test_a_forced_run_refused_after_the_folder_check_keeps_the_earlier_results(why, clips, earlier_results):
+    """Refused once the output folder was accepted (an arena circle outside the frames), or on a result
+    name no file can be written to: nothing of the earlier run is removed."""
+    extra: tuple[str, ...] = ()
+    if why == "arena":
+        extra, words = ("--arena-px", "5000,5000,10"), ["outside"]
+    elif why == "result_is_a_folder":
+        (earlier_results / "timeline.png").mkdir()
+        words = ["timeline.png", "is a folder"]
+    else:
+        (earlier_results / "timeline.png").symlink_to(earlier_results / "gone" / "plot.png")
+        words = ["timeline.png", "is a link"]
     before = snapshot_files(earlier_results)
-    result = run_cli("process", str(clips["scene"]), "--out", str(earlier_results), "--quiet", "--force",
-                     "--model", str(tmp_path / "missing.npz"))
-    assert_user_error(result, "process", "missing.npz")
+    result = run_cli("process", str(clips["scene"]), "--out", str(earlier_results), "--quiet", "--force", *extra)
+    assert_user_error(result, "process", *words)
     assert snapshot_files(earlier_results) == before
 
 
@@ -306,7 +315,7 @@ def test_result_name_taken_by_a_directory(tmp_path, clips):
     (out / "timeline.csv").mkdir(parents=True)
     (out / "timeline.csv" / "inside.txt").write_text("keep\n")
     result = run_cli("process", str(clips["scene"]), "--out", str(out), "--quiet", "--force")
-    assert_user_error(result, "process", "timeline.csv", "cannot write")
+    assert_user_error(result, "process", "timeline.csv", "is a folder")
     assert (out / "timeline.csv" / "inside.txt").read_text() == "keep\n"
 
 
@@ -635,13 +644,14 @@ def test_existing_output_files_are_kept_without_force(tmp_path, clip_run):
     kept = tmp_path / "kept.bin"
     kept.write_bytes(b"earlier work")
     log = str(clip_run / "run.mcap")
-    for command, args in [
-        ("view", (log, "--rrd", str(kept))),
-        ("mcap-repair", (log, str(kept))),
-        ("train", ("--out", str(kept), "--trials", "2", "--goals", "1")),
+    for command, args, words in [
+        ("view", (log, "--rrd", str(kept)), ("exists", "--force")),
+        ("mcap-repair", (log, str(kept)), ("exists", "--force")),
+        # Not a model: --force would not replace it either, so the hint is not to pass it.
+        ("train", ("--out", str(kept), "--trials", "2", "--goals", "1"), ("exists", "not a boxintent model")),
     ]:
         result = run_cli(command, *args)
-        assert_user_error(result, command, "exists", "--force")
+        assert_user_error(result, command, *words)
         assert kept.read_bytes() == b"earlier work", command
 
 
@@ -1083,11 +1093,15 @@ def test_a_printout_nobody_reads_ends_quietly_with_the_outputs_written(tmp_path,
     from tests.conftest import REPO
 
     out = tmp_path / "out"
+    # As a shell runs it: stdout block-buffered (no PYTHONUNBUFFERED), so the printout reaches the pipe
+    # only when the buffer is flushed.
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
     child = subprocess.Popen(
         [sys.executable, "-m", "pipeline.cli", "process", str(clips["scene"]), "--out", str(out), "--quiet"],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         cwd=REPO,
+        env=env,
     )
     child.stdout.close()  # nobody reads: the first print fails
     stderr = child.stderr.read().decode()

@@ -194,6 +194,26 @@ def test_sigint_during_calibration_keeps_the_csv_headers(stage, long_scene, tmp_
         assert header and rows == [], name
 
 
+def test_sigint_during_calibration_leaves_an_earlier_run_whole(long_scene, tmp_path, monkeypatch, capsys):
+    """With --force into a folder of an earlier run, a Ctrl-C before the first frame has written
+    nothing of its own: the earlier run's files stay as they were (not cut to headers)."""
+    import tracking.arena
+    from tests.conftest import snapshot_files
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    out = tmp_path / "out"
+    out.mkdir()
+    for name in ("tracks.csv", "pushes.csv", "timeline.csv", "run.mcap", "timeline.png"):
+        (out / name).write_text(f"earlier {name}\n")
+    before = snapshot_files(out)
+    monkeypatch.setattr(tracking.arena, "calibrate_arena", interrupted)
+    code = cli.main(["process", str(long_scene / "scene.mp4"), "--out", str(out), "--quiet", "--force"])
+    assert code == 130, capsys.readouterr().err
+    assert snapshot_files(out) == before
+
+
 # --- in-process edges of the video stream -------------------------------------------------------
 
 
