@@ -179,7 +179,7 @@ def _named(where: str, make, value):
         return make(value)
     except KeyError as exc:
         raise MalformedTruthField(f"{where} has no {exc.args[0]!r}") from None
-    except (TypeError, ValueError, IndexError) as exc:
+    except (TypeError, ValueError, IndexError, OverflowError) as exc:
         raise MalformedTruthField(f"{where}: {exc}") from None
 
 

@@ -81,13 +81,14 @@ def test_malformed_documents_raise_input_error(truth, tmp_path, corrupt):
         (lambda d: d["video"].pop("fps"), "video has no 'fps'"),
         (lambda d: d.pop("seed"), "no 'seed' at the top level"),
         (lambda d: d.update(rate_hz="fast"), "rate_hz: "),
+        (lambda d: d.update(seed=float("inf")), "seed: "),  # 1e999 in the file
         (lambda d: d["t_s"].__setitem__(0, "zzz"), "t_s: "),
         (lambda d: d["box_xy_m"].pop(), "box_xy_m: "),
         (lambda d: d["boxes"].__setitem__(0, "red"), "boxes[0] is not an object"),
         (lambda d: d.update(pushes={"a": 1}), "pushes is not a list"),
     ],
-    ids=["segment-key", "box-key", "push-type", "video-key", "top-level-key", "top-level-type", "array-item",
-         "array-length", "item-not-object", "not-a-list"],
+    ids=["segment-key", "box-key", "push-type", "video-key", "top-level-key", "top-level-type", "overflow",
+         "array-item", "array-length", "item-not-object", "not-a-list"],
 )
 def test_a_missing_or_mistyped_field_is_named_by_its_place_in_the_document(truth, tmp_path, corrupt, where):
     # "KeyError: 't_start_s'" alone leaves the user searching every goal segment and push for it.
