@@ -4,8 +4,8 @@
 into frames at the scene's rate and record them as blocks; this module holds the geometry helpers
 they both use, the goal checks that are both persons' idea of "done" (`goal_reached`), the draw of a
 start layout, the block recorder (`FrameBlocks`, and `SceneBuilder` with the draws and goal tests on
-top), the goal loop's bookkeeping (`run_goals`) and the assembly of the blocks into a `SceneTruth`
-(`blocks_truth`).
+top), the goal loop's bookkeeping (`run_goals`), the assembly of the blocks into a `SceneTruth`
+(`blocks_truth`) and a scene from end to end (`simulate_built_scene`).
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import numpy as np
 
 from pipeline.errors import ConfigError
 from pipeline.records import LABELS
-from recordings.simulator import PlanningError
+from recordings.simulator import PlanningError, box_counts, check_scene_args
 from recordings.truth import BoxSpec, GoalSegment, SceneTruth
 from recordings.world import WALL_THICKNESS_R, corner_radius, square_gap
 
@@ -273,4 +273,29 @@ def blocks_truth(
         goal_index=goal_index,
         goal_segments=segments,
         pushes=builder.pushes,
+    )
+
+
+def simulate_built_scene(
+    builder_type: type,
+    params_type: type,
+    *,
+    seed: int,
+    goals: int,
+    rate_hz: float,
+    boxes_per_color: int | tuple[int, int, int],
+    arena_radius_m: float,
+    params,
+) -> SceneTruth:
+    """A scene of a person whose builder (`builder_type(rng, params, rate_hz, radius_m, counts)`, with a
+    `run(goals)`) records activity blocks: the arguments checked, the builder run, its truth assembled.
+    `params` an instance of `params_type` (None: its defaults)."""
+    check_scene_args(goals=goals, rate_hz=rate_hz, arena_radius_m=arena_radius_m)
+    counts = box_counts(boxes_per_color)
+    rng, params = scene_start(seed, params, params_type)
+    builder = builder_type(rng, params, float(rate_hz), float(arena_radius_m), counts)
+    segments, goal_index = builder.run(int(goals))
+    return blocks_truth(
+        builder, seed=int(seed), rate_hz=rate_hz, arena_radius_m=arena_radius_m, segments=segments,
+        goal_index=goal_index,
     )

@@ -48,19 +48,18 @@ from recordings.block_scene import (
     WALL_TOL_M,
     SceneBuilder,
     arc_table,
-    blocks_truth,
     clip_disc,
     draw_start_layout,
     goal_reached,
     is_number,
     quadratic_bezier,
     run_goals,
-    scene_start,
+    simulate_built_scene,
     smoothstep,
     unit,
     wrap_angle,
 )
-from recordings.simulator import PlanningError, box_counts, check_scene_args
+from recordings.simulator import PlanningError
 from recordings.truth import GoalSegment, SceneTruth, TruePush
 from recordings.world import corner_radius, equivalent_angle, square_gap, wall_slot_xy
 
@@ -938,11 +937,7 @@ def simulate_improviser_scene(
     params: ImproviserParams | None = None,
 ) -> SceneTruth:
     """Simulate the improviser working through `goals` goals; same arguments, same truth."""
-    check_scene_args(goals=goals, rate_hz=rate_hz, arena_radius_m=arena_radius_m)
-    counts = box_counts(boxes_per_color)
-    rng, params = scene_start(seed, params, ImproviserParams)
-    b = _Builder(rng, params, float(rate_hz), float(arena_radius_m), counts)
-    segments, goal_index = b.run(int(goals))
-    return blocks_truth(
-        b, seed=int(seed), rate_hz=rate_hz, arena_radius_m=arena_radius_m, segments=segments, goal_index=goal_index
+    return simulate_built_scene(
+        _Builder, ImproviserParams, seed=seed, goals=goals, rate_hz=rate_hz, boxes_per_color=boxes_per_color,
+        arena_radius_m=arena_radius_m, params=params,
     )
