@@ -438,14 +438,14 @@ def process_video(
     model = load_model(model_path, config)
     made = not Path(out_dir).exists()
     inputs = (Path(video), truth_path, model_path, config_path)
+    # The run's own files, whichever it writes this time: --rrd must not name one, and an earlier run's
+    # are replaced (a run log left beside CSVs of a run with --no-mcap would not be theirs); run.rrd is
+    # where --rrd says and checked there.
+    run_files = run_writes(write_mcap=True)
     if rrd_path is not None:
-        own = [Path(out_dir) / name for name in run_writes(write_mcap=True)]
-        if any(Path(rrd_path).absolute() == p.absolute() for p in own):
+        if any(Path(rrd_path).absolute() == (Path(out_dir) / name).absolute() for name in run_files):
             raise BoxIntentError(f"--rrd {rrd_path}: is one of the run's own outputs; name it e.g. run.rrd")
         prepare_out_file(rrd_path, force=force, inputs=inputs, flag="--rrd")
-    # An earlier run's files in the folder, whichever this run writes (a run log left beside CSVs of
-    # a run with --no-mcap would not be theirs); run.rrd is where --rrd says and checked there.
-    run_files = run_writes(write_mcap=True)
     had_results = any((Path(out_dir) / name).exists() for name in run_files)
     out_dir = prepare_out_dir(
         out_dir,
