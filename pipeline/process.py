@@ -148,6 +148,10 @@ def _first_frames(video_info, limit: int, max_frames: int | None) -> int:
     return n if max_frames is None else min(n, max(1, max_frames))
 
 
+# No box narrower than this can be told from noise in any frame.
+MIN_BOX_SIDE_PX = 3.0
+
+
 def calibrate(video_info, *, arena_px, arena_radius_m: float, config: PipelineConfig) -> ArenaCalibration:
     from tracking.arena import NO_ARENA_HINT, arena_from_override, calibrate_arena, is_blank_frame
 
@@ -164,6 +168,14 @@ def calibrate(video_info, *, arena_px, arena_radius_m: float, config: PipelineCo
                 f"--arena-px circle ({cx}, {cy}, r={r}) reaches beyond the {video_info.width}x{video_info.height} "
                 "frames; the arena should be fully in view (boxes outside the frame cannot be seen)",
                 stacklevel=2,
+            )
+        widest_box_px = config.detection.box_side_max_d * 2 * r
+        if widest_box_px < MIN_BOX_SIDE_PX:
+            raise BoxIntentError(
+                f"--arena-px radius r={r} px is too small: boxes of up to {config.detection.box_side_max_d:.0%} of "
+                f"the arena's diameter would be under {MIN_BOX_SIDE_PX:g} px wide (R is the floor edge's radius; "
+                f"an arena in view usually has R = 0.3-0.5 of the frame height, "
+                f"{0.3 * video_info.height:.0f}-{0.5 * video_info.height:.0f} px here)"
             )
         return arena_from_override(cx, cy, r, radius_m=arena_radius_m)
     n = max(1, min(CALIBRATION_MAX_FRAMES, int(CALIBRATION_S * video_info.fps)))

@@ -17,6 +17,7 @@ lose the required clearance; hence boxes never overlap in any frame at any rate.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, fields, replace
 from math import comb
 
@@ -862,11 +863,13 @@ def simulate_scene(
     boxes_per_color: int | tuple[int, int, int] = 4,
     arena_radius_m: float = 1.5,
     params: SimParams | None = None,
+    on_goal: Callable[[], object] | None = None,
 ) -> SceneTruth:
     """Simulate one scene of `goals` consecutive goals; same arguments, same truth.
 
     Returns per-frame arrays at `rate_hz` (frame k at t = k / rate_hz, T frames) and the goal
     segments and pushes; `video` is None. Raises ConfigError on arguments out of range.
+    `on_goal`, when given, is called after each goal is simulated (a progress display).
     """
     check_scene_args(goals=goals, rate_hz=rate_hz, arena_radius_m=arena_radius_m)
     counts = box_counts(boxes_per_color)
@@ -880,6 +883,8 @@ def simulate_scene(
             others = [lb for lb in LABELS if lb != label]
             label = others[int(rng.integers(len(others)))]
         builder.run_goal(label)
+        if on_goal is not None:
+            on_goal()
     return builder.sample(seed, float(rate_hz))
 
 

@@ -102,8 +102,13 @@ def _write_scene(out_dir: Path, *, seed: int, goals: int, size: tuple[int, int],
                  progress: bool) -> SceneTruth:
     truth_path, video_path = _outputs(out_dir, video, video_format)
     out_dir.mkdir(parents=True, exist_ok=True)
-    truth = simulate_scene(seed=seed, goals=goals, rate_hz=float(fps), boxes_per_color=counts,
-                           arena_radius_m=arena_radius_m)
+    from tqdm import tqdm
+
+    # A long scene takes a while to simulate before its video starts (100 goals: tens of seconds).
+    with tqdm(total=goals, desc="simulating", unit="goal", file=sys.stderr, disable=not progress,
+              leave=False) as bar:
+        truth = simulate_scene(seed=seed, goals=goals, rate_hz=float(fps), boxes_per_color=counts,
+                               arena_radius_m=arena_radius_m, on_goal=bar.update)
     if video_path is not None:
         _render(truth, video_path, size=size, fps=fps, seed=seed, progress=progress)
     save_truth(truth, truth_path)

@@ -208,6 +208,7 @@ def test_video_without_an_arena_fails_calibration_suggesting_arena_px(tmp_path, 
     "args, words",
     [
         (["--arena-px", "5000,5000,10"], ["arena"]),
+        (["--arena-px", "160,120,1"], ["--arena-px", "too small"]),
         (["--arena-radius-m", "0"], ["--arena-radius-m"]),
         (["--max-frames", "0"], ["--max-frames"]),
         (["--max-frames", "-5"], ["--max-frames"]),

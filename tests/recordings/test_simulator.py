@@ -218,6 +218,15 @@ def test_same_seed_same_bytes_different_seed_differs(tmp_path, simulate, seed):
     assert (tmp_path / "a.json").read_bytes() != (tmp_path / "c.json").read_bytes()
 
 
+def test_the_goal_callback_sees_every_goal_and_changes_nothing(tmp_path):
+    calls = []
+    watched = simulate_scene(seed=5, goals=3, on_goal=lambda: calls.append(len(calls)))
+    assert calls == [0, 1, 2]
+    save_truth(watched, tmp_path / "watched.json")
+    save_truth(simulate_scene(seed=5, goals=3), tmp_path / "plain.json")
+    assert (tmp_path / "watched.json").read_bytes() == (tmp_path / "plain.json").read_bytes()
+
+
 def test_rate_only_changes_sampling():
     lo = simulate_scene(seed=8, goals=2, rate_hz=10.0)
     hi = simulate_scene(seed=8, goals=2, rate_hz=20.0)
@@ -291,7 +300,9 @@ def test_synth_scene_writes_truth_and_refuses_to_overwrite(tmp_path, capsys):
     truth = synth_scene(out, seed=2, goals=1, fps=10.0, boxes_per_color="2,3,2", video=False)
     loaded = load_truth(out / "truth.json")
     np.testing.assert_allclose(loaded.box_xy_m, truth.box_xy_m, atol=1e-5)
-    assert "1 goal," in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "1 goal," in err
+    assert "simulating:" in err and "/1 " in err  # the simulation's own progress display, over 1 goal
     with pytest.raises(BoxIntentError, match="overwrite"):
         synth_scene(out, seed=2, goals=1, fps=10.0, video=False)
     synth_scene(out, seed=3, goals=1, fps=10.0, video=False, force=True)
