@@ -209,20 +209,33 @@ def assign_per_color(cost: np.ndarray, row_colors: Sequence[str], col_colors: Se
     """
     cost = np.asarray(cost, dtype=float)
     n, k = cost.shape
+    row_colors, col_colors = np.asarray(row_colors), np.asarray(col_colors)
+    contested: set = set()
     if n and k:
-        allowed = np.isfinite(cost) & (np.asarray(row_colors)[:, None] == np.asarray(col_colors)[None, :])
+        allowed = np.isfinite(cost) & (row_colors[:, None] == col_colors[None, :])
         done = _pairs_if_conflict_free(allowed)
         if done is not None:
             return done
+        # Only a colour with a row or a column of two allowed pairs needs the solver; every other
+        # colour's allowed pairs are its assignment (as `assign` finds), taken from the mask.
+        contested = set(row_colors[np.add.reduce(allowed, axis=1) > 1].tolist())
+        contested.update(col_colors[np.add.reduce(allowed, axis=0) > 1].tolist())
+        pair_rows, pair_cols = allowed.nonzero()
+        pair_colors = row_colors[pair_rows]
     rows_of: dict[str, list[int]] = {}
-    for i, color in enumerate(np.asarray(row_colors).tolist()):
+    for i, color in enumerate(row_colors.tolist()):
         rows_of.setdefault(color, []).append(i)
     cols_of: dict[str, list[int]] = {}
-    for j, color in enumerate(np.asarray(col_colors).tolist()):
+    for j, color in enumerate(col_colors.tolist()):
         cols_of.setdefault(color, []).append(j)
     matches = []
     # Only colours with both tracks and detections can match anything.
     for color in sorted(rows_of.keys() & cols_of.keys()):
+        if color not in contested:
+            own = pair_colors == color
+            if own.any():
+                matches.append(np.column_stack((pair_rows[own], pair_cols[own])))
+            continue
         r_idx = np.array(rows_of[color])
         c_idx = np.array(cols_of[color])
         m, _, _ = assign(cost[np.ix_(r_idx, c_idx)])

@@ -266,6 +266,18 @@ def occlusion_shift_sides(visible_frac: np.ndarray) -> np.ndarray:
     return np.maximum(strip, np.where(a <= 0.5, corner_small, corner_large))
 
 
+def _occlusion_shift_sides(visible_frac: float) -> float:
+    """`occlusion_shift_sides` of one fraction, in plain floats (the same operations, so the same
+    result): the per-frame step asks it only for the few partial views."""
+    a = min(max(visible_frac, 1e-6), 1.0)
+    q = 1.0 - a
+    if a <= 0.5:
+        corner = math.sqrt(2.0) * (0.5 - math.sqrt(2.0 * a) / 3.0)
+    else:
+        corner = q / a * math.sqrt(2.0) * (0.5 - math.sqrt(2.0 * q) / 3.0)
+    return max(0.5 * q, corner)
+
+
 class IdCounter:
     """Hands out track ids 0, 1, 2, ... for one tracker."""
 
@@ -444,17 +456,34 @@ def detection_clusters(xy_m: np.ndarray, colors: list[str], *, link_m: float) ->
     cluster holds the parts of one merged blob and the boxes touching it.
     """
     xy_m = np.asarray(xy_m, dtype=float).reshape(-1, 2)
-    k = xy_m.shape[0]
     col = np.asarray(colors)
     adj = (euclidean_distance(xy_m, xy_m) < link_m) & (col[:, None] == col[None, :])  # (K,K), diagonal set
-    labels = np.arange(k)
-    # Minimum-label propagation converges in at most the cluster's diameter steps.
-    for _ in range(k):
-        new = np.where(adj, labels[None, :], k).min(axis=1)
-        if np.array_equal(new, labels):
-            break
-        labels = new
-    return labels
+    return np.array(_component_labels(adj), dtype=np.int64)
+
+
+def _component_labels(adj: np.ndarray) -> list[int]:
+    """(K,K) symmetric adjacency -> each node's connected component, labelled by its smallest member.
+
+    Union-find over the few linked pairs in plain Python: a frame links a handful of its dozen
+    detections, fewer steps than array passes of label propagation cost."""
+    k = adj.shape[0]
+    parent = list(range(k))
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = i = parent[parent[i]]
+        return i
+
+    rows, cols = adj.nonzero()
+    for i, j in zip(rows.tolist(), cols.tolist(), strict=True):
+        if i < j:
+            ri, rj = root(i), root(j)
+            # The smaller root stays a root: every component's root is its smallest member.
+            if ri < rj:
+                parent[rj] = ri
+            elif rj < ri:
+                parent[ri] = rj
+    return [root(i) for i in range(k)]
 
 
 def cluster_cover(
@@ -475,20 +504,21 @@ def cluster_cover(
         return np.zeros(k, dtype=bool), np.zeros((n, k), dtype=bool)
     det_col = np.asarray(det_colors)
     near = (np.asarray(dist_m) <= reach_m) & (np.asarray(track_colors)[:, None] == det_col[None, :])  # (N,K)
-    if near.sum(axis=0).max() <= 1:
+    near_count = np.add.reduce(near, axis=0)  # (K,) tracks near each detection
+    if near_count.max() <= 1:
         # A cluster of m members whose members each have at most one track near covers at
         # most m tracks: nothing is ambiguous, whatever the clusters (the common frame).
         return np.zeros(k, dtype=bool), near
     xy_m = np.asarray(det_xy_m, dtype=float).reshape(-1, 2)
     linked = (euclidean_distance(xy_m, xy_m) < link_m) & (det_col[:, None] == det_col[None, :])
-    if int(linked.sum()) == k:
+    if int(np.add.reduce(linked, axis=None)) == k:
         # Only the diagonal: every cluster is one detection, covered by the tracks near it.
-        return near.sum(axis=0) > 1, near
-    labels = detection_clusters(xy_m, det_colors, link_m=link_m)
-    ids, inverse, sizes = np.unique(labels, return_inverse=True, return_counts=True)
-    member = inverse[None, :] == np.arange(len(ids))[:, None]  # (C,K)
-    covers = (near.astype(np.int32) @ member.T.astype(np.int32)) > 0  # (N,C)
-    return (covers.sum(axis=0) > sizes)[inverse], covers[:, inverse]
+        return near_count > 1, near
+    labels = np.array(_component_labels(linked))
+    # (K,K) same cluster; a track covers a detection's cluster when it is near any member of it.
+    same = labels[:, None] == labels[None, :]
+    covered = (near.astype(np.int32) @ same.astype(np.int32)) > 0  # (N,K)
+    return np.add.reduce(covered, axis=0) > np.add.reduce(same, axis=0), covered
 
 
 def clusters_in_view(
@@ -769,7 +799,8 @@ class BoxTracker:
         det_colors = self._color_codes([d.color for d in dets])
         # A blob larger than one box has the rest of its area (a neighbour merged with it)
         # attached somewhere: its reach grows by the excess, up to one more box side.
-        reach = p.blob_reach_sides * side * np.clip(ratio, 1.0, 2.0)  # (N,K)
+        # (np.clip's own operation, without its wrapper's cost)
+        reach = p.blob_reach_sides * side * np.minimum(np.maximum(ratio, 1.0), 2.0)  # (N,K)
         ambiguous, covered = cluster_cover(
             dist, track_colors, z, det_colors, link_m=p.blob_link_sides * side, reach_m=reach,
         )
@@ -821,9 +852,10 @@ class BoxTracker:
                 if not all(tracks[i].seen_whole for i in rows.tolist()) else None
             )
             measured = z_rows.tolist()
+            areas = area.tolist()
             for j, (i, k, v) in enumerate(zip(rows.tolist(), cols.tolist(), speed_post, strict=True)):
                 tr = tracks[i]
-                tr.seen(area_px=area[k], t_ns=t_ns)
+                tr.seen(area_px=areas[k], t_ns=t_ns)
                 tr.measured_xy = (measured[j][0], measured[j][1])
                 if lone is not None and lone[k] and dets[k].partial is None:
                     tr.seen_whole = True
@@ -915,24 +947,27 @@ class BoxTracker:
         """
         p = self.params
         out = np.full((len(rows), 2), np.nan)
-        partial = ratio < p.partial_area_frac
-        bound = side * (occlusion_shift_sides(ratio) + p.partial_margin_sides)  # (M,)
+        # Plain floats: a dozen matched tracks, most of them whole views that need no bound.
+        ratios, z_xy, centre_xy = ratio.tolist(), z.tolist(), z_centre.tolist()
         release_ns = p.hold_release_s * NS_PER_S
+        break_m = p.hold_break_sides * side
         for m, i in enumerate(rows.tolist()):
             tr = self._tracks[i]
             at_rest = tr.slow_since_ns is not None and t_ns - tr.slow_since_ns >= p.hold_still_s * NS_PER_S
-            if not partial[m]:
+            if not ratios[m] < p.partial_area_frac:
                 tr.hold_xy = None
                 if at_rest:
                     tr.full_rest_xy = z_centre[m].copy()
-                elif tr.full_rest_xy is not None and math.hypot(*(z_centre[m] - tr.full_rest_xy).tolist()) > (
-                    p.hold_break_sides * side
-                ):
-                    tr.full_rest_xy = None  # it left where it rested
+                elif tr.full_rest_xy is not None:
+                    (cx, cy), (fx, fy) = centre_xy[m], tr.full_rest_xy.tolist()
+                    if math.hypot(cx - fx, cy - fy) > break_m:
+                        tr.full_rest_xy = None  # it left where it rested
                 continue
+            bound = side * (_occlusion_shift_sides(ratios[m]) + p.partial_margin_sides)
+            zx, zy = z_xy[m]
             if tr.hold_xy is None:
                 full = tr.full_rest_xy
-                if full is not None and math.hypot(*(z[m] - full).tolist()) <= bound[m]:
+                if full is not None and math.hypot(zx - full[0], zy - full[1]) <= bound:
                     # Still where it rested when last seen whole: whatever partial views and
                     # coasting did to the track since, the box is there.
                     tr.hold_xy = full.copy()
@@ -941,12 +976,13 @@ class BoxTracker:
                 else:
                     continue
                 tr.hold_out_since_ns = None
-            offset = math.hypot(*(z[m] - tr.hold_xy).tolist())
-            if offset <= bound[m]:
+            hx, hy = tr.hold_xy.tolist()
+            offset = math.hypot(zx - hx, zy - hy)
+            if offset <= bound:
                 tr.hold_out_since_ns = None
-            elif tr.hold_out_since_ns is None and offset <= bound[m] + p.hold_break_sides * side:
+            elif tr.hold_out_since_ns is None and offset <= bound + break_m:
                 tr.hold_out_since_ns = t_ns
-            elif offset > bound[m] + p.hold_break_sides * side or t_ns - tr.hold_out_since_ns >= release_ns:
+            elif offset > bound + break_m or t_ns - tr.hold_out_since_ns >= release_ns:
                 tr.hold_xy = None
                 tr.slow_since_ns = None
                 tr.full_rest_xy = None

@@ -94,6 +94,12 @@ def make_cv_filter(xy_m: tuple[float, float] | np.ndarray, settings: KalmanSetti
     return kf
 
 
+# Entries of a 2x2 matrix's adjugate [[s11, -s01], [-s10, s00]], from its entries in row order.
+_ADJUGATE_ORDER = np.array([3, 1, 2, 0])
+_ADJUGATE_SIGN = np.array([1.0, -1.0, -1.0, 1.0])
+_EYE4 = np.eye(4)
+_EYE4.flags.writeable = False
+
 # Distinct time steps kept by one CvModel; frame timestamps in integer nanoseconds give a
 # handful of distinct steps per video, irregular ones are recomputed after a reset.
 _MAX_CACHED_STEPS = 64
@@ -265,7 +271,7 @@ class FilterBank:
         self.Z = np.zeros((n, 2))
         # Row views made once per bind: list(array) hands out one view per row.
         self._x_rows, self._P_rows = list(self.X), list(self.P)
-        self._rows = np.arange(n)
+        self._row_list = list(range(n))
         self._post_rows = list(zip(self.X_post, self.P_post, self.Y, self.S, self.SI, self.K, self.Z, strict=True))
 
     def __len__(self) -> int:
@@ -333,8 +339,9 @@ class FilterBank:
         rows = np.asarray(rows, dtype=int).reshape(-1)
         if len(rows) == 0:
             return np.zeros((0, 4)), np.zeros((0, 4, 4))
+        row_list = rows.tolist()
         # Every row in order (the common frame): slices instead of gathers and scatters.
-        sel = slice(None) if len(rows) == len(self._filters) and np.array_equal(rows, self._rows) else rows
+        sel = slice(None) if row_list == self._row_list else rows
         X, P = self.X[sel], self.P[sel]
         z = np.asarray(z_xy_m, dtype=float).reshape(-1, 2)
         r = np.asarray(meas_std_m, dtype=float).reshape(-1) ** 2  # R = r I
@@ -345,21 +352,18 @@ class FilterBank:
         S = PHT[:, :2, :].copy()
         S[:, 0, 0] += r
         S[:, 1, 1] += r
-        # S^-1 = [[s11, -s01], [-s10, s00]] / det S
-        det = S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] * S[:, 1, 0]
-        SI = np.empty_like(S)
-        SI[:, 0, 0] = S[:, 1, 1]
-        SI[:, 1, 1] = S[:, 0, 0]
-        SI[:, 0, 1] = -S[:, 0, 1]
-        SI[:, 1, 0] = -S[:, 1, 0]
-        SI /= det[:, None, None]
+        # S^-1 = [[s11, -s01], [-s10, s00]] / det S, from S's entries in row order (one gather
+        # and exact sign flips: fewer numpy calls than entry-by-entry assignments, the same values)
+        s = S.reshape(-1, 4)
+        det = s[:, 0] * s[:, 3] - s[:, 1] * s[:, 2]
+        SI = (s[:, _ADJUGATE_ORDER] * _ADJUGATE_SIGN).reshape(-1, 2, 2) / det[:, None, None]
         # K = P- H^T S^-1 ; x+ = x- + K y
         K = PHT @ SI
         X = X + (K @ y[:, :, None])[:, :, 0]
         # Joseph form, as filterpy: P+ = (I - K H) P- (I - K H)^T + K R K^T
         I_KH = np.zeros(P.shape)
         I_KH[:, :, :2] -= K
-        I_KH += np.eye(4)
+        I_KH += _EYE4
         P = (I_KH @ P) @ I_KH.transpose(0, 2, 1) + (K * r[:, None, None]) @ K.transpose(0, 2, 1)
         self.X[sel] = X
         self.P[sel] = P
@@ -370,7 +374,7 @@ class FilterBank:
         self.SI[sel] = SI
         self.K[sel] = K
         self.Z[sel] = z
-        for i in rows.tolist():
+        for i in row_list:
             kf = self._filters[i].kf
             views = self._post_rows[i]
             if kf.x_post is not views[0]:

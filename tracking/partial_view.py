@@ -35,16 +35,19 @@ _U, _V = _AXES[:, :ANGLE_STEPS], _AXES[:, ANGLE_STEPS:]
 def nearest_centre(view: PartialView, ref_xy_m: tuple[float, float]) -> tuple[float, float] | None:
     """The centre of a square holding `view` nearest to `ref_xy_m` (itself when allowed), or None
     when no square of the view's extent holds it at any angle (the blob is not one box)."""
+    # The ufuncs themselves rather than the array methods and np.clip: a few microseconds of Python
+    # wrapper each, on arrays of 48 values (called for every partial view of every frame).
     proj = np.array(view.hull_m, dtype=np.float64).reshape(-1, 2) @ _AXES  # (K, 2A)
-    lo, hi = proj.min(axis=0), proj.max(axis=0)
+    lo, hi = np.minimum.reduce(proj, axis=0), np.maximum.reduce(proj, axis=0)
     half = 0.5 * view.max_extent_m
     span = hi - lo
     fits = np.maximum(span[:ANGLE_STEPS], span[ANGLE_STEPS:]) <= 2.0 * half
-    if not fits.any():
+    if not np.logical_or.reduce(fits):
         return None
     ref = np.array(ref_xy_m, dtype=np.float64) @ _AXES  # (2A,)
-    # Along each axis the centre lies within [far end - half, near end + half], in order where it fits.
-    centre = np.clip(ref, hi - half, lo + half)
+    # Along each axis the centre lies within [far end - half, near end + half], in order where it fits
+    # (np.clip's own operation: the lower bound first, then the upper one).
+    centre = np.minimum(np.maximum(ref, hi - half), lo + half)
     gap = centre - ref
     d2 = gap * gap
     d2 = np.where(fits, d2[:ANGLE_STEPS] + d2[ANGLE_STEPS:], np.inf)
