@@ -705,8 +705,8 @@ class BoxTracker:
         rest."""
         tracks = self._tracks
         n = len(tracks)
-        if n < 2:
-            return
+        if n < 2 or all(tr.visible or tr.in_blob for tr in tracks):
+            return  # no track coasts unseen (the common frame): nothing moves here
         X = self._bank.X
         xy, v = X[:n, :2], X[:n, 2:]
         still_mps = self.params.still_speed_sides_per_s * side
@@ -903,14 +903,16 @@ class BoxTracker:
         """(M,2) position each matched detection measures, and (M,) whether it is a partial view's
         completed centre (`tracking.partial_view.nearest_centre` from the track's last measured
         position) rather than the detection's centroid."""
-        z_meas = z[cols].copy()
+        z_meas = z[cols]  # a gather: a copy already
         completed = np.zeros(len(rows), dtype=bool)
         if not self.params.use_partial_views:
             return z_meas, completed
-        for j, (i, k) in enumerate(zip(rows.tolist(), cols.tolist(), strict=True)):
-            view = dets[k].partial
+        cols_list = cols.tolist()
+        # Most frames hold no partial view, or one or two: only their matches are visited.
+        for j in [j for j, k in enumerate(cols_list) if dets[k].partial is not None]:
+            i, view = int(rows[j]), dets[cols_list[j]].partial
             tr = self._tracks[i]
-            if view is None or not tr.seen_whole:
+            if not tr.seen_whole:
                 continue
             ref = tr.measured_xy
             centre = nearest_centre(view, ref if ref is not None else (float(last_xy[i, 0]), float(last_xy[i, 1])))

@@ -316,7 +316,8 @@ class FilterBank:
         F = np.where(coasting[:, None, None], F_coast, F_seen) if coasting.any() else F_seen
         # x- = F x ; P- = F P F^T + Q
         X = (F @ self.X[:, :, None])[:, :, 0]
-        P = (F @ self.P) @ np.swapaxes(F, -1, -2) + Q
+        # F^T as np.swapaxes(F, -1, -2) gives it (the same view), without the function's wrapper
+        P = (F @ self.P) @ (F.T if F.ndim == 2 else F.transpose(0, 2, 1)) + Q
         self.X_prior[...] = X
         self.P_prior[...] = P
         # The positional cap of `BoxFilter._cap_position_covariance`: P <- S P S, S = diag(k, k, 1, 1).
