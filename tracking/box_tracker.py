@@ -824,8 +824,9 @@ class BoxTracker:
             rows, cols = matches[:, 0], matches[:, 1]
             z_meas, completed = self._partial_view_centres(dets, rows, cols, z, last_xy)
             held_xy = self._occlusion_holds(rows, ratio[rows, cols], z[cols], z_meas, pred[rows], t_ns, side)
-            hold_rows = ~np.isnan(held_xy[:, 0])
-            z_rows = np.where(hold_rows[:, None], held_xy, z_meas)
+            # No track held (most frames): the measured positions are the detections' own.
+            hold_rows = np.zeros(len(rows), dtype=bool) if held_xy is None else ~np.isnan(held_xy[:, 0])
+            z_rows = z_meas if held_xy is None else np.where(hold_rows[:, None], held_xy, z_meas)
             z_std = meas_std[rows, cols]
             if completed.any():
                 # The square takes up the centroid's offset: only the fit's own error remains.
@@ -833,7 +834,7 @@ class BoxTracker:
                 free = completed & ~hold_rows
                 z_std[free] = np.minimum(z_std[free], fit_std)
             x_post, _ = self._bank.update(rows, z_rows, z_std)
-            if hold_rows.any():
+            if held_xy is not None:
                 # At rest where it stood: position kept, velocity zero (the bank's rows are
                 # the filters' states).
                 idx = rows[hold_rows]
@@ -843,8 +844,10 @@ class BoxTracker:
                 x_post[hold_rows, 2:] = 0.0
             speed_post = np.hypot(x_post[:, 2], x_post[:, 3]).tolist()
             # A held box is where it is held: that is also where it stays if it is hidden next.
-            xy_post = np.where(hold_rows[:, None], held_xy, x_post[:, :2]).tolist()
-            held_now = hold_rows.tolist()
+            if held_xy is None:
+                xy_post, held_now = x_post[:, :2].tolist(), [False] * len(rows)
+            else:
+                xy_post, held_now = np.where(hold_rows[:, None], held_xy, x_post[:, :2]).tolist(), hold_rows.tolist()
             slow_mps = p.hold_speed_sides_per_s * side
             # Only needed while a matched track has not been seen whole yet (the first seconds, mostly).
             lone = (
@@ -940,7 +943,8 @@ class BoxTracker:
     ) -> np.ndarray:
         """(M,) matched track indices, (M,) area ratios to their usual areas, (M,2) detection
         centroids, (M,2) the box centres they measure (`_partial_view_centres`) and (M,2)
-        predictions -> (M,2) position each track is held at this frame (NaN: not held).
+        predictions -> (M,2) position each track is held at this frame (NaN: not held), or None when
+        no track is held.
 
         Starts, keeps and ends the tracks' holds (module docstring, rule 2). A rest position is
         a measured centre; whether a view lies within the occlusion bound of one is judged on its
@@ -949,6 +953,7 @@ class BoxTracker:
         """
         p = self.params
         out = np.full((len(rows), 2), np.nan)
+        any_held = False
         # Plain floats: a dozen matched tracks, most of them whole views that need no bound.
         ratios, z_xy, centre_xy = ratio.tolist(), z.tolist(), z_centre.tolist()
         release_ns = p.hold_release_s * NS_PER_S
@@ -990,7 +995,8 @@ class BoxTracker:
                 tr.full_rest_xy = None
                 continue
             out[m] = tr.hold_xy
-        return out
+            any_held = True
+        return out if any_held else None
 
     def _far_from_tracks(self, xy: np.ndarray, color: str, min_sep_m: float) -> bool:
         x, y = float(xy[0]), float(xy[1])
