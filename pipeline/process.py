@@ -148,7 +148,8 @@ def _first_frames(video_info, limit: int, max_frames: int | None) -> int:
     return n if max_frames is None else min(n, max(1, max_frames))
 
 
-# No box narrower than this can be told from noise in any frame.
+# A floor chosen for `--arena-px`: the detector looks for boxes at least 6 px wide in its reduced
+# images (`find_box_side_px`); narrower than this even the full frame holds too few pixels of a box.
 MIN_BOX_SIDE_PX = 3.0
 
 
@@ -169,12 +170,13 @@ def calibrate(video_info, *, arena_px, arena_radius_m: float, config: PipelineCo
                 "frames; the arena should be fully in view (boxes outside the frame cannot be seen)",
                 stacklevel=2,
             )
-        widest_box_px = config.detection.box_side_max_d * 2 * r
-        if widest_box_px < MIN_BOX_SIDE_PX:
+        widest_d = config.detection.box_side_max_d
+        if widest_d * 2 * r < MIN_BOX_SIDE_PX:
             raise BoxIntentError(
-                f"--arena-px radius r={r} px is too small: boxes of up to {config.detection.box_side_max_d:.0%} of "
-                f"the arena's diameter would be under {MIN_BOX_SIDE_PX:g} px wide (R is the floor edge's radius; "
-                f"an arena in view usually has R = 0.3-0.5 of the frame height, "
+                f"--arena-px radius R={r} px is too small: boxes of up to {widest_d:.0%} of the arena's "
+                f"diameter would be under {MIN_BOX_SIDE_PX:g} px wide, so R must be at least "
+                f"{math.ceil(MIN_BOX_SIDE_PX / (2 * widest_d))} px (R is the floor edge's radius; an arena in "
+                f"view usually has R = 0.3-0.5 of the frame height, "
                 f"{0.3 * video_info.height:.0f}-{0.5 * video_info.height:.0f} px here)"
             )
         return arena_from_override(cx, cy, r, radius_m=arena_radius_m)

@@ -105,8 +105,9 @@ def _write_scene(out_dir: Path, *, seed: int, goals: int, size: tuple[int, int],
     from tqdm import tqdm
 
     # A long scene takes a while to simulate before its video starts (100 goals: tens of seconds).
+    # Redrawn at every goal (mininterval 0): a goal takes a tenth of a second or more.
     with tqdm(total=goals, desc="simulating", unit="goal", file=sys.stderr, disable=not progress,
-              leave=False) as bar:
+              leave=False, mininterval=0) as bar:
         truth = simulate_scene(seed=seed, goals=goals, rate_hz=float(fps), boxes_per_color=counts,
                                arena_radius_m=arena_radius_m, on_goal=bar.update)
     if video_path is not None:

@@ -210,7 +210,9 @@ def assign_per_color(cost: np.ndarray, row_colors: Sequence[str], col_colors: Se
     cost = np.asarray(cost, dtype=float)
     n, k = cost.shape
     row_colors, col_colors = np.asarray(row_colors), np.asarray(col_colors)
-    contested: set = set()
+    # Colours the solver must settle, and every allowed (row, column) pair with its colour.
+    contested: set[object] = set()
+    pair_rows = pair_cols = pair_colors = np.zeros(0, dtype=int)
     if n and k:
         allowed = np.isfinite(cost) & (row_colors[:, None] == col_colors[None, :])
         done = _pairs_if_conflict_free(allowed)

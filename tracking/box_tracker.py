@@ -248,27 +248,17 @@ class TrackerParams:
             )
 
 
-def occlusion_shift_sides(visible_frac: np.ndarray) -> np.ndarray:
-    """(M,) visible fractions of a square's area -> (M,) largest distance, in sides, between the
+def occlusion_shift_sides(visible_frac: float) -> float:
+    """The visible fraction of a square's area -> the largest distance, in sides, between the
     centroid of a visible part of that area and the square's centre.
 
     The visible part farthest off-centre lies beyond a straight cut: across the square (a
     strip, shift (1 - a) / 2) or across a corner. A corner triangle of area a <= 1/2 has legs
     sqrt(2 a) and its centroid at sqrt(2) (1/2 - sqrt(2 a) / 3) from the centre; for a > 1/2
     the hidden corner (area q = 1 - a, centroid at sqrt(2) (1/2 - sqrt(2 q) / 3)) moves the
-    rest's centroid by q / a of that distance. The bound is the larger of the two.
+    rest's centroid by q / a of that distance. The bound is the larger of the two. Plain floats:
+    a frame asks it only for its few partial views.
     """
-    a = np.clip(np.asarray(visible_frac, dtype=float), 1e-6, 1.0)
-    q = 1.0 - a
-    strip = 0.5 * q
-    corner_small = math.sqrt(2.0) * (0.5 - np.sqrt(2.0 * a) / 3.0)
-    corner_large = q / a * math.sqrt(2.0) * (0.5 - np.sqrt(2.0 * q) / 3.0)
-    return np.maximum(strip, np.where(a <= 0.5, corner_small, corner_large))
-
-
-def _occlusion_shift_sides(visible_frac: float) -> float:
-    """`occlusion_shift_sides` of one fraction, in plain floats (the same operations, so the same
-    result): the per-frame step asks it only for the few partial views."""
     a = min(max(visible_frac, 1e-6), 1.0)
     q = 1.0 - a
     if a <= 0.5:
@@ -824,9 +814,11 @@ class BoxTracker:
             rows, cols = matches[:, 0], matches[:, 1]
             z_meas, completed = self._partial_view_centres(dets, rows, cols, z, last_xy)
             held_xy = self._occlusion_holds(rows, ratio[rows, cols], z[cols], z_meas, pred[rows], t_ns, side)
-            # No track held (most frames): the measured positions are the detections' own.
-            hold_rows = np.zeros(len(rows), dtype=bool) if held_xy is None else ~np.isnan(held_xy[:, 0])
-            z_rows = z_meas if held_xy is None else np.where(hold_rows[:, None], held_xy, z_meas)
+            if held_xy is None:  # no track held (most frames): the measured positions are the detections' own
+                hold_rows, z_rows = np.zeros(len(rows), dtype=bool), z_meas
+            else:
+                hold_rows = ~np.isnan(held_xy[:, 0])
+                z_rows = np.where(hold_rows[:, None], held_xy, z_meas)
             z_std = meas_std[rows, cols]
             if completed.any():
                 # The square takes up the centroid's offset: only the fit's own error remains.
@@ -834,7 +826,9 @@ class BoxTracker:
                 free = completed & ~hold_rows
                 z_std[free] = np.minimum(z_std[free], fit_std)
             x_post, _ = self._bank.update(rows, z_rows, z_std)
-            if held_xy is not None:
+            if held_xy is None:
+                xy_post, held_now = x_post[:, :2].tolist(), [False] * len(rows)
+            else:
                 # At rest where it stood: position kept, velocity zero (the bank's rows are
                 # the filters' states).
                 idx = rows[hold_rows]
@@ -842,12 +836,10 @@ class BoxTracker:
                 self._bank.X[idx, 2:] = 0.0
                 x_post = x_post.copy()
                 x_post[hold_rows, 2:] = 0.0
+                # A held box is where it is held: that is also where it stays if it is hidden next.
+                xy_post = np.where(hold_rows[:, None], held_xy, x_post[:, :2]).tolist()
+                held_now = hold_rows.tolist()
             speed_post = np.hypot(x_post[:, 2], x_post[:, 3]).tolist()
-            # A held box is where it is held: that is also where it stays if it is hidden next.
-            if held_xy is None:
-                xy_post, held_now = x_post[:, :2].tolist(), [False] * len(rows)
-            else:
-                xy_post, held_now = np.where(hold_rows[:, None], held_xy, x_post[:, :2]).tolist(), hold_rows.tolist()
             slow_mps = p.hold_speed_sides_per_s * side
             # Only needed while a matched track has not been seen whole yet (the first seconds, mostly).
             lone = (
@@ -940,7 +932,7 @@ class BoxTracker:
     def _occlusion_holds(
         self, rows: np.ndarray, ratio: np.ndarray, z: np.ndarray, z_centre: np.ndarray, pred: np.ndarray,
         t_ns: int, side: float,
-    ) -> np.ndarray:
+    ) -> np.ndarray | None:
         """(M,) matched track indices, (M,) area ratios to their usual areas, (M,2) detection
         centroids, (M,2) the box centres they measure (`_partial_view_centres`) and (M,2)
         predictions -> (M,2) position each track is held at this frame (NaN: not held), or None when
@@ -970,7 +962,7 @@ class BoxTracker:
                     if math.hypot(cx - fx, cy - fy) > break_m:
                         tr.full_rest_xy = None  # it left where it rested
                 continue
-            bound = side * (_occlusion_shift_sides(ratios[m]) + p.partial_margin_sides)
+            bound = side * (occlusion_shift_sides(ratios[m]) + p.partial_margin_sides)
             zx, zy = z_xy[m]
             if tr.hold_xy is None:
                 full = tr.full_rest_xy

@@ -218,7 +218,7 @@ def test_impossible_process_options(args, words, tmp_path, clips):
     out = tmp_path / "out"
     result = run_cli("process", str(clips["scene"]), "--out", str(out), "--quiet", *args)
     assert_user_error(result, "process", *words)
-    assert snapshot_files(out) == {}
+    assert not out.exists()
 
 
 def test_malformed_arena_px_is_a_usage_error(tmp_path, clips):

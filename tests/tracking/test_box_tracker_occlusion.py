@@ -114,11 +114,11 @@ def test_occlusion_shift_bound_covers_every_straight_cut():
         if a < 0.05:
             continue
         shift = np.hypot(gx[keep].mean(), gy[keep].mean())
-        bound = float(occlusion_shift_sides(np.array([a]))[0])
+        bound = occlusion_shift_sides(a)
         assert shift <= bound + 2.0 / n
         worst_gap = min(worst_gap, bound - shift)
     assert worst_gap < 0.01
-    assert float(occlusion_shift_sides(np.array([1.0]))[0]) == pytest.approx(0.0, abs=1e-9)
+    assert occlusion_shift_sides(1.0) == pytest.approx(0.0, abs=1e-9)
 
 
 @pytest.mark.parametrize(
