@@ -303,7 +303,7 @@ def test_synth_scene_writes_truth_and_refuses_to_overwrite(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "1 goal," in err
     assert "simulating:" in err and "1/1" in err  # the simulation's own progress display, to its end
-    synth_scene(out, seed=3, goals=1, fps=10.0, video=False, force=True, progress=False)
+    synth_scene(out, seed=4, goals=1, fps=10.0, video=False, force=True, progress=False)
     assert "simulating" not in capsys.readouterr().err  # as synth-dataset runs it, under its own bar
     with pytest.raises(BoxIntentError, match="overwrite"):
         synth_scene(out, seed=2, goals=1, fps=10.0, video=False)
